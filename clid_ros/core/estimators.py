@@ -1,0 +1,474 @@
+"""Recursive closed-loop estimators: open-loop RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE.
+
+All five share one parameter adaptation algorithm (PAA) and one sample loop
+(:mod:`clid_ros.core.kernels`, equations in its docstring; Landau, seeds/001 "The CLOE
+Algorithms", "X-CLOE – the algorithm", "CLOE – The Parameter Adaptation Algorithm"). The
+per-sample API (:meth:`Estimator.update`) and the batch API (:meth:`Estimator.run`) call the same
+kernel and therefore give identical numbers.
+
+Gain schedules (CLID ``lam1``/``lam0``, seeds/001 "CLID Toolbox"):
+
+* decreasing gain: ``lam1 = 1`` (``lam0`` irrelevant);
+* fixed forgetting: ``0 < lam1 < 1``, ``lam0 = 1``;
+* variable forgetting: ``lam1(t) = lam0·lam1(t-1) + 1 - lam0`` with ``lam1(0), lam0 < 1``;
+* constant trace: any of the above, with ``F`` rescaled so that ``trace F`` never drops below
+  ``trace_target`` (Landau, Lozano & M'Saad, "Adaptive Control", 1997, §3.2.3).
+
+``F0 = fin·I`` (CLID's help scales by ``nA+nB``: pass ``fin = 1000·(nA+nB)`` to reproduce it).
+``trace F`` is capped at ``trace_max`` (default ``trace F0``) so that forgetting without
+excitation cannot wind the covariance up.
+
+Bad samples: a non-finite ``y(t)`` skips that update (θ unchanged) and is counted; for RLS a
+regressor holding a non-finite past ``y`` or ``u`` skips the update likewise; a non-finite
+excitation ``r(t)`` is replaced by the previous excitation value and counted. The closed-loop
+predictor of the CLOE family depends only on ``r`` and θ, never on ``y``, so a skipped ``y``
+does not disturb it. X-CLOE takes ``ε_CL(t) = 0`` where ``y(t)`` is missing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import kernels as K
+from .accel import get_run_block
+from .errors import DataError, ModelError, ParameterError
+from .poly import RST, FloatArray, char_poly, check_monic, delay_numerator, is_schur_stable, pmul
+
+ALGORITHMS: dict[str, int] = {
+    "rls": K.ALG_RLS,
+    "cloe": K.ALG_CLOE,
+    "fcloe": K.ALG_FCLOE,
+    "afcloe": K.ALG_AFCLOE,
+    "xcloe": K.ALG_XCLOE,
+}
+
+#: F-CLOE freezes its filter at its own estimate after this many updates (unless given a model);
+#: AF-CLOE runs as CLOE for this many updates before it starts filtering by S/P̂(t): with
+#: F0 = 1000·I the first tens of estimates are far off, and a stable but wrong P̂ early on
+#: slows convergence (measured on SIMUBF, 50 seeds: std of b2 0.089 without warm-up, 0.043 with).
+DEFAULT_FILTER_AFTER = {"fcloe": 256, "afcloe": 50}
+
+ALGORITHM_TITLES = {
+    "rls": "OL type identification (RLS)",
+    "cloe": "CLOE",
+    "fcloe": "F-CLOE",
+    "afcloe": "AF-CLOE",
+    "xcloe": "X-CLOE",
+}
+
+
+def _check_number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ParameterError(f"{name} must be a number, got {value!r}")
+    val = float(value)
+    if not math.isfinite(val):
+        raise ParameterError(f"{name} must be finite, got {value!r}")
+    return val
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(f"{name} must be an integer, got {value!r}")
+    if value < low:
+        raise ParameterError(f"{name} must be >= {low}, got {value}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class GainSchedule:
+    """Adaptation-gain schedule of the PAA: ``F⁻¹(t+1) = λ1(t) F⁻¹(t) + λ2 Φ Φᵀ``."""
+
+    lam1: float = 1.0
+    lam0: float = 1.0
+    lam2: float = 1.0
+    trace_target: float | None = None
+    trace_max: float | None = None
+
+    def __post_init__(self) -> None:
+        lam1 = _check_number("lam1", self.lam1)
+        lam0 = _check_number("lam0", self.lam0)
+        lam2 = _check_number("lam2", self.lam2)
+        if not 0.0 < lam1 <= 1.0:
+            raise ParameterError(f"lam1 must be in (0, 1], got {self.lam1}")
+        if not 0.0 < lam0 <= 1.0:
+            raise ParameterError(f"lam0 must be in (0, 1], got {self.lam0}")
+        if not 0.0 < lam2 < 2.0:
+            raise ParameterError(f"lam2 must be in (0, 2), got {self.lam2}")
+        for name in ("trace_target", "trace_max"):
+            val = getattr(self, name)
+            if val is not None and not _check_number(name, val) > 0.0:
+                raise ParameterError(f"{name} must be > 0, got {val}")
+        if (
+            self.trace_target is not None
+            and self.trace_max is not None
+            and self.trace_target > self.trace_max
+        ):
+            raise ParameterError(
+                f"trace_target ({self.trace_target}) must not exceed trace_max ({self.trace_max})"
+            )
+
+    @property
+    def kind(self) -> str:
+        base = (
+            "decreasing gain"
+            if self.lam1 == 1.0
+            else ("fixed forgetting" if self.lam0 == 1.0 else "variable forgetting")
+        )
+        return base + (" + constant trace" if self.trace_target is not None else "")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Structure and settings of one recursive estimator.
+
+    ``na``, ``nb``: orders of ``A = 1 + a1 q⁻¹ + …`` and ``B = b1 q⁻¹ + …``; ``d``: pure delay
+    in samples; ``nc``: order of ``C`` (X-CLOE only, default ``na``). ``filter_model``: fixed
+    ``(A, B)`` of F-CLOE's filter ``S/P̂``; without it F-CLOE runs as CLOE for ``filter_after``
+    updates and then freezes the filter at its own current estimate (the first stable one from then on). AF-CLOE
+    runs as CLOE for ``filter_after`` updates, then filters by the latest stable ``P̂(t)``.
+    """
+
+    algorithm: str
+    na: int
+    nb: int
+    d: int = 0
+    nc: int | None = None
+    fin: float = 1000.0
+    schedule: GainSchedule = field(default_factory=GainSchedule)
+    filter_after: int | None = None
+    filter_model: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ParameterError(
+                f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}"
+            )
+        _check_int("na", self.na, 0)
+        _check_int("nb", self.nb, 1)
+        _check_int("d", self.d, 0)
+        if self.nc is not None:
+            _check_int("nc", self.nc, 0)
+        fin = _check_number("fin", self.fin)
+        if not fin > 0.0:
+            raise ParameterError(f"fin must be > 0, got {self.fin}")
+        if self.filter_after is not None:
+            _check_int("filter_after", self.filter_after, 0)
+
+    @property
+    def filter_after_eff(self) -> int:
+        """Updates before F-CLOE/AF-CLOE adopt a filter (default 256 and 50 respectively)."""
+        if self.filter_after is not None:
+            return self.filter_after
+        return DEFAULT_FILTER_AFTER.get(self.algorithm, 0)
+
+    @property
+    def nc_eff(self) -> int:
+        return self.na if self.nc is None else self.nc
+
+    def with_(self, **changes: Any) -> EstimatorConfig:
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class PlantModel:
+    """Identified plant ``A y = B u + C e`` (``B`` full numerator with its delay zeros)."""
+
+    A: FloatArray
+    B: FloatArray
+    d: int
+    C: FloatArray | None = None
+
+    @classmethod
+    def from_theta(cls, theta: ArrayLike, na: int, nb: int, d: int) -> PlantModel:
+        th = np.asarray(theta, dtype=float)
+        A = np.concatenate([[1.0], th[:na]])
+        B = delay_numerator(th[na : na + nb], d)
+        return cls(A=A, B=B, d=d)
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"A": self.A.tolist(), "B": self.B.tolist(), "d": self.d}
+        if self.C is not None:
+            out["C"] = self.C.tolist()
+        return out
+
+
+@dataclass
+class Trajectory:
+    """Per-sample outputs of :meth:`Estimator.run`."""
+
+    theta: NDArray[np.float64]  # (N, n_theta), θ̂ after sample t
+    yhat: NDArray[np.float64]  # (N,), a posteriori closed-loop prediction ŷ(t)
+    eps0: NDArray[np.float64]  # (N,), a priori error ε⁰(t) (NaN where no update happened)
+
+
+def xcloe_noise_order(na: int, nb: int, d: int, nc: int, ctrl: RST) -> int:
+    """``nH = max(nC + nS, nA + nS, nB + d + nR)`` for ``H* = C*S - A*S - B*R`` (seeds/001)."""
+    ns = ctrl.S.size - 1
+    nr = ctrl.R.size - 1
+    return max(nc + ns, na + ns, nb + d + nr)
+
+
+def xcloe_noise_polynomial(
+    A: ArrayLike, B: ArrayLike, h: ArrayLike, ctrl: RST, nc: int
+) -> FloatArray:
+    """Recover ``C`` from X-CLOE's ``H*``: ``C* S = H* + A* S + B* R`` (least squares in C*).
+
+    With ``A = 1 + q⁻¹A*``, ``B = q⁻¹B*``, ``C = 1 + q⁻¹C*`` and ``H* = C*S − A*S − B*R``
+    (seeds/001, "Identification in Closed Loop of ARMAX Models").
+    """
+    hh = np.asarray(h, dtype=float)
+    Astar = np.asarray(A, dtype=float)[1:]
+    Bstar = np.asarray(B, dtype=float)[1:]
+    num = np.zeros(max(hh.size, Astar.size + ctrl.S.size - 1, Bstar.size + ctrl.R.size - 1, 1))
+    num[: hh.size] += hh
+    if Astar.size:
+        AS = pmul(Astar, ctrl.S)
+        num[: AS.size] += AS
+    BR = pmul(Bstar, ctrl.R)
+    num[: BR.size] += BR
+    if nc == 0:
+        return np.array([1.0])
+    rows = max(num.size, nc + ctrl.S.size - 1)
+    M = np.zeros((rows, nc))
+    for j in range(nc):
+        M[j : j + ctrl.S.size, j] = ctrl.S
+    rhs = np.zeros(rows)
+    rhs[: num.size] = num
+    cstar, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    return np.concatenate([[1.0], cstar])
+
+
+class Estimator:
+    """One recursive estimator (see the module docstring for the algorithms and their sources).
+
+    ``controller`` is the RST controller *as seen by the predictor*: use
+    ``rst.for_injection("actuator")`` (``T = S``) when the excitation is added to the plant input.
+    RLS ignores it.
+    """
+
+    def __init__(
+        self, config: EstimatorConfig, controller: RST | None = None, *, pure: bool | None = None
+    ) -> None:
+        self.config = config
+        if config.algorithm != "rls" and controller is None:
+            raise ModelError(
+                f"{config.algorithm} needs the controller (R, S, T): give --scenario or --R/--S/--T"
+            )
+        self.controller = controller if controller is not None else RST.of([0.0], [1.0], [0.0])
+        if self.controller.S[0] == 0.0:
+            raise ModelError("controller S must have s0 != 0")
+        self._run_block = get_run_block(pure=pure)
+        self.nh = (
+            xcloe_noise_order(config.na, config.nb, config.d, config.nc_eff, self.controller)
+            if config.algorithm == "xcloe"
+            else 0
+        )
+        self._alg = ALGORITHMS[config.algorithm]
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to ``θ̂ = 0``, ``F = F0``, empty histories (a reset service calls this)."""
+        c = self.config
+        ctrl = self.controller
+        self._state = K.alloc_state(
+            self._alg, c.na, c.nb, c.d, self.nh, ctrl.S.size - 1, ctrl.R.size - 1,
+            ctrl.T.size - 1, c.fin,
+        )  # fmt: skip
+        n = self.n_theta
+        self._icfg = np.zeros(K.IC_SIZE, dtype=np.int64)
+        self._icfg[K.IC_ALG] = self._alg
+        self._icfg[K.IC_NA] = c.na
+        self._icfg[K.IC_NB] = c.nb
+        self._icfg[K.IC_D] = c.d
+        self._icfg[K.IC_NH] = self.nh
+        self._icfg[K.IC_FILTER_AFTER] = c.filter_after_eff
+        self._fcfg = np.zeros(K.FC_SIZE)
+        sch = c.schedule
+        self._fcfg[K.FC_LAM0] = sch.lam0
+        self._fcfg[K.FC_LAM2] = sch.lam2
+        self._fcfg[K.FC_TRACE_MAX] = sch.trace_max if sch.trace_max is not None else n * c.fin
+        self._fcfg[K.FC_TRACE_TARGET] = sch.trace_target if sch.trace_target is not None else 0.0
+        self._state["fst"][K.FS_LAM1] = sch.lam1
+        if c.algorithm == "fcloe" and c.filter_model is not None:
+            A_f = check_monic(c.filter_model[0], "filter model A")
+            B_f = np.asarray(c.filter_model[1], dtype=float)
+            P_f = char_poly(A_f, B_f, ctrl)
+            if not is_schur_stable(P_f):
+                raise ModelError("F-CLOE filter model gives an unstable P = A S + B R")
+            Pf = self._state["Pf"]
+            if P_f.size > Pf.size:
+                raise ModelError(
+                    f"F-CLOE filter model is of higher order than the estimated model "
+                    f"(deg P = {P_f.size - 1} > {Pf.size - 1})"
+                )
+            Pf[: P_f.size] = P_f
+            self._icfg[K.IC_FILTER_GIVEN] = 1
+        self._ctrl_arrays = (
+            np.ascontiguousarray(ctrl.R, dtype=float),
+            np.ascontiguousarray(ctrl.S, dtype=float),
+            np.ascontiguousarray(ctrl.T, dtype=float),
+        )
+        self._one_y = np.zeros(1)
+        self._one_r = np.zeros(1)
+        self._one_u = np.zeros(1)
+        self._one_theta = np.zeros((1, n))
+        self._one_yhat = np.zeros(1)
+        self._one_eps = np.zeros(1)
+
+    @property
+    def n_theta(self) -> int:
+        c = self.config
+        return c.na + c.nb + self.nh
+
+    def _call(
+        self,
+        y: NDArray[np.float64],
+        r: NDArray[np.float64],
+        u: NDArray[np.float64],
+        theta_out: NDArray[np.float64],
+        yhat_out: NDArray[np.float64],
+        eps_out: NDArray[np.float64],
+        record: bool,
+    ) -> None:
+        st = self._state
+        R, S, T = self._ctrl_arrays
+        self._run_block(
+            self._icfg, self._fcfg, R, S, T, *(st[name] for name in K.STATE_ORDER),
+            y, r, u, theta_out, yhat_out, eps_out, record,
+        )  # fmt: skip
+
+    # -- per sample ---------------------------------------------------------------------------
+    def update(self, y: float, r: float, u: float = math.nan) -> float:
+        """Consume one sample ``(y(t), r(t), u(t))``; returns the a posteriori prediction ŷ(t).
+
+        ``r`` is the excitation as it enters the controller's ``T`` (setpoint injection) or the
+        plant input (actuator injection, with ``T = S``); ``u`` (the measured plant input) is
+        only used by RLS.
+        """
+        self._one_y[0] = y
+        self._one_r[0] = r
+        self._one_u[0] = u
+        self._call(
+            self._one_y, self._one_r, self._one_u, self._one_theta, self._one_yhat,
+            self._one_eps, False,
+        )  # fmt: skip
+        return float(self._one_yhat[0])
+
+    # -- batch ----------------------------------------------------------------------------------
+    def run(
+        self, y: ArrayLike, r: ArrayLike, u: ArrayLike | None = None, *, record: bool = True
+    ) -> Trajectory:
+        """Consume whole arrays (continuing from the current state); same numbers as update()."""
+        yy = np.ascontiguousarray(y, dtype=float)
+        rr = np.ascontiguousarray(r, dtype=float)
+        if yy.ndim != 1 or rr.shape != yy.shape:
+            raise DataError(f"y and r must be 1-D of equal length, got {yy.shape} and {rr.shape}")
+        if u is None:
+            if self.config.algorithm == "rls":
+                raise DataError("rls needs the measured plant input u")
+            uu = np.full(yy.shape, math.nan)
+        else:
+            uu = np.ascontiguousarray(u, dtype=float)
+            if uu.shape != yy.shape:
+                raise DataError(f"u must have the length of y ({yy.size}), got {uu.shape}")
+        n = self.n_theta
+        theta = np.zeros((yy.size if record else 0, n)) if record else np.zeros((1, n))
+        yhat = np.zeros(yy.size)
+        eps = np.zeros(yy.size)
+        self._call(yy, rr, uu, theta, yhat, eps, record)
+        return Trajectory(theta=theta if record else theta[:0], yhat=yhat, eps0=eps)
+
+    # -- results --------------------------------------------------------------------------------
+    @property
+    def theta(self) -> FloatArray:
+        return self._state["theta"].copy()
+
+    @property
+    def samples(self) -> int:
+        return int(self._state["ist"][K.IS_T])
+
+    def covariance(self) -> FloatArray:
+        """Adaptation gain ``F = U D Uᵀ``."""
+        U = self._state["U"]
+        return np.asarray((U * self._state["D"]) @ U.T, dtype=float)
+
+    @property
+    def lam1(self) -> float:
+        return float(self._state["fst"][K.FS_LAM1])
+
+    def set_forgetting(self, lam1: float | None = None, lam0: float | None = None) -> None:
+        """Change the forgetting factors at runtime (validated like :class:`GainSchedule`)."""
+        sch = self.config.schedule
+        new = replace(
+            sch,
+            lam1=sch.lam1 if lam1 is None else lam1,
+            lam0=sch.lam0 if lam0 is None else lam0,
+        )
+        self.config = replace(self.config, schedule=new)
+        if lam1 is not None:
+            self._state["fst"][K.FS_LAM1] = new.lam1
+        self._fcfg[K.FC_LAM0] = new.lam0
+
+    def counters(self) -> dict[str, int]:
+        ist = self._state["ist"]
+        return {
+            "samples": int(ist[K.IS_T]),
+            "updates": int(ist[K.IS_UPDATES]),
+            "skipped_nonfinite_y": int(ist[K.IS_SKIPPED_Y]),
+            "held_nonfinite_r": int(ist[K.IS_HELD_R]),
+            "filter_adopted": int(ist[K.IS_FILTER_ADOPTED]),
+            "filter_rejected_unstable": int(ist[K.IS_FILTER_REJECTED]),
+            "trace_clipped": int(ist[K.IS_TRACE_CLIPPED]),
+        }
+
+    def error_variance(self) -> float:
+        """Mean of ε⁰² over the updates performed (NaN before the first update)."""
+        upd = int(self._state["ist"][K.IS_UPDATES])
+        return float(self._state["fst"][K.FS_SUM_EPS2] / upd) if upd else math.nan
+
+    def model(self) -> PlantModel:
+        c = self.config
+        th = self._state["theta"]
+        m = PlantModel.from_theta(th, c.na, c.nb, c.d)
+        if c.algorithm == "xcloe":
+            h = th[c.na + c.nb :]
+            C = xcloe_noise_polynomial(m.A, m.B, h, self.controller, c.nc_eff)
+            m = replace(m, C=C)
+        return m
+
+    def parameter_names(self) -> list[str]:
+        c = self.config
+        names = [f"a{i + 1}" for i in range(c.na)] + [f"b{i + 1}" for i in range(c.nb)]
+        return names + [f"h{i + 1}" for i in range(self.nh)]
+
+
+def identify(
+    config: EstimatorConfig,
+    controller: RST | None,
+    y: ArrayLike,
+    r: ArrayLike,
+    u: ArrayLike | None = None,
+    *,
+    two_pass: bool = False,
+    pure: bool | None = None,
+) -> tuple[Estimator, Trajectory]:
+    """Run one estimator over recorded data; F-CLOE ``two_pass`` first runs CLOE for its filter.
+
+    ``two_pass`` reproduces CLID's ``fcloe`` usage (seeds/001: "F-CLOE needs an « estimated model »
+    for filtering … a model identified with CLOE").
+    """
+    if two_pass and config.algorithm == "fcloe" and config.filter_model is None:
+        first = Estimator(config.with_(algorithm="cloe"), controller, pure=pure)
+        first.run(y, r, u, record=False)
+        m = first.model()
+        if is_schur_stable(char_poly(m.A, m.B, first.controller)):
+            config = config.with_(filter_model=(tuple(m.A.tolist()), tuple(m.B.tolist())))
+    est = Estimator(config, controller, pure=pure)
+    traj = est.run(y, r, u)
+    return est, traj

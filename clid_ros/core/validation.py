@@ -1,0 +1,247 @@
+"""Validation of models identified in closed loop (Landau, seeds/001, "Validation of models
+identified in closed loop"; CLID's ``clvalid``).
+
+One call, :func:`validate`, returns every statistic with a pass/fail verdict per test:
+
+1. *Statistical (uncorrelation) test*: with ``ε_CL = y − ŷ`` centred and ``ŷ`` the closed-loop
+   prediction of the identified model under the actual controller,
+   ``R(i) = 1/N Σ ε_CL(t) ŷ(t−i)``,
+   ``RN(i) = R(i) / [ (1/N Σ ŷ²) (1/N Σ ε_CL²) ]^½``, ``i = 0 … max(nA, nB + d)``;
+   pass when ``|RN(i)| ≤ 2.17/√N`` for ``i ≥ 1`` (practical bound 0.15).
+2. *Closed-loop error variance*: ``loss = 1/N Σ (y − ŷ)²`` (CLID's ``lossf``; the table's R(0)).
+3. *Pole closeness*: computed closed-loop poles (roots of ``P̂ = Â S + B̂ R``) against the poles of
+   the closed loop identified from ``[r, y]`` by an open-loop output-error fit
+   (:func:`clid_ros.core.batch.fit_oe`).
+4. *Vinnicombe ν-gap* between the identified and the computed closed-loop transfer functions
+   ``B̂T/P̂`` (CLID: "gap … between identified and computed closed loop transfer function").
+5. *Time-domain fit* ``100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)`` %.
+
+The thresholds of tests 3–5 are not in the seed; they are :class:`Thresholds` with documented
+defaults (the seed's good model has ν-gap 0.0105).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import linear_sum_assignment
+
+from .batch import closed_loop_output, fit_oe
+from .errors import DataError
+from .poly import RST, FloatArray, TransferFunction, char_poly, degree, pmul, roots
+
+RN_FACTOR = 2.17  # seeds/001: |RN(i)| <= 2.17/sqrt(N)
+RN_PRACTICAL = 0.15  # seeds/001: practical value
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Pass thresholds of the tests whose bound the seed does not fix."""
+
+    nu_gap: float = 0.1
+    pole_distance: float = 0.15
+    pole_min_magnitude: float = 0.3
+    fit_percent: float = 50.0
+    max_cl_order: int = 8  # order cap of the closed loop identified from [r, y]
+
+
+@dataclass
+class ValidationResult:
+    """Everything :func:`validate` computes (JSON-able through :meth:`as_dict`)."""
+
+    samples: int
+    rn: FloatArray
+    rn_threshold: float
+    rn_max: float
+    loss: float
+    nu_gap: float
+    poles_computed: np.ndarray
+    poles_identified: np.ndarray
+    pole_distance: float
+    fit_percent: float
+    verdicts: dict[str, str]
+    yhat: FloatArray = field(repr=False)
+    identified_cl: TransferFunction | None = field(default=None, repr=False)
+    computed_cl: TransferFunction | None = field(default=None, repr=False)
+
+    @property
+    def passed(self) -> bool:
+        return all(v == "pass" for v in self.verdicts.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        def cplx(z: np.ndarray) -> list[list[float]]:
+            return [[float(np.real(p)), float(np.imag(p))] for p in z]
+
+        return {
+            "samples": self.samples,
+            "rn": [float(x) for x in self.rn],
+            "rn_threshold": self.rn_threshold,
+            "rn_practical_threshold": RN_PRACTICAL,
+            "rn_max": self.rn_max,
+            "loss": self.loss,
+            "nu_gap": self.nu_gap,
+            "poles_computed": cplx(self.poles_computed),
+            "poles_identified": cplx(self.poles_identified),
+            "pole_distance": self.pole_distance,
+            "fit_percent": self.fit_percent,
+            "verdicts": dict(self.verdicts),
+        }
+
+
+def uncorrelation_test(eps: ArrayLike, yhat: ArrayLike, imax: int) -> FloatArray:
+    """``RN(i)``, ``i = 0 … imax`` (seeds/001, "« Uncorrelation » Test"); ε is centred."""
+    e = np.asarray(eps, dtype=float)
+    yh = np.asarray(yhat, dtype=float)
+    N = e.size
+    e = e - e.mean()
+    denom = math.sqrt(float(np.mean(yh**2)) * float(np.mean(e**2)))
+    out = np.zeros(imax + 1)
+    if denom == 0.0:
+        return out
+    for i in range(imax + 1):
+        out[i] = float(np.dot(e[i:], yh[: N - i])) / N / denom
+    return out
+
+
+def _winding_number(values: np.ndarray) -> int:
+    """Net counter-clockwise turns of a closed curve sampled along the unit circle."""
+    phase = np.unwrap(np.angle(np.concatenate([values, values[:1]])))
+    return round(float(phase[-1] - phase[0]) / (2 * math.pi))
+
+
+def nu_gap(G1: TransferFunction, G2: TransferFunction, n_freq: int = 4096) -> float:
+    """Vinnicombe ν-gap of two SISO discrete-time transfer functions.
+
+    ``δ_ν = max_ω |G1 − G2| / (√(1+|G1|²) √(1+|G2|²))`` when the winding condition
+    ``wno(1 + G2* G1) + η(G1) − η(G2) − η0(G2) = 0`` holds (η: poles outside, η0: poles on the unit
+    circle), else 1 (Vinnicombe, IEEE TAC 38(9), 1993).
+    """
+    w = np.linspace(0.0, 2 * math.pi, n_freq, endpoint=False) + math.pi / n_freq
+    g1 = G1.freqresp(w)
+    g2 = G2.freqresp(w)
+    f = 1.0 + np.conj(g2) * g1
+    if np.min(np.abs(f)) < 1e-12:
+        return 1.0
+    p1 = np.abs(G1.poles())
+    p2 = np.abs(G2.poles())
+    eta1 = int(np.sum(p1 > 1.0 + 1e-9))
+    eta2 = int(np.sum(p2 > 1.0 + 1e-9))
+    eta0_2 = int(np.sum(np.abs(p2 - 1.0) <= 1e-9))
+    if _winding_number(f) + eta1 - eta2 - eta0_2 != 0:
+        return 1.0
+    kappa = np.abs(g1 - g2) / (np.sqrt(1.0 + np.abs(g1) ** 2) * np.sqrt(1.0 + np.abs(g2) ** 2))
+    return float(np.max(kappa))
+
+
+def pole_distance(
+    computed: np.ndarray, identified: np.ndarray, min_magnitude: float = 0.3
+) -> float:
+    """Largest distance between the dominant computed poles (``|z| ≥ min_magnitude``) and the
+    identified poles assigned to them one-to-one (scipy.optimize.linear_sum_assignment).
+
+    Poles closer to the origin decay within a few samples, carry little of the output's energy and
+    are poorly determined by the r → y fit, so they are left out of the distance (they are still
+    reported and plotted). ``inf`` if there is nothing to compare.
+    """
+    dom = computed[np.abs(computed) >= min_magnitude]
+    if dom.size == 0:
+        dom = computed[np.argsort(-np.abs(computed))[:1]]
+    if dom.size == 0 or identified.size == 0:
+        return math.inf
+    cost = np.abs(dom[:, None] - identified[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    return float(np.max(cost[rows, cols]))
+
+
+def validate(
+    A: ArrayLike,
+    B: ArrayLike,
+    ctrl: RST,
+    y: ArrayLike,
+    r: ArrayLike,
+    *,
+    na: int,
+    nb: int,
+    d: int,
+    thresholds: Thresholds | None = None,
+) -> ValidationResult:
+    """All closed-loop validation statistics of model ``(A, B)`` under ``ctrl`` on data ``y, r``.
+
+    ``ctrl`` is the controller as the predictor sees it (``T = S`` for actuator injection);
+    ``r`` is the excitation entering through ``T``.
+    """
+    th = thresholds or Thresholds()
+    yy = np.asarray(y, dtype=float)
+    rr = np.asarray(r, dtype=float)
+    if yy.shape != rr.shape or yy.ndim != 1:
+        raise DataError(f"y and r must be 1-D of equal length, got {yy.shape} and {rr.shape}")
+    ok = np.isfinite(yy) & np.isfinite(rr)
+    if not np.all(np.isfinite(rr)):
+        raise DataError("validation needs a finite excitation r at every sample")
+    N = int(np.sum(ok))
+    if N < 10:
+        raise DataError(f"validation needs at least 10 finite samples, got {N}")
+    A_ = np.asarray(A, dtype=float)
+    B_ = np.asarray(B, dtype=float)
+    yhat = closed_loop_output(A_, B_, ctrl, rr)
+    eps = np.where(ok, yy - yhat, 0.0)
+    eps_v = eps[ok]
+    yhat_v = yhat[ok]
+    imax = max(na, nb + d)
+    rn = uncorrelation_test(eps_v, yhat_v, imax)
+    rn_threshold = RN_FACTOR / math.sqrt(N)
+    rn_max = float(np.max(np.abs(rn[1:]))) if imax >= 1 else 0.0
+    loss = float(np.mean(eps_v**2))
+    yv = yy[ok]
+    spread = float(np.linalg.norm(yv - yv.mean()))
+    fit = 100.0 * (1.0 - float(np.linalg.norm(eps_v)) / spread) if spread > 0 else -math.inf
+
+    P = char_poly(A_, B_, ctrl)
+    computed = TransferFunction(pmul(B_, ctrl.T), P)
+    poles_c = roots(P)
+    # identified closed loop r -> y, order capped (a DMC controller makes deg P large)
+    n_den = min(degree(P), th.max_cl_order)
+    n_num = max(1, min(degree(pmul(B_, ctrl.T)) - d, th.max_cl_order))
+    ident: TransferFunction | None
+    try:
+        # replace missing y by the model's own prediction: no information, no bias
+        fit_cl = fit_oe(rr, np.where(ok, yy, yhat), n_num, n_den, nk=d + 1)
+        ident = fit_cl.tf
+        poles_i = roots(ident.den)
+        gap = nu_gap(ident, computed) if np.all(np.isfinite(ident.den)) else 1.0
+    except (DataError, np.linalg.LinAlgError, ValueError):
+        ident = None
+        poles_i = np.zeros(0, dtype=complex)
+        gap = 1.0
+    pdist = pole_distance(poles_c, poles_i, th.pole_min_magnitude)
+
+    def verdict(cond: bool) -> str:
+        return "pass" if cond else "fail"
+
+    verdicts = {
+        "uncorrelation": verdict(rn_max <= rn_threshold),
+        "uncorrelation_practical": verdict(rn_max <= RN_PRACTICAL),
+        "pole_closeness": verdict(pdist <= th.pole_distance),
+        "nu_gap": verdict(gap <= th.nu_gap),
+        "fit": verdict(fit >= th.fit_percent),
+    }
+    return ValidationResult(
+        samples=N,
+        rn=rn,
+        rn_threshold=rn_threshold,
+        rn_max=rn_max,
+        loss=loss,
+        nu_gap=gap,
+        poles_computed=poles_c,
+        poles_identified=poles_i,
+        pole_distance=pdist,
+        fit_percent=fit,
+        verdicts=verdicts,
+        yhat=yhat,
+        identified_cl=ident,
+        computed_cl=computed,
+    )
