@@ -129,7 +129,8 @@ class EstimatorConfig:
     ``na``, ``nb``: orders of ``A = 1 + a1 q⁻¹ + …`` and ``B = b1 q⁻¹ + …``; ``d``: pure delay
     in samples; ``nc``: order of ``C`` (X-CLOE only, default ``na``). ``filter_model``: fixed
     ``(A, B)`` of F-CLOE's filter ``S/P̂``; without it F-CLOE runs as CLOE for ``filter_after``
-    updates and then freezes the filter at its own current estimate (the first stable one from then on). AF-CLOE
+    updates and then freezes the filter at its own current estimate (the first stable one from
+    then on). AF-CLOE
     runs as CLOE for ``filter_after`` updates, then filters by the latest stable ``P̂(t)``.
     """
 

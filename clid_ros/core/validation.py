@@ -11,7 +11,7 @@ One call, :func:`validate`, returns every statistic with a pass/fail verdict per
 2. *Closed-loop error variance*: ``loss = 1/N Σ (y − ŷ)²`` (CLID's ``lossf``; the table's R(0)).
 3. *Pole closeness*: computed closed-loop poles (roots of ``P̂ = Â S + B̂ R``) against the poles of
    the closed loop identified from ``[r, y]`` by an open-loop output-error fit
-   (:func:`clid_ros.core.batch.fit_oe`).
+   (:func:`clid_ros.core.batch.fit_oe`), its order (≤ ``Thresholds.max_cl_order``) chosen by BIC.
 4. *Vinnicombe ν-gap* between the identified and the computed closed-loop transfer functions
    ``B̂T/P̂`` (CLID: "gap … between identified and computed closed loop transfer function").
 5. *Time-domain fit* ``100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)`` %.
@@ -203,18 +203,25 @@ def validate(
     P = char_poly(A_, B_, ctrl)
     computed = TransferFunction(pmul(B_, ctrl.T), P)
     poles_c = roots(P)
-    # identified closed loop r -> y, order capped (a DMC controller makes deg P large)
-    n_den = min(degree(P), th.max_cl_order)
-    n_num = max(1, min(degree(pmul(B_, ctrl.T)) - d, th.max_cl_order))
-    ident: TransferFunction | None
-    try:
-        # replace missing y by the model's own prediction: no information, no bias
-        fit_cl = fit_oe(rr, np.where(ok, yy, yhat), n_num, n_den, nk=d + 1)
-        ident = fit_cl.tf
+    # identified closed loop r -> y: output-error fits of increasing order (capped: a DMC makes
+    # deg P large), the order chosen by BIC = N log(loss) + k log(N)
+    ident: TransferFunction | None = None
+    y_fill = np.where(ok, yy, yhat)  # missing y: the model's own prediction (no information)
+    best = math.inf
+    for n_cl in range(1, min(degree(P), th.max_cl_order) + 1):
+        try:
+            cand = fit_oe(rr, y_fill, n_cl, n_cl, nk=d + 1)
+        except (DataError, np.linalg.LinAlgError, ValueError):
+            continue
+        if not (cand.loss > 0 and np.all(np.isfinite(cand.tf.den))):
+            continue
+        bic = N * math.log(cand.loss) + 2 * n_cl * math.log(N)
+        if bic < best:
+            best, ident = bic, cand.tf
+    if ident is not None:
         poles_i = roots(ident.den)
-        gap = nu_gap(ident, computed) if np.all(np.isfinite(ident.den)) else 1.0
-    except (DataError, np.linalg.LinAlgError, ValueError):
-        ident = None
+        gap = nu_gap(ident, computed)
+    else:
         poles_i = np.zeros(0, dtype=complex)
         gap = 1.0
     pdist = pole_distance(poles_c, poles_i, th.pole_min_magnitude)
