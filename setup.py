@@ -22,7 +22,6 @@ setup(
     maintainer_email="clid_ros@example.com",
     description="Online closed-loop system identification (CLOE family) as a ROS 2 node suite",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "clid = clid_ros.cli:main",

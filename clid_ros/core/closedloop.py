@@ -43,7 +43,7 @@ class LoopData:
         return int(self.y.size)
 
     def excitation(self, injection: str | None = None) -> NDArray[np.float64]:
-        """The signal entering the predictor through ``T``: ``r`` (setpoint) or ``ru`` (actuator)."""
+        """Signal entering the predictor through ``T``: ``r`` (setpoint) or ``ru`` (actuator)."""
         inj = injection or self.injection
         if inj == "actuator":
             if self.ru is None:
@@ -84,6 +84,6 @@ def simulate(setup: Setup) -> LoopData:
     out = np.zeros((n, 4))
     for k in range(n):
         out[k] = stepper.step()
-    t = np.arange(n) * setup.sample_time
+    t = np.arange(n, dtype=float) * float(setup.sample_time)
     ru = out[:, 3].copy() if stepper.actuator else None
     return LoopData(t=t, r=out[:, 0].copy(), u=out[:, 1].copy(), y=out[:, 2].copy(), ru=ru)

@@ -82,7 +82,7 @@ SCENARIOS: dict[str, dict[str, Any]] = {
             "gamma": 1.0,
             "lam": 3.0,
             "model_horizon": 60,
-        },  # fmt: skip
+        },
         "excitation": {
             "kind": "prbs",
             "amplitude": 1.5,
@@ -112,7 +112,7 @@ SCENARIOS: dict[str, dict[str, Any]] = {
             "tuning": "imc_half_rule",
             "lam": 3.5,
             "time_constants": [1.0, 1.0, 1.0, 1.0, 1.0],
-        },  # fmt: skip
+        },
         "excitation": {
             "kind": "prbs",
             "amplitude": 1.0,

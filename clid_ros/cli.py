@@ -1,0 +1,291 @@
+"""``clid``: offline and orchestration commands of clid_ros (see README, "Command line").
+
+Subcommands: ``simulate``, ``identify`` (this module); the ROS-facing ones (``launch``, ``replay``,
+``info``, ``report``, ``monitor``) are added by their own modules when present. Errors print one
+line ``clid <command>: error: …`` on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from .core.errors import ClidError, ParameterError
+from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule
+from .core.poly import RST
+
+EXIT_ERROR = 2
+
+
+class CliError(ClidError):
+    """A bad command-line argument (message names it)."""
+
+
+def parse_poly(text: str, name: str) -> list[float]:
+    """``"0.8659,-1.2763,0.5204"`` → floats; the error names the flag."""
+    try:
+        vals = [float(x) for x in text.replace(" ", "").split(",") if x != ""]
+    except ValueError:
+        raise CliError(f"{name}: expected comma-separated numbers, got {text!r}") from None
+    if not vals or not all(math.isfinite(v) for v in vals):
+        raise CliError(f"{name}: expected finite comma-separated numbers, got {text!r}")
+    return vals
+
+
+# -- shared argument groups --------------------------------------------------------------------
+
+
+def add_model_args(p: argparse.ArgumentParser, *, with_algorithm: bool = True) -> None:
+    if with_algorithm:
+        p.add_argument("--algorithm", default="afcloe", choices=list(ALGORITHMS),
+                       help="estimator (default afcloe)")  # fmt: skip
+    p.add_argument("--na", type=int, help="order of A (default: the scenario's)")
+    p.add_argument("--nb", type=int, help="order of B (default: the scenario's)")
+    p.add_argument("--d", type=int, help="pure delay in samples (default: the scenario's)")
+    p.add_argument("--nc", type=int, help="order of C for xcloe (default: the scenario's, or na)")
+    p.add_argument("--fin", type=float, default=1000.0, help="F0 = fin*I (default 1000)")
+    p.add_argument(
+        "--lam1",
+        type=float,
+        default=1.0,
+        help="forgetting factor lambda1(0), (0,1] (default 1: decreasing gain)",
+    )
+    p.add_argument(
+        "--lam0",
+        type=float,
+        default=1.0,
+        help="variable-forgetting lambda0, (0,1] (default 1: fixed lambda1)",
+    )
+    p.add_argument(
+        "--trace", type=float, default=None, help="constant-trace target for F (default: off)"
+    )
+    p.add_argument(
+        "--trace-max",
+        type=float,
+        default=None,
+        help="ceiling on trace F against wind-up (default trace F0)",
+    )
+    p.add_argument(
+        "--filter-after",
+        type=int,
+        default=None,
+        help="F-CLOE/AF-CLOE: updates before the filter S/P is adopted "
+        "(default 256 for fcloe, 50 for afcloe)",
+    )
+    p.add_argument("--two-pass", action="store_true",
+                   help="F-CLOE: filter by a first CLOE pass (CLID style)")  # fmt: skip
+
+
+def add_controller_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", help="take the controller (and default orders) from a scenario")
+    p.add_argument("--R", dest="R", help="controller R coefficients, comma-separated")
+    p.add_argument("--S", dest="S", help="controller S coefficients")
+    p.add_argument("--T", dest="T", help="controller T coefficients (default R)")
+    p.add_argument("--injection", choices=["setpoint", "actuator"], default=None,
+                   help="excitation entry point (default: from the data)")  # fmt: skip
+
+
+def estimator_config(args: argparse.Namespace, defaults: dict[str, int] | None) -> EstimatorConfig:
+    """Build the estimator configuration from flags, falling back to scenario defaults."""
+    dflt = defaults or {}
+    orders = {}
+    for key in ("na", "nb", "d"):
+        val = getattr(args, key)
+        if val is None:
+            if key not in dflt:
+                raise CliError(f"--{key} is required (or give --scenario for its default orders)")
+            val = dflt[key]
+        orders[key] = val
+    nc = args.nc if args.nc is not None else dflt.get("nc")
+    try:
+        sched = GainSchedule(
+            lam1=args.lam1, lam0=args.lam0, trace_target=args.trace, trace_max=args.trace_max
+        )
+        return EstimatorConfig(
+            algorithm=args.algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
+            fin=args.fin, schedule=sched, filter_after=args.filter_after,
+        )  # fmt: skip
+    except ParameterError as exc:
+        raise CliError(f"--{str(exc).split(' ', 1)[0].replace('_', '-')}: {exc}") from exc
+
+
+def resolve_controller(
+    args: argparse.Namespace, injection: str, recorded: RST | None = None
+) -> tuple[RST, dict[str, int] | None]:
+    """The predictor's controller: flags override a recording's, which overrides a scenario's.
+
+    Returns ``(rst_for_the_predictor, default_orders)``.
+    """
+    from .core.scenarios import build
+
+    defaults = None
+    rst: RST | None = recorded
+    if args.scenario:
+        setup = build(args.scenario, injection=injection)
+        defaults = setup.model
+        if recorded is None:
+            rst = setup.controller.to_rst()
+    if args.R or args.S or args.T:
+        if not (args.R and args.S):
+            raise CliError("--R and --S must be given together (--T defaults to R)")
+        R = parse_poly(args.R, "--R")
+        S = parse_poly(args.S, "--S")
+        T = parse_poly(args.T, "--T") if args.T else None
+        try:
+            rst = RST.of(R, S, T)
+        except ClidError as exc:
+            raise CliError(f"--S: {exc}") from exc
+    if rst is None:
+        raise CliError("the controller is unknown: give --scenario NAME or --R … --S … [--T …]")
+    from .core.controllers import check_controller
+
+    try:
+        check_controller(rst)
+    except ParameterError as exc:
+        raise CliError(f"--S: {exc}") from exc
+    return rst.for_injection(injection), defaults
+
+
+# -- simulate ------------------------------------------------------------------------------------
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .core.closedloop import simulate
+    from .core.scenarios import build
+    from .io.csvio import write_csv
+
+    if args.samples is not None and args.samples < 10:
+        raise CliError(f"--samples must be >= 10, got {args.samples}")
+    setup = build(args.scenario, injection=args.injection, seed=args.seed, samples=args.samples)
+    data = simulate(setup)
+    write_csv(args.out, data)
+    print(
+        f"wrote {len(data)} samples of scenario {setup.name} ({setup.injection} injection, "
+        f"seed {args.seed}) to {args.out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+# -- identify ------------------------------------------------------------------------------------
+
+
+def load_data(path: str) -> tuple[Any, RST | None, dict[str, Any]]:
+    """Loop data from a CSV (or, when the MCAP module is present, a recording).
+
+    Returns ``(LoopData, recorded_controller_or_None, metadata)``.
+    """
+    if path.lower().endswith(".mcap"):
+        try:
+            from .bag.loopdata import load_recording
+        except ImportError as exc:  # pragma: no cover - until the MCAP issue lands
+            raise CliError(f"{path}: MCAP input is not available ({exc})") from exc
+        return load_recording(path)
+    from .io.csvio import read_csv
+
+    return read_csv(path), None, {}
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from .core.identification import IdentifyRequest, format_table, run_identification
+
+    data, recorded, meta = load_data(args.file)
+    injection = args.injection or meta.get("injection") or data.injection
+    if injection == "actuator" and data.ru is None:
+        raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")
+    if args.scenario is None and meta.get("scenario"):
+        args.scenario = meta["scenario"]
+    rst, defaults = resolve_controller(args, injection, recorded)
+    if meta.get("model") and defaults is None:
+        defaults = meta["model"]
+    cfg = estimator_config(args, defaults)
+    req = IdentifyRequest(config=cfg, controller=rst, injection=injection, two_pass=args.two_pass)
+    _, _, res = run_identification(data, req)
+    res["source"] = str(args.file)
+    if meta:
+        res["recording"] = {k: v for k, v in meta.items() if k != "model"}
+    if args.json:
+        print(json.dumps(res, indent=None if args.compact else 2))
+    else:
+        print(format_table(res))
+    return 0
+
+
+# -- entry point ---------------------------------------------------------------------------------
+
+Command = Callable[[argparse.Namespace], int]
+
+#: modules that add subcommands through ``register(subparsers, handlers)``
+EXTENSION_MODULES = (
+    "clid_ros.launcher",
+    "clid_ros.bag.commands",
+    "clid_ros.report",
+    "clid_ros.monitor",
+)
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
+    from .core.scenarios import scenario_names
+
+    parser = argparse.ArgumentParser(
+        prog="clid", description="Closed-loop system identification (CLOE family) for ROS 2"
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    handlers: dict[str, Command] = {}
+
+    p = sub.add_parser("simulate", help="simulate a scenario's closed loop to CSV")
+    p.add_argument("--scenario", required=True, choices=scenario_names())
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--samples", type=int, default=None, help="number of samples")
+    p.add_argument("--injection", choices=["setpoint", "actuator"], default=None)
+    p.add_argument("--out", required=True, help="output CSV file")
+    handlers["simulate"] = cmd_simulate
+
+    p = sub.add_parser("identify", help="identify a plant model from recorded closed-loop data")
+    p.add_argument("file", help="CSV (t,r,u,y[,ru]) or MCAP recording")
+    add_model_args(p)
+    add_controller_args(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--compact", action="store_true", help="JSON on one line")
+    handlers["identify"] = cmd_identify
+
+    for extension in _extensions():
+        extension(sub, handlers)
+    return parser, handlers
+
+
+def _extensions() -> list[Callable[[Any, dict[str, Command]], None]]:
+    """Subcommands contributed by other modules (ROS launcher, recordings, reports)."""
+    import importlib
+    import importlib.util
+
+    found = []
+    for mod_name in EXTENSION_MODULES:
+        if importlib.util.find_spec(mod_name) is None:
+            continue
+        found.append(importlib.import_module(mod_name).register)
+    return found
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser, handlers = build_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help(sys.stderr)
+        return EXIT_ERROR
+    try:
+        return handlers[args.command](args)
+    except (ClidError, OSError) as exc:
+        print(f"clid {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"clid {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

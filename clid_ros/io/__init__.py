@@ -1,0 +1,1 @@
+"""File formats: CSV loop data here; MCAP recordings in clid_ros.bag."""
