@@ -361,6 +361,18 @@ class Estimator:
         )  # fmt: skip
         return float(self._one_yhat[0])
 
+    @property
+    def last_eps0(self) -> float:
+        """A priori error ε⁰ of the last :meth:`update` (NaN if that sample made no update)."""
+        return float(self._one_eps[0])
+
+    def std_devs(self) -> FloatArray:
+        """Parameter standard deviations ``√(σ̂² diag F)`` with σ̂² the mean ε⁰² (decreasing-gain
+        least-squares interpretation: ``F ≈ (Σ Φ Φᵀ)⁻¹``)."""
+        var = self.error_variance()
+        diag = np.diag(self.covariance())
+        return np.sqrt(np.maximum(diag, 0.0) * (var if math.isfinite(var) else math.nan))
+
     # -- batch ----------------------------------------------------------------------------------
     def run(
         self, y: ArrayLike, r: ArrayLike, u: ArrayLike | None = None, *, record: bool = True

@@ -1,0 +1,315 @@
+"""``clid launch``: start plant, controller, excitation and estimator as separate OS processes.
+
+What ``ros2 launch`` would do, without the launch package (not installable here): each node runs
+``python -m clid_ros.nodes.<name> --ros-args -p …`` in its own process; the launcher waits for the
+estimator's final result (``clid/estimator/result``), prints it (table, or ``--json`` in the shape
+of ``clid identify --json``) and stops every child with SIGINT (then SIGTERM, then SIGKILL after
+timeouts). Ctrl-C stops the children the same way. Exit status: 0 on success, 1 if the run did not
+complete (a node failed, or ``--timeout``), 130 on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .cli import CliError, Command, add_model_args, estimator_config
+
+NODE_NAMES = ("plant", "controller", "excitation", "estimator")
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            lines = self.log_path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(lines[-n:])
+
+
+def _param(name: str, value: Any) -> list[str]:
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, float):
+        text = repr(value)
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ",".join(repr(float(v)) for v in value) + "]"
+    else:
+        text = str(value)
+    return ["-p", f"{name}:={text}"]
+
+
+@dataclass
+class LaunchPlan:
+    """Which node processes to start, with which ROS parameters."""
+
+    nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    extra: dict[str, list[str]] = field(default_factory=dict)  # additional processes
+
+    def command(self, name: str) -> list[str]:
+        args = [sys.executable, "-m", f"clid_ros.nodes.{name}", "--ros-args"]
+        for key, val in self.nodes[name].items():
+            args += _param(key, val)
+        return args
+
+
+def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan:
+    """Node parameters for a ``clid launch`` run (shared by recording and tests)."""
+    from .core.scenarios import build
+
+    setup = build(args.scenario, injection=args.injection, samples=args.samples)
+    cfg = estimator_config(args, setup.model)
+    common = {
+        "scenario": args.scenario,
+        "injection": setup.injection,
+        "seed": args.seed,
+        "samples": setup.samples,
+        "mode": "realtime" if args.realtime else "lockstep",
+    }
+    extra_sub = 1 if recorder else 0
+    lockstep = not args.realtime
+    est: dict[str, Any] = {
+        "algorithm": cfg.algorithm, "scenario": args.scenario, "na": cfg.na, "nb": cfg.nb,
+        "d": cfg.d, "nc": cfg.nc_eff, "fin": cfg.fin, "lam1": cfg.schedule.lam1,
+        "lam0": cfg.schedule.lam0, "samples": setup.samples,
+        "validate_every": args.validate_every, "publish_every": args.publish_every,
+    }  # fmt: skip
+    if cfg.schedule.trace_target is not None:
+        est["trace_target"] = cfg.schedule.trace_target
+    if cfg.schedule.trace_max is not None:
+        est["trace_max"] = cfg.schedule.trace_max
+    if cfg.filter_after is not None:
+        est["filter_after"] = cfg.filter_after
+    plan = LaunchPlan()
+    # y goes to controller, estimator, excitation (lockstep) [, recorder]
+    plan.nodes["plant"] = {**common, "wait_for_subscribers": 2 + int(lockstep) + extra_sub}
+    # u goes to plant and estimator [, recorder]
+    plan.nodes["controller"] = {**common, "wait_for_subscribers": 2 + extra_sub}
+    # x goes to the controller [, recorder]
+    plan.nodes["excitation"] = {**common, "wait_for_subscribers": 1 + extra_sub}
+    plan.nodes["estimator"] = est
+    return plan
+
+
+class Launcher:
+    """Start the plan's processes, wait for the result, stop everything cleanly."""
+
+    def __init__(self, plan: LaunchPlan, *, log_dir: Path, env: dict[str, str] | None = None,
+                 progress: bool = True) -> None:  # fmt: skip
+        self.plan = plan
+        self.log_dir = log_dir
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault("PYTHONUNBUFFERED", "1")
+        self.children: list[Child] = []
+        self.progress = progress
+
+    def start(self) -> None:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        cmds = {name: self.plan.command(name) for name in self.plan.nodes}
+        cmds.update(self.plan.extra)
+        for name, cmd in cmds.items():
+            log = self.log_dir / f"{name}.log"
+            fh = open(log, "wb")  # noqa: SIM115 - the child owns it for its lifetime
+            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=self.env,
+                                    stdin=subprocess.DEVNULL)  # fmt: skip
+            fh.close()
+            self.children.append(Child(name, proc, log))
+
+    def failed_child(self) -> Child | None:
+        for ch in self.children:
+            code = ch.proc.poll()
+            if code is not None and code != 0:
+                return ch
+        return None
+
+    def stop(self, grace: float = 5.0) -> None:
+        """SIGINT every child, then SIGTERM, then SIGKILL: no orphans."""
+        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            alive = [ch for ch in self.children if ch.proc.poll() is None]
+            if not alive:
+                return
+            for ch in alive:
+                with contextlib.suppress(ProcessLookupError):
+                    ch.proc.send_signal(sig)
+            deadline = time.monotonic() + wait
+            for ch in alive:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    ch.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+
+
+class ResultWatcher:
+    """An rclpy node in the launcher process that waits for the estimator's result and status."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+
+        from .nodes import common as c
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, args=["--ros-args", "--disable-rosout-logs"])
+        self.node = rclpy.create_node("clid_launch", context=self.context)
+        self.result: dict[str, Any] | None = None
+        self.status: dict[str, Any] = {}
+        self.node.create_subscription(String, c.TOPIC_RESULT, self._on_result, c.LATCHED_QOS)
+        self.node.create_subscription(String, c.TOPIC_STATUS + "/estimator", self._on_status,
+                                      c.LATCHED_QOS)  # fmt: skip
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _on_result(self, msg: Any) -> None:
+        self.result = json.loads(msg.data)
+
+    def _on_status(self, msg: Any) -> None:
+        self.status = json.loads(msg.data)
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def run_plan(
+    plan: LaunchPlan, *, timeout: float, log_dir: Path, progress: bool = True,
+    total: int | None = None,
+) -> tuple[int, dict[str, Any] | None, str]:  # fmt: skip
+    """Run a plan to completion. Returns ``(exit_code, result_or_None, error_text)``."""
+    launcher = Launcher(plan, log_dir=log_dir, progress=progress)
+    watcher = ResultWatcher()
+    code, error = 1, ""
+    t0 = time.monotonic()
+    last_print = 0.0
+    try:
+        launcher.start()
+        while True:
+            if watcher.result is not None:
+                code = 0
+                break
+            bad = launcher.failed_child()
+            if bad is not None:
+                error = (f"node '{bad.name}' exited with status {bad.proc.returncode}; "
+                         f"last lines of {bad.log_path}:\n{bad.tail()}")  # fmt: skip
+                break
+            if time.monotonic() - t0 > timeout:
+                error = f"timed out after {timeout:.0f} s (logs in {log_dir})"
+                break
+            now = time.monotonic()
+            if progress and now - last_print > 0.5 and watcher.status.get("sample"):
+                n = watcher.status["sample"]
+                rate = watcher.status.get("rate") or 0.0
+                of = f"/{total}" if total else ""
+                print(f"\r  sample {n}{of}  {rate:,.0f} samples/s", end="", file=sys.stderr)
+                last_print = now
+            time.sleep(0.02)
+    except KeyboardInterrupt:
+        code, error = 130, "interrupted"
+    finally:
+        if progress and last_print:
+            print(file=sys.stderr)
+        launcher.stop()
+        watcher.close()
+    return code, watcher.result, error
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from .core.identification import format_table
+
+    if args.samples is not None and args.samples < 10:
+        raise CliError(f"--samples must be >= 10, got {args.samples}")
+    if args.two_pass:
+        raise CliError("--two-pass needs the whole record: it is for `clid identify` only")
+    plan = make_plan(args)
+    log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="clid_launch_"))
+    total = plan.nodes["estimator"]["samples"]
+    mode = "realtime" if args.realtime else "lockstep"
+    print(f"clid launch: scenario {args.scenario}, {total} samples, {mode}, algorithm "
+          f"{plan.nodes['estimator']['algorithm']}; node logs in {log_dir}",
+          file=sys.stderr)  # fmt: skip
+    if args.timeout:
+        timeout = args.timeout
+    elif args.realtime:
+        timeout = 60.0 + 1.5 * total * plan_sample_time(args)
+    else:
+        timeout = 60.0 + 0.01 * total
+    code, result, error = run_plan(plan, timeout=timeout, log_dir=log_dir,
+                                   progress=not args.quiet, total=total)  # fmt: skip
+    if code != 0 or result is None:
+        print(f"clid launch: error: {error}", file=sys.stderr)
+        return code if code else 1
+    if args.json:
+        print(json.dumps(result, indent=None if args.compact else 2))
+    else:
+        print(format_table(result))
+        wt = result.get("wall_time_s")
+        if wt:
+            print(f"live run: {result['samples']} samples in {wt:.2f} s "
+                  f"({result['samples'] / wt:,.0f} samples/s)")  # fmt: skip
+    return 0
+
+
+def plan_sample_time(args: argparse.Namespace) -> float:
+    from .core.scenarios import scenario_spec
+
+    return float(scenario_spec(args.scenario, args.injection)["sample_time"])
+
+
+def add_launch_args(p: argparse.ArgumentParser) -> None:
+    from .core.scenarios import scenario_names
+
+    p.add_argument("--scenario", default="simubf", choices=scenario_names())
+    p.add_argument("--seed", type=int, default=0, help="plant noise seed (default 0)")
+    p.add_argument("--samples", type=int, default=None, help="samples (default: scenario's)")
+    p.add_argument("--injection", choices=["setpoint", "actuator"], default=None)
+    p.add_argument("--realtime", action="store_true",
+                   help="run on timers at the sample period instead of lock-step")  # fmt: skip
+    add_model_args(p)
+    p.add_argument("--validate-every", type=int, default=500,
+                   help="live validation every n samples (0 = only at the end)")  # fmt: skip
+    p.add_argument("--publish-every", type=int, default=1, help="publish the estimate every n")
+    p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
+    p.add_argument("--log-dir", default=None, help="where node logs go (default: a temp dir)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--compact", action="store_true", help="JSON on one line")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+def register(sub: Any, handlers: dict[str, Command]) -> None:
+    p = sub.add_parser("launch", help="run the node suite (plant, controller, excitation, "
+                       "estimator) as separate processes")  # fmt: skip
+    add_launch_args(p)
+    handlers["launch"] = cmd_launch
+
+
+def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover - use `clid launch`
+    from .cli import main as cli_main
+
+    return cli_main(["launch", *(argv or [])])

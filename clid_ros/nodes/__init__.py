@@ -1,0 +1,1 @@
+"""Thin rclpy wrappers over clid_ros.core: parameters in, topics out, no math here."""

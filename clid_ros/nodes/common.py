@@ -1,0 +1,192 @@
+"""What every clid_ros node shares: topic names, QoS, sample messages, parameters, main().
+
+Sample messages are ``sensor_msgs/JointState``: ``header.stamp`` = sample time, ``name`` = channel
+names, ``position`` = values (DESIGN.md). Stamps cross the ROS boundary as integer nanoseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterValueException, ParameterNotDeclaredException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+# -- topics (relative names: a namespace or remapping moves them) -------------------------------
+TOPIC_Y = "clid/y"  # plant output:      JointState name ["y"]
+TOPIC_U = "clid/u"  # controller answer: JointState name ["u", "u_c", "r", "x"]
+TOPIC_X = "clid/excitation"  # excitation:  JointState name ["x"]
+TOPIC_CONTROLLER = "clid/controller/description"  # String (JSON), transient local
+TOPIC_MODEL = "clid/estimator/model"  # JointState: name = parameter names, position = θ̂,
+#                                       velocity = standard deviations
+TOPIC_THETA = "clid/estimator/theta"  # Float64MultiArray, layout label "theta:a1,a2,…"
+TOPIC_PREDICTION = "clid/estimator/prediction"  # JointState ["yhat", "eps0"]
+TOPIC_VALIDATION = "clid/estimator/validation"  # JointState of the numeric validation values
+TOPIC_RESULT = "clid/estimator/result"  # String (JSON, same shape as `clid identify --json`)
+TOPIC_STATUS = "clid/status"  # String (JSON) progress/state of plant and estimator
+TOPIC_DIAGNOSTICS = "/diagnostics"
+
+MODES = ("lockstep", "realtime")
+
+#: the loop signals: reliable, deep queue so nothing is dropped while a subscriber is busy
+LOOP_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: descriptions and final results: latched (late joiners get the last one)
+LATCHED_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+#: estimator outputs for live plots
+OUTPUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE
+)
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> Time:
+    t = Time()
+    t.sec, t.nanosec = divmod(int(ns), 1_000_000_000)
+    return t
+
+
+def seconds_to_ns(seconds: float) -> int:
+    return round(seconds * 1e9)
+
+
+def sample_msg(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> JointState:
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(names)
+    msg.position = [float(v) for v in values]
+    return msg
+
+
+def sample_values(msg: JointState) -> dict[str, float]:
+    """``{name: value}`` of a sample message (extra or missing velocity/effort ignored)."""
+    return {n: float(v) for n, v in zip(msg.name, msg.position, strict=False)}
+
+
+def json_msg(obj: Any) -> String:
+    m = String()
+    m.data = json.dumps(obj)
+    return m
+
+
+# -- parameters ---------------------------------------------------------------------------------
+
+
+def declare(
+    node: Node,
+    name: str,
+    default: Any,
+    description: str,
+    *,
+    read_only: bool = False,
+    float_range: tuple[float, float] | None = None,
+    int_range: tuple[int, int] | None = None,
+    type_: int | None = None,
+) -> Any:
+    """Declare a parameter with a descriptor (range, read-only) and return its value.
+
+    ``type_`` (a ``ParameterType``) makes the type explicit where the default could mislead
+    (an int default for a double, ``[]`` for an array).
+    """
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if float_range is not None:
+        desc.floating_point_range = [
+            FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]))
+        ]
+    if int_range is not None:
+        desc.integer_range = [
+            IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=1)
+        ]
+    if type_ is not None:
+        desc.type = type_
+    if default is None:
+        # statically typed, no value unless the user sets one (.value is then None)
+        if type_ is None:
+            raise ValueError(f"parameter {name}: a None default needs type_")
+        ptype = {DOUBLE: Parameter.Type.DOUBLE, DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
+                 STRING: Parameter.Type.STRING, INTEGER: Parameter.Type.INTEGER}[type_]  # fmt: skip
+        return node.declare_parameter(name, ptype, desc).value
+    return node.declare_parameter(name, default, desc).value
+
+
+DOUBLE = ParameterType.PARAMETER_DOUBLE
+DOUBLE_ARRAY = ParameterType.PARAMETER_DOUBLE_ARRAY
+STRING = ParameterType.PARAMETER_STRING
+INTEGER = ParameterType.PARAMETER_INTEGER
+
+
+def reject(reason: str) -> SetParametersResult:
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def accept() -> SetParametersResult:
+    return SetParametersResult(successful=True)
+
+
+def finite(x: float) -> bool:
+    return isinstance(x, float) and math.isfinite(x)
+
+
+# -- main ---------------------------------------------------------------------------------------
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """Jazzy's shutdown idiom (demo_nodes_py talker): spin until Ctrl-C or an external shutdown.
+
+    The node may stop itself by calling ``rclpy.try_shutdown()`` or by setting ``node.done``.
+    Returns the node's ``exit_code`` attribute (0 by default).
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    from ..core.errors import ClidError
+
+    rclpy.init(args=args)
+    node: Node | None = None
+    code = 0
+    try:
+        try:
+            node = factory()
+        except (ClidError, ParameterNotDeclaredException, InvalidParameterValueException) as exc:
+            print(f"[FATAL] {factory.__name__}: {exc}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not getattr(node, "done", False):
+            executor.spin_once(timeout_sec=0.1)
+        code = int(getattr(node, "exit_code", 0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

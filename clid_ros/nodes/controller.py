@@ -1,0 +1,181 @@
+"""``controller`` node: the scenario's PID / DMC / RST controller.
+
+Subscribes ``clid/y`` and ``clid/excitation``; publishes ``clid/u`` (JointState
+``["u", "u_c", "r", "x"]``: plant input, controller output, reference, excitation) stamped with the
+stamp of the measurement it answers, and its own description (JSON: type, settings, exact or
+equivalent RST, injection, sample time) latched on ``clid/controller/description``.
+
+Setpoint injection: ``r = setpoint + x``, ``u = u_c``. Actuator injection: ``r = setpoint``,
+``u = u_c + x``. In lockstep mode ``u(k)`` waits for both ``y(k)`` and ``x(k)`` (same stamp); in
+realtime mode the latest excitation sample is used.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from ..core.errors import ClidError
+from . import common as c
+from .scenario_params import declare_scenario, setup_from_params
+
+PID_KEYS = ("kp", "ki", "kd", "tf", "u_min", "u_max")
+DMC_FLOAT_KEYS = ("gamma", "lam", "u_min", "u_max")
+DMC_INT_KEYS = ("p", "m")
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("controller", **kwargs)
+        self.done = False
+        p = declare_scenario(self)
+        self.mode = p["mode"]
+        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
+                                  "subscribers of clid/u to wait for before the first answer",
+                                  int_range=(0, 64))  # fmt: skip
+        overrides = self._declare_overrides()
+        try:
+            self.setup = setup_from_params(self, p, overrides or None)
+        except ClidError as exc:
+            self.get_logger().fatal(f"invalid controller settings: {exc}")
+            raise
+        s = self.setup
+        self.setpoint = c.declare(self, "setpoint", float(s.setpoint),
+                                  "reference value around which the excitation is applied",
+                                  type_=c.DOUBLE)  # fmt: skip
+        self.add_on_set_parameters_callback(self._check_params)
+        self.add_post_set_parameters_callback(self._apply_params)
+        self.actuator = s.injection == "actuator"
+        self.ts_ns = c.seconds_to_ns(s.sample_time)
+        self.pending_y: dict[int, float] = {}
+        self.pending_x: dict[int, float] = {}
+        self.x_latest = 0.0
+        self.u_prev = 0.0
+        self.bad_y = 0
+        self.answered = 0
+        self.pub_u = self.create_publisher(JointState, c.TOPIC_U, c.LOOP_QOS)
+        self.pub_desc = self.create_publisher(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
+        self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
+        self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS)
+        self.create_timer(0.01, self.flush)
+        self.publish_description()
+        self.get_logger().info(
+            f"controller {s.controller.description()['type']} for {s.name}, "
+            f"{s.injection} injection, {self.mode}"
+        )
+
+    def _declare_overrides(self) -> dict[str, Any]:
+        """Typed parameters that override the scenario's controller settings when set."""
+        ctype = c.declare(self, "type", "", "controller type: pid | dmc | rst "
+                          "('' = the scenario's)", read_only=True)  # fmt: skip
+        ctrl: dict[str, Any] = {}
+        for key in PID_KEYS:
+            v = c.declare(self, f"pid.{key}", None, f"PID {key} (unset = scenario's)",
+                          read_only=True, type_=c.DOUBLE)  # fmt: skip
+            if v is not None:
+                ctrl[key] = v
+        for key in DMC_FLOAT_KEYS:
+            v = c.declare(self, f"dmc.{key}", None, f"DMC {key} (unset = scenario's)",
+                          read_only=True, type_=c.DOUBLE)  # fmt: skip
+            if v is not None:
+                ctrl[key] = v
+        for key in DMC_INT_KEYS:
+            v = c.declare(self, f"dmc.{key}", None, f"DMC horizon {key} (unset = scenario's)",
+                          read_only=True, type_=c.INTEGER)  # fmt: skip
+            if v is not None:
+                ctrl[key] = v
+        for key in ("R", "S", "T"):
+            v = c.declare(self, f"rst.{key}", None, f"RST polynomial {key} in q^-1",
+                          read_only=True, type_=c.DOUBLE_ARRAY)  # fmt: skip
+            if v is not None:
+                ctrl[key] = list(v)
+        if ctype:
+            ctrl["kind"] = ctype
+        return {"controller": ctrl} if ctrl else {}
+
+    def _check_params(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "setpoint" and not (
+                isinstance(prm.value, float) and math.isfinite(prm.value)
+            ):
+                return c.reject(f"setpoint must be a finite number, got {prm.value!r}")
+        return c.accept()
+
+    def _apply_params(self, params: list[Parameter]) -> None:
+        for prm in params:
+            if prm.name == "setpoint":
+                self.setpoint = float(prm.value)
+                self.get_logger().info(f"setpoint changed to {self.setpoint}")
+
+    def publish_description(self) -> None:
+        d = self.setup.controller.description()
+        d.update({
+            "injection": self.setup.injection,
+            "sample_time": self.setup.sample_time,
+            "scenario": self.setup.name,
+            "setpoint": self.setpoint,
+            "model": self.setup.model,
+        })  # fmt: skip
+        self.pub_desc.publish(c.json_msg(d))
+
+    # -- samples ------------------------------------------------------------------------------
+    def on_y(self, msg: JointState) -> None:
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        self.pending_y[stamp] = c.sample_values(msg).get("y", math.nan)
+        self.flush()
+
+    def on_x(self, msg: JointState) -> None:
+        x = c.sample_values(msg).get("x", math.nan)
+        if self.mode == "realtime":
+            self.x_latest = x
+            return
+        self.pending_x[c.stamp_to_ns(msg.header.stamp)] = x
+        self.flush()
+
+    def flush(self) -> None:
+        """Answer every measurement whose excitation sample is there (in stamp order)."""
+        if self.pub_u.get_subscription_count() < self.wait_for:
+            return
+        for stamp in sorted(self.pending_y):
+            if self.mode == "lockstep":
+                if stamp not in self.pending_x:
+                    return
+                x = self.pending_x.pop(stamp)
+            else:
+                x = self.x_latest
+            self.answer(stamp, self.pending_y.pop(stamp), x)
+        # excitation samples older than every pending measurement can never be used
+        if self.pending_x and len(self.pending_x) > 1000:
+            for s in sorted(self.pending_x)[:-1000]:
+                del self.pending_x[s]
+
+    def answer(self, stamp: int, y: float, x: float) -> None:
+        if not math.isfinite(x):
+            x = 0.0
+        r = self.setpoint if self.actuator else self.setpoint + x
+        if math.isfinite(y):
+            uc = self.setup.controller.step(y, r)
+        else:
+            self.bad_y += 1
+            self.get_logger().warning(
+                f"non-finite measurement y at stamp {stamp} ns: holding the previous output"
+            )
+            uc = self.u_prev
+        self.u_prev = uc
+        u = uc + x if self.actuator else uc
+        self.pub_u.publish(c.sample_msg(stamp, ["u", "u_c", "r", "x"], [u, uc, r, x]))
+        self.answered += 1
+
+
+def main(args: list[str] | None = None) -> int:
+    return c.run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

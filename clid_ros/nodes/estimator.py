@@ -1,0 +1,479 @@
+"""``estimator`` node: a recursive closed-loop estimator on the topic stream.
+
+Subscribes ``clid/y`` (plant output) and ``clid/u`` (plant input, reference, excitation), pairs them
+by stamp (:class:`clid_ros.core.alignment.SampleAligner`: gaps, duplicates, out-of-order and lost
+samples are detected and counted; a gap of g samples feeds g missing samples so the time base stays
+right), and runs :class:`clid_ros.core.estimators.Estimator` one sample at a time.
+
+The controller (R, S, T) comes from the controller's latched description on
+``clid/controller/description`` (``controller_source: topic``) or from the ``rst.*`` parameters;
+``T = S`` is used for actuator injection.
+
+Publishes the estimate (``clid/estimator/model``, ``clid/estimator/theta``), the closed-loop
+prediction, the validation statistics every ``validate_every`` samples
+(``clid/estimator/validation`` and ``/diagnostics``: OK when every validation test passes, WARN
+when one fails or bad samples were seen, ERROR on divergence, a missing or inconsistent
+controller), and after ``samples`` samples the final result (``clid/estimator/result``, the JSON of
+``clid identify --json``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_srvs.srv import Trigger
+
+from ..core.alignment import SampleAligner
+from ..core.errors import ClidError
+from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
+from ..core.identification import result_dict
+from ..core.poly import RST
+from ..core.scenarios import scenario_spec
+from ..core.validation import ValidationResult, validate
+from . import common as c
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+DIVERGENCE_LIMIT = 1e8
+
+
+class EstimatorNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("estimator", **kwargs)
+        self.done = False
+        self._declare()
+        self.aligner: SampleAligner | None = None
+        self.est: Estimator | None = None
+        self.ctrl: RST | None = None
+        self.ctrl_desc: dict[str, Any] | None = None
+        self.injection: str | None = self.p_injection or None
+        self.error: str | None = None
+        self.buffer: list[tuple[int, dict[str, float], int]] = []
+        self.hist_y: list[float] = []
+        self.hist_r: list[float] = []
+        self.hist_u: list[float] = []
+        self.last_val: ValidationResult | None = None
+        self.resets = 0
+        self.finished = False
+        self.ignored_after_finish = 0
+        self.bad_input_events = 0
+        self.last_stamp = 0
+        self.t_start: float | None = None
+
+        self.pub_model = self.create_publisher(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS)
+        self.pub_theta = self.create_publisher(Float64MultiArray, c.TOPIC_THETA, c.OUTPUT_QOS)
+        self.pub_pred = self.create_publisher(JointState, c.TOPIC_PREDICTION, c.OUTPUT_QOS)
+        self.pub_val = self.create_publisher(JointState, c.TOPIC_VALIDATION, c.OUTPUT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)
+        self.pub_result = self.create_publisher(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/estimator",
+                                                c.LATCHED_QOS)  # fmt: skip
+        self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
+        self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.add_on_set_parameters_callback(self._check_params)
+        self.add_post_set_parameters_callback(self._apply_params)
+        if self.p_source == "topic":
+            self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description,
+                                     c.LATCHED_QOS)  # fmt: skip
+        else:
+            self._controller_from_params()
+        self.create_timer(self.p_diag_period, self.publish_diagnostics)
+        self.create_timer(0.5, self.publish_status)
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _declare(self) -> None:
+        d = c.declare
+        algs = " | ".join(ALGORITHMS)
+        self.p_algorithm = d(self, "algorithm", "afcloe", f"estimator: {algs}", read_only=True)
+        self.p_scenario = d(self, "scenario", "", "scenario giving default orders ('' = none)",
+                            read_only=True)  # fmt: skip
+        self.p_na = d(self, "na", -1, "order of A (-1 = scenario's)", read_only=True,
+                      int_range=(-1, 100))  # fmt: skip
+        self.p_nb = d(self, "nb", -1, "order of B (-1 = scenario's)", read_only=True,
+                      int_range=(-1, 100))  # fmt: skip
+        self.p_d = d(self, "d", -1, "pure delay in samples (-1 = scenario's)", read_only=True,
+                     int_range=(-1, 1000))  # fmt: skip
+        self.p_nc = d(self, "nc", -1, "order of C for xcloe (-1 = scenario's / na)",
+                      read_only=True, int_range=(-1, 100))  # fmt: skip
+        self.p_fin = d(self, "fin", 1000.0, "initial adaptation gain F0 = fin*I", read_only=True,
+                       float_range=(1e-9, 1e12))  # fmt: skip
+        self.p_lam1 = d(self, "lam1", 1.0, "forgetting factor lambda1 (runtime)",
+                        float_range=(1e-6, 1.0))  # fmt: skip
+        self.p_lam0 = d(self, "lam0", 1.0, "variable-forgetting lambda0 (runtime)",
+                        float_range=(1e-6, 1.0))  # fmt: skip
+        self.p_trace = d(self, "trace_target", 0.0, "constant-trace target (0 = off)",
+                         read_only=True, float_range=(0.0, 1e15))  # fmt: skip
+        self.p_trace_max = d(self, "trace_max", 0.0, "trace ceiling (0 = trace F0)",
+                             read_only=True, float_range=(0.0, 1e15))  # fmt: skip
+        self.p_filter_after = d(self, "filter_after", -1,
+                                "fcloe/afcloe updates before filtering (-1 = default)",
+                                read_only=True, int_range=(-1, 2**31 - 1))  # fmt: skip
+        self.p_injection = d(self, "injection", "",
+                             "setpoint | actuator ('' = from the controller description)",
+                             read_only=True)  # fmt: skip
+        self.p_source = d(self, "controller_source", "topic",
+                          "topic (the controller's description) | parameters (rst.*)",
+                          read_only=True)  # fmt: skip
+        self.p_rst = {
+            k: d(self, f"rst.{k}", None, f"controller {k} when controller_source = parameters",
+                 read_only=True, type_=c.DOUBLE_ARRAY)
+            for k in ("R", "S", "T")
+        }  # fmt: skip
+        self.p_ts = d(self, "sample_time", 0.0, "sample period [s] (0 = from the description)",
+                      read_only=True, float_range=(0.0, 1e6))  # fmt: skip
+        self.p_samples = d(self, "samples", 0, "publish the final result after this many "
+                           "samples (0 = never)", read_only=True, int_range=(0, 2**62))  # fmt: skip
+        self.p_publish_every = d(self, "publish_every", 1, "publish the estimate every n samples",
+                                 int_range=(1, 1_000_000))  # fmt: skip
+        self.p_validate_every = d(self, "validate_every", 500,
+                                  "validate every n samples (0 = only at the end)",
+                                  int_range=(0, 2**31 - 1))  # fmt: skip
+        self.p_history = d(self, "history", 200_000, "samples kept for validation",
+                           read_only=True, int_range=(10, 100_000_000))  # fmt: skip
+        self.p_diag_period = d(self, "diagnostics_period", 1.0, "seconds between diagnostics",
+                               read_only=True, float_range=(0.01, 3600.0))  # fmt: skip
+        if self.p_algorithm not in ALGORITHMS:
+            raise ClidError(f"algorithm must be one of {algs}, got {self.p_algorithm!r}")
+        if self.p_source not in ("topic", "parameters"):
+            raise ClidError(f"controller_source must be topic or parameters, got {self.p_source!r}")
+        if self.p_injection not in ("", "setpoint", "actuator"):
+            raise ClidError(f"injection must be setpoint or actuator, got {self.p_injection!r}")
+        self.config = self._config()
+
+    def _config(self) -> EstimatorConfig:
+        dflt: dict[str, int] = {}
+        if self.p_scenario:
+            dflt = dict(scenario_spec(self.p_scenario)["model"])
+        orders = {}
+        for key, val in (("na", self.p_na), ("nb", self.p_nb), ("d", self.p_d)):
+            if val < 0:
+                if key not in dflt:
+                    raise ClidError(f"parameter {key} is required (or set scenario)")
+                val = dflt[key]
+            orders[key] = val
+        nc = self.p_nc if self.p_nc >= 0 else dflt.get("nc")
+        sched = GainSchedule(
+            lam1=self.p_lam1, lam0=self.p_lam0,
+            trace_target=self.p_trace or None, trace_max=self.p_trace_max or None,
+        )  # fmt: skip
+        return EstimatorConfig(
+            algorithm=self.p_algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
+            fin=self.p_fin, schedule=sched,
+            filter_after=None if self.p_filter_after < 0 else self.p_filter_after,
+        )  # fmt: skip
+
+    def _check_params(self, params: list[Parameter]) -> Any:
+        lam1 = self.p_lam1
+        lam0 = self.p_lam0
+        for prm in params:
+            if prm.name == "lam1":
+                lam1 = prm.value
+            elif prm.name == "lam0":
+                lam0 = prm.value
+        try:
+            GainSchedule(lam1=lam1, lam0=lam0)
+        except ClidError as exc:
+            return c.reject(str(exc))
+        return c.accept()
+
+    def _apply_params(self, params: list[Parameter]) -> None:
+        for prm in params:
+            if prm.name in ("lam1", "lam0"):
+                setattr(self, f"p_{prm.name}", float(prm.value))
+                if self.est is not None:
+                    self.est.set_forgetting(**{prm.name: float(prm.value)})
+                self.get_logger().info(f"{prm.name} set to {prm.value}")
+            elif prm.name == "publish_every":
+                self.p_publish_every = int(prm.value)
+            elif prm.name == "validate_every":
+                self.p_validate_every = int(prm.value)
+
+    # -- controller ---------------------------------------------------------------------------
+    def _controller_from_params(self) -> None:
+        R, S, T = (self.p_rst[k] for k in ("R", "S", "T"))
+        if R is None or S is None:
+            self.fail("controller_source is 'parameters' but rst.R / rst.S are not set")
+            return
+        if not self.p_ts:
+            self.fail("controller_source is 'parameters': set sample_time too")
+            return
+        try:
+            rst = RST.of(list(R), list(S), None if T is None else list(T))
+        except ClidError as exc:
+            self.fail(f"invalid controller parameters: {exc}")
+            return
+        self.start(rst, self.p_injection or "setpoint", self.p_ts)
+
+    def on_description(self, msg: String) -> None:
+        try:
+            desc = json.loads(msg.data)
+            rst_d = desc["rst"]
+            rst = RST.of(rst_d["R"], rst_d["S"], rst_d["T"])
+            inj = desc.get("injection", "setpoint")
+            ts = float(desc["sample_time"])
+        except (ValueError, KeyError, TypeError, ClidError) as exc:
+            self.fail(f"controller description unusable ({type(exc).__name__}: {exc})")
+            return
+        if self.p_injection and self.p_injection != inj:
+            self.fail(f"inconsistent settings: estimator injection '{self.p_injection}' but the "
+                      f"controller adds the excitation at the {inj}")  # fmt: skip
+            return
+        if self.p_ts and abs(self.p_ts - ts) > 1e-12 * max(ts, 1.0):
+            self.fail(f"inconsistent settings: estimator sample_time {self.p_ts} s but the "
+                      f"controller runs at {ts} s")  # fmt: skip
+            return
+        if not desc.get("linear", True):
+            self.get_logger().warning(
+                "the controller is constrained/saturating: its RST is only the unconstrained "
+                "equivalent, estimates are biased whenever the constraints are active"
+            )
+        if self.est is not None:
+            if self.ctrl_desc is not None and desc.get("rst") == self.ctrl_desc.get("rst"):
+                return
+            self.get_logger().warning("controller description changed: estimator restarted")
+        self.ctrl_desc = desc
+        self.start(rst, inj, ts)
+
+    def start(self, rst: RST, injection: str, sample_time: float) -> None:
+        self.injection = injection
+        self.ctrl = rst.for_injection(injection)
+        try:
+            self.est = Estimator(self.config, self.ctrl)
+        except ClidError as exc:
+            self.fail(f"cannot build the estimator: {exc}")
+            return
+        self.sample_time = sample_time
+        self.aligner = SampleAligner(("y", "u"), c.seconds_to_ns(sample_time))
+        self.error = None
+        self.get_logger().info(
+            f"estimator {self.config.algorithm} na={self.config.na} nb={self.config.nb} "
+            f"d={self.config.d} ({injection} injection, T = {sample_time} s)"
+        )
+        pending, self.buffer = self.buffer, []
+        for kind, stamp, vals in pending:  # samples that came before the description
+            self.add(kind, stamp, vals)
+
+    def fail(self, reason: str) -> None:
+        self.error = reason
+        self.get_logger().error(reason)
+        self.publish_diagnostics()
+
+    # -- samples ------------------------------------------------------------------------------
+    def on_y(self, msg: JointState) -> None:
+        self.add("y", c.stamp_to_ns(msg.header.stamp), c.sample_values(msg))
+
+    def on_u(self, msg: JointState) -> None:
+        self.add("u", c.stamp_to_ns(msg.header.stamp), c.sample_values(msg))
+
+    def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
+        if self.aligner is None:
+            if len(self.buffer) < 2 * self.p_history:
+                self.buffer.append((kind, stamp, vals))
+            return
+        before = self.aligner.counters.as_dict()
+        for sample in self.aligner.add(kind, stamp, vals):
+            self.process(sample.stamp_ns, sample.values, sample.missing_before)
+        after = self.aligner.counters.as_dict()
+        for key in ("duplicates", "out_of_order", "lost"):
+            if after[key] > before[key]:
+                self.bad_input_events += 1
+                self.get_logger().warning(
+                    f"{key.replace('_', ' ')} sample on {kind} at stamp {stamp} ns: ignored "
+                    f"(total {after[key]})"
+                )
+
+    def process(self, stamp: int, vals: dict[str, float], missing: int) -> None:
+        est = self.est
+        if est is None or self.error is not None:
+            return
+        if self.finished:
+            self.ignored_after_finish += 1
+            return
+        if self.t_start is None:
+            self.t_start = time.monotonic()
+        if missing:
+            self.bad_input_events += 1
+            self.get_logger().warning(
+                f"gap of {missing} sample(s) before stamp {stamp} ns: fed as missing samples"
+            )
+            for _ in range(missing):
+                est.update(math.nan, math.nan, math.nan)
+                self._remember(math.nan, math.nan, math.nan)
+        y = vals.get("y", math.nan)
+        u = vals.get("u", math.nan)
+        r = vals.get("x" if self.injection == "actuator" else "r", math.nan)
+        if not math.isfinite(y) or not math.isfinite(r):
+            self.bad_input_events += 1
+            self.get_logger().warning(
+                f"non-finite sample at stamp {stamp} ns (y={y}, r={r}): "
+                "skipped by the estimator (counted)"
+            )
+        yhat = est.update(y, r, u)
+        self._remember(y, r, u)
+        self.last_stamp = stamp
+        th = est.theta
+        if not np.all(np.isfinite(th)) or float(np.max(np.abs(th), initial=0.0)) > DIVERGENCE_LIMIT:
+            self.fail(f"estimator diverged at stamp {stamp} ns (theta = {th.tolist()}): "
+                      "stopped; call ~/reset")  # fmt: skip
+            return
+        n = est.samples
+        if n % self.p_publish_every == 0:
+            self.publish_estimate(stamp, yhat)
+        if self.p_samples and n >= self.p_samples:
+            self.finish()
+        elif self.p_validate_every and n % self.p_validate_every == 0:
+            self.run_validation()
+
+    def _remember(self, y: float, r: float, u: float) -> None:
+        self.hist_y.append(y)
+        self.hist_r.append(r)
+        self.hist_u.append(u)
+        if len(self.hist_y) > self.p_history:
+            drop = len(self.hist_y) - self.p_history
+            del self.hist_y[:drop], self.hist_r[:drop], self.hist_u[:drop]
+
+    # -- outputs ------------------------------------------------------------------------------
+    def publish_estimate(self, stamp: int, yhat: float) -> None:
+        est = self.est
+        assert est is not None
+        names = est.parameter_names()
+        th = est.theta
+        msg = c.sample_msg(stamp, names, th)
+        msg.velocity = [float(x) for x in est.std_devs()]
+        self.pub_model.publish(msg)
+        arr = Float64MultiArray()
+        arr.layout.dim = [MultiArrayDimension(label="theta:" + ",".join(names), size=th.size,
+                                              stride=th.size)]  # fmt: skip
+        arr.data = [float(x) for x in th]
+        self.pub_theta.publish(arr)
+        self.pub_pred.publish(c.sample_msg(stamp, ["yhat", "eps0"], [yhat, est.last_eps0]))
+
+    def run_validation(self) -> ValidationResult | None:
+        est = self.est
+        if est is None or self.ctrl is None:
+            return None
+        m = est.model()
+        cfg = self.config
+        try:
+            val = validate(m.A, m.B, self.ctrl, np.asarray(self.hist_y), np.asarray(self.hist_r),
+                           na=cfg.na, nb=cfg.nb, d=cfg.d)  # fmt: skip
+        except ClidError as exc:
+            self.get_logger().warning(f"validation not possible yet: {exc}")
+            return None
+        self.last_val = val
+        names = ["samples", "rn_max", "rn_threshold", "loss", "nu_gap", "fit_percent",
+                 "pole_distance"] + [f"rn{i}" for i in range(val.rn.size)]  # fmt: skip
+        vals = [val.samples, val.rn_max, val.rn_threshold, val.loss, val.nu_gap,
+                val.fit_percent, val.pole_distance, *val.rn]  # fmt: skip
+        self.pub_val.publish(c.sample_msg(self.last_stamp, names, vals))
+        self.publish_diagnostics()
+        return val
+
+    def result(self) -> dict[str, Any]:
+        assert self.est is not None
+        extra = {
+            "alignment": self.aligner.counters.as_dict() if self.aligner else {},
+            "resets": self.resets,
+            "controller_description": self.ctrl_desc,
+            "live": True,
+        }
+        return result_dict(self.est, self.last_val, injection=self.injection or "setpoint",
+                           extra=extra)  # fmt: skip
+
+    def finish(self) -> None:
+        self.run_validation()
+        self.finished = True
+        res = self.result()
+        if self.t_start is not None:
+            res["wall_time_s"] = time.monotonic() - self.t_start
+        self.pub_result.publish(c.json_msg(res))
+        self.publish_status()
+        self.get_logger().info(
+            f"final estimate after {self.est.samples if self.est else 0} samples: "
+            f"theta = {res['theta']}"
+        )
+
+    def level(self) -> tuple[bytes, str]:
+        if self.error is not None:
+            return ERROR, self.error
+        if self.est is None:
+            return WARN, "waiting for the controller description"
+        if self.last_val is not None and not self.last_val.passed:
+            failed = [k for k, v in self.last_val.verdicts.items() if v != "pass"]
+            return WARN, f"validation fails: {', '.join(failed)}"
+        if self.bad_input_events:
+            return WARN, f"{self.bad_input_events} bad input event(s): see counters"
+        if self.last_val is None:
+            return OK, f"estimating ({self.est.samples} samples, not validated yet)"
+        return OK, "all validation tests pass"
+
+    def publish_diagnostics(self) -> None:
+        level, message = self.level()
+        st = DiagnosticStatus(level=level, name="clid_ros: estimator",
+                              message=message, hardware_id=self.p_algorithm)  # fmt: skip
+        kv: list[tuple[str, Any]] = [("algorithm", self.p_algorithm)]
+        if self.est is not None:
+            kv += list(self.est.counters().items())
+            kv += list(zip(self.est.parameter_names(), self.est.theta.tolist(), strict=True))
+        if self.aligner is not None:
+            kv += [(f"alignment_{k}", v) for k, v in self.aligner.counters.as_dict().items()]
+        kv += [("resets", self.resets), ("bad_input_events", self.bad_input_events)]
+        if self.last_val is not None:
+            v = self.last_val
+            kv += [("rn_max", v.rn_max), ("rn_threshold", v.rn_threshold), ("loss", v.loss),
+                   ("nu_gap", v.nu_gap), ("fit_percent", v.fit_percent),
+                   ("pole_distance", v.pole_distance)]  # fmt: skip
+            kv += [(f"verdict_{k}", s) for k, s in v.verdicts.items()]
+        st.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
+                     for k, x in kv]  # fmt: skip
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.pub_diag.publish(arr)
+
+    def publish_status(self) -> None:
+        n = self.est.samples if self.est is not None else 0
+        rate = None
+        if self.t_start is not None and n:
+            rate = n / max(time.monotonic() - self.t_start, 1e-9)
+        self.pub_status.publish(c.json_msg({
+            "node": "estimator", "state": "complete" if self.finished else "running",
+            "sample": n, "samples": self.p_samples, "rate": rate, "error": self.error,
+        }))  # fmt: skip
+
+    def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        if self.est is None:
+            resp.success = False
+            resp.message = "no estimator yet (waiting for the controller description)"
+            return resp
+        self.est.reset()
+        self.hist_y.clear()
+        self.hist_r.clear()
+        self.hist_u.clear()
+        self.last_val = None
+        self.error = None
+        self.finished = False
+        self.resets += 1
+        resp.success = True
+        resp.message = f"estimator reset (reset #{self.resets})"
+        self.get_logger().info(resp.message)
+        return resp
+
+
+def main(args: list[str] | None = None) -> int:
+    return c.run_node(EstimatorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

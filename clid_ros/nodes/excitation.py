@@ -1,0 +1,136 @@
+"""``excitation`` node: PRBS or multisine samples on ``clid/excitation`` (JointState ``["x"]``).
+
+Runtime control: the ``~/enable`` service (std_srvs/SetBool) and the ``enabled`` and ``amplitude``
+parameters; a change applies from the next generated sample. While disabled the output is 0 (the
+offset) and the sequence keeps advancing, so the signal stays a function of the sample index.
+
+* **lockstep**: ``x(0)`` is published once ``wait_for_subscribers`` subscribers are matched, and
+  ``x(k+1)`` (stamp ``(k+1)·T``) as soon as the plant's ``y(k)`` is seen — one sample ahead, so
+  the excitation is never on the loop's critical path.
+* **realtime**: a timer at the sample period, stamped with the node clock.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from ..core.errors import ClidError
+from . import common as c
+from .scenario_params import declare_scenario, setup_from_params
+
+
+class ExcitationNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("excitation", **kwargs)
+        self.done = False
+        p = declare_scenario(self)
+        self.mode = p["mode"]
+        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
+                                  "subscribers of clid/excitation to wait for before x(0)",
+                                  int_range=(0, 64))  # fmt: skip
+        over: dict[str, Any] = {}
+        kind = c.declare(self, "kind", "", "prbs | multisine ('' = the scenario's)",
+                         read_only=True)  # fmt: skip
+        for key, typ, desc in (
+            ("registers", c.INTEGER, "PRBS shift-register length n (period 2^n - 1)"),
+            ("divider", c.INTEGER, "PRBS frequency divider p (switching every p samples)"),
+            ("period", c.INTEGER, "multisine period in samples"),
+            ("k_max", c.INTEGER, "multisine highest harmonic"),
+        ):
+            v = c.declare(self, key, None, desc + " (unset = scenario's)", read_only=True,
+                          type_=typ)  # fmt: skip
+            if v is not None:
+                over[key] = v
+        harmonics = c.declare(self, "harmonics", "", "multisine grid: all | odd | odd-odd",
+                              read_only=True)  # fmt: skip
+        if harmonics:
+            over["harmonics"] = harmonics
+        if kind:
+            over["kind"] = kind
+        try:
+            self.setup = setup_from_params(self, p, {"excitation": over} if over else None)
+        except ClidError as exc:
+            self.get_logger().fatal(f"invalid excitation settings: {exc}")
+            raise
+        self.exc = self.setup.excitation
+        amp0 = float(self.exc.amplitude)
+        self.exc.amplitude = c.declare(self, "amplitude", amp0, "peak amplitude (runtime)",
+                                       float_range=(1e-12, 1e12))  # fmt: skip
+        self.exc.enabled = c.declare(self, "enabled", True, "excitation on/off (runtime)")
+        self.add_on_set_parameters_callback(self._check_params)
+        self.add_post_set_parameters_callback(self._apply_params)
+        self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
+        self.samples = self.setup.samples if p["samples"] == 0 else p["samples"]
+        self.k = 0
+        self.pub = self.create_publisher(JointState, c.TOPIC_X, c.LOOP_QOS)
+        self.create_service(SetBool, "~/enable", self.on_enable)
+        if self.mode == "lockstep":
+            self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
+            self.start_timer = self.create_timer(0.01, self.try_start)
+        else:
+            self.create_timer(self.setup.sample_time, self.on_tick)
+
+    def _check_params(self, params: list[Parameter]) -> c.SetParametersResult:
+        for prm in params:
+            if prm.name == "amplitude" and not (
+                isinstance(prm.value, float) and math.isfinite(prm.value) and prm.value > 0
+            ):
+                return c.reject(f"amplitude must be a finite number > 0, got {prm.value!r}")
+            if prm.name == "enabled" and not isinstance(prm.value, bool):
+                return c.reject(f"enabled must be a bool, got {prm.value!r}")
+        return c.accept()
+
+    def _apply_params(self, params: list[Parameter]) -> None:
+        for prm in params:
+            if prm.name == "amplitude":
+                self.exc.amplitude = float(prm.value)
+            elif prm.name == "enabled":
+                self.exc.enabled = bool(prm.value)
+            else:
+                continue
+            self.get_logger().info(f"{prm.name} set to {prm.value} from sample {self.k}")
+
+    def on_enable(self, req: SetBool.Request, resp: SetBool.Response) -> SetBool.Response:
+        self.set_parameters([Parameter("enabled", Parameter.Type.BOOL, bool(req.data))])
+        resp.success = True
+        resp.message = f"excitation {'on' if req.data else 'off'} from sample {self.k}"
+        return resp
+
+    def emit(self, stamp_ns: int) -> None:
+        x = self.exc.next()
+        self.pub.publish(c.sample_msg(stamp_ns, ["x"], [x]))
+        self.k += 1
+
+    def try_start(self) -> None:
+        if self.pub.get_subscription_count() < self.wait_for:
+            return
+        self.start_timer.cancel()
+        self.emit(0)
+
+    def on_y(self, msg: JointState) -> None:
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        nxt = stamp + self.ts_ns
+        if stamp // self.ts_ns + 1 != self.k:
+            return  # not the plant's newest sample (or we have not started)
+        if 0 < self.samples <= self.k:
+            return
+        self.emit(nxt)
+
+    def on_tick(self) -> None:
+        if 0 < self.samples <= self.k:
+            return
+        self.emit(self.get_clock().now().nanoseconds)
+
+
+def main(args: list[str] | None = None) -> int:
+    return c.run_node(ExcitationNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,146 @@
+"""``plant`` node: the scenario's simulated plant, one sample per controller answer.
+
+Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes ``clid/u``.
+
+* **lockstep** (default): publishes ``y(0)`` once ``wait_for_subscribers`` subscribers are matched,
+  then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
+  ``k·T`` from 0. Deterministic: the same numbers as ``clid simulate``.
+* **realtime**: a timer at the sample period; each tick applies the latest ``u`` (zero-order hold;
+  a missing answer is counted as late and the previous input is held), samples ``y`` and stamps it
+  with the node clock.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from ..core.errors import ClidError
+from ..core.scenarios import Setup
+from . import common as c
+from .scenario_params import declare_scenario, setup_from_params
+
+
+class PlantNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("plant", **kwargs)
+        self.done = False
+        self.exit_code = 0
+        p = declare_scenario(self)
+        self.mode: str = p["mode"]
+        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
+                                  "subscribers of clid/y to wait for before the first sample",
+                                  int_range=(0, 64))  # fmt: skip
+        try:
+            self.setup: Setup = setup_from_params(self, p)
+        except ClidError as exc:
+            self.get_logger().fatal(f"cannot build the plant: {exc}")
+            raise
+        self.samples = self.setup.samples if p["samples"] == 0 else p["samples"]
+        self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
+        self.k = 0
+        self.started = False
+        self.u_last = 0.0
+        self.bad_u = 0
+        self.late_u = 0
+        self.unexpected_u = 0
+        self._u_pending: float | None = None
+        self.pub_y = self.create_publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
+        self.pub_status = self.create_publisher(type(c.json_msg({})), c.TOPIC_STATUS + "/plant",
+                                                c.LATCHED_QOS)  # fmt: skip
+        self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS)
+        if self.mode == "lockstep":
+            self.start_timer = self.create_timer(0.01, self.try_start)
+        else:
+            self.create_timer(self.setup.sample_time, self.on_tick)
+        self.create_timer(0.5, self.publish_status)
+        self.get_logger().info(
+            f"plant {self.setup.name}: {self.mode}, T = {self.setup.sample_time} s, "
+            f"{self.samples if self.samples > 0 else 'unlimited'} samples, seed {p['seed']}"
+        )
+
+    # -- helpers ----------------------------------------------------------------------------------
+    def publish_y(self, stamp_ns: int) -> None:
+        y = self.setup.plant.output()
+        self.pub_y.publish(c.sample_msg(stamp_ns, ["y"], [y]))
+
+    def advance(self, u: float) -> None:
+        if not math.isfinite(u):
+            self.bad_u += 1
+            self.get_logger().warning(
+                f"non-finite plant input u = {u} at sample {self.k}: holding u = {self.u_last}"
+            )
+            u = self.u_last
+        self.setup.plant.advance(u)
+        self.u_last = u
+
+    def finish(self) -> None:
+        self.get_logger().info(f"plant: {self.k} samples done")
+        self.publish_status(final=True)
+        self.done = True
+
+    def publish_status(self, final: bool = False) -> None:
+        state = "complete" if final else ("running" if self.started else "waiting")
+        self.pub_status.publish(c.json_msg({
+            "node": "plant", "state": state, "sample": self.k, "samples": self.samples,
+            "bad_u": self.bad_u, "late_u": self.late_u, "unexpected_u": self.unexpected_u,
+        }))  # fmt: skip
+
+    # -- lock-step ------------------------------------------------------------------------------
+    def try_start(self) -> None:
+        if self.started:
+            return
+        if self.pub_y.get_subscription_count() < self.wait_for:
+            return
+        if self.sub_u.get_publisher_count() < 1:
+            return
+        self.started = True
+        self.start_timer.cancel()
+        self.publish_y(0)
+
+    def on_u(self, msg: JointState) -> None:
+        vals = c.sample_values(msg)
+        u = vals.get("u", math.nan)
+        if self.mode == "realtime":
+            self._u_pending = u
+            return
+        stamp = c.stamp_to_ns(msg.header.stamp)
+        if not self.started or stamp != self.k * self.ts_ns:
+            self.unexpected_u += 1
+            self.get_logger().warning(
+                f"ignoring u stamped {stamp} ns: waiting for the answer to sample {self.k}"
+            )
+            return
+        self.advance(u)
+        self.k += 1
+        if 0 < self.samples <= self.k:
+            self.finish()
+            return
+        self.publish_y(self.k * self.ts_ns)
+
+    # -- real time --------------------------------------------------------------------------------
+    def on_tick(self) -> None:
+        if self.k > 0:
+            if self._u_pending is None:
+                self.late_u += 1
+                self.advance(self.u_last)
+            else:
+                self.advance(self._u_pending)
+            self._u_pending = None
+        if 0 < self.samples <= self.k:
+            self.finish()
+            return
+        self.started = True
+        self.publish_y(self.get_clock().now().nanoseconds)
+        self.k += 1
+
+
+def main(args: list[str] | None = None) -> int:
+    return c.run_node(PlantNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,234 @@
+"""Tests of clid_ros.core.poly against hand computations, closed forms and numpy/scipy.
+
+Reference facts: products and sums of polynomials expanded by hand; the SIMUBF closed-loop
+polynomial ``P = A S + B R`` expanded by hand from the seed's coefficients (Landau, seeds/001,
+"File SIMUBF"); the algebraic identity ``Syp + Syr = (A S + B R)/P = 1``; the integrator of ``S``
+(``S(1) = 0``) and ``T(1) = R(1) = 0.11`` of the SIMUBF controller; ``numpy.roots`` for stability;
+``scipy.signal.freqz`` for frequency responses; ``Σ a^{2k} = 1/(1 - a²)`` for an H2 norm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+from scipy.signal import freqz
+
+from clid_ros.core.errors import ModelError
+from clid_ros.core.poly import (
+    RST,
+    TransferFunction,
+    as_poly,
+    char_poly,
+    check_monic,
+    degree,
+    delay_numerator,
+    h2_norm_sq,
+    impulse,
+    is_schur_stable,
+    padd,
+    pmul,
+    poly_str,
+    roots,
+    sensitivities,
+    trim,
+)
+
+# Landau, seeds/001, "File SIMUBF"
+A_SIMUBF = [1.0, -1.5, 0.7]
+B_SIMUBF = [0.0, 1.0, 0.5]
+R_SIMUBF = [0.8659, -1.2763, 0.5204]
+S_SIMUBF = [1.0, -0.6283, -0.3717]
+T_SIMUBF = [0.11]
+
+
+def simubf_rst() -> RST:
+    return RST.of(R_SIMUBF, S_SIMUBF, T_SIMUBF)
+
+
+# ----------------------------------------------------------------------------------------------
+# products, sums, closed-loop polynomial
+# ----------------------------------------------------------------------------------------------
+
+
+def test_pmul_padd_closed_forms() -> None:
+    # (1 + 2 q^-1)(1 - 3 q^-1) = 1 - q^-1 - 6 q^-2
+    assert_allclose(pmul([1, 2], [1, -3]), [1, -1, -6], err_msg="(1+2q)(1-3q)")
+    # (1 - q^-1)^3 = 1 - 3 q^-1 + 3 q^-2 - q^-3
+    assert_allclose(pmul([1, -1], [1, -1], [1, -1]), [1, -3, 3, -1], err_msg="(1-q)^3")
+    # q^-2 * (2 + q^-1) = 2 q^-2 + q^-3
+    assert_allclose(pmul([0, 0, 1], [2, 1]), [0, 0, 2, 1], err_msg="delay times polynomial")
+    assert_allclose(pmul(), [1.0], err_msg="empty product is 1")
+    # sums zero-pad the shorter polynomial at the high-order end
+    assert_allclose(padd([1, 2], [0, 0, 5], [3]), [4, 2, 5], err_msg="padd of three")
+    assert_allclose(padd([1, -1], [-1, 1]), [0, 0], err_msg="cancelling sum")
+
+
+def test_char_poly_simubf_by_hand() -> None:
+    # A S = [1, -1.5, 0.7] * [1, -0.6283, -0.3717], expanded by hand:
+    #   q^0: 1
+    #   q^-1: -0.6283 - 1.5                          = -2.1283
+    #   q^-2: -0.3717 + 1.5*0.6283 + 0.7             =  1.27075
+    #   q^-3: 1.5*0.3717 - 0.7*0.6283                =  0.11774
+    #   q^-4: -0.7*0.3717                            = -0.26019
+    # B R = [0, 1, 0.5] * [0.8659, -1.2763, 0.5204]:
+    #   q^-1: 0.8659; q^-2: -1.2763 + 0.43295 = -0.84335; q^-3: 0.5204 - 0.63815 = -0.11775;
+    #   q^-4: 0.2602
+    AS = [1.0, -2.1283, 1.27075, 0.11774, -0.26019]
+    BR = [0.0, 0.8659, -0.84335, -0.11775, 0.2602]
+    P_hand = [1.0, -1.2624, 0.4274, -0.00001, 0.00001]
+    rst = simubf_rst()
+    assert_allclose(pmul(A_SIMUBF, S_SIMUBF), AS, atol=1e-12, err_msg="A S")
+    assert_allclose(pmul(B_SIMUBF, R_SIMUBF), BR, atol=1e-12, err_msg="B R")
+    assert_allclose(char_poly(A_SIMUBF, B_SIMUBF, rst), P_hand, atol=1e-12, err_msg="P = AS + BR")
+    # the dominant closed-loop poles are those of 1 - 1.2624 z^-1 + 0.4274 z^-2 (|z|² = 0.4274)
+    p = roots(char_poly(A_SIMUBF, B_SIMUBF, rst))
+    dom = p[np.abs(p) > 0.3]
+    assert dom.size == 2
+    assert_allclose(np.abs(dom), np.sqrt(0.4274), rtol=1e-3, err_msg="dominant pole modulus")
+    assert_allclose(2 * dom.real, 1.2624, rtol=1e-3, err_msg="dominant pole real part")
+
+
+def test_sensitivities_static_values_and_identity() -> None:
+    rst = simubf_rst()
+    # S has an integrator: S(1) = 1 - 0.6283 - 0.3717 = 0; R(1) = 0.11 = T(1)
+    assert abs(sum(S_SIMUBF)) < 1e-12
+    sens = sensitivities(A_SIMUBF, B_SIMUBF, rst)
+    assert abs(sens["Syp"].dcgain()) < 1e-12, "Syp(1) must vanish with an integrator in S"
+    assert_allclose(sens["Syr"].dcgain(), 1.0, rtol=1e-12, err_msg="Syr(1) = 1")
+    assert_allclose(sens["Hyr"].dcgain(), 1.0, rtol=1e-9, err_msg="BT/P at 1 = T(1)/R(1) = 1")
+    w = np.linspace(0.0, np.pi, 257)
+    syp = sens["Syp"].freqresp(w)
+    syr = sens["Syr"].freqresp(w)
+    assert_allclose(syp + syr, 1.0, atol=1e-12, err_msg="Syp + Syr = (AS + BR)/P = 1")
+    # Sup = -(R/S) Syp and Syv = (B/A) Syp, pointwise (w > 0 where S(e^jw) != 0)
+    z1 = np.exp(-1j * w[1:])
+    R_w = np.polyval(np.asarray(R_SIMUBF)[::-1], z1)
+    S_w = np.polyval(np.asarray(S_SIMUBF)[::-1], z1)
+    A_w = np.polyval(np.asarray(A_SIMUBF)[::-1], z1)
+    B_w = np.polyval(np.asarray(B_SIMUBF)[::-1], z1)
+    assert_allclose(sens["Sup"].freqresp(w[1:]), -R_w / S_w * syp[1:], rtol=1e-10, err_msg="Sup")
+    assert_allclose(sens["Syv"].freqresp(w[1:]), B_w / A_w * syp[1:], rtol=1e-10, err_msg="Syv")
+
+
+# ----------------------------------------------------------------------------------------------
+# stability, roots
+# ----------------------------------------------------------------------------------------------
+
+
+def test_is_schur_stable_matches_numpy_roots_on_random_polynomials() -> None:
+    rng = np.random.default_rng(2024)
+    checked = {True: 0, False: 0}
+    for _ in range(600):
+        n = int(rng.integers(1, 7))
+        p = np.concatenate([[1.0], rng.uniform(-1.5, 1.5, n) * rng.uniform(0.2, 1.0)])
+        rmax = float(np.max(np.abs(np.roots(p))))
+        if abs(rmax - 1.0) < 1e-6:
+            continue  # too close to the boundary for a fair comparison
+        expected = rmax < 1.0
+        assert is_schur_stable(p) is expected, f"p={p.tolist()}, max|root|={rmax}"
+        # scaling the polynomial does not move its roots
+        assert is_schur_stable(-3.0 * p) is expected, f"scaled p={p.tolist()}"
+        checked[expected] += 1
+    assert checked[True] > 50 and checked[False] > 50, checked
+
+
+def test_is_schur_stable_known_cases() -> None:
+    assert is_schur_stable([1.0, -1.5, 0.56])  # roots 0.8, 0.7
+    assert not is_schur_stable([1.0, -2.5, 1.0])  # roots 2, 0.5
+    # an integrator (root exactly at z = 1 in floating point) is not strictly inside
+    assert not is_schur_stable([1.0, -0.5, -0.5]), "root at z = 1"
+    assert not is_schur_stable([1.0, 0.0, -1.0]), "roots at z = ±1"
+    assert is_schur_stable([1.0, -0.5, 0.0, 0.0]), "trailing zeros are roots at the origin"
+    assert not is_schur_stable([0.0, 1.0]), "leading coefficient 0"
+    assert is_schur_stable([2.0]), "a constant has no roots"
+
+
+def test_roots_trim_degree_delay() -> None:
+    assert_allclose(np.sort(roots([1.0, -1.5, 0.56]).real), [0.7, 0.8], err_msg="(z-.8)(z-.7)")
+    assert roots([3.0]).size == 0
+    assert_array_equal(trim([1.0, 2.0, 0.0, 0.0]), [1.0, 2.0])
+    assert_array_equal(trim([0.0, 0.0]), [0.0])
+    assert_array_equal(trim([1.0, 1e-15], tol=1e-12), [1.0])
+    assert degree([1.0, 0.5, 0.0]) == 1
+    assert_array_equal(delay_numerator([1.0, 0.5], 2), [0.0, 0.0, 0.0, 1.0, 0.5])
+    with pytest.raises(ModelError, match="delay d"):
+        delay_numerator([1.0], -1)
+
+
+# ----------------------------------------------------------------------------------------------
+# RST, input checks
+# ----------------------------------------------------------------------------------------------
+
+
+def test_rst_for_injection() -> None:
+    rst = simubf_rst()
+    act = rst.for_injection("actuator")
+    assert_array_equal(act.T, S_SIMUBF, err_msg="actuator injection: T = S (seeds/001)")
+    assert_array_equal(act.R, R_SIMUBF)
+    assert_array_equal(act.S, S_SIMUBF)
+    assert rst.for_injection("setpoint") is rst
+    with pytest.raises(ModelError, match="injection"):
+        rst.for_injection("plant")
+    # T defaults to R (excitation on the reference of a unit-feedback controller)
+    assert_array_equal(RST.of(R_SIMUBF, S_SIMUBF).T, R_SIMUBF)
+    with pytest.raises(ModelError, match="s0"):
+        RST.of([1.0], [0.0, 1.0])
+    assert RST.of([1.0], [1.0], [2.0]).as_dict() == {"R": [1.0], "S": [1.0], "T": [2.0]}
+
+
+@pytest.mark.parametrize(
+    ("coeffs", "fragment"),
+    [
+        ("abc", "must be numbers"),
+        ([], "non-empty"),
+        ([[1.0, 2.0]], "non-empty"),
+        ([1.0, float("nan")], "finite"),
+        ([1.0, float("inf")], "finite"),
+    ],
+)
+def test_as_poly_errors_name_the_input(coeffs: object, fragment: str) -> None:
+    with pytest.raises(ModelError, match=f"^Rpoly: .*{fragment}"):
+        as_poly(coeffs, "Rpoly")  # type: ignore[arg-type]
+
+
+def test_check_monic() -> None:
+    assert_array_equal(check_monic([1.0, -0.5], "A"), [1.0, -0.5])
+    with pytest.raises(ModelError, match="Aplant must be monic"):
+        check_monic([2.0, -0.5], "Aplant")
+    with pytest.raises(ModelError, match="Aplant"):
+        check_monic([], "Aplant")
+
+
+# ----------------------------------------------------------------------------------------------
+# transfer functions
+# ----------------------------------------------------------------------------------------------
+
+
+def test_freqresp_matches_scipy_freqz() -> None:
+    rng = np.random.default_rng(7)
+    w = np.linspace(0.0, np.pi, 301)
+    for _ in range(5):
+        num = rng.standard_normal(int(rng.integers(1, 5)))
+        den = np.concatenate([[1.0], 0.3 * rng.standard_normal(int(rng.integers(0, 4)))])
+        _, h = freqz(num, den, worN=w)
+        assert_allclose(TransferFunction(num, den).freqresp(w), h, rtol=1e-12, atol=1e-14)
+
+
+def test_transfer_function_poles_dcgain_impulse_h2() -> None:
+    a = 0.6
+    tf = TransferFunction(np.array([0.0, 2.0]), np.array([1.0, -a]))
+    assert_allclose(tf.poles(), [a], err_msg="pole of 2 z^-1/(1 - a z^-1)")
+    assert_allclose(tf.dcgain(), 2.0 / (1.0 - a), err_msg="dc gain")
+    h = impulse(tf, 30)
+    expected = np.concatenate([[0.0], 2.0 * a ** np.arange(29)])
+    assert_allclose(h, expected, rtol=1e-12, err_msg="impulse response 2 a^(k-1)")
+    # H2 norm²: Σ (2 a^k)² = 4 / (1 - a²)
+    assert_allclose(h2_norm_sq(tf), 4.0 / (1.0 - a * a), rtol=1e-12, err_msg="H2 norm")
+    with pytest.raises(ModelError, match="unstable"):
+        h2_norm_sq(TransferFunction(np.array([1.0]), np.array([1.0, -1.2])))
+
+
+def test_poly_str() -> None:
+    assert poly_str([1.0, -1.5, 0.7]) == "1 - 1.5 q^-1 + 0.7 q^-2"
+    assert poly_str([0.0, 1.0, 0.0, 0.5]) == "0 + 1 q^-1 + 0.5 q^-3"
