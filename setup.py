@@ -25,6 +25,10 @@ setup(
     entry_points={
         "console_scripts": [
             "clid = clid_ros.cli:main",
+            "plant = clid_ros.nodes.plant:main",
+            "controller = clid_ros.nodes.controller:main",
+            "excitation = clid_ros.nodes.excitation:main",
+            "estimator = clid_ros.nodes.estimator:main",
         ],
     },
 )

@@ -60,10 +60,16 @@ class LaunchPlan:
     """Which node processes to start, with which ROS parameters."""
 
     nodes: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: node process name -> module under clid_ros.nodes (default: the same name)
+    modules: dict[str, str] = field(default_factory=dict)
+    #: extra ROS arguments per node (remaps ``-r a:=b``, ``--params-file F``), before the ``-p``s
+    ros_args: dict[str, list[str]] = field(default_factory=dict)
     extra: dict[str, list[str]] = field(default_factory=dict)  # additional processes
 
     def command(self, name: str) -> list[str]:
-        args = [sys.executable, "-m", f"clid_ros.nodes.{name}", "--ros-args"]
+        module = self.modules.get(name, name)
+        args = [sys.executable, "-m", f"clid_ros.nodes.{module}", "--ros-args"]
+        args += self.ros_args.get(name, [])
         for key, val in self.nodes[name].items():
             args += _param(key, val)
         return args
@@ -104,6 +110,9 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     # x goes to the controller [, recorder]
     plan.nodes["excitation"] = {**common, "wait_for_subscribers": 1 + extra_sub}
     plan.nodes["estimator"] = est
+    if getattr(args, "params_file", None):
+        for name in plan.nodes:
+            plan.ros_args[name] = ["--params-file", str(args.params_file)]
     return plan
 
 
@@ -295,6 +304,8 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validate-every", type=int, default=500,
                    help="live validation every n samples (0 = only at the end)")  # fmt: skip
     p.add_argument("--publish-every", type=int, default=1, help="publish the estimate every n")
+    p.add_argument("--params-file", default=None,
+                   help="ros__parameters YAML given to every node (flags still win)")  # fmt: skip
     p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
     p.add_argument("--log-dir", default=None, help="where node logs go (default: a temp dir)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

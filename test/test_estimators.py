@@ -133,7 +133,8 @@ def reference_closed_loop(
     Closed-loop predictor ``S û(t) = −R ŷ(t) + T r(t)``; ``φ(t) = [−ŷ(t) …, û(t−d) …]`` (RLS: the
     measured y and u); ``Φ = (S/P̂) φ`` for F-CLOE/AF-CLOE once a Schur-stable ``P̂ = ÂS + B̂R``
     (np.roots) is in use — before that ``Φ = φ``; X-CLOE appends ``ε_CLf(t) …`` with
-    ``S ε_CLf = ε_CL = y − ŷ``. ``trace F`` is capped at ``trace F0`` (documented ceiling).
+    ``S ε_CLf = ε_CL = y − ŷ``. ``trace F`` is capped at ``trace F0`` (documented ceiling). A
+    sample whose ``y(t)`` or regressor ``φ(t−1)`` is not finite is not used for adaptation.
     """
     R, S, T = ctrl.R, ctrl.S, ctrl.T
     N = y.size
@@ -154,13 +155,15 @@ def reference_closed_loop(
     P = None if filter_P is None else np.asarray(filter_P, dtype=float)
     updates = 0
     for t in range(N):
-        if t > 0:
+        # documented bad-sample rule: no update where y(t) or the regressor is not finite
+        if t > 0 and np.isfinite(y[t]) and np.all(np.isfinite(phis[t - 1])):
             theta, F = _paa_step(theta, F, Phis[t - 1], y[t] - theta @ phis[t - 1], lam1, lam2)
             tr = np.trace(F)
             if tr > trace_max:
                 F = F * (trace_max / tr)
             lam1 = lam0 * lam1 + 1.0 - lam0
             updates += 1
+        if t > 0:
             yhat[t] = theta @ phis[t - 1]
         uhat[t] = (
             sum(T[i] * _at(r, t - i) for i in range(T.size))
@@ -171,7 +174,7 @@ def reference_closed_loop(
         phis[t, :na] = [-_at(src_y, t - i) for i in range(na)]
         phis[t, na : na + nb] = [_at(src_u, t - d - i) for i in range(nb)]
         if alg == "xcloe":
-            eps = y[t] - yhat[t]
+            eps = y[t] - yhat[t] if np.isfinite(y[t]) else 0.0  # documented: ε_CL = 0 if y missing
             epsf[t] = (eps - sum(S[i] * _at(epsf, t - i) for i in range(1, S.size))) / S[0]
             phis[t, na + nb :] = [_at(epsf, t - i) for i in range(nh)]
         if (
@@ -332,7 +335,9 @@ REFERENCE_CASES: list[tuple[str, dict[str, Any]]] = [
 
 
 @pytest.mark.parametrize(
-    ("alg", "opts"), REFERENCE_CASES, ids=[f"{a}-{'-'.join(o) or 'default'}" for a, o in REFERENCE_CASES]
+    ("alg", "opts"),
+    REFERENCE_CASES,
+    ids=[f"{a}-{'-'.join(o) or 'default'}" for a, o in REFERENCE_CASES],
 )
 def test_kernel_equals_reference_on_simubf(
     alg: str, opts: dict[str, Any], simubf3: tuple[Setup, LoopData]
@@ -360,6 +365,43 @@ def test_kernel_equals_reference_on_simubf(
     assert_allclose(traj.yhat, ref_yhat, atol=1e-8, rtol=0, err_msg=f"{alg} {opts}: ŷ(t)")
     if alg in ("fcloe", "afcloe"):
         assert est.counters()["filter_adopted"] == 1, "the filter S/P̂ must have been used"
+
+
+@pytest.mark.parametrize("structure", [(2, 2, 1), (1, 3, 0), (3, 2, 0)], ids=str)
+@pytest.mark.parametrize("alg", ["cloe", "fcloe", "afcloe", "xcloe"])
+def test_kernel_equals_reference_other_structures(
+    alg: str, structure: tuple[int, int, int], simubf3: tuple[Setup, LoopData]
+) -> None:
+    """Delays and orders other than SIMUBF's own (the model need not be right for the
+    algorithm's equations to apply)."""
+    setup, data = simubf3
+    na, nb, d = structure
+    cfg = EstimatorConfig(alg, na, nb, d)
+    traj = Estimator(cfg, setup.predictor_controller).run(data.y, data.r)
+    ref_theta, _ = reference_closed_loop(
+        alg, data.y, data.r, data.u, na, nb, d, setup.predictor_controller,
+        filter_after=cfg.filter_after_eff,
+    )  # fmt: skip
+    assert_allclose(traj.theta, ref_theta, atol=1e-8, rtol=0, err_msg=f"{alg} {structure}")
+
+
+@pytest.mark.parametrize("alg", ["cloe", "afcloe", "xcloe"])
+def test_kernel_equals_reference_actuator_injection(alg: str) -> None:
+    """Excitation added to the plant input: the predictor uses T = S and the excitation ru."""
+    setup = build("simubf", injection="actuator", seed=3)
+    data = simulate(setup)
+    ctrl = setup.predictor_controller
+    assert_array_equal(ctrl.T, ctrl.S)
+    ru = data.excitation()
+    assert data.ru is not None and ru is data.ru
+    cfg = EstimatorConfig(alg, 2, 2, 0)
+    est = Estimator(cfg, ctrl)
+    traj = est.run(data.y, ru)
+    ref_theta, _ = reference_closed_loop(
+        alg, data.y, ru, data.u, 2, 2, 0, ctrl, filter_after=cfg.filter_after_eff
+    )
+    assert_allclose(traj.theta, ref_theta, atol=1e-8, rtol=0, err_msg=f"{alg}, actuator")
+    assert_allclose(est.theta[:4], THETA_TRUE, atol=0.1, err_msg="actuator injection estimate")
 
 
 def test_filtered_algorithms_differ_from_cloe(simubf3: tuple[Setup, LoopData]) -> None:
@@ -619,10 +661,11 @@ def test_fixed_forgetting_and_decreasing_gain_keep_lam1(simubf3: tuple[Setup, Lo
         assert est.lam1 == lam1
 
 
-@pytest.mark.parametrize("lam1", [1.0, 0.98])
-def test_constant_trace(lam1: float, simubf3: tuple[Setup, LoopData]) -> None:
+@pytest.mark.parametrize(("lam1", "target"), [(1.0, 2.0), (0.98, 10.0)])
+def test_constant_trace(lam1: float, target: float, simubf3: tuple[Setup, LoopData]) -> None:
+    """``trace F`` never drops below ``trace_target``; with λ1 = 1 it then stays exactly there
+    (F only shrinks, and is rescaled), with forgetting it may rise above it again."""
     setup, data = simubf3
-    target = 2.0
     est = Estimator(
         EstimatorConfig("cloe", 2, 2, 0, schedule=GainSchedule(lam1=lam1, trace_target=target)),
         setup.predictor_controller,
@@ -635,7 +678,11 @@ def test_constant_trace(lam1: float, simubf3: tuple[Setup, LoopData]) -> None:
     assert reached.size > 0 and reached[0] > 0, "trace F0 = 4000 must first decrease to target"
     first = reached[0]
     assert np.all(traces[:first] > target), "trace went below the target before reaching it"
-    assert_allclose(traces[first:], target, rtol=1e-9, err_msg="trace F left trace_target")
+    assert np.all(traces[first:] >= target * (1 - 1e-9)), "trace F dropped below trace_target"
+    if lam1 == 1.0:
+        assert_allclose(traces[first:], target, rtol=1e-9, err_msg="trace F left trace_target")
+    else:
+        assert reached.size > 10 and np.max(traces[first:]) > 1.01 * target
 
 
 def test_set_forgetting_validates_and_applies() -> None:
@@ -712,27 +759,29 @@ def test_xcloe_noise_order_and_polynomial(na: int, nb: int, d: int, nc: int) -> 
 # ----------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("alg", ["cloe", "afcloe", "xcloe"])
-def test_nonfinite_y_skips_update_and_is_counted(
-    alg: str, simubf3: tuple[Setup, LoopData]
-) -> None:
+@pytest.mark.parametrize("alg", ["rls", "cloe", "afcloe", "xcloe"])
+def test_nonfinite_y_skips_update_and_is_counted(alg: str, simubf3: tuple[Setup, LoopData]) -> None:
     setup, data = simubf3
+    ctrl = setup.predictor_controller
     y = data.y.copy()
     bad = [120, 121, 400]
     y[120], y[121], y[400] = np.nan, np.inf, -np.inf
-    est = Estimator(EstimatorConfig(alg, 2, 2, 0), setup.predictor_controller)
-    traj = est.run(y, data.r)
+    est = Estimator(EstimatorConfig(alg, 2, 2, 0), ctrl)
+    traj = est.run(y, data.r, data.u)
     for t in bad:
         assert_array_equal(traj.theta[t], traj.theta[t - 1], err_msg=f"θ̂ changed at bad y({t})")
         assert np.isnan(traj.eps0[t])
-    assert est.counters()["skipped_nonfinite_y"] == len(bad)
-    assert est.counters()["updates"] == data.y.size - 1 - len(bad)
-    assert np.all(np.isfinite(traj.theta)) and np.all(np.isfinite(traj.yhat))
-    if alg != "xcloe":
-        # the CLOE predictor depends on r and θ̂ only: while θ̂ is frozen, ŷ is unaffected
-        clean = Estimator(EstimatorConfig(alg, 2, 2, 0), setup.predictor_controller)
-        ref = clean.run(data.y, data.r)
-        assert_array_equal(traj.yhat[:121], ref.yhat[:121], err_msg="ŷ before the first bad y")
+    # RLS: a bad y(t) also sits in the regressors φ(t), φ(t+1) (na = 2) used at t+1, t+2:
+    # samples 120–123 and 400–402 are skipped
+    n_skip = 7 if alg == "rls" else len(bad)
+    assert est.counters()["skipped_nonfinite_y"] == n_skip
+    assert est.counters()["updates"] == data.y.size - 1 - n_skip
+    assert np.all(np.isfinite(traj.theta))
+    ref_theta, _ = reference_closed_loop(
+        alg, y, data.r, data.u, 2, 2, 0, ctrl, filter_after=EstimatorConfig(alg, 2, 2, 0)
+        .filter_after_eff,
+    )  # fmt: skip
+    assert_allclose(traj.theta, ref_theta, atol=1e-8, rtol=0, err_msg=f"{alg}: skipping rule")
 
 
 def test_nonfinite_r_is_held_and_counted(simubf3: tuple[Setup, LoopData]) -> None:

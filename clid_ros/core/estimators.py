@@ -294,6 +294,11 @@ class Estimator:
         self._fcfg[K.FC_LAM0] = sch.lam0
         self._fcfg[K.FC_LAM2] = sch.lam2
         self._fcfg[K.FC_TRACE_MAX] = sch.trace_max if sch.trace_max is not None else n * c.fin
+        if sch.trace_target is not None and sch.trace_target > self._fcfg[K.FC_TRACE_MAX]:
+            raise ParameterError(
+                f"trace_target ({sch.trace_target}) exceeds the trace ceiling "
+                f"({self._fcfg[K.FC_TRACE_MAX]}, trace F0 by default): raise trace_max"
+            )
         self._fcfg[K.FC_TRACE_TARGET] = sch.trace_target if sch.trace_target is not None else 0.0
         self._state["fst"][K.FS_LAM1] = sch.lam1
         if c.algorithm == "fcloe" and c.filter_model is not None:

@@ -118,7 +118,7 @@ def schur_stable(p: np.ndarray, work: np.ndarray) -> bool:
         work[i] = p[i] / p[0]
     while n > 0:
         k = work[n]
-        if not abs(k) < 1.0:
+        if not abs(k) < 1.0 - 1e-12:  # poly.SCHUR_MARGIN: an integrator is not stable
             return False
         den = 1.0 - k * k
         # in-place step-down: a_i <- (a_i - k a_{n-i}) / (1 - k²), i = 0..n-1 (pairwise)

@@ -95,8 +95,14 @@ def roots(p: ArrayLike) -> NDArray[np.complex128]:
     return np.roots(arr).astype(complex)
 
 
+#: reflection coefficients with |k| >= 1 - SCHUR_MARGIN count as unstable: a root on the unit
+#: circle (an integrator) must not pass because rounding put it at |z| = 1 - 1e-17
+SCHUR_MARGIN = 1e-12
+
+
 def is_schur_stable(p: ArrayLike) -> bool:
-    """True if every root of ``p(z⁻¹)`` lies strictly inside the unit circle.
+    """True if every root of ``p(z⁻¹)`` lies strictly inside the unit circle (with a 1e-12
+    margin on the reflection coefficients, ``SCHUR_MARGIN``).
 
     Schur-Cohn step-down recursion (reflection coefficients): for ``p`` normalised monic with
     degree n, ``k = p[n]``; stable only if ``|k| < 1``; then
@@ -110,7 +116,7 @@ def is_schur_stable(p: ArrayLike) -> bool:
     n = a.size - 1
     while n > 0:
         k = a[n]
-        if not abs(k) < 1.0:
+        if not abs(k) < 1.0 - SCHUR_MARGIN:
             return False
         a = (a[:n] - k * a[n:0:-1]) / (1.0 - k * k)
         n -= 1

@@ -210,6 +210,12 @@ def build(
     """Resolve scenario ``name`` (with ``injection`` overrides, then ``overrides``) into objects."""
     spec = scenario_spec(name, injection)
     if overrides:
+        overrides = dict(overrides)
+        for part, key in (("controller", "kind"), ("excitation", "kind")):
+            new = overrides.get(part)
+            if isinstance(new, dict) and new.get(key, spec[part][key]) != spec[part][key]:
+                spec[part] = copy.deepcopy(new)  # another kind: replace, do not merge
+                del overrides[part]
         spec = _merge(spec, overrides)
     ts = float(spec["sample_time"])
     p = spec["plant"]

@@ -32,7 +32,16 @@ from scipy.optimize import linear_sum_assignment
 
 from .batch import closed_loop_output, fit_oe
 from .errors import DataError
-from .poly import RST, FloatArray, TransferFunction, char_poly, degree, pmul, roots
+from .poly import (
+    RST,
+    FloatArray,
+    TransferFunction,
+    char_poly,
+    degree,
+    is_schur_stable,
+    pmul,
+    roots,
+)
 
 RN_FACTOR = 2.17  # seeds/001: |RN(i)| <= 2.17/sqrt(N)
 RN_PRACTICAL = 0.15  # seeds/001: practical value
@@ -47,6 +56,7 @@ class Thresholds:
     pole_min_magnitude: float = 0.3
     fit_percent: float = 50.0
     max_cl_order: int = 8  # order cap of the closed loop identified from [r, y]
+    cancellation_distance: float = 0.1  # identified-loop fits with a closer pole-zero pair: skipped
 
 
 @dataclass
@@ -98,19 +108,25 @@ def uncorrelation_test(eps: ArrayLike, yhat: ArrayLike, imax: int) -> FloatArray
     yh = np.asarray(yhat, dtype=float)
     N = e.size
     e = e - e.mean()
-    denom = math.sqrt(float(np.mean(yh**2)) * float(np.mean(e**2)))
     out = np.zeros(imax + 1)
-    if denom == 0.0:
+    e2 = float(np.mean(e**2))
+    y2 = float(np.mean(yh**2))
+    # a residual at rounding level (noise-free data, exact model) is uncorrelated by definition
+    if e2 <= 1e-24 * max(y2, 1e-300) or y2 == 0.0:
         return out
+    denom = math.sqrt(y2 * e2)
     for i in range(imax + 1):
         out[i] = float(np.dot(e[i:], yh[: N - i])) / N / denom
     return out
 
 
 def _winding_number(values: np.ndarray) -> int:
-    """Net counter-clockwise turns of a closed curve sampled along the unit circle."""
+    """Winding number of a closed curve sampled along ``z = e^{jω}``, ω increasing, counted in
+    Vinnicombe's orientation for discrete time: the unit circle bounds the instability region
+    ``|z| > 1`` and is traversed clockwise around it, so the counter-clockwise turns in the
+    ``e^{jω}`` order are negated."""
     phase = np.unwrap(np.angle(np.concatenate([values, values[:1]])))
-    return round(float(phase[-1] - phase[0]) / (2 * math.pi))
+    return -round(float(phase[-1] - phase[0]) / (2 * math.pi))
 
 
 def nu_gap(G1: TransferFunction, G2: TransferFunction, n_freq: int = 4096) -> float:
@@ -135,6 +151,15 @@ def nu_gap(G1: TransferFunction, G2: TransferFunction, n_freq: int = 4096) -> fl
         return 1.0
     kappa = np.abs(g1 - g2) / (np.sqrt(1.0 + np.abs(g1) ** 2) * np.sqrt(1.0 + np.abs(g2) ** 2))
     return float(np.max(kappa))
+
+
+def _near_cancellation(tf: TransferFunction, tol: float) -> bool:
+    """True if some pole lies within ``tol`` of a zero (the fit has a spurious pole-zero pair)."""
+    z = roots(tf.num)
+    p = roots(tf.den)
+    if z.size == 0 or p.size == 0:
+        return False
+    return bool(np.min(np.abs(p[:, None] - z[None, :])) < tol)
 
 
 def pole_distance(
@@ -213,8 +238,10 @@ def validate(
             cand = fit_oe(rr, y_fill, n_cl, n_cl, nk=d + 1)
         except (DataError, np.linalg.LinAlgError, ValueError):
             continue
-        if not (cand.loss > 0 and np.all(np.isfinite(cand.tf.den))):
-            continue
+        if not (cand.loss > 0 and is_schur_stable(cand.tf.den)):
+            continue  # the true loop is stable: an unstable fit is an over-fit of the noise
+        if n_cl > 1 and _near_cancellation(cand.tf, th.cancellation_distance):
+            continue  # a pole-zero pair that (nearly) cancels: the data do not support the order
         bic = N * math.log(cand.loss) + 2 * n_cl * math.log(N)
         if bic < best:
             best, ident = bic, cand.tf

@@ -68,6 +68,8 @@ class ExcitationNode(Node):
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
         self.samples = self.setup.samples if p["samples"] == 0 else p["samples"]
         self.k = 0
+        self.y_seen = -1  # newest plant sample index seen (lockstep)
+        self.started = False
         self.pub = self.create_publisher(JointState, c.TOPIC_X, c.LOOP_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         if self.mode == "lockstep":
@@ -111,16 +113,19 @@ class ExcitationNode(Node):
         if self.pub.get_subscription_count() < self.wait_for:
             return
         self.start_timer.cancel()
-        self.emit(0)
+        self.started = True
+        self.pump()
 
     def on_y(self, msg: JointState) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
-        nxt = stamp + self.ts_ns
-        if stamp // self.ts_ns + 1 != self.k:
-            return  # not the plant's newest sample (or we have not started)
-        if 0 < self.samples <= self.k:
+        self.y_seen = max(self.y_seen, c.stamp_to_ns(msg.header.stamp) // self.ts_ns)
+        self.pump()
+
+    def pump(self) -> None:
+        """Publish every sample up to one ahead of the newest measurement seen."""
+        if not self.started:
             return
-        self.emit(nxt)
+        while self.k <= self.y_seen + 1 and not (0 < self.samples <= self.k):
+            self.emit(self.k * self.ts_ns)
 
     def on_tick(self) -> None:
         if 0 < self.samples <= self.k:

@@ -1,0 +1,100 @@
+"""Helpers for tests that run real nodes over real DDS (no mocks): isolation, a probe node."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+
+def unique_domain_id() -> int:
+    """A ROS_DOMAIN_ID for this test process (Fast DDS accepts 0..232)."""
+    rnd = random.Random(os.getpid() * 7919 + time.time_ns())
+    return rnd.randint(1, 200)
+
+
+def isolate_ros(env: dict[str, str] | None = None) -> dict[str, str]:
+    """Environment for this test run's participants: own domain, loopback-only discovery."""
+    e = os.environ if env is None else env
+    e["ROS_DOMAIN_ID"] = str(unique_domain_id())
+    e["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    e["PYTHONUNBUFFERED"] = "1"
+    return dict(e)
+
+
+class Probe:
+    """An independent rclpy node (own context, own thread) that records what it receives."""
+
+    def __init__(self, name: str = "test_probe") -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.messages: dict[str, list[Any]] = defaultdict(list)
+        self.lock = threading.Lock()
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def subscribe(self, msg_type: Any, topic: str, qos: Any) -> None:
+        def cb(msg: Any) -> None:
+            with self.lock:
+                self.messages[topic].append(msg)
+
+        self.node.create_subscription(msg_type, topic, cb, qos)
+
+    def publisher(self, msg_type: Any, topic: str, qos: Any) -> Any:
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def got(self, topic: str) -> list[Any]:
+        with self.lock:
+            return list(self.messages[topic])
+
+    def wait_for(self, cond: Callable[[], bool], timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if cond():
+                return
+            time.sleep(0.02)
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+    def json_results(self, topic: str) -> list[dict[str, Any]]:
+        return [json.loads(m.data) for m in self.got(topic)]
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
+        cli = self.node.create_client(srv_type, name)
+        if not cli.wait_for_service(timeout_sec=timeout):
+            raise AssertionError(f"service {name} not available")
+        fut = cli.call_async(request)
+        self.wait_for(fut.done, timeout, f"the answer of {name}")
+        return fut.result()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@contextmanager
+def probe(name: str = "test_probe") -> Iterator[Probe]:
+    p = Probe(name)
+    try:
+        yield p
+    finally:
+        p.close()
