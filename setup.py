@@ -25,10 +25,10 @@ setup(
     entry_points={
         "console_scripts": [
             "clid = clid_ros.cli:main",
-            "plant = clid_ros.nodes.plant:main",
-            "controller = clid_ros.nodes.controller:main",
-            "excitation = clid_ros.nodes.excitation:main",
-            "estimator = clid_ros.nodes.estimator:main",
+            "plant = clid_ros.nodes.run:plant",
+            "controller = clid_ros.nodes.run:controller",
+            "excitation = clid_ros.nodes.run:excitation",
+            "estimator = clid_ros.nodes.run:estimator",
         ],
     },
 )

@@ -65,10 +65,16 @@ class LaunchPlan:
     #: extra ROS arguments per node (remaps ``-r a:=b``, ``--params-file F``), before the ``-p``s
     ros_args: dict[str, list[str]] = field(default_factory=dict)
     extra: dict[str, list[str]] = field(default_factory=dict)  # additional processes
+    #: run the installed executables ``<prefix>/<node>`` (a colcon ``lib/clid_ros``) instead of
+    #: ``python -m clid_ros.nodes.run <node>``
+    executable_prefix: Path | None = None
 
     def command(self, name: str) -> list[str]:
         module = self.modules.get(name, name)
-        args = [sys.executable, "-m", f"clid_ros.nodes.{module}", "--ros-args"]
+        if self.executable_prefix is not None:
+            args = [str(self.executable_prefix / module), "--ros-args"]
+        else:
+            args = [sys.executable, "-m", "clid_ros.nodes.run", module, "--ros-args"]
         args += self.ros_args.get(name, [])
         for key, val in self.nodes[name].items():
             args += _param(key, val)

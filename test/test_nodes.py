@@ -151,8 +151,18 @@ def test_live_equals_offline_other_loops(
 
 
 def _node_processes() -> set[int]:
-    out = subprocess.run(["pgrep", "-f", "clid_ros.nodes"], capture_output=True, text=True)
-    return {int(x) for x in out.stdout.split()}
+    """PIDs of running clid_ros node processes (scan of /proc)."""
+    pids = set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"clid_ros.nodes" in cmd:
+            pids.add(int(d.name))
+    return pids
 
 
 def test_clid_launch_json_and_clean_exit(tmp_path: Path) -> None:
@@ -186,7 +196,7 @@ def test_clid_launch_ctrl_c_stops_everything(tmp_path: Path) -> None:
         time.sleep(0.2)
     time.sleep(2.0)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     time.sleep(0.5)
@@ -199,7 +209,7 @@ def test_clid_launch_ctrl_c_stops_everything(tmp_path: Path) -> None:
 
 
 def start_node(module: str, *params: str, log: Path) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", f"clid_ros.nodes.{module}", "--ros-args"]
+    cmd = [sys.executable, "-m", "clid_ros.nodes.run", module, "--ros-args"]
     for p in params:
         cmd += ["-p", p]
     fh = open(log, "wb")  # noqa: SIM115 - the child owns it
@@ -248,8 +258,8 @@ def test_estimator_bad_samples_are_detected_and_never_corrupt(tmp_path: Path) ->
                 pub_y.publish(c.sample_msg(ns, ["y"], [feed_y[k]]))
                 if k == 30:  # duplicate measurement with a different value
                     pub_y.publish(c.sample_msg(ns, ["y"], [123.0]))
-                pub_u.publish(c.sample_msg(ns, ["u", "u_c", "r", "x"],
-                                           [data.u[k], data.u[k], data.r[k], data.r[k]]))  # fmt: skip
+                vals = [data.u[k], data.u[k], data.r[k], data.r[k]]
+                pub_u.publish(c.sample_msg(ns, ["u", "u_c", "r", "x"], vals))
                 if k == 40:  # a stale sample from the past
                     pub_y.publish(c.sample_msg(35 * 1_000_000_000, ["y"], [0.0]))
                 sent.append(k)
