@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -170,6 +171,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     from ..core.errors import ClidError
 
     rclpy.init(args=args)
+    # rclpy's handler is in place now: Ctrl-C becomes KeyboardInterrupt / external shutdown
+    # again (clid_ros.nodes.run made it a quiet exit only for the import phase)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     node: Node | None = None
     code = 0
     try:

@@ -74,9 +74,7 @@ class ExcitationNode(Node):
         self.create_service(SetBool, "~/enable", self.on_enable)
         if self.mode == "lockstep":
             self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
-            self.start_timer = self.create_timer(0.01, self.try_start)
-        else:
-            self.create_timer(self.setup.sample_time, self.on_tick)
+        self.start_timer = self.create_timer(0.01, self.try_start)
 
     def _check_params(self, params: list[Parameter]) -> c.SetParametersResult:
         for prm in params:
@@ -114,6 +112,9 @@ class ExcitationNode(Node):
             return
         self.start_timer.cancel()
         self.started = True
+        if self.mode == "realtime":
+            self.create_timer(self.setup.sample_time, self.on_tick)
+            return
         self.pump()
 
     def on_y(self, msg: JointState) -> None:

@@ -5,9 +5,9 @@ Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes 
 * **lockstep** (default): publishes ``y(0)`` once ``wait_for_subscribers`` subscribers are matched,
   then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
   ``k·T`` from 0. Deterministic: the same numbers as ``clid simulate``.
-* **realtime**: a timer at the sample period; each tick applies the latest ``u`` (zero-order hold;
-  a missing answer is counted as late and the previous input is held), samples ``y`` and stamps it
-  with the node clock.
+* **realtime**: after the same wait, a timer at the sample period; each tick applies the latest
+  ``u`` (zero-order hold; a missing answer is counted as late and the previous input is held),
+  samples ``y`` and stamps it with the node clock.
 """
 
 from __future__ import annotations
@@ -52,10 +52,8 @@ class PlantNode(Node):
         self.pub_status = self.create_publisher(type(c.json_msg({})), c.TOPIC_STATUS + "/plant",
                                                 c.LATCHED_QOS)  # fmt: skip
         self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS)
-        if self.mode == "lockstep":
-            self.start_timer = self.create_timer(0.01, self.try_start)
-        else:
-            self.create_timer(self.setup.sample_time, self.on_tick)
+        # both clocks wait for the consumers first (nothing is published into the void)
+        self.start_timer = self.create_timer(0.01, self.try_start)
         self.create_timer(0.5, self.publish_status)
         self.get_logger().info(
             f"plant {self.setup.name}: {self.mode}, T = {self.setup.sample_time} s, "
@@ -99,6 +97,9 @@ class PlantNode(Node):
             return
         self.started = True
         self.start_timer.cancel()
+        if self.mode == "realtime":
+            self.create_timer(self.setup.sample_time, self.on_tick)
+            return
         self.publish_y(0)
 
     def on_u(self, msg: JointState) -> None:
