@@ -265,7 +265,10 @@ def _extensions() -> list[Callable[[Any, dict[str, Command]], None]]:
 
     found = []
     for mod_name in EXTENSION_MODULES:
-        if importlib.util.find_spec(mod_name) is None:
+        try:
+            if importlib.util.find_spec(mod_name) is None:
+                continue
+        except ModuleNotFoundError:  # its parent package is not there either
             continue
         found.append(importlib.import_module(mod_name).register)
     return found
