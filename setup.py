@@ -29,6 +29,8 @@ setup(
             "controller = clid_ros.nodes.run:controller",
             "excitation = clid_ros.nodes.run:excitation",
             "estimator = clid_ros.nodes.run:estimator",
+            "recorder = clid_ros.nodes.run:recorder",
+            "player = clid_ros.nodes.run:player",
         ],
     },
 )

@@ -194,6 +194,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from .core.identification import IdentifyRequest, format_table, run_identification
 
     data, recorded, meta = load_data(args.file)
+    if meta and not meta.get("recording_complete", True):
+        print(f"clid identify: warning: {args.file}: {meta['read_report']}; identifying the "
+              f"{len(data)} recovered samples", file=sys.stderr)  # fmt: skip
     injection = args.injection or meta.get("injection") or data.injection
     if injection == "actuator" and data.ru is None:
         raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")

@@ -116,6 +116,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     # x goes to the controller [, recorder]
     plan.nodes["excitation"] = {**common, "wait_for_subscribers": 1 + extra_sub}
     plan.nodes["estimator"] = est
+    if recorder:
+        plan.nodes["recorder"] = {"path": str(Path(args.record).resolve())}
     if getattr(args, "params_file", None):
         for name in plan.nodes:
             plan.ros_args[name] = ["--params-file", str(args.params_file)]
@@ -184,8 +186,11 @@ class ResultWatcher:
         self.node = rclpy.create_node("clid_launch", context=self.context)
         self.result: dict[str, Any] | None = None
         self.status: dict[str, Any] = {}
+        self.recorder: dict[str, Any] = {}
         self.node.create_subscription(String, c.TOPIC_RESULT, self._on_result, c.LATCHED_QOS)
         self.node.create_subscription(String, c.TOPIC_STATUS + "/estimator", self._on_status,
+                                      c.LATCHED_QOS)  # fmt: skip
+        self.node.create_subscription(String, c.TOPIC_STATUS + "/recorder", self._on_recorder,
                                       c.LATCHED_QOS)  # fmt: skip
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -198,6 +203,14 @@ class ResultWatcher:
 
     def _on_status(self, msg: Any) -> None:
         self.status = json.loads(msg.data)
+
+    def _on_recorder(self, msg: Any) -> None:
+        self.recorder = json.loads(msg.data)
+
+    def recorder_has(self, samples: int) -> bool:
+        """The recorder received every loop sample and the final result."""
+        got = self.recorder.get("received", {})
+        return bool(got.get("/clid/estimator/result")) and got.get("/clid/y", 0) >= samples
 
     def _spin(self) -> None:
         while not self._stop.is_set() and self.context.ok():
@@ -248,7 +261,22 @@ def run_plan(
     finally:
         if progress and last_print:
             print(file=sys.stderr)
+        rec = [ch for ch in launcher.children if ch.name == "recorder"]
+        if rec and code == 0:
+            # let the recorder take in the last messages before the loop goes away
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline and not watcher.recorder_has(total or 0):
+                time.sleep(0.05)
+            if not watcher.recorder_has(total or 0):
+                code = 1
+                error = (f"the recorder did not receive every sample and the result in time "
+                         f"(received {watcher.recorder.get('received')})")  # fmt: skip
+        others = [ch for ch in launcher.children if ch.name != "recorder"]
+        launcher.children = others
         launcher.stop()
+        launcher.children = rec
+        launcher.stop()
+        launcher.children = others + rec
         watcher.close()
     return code, watcher.result, error
 
@@ -262,7 +290,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         raise CliError(f"--samples must be >= 10, got {args.samples}")
     if args.two_pass:
         raise CliError("--two-pass needs the whole record: it is for `clid identify` only")
-    plan = make_plan(args)
+    plan = make_plan(args, recorder=bool(args.record))
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="clid_launch_"))
     total = plan.nodes["estimator"]["samples"]
     mode = "realtime" if args.realtime else "lockstep"
@@ -280,6 +308,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if code != 0 or result is None:
         print(f"clid launch: error: {error}", file=sys.stderr)
         return code if code else 1
+    if args.record:
+        result["recording"] = str(Path(args.record).resolve())
+        print(f"recorded to {args.record}", file=sys.stderr)
     if args.json:
         print(json.dumps(result, indent=None if args.compact else 2))
     else:
@@ -310,6 +341,8 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--validate-every", type=int, default=500,
                    help="live validation every n samples (0 = only at the end)")  # fmt: skip
     p.add_argument("--publish-every", type=int, default=1, help="publish the estimate every n")
+    p.add_argument("--record", default=None, metavar="FILE.mcap",
+                   help="record every clid topic to this MCAP file")  # fmt: skip
     p.add_argument("--params-file", default=None,
                    help="ros__parameters YAML given to every node (flags still win)")  # fmt: skip
     p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")

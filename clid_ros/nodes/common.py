@@ -134,7 +134,8 @@ def declare(
         if type_ is None:
             raise ValueError(f"parameter {name}: a None default needs type_")
         ptype = {DOUBLE: Parameter.Type.DOUBLE, DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
-                 STRING: Parameter.Type.STRING, INTEGER: Parameter.Type.INTEGER}[type_]  # fmt: skip
+                 STRING: Parameter.Type.STRING, INTEGER: Parameter.Type.INTEGER,
+                 STRING_ARRAY: Parameter.Type.STRING_ARRAY}[type_]  # fmt: skip
         return node.declare_parameter(name, ptype, desc).value
     return node.declare_parameter(name, default, desc).value
 
@@ -143,6 +144,7 @@ DOUBLE = ParameterType.PARAMETER_DOUBLE
 DOUBLE_ARRAY = ParameterType.PARAMETER_DOUBLE_ARRAY
 STRING = ParameterType.PARAMETER_STRING
 INTEGER = ParameterType.PARAMETER_INTEGER
+STRING_ARRAY = ParameterType.PARAMETER_STRING_ARRAY
 
 
 def reject(reason: str) -> SetParametersResult:

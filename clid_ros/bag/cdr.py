@@ -1,0 +1,82 @@
+"""Fast decoders of the two message types clid_ros records most (no ROS import).
+
+ROS 2 serialises messages as XCDR1 little-endian CDR: a 4-byte encapsulation header
+(``00 01 00 00``), then the fields, each primitive aligned to its size relative to the end of
+that header. Tested against the mcap-ros2-support decoder, which any other type falls back to.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from .errors import BagError
+
+_U32 = struct.Struct("<I")
+_TIME = struct.Struct("<iI")
+
+
+class _Cursor:
+    __slots__ = ("buf", "pos")
+
+    def __init__(self, buf: bytes) -> None:
+        if len(buf) < 4 or buf[1] != 1:
+            raise BagError("not little-endian CDR (bad encapsulation header)")
+        self.buf = buf
+        self.pos = 4
+
+    def align(self, n: int) -> None:
+        off = (self.pos - 4) % n
+        if off:
+            self.pos += n - off
+
+    def u32(self) -> int:
+        self.align(4)
+        (v,) = _U32.unpack_from(self.buf, self.pos)
+        self.pos += 4
+        return int(v)
+
+    def string(self) -> str:
+        n = self.u32()
+        if n == 0:
+            return ""
+        s = self.buf[self.pos : self.pos + n - 1].decode("utf-8")
+        self.pos += n
+        return s
+
+    def f64_seq(self) -> np.ndarray:
+        n = self.u32()
+        if n == 0:
+            return np.zeros(0)
+        self.align(8)
+        end = self.pos + 8 * n
+        if end > len(self.buf):
+            raise BagError("truncated float64 sequence")
+        out = np.frombuffer(self.buf, dtype="<f8", count=n, offset=self.pos).copy()
+        self.pos = end
+        return out
+
+
+def joint_state(buf: bytes) -> tuple[int, list[str], np.ndarray, np.ndarray]:
+    """``sensor_msgs/msg/JointState`` → ``(stamp_ns, name, position, velocity)``."""
+    try:
+        c = _Cursor(buf)
+        c.align(4)
+        sec, nsec = _TIME.unpack_from(buf, c.pos)
+        c.pos += 8
+        c.string()  # frame_id
+        names = [c.string() for _ in range(c.u32())]
+        position = c.f64_seq()
+        velocity = c.f64_seq()
+    except (struct.error, UnicodeDecodeError, ValueError) as exc:
+        raise BagError(f"corrupt JointState message ({exc})") from exc
+    return sec * 1_000_000_000 + nsec, names, position, velocity
+
+
+def string_msg(buf: bytes) -> str:
+    """``std_msgs/msg/String`` → its text."""
+    try:
+        return _Cursor(buf).string()
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise BagError(f"corrupt String message ({exc})") from exc

@@ -1,0 +1,135 @@
+"""``recorder`` node: record topics to an MCAP file in rosbag2's layout.
+
+Subscribes raw (serialised CDR, no decode/re-encode) to ``topics`` (default: every clid topic,
+including the controller description, the estimator outputs and ``/diagnostics``) and writes each
+message with ``log_time`` = receive time (node clock) and ``publish_time`` = the sample time (the
+header stamp of stamped messages; the receive time otherwise). The channel's offered QoS (from the
+publishers found in the graph) goes into the channel metadata.
+
+Crash safety: chunks are flushed to the file at least every ``flush_period`` seconds (1 s by
+default), also when no message arrives, so a SIGKILL loses at most that much; SIGINT / SIGTERM
+close the file with its summary section and the ``rosbag2`` metadata record.
+"""
+
+from __future__ import annotations
+
+import struct
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+
+from ..bag.errors import BagError
+from ..bag.qos import profile_dict
+from ..bag.writer import BagWriter
+from . import common as c
+
+#: default topics and their types (absolute names, as recorded)
+CLID_TOPICS: dict[str, tuple[type, Any]] = {
+    "/" + c.TOPIC_Y: (JointState, c.LOOP_QOS),
+    "/" + c.TOPIC_U: (JointState, c.LOOP_QOS),
+    "/" + c.TOPIC_X: (JointState, c.LOOP_QOS),
+    "/" + c.TOPIC_CONTROLLER: (String, c.LATCHED_QOS),
+    "/" + c.TOPIC_MODEL: (JointState, c.OUTPUT_QOS),
+    "/" + c.TOPIC_THETA: (Float64MultiArray, c.OUTPUT_QOS),
+    "/" + c.TOPIC_PREDICTION: (JointState, c.OUTPUT_QOS),
+    "/" + c.TOPIC_VALIDATION: (JointState, c.OUTPUT_QOS),
+    "/" + c.TOPIC_RESULT: (String, c.LATCHED_QOS),
+    c.TOPIC_DIAGNOSTICS: (DiagnosticArray, 10),
+}
+TYPE_NAMES = {
+    JointState: "sensor_msgs/msg/JointState",
+    String: "std_msgs/msg/String",
+    Float64MultiArray: "std_msgs/msg/Float64MultiArray",
+    DiagnosticArray: "diagnostic_msgs/msg/DiagnosticArray",
+}
+STAMPED = {"sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray"}
+_TIME = struct.Struct("<iI")
+
+
+def header_stamp_ns(data: bytes) -> int | None:
+    """Stamp of a message whose first field is ``std_msgs/Header`` (CDR offset 4)."""
+    if len(data) < 12:
+        return None
+    sec, nsec = _TIME.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+class RecorderNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("recorder", **kwargs)
+        self.done = False
+        path = c.declare(self, "path", "", "output MCAP file", read_only=True)
+        topics = c.declare(self, "topics", None, "topics to record (unset = every clid topic)",
+                           read_only=True, type_=c.STRING_ARRAY)  # fmt: skip
+        compression = c.declare(self, "compression", "zstd", "none | zstd | lz4",
+                                read_only=True)  # fmt: skip
+        chunk_size = c.declare(self, "chunk_size", 256 * 1024, "chunk size in bytes",
+                               read_only=True, int_range=(1024, 1 << 30))  # fmt: skip
+        flush = c.declare(self, "flush_period", 1.0, "seconds between chunk flushes (crash "
+                          "loss bound)", read_only=True, float_range=(0.01, 3600.0))  # fmt: skip
+        fsync = c.declare(self, "fsync", False, "fsync after every flush", read_only=True)
+        if not path:
+            raise BagError("recorder: parameter 'path' (the output .mcap file) is required")
+        wanted = list(topics) if topics else list(CLID_TOPICS)
+        unknown = [t for t in wanted if t not in CLID_TOPICS]
+        if unknown:
+            raise BagError(f"recorder: cannot record {unknown}: only clid topics "
+                           f"{sorted(CLID_TOPICS)} have known types")  # fmt: skip
+        self.writer = BagWriter(path, compression=compression, chunk_size=chunk_size,
+                                flush_period=flush, fsync=fsync)  # fmt: skip
+        self.received: dict[str, int] = {t: 0 for t in wanted}
+        self.closed = False
+        for topic in wanted:
+            msg_type, qos = CLID_TOPICS[topic]
+            self.create_subscription(msg_type, topic, self._callback(topic, TYPE_NAMES[msg_type]),
+                                     qos, raw=True)  # fmt: skip
+        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/recorder",
+                                                c.LATCHED_QOS)  # fmt: skip
+        self.create_timer(flush, self.periodic_flush)
+        self.create_timer(0.5, self.publish_status)
+        self.get_logger().info(f"recording {len(wanted)} topics to {path}")
+
+    def _callback(self, topic: str, type_name: str) -> Any:
+        def cb(data: bytes) -> None:
+            now = self.get_clock().now().nanoseconds
+            if topic not in self.writer.counts:
+                infos = self.get_publishers_info_by_topic(topic)
+                self.writer.add_topic(
+                    topic, type_name, [profile_dict(i.qos_profile) for i in infos]
+                )
+            stamp = header_stamp_ns(data) if type_name in STAMPED else None
+            self.writer.write(topic, bytes(data), now, stamp if stamp is not None else now)
+            self.received[topic] += 1
+
+        return cb
+
+    def periodic_flush(self) -> None:
+        self.writer.flush(self.get_clock().now().nanoseconds)
+
+    def publish_status(self) -> None:
+        self.pub_status.publish(c.json_msg({
+            "node": "recorder", "state": "closed" if self.closed else "recording",
+            "received": self.received, "written": self.writer.counts,
+            "path": str(self.writer.path),
+        }))  # fmt: skip
+
+    def close(self) -> None:
+        if not self.closed:
+            self.writer.close()
+            self.closed = True
+            self.get_logger().info(f"closed {self.writer.path}: {self.writer.counts}")
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    return c.run_node(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
