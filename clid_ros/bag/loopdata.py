@@ -91,8 +91,9 @@ def load_recording(
         raise BagError(f"{path}: no /clid/y sample has its /clid/u answer in the recording")
     arr = np.asarray(rows, dtype=float)
     injection = (desc or {}).get("injection", "setpoint")
+    ru = arr[:, 4].copy() if injection == "actuator" else None
     data = LoopData(t=arr[:, 0].copy(), y=arr[:, 1].copy(), r=arr[:, 2].copy(),
-                    u=arr[:, 3].copy(), ru=arr[:, 4].copy() if injection == "actuator" else None)  # fmt: skip
+                    u=arr[:, 3].copy(), ru=ru)  # fmt: skip
     rst = None
     if desc is not None and "rst" in desc:
         try:

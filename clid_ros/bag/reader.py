@@ -38,7 +38,8 @@ class ReadReport:
     size: int
     bytes_read: int = 0
     messages: int = 0
-    complete: bool = False  # the data section ended properly (DataEnd seen)
+    data_complete: bool = False  # the data section ended properly (DataEnd seen)
+    complete: bool = False  # data and summary read to the closing magic without error
     error: str | None = None  # why reading stopped early
     profile: str = ""
     topics: dict[str, list[Any]] = field(default_factory=dict)  # name -> [type, count]
@@ -51,6 +52,9 @@ class ReadReport:
     def describe(self) -> str:
         if self.complete:
             return f"complete ({self.messages} messages)"
+        if self.data_complete:
+            return (f"INCOMPLETE: summary section damaged ({self.error}); all {self.messages} "
+                    "messages of the data section recovered")  # fmt: skip
         return (f"INCOMPLETE: {self.error}; recovered {self.messages} messages from the complete "
                 f"chunks (the first {self.bytes_read} of {self.size} bytes)")  # fmt: skip
 
@@ -112,6 +116,7 @@ def read_bag(
         fh = _Counting(raw)
         reader = StreamReader(fh, record_size_limit=size)  # type: ignore[arg-type]
         n = 0
+        footer = False
         try:
             for rec in reader.records:
                 n += 1
@@ -144,9 +149,9 @@ def read_bag(
                 elif isinstance(rec, Metadata):
                     rep.metadata[rec.name] = dict(rec.metadata)
                 elif isinstance(rec, DataEnd):
-                    rep.complete = True
+                    rep.data_complete = True
                 elif isinstance(rec, Footer):
-                    break
+                    footer = True
                 rep.bytes_read = fh.pos
                 if progress is not None and n % 2000 == 0:
                     progress(fh.pos, size)
@@ -156,7 +161,8 @@ def read_bag(
             rep.error = f"file ends or is damaged at byte {fh.pos} ({type(exc).__name__})"
         except Exception as exc:  # decompression errors of a cut chunk (zstd, lz4)
             rep.error = f"file ends or is damaged at byte {fh.pos} ({type(exc).__name__}: {exc})"
-        if not rep.complete and rep.error is None:
+        rep.complete = rep.data_complete and footer and rep.error is None
+        if not rep.data_complete and rep.error is None:
             rep.error = "no data-end record (the writer did not finish)"
         if rep.error is None:
             rep.bytes_read = fh.pos

@@ -22,6 +22,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterValueException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -78,6 +79,10 @@ def ns_to_stamp(ns: int) -> Time:
 
 def seconds_to_ns(seconds: float) -> int:
     return round(seconds * 1e9)
+
+
+def seconds_to_duration(seconds: float) -> Duration:
+    return Duration(nanoseconds=seconds_to_ns(seconds))
 
 
 def sample_msg(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> JointState:
