@@ -16,6 +16,9 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- from PyPI (no rosdep keys): mcap, mcap-ros2-support, numba — see requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 

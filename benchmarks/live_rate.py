@@ -35,8 +35,11 @@ def ponger() -> None:
     node = rclpy.create_node("pong")
     pub = node.create_publisher(JointState, "bench/pong", c.LOOP_QOS)
     node.create_subscription(JointState, "bench/ping", pub.publish, c.LOOP_QOS)
+    ex = c.make_executor()
+    ex.add_node(node)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            ex.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
         pass
     finally:
@@ -44,14 +47,15 @@ def ponger() -> None:
         rclpy.try_shutdown()
 
 
-def ping_pong(n: int) -> float:
-    """Round trips per second between this process and a ponger process."""
+def ping_pong(n: int, executor: str) -> float:
+    """Round trips per second between this process and a ponger process (``executor``:
+    ``single`` = rclpy's Python SingleThreadedExecutor, ``events`` = its C++ EventsExecutor)."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
 
     from clid_ros.nodes import common as c
 
+    os.environ["CLID_ROS_EXECUTOR"] = executor
     proc = subprocess.Popen([sys.executable, __file__, "--role", "ponger"])
     rclpy.init()
     node = rclpy.create_node("ping")
@@ -67,7 +71,7 @@ def ping_pong(n: int) -> float:
             pub.publish(c.sample_msg(count[0], ["y"], [float(count[0])]))
 
     sub = node.create_subscription(JointState, "bench/pong", on_pong, c.LOOP_QOS)
-    ex = SingleThreadedExecutor()
+    ex = c.make_executor()
     ex.add_node(node)
     deadline = time.monotonic() + 60
     while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) and (
@@ -113,17 +117,20 @@ def main() -> None:
         ponger()
         return
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    pp = ping_pong(args.pings)
+    pp = {ex: ping_pong(args.pings, ex) for ex in ("single", "events")}
+    os.environ["CLID_ROS_EXECUTOR"] = "events"
     res = suite_rate(args.scenario, args.samples, args.algorithm)
     rate = res["samples"] / res["wall_time_s"]  # type: ignore[operator]
-    print(
-        f"machine: {os.cpu_count()} cores; rmw: {os.environ.get('RMW_IMPLEMENTATION', 'default')}"
-    )
-    print(f"bare rclpy ping-pong (2 processes, JointState, reliable): {pp:,.0f} round trips/s "
-          f"({1e6 / pp:.0f} us each)")  # fmt: skip
-    print(f"lock-step suite ({args.scenario}, {args.algorithm}, 4 processes): {rate:,.0f} "
-          f"samples/s over {res['samples']} samples")  # fmt: skip
-    print(f"ratio suite / ping-pong: {rate / pp:.2f}")
+    rmw = os.environ.get("RMW_IMPLEMENTATION", "default (rmw_fastrtps_cpp)")
+    print(f"machine: {os.cpu_count()} cores; rmw: {rmw}")
+    labels = {"single": "SingleThreadedExecutor (Python)", "events": "EventsExecutor (C++)"}
+    for ex, label in labels.items():
+        print(f"bare rclpy ping-pong, {label}: {pp[ex]:,.0f} round trips/s "
+              f"({1e6 / pp[ex]:.0f} us each)")  # fmt: skip
+    print(f"lock-step suite ({args.scenario}, {args.algorithm}, 4 processes, EventsExecutor): "
+          f"{rate:,.0f} samples/s over {res['samples']} samples")  # fmt: skip
+    for ex in labels:
+        print(f"ratio suite / ping-pong ({ex}): {rate / pp[ex]:.2f}")
     print(f"alignment counters: {res['alignment']}")
 
 

@@ -205,6 +205,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     rst, defaults = resolve_controller(args, injection, recorded)
     if meta.get("model") and defaults is None:
         defaults = meta["model"]
+    if args.sweep:
+        return _sweep(args, data, rst, injection, defaults)
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection, two_pass=args.two_pass)
     _, _, res = run_identification(data, req)
@@ -215,6 +217,31 @@ def cmd_identify(args: argparse.Namespace) -> int:
         print(json.dumps(res, indent=None if args.compact else 2))
     else:
         print(format_table(res))
+    return 0
+
+
+def _sweep(
+    args: argparse.Namespace, data: Any, rst: RST, injection: str, defaults: dict[str, int] | None
+) -> int:
+    from .core.sweep import format_sweep, grid_configs, parse_grid, run_sweep
+
+    grid = parse_grid(args.sweep)
+    dflt = dict(defaults or {})
+    for key in ("na", "nb", "d"):  # keys the grid sweeps need no fixed value
+        if key in grid:
+            dflt.setdefault(key, grid[key][0])
+    base = estimator_config(args, dflt)
+    configs = grid_configs(base, grid)
+    results = run_sweep(data, rst, injection, configs, two_pass=args.two_pass,
+                        workers=args.workers)  # fmt: skip
+    if args.json:
+        print(json.dumps({"sweep": args.sweep, "algorithm": base.algorithm,
+                          "models": len(results), "results": results},
+                         indent=None if args.compact else 2))  # fmt: skip
+    else:
+        print(f"sweep {args.sweep}: {len(results)} models, algorithm {base.algorithm} "
+              "(ranked: uncorrelation, nu-gap verdicts, then AIC, nu-gap)")  # fmt: skip
+        print(format_sweep(results))
     return 0
 
 
@@ -252,6 +279,18 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     p.add_argument("file", help="CSV (t,r,u,y[,ru]) or MCAP recording")
     add_model_args(p)
     add_controller_args(p)
+    p.add_argument(
+        "--sweep",
+        default=None,
+        metavar="GRID",
+        help="identify a grid such as na=1:4,nb=1:4,d=0:2 in parallel and rank it",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes for --sweep (default: the number of cores)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--compact", action="store_true", help="JSON on one line")
     handlers["identify"] = cmd_identify
@@ -273,7 +312,9 @@ def _extensions() -> list[Callable[[Any, dict[str, Command]], None]]:
                 continue
         except ModuleNotFoundError:  # its parent package is not there either
             continue
-        found.append(importlib.import_module(mod_name).register)
+        register = getattr(importlib.import_module(mod_name), "register", None)
+        if register is not None:
+            found.append(register)
     return found
 
 

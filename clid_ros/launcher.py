@@ -95,7 +95,6 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         "mode": "realtime" if args.realtime else "lockstep",
     }
     extra_sub = 1 if recorder else 0
-    lockstep = not args.realtime
     est: dict[str, Any] = {
         "algorithm": cfg.algorithm, "scenario": args.scenario, "na": cfg.na, "nb": cfg.nb,
         "d": cfg.d, "nc": cfg.nc_eff, "fin": cfg.fin, "lam1": cfg.schedule.lam1,
@@ -108,9 +107,12 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         est["trace_max"] = cfg.schedule.trace_max
     if cfg.filter_after is not None:
         est["filter_after"] = cfg.filter_after
+    # the estimator takes y from the controller's answer (one subscription less per sample; the
+    # recorder still records the plant's own clid/y)
+    est["y_source"] = "controller"
     plan = LaunchPlan()
-    # y goes to controller, estimator, excitation (lockstep) [, recorder]
-    plan.nodes["plant"] = {**common, "wait_for_subscribers": 2 + int(lockstep) + extra_sub}
+    # y goes to the controller [, recorder]
+    plan.nodes["plant"] = {**common, "wait_for_subscribers": 1 + extra_sub}
     # u goes to plant and estimator [, recorder]
     plan.nodes["controller"] = {**common, "wait_for_subscribers": 2 + extra_sub}
     # x goes to the controller [, recorder]
@@ -290,6 +292,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
         raise CliError(f"--samples must be >= 10, got {args.samples}")
     if args.two_pass:
         raise CliError("--two-pass needs the whole record: it is for `clid identify` only")
+    # -- report (issue #5): the report is made from the run's recording --------------------------
+    if args.report:
+        report_dir = Path(args.report)
+        if report_dir.exists() and not report_dir.is_dir():
+            raise CliError(f"--report: {report_dir} exists and is not a directory")
+        if not args.record:
+            report_dir.mkdir(parents=True, exist_ok=True)
+            args.record = str(report_dir / "run.mcap")
+    # -- end report ------------------------------------------------------------------------------
     plan = make_plan(args, recorder=bool(args.record))
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="clid_launch_"))
     total = plan.nodes["estimator"]["samples"]
@@ -319,6 +330,13 @@ def cmd_launch(args: argparse.Namespace) -> int:
         if wt:
             print(f"live run: {result['samples']} samples in {wt:.2f} s "
                   f"({result['samples'] / wt:,.0f} samples/s)")  # fmt: skip
+    # -- report (issue #5) -----------------------------------------------------------------------
+    if args.report:
+        from .report import report_for_launch
+
+        rep = report_for_launch(args, Path(args.record), Path(args.report))
+        print(f"report written to {rep['index']} ({rep['headline']})", file=sys.stderr)
+    # -- end report ------------------------------------------------------------------------------
     return 0
 
 
@@ -343,6 +361,13 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--publish-every", type=int, default=1, help="publish the estimate every n")
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="record every clid topic to this MCAP file")  # fmt: skip
+    p.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="at the end, write the run's report (figures, index.html) to DIR; "
+        "records to DIR/run.mcap unless --record is given",
+    )
     p.add_argument("--params-file", default=None,
                    help="ros__parameters YAML given to every node (flags still win)")  # fmt: skip
     p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")

@@ -59,7 +59,8 @@ def add_estimator(plan: LaunchPlan, algorithm: str) -> str:
     for t in OUTPUT_TOPICS:
         remaps += ["-r", f"clid/estimator/{t}:=clid/{name}/{t}"]
     plan.ros_args[name] = remaps
-    plan.nodes["plant"]["wait_for_subscribers"] += 1
+    if plan.nodes[name].get("y_source", "plant") == "plant":
+        plan.nodes["plant"]["wait_for_subscribers"] += 1
     plan.nodes["controller"]["wait_for_subscribers"] += 1
     return name
 

@@ -353,16 +353,31 @@ def test_validate_rejects_bad_data(noise_free: LoopData) -> None:
     with pytest.raises(DataError, match="equal length"):
         validate(A_TRUE, B_TRUE, SIMUBF_RST, np.vstack([y, y]), np.vstack([r, r]),
                  na=2, nb=2, d=0)  # fmt: skip
-    r_bad = r.copy()
-    r_bad[10] = np.nan
     with pytest.raises(DataError, match="finite excitation"):
-        validate(A_TRUE, B_TRUE, SIMUBF_RST, y, r_bad, na=2, nb=2, d=0)
+        validate(A_TRUE, B_TRUE, SIMUBF_RST, y, np.full_like(r, np.nan), na=2, nb=2, d=0)
     with pytest.raises(DataError, match="at least 10"):
         validate(A_TRUE, B_TRUE, SIMUBF_RST, y[:9], r[:9], na=2, nb=2, d=0)
     y_gappy = y[:50].copy()
     y_gappy[:41] = np.nan  # 9 finite samples left
     with pytest.raises(DataError, match="at least 10"):
         validate(A_TRUE, B_TRUE, SIMUBF_RST, y_gappy, r[:50], na=2, nb=2, d=0)
+
+
+def test_validate_holds_missing_excitation(simubf_runs: list[LoopData]) -> None:
+    """A non-finite r is held at its previous value (as the estimators do) and that sample is
+    left out of the statistics: the same as validating the held signal without that sample."""
+    data = simubf_runs[0]
+    r_bad = data.r.copy()
+    r_bad[10] = np.nan
+    res = validate(A_TRUE, B_TRUE, SIMUBF_RST, data.y, r_bad, na=2, nb=2, d=0)
+    r_held = data.r.copy()
+    r_held[10] = r_held[9]
+    y_skip = data.y.copy()
+    y_skip[10] = np.nan
+    ref = validate(A_TRUE, B_TRUE, SIMUBF_RST, y_skip, r_held, na=2, nb=2, d=0)
+    assert res.samples == data.y.size - 1
+    assert_allclose(res.rn, ref.rn, rtol=0, atol=1e-12)
+    assert_allclose(res.loss, ref.loss, rtol=1e-12)
 
 
 def test_validate_ignores_missing_y(simubf_runs: list[LoopData]) -> None:

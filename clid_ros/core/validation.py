@@ -102,6 +102,17 @@ class ValidationResult:
         }
 
 
+def hold_nonfinite(x: np.ndarray) -> np.ndarray:
+    """Replace non-finite samples by the previous finite one (0 before the first)."""
+    out = np.asarray(x, dtype=float).copy()
+    bad = ~np.isfinite(out)
+    idx = np.where(bad, 0, np.arange(out.size))
+    np.maximum.accumulate(idx, out=idx)
+    out = out[idx]
+    out[~np.isfinite(out)] = 0.0
+    return out
+
+
 def uncorrelation_test(eps: ArrayLike, yhat: ArrayLike, imax: int) -> FloatArray:
     """``RN(i)``, ``i = 0 … imax`` (seeds/001, "« Uncorrelation » Test"); ε is centred."""
     e = np.asarray(eps, dtype=float)
@@ -205,8 +216,10 @@ def validate(
     if yy.shape != rr.shape or yy.ndim != 1:
         raise DataError(f"y and r must be 1-D of equal length, got {yy.shape} and {rr.shape}")
     ok = np.isfinite(yy) & np.isfinite(rr)
+    if not np.any(np.isfinite(rr)):
+        raise DataError("validation needs a finite excitation r")
     if not np.all(np.isfinite(rr)):
-        raise DataError("validation needs a finite excitation r at every sample")
+        rr = hold_nonfinite(rr)  # as the estimators do: a missing excitation holds its last value
     N = int(np.sum(ok))
     if N < 10:
         raise DataError(f"validation needs at least 10 finite samples, got {N}")

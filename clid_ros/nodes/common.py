@@ -31,6 +31,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from ..bag.cdr import JointStateEncoder, joint_state
+
 # -- topics (relative names: a namespace or remapping moves them) -------------------------------
 TOPIC_Y = "clid/y"  # plant output:      JointState name ["y"]
 TOPIC_U = "clid/u"  # controller answer: JointState name ["u", "u_c", "r", "x"]
@@ -96,6 +98,24 @@ def sample_msg(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> 
 def sample_values(msg: JointState) -> dict[str, float]:
     """``{name: value}`` of a sample message (extra or missing velocity/effort ignored)."""
     return {n: float(v) for n, v in zip(msg.name, msg.position, strict=False)}
+
+
+_ENCODERS: dict[tuple[str, ...], JointStateEncoder] = {}
+
+
+def encode_sample(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> bytes:
+    """Serialised JointState sample (publish it as is): ~1 µs instead of building a message."""
+    key = tuple(names)
+    enc = _ENCODERS.get(key)
+    if enc is None:
+        enc = _ENCODERS[key] = JointStateEncoder(list(key))
+    return enc.encode(stamp_ns, [float(v) for v in values])
+
+
+def decode_sample(data: bytes) -> tuple[int, dict[str, float]]:
+    """``(stamp_ns, {name: value})`` of a serialised JointState (raw subscription)."""
+    stamp, names, pos, _ = joint_state(bytes(data))
+    return stamp, dict(zip(names, pos.tolist(), strict=False))
 
 
 def json_msg(obj: Any) -> String:
@@ -167,17 +187,33 @@ def finite(x: float) -> bool:
 # -- main ---------------------------------------------------------------------------------------
 
 
+def make_executor() -> Any:
+    """rclpy's C++ events executor (single-threaded, several times less overhead per callback
+    than the Python ``SingleThreadedExecutor``) where it exists; ``CLID_ROS_EXECUTOR=single``
+    selects the Python one."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get("CLID_ROS_EXECUTOR", "events") != "single":
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor()
+        except (ImportError, AttributeError):
+            pass
+    return SingleThreadedExecutor()
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Jazzy's shutdown idiom (demo_nodes_py talker): spin until Ctrl-C or an external shutdown.
 
     The node may stop itself by calling ``rclpy.try_shutdown()`` or by setting ``node.done``.
     Returns the node's ``exit_code`` attribute (0 by default).
     """
-    from rclpy.executors import SingleThreadedExecutor
-
     from ..core.errors import ClidError
 
-    rclpy.init(args=args)
+    rclpy.init(args=None if args is None else list(args))
     # rclpy's handler is in place now: Ctrl-C becomes KeyboardInterrupt / external shutdown
     # again (clid_ros.nodes.run made it a quiet exit only for the import phase)
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -189,7 +225,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         except (ClidError, ParameterNotDeclaredException, InvalidParameterValueException) as exc:
             print(f"[FATAL] {factory.__name__}: {exc}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         while rclpy.ok() and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)

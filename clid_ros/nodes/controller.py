@@ -1,9 +1,10 @@
 """``controller`` node: the scenario's PID / DMC / RST controller.
 
 Subscribes ``clid/y`` and ``clid/excitation``; publishes ``clid/u`` (JointState
-``["u", "u_c", "r", "x"]``: plant input, controller output, reference, excitation) stamped with the
-stamp of the measurement it answers, and its own description (JSON: type, settings, exact or
-equivalent RST, injection, sample time) latched on ``clid/controller/description``.
+``["u", "u_c", "r", "x", "y"]``: plant input, controller output, reference, excitation and the
+measurement answered) stamped with the stamp of the measurement it answers, and its own
+description (JSON: type, settings, exact or equivalent RST, injection, sample time) latched on
+``clid/controller/description``.
 
 Setpoint injection: ``r = setpoint + x``, ``u = u_c``. Actuator injection: ``r = setpoint``,
 ``u = u_c + x``. In lockstep mode ``u(k)`` waits for both ``y(k)`` and ``x(k)`` (same stamp); in
@@ -25,6 +26,9 @@ from ..core.errors import ClidError
 from . import common as c
 from .scenario_params import declare_scenario, setup_from_params
 
+#: channels of clid/u: plant input, controller output, reference, excitation, and the measurement
+#: answered (so an estimator can take y from here and spare itself a subscription)
+U_NAMES = ("u", "u_c", "r", "x", "y")
 PID_KEYS = ("kp", "ki", "kd", "tf", "u_min", "u_max")
 DMC_FLOAT_KEYS = ("gamma", "lam", "u_min", "u_max")
 DMC_INT_KEYS = ("p", "m")
@@ -57,12 +61,14 @@ class ControllerNode(Node):
         self.pending_x: dict[int, float] = {}
         self.x_latest = 0.0
         self.u_prev = 0.0
+        self.matched = False
+        self.last_answered = -1
         self.bad_y = 0
         self.answered = 0
         self.pub_u = self.create_publisher(JointState, c.TOPIC_U, c.LOOP_QOS)
         self.pub_desc = self.create_publisher(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
-        self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
-        self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS)
+        self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
+        self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS, raw=True)
         self.create_timer(0.01, self.flush)
         self.publish_description()
         self.get_logger().info(
@@ -125,22 +131,27 @@ class ControllerNode(Node):
         self.pub_desc.publish(c.json_msg(d))
 
     # -- samples ------------------------------------------------------------------------------
-    def on_y(self, msg: JointState) -> None:
-        stamp = c.stamp_to_ns(msg.header.stamp)
-        self.pending_y[stamp] = c.sample_values(msg).get("y", math.nan)
+    def on_y(self, data: bytes) -> None:
+        stamp, vals = c.decode_sample(data)
+        self.pending_y[stamp] = vals.get("y", math.nan)
         self.flush()
 
-    def on_x(self, msg: JointState) -> None:
-        x = c.sample_values(msg).get("x", math.nan)
+    def on_x(self, data: bytes) -> None:
+        stamp, vals = c.decode_sample(data)
+        x = vals.get("x", math.nan)
         if self.mode == "realtime":
             self.x_latest = x
             return
-        self.pending_x[c.stamp_to_ns(msg.header.stamp)] = x
+        self.pending_x[stamp] = x
         self.flush()
 
     def flush(self) -> None:
         """Answer every measurement whose excitation sample is there (in stamp order)."""
-        if self.pub_u.get_subscription_count() < self.wait_for:
+        if not self.matched:
+            if self.pub_u.get_subscription_count() < self.wait_for:
+                return
+            self.matched = True
+        if not self.pending_y:
             return
         for stamp in sorted(self.pending_y):
             if self.mode == "lockstep":
@@ -150,9 +161,10 @@ class ControllerNode(Node):
             else:
                 x = self.x_latest
             self.answer(stamp, self.pending_y.pop(stamp), x)
-        # excitation samples older than every pending measurement can never be used
-        if self.pending_x and len(self.pending_x) > 1000:
-            for s in sorted(self.pending_x)[:-1000]:
+            self.last_answered = stamp
+        # excitation samples older than the last answered measurement can never be used
+        if len(self.pending_x) > 100_000:
+            for s in [s for s in self.pending_x if s < self.last_answered]:
                 del self.pending_x[s]
 
     def answer(self, stamp: int, y: float, x: float) -> None:
@@ -169,7 +181,7 @@ class ControllerNode(Node):
             uc = self.u_prev
         self.u_prev = uc
         u = uc + x if self.actuator else uc
-        self.pub_u.publish(c.sample_msg(stamp, ["u", "u_c", "r", "x"], [u, uc, r, x]))
+        self.pub_u.publish(c.encode_sample(stamp, U_NAMES, (u, uc, r, x, y)))
         self.answered += 1
 
 

@@ -78,8 +78,9 @@ class EstimatorNode(Node):
         self.pub_result = self.create_publisher(String, c.TOPIC_RESULT, c.LATCHED_QOS)
         self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/estimator",
                                                 c.LATCHED_QOS)  # fmt: skip
-        self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
-        self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS)
+        if self.p_y_source == "plant":
+            self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
+        self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
@@ -130,6 +131,14 @@ class EstimatorNode(Node):
                  read_only=True, type_=c.DOUBLE_ARRAY)
             for k in ("R", "S", "T")
         }  # fmt: skip
+        self.p_y_source = d(
+            self,
+            "y_source",
+            "plant",
+            "where y comes from: plant (clid/y, paired by stamp) | controller "
+            "(the 'y' channel of clid/u: one subscription less)",
+            read_only=True,
+        )
         self.p_ts = d(self, "sample_time", 0.0, "sample period [s] (0 = from the description)",
                       read_only=True, float_range=(0.0, 1e6))  # fmt: skip
         self.p_samples = d(self, "samples", 0, "publish the final result after this many "
@@ -147,6 +156,8 @@ class EstimatorNode(Node):
             raise ClidError(f"algorithm must be one of {algs}, got {self.p_algorithm!r}")
         if self.p_source not in ("topic", "parameters"):
             raise ClidError(f"controller_source must be topic or parameters, got {self.p_source!r}")
+        if self.p_y_source not in ("plant", "controller"):
+            raise ClidError(f"y_source must be plant or controller, got {self.p_y_source!r}")
         if self.p_injection not in ("", "setpoint", "actuator"):
             raise ClidError(f"injection must be setpoint or actuator, got {self.p_injection!r}")
         self.config = self._config()
@@ -254,7 +265,8 @@ class EstimatorNode(Node):
             self.fail(f"cannot build the estimator: {exc}")
             return
         self.sample_time = sample_time
-        self.aligner = SampleAligner(("y", "u"), c.seconds_to_ns(sample_time))
+        kinds = ("y", "u") if self.p_y_source == "plant" else ("u",)
+        self.aligner = SampleAligner(kinds, c.seconds_to_ns(sample_time))
         self.error = None
         self.get_logger().info(
             f"estimator {self.config.algorithm} na={self.config.na} nb={self.config.nb} "
@@ -270,11 +282,14 @@ class EstimatorNode(Node):
         self.publish_diagnostics()
 
     # -- samples ------------------------------------------------------------------------------
-    def on_y(self, msg: JointState) -> None:
-        self.add("y", c.stamp_to_ns(msg.header.stamp), c.sample_values(msg))
+    def on_y(self, data: bytes) -> None:
+        self.add("y", *c.decode_sample(data))
 
-    def on_u(self, msg: JointState) -> None:
-        self.add("u", c.stamp_to_ns(msg.header.stamp), c.sample_values(msg))
+    def on_u(self, data: bytes) -> None:
+        stamp, vals = c.decode_sample(data)
+        if self.p_y_source == "plant":
+            vals.pop("y", None)  # the plant's own message is the measurement of record
+        self.add("u", stamp, vals)
 
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
         if self.aligner is None:

@@ -4,20 +4,24 @@ Runtime control: the ``~/enable`` service (std_srvs/SetBool) and the ``enabled``
 parameters; a change applies from the next generated sample. While disabled the output is 0 (the
 offset) and the sequence keeps advancing, so the signal stays a function of the sample index.
 
-* **lockstep**: ``x(0)`` is published once ``wait_for_subscribers`` subscribers are matched, and
-  ``x(k+1)`` (stamp ``(k+1)·T``) as soon as the plant's ``y(k)`` is seen — one sample ahead, so
-  the excitation is never on the loop's critical path.
+* **lockstep**: once ``wait_for_subscribers`` subscribers are matched, the samples ``x(k)``
+  (stamps ``k·T``) are published up to ``lookahead`` samples ahead of the plant, whose progress
+  comes from its status topic (every 256 samples): the excitation is never on the loop's
+  critical path and costs no callback per sample. A runtime change (``~/enable``, ``amplitude``)
+  applies from the next sample not yet published; the service reply names it.
 * **realtime**: a timer at the sample period, stamped with the node clock.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from ..core.errors import ClidError
@@ -68,12 +72,16 @@ class ExcitationNode(Node):
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
         self.samples = self.setup.samples if p["samples"] == 0 else p["samples"]
         self.k = 0
-        self.y_seen = -1  # newest plant sample index seen (lockstep)
+        self.plant_k = 0  # samples the plant has completed (lockstep, from its status)
         self.started = False
         self.pub = self.create_publisher(JointState, c.TOPIC_X, c.LOOP_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
+        self.lookahead = c.declare(self, "lookahead", 2048,
+                                   "lockstep: samples published ahead of the plant",
+                                   read_only=True, int_range=(1, 9000))  # fmt: skip
         if self.mode == "lockstep":
-            self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS)
+            self.create_subscription(String, c.TOPIC_STATUS + "/plant", self.on_plant_status,
+                                     c.LATCHED_QOS)  # fmt: skip
         self.start_timer = self.create_timer(0.01, self.try_start)
 
     def _check_params(self, params: list[Parameter]) -> c.SetParametersResult:
@@ -104,7 +112,7 @@ class ExcitationNode(Node):
 
     def emit(self, stamp_ns: int) -> None:
         x = self.exc.next()
-        self.pub.publish(c.sample_msg(stamp_ns, ["x"], [x]))
+        self.pub.publish(c.encode_sample(stamp_ns, ("x",), (x,)))
         self.k += 1
 
     def try_start(self) -> None:
@@ -117,15 +125,18 @@ class ExcitationNode(Node):
             return
         self.pump()
 
-    def on_y(self, msg: JointState) -> None:
-        self.y_seen = max(self.y_seen, c.stamp_to_ns(msg.header.stamp) // self.ts_ns)
+    def on_plant_status(self, msg: String) -> None:
+        try:
+            self.plant_k = max(self.plant_k, int(json.loads(msg.data).get("sample", 0)))
+        except (ValueError, TypeError):
+            return
         self.pump()
 
     def pump(self) -> None:
-        """Publish every sample up to one ahead of the newest measurement seen."""
+        """Publish every sample up to ``lookahead`` ahead of the plant."""
         if not self.started:
             return
-        while self.k <= self.y_seen + 1 and not (0 < self.samples <= self.k):
+        while self.k < self.plant_k + self.lookahead and not (0 < self.samples <= self.k):
             self.emit(self.k * self.ts_ns)
 
     def on_tick(self) -> None:

@@ -23,6 +23,9 @@ from ..core.scenarios import Setup
 from . import common as c
 from .scenario_params import declare_scenario, setup_from_params
 
+#: lockstep: the plant also publishes its status every this many samples
+STATUS_EVERY = 256
+
 
 class PlantNode(Node):
     def __init__(self, **kwargs: Any) -> None:
@@ -51,7 +54,8 @@ class PlantNode(Node):
         self.pub_y = self.create_publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
         self.pub_status = self.create_publisher(type(c.json_msg({})), c.TOPIC_STATUS + "/plant",
                                                 c.LATCHED_QOS)  # fmt: skip
-        self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS)
+        self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS,
+                                              raw=True)  # fmt: skip
         # both clocks wait for the consumers first (nothing is published into the void)
         self.start_timer = self.create_timer(0.01, self.try_start)
         self.create_timer(0.5, self.publish_status)
@@ -63,7 +67,7 @@ class PlantNode(Node):
     # -- helpers ----------------------------------------------------------------------------------
     def publish_y(self, stamp_ns: int) -> None:
         y = self.setup.plant.output()
-        self.pub_y.publish(c.sample_msg(stamp_ns, ["y"], [y]))
+        self.pub_y.publish(c.encode_sample(stamp_ns, ("y",), (y,)))
 
     def advance(self, u: float) -> None:
         if not math.isfinite(u):
@@ -102,13 +106,12 @@ class PlantNode(Node):
             return
         self.publish_y(0)
 
-    def on_u(self, msg: JointState) -> None:
-        vals = c.sample_values(msg)
+    def on_u(self, data: bytes) -> None:
+        stamp, vals = c.decode_sample(data)
         u = vals.get("u", math.nan)
         if self.mode == "realtime":
             self._u_pending = u
             return
-        stamp = c.stamp_to_ns(msg.header.stamp)
         if not self.started or stamp != self.k * self.ts_ns:
             self.unexpected_u += 1
             self.get_logger().warning(
@@ -120,6 +123,8 @@ class PlantNode(Node):
         if 0 < self.samples <= self.k:
             self.finish()
             return
+        if self.k % STATUS_EVERY == 0:
+            self.publish_status()  # progress for the excitation's look-ahead and the launcher
         self.publish_y(self.k * self.ts_ns)
 
     # -- real time --------------------------------------------------------------------------------

@@ -1,0 +1,162 @@
+"""Offline estimator throughput: compiled kernel vs the interpreted kernel vs plain numpy.
+
+For RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE at na = nb = 2 and 4, on SIMUBF closed-loop data
+(one core; numba's kernel is single-threaded):
+
+* ``numba``  — ``clid_ros.core.kernels.run_block`` compiled (what ``Estimator.run`` uses);
+* ``python`` — the same kernel interpreted (the fallback when numba is missing);
+* ``numpy``  — a straightforward per-sample numpy implementation written below (textbook PAA
+  with ``np.outer``, the closed-loop predictor and, for F/AF-CLOE, the filter S/P̂ with
+  ``np.roots`` as the stability test): the baseline the speed ratios refer to.
+
+    python benchmarks/estimator_speed.py [--samples 1000000]
+
+Also printed: an estimate of the floating-point operations of one update and the rate achieved,
+to compare the kernel with the flop count of the algorithm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import lfilter
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from clid_ros.core.accel import backend_name
+from clid_ros.core.estimators import Estimator, EstimatorConfig
+from clid_ros.core.poly import RST, char_poly, pmul
+from clid_ros.core.scenarios import build
+
+ALGS = ("rls", "cloe", "fcloe", "afcloe", "xcloe")
+
+
+def simubf_data(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, RST]:
+    """SIMUBF closed loop, batch-simulated (lfilter) for speed: y, r, u and the controller."""
+    s = build("simubf")
+    ctrl = s.predictor_controller
+    r = np.resize(s.excitation.generate(s.excitation.period_samples), n)
+    e = np.random.default_rng(0).standard_normal(n) * s.plant.sigma
+    P = char_poly(s.truth.A, s.truth.B, ctrl)
+    assert s.truth.C is not None
+    y = lfilter(pmul(s.truth.B, ctrl.T), P, r) + lfilter(pmul(s.truth.C, ctrl.S), P, e)
+    u = lfilter(pmul(s.truth.A, ctrl.T), P, r) - lfilter(pmul(s.truth.C, ctrl.R), P, e)
+    return y, r, u, ctrl
+
+
+def numpy_baseline(alg: str, n_ab: int, y: np.ndarray, r: np.ndarray, u: np.ndarray,
+                   ctrl: RST) -> np.ndarray:  # fmt: skip
+    """Straightforward per-sample numpy CLOE-family estimator (the speed baseline)."""
+    na = nb = n_ab
+    R, S, T = ctrl.R, ctrl.S, ctrl.T
+    nh = max(na + S.size - 1, nb + R.size - 1) if alg == "xcloe" else 0
+    n = na + nb + nh
+    theta = np.zeros(n)
+    F = 1000.0 * np.eye(n)
+    yh = np.zeros(max(na, R.size))
+    uh = np.zeros(max(nb, S.size))
+    rh = np.zeros(T.size)
+    ym = np.zeros(na)
+    um = np.zeros(nb)
+    ef = np.zeros(max(nh, S.size))
+    phi = np.zeros(n)
+    phis = np.zeros((S.size, n))
+    Phis = np.zeros((na + nb + S.size + R.size, n))
+    Pf: np.ndarray | None = None
+    for t in range(y.size):
+        yhat = 0.0
+        if t > 0:
+            Phi = phi if Pf is None else Phis[0]
+            e0 = y[t] - theta @ phi
+            Fp = F @ Phi
+            F = F - np.outer(Fp, Fp) / (1.0 + Phi @ Fp)
+            theta = theta + F @ Phi * e0
+            yhat = theta @ phi
+        yh = np.roll(yh, 1)
+        yh[0] = yhat
+        rh = np.roll(rh, 1)
+        rh[0] = r[t]
+        unew = (T @ rh - R @ yh[: R.size] - S[1:] @ uh[: S.size - 1]) / S[0]
+        uh = np.roll(uh, 1)
+        uh[0] = unew
+        if alg == "rls":
+            ym = np.roll(ym, 1)
+            ym[0] = y[t]
+            um = np.roll(um, 1)
+            um[0] = u[t]
+            phi = np.concatenate([-ym, um])
+        else:
+            phi = np.concatenate([-yh[:na], uh[:nb]])
+        if alg == "xcloe":
+            fnew = ((y[t] - yhat) - S[1:] @ ef[: S.size - 1]) / S[0]
+            ef = np.roll(ef, 1)
+            ef[0] = fnew
+            phi = np.concatenate([phi, ef[:nh]])
+        if alg in ("fcloe", "afcloe"):
+            A = np.concatenate([[1.0], theta[:na]])
+            B = np.concatenate([[0.0], theta[na : na + nb]])
+            P = np.convolve(A, S)
+            P[: B.size + R.size - 1] += np.convolve(B, R)
+            if (alg == "afcloe" or Pf is None) and t > 50 and np.all(np.abs(np.roots(P)) < 1):
+                Pf = P
+            phis = np.roll(phis, 1, axis=0)
+            phis[0] = phi
+            if Pf is not None:
+                new = (S @ phis - Pf[1:] @ Phis[: Pf.size - 1]) / Pf[0]
+                Phis = np.roll(Phis, 1, axis=0)
+                Phis[0] = new
+    return theta
+
+
+def flops_per_update(n: int, ctrl: RST, filtered: bool) -> int:
+    """Rough flop count of one update: prediction, Bierman UD update, θ update, trace, predictor
+    controller, and for F/AF-CLOE the filter S/P̂ (plus P̂ and its Schur test for AF-CLOE)."""
+    ns, nr, nt = ctrl.S.size, ctrl.R.size, ctrl.T.size
+    base = 4 * n + (3 * n * n + 6 * n) + 2 * n + n * n + 2 * (ns + nr + nt)
+    if filtered:
+        npf = ns + nr
+        base += 2 * n * (ns + npf) + 2 * n * ns + npf * npf
+    return base
+
+
+def rate(fn, samples: int) -> float:  # type: ignore[no-untyped-def]
+    t0 = time.perf_counter()
+    fn()
+    return samples / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=1_000_000, help="samples for the compiled run")
+    ap.add_argument("--slow-samples", type=int, default=4000, help="samples for python/numpy")
+    args = ap.parse_args()
+    y, r, u, ctrl = simubf_data(args.samples)
+    ns = args.slow_samples
+    print(f"machine: {os.cpu_count()} cores (one used), kernel backend: {backend_name()}; "
+          f"SIMUBF data, {args.samples:,} samples for numba, {ns:,} for python/numpy")  # fmt: skip
+    print(f"{'algorithm':<8}{'na=nb':>6}{'numba':>14}{'python':>12}{'numpy':>12}"
+          f"{'numba/numpy':>13}{'numba/python':>13}{'flops/upd':>11}{'GFLOP/s':>9}")  # fmt: skip
+    for alg in ALGS:
+        for n_ab in (2, 4):
+            cfg = EstimatorConfig(alg, n_ab, n_ab, 0)
+            est = Estimator(cfg, ctrl)
+            est.run(y[:100], r[:100], u[:100], record=False)  # compile outside the timing
+            est.reset()
+            fast = rate(lambda e=est: e.run(y, r, u, record=False), args.samples)
+            slow = Estimator(cfg, ctrl, pure=True)
+            py = rate(lambda e=slow: e.run(y[:ns], r[:ns], u[:ns], record=False), ns)
+            npy = rate(lambda a=alg, k=n_ab: numpy_baseline(a, k, y[:ns], r[:ns], u[:ns], ctrl),
+                       ns)  # fmt: skip
+            fl = flops_per_update(est.n_theta, ctrl, alg in ("fcloe", "afcloe"))
+            gflops = fast * fl / 1e9
+            print(f"{alg:<8}{n_ab:>6}{fast:>12,.0f}/s{py:>10,.0f}/s{npy:>10,.0f}/s"
+                  f"{fast / npy:>12.0f}x{fast / py:>12.0f}x{fl:>11d}{gflops:>9.2f}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,97 @@
+"""`clid identify` on a recording: throughput including reading and decoding the MCAP file.
+
+Writes a synthetic SIMUBF recording of ``--samples`` samples in the suite's layout (``/clid/y``,
+``/clid/u`` JointState messages serialised by rclpy, the controller description), then times
+the three stages of ``clid identify FILE.mcap`` in this process: reading + CDR decoding +
+stamp alignment (``clid_ros.bag.loopdata.load_recording``), estimation (numba kernel) and
+validation, and prints samples/s overall and the share of each stage.
+
+    python benchmarks/identify_speed.py [--samples 200000] [--algorithm afcloe]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def write_recording(path: Path, samples: int) -> None:
+    import numpy as np
+    from estimator_speed import simubf_data
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from clid_ros.bag.writer import BagWriter
+    from clid_ros.nodes.common import sample_msg
+
+    y, r, u, ctrl = simubf_data(samples)
+    x = r
+    desc = {"type": "rst", "rst": ctrl.as_dict(), "linear": True, "injection": "setpoint",
+            "sample_time": 0.001, "scenario": "simubf"}  # fmt: skip
+    ts = 1_000_000
+    with BagWriter(path) as w:
+        w.add_topic("/clid/controller/description", "std_msgs/msg/String", [])
+        w.add_topic("/clid/y", "sensor_msgs/msg/JointState", [])
+        w.add_topic("/clid/u", "sensor_msgs/msg/JointState", [])
+        w.write(
+            "/clid/controller/description",
+            bytes(serialize_message(String(data=json.dumps(desc)))),
+            0,
+            0,
+        )
+        for k in range(samples):
+            stamp = k * ts
+            w.write(
+                "/clid/y", bytes(serialize_message(sample_msg(stamp, ["y"], [y[k]]))), stamp, stamp
+            )
+            msg = sample_msg(stamp, ["u", "u_c", "r", "x"], [u[k], u[k], r[k], x[k]])
+            w.write("/clid/u", bytes(serialize_message(msg)), stamp + 1, stamp)
+    assert np.isfinite(y).all()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=200_000)
+    ap.add_argument("--algorithm", default="afcloe")
+    args = ap.parse_args()
+    from clid_ros.bag.loopdata import load_recording
+    from clid_ros.core.estimators import EstimatorConfig, identify
+    from clid_ros.core.validation import validate
+
+    path = Path(tempfile.mkdtemp()) / "long.mcap"
+    t0 = time.perf_counter()
+    write_recording(path, args.samples)
+    t_write = time.perf_counter() - t0
+    size = path.stat().st_size
+    t0 = time.perf_counter()
+    data, rst, _ = load_recording(path)
+    t_read = time.perf_counter() - t0
+    assert rst is not None
+    cfg = EstimatorConfig(args.algorithm, 2, 2, 0)
+    identify(cfg, rst, data.y[:100], data.r[:100], data.u[:100])  # compile outside the timing
+    t0 = time.perf_counter()
+    est, _ = identify(cfg, rst, data.y, data.r, data.u)
+    t_est = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    m = est.model()
+    validate(m.A, m.B, rst, data.y, data.r, na=2, nb=2, d=0)
+    t_val = time.perf_counter() - t0
+    total = t_read + t_est + t_val
+    n = len(data)
+    print(f"recording: {n:,} samples, {2 * n + 1:,} messages, {size / 1e6:.1f} MB "
+          f"(written in {t_write:.1f} s)")  # fmt: skip
+    print(f"clid identify --algorithm {args.algorithm}: {n / total:,.0f} samples/s overall "
+          f"({total:.2f} s)")  # fmt: skip
+    for name, t in (("read + decode + align", t_read), ("estimation", t_est),
+                    ("validation", t_val)):  # fmt: skip
+        print(f"  {name:<22}{t:8.3f} s  {100 * t / total:5.1f} %  ({n / t:,.0f} samples/s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,415 @@
+"""Reports: ``clid report FILE.mcap|FILE.csv [--algorithm a,b,…] --out DIR`` (and
+``clid launch … --report DIR``).
+
+Writes PNG figures (matplotlib, Agg canvas, no display) and an ``index.html`` that shows them with
+the numbers: parameter trajectories (with the true values when the scenario is known), ITCLI's
+signal plots and step-response comparison (Rivera, seeds/000), CLID's uncorrelation test, pole
+map, sensitivity functions and ν-gap, and the comparison table of algorithms (Landau,
+seeds/001). The first line (stdout and the page's heading) says in words whether validation
+passed.
+
+Computation (:mod:`.data`) is apart from drawing (:mod:`.figures`) and from the page
+(:mod:`.html`). Every number is that of ``clid identify --json`` with the same settings: each
+algorithm goes through :func:`clid_ros.core.identification.run_identification`, and its
+trajectory through :func:`clid_ros.core.estimators.identify` with the same configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # the cli imports this module on every `clid` call: keep it light
+    from collections.abc import Callable
+
+    from matplotlib.figure import Figure
+
+    from ..core.closedloop import LoopData
+    from ..core.estimators import EstimatorConfig, PlantModel
+    from ..core.poly import RST
+    from .data import AlgorithmRun
+
+#: what each file of a report shows (the command prints these lines)
+FILE_DESCRIPTIONS = {
+    "index.html": "the report page: verdict in words, parameters ± std. dev., validation values "
+    "/ bounds / verdicts, comparison table, the figures below",
+    "parameters.png": "parameter estimates θ̂(t) of the primary algorithm over time, true values "
+    "dashed when the scenario is known",
+    "signals.png": "excitation x, setpoint and reference r, plant input u, output y with the "
+    "model's closed-loop simulation ŷ (ITCLI's signal plots)",
+    "uncorrelation.png": "uncorrelation test: RN(i) bars with the ±2.17/√N band and the "
+    "practical ±0.15",
+    "poles.png": "pole map: closed-loop poles computed from model + controller (x, each "
+    "algorithm) vs identified from [r, y] (o), true (+), unit circle",
+    "sensitivity.png": "Bode magnitude of Syp, Syr, Sup, Syv and Hyr: model vs true plant (or "
+    "the second algorithm), identified closed loop, ν-gap in the title",
+    "step.png": "open-loop step responses of the identified model(s) vs the true plant",
+    "comparison.txt": "the algorithms on the same data as a text table (seed 001's table)",
+    "report.json": "every number of the report: each algorithm's identify JSON, std. devs., "
+    "headline, files",
+}
+
+FIGURE_TITLES = {
+    "parameters.png": "Parameter trajectories",
+    "signals.png": "Loop signals",
+    "uncorrelation.png": "Uncorrelation test",
+    "poles.png": "Pole map",
+    "sensitivity.png": "Sensitivity functions and ν-gap",
+    "step.png": "Step responses",
+}
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    """How the data were identified and labelled (everything but the estimator configs)."""
+
+    injection: str
+    two_pass: bool = False
+    source: str = ""
+    scenario: str | None = None
+    sample_time: float | None = None  # None: from the data's time column
+    setpoint: float | None = None  # None: unknown (plotted as 0, and said so)
+    dpi: int = 100
+
+
+def _sample_time(data: LoopData, given: float | None) -> float:
+    import numpy as np
+
+    if given is not None and given > 0:
+        return float(given)
+    t = np.asarray(data.t, dtype=float)
+    dt = np.diff(t[np.isfinite(t)])
+    return float(np.median(dt)) if dt.size and np.median(dt) > 0 else 1.0
+
+
+def run_algorithm(
+    data: LoopData, controller: RST, config: EstimatorConfig, settings: ReportSettings
+) -> AlgorithmRun:
+    """One algorithm as ``clid identify`` runs it, plus its per-sample trajectory."""
+    from ..core.estimators import identify
+    from ..core.identification import IdentifyRequest, run_identification
+    from .data import AlgorithmRun
+
+    req = IdentifyRequest(
+        config=config,
+        controller=controller,
+        injection=settings.injection,
+        two_pass=settings.two_pass,
+    )
+    est, val, res = run_identification(data, req)
+    r = data.excitation(settings.injection)
+    _, traj = identify(config, controller, data.y, r, data.u, two_pass=settings.two_pass)
+    return AlgorithmRun(
+        config=config,
+        estimator=est,
+        validation=val,
+        result=res,
+        trajectory=traj,
+        std=est.std_devs(),
+    )
+
+
+def _summary(
+    runs: list[AlgorithmRun],
+    controller: RST,
+    meta: dict[str, Any],
+    truth: PlantModel | None,
+    settings: ReportSettings,
+    truth_theta: dict[str, float],
+) -> list[str]:
+    from html import escape
+
+    from .data import method_label
+
+    p = runs[0]
+    res = p.result
+    c = p.config
+    orders = f"na={c.na} nb={c.nb} d={c.d}" + (f" nc={c.nc_eff}" if c.algorithm == "xcloe" else "")
+    scen = f"scenario {settings.scenario}" if settings.scenario else "no known scenario"
+    lines = [
+        f"{escape(method_label(c.algorithm))} (<code>{c.algorithm}</code>) on "
+        f"<code>{escape(settings.source)}</code>: {res['samples']} samples, "
+        f"{settings.injection} injection, {orders}, {escape(scen)}.",
+        f"Adaptation: {res['adaptation']['schedule']}, F0 = {c.fin:g}·I, "
+        f"λ1 = {c.schedule.lam1:g}, λ0 = {c.schedule.lam0:g}. Controller "
+        f"R = <code>{controller.R.tolist()}</code>, S = <code>{controller.S.tolist()}</code>, "
+        f"T = <code>{controller.T.tolist()}</code> (as the predictor sees it).",
+    ]
+    if truth is not None and not truth_theta:
+        lines.append(
+            "The model structure differs from the scenario's true plant: true "
+            "parameter values are not shown (the true plant still is, in the "
+            "sensitivity, pole and step figures)."
+        )
+    if truth is None:
+        lines.append(
+            "The true plant is unknown: figures compare with the closed loop "
+            "identified from [r, y] and with the second algorithm, if any."
+        )
+    if len(runs) > 1:
+        others = ", ".join(r.algorithm for r in runs[1:])
+        lines.append(f"Also identified on the same data, for comparison: {others}.")
+    live: dict[str, Any] = meta.get("live_result") or {}
+    same_run = (
+        live.get("algorithm") == c.algorithm
+        and live.get("samples") == res["samples"]
+        and len(live.get("theta") or []) == len(res["theta"])
+    )
+    if same_run:
+        diff = max(abs(a - b) for a, b in zip(live["theta"], res["theta"], strict=True))
+        lines.append(
+            f"Live estimate stored in the recording ({c.algorithm}) against this "
+            f"re-identification: max |Δθ| = {diff:.3g}."
+        )
+    if meta and not meta.get("recording_complete", True):
+        lines.append(
+            f"Warning: {escape(str(meta.get('read_report')))}; the report covers "
+            f"the {res['samples']} recovered samples."
+        )
+    return lines
+
+
+def make_report(
+    data: LoopData,
+    controller: RST,
+    meta: dict[str, Any] | None,
+    truth: PlantModel | None,
+    algorithms: Sequence[EstimatorConfig],
+    out_dir: str | Path,
+    settings: ReportSettings,
+) -> dict[str, Any]:
+    """Identify ``data`` with each configuration (the first is the primary one), write the
+    figures, ``index.html``, ``report.json`` (and ``comparison.txt`` for several algorithms) to
+    ``out_dir``, and return what was written.
+
+    ``controller`` is the RST as the predictor sees it (``T = S`` for actuator injection);
+    ``truth`` the true plant when the scenario is known. The returned dict has ``headline``,
+    ``passed``, ``index`` (path), ``files`` (name → what it shows), ``results`` (each algorithm's
+    ``clid identify --json`` dict, with ``source`` = ``settings.source``), ``std`` (standard
+    deviations per algorithm), and, for callers that inspect the figures, ``data`` (the
+    :mod:`.data` objects) and ``figures`` (the matplotlib Figures, by file name).
+    """
+    from ..cli import CliError
+    from . import data as d
+    from . import figures as f
+    from . import html
+
+    if not algorithms:
+        raise CliError("--algorithm: give at least one algorithm")
+    meta = meta or {}
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out: {out} exists and is not a directory")
+    runs = [run_algorithm(data, controller, cfg, settings) for cfg in algorithms]
+    for run in runs:  # the result dicts exactly as `clid identify --json` prints them
+        run.result["source"] = settings.source
+        if meta:
+            run.result["recording"] = {k: v for k, v in meta.items() if k != "model"}
+    primary = runs[0]
+    ts = _sample_time(data, settings.sample_time)
+    objs: dict[str, Any] = {
+        "parameters": d.parameter_trajectories(data, primary, truth),
+        "signals": d.loop_signals(data, primary, settings.injection, settings.setpoint),
+        "uncorrelation": d.uncorrelation(primary),
+        "poles": d.pole_map(runs, controller, truth),
+        "sensitivity": d.sensitivity_curves(runs, controller, truth),
+        "step": d.step_responses(runs, truth, ts),
+    }
+    table = d.comparison_table(runs, truth) if len(runs) > 1 else None
+    if table is not None:
+        objs["comparison"] = table
+    drawers: dict[str, Callable[[Any], Figure]] = {
+        "parameters": f.parameters_figure,
+        "signals": f.signals_figure,
+        "uncorrelation": f.uncorrelation_figure,
+        "poles": f.poles_figure,
+        "sensitivity": f.sensitivity_figure,
+        "step": f.step_figure,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    figs = {}
+    for key, draw in drawers.items():
+        name = f.FIGURE_FILES[key]
+        fig = draw(objs[key])
+        f.save(fig, out / name, dpi=settings.dpi)
+        figs[name] = fig
+    verdicts = primary.validation.verdicts
+    head = d.headline(verdicts)
+    passed = primary.validation.passed
+    truth_theta = d.true_theta(truth, primary.config)
+    files = ["index.html", *figs]
+    if table is not None:
+        (out / "comparison.txt").write_text(d.format_comparison(table) + "\n", encoding="utf-8")
+        files.append("comparison.txt")
+    files.append("report.json")
+    html.write_index(
+        out / "index.html",
+        headline=head,
+        passed=passed,
+        summary=_summary(runs, controller, meta, truth, settings, truth_theta),
+        primary=primary,
+        truth=truth_theta,
+        comparison=table,
+        figures=[(n, FIGURE_TITLES[n], FILE_DESCRIPTIONS[n]) for n in figs],
+        alignment=meta.get("alignment"),
+    )
+    described = {n: FILE_DESCRIPTIONS[n] for n in files}
+    summary = {
+        "headline": head,
+        "passed": passed,
+        "failed": d.failed_tests(verdicts),
+        "source": settings.source,
+        "scenario": settings.scenario,
+        "out_dir": str(out),
+        "index": str(out / "index.html"),
+        "files": described,
+        "algorithms": [r.algorithm for r in runs],
+        "true_theta": truth_theta,
+        "results": [r.result for r in runs],
+        "std": {r.algorithm: [float(x) for x in r.std] for r in runs},
+    }
+    with open(out / "report.json", "w", encoding="utf-8") as fh:
+        json.dump(_json_safe(summary), fh, indent=2)
+        fh.write("\n")
+    return {**summary, "data": objs, "figures": figs}
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+# -- command line ------------------------------------------------------------------------------
+
+
+def parse_algorithms(text: str) -> list[str]:
+    """``"cloe,afcloe"`` → ``["cloe", "afcloe"]`` (order kept, duplicates dropped)."""
+    from ..cli import CliError
+    from ..core.estimators import ALGORITHMS
+
+    names: list[str] = []
+    for part in text.split(","):
+        name = part.strip().lower()
+        if not name:
+            continue
+        if name not in ALGORITHMS:
+            raise CliError(
+                f"--algorithm: unknown algorithm {name!r} "
+                f"(expected a comma-separated list of {', '.join(ALGORITHMS)})"
+            )
+        if name not in names:
+            names.append(name)
+    if not names:
+        raise CliError(f"--algorithm: expected a comma-separated list of algorithms, got {text!r}")
+    return names
+
+
+def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """``clid report`` without the printing: resolve data, controller, orders and truth exactly
+    as ``clid identify`` does (cli.cmd_identify), then :func:`make_report`."""
+    from ..cli import CliError, estimator_config, load_data, resolve_controller
+    from ..core.scenarios import build, scenario_spec
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out: {out} exists and is not a directory")
+    algorithms = parse_algorithms(args.algorithm)
+    data, recorded, meta = load_data(args.file)
+    if meta and not meta.get("recording_complete", True):
+        print(
+            f"clid report: warning: {args.file}: {meta['read_report']}; reporting on the "
+            f"{len(data)} recovered samples",
+            file=sys.stderr,
+        )
+    injection = args.injection or meta.get("injection") or data.injection
+    if injection == "actuator" and data.ru is None:
+        raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")
+    if args.scenario is None and meta.get("scenario"):
+        args.scenario = meta["scenario"]
+    rst, defaults = resolve_controller(args, injection, recorded)
+    if meta.get("model") and defaults is None:
+        defaults = meta["model"]
+    configs = [
+        estimator_config(argparse.Namespace(**{**vars(args), "algorithm": a}), defaults)
+        for a in algorithms
+    ]
+    truth = build(args.scenario, injection=injection).truth if args.scenario else None
+    desc = meta.get("controller_description") or {}
+    setpoint = desc.get("setpoint")
+    if setpoint is None and args.scenario:
+        setpoint = scenario_spec(args.scenario, injection).get("setpoint", 0.0)
+    settings = ReportSettings(
+        injection=injection,
+        two_pass=bool(args.two_pass),
+        source=str(args.file),
+        scenario=args.scenario,
+        sample_time=meta.get("sample_time"),
+        setpoint=setpoint,
+    )
+    return make_report(data, rst, meta, truth, configs, out, settings)
+
+
+def format_summary(rep: dict[str, Any]) -> str:
+    """What ``clid report`` prints: the verdict first, then the files and the comparison."""
+    from .data import format_comparison
+
+    res = rep["results"][0]
+    lines = [
+        rep["headline"],
+        f"{rep['algorithms'][0]} on {rep['source']}: {res['samples']} samples; "
+        f"report in {rep['index']}",
+    ]
+    width = max(len(n) for n in rep["files"])
+    lines += [f"  {n:<{width}}  {desc}" for n, desc in rep["files"].items()]
+    if "comparison" in rep.get("data", {}):
+        lines.append(format_comparison(rep["data"]["comparison"]))
+    return "\n".join(lines)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    rep = report_from_args(args)
+    print(format_summary(rep))
+    return 0
+
+
+def report_for_launch(args: argparse.Namespace, recording: Path, out_dir: Path) -> dict[str, Any]:
+    """The report of a finished ``clid launch`` run, from its recording, with the launch's
+    estimator settings (same as ``clid report RECORDING --algorithm A …``)."""
+    ns = argparse.Namespace(**vars(args))
+    ns.file = str(recording)
+    ns.out = str(out_dir)
+    for key in ("R", "S", "T"):
+        setattr(ns, key, None)
+    ns.two_pass = False
+    return report_from_args(ns)
+
+
+def register(sub: Any, handlers: dict[str, Any]) -> None:
+    from ..cli import add_controller_args, add_model_args
+
+    p = sub.add_parser(
+        "report",
+        help="write figures and an index.html of an identification (one or several algorithms)",
+    )
+    p.add_argument("file", help="CSV (t,r,u,y[,ru]) or MCAP recording")
+    p.add_argument(
+        "--algorithm",
+        default="afcloe",
+        help="comma-separated algorithms (rls, cloe, fcloe, afcloe, xcloe); the first "
+        "is the primary one (default afcloe)",
+    )
+    add_model_args(p, with_algorithm=False)
+    add_controller_args(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
+    handlers["report"] = cmd_report

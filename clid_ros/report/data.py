@@ -1,0 +1,415 @@
+"""What each report figure shows, computed apart from any plotting (python-control style).
+
+One small frozen dataclass per figure, built by a pure numpy function from an identification run
+(:class:`AlgorithmRun`); :mod:`clid_ros.report.figures` only draws them, so tests check the numbers
+here and the artists there against each other.
+
+* :class:`ParameterTrajectories` — θ̂(t) of the recursive estimator (Landau, seeds/001, "CLOE
+  Algorithms"), with the true values when the scenario is known and the structure matches.
+* :class:`LoopSignals` — excitation, setpoint, plant input and output with the model's closed-loop
+  prediction ŷ (Rivera, seeds/000, ITCLI's "Input signal" / "Output signal" / "Full input signal").
+* :class:`Uncorrelation` — RN(i) with the ±2.17/√N band (seeds/001, "« Uncorrelation » Test").
+* :class:`PoleMap` — closed-loop poles computed from model + controller (x) against those
+  identified from [r, y] (o) (seeds/001, "Poles map").
+* :class:`SensitivityCurves` — |Syp|, |Syr|, |Sup|, |Syv| and the r→y transfer in dB over the
+  normalised frequency, model against truth (or a second model), with the Vinnicombe ν-gap
+  (seeds/001, "Notations" and "Validation"; seeds/000, ITCLI's "Additive Error" panel).
+* :class:`StepResponses` — open-loop step responses of the identified plants against the true one
+  (seeds/000, "Model Step Response Comparison").
+* :class:`ComparisonTable` — the algorithms on the same data (seeds/001, "File SIMUBF –
+  comparison of identified models").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..core.closedloop import LoopData
+from ..core.estimators import Estimator, EstimatorConfig, PlantModel, Trajectory
+from ..core.plants import step_response
+from ..core.poly import RST, char_poly, roots, sensitivities
+from ..core.validation import RN_PRACTICAL, Thresholds, ValidationResult
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+#: the four sensitivity functions of seeds/001 "Notations", then the r → y transfer
+SENSITIVITY_NAMES = ("Syp", "Syr", "Sup", "Syv", "Hyr")
+
+#: labels of the seed 001 table ("File SIMUBF – comparison of identified models")
+METHOD_LABELS = {
+    "afcloe": "AF-CLOE",
+    "cloe": "CLOE",
+    "fcloe": "F-CLOE",
+    "xcloe": "X-CLOE",
+    "rls": "OL type identification (RLS)",
+}
+
+#: the tests of :func:`clid_ros.core.validation.validate`, in the order of the README's table
+TEST_ORDER = ("uncorrelation", "uncorrelation_practical", "pole_closeness", "nu_gap", "fit")
+
+
+@dataclass
+class AlgorithmRun:
+    """One algorithm on the report's data: what ``clid identify --json`` prints, plus the
+    estimator, its validation and its per-sample trajectory (``estimators.identify``)."""
+
+    config: EstimatorConfig
+    estimator: Estimator
+    validation: ValidationResult
+    result: dict[str, Any]
+    trajectory: Trajectory
+    std: FloatArray
+
+    @property
+    def algorithm(self) -> str:
+        return self.config.algorithm
+
+    @property
+    def model(self) -> PlantModel:
+        return self.estimator.model()
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.result["parameter_names"])
+
+
+def method_label(algorithm: str) -> str:
+    return METHOD_LABELS.get(algorithm, algorithm)
+
+
+def failed_tests(verdicts: dict[str, str]) -> list[str]:
+    return [k for k in TEST_ORDER if verdicts.get(k, "pass") != "pass"] + [
+        k for k, v in verdicts.items() if k not in TEST_ORDER and v != "pass"
+    ]
+
+
+def headline(verdicts: dict[str, str]) -> str:
+    """The report's first line, in words: ``Validation FAILED: a, b`` or ``Validation passed:
+    all 5 tests``."""
+    failed = failed_tests(verdicts)
+    if failed:
+        return f"Validation FAILED: {', '.join(failed)}"
+    return f"Validation passed: all {len(verdicts)} tests"
+
+
+# -- truth --------------------------------------------------------------------------------------
+
+
+def true_theta(truth: PlantModel | None, config: EstimatorConfig) -> dict[str, float]:
+    """True ``a1…a_na, b1…b_nb`` when the model structure equals the true one (same na, nb, d):
+    ``a_i = A[i]``, ``b_i = B[d + i]`` (B carries its d + 1 leading zeros); else ``{}``."""
+    if truth is None:
+        return {}
+    A = np.asarray(truth.A, dtype=float)
+    B = np.asarray(truth.B, dtype=float)
+    na_true = A.size - 1
+    nb_true = B.size - truth.d - 1
+    if (config.na, config.nb, config.d) != (na_true, nb_true, truth.d):
+        return {}
+    out = {f"a{i + 1}": float(a) for i, a in enumerate(A[1:])}
+    out.update({f"b{i + 1}": float(b) for i, b in enumerate(B[truth.d + 1 :])})
+    return out
+
+
+# -- 1. parameter trajectories ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParameterTrajectories:
+    algorithm: str
+    t: FloatArray  # (N,) sample times [s]
+    names: tuple[str, ...]
+    theta: FloatArray  # (N, n): θ̂ after each sample (estimators.identify's Trajectory.theta)
+    final: FloatArray  # θ̂(N)
+    std: FloatArray  # √(σ̂² diag F) at the end
+    truth: dict[str, float]  # true values of the parameters that have one
+
+
+def parameter_trajectories(
+    data: LoopData, run: AlgorithmRun, truth: PlantModel | None
+) -> ParameterTrajectories:
+    theta = np.asarray(run.trajectory.theta, dtype=float)
+    return ParameterTrajectories(
+        algorithm=run.algorithm,
+        t=np.asarray(data.t, dtype=float),
+        names=tuple(run.names),
+        theta=theta,
+        final=np.asarray(run.result["theta"], dtype=float),
+        std=np.asarray(run.std, dtype=float),
+        truth=true_theta(truth, run.config),
+    )
+
+
+# -- 2. loop signals ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoopSignals:
+    injection: str
+    t: FloatArray
+    excitation: FloatArray  # x(t): added to the setpoint, or to the controller output
+    setpoint: FloatArray  # the setpoint level (constant here)
+    reference: FloatArray  # r(t) = setpoint (+ x for setpoint injection)
+    u: FloatArray
+    y: FloatArray
+    yhat: FloatArray  # closed-loop simulation of the primary model under the controller
+    setpoint_known: bool
+
+
+def loop_signals(
+    data: LoopData, run: AlgorithmRun, injection: str, setpoint: float | None
+) -> LoopSignals:
+    """ITCLI's signal plots (seeds/000): x, setpoint, r, u, y and ŷ. ``setpoint`` ``None``
+    (a CSV without scenario) is taken as 0 and said so (``setpoint_known``)."""
+    sp = 0.0 if setpoint is None else float(setpoint)
+    r = np.asarray(data.r, dtype=float)
+    x = (
+        np.asarray(data.ru, dtype=float)
+        if injection == "actuator" and data.ru is not None
+        else r - sp
+    )
+    return LoopSignals(
+        injection=injection,
+        t=np.asarray(data.t, dtype=float),
+        excitation=x,
+        setpoint=np.full(r.shape, sp),
+        reference=r,
+        u=np.asarray(data.u, dtype=float),
+        y=np.asarray(data.y, dtype=float),
+        yhat=np.asarray(run.validation.yhat, dtype=float),
+        setpoint_known=setpoint is not None,
+    )
+
+
+# -- 3. uncorrelation test ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Uncorrelation:
+    algorithm: str
+    lags: NDArray[np.int_]  # 0 … max(na, nb + d)
+    rn: FloatArray
+    threshold: float  # 2.17/√N
+    practical: float  # 0.15
+    samples: int
+    rn_max: float
+    verdict: str
+
+
+def uncorrelation(run: AlgorithmRun) -> Uncorrelation:
+    v = run.validation
+    return Uncorrelation(
+        algorithm=run.algorithm,
+        lags=np.arange(v.rn.size),
+        rn=np.asarray(v.rn, dtype=float),
+        threshold=float(v.rn_threshold),
+        practical=RN_PRACTICAL,
+        samples=int(v.samples),
+        rn_max=float(v.rn_max),
+        verdict=v.verdicts["uncorrelation"],
+    )
+
+
+# -- 4. pole map --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PoleMap:
+    primary: str
+    computed: dict[str, ComplexArray]  # algorithm -> roots of Â S + B̂ R
+    identified: ComplexArray  # poles of the closed loop identified from [r, y]
+    truth: ComplexArray | None  # roots of A S + B R of the true plant
+    pole_distance: float
+    threshold: float
+    verdict: str
+
+
+def pole_map(runs: list[AlgorithmRun], controller: RST, truth: PlantModel | None) -> PoleMap:
+    v = runs[0].validation
+    return PoleMap(
+        primary=runs[0].algorithm,
+        computed={r.algorithm: np.asarray(r.validation.poles_computed) for r in runs},
+        identified=np.asarray(v.poles_identified),
+        truth=None if truth is None else roots(char_poly(truth.A, truth.B, controller)),
+        pole_distance=float(v.pole_distance),
+        threshold=Thresholds().pole_distance,
+        verdict=v.verdicts["pole_closeness"],
+    )
+
+
+# -- 5. sensitivity functions -------------------------------------------------------------------
+
+
+def db(values: NDArray[np.complex128]) -> FloatArray:
+    """``20 log10 |values|`` (−inf where a value is exactly 0)."""
+    with np.errstate(divide="ignore"):
+        return np.asarray(20.0 * np.log10(np.abs(values)), dtype=float)
+
+
+def frequency_grid(n: int = 512) -> FloatArray:
+    """Normalised frequencies ``f = ω/2π`` in cycles/sample, ``0.5 k/n``, k = 1 … n (ω = 0 is
+    left out: an integrating controller makes ``Syp(1) = 0``)."""
+    return 0.5 * np.arange(1, n + 1) / n
+
+
+@dataclass(frozen=True)
+class SensitivityCurves:
+    primary: str
+    freq: FloatArray  # f = ω/2π [cycles/sample]
+    model: dict[str, FloatArray]  # name -> dB, with the primary model's A, B and the controller
+    reference: dict[str, FloatArray] | None  # the same with the true plant (or a second model)
+    reference_label: str | None
+    identified_cl: FloatArray | None  # |Hyr| of the closed loop identified from [r, y], dB
+    nu_gap: float
+    nu_gap_verdict: str
+
+
+def sensitivity_curves(
+    runs: list[AlgorithmRun], controller: RST, truth: PlantModel | None, n_freq: int = 512
+) -> SensitivityCurves:
+    """Syp = AS/P, Syr = BR/P, Sup = −AR/P, Syv = BS/P, Hyr = BT/P (core.poly.sensitivities) of
+    the primary model, against the true plant when known, else against the second algorithm."""
+    f = frequency_grid(n_freq)
+    w = 2.0 * math.pi * f
+
+    def curves(A: Any, B: Any) -> dict[str, FloatArray]:
+        tfs = sensitivities(A, B, controller)
+        return {k: db(tfs[k].freqresp(w)) for k in SENSITIVITY_NAMES}
+
+    m = runs[0].model
+    ref: dict[str, FloatArray] | None = None
+    label: str | None = None
+    if truth is not None:
+        ref, label = curves(truth.A, truth.B), "true plant"
+    elif len(runs) > 1:
+        m2 = runs[1].model
+        ref, label = curves(m2.A, m2.B), f"{runs[1].algorithm} model"
+    v = runs[0].validation
+    ident = None if v.identified_cl is None else db(v.identified_cl.freqresp(w))
+    return SensitivityCurves(
+        primary=runs[0].algorithm,
+        freq=f,
+        model=curves(m.A, m.B),
+        reference=ref,
+        reference_label=label,
+        identified_cl=ident,
+        nu_gap=float(v.nu_gap),
+        nu_gap_verdict=v.verdicts["nu_gap"],
+    )
+
+
+# -- 6. step responses --------------------------------------------------------------------------
+
+
+def settling_samples(A: Any, *, low: int = 30, high: int = 400) -> int:
+    """Samples for a step plot: 1 % settling of the slowest pole of ``A``, 1.5×, clipped."""
+    rho = float(np.max(np.abs(roots(A)), initial=0.0))
+    if not rho < 1.0:
+        return 100
+    if rho <= 1e-3:
+        return low
+    return int(min(high, max(low, math.ceil(1.5 * math.log(0.01) / math.log(rho)))))
+
+
+@dataclass(frozen=True)
+class StepResponses:
+    primary: str
+    t: FloatArray  # k · T
+    models: dict[str, FloatArray]  # algorithm -> step response of B̂/Â
+    truth: FloatArray | None
+
+
+def step_responses(
+    runs: list[AlgorithmRun], truth: PlantModel | None, sample_time: float
+) -> StepResponses:
+    """Unit step ``u(k) = 1, k ≥ 0`` through ``B/A`` (core.plants.step_response)."""
+    n = max(settling_samples((truth or runs[0].model).A), settling_samples(runs[0].model.A))
+    models = {}
+    for r in runs:
+        m = r.model
+        models[r.algorithm] = step_response(m.B, m.A, n)
+    return StepResponses(
+        primary=runs[0].algorithm,
+        t=np.arange(n, dtype=float) * float(sample_time),
+        models=models,
+        truth=None if truth is None else step_response(truth.B, truth.A, n),
+    )
+
+
+# -- 7. comparison table ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    algorithm: str | None  # None: the nominal (true) model
+    label: str
+    theta: dict[str, float]
+    loss: float | None  # closed-loop error variance R(0)
+    rn_max: float | None
+    nu_gap: float | None
+    pole_distance: float | None
+    fit_percent: float | None
+    failed: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ComparisonTable:
+    names: tuple[str, ...]  # a and b columns (union, in order of appearance)
+    rows: tuple[ComparisonRow, ...]
+    rn_threshold: float
+
+
+def comparison_table(runs: list[AlgorithmRun], truth: PlantModel | None) -> ComparisonTable:
+    """Seed 001's table: one row per algorithm (θ̂, R(0), RN max, …), the nominal model first
+    when the scenario is known. Values are those of each algorithm's result JSON."""
+    names: list[str] = []  # plant parameters only, as in the seed (X-CLOE's h: in its result)
+    for r in runs:
+        names += [n for n in r.names if n not in names and n[:1] in ("a", "b")]
+    rows = []
+    nominal = true_theta(truth, runs[0].config)
+    if nominal:
+        rows.append(ComparisonRow(None, "Nominal model", nominal, None, None, None, None, None, ()))
+    for r in runs:
+        v = r.result["validation"]
+        rows.append(
+            ComparisonRow(
+                algorithm=r.algorithm,
+                label=method_label(r.algorithm),
+                theta=dict(zip(r.names, r.result["theta"], strict=True)),
+                loss=v["loss"],
+                rn_max=v["rn_max"],
+                nu_gap=v["nu_gap"],
+                pole_distance=v["pole_distance"],
+                fit_percent=v["fit_percent"],
+                failed=tuple(failed_tests(v["verdicts"])),
+            )
+        )
+    return ComparisonTable(
+        names=tuple(names), rows=tuple(rows), rn_threshold=runs[0].validation.rn_threshold
+    )
+
+
+def format_comparison(table: ComparisonTable) -> str:
+    """Fixed-width text form of :class:`ComparisonTable` (``comparison.txt``)."""
+
+    def num(x: float | None, fmt: str = "{:.4f}") -> str:
+        return "" if x is None or not math.isfinite(x) else fmt.format(x)
+
+    head = f"{'Method':<30}" + "".join(f"{n:>10}" for n in table.names)
+    head += f"{'R(0)':>10}{'RN(max)':>10}{'nu-gap':>10}{'fit %':>8}  failed tests"
+    lines = [head, f"(uncorrelation bound 2.17/sqrt(N) = {table.rn_threshold:.4f})"]
+    for row in table.rows:
+        line = f"{row.label:<30}" + "".join(f"{num(row.theta.get(n)):>10}" for n in table.names)
+        line += f"{num(row.loss, '{:.5f}'):>10}{num(row.rn_max):>10}{num(row.nu_gap):>10}"
+        line += f"{num(row.fit_percent, '{:.1f}'):>8}  "
+        line += ", ".join(row.failed) if row.algorithm else ""
+        if row.algorithm and not row.failed:
+            line += "none"
+        lines.append(line.rstrip())
+    return "\n".join(lines)

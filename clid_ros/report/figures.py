@@ -1,0 +1,340 @@
+"""Draw the report's figures from :mod:`clid_ros.report.data` (matplotlib, no display).
+
+Object-oriented matplotlib only: a :class:`matplotlib.figure.Figure` with its own
+:class:`~matplotlib.backends.backend_agg.FigureCanvasAgg`, never pyplot, so there is no global
+state and no display is needed. Every plotted series carries a ``gid`` (``theta:a1``,
+``signal:y``, ``model:Syp`` …) so that tests read the plotted data back from the figure objects
+(:func:`lines_by_gid`) and compare it with what :mod:`~clid_ros.report.data` computed.
+
+Figures follow the seeds: ITCLI's signal plots and step-response comparison (Rivera, seeds/000),
+CLID's RN(i) bars, pole map and ν-gap (Landau, seeds/001).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from . import data as d
+
+PASS_COLOUR = "tab:green"
+FAIL_COLOUR = "tab:red"
+
+
+def _new(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _verdict_colour(verdict: str) -> str:
+    return PASS_COLOUR if verdict == "pass" else FAIL_COLOUR
+
+
+def lines_by_gid(fig: Figure) -> dict[str, Line2D]:
+    """Every line of ``fig`` that has a gid, by gid."""
+    out = {}
+    for ax in fig.axes:
+        for line in ax.get_lines():
+            gid = line.get_gid()
+            if gid:
+                out[gid] = line
+    return out
+
+
+#: noise-model parameters (X-CLOE's h) get a legend only when there are few of them
+MAX_LEGEND_NOISE = 8
+
+
+def parameters_figure(p: d.ParameterTrajectories) -> Figure:
+    """θ̂(t) per parameter; the true value dashed in the same colour (seeds/001 CLOE family).
+    X-CLOE's noise-model parameters h (up to deg S + … of them) go to a second panel."""
+    plant = [i for i, n in enumerate(p.names) if not n.startswith("h")]
+    noise = [i for i, n in enumerate(p.names) if n.startswith("h")]
+    fig = _new(8.0, 6.5 if noise else 4.5)
+    axes = fig.subplots(2, 1, sharex=True) if noise else [fig.add_subplot()]
+    for ax, idx in zip(axes, (plant, noise), strict=False):
+        for k, i in enumerate(idx):
+            name = p.names[i]
+            colour = f"C{k % 10}"
+            label = f"{name} = {p.final[i]:.4f} ± {p.std[i]:.4f}"
+            show = ax is axes[0] or len(idx) <= MAX_LEGEND_NOISE
+            ax.plot(
+                p.t,
+                p.theta[:, i],
+                color=colour,
+                lw=1.2,
+                gid=f"theta:{name}",
+                label=label if show else None,
+            )
+            if name in p.truth:
+                ax.axhline(
+                    p.truth[name],
+                    color=colour,
+                    ls="--",
+                    lw=0.9,
+                    gid=f"truth:{name}",
+                    label=f"{name} true = {p.truth[name]:g}",
+                )
+        ax.set_ylabel("estimate")
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small", ncol=2)
+    axes[-1].set_xlabel("time [s]")
+    truth = " (dashed: true values)" if p.truth else ""
+    axes[0].set_title(f"Parameter estimates, {d.method_label(p.algorithm)}{truth}")
+    if noise:
+        axes[1].set_title(f"noise-model parameters h1 … h{len(noise)} (X-CLOE)")
+    return fig
+
+
+def signals_figure(s: d.LoopSignals) -> Figure:
+    """ITCLI's signal plots (seeds/000): excitation, setpoint/reference, plant input, output."""
+    fig = _new(8.0, 8.0)
+    axes = fig.subplots(4, 1, sharex=True)
+    where = "setpoint" if s.injection == "setpoint" else "controller output"
+    axes[0].plot(s.t, s.excitation, drawstyle="steps-post", lw=0.9, gid="signal:x")
+    axes[0].set_ylabel("x")
+    axes[0].set_title(f"excitation x(t), added to the {where}")
+    sp_label = "setpoint" if s.setpoint_known else "setpoint (unknown: taken as 0)"
+    axes[1].plot(
+        s.t, s.reference, drawstyle="steps-post", lw=0.9, gid="signal:r", label="reference r"
+    )
+    axes[1].plot(s.t, s.setpoint, color="k", ls="--", lw=0.9, gid="signal:setpoint", label=sp_label)
+    axes[1].set_ylabel("r")
+    axes[1].set_title("setpoint and reference")
+    axes[1].legend(loc="upper right", fontsize="small")
+    axes[2].plot(s.t, s.u, drawstyle="steps-post", lw=0.9, color="C2", gid="signal:u")
+    axes[2].set_ylabel("u")
+    axes[2].set_title("plant input u(t)")
+    axes[3].plot(s.t, s.y, lw=0.9, color="C3", gid="signal:y", label="measured y")
+    axes[3].plot(
+        s.t,
+        s.yhat,
+        lw=0.9,
+        color="k",
+        alpha=0.7,
+        gid="signal:yhat",
+        label="model, closed-loop simulation ŷ",
+    )
+    axes[3].set_ylabel("y")
+    axes[3].set_title("plant output y(t)")
+    axes[3].legend(loc="upper right", fontsize="small")
+    axes[3].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig
+
+
+def uncorrelation_figure(u: d.Uncorrelation) -> Figure:
+    """RN(i) bars with the ±2.17/√N band (seeds/001, "« Uncorrelation » Test"); RN(0) grey: it
+    is not part of the test."""
+    fig = _new(7.0, 4.0)
+    ax = fig.add_subplot()
+    colours = ["0.6"] + [
+        _verdict_colour("pass" if abs(x) <= u.threshold else "fail") for x in u.rn[1:]
+    ]
+    ax.bar(u.lags, u.rn, color=colours, width=0.6, gid="rn")
+    for sign in (1, -1):
+        tag = "+" if sign > 0 else "-"
+        ax.axhline(
+            sign * u.threshold,
+            color="k",
+            ls="--",
+            lw=1.0,
+            gid=f"band:{tag}",
+            label="±2.17/√N" if sign > 0 else None,
+        )
+        ax.axhline(
+            sign * u.practical,
+            color="0.5",
+            ls=":",
+            lw=1.0,
+            gid=f"practical:{tag}",
+            label="±0.15 (practical)" if sign > 0 else None,
+        )
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xticks(u.lags)
+    ax.set_xlabel("lag i")
+    ax.set_ylabel("RN(i)")
+    ax.set_title(
+        f"Uncorrelation test, {d.method_label(u.algorithm)}: |RN|max = {u.rn_max:.4f}, "
+        f"bound {u.threshold:.4f} (N = {u.samples}): {u.verdict}",
+        color=_verdict_colour(u.verdict),
+        fontsize="medium",
+    )
+    lim = max(1.5 * u.practical, 1.2 * float(np.max(np.abs(u.rn[1:]), initial=0.0)))
+    ax.set_ylim(-lim, max(lim, 1.05 * float(np.max(u.rn, initial=0.0))))
+    ax.legend(loc="upper right", fontsize="small")
+    ax.grid(True, axis="y", alpha=0.3)
+    return fig
+
+
+def poles_figure(p: d.PoleMap) -> Figure:
+    """Pole map (seeds/001): x computed poles of the simulated closed loop (model + controller),
+    o identified poles of the true closed loop (from [r, y]), + the true plant's, unit circle."""
+    fig = _new(6.0, 6.0)
+    ax = fig.add_subplot()
+    w = np.linspace(0.0, 2.0 * math.pi, 361)
+    ax.plot(np.cos(w), np.sin(w), color="k", lw=0.8, gid="unit_circle")
+    ax.plot(
+        p.identified.real,
+        p.identified.imag,
+        "o",
+        mfc="none",
+        mec="C0",
+        ms=10,
+        mew=1.5,
+        gid="identified",
+        label="identified from [r, y] (o)",
+    )
+    for i, (alg, poles) in enumerate(p.computed.items()):
+        primary = alg == p.primary
+        ax.plot(
+            poles.real,
+            poles.imag,
+            "x",
+            color="C3" if primary else f"C{(i + 4) % 10}",
+            ms=10 if primary else 7,
+            mew=2.0 if primary else 1.0,
+            gid=f"computed:{alg}",
+            label=f"computed, {d.method_label(alg)} model (x)",
+        )
+    if p.truth is not None:
+        ax.plot(
+            p.truth.real,
+            p.truth.imag,
+            "+",
+            color="k",
+            ms=9,
+            gid="truth",
+            label="true plant + controller (+)",
+        )
+    ax.axhline(0.0, color="0.7", lw=0.5)
+    ax.axvline(0.0, color="0.7", lw=0.5)
+    ax.set_aspect("equal")
+    ax.set_xlabel("Re z")
+    ax.set_ylabel("Im z")
+    dist = "n/a" if not math.isfinite(p.pole_distance) else f"{p.pole_distance:.3f}"
+    ax.set_title(
+        f"Closed-loop poles: distance {dist} (≤ {p.threshold:g}): {p.verdict}",
+        color=_verdict_colour(p.verdict),
+        fontsize="medium",
+    )
+    ax.legend(loc="lower left", fontsize="x-small")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+SENS_TITLES = {
+    "Syp": "|Syp| = |AS/P| (output sensitivity)",
+    "Syr": "|Syr| = |BR/P| (complementary)",
+    "Sup": "|Sup| = |AR/P| (input sensitivity)",
+    "Syv": "|Syv| = |BS/P| (input-disturbance)",
+    "Hyr": "|Hyr| = |BT/P| (reference to output)",
+}
+
+
+def sensitivity_figure(s: d.SensitivityCurves) -> Figure:
+    """Bode magnitudes of the sensitivity functions (seeds/001 "Notations"), model vs truth;
+    the r → y panel adds the closed loop identified from data, on which the ν-gap is taken."""
+    fig = _new(10.0, 10.0)
+    axes = fig.subplots(3, 2, sharex=True).ravel()
+    for ax, name in zip(axes, d.SENSITIVITY_NAMES, strict=False):
+        ax.plot(
+            s.freq,
+            s.model[name],
+            color="C3",
+            lw=1.3,
+            gid=f"model:{name}",
+            label=f"{s.primary} model",
+        )
+        if s.reference is not None:
+            ax.plot(
+                s.freq,
+                s.reference[name],
+                color="k",
+                ls="--",
+                lw=1.0,
+                gid=f"reference:{name}",
+                label=s.reference_label,
+            )
+        if name == "Hyr" and s.identified_cl is not None:
+            ax.plot(
+                s.freq,
+                s.identified_cl,
+                color="C0",
+                ls=":",
+                lw=1.3,
+                gid="identified_cl",
+                label="identified from [r, y]",
+            )
+        ax.set_title(SENS_TITLES[name], fontsize="medium")
+        ax.set_ylabel("dB")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="x-small")
+    for ax in axes[len(d.SENSITIVITY_NAMES) :]:
+        fig.delaxes(ax)
+    for ax in axes[3:5]:
+        ax.set_xlabel("normalised frequency f = ω/2π [cycles/sample]")
+        ax.xaxis.set_tick_params(labelbottom=True)
+    fig.suptitle(
+        f"Sensitivity functions; Vinnicombe ν-gap (identified vs computed closed loop) "
+        f"= {s.nu_gap:.4f}: {s.nu_gap_verdict}",
+        color=_verdict_colour(s.nu_gap_verdict),
+    )
+    return fig
+
+
+def step_figure(s: d.StepResponses) -> Figure:
+    """Model step response comparison (seeds/000): identified plants vs the true one."""
+    fig = _new(7.0, 4.5)
+    ax = fig.add_subplot()
+    if s.truth is not None:
+        ax.plot(
+            s.t,
+            s.truth,
+            color="k",
+            lw=2.0,
+            drawstyle="steps-post",
+            gid="step:truth",
+            label="true plant",
+        )
+    for i, (alg, y) in enumerate(s.models.items()):
+        primary = alg == s.primary
+        ax.plot(
+            s.t,
+            y,
+            lw=1.6 if primary else 1.0,
+            ls="-" if primary else "--",
+            color="C3" if primary else f"C{(i + 4) % 10}",
+            drawstyle="steps-post",
+            gid=f"step:{alg}",
+            label=f"{d.method_label(alg)} model",
+        )
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("y")
+    ax.set_title("Open-loop step response of the identified plant")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize="small")
+    return fig
+
+
+#: file name -> (figure builder, one line on what it shows)
+FIGURE_FILES = {
+    "parameters": "parameters.png",
+    "signals": "signals.png",
+    "uncorrelation": "uncorrelation.png",
+    "poles": "poles.png",
+    "sensitivity": "sensitivity.png",
+    "step": "step.png",
+}
+
+
+def save(fig: Figure, path: Path, dpi: int = 100) -> None:
+    fig.savefig(path, dpi=dpi)
