@@ -85,7 +85,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     """Node parameters for a ``clid launch`` run (shared by recording and tests)."""
     from .core.scenarios import build
 
-    setup = build(args.scenario, injection=args.injection, samples=args.samples)
+    over = {"sample_time": args.sample_time} if getattr(args, "sample_time", None) else None
+    setup = build(args.scenario, injection=args.injection, samples=args.samples, overrides=over)
     cfg = estimator_config(args, setup.model)
     common = {
         "scenario": args.scenario,
@@ -94,6 +95,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         "samples": setup.samples,
         "mode": "realtime" if args.realtime else "lockstep",
     }
+    if over:
+        common["sample_time"] = float(args.sample_time)
     extra_sub = 1 if recorder else 0
     est: dict[str, Any] = {
         "algorithm": cfg.algorithm, "scenario": args.scenario, "na": cfg.na, "nb": cfg.nb,
@@ -343,6 +346,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
 def plan_sample_time(args: argparse.Namespace) -> float:
     from .core.scenarios import scenario_spec
 
+    if args.sample_time:
+        return float(args.sample_time)
     return float(scenario_spec(args.scenario, args.injection)["sample_time"])
 
 
@@ -353,6 +358,12 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="plant noise seed (default 0)")
     p.add_argument("--samples", type=int, default=None, help="samples (default: scenario's)")
     p.add_argument("--injection", choices=["setpoint", "actuator"], default=None)
+    p.add_argument(
+        "--sample-time",
+        type=float,
+        default=None,
+        help="override the scenario's sample period [s] (e.g. 0.001 for 1 kHz)",
+    )
     p.add_argument("--realtime", action="store_true",
                    help="run on timers at the sample period instead of lock-step")  # fmt: skip
     add_model_args(p)

@@ -261,8 +261,9 @@ def test_estimator_bad_samples_are_detected_and_never_corrupt(tmp_path: Path) ->
                     pub_y.publish(c.sample_msg(ns, ["y"], [123.0]))
                 vals = [data.u[k], data.u[k], data.r[k], data.r[k]]
                 pub_u.publish(c.sample_msg(ns, ["u", "u_c", "r", "x"], vals))
-                if k == 40:  # a stale sample from the past
-                    pub_y.publish(c.sample_msg(35 * 1_000_000_000, ["y"], [0.0]))
+                if k == 40:  # a stale sample from the past (far enough back that it cannot be
+                    # the estimator's latest sample, which would make it a duplicate instead)
+                    pub_y.publish(c.sample_msg(8 * 1_000_000_000, ["y"], [0.0]))
                 sent.append(k)
             pr.wait_for(lambda: len(pr.got(c.TOPIC_MODEL)) >= 58, 30, "58 estimates")
             time.sleep(0.6)

@@ -45,6 +45,7 @@ OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 DIVERGENCE_LIMIT = 1e8
+LATENCY_KEEP = 200_000
 
 
 class EstimatorNode(Node):
@@ -69,6 +70,9 @@ class EstimatorNode(Node):
         self.bad_input_events = 0
         self.last_stamp = 0
         self.t_start: float | None = None
+        # latency sample stamp -> estimate published [ns], last LATENCY_KEEP samples
+        self.latency = np.zeros(LATENCY_KEEP, dtype=np.int64)
+        self.n_latency = 0
 
         self.pub_model = self.create_publisher(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS)
         self.pub_theta = self.create_publisher(Float64MultiArray, c.TOPIC_THETA, c.OUTPUT_QOS)
@@ -345,6 +349,8 @@ class EstimatorNode(Node):
         n = est.samples
         if n % self.p_publish_every == 0:
             self.publish_estimate(stamp, yhat)
+            self.latency[self.n_latency % LATENCY_KEEP] = self.get_clock().now().nanoseconds - stamp
+            self.n_latency += 1
         if self.p_samples and n >= self.p_samples:
             self.finish()
         elif self.p_validate_every and n % self.p_validate_every == 0:
@@ -395,9 +401,20 @@ class EstimatorNode(Node):
         self.publish_diagnostics()
         return val
 
+    def latency_stats(self) -> dict[str, float] | None:
+        """p50 / p99 / max of stamp → estimate-published latency in µs (real-time runs: the stamp
+        is the plant's clock at sampling; in lock-step the stamps are k·T and this is moot)."""
+        n = min(self.n_latency, LATENCY_KEEP)
+        if n == 0:
+            return None
+        lat = self.latency[:n] / 1e3
+        return {"p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)),
+                "max_us": float(lat.max()), "n": n}  # fmt: skip
+
     def result(self) -> dict[str, Any]:
         assert self.est is not None
         extra = {
+            "latency": self.latency_stats(),
             "alignment": self.aligner.counters.as_dict() if self.aligner else {},
             "resets": self.resets,
             "controller_description": self.ctrl_desc,

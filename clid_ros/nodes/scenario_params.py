@@ -24,6 +24,9 @@ def declare_scenario(node: Node) -> dict[str, Any]:
         "samples": c.declare(node, "samples", 0,
                              "samples to run (0 = the scenario's default, -1 = unlimited)",
                              read_only=True, int_range=(-1, 2**31 - 1)),
+        "sample_time": c.declare(node, "sample_time", 0.0,
+                                 "sample period [s] (0 = the scenario's; a continuous plant is "
+                                 "re-sampled by ZOH)", read_only=True, float_range=(0.0, 1e6)),
         "mode": c.declare(node, "mode", "lockstep",
                           "clock: lockstep (deterministic, as fast as DDS allows) or realtime "
                           "(timers at the sample period)", read_only=True),
@@ -41,7 +44,10 @@ def setup_from_params(
     node: Node, p: dict[str, Any], overrides: dict[str, Any] | None = None
 ) -> Setup:
     samples = p["samples"] if p["samples"] > 0 else None
+    over = dict(overrides or {})
+    if p.get("sample_time"):
+        over["sample_time"] = p["sample_time"]
     return build(
         p["scenario"], injection=p["injection"] or None, seed=p["seed"], samples=samples,
-        overrides=overrides,
+        overrides=over or None,
     )  # fmt: skip

@@ -1,0 +1,96 @@
+"""Real-time operation at 1 kHz: lost or misaligned samples, estimator latency, CPU per node.
+
+Runs the suite on timers (``clid launch --realtime``) at ``--rate`` Hz (default 1000) for
+``--seconds`` (default 60) on the SIMUBF loop, and prints:
+
+* samples the estimator paired, and the alignment counters (gaps, lost, duplicates,
+  out-of-order — all must be 0), plus the plant's late answers (a controller answer that missed
+  its sample period: the plant then holds the previous input);
+* the estimator's latency from the sample stamp (plant clock at sampling) to the estimate being
+  published: p50, p99, max;
+* CPU per node process (user + system time over the run / wall time), from /proc.
+
+    python benchmarks/realtime_rate.py [--rate 1000] [--seconds 60] [--algorithm afcloe]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz]")
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--algorithm", default="afcloe")
+    args = ap.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from std_msgs.msg import String
+
+    from clid_ros.cli import build_parser
+    from clid_ros.launcher import Launcher, ResultWatcher, make_plan
+    from clid_ros.nodes import common as c
+
+    samples = int(args.rate * args.seconds)
+    parser, _ = build_parser()
+    largs = parser.parse_args(["launch", "--scenario", "simubf", "--realtime", "--sample-time",
+                               repr(1.0 / args.rate), "--samples", str(samples), "--algorithm",
+                               args.algorithm, "--validate-every", "0"])  # fmt: skip
+    plan = make_plan(largs)
+    launcher = Launcher(plan, log_dir=Path(tempfile.mkdtemp(prefix="clid_rt_")))
+    watcher = ResultWatcher()
+    plant_status: dict[str, object] = {}
+    watcher.node.create_subscription(
+        String, c.TOPIC_STATUS + "/plant", lambda m: plant_status.update(json.loads(m.data)),
+        c.LATCHED_QOS,
+    )  # fmt: skip
+    launcher.start()
+    try:
+        deadline = time.monotonic() + 120
+        while watcher.status.get("sample", 0) < 10 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        cpu0 = {ch.name: cpu_seconds(ch.proc.pid) for ch in launcher.children}
+        t0 = time.monotonic()
+        deadline = t0 + args.seconds * 2 + 60
+        while watcher.result is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        t1 = time.monotonic()
+        cpu1 = {ch.name: cpu_seconds(ch.proc.pid) for ch in launcher.children}
+        time.sleep(1.0)  # the plant's final status
+    finally:
+        launcher.stop()
+        watcher.close()
+    res = watcher.result
+    if res is None:
+        raise SystemExit("the run did not complete")
+    print(f"machine: {os.cpu_count()} cores; real time at {args.rate:g} Hz for {args.seconds:g} s "
+          f"({samples} samples), estimator {args.algorithm}, EventsExecutor")  # fmt: skip
+    al = res["alignment"]
+    print(f"estimator: {res['samples']} samples; gaps {al['gap_samples']}, lost {al['lost']}, "
+          f"duplicates {al['duplicates']}, out of order {al['out_of_order']}")  # fmt: skip
+    print(f"plant: late controller answers {plant_status.get('late_u')}, "
+          f"bad u {plant_status.get('bad_u')}")  # fmt: skip
+    lat = res.get("latency") or {}
+    if lat:
+        print(f"latency stamp -> estimate published: p50 {lat['p50_us']:.0f} us, "
+              f"p99 {lat['p99_us']:.0f} us, max {lat['max_us']:.0f} us (n={lat['n']})")  # fmt: skip
+    wall = t1 - t0
+    for name in cpu0:
+        print(f"CPU {name:<11} {100 * (cpu1[name] - cpu0[name]) / wall:5.1f} % of a core")
+
+
+if __name__ == "__main__":
+    main()
