@@ -214,9 +214,15 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     from ..core.errors import ClidError
 
     rclpy.init(args=None if args is None else list(args))
-    # rclpy's handler is in place now: Ctrl-C becomes KeyboardInterrupt / external shutdown
-    # again (clid_ros.nodes.run made it a quiet exit only for the import phase)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # Ctrl-C / SIGTERM: ask the spin loop below to stop after the callback in progress (a
+    # KeyboardInterrupt raised inside a callback would be logged by the executor as an error)
+    stop = {"requested": False}
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop["requested"] = True
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     node: Node | None = None
     code = 0
     try:
@@ -227,7 +233,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
             return 2
         executor = make_executor()
         executor.add_node(node)
-        while rclpy.ok() and not getattr(node, "done", False):
+        while rclpy.ok() and not stop["requested"] and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)
         code = int(getattr(node, "exit_code", 0))
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -70,7 +70,6 @@ class ControllerNode(Node):
         self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
         self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS, raw=True)
         self.create_timer(0.01, self.flush)
-        self.publish_description()
         self.get_logger().info(
             f"controller {s.controller.description()['type']} for {s.name}, "
             f"{s.injection} injection, {self.mode}"
@@ -151,6 +150,9 @@ class ControllerNode(Node):
             if self.pub_u.get_subscription_count() < self.wait_for:
                 return
             self.matched = True
+            # the description doubles as "ready": published once every consumer of clid/u is
+            # matched (a real-time plant waits for it before its first sample)
+            self.publish_description()
         if not self.pending_y:
             return
         for stamp in sorted(self.pending_y):

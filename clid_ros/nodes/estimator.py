@@ -74,6 +74,9 @@ class EstimatorNode(Node):
         self.latency = np.zeros(LATENCY_KEEP, dtype=np.int64)
         self.n_latency = 0
 
+        # load (or compile) the estimator kernel now, before any sample can arrive
+        Estimator(self.config, RST.of([0.0], [1.0], [0.0])).run(np.zeros(3), np.zeros(3),
+                                                                 np.zeros(3))  # fmt: skip
         self.pub_model = self.create_publisher(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS)
         self.pub_theta = self.create_publisher(Float64MultiArray, c.TOPIC_THETA, c.OUTPUT_QOS)
         self.pub_pred = self.create_publisher(JointState, c.TOPIC_PREDICTION, c.OUTPUT_QOS)

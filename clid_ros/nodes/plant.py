@@ -5,9 +5,10 @@ Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes 
 * **lockstep** (default): publishes ``y(0)`` once ``wait_for_subscribers`` subscribers are matched,
   then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
   ``k·T`` from 0. Deterministic: the same numbers as ``clid simulate``.
-* **realtime**: after the same wait, a timer at the sample period; each tick applies the latest
+* **realtime**: after the same wait and the controller's description (published once
+  the controller's own consumers are matched), a timer at the sample period; each tick applies the latest
   ``u`` (zero-order hold; a missing answer is counted as late and the previous input is held),
-  samples ``y`` and stamps it with the node clock.
+  samples ``y`` and stamps it with its nominal instant ``t0 + k·T`` on the node clock.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
@@ -25,6 +27,10 @@ from .scenario_params import declare_scenario, setup_from_params
 
 #: lockstep: the plant also publishes its status every this many samples
 STATUS_EVERY = 256
+#: realtime: at most this many overdue samples are emitted by one timer tick
+MAX_CATCH_UP = 20
+#: realtime: timer ticks per sample period (a sample is emitted at most T/2 after its instant)
+RT_TICKS_PER_SAMPLE = 2
 
 
 class PlantNode(Node):
@@ -51,9 +57,13 @@ class PlantNode(Node):
         self.late_u = 0
         self.unexpected_u = 0
         self._u_pending: float | None = None
+        self.rt_started = False
+        self.t0_ns = 0
         self.pub_y = self.create_publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
-        self.pub_status = self.create_publisher(type(c.json_msg({})), c.TOPIC_STATUS + "/plant",
+        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/plant",
                                                 c.LATCHED_QOS)  # fmt: skip
+        self.controller_ready = self.mode == "lockstep"
+        self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description, c.LATCHED_QOS)
         self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS,
                                               raw=True)  # fmt: skip
         # both clocks wait for the consumers first (nothing is published into the void)
@@ -92,8 +102,11 @@ class PlantNode(Node):
         }))  # fmt: skip
 
     # -- lock-step ------------------------------------------------------------------------------
+    def on_description(self, msg: String) -> None:
+        self.controller_ready = True
+
     def try_start(self) -> None:
-        if self.started:
+        if self.started or not self.controller_ready:
             return
         if self.pub_y.get_subscription_count() < self.wait_for:
             return
@@ -102,7 +115,8 @@ class PlantNode(Node):
         self.started = True
         self.start_timer.cancel()
         if self.mode == "realtime":
-            self.create_timer(self.setup.sample_time, self.on_tick)
+            # tick faster than the sample rate: each tick emits the samples that are due
+            self.create_timer(self.setup.sample_time / RT_TICKS_PER_SAMPLE, self.on_tick)
             return
         self.publish_y(0)
 
@@ -129,6 +143,22 @@ class PlantNode(Node):
 
     # -- real time --------------------------------------------------------------------------------
     def on_tick(self) -> None:
+        """Emit every sample whose nominal instant ``t0 + k·T`` has come (timers drift and
+        arrive late; the plant keeps its sample rate, and a tick that comes too late emits the
+        samples it owes at once: their controller answers are then counted as late)."""
+        now = self.get_clock().now().nanoseconds
+        if not self.rt_started:
+            self.rt_started = True
+            self.t0_ns = now
+        owed = 0
+        while self.t0_ns + self.k * self.ts_ns <= now and owed < MAX_CATCH_UP:
+            if 0 < self.samples <= self.k:
+                self.finish()
+                return
+            self.rt_sample()
+            owed += 1
+
+    def rt_sample(self) -> None:
         if self.k > 0:
             if self._u_pending is None:
                 self.late_u += 1
@@ -136,11 +166,7 @@ class PlantNode(Node):
             else:
                 self.advance(self._u_pending)
             self._u_pending = None
-        if 0 < self.samples <= self.k:
-            self.finish()
-            return
-        self.started = True
-        self.publish_y(self.get_clock().now().nanoseconds)
+        self.publish_y(self.t0_ns + self.k * self.ts_ns)
         self.k += 1
 
 
