@@ -5,10 +5,11 @@ Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes 
 * **lockstep** (default): publishes ``y(0)`` once ``wait_for_subscribers`` subscribers are matched,
   then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
   ``k·T`` from 0. Deterministic: the same numbers as ``clid simulate``.
-* **realtime**: after the same wait and the controller's description (published once
-  the controller's own consumers are matched), a timer at the sample period; each tick applies the latest
-  ``u`` (zero-order hold; a missing answer is counted as late and the previous input is held),
-  samples ``y`` and stamps it with its nominal instant ``t0 + k·T`` on the node clock.
+* **realtime**: after the same wait and the controller's description (published once the
+  controller's own consumers are matched), a timer ticking twice per sample period emits each
+  sample when its instant has come: it applies the latest ``u`` (zero-order hold; a missing
+  answer is counted as late and the previous input is held), samples ``y`` and stamps it with
+  its nominal instant ``t0 + k·T`` on the node clock.
 """
 
 from __future__ import annotations
