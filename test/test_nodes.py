@@ -119,10 +119,13 @@ def test_live_equals_offline_every_algorithm(tmp_path: Path) -> None:
         assert res["alignment"]["gap_samples"] == 0 and res["alignment"]["lost"] == 0
     # an independent subscriber saw the estimate stream and the diagnostics
     model = extra[c.TOPIC_MODEL]
-    assert len(model) >= 1000
     assert list(model[-1].name) == ["a1", "a2", "b1", "b2"]
-    stamps = [c.stamp_to_ns(m.header.stamp) for m in model]
-    assert stamps == sorted(stamps) and stamps[-1] == 1023 * 1_000_000_000
+    stamps = [c.stamp_to_ns(m.header.stamp) // 1_000_000_000 for m in model]
+    # the probe may match the estimator's publisher a little after the loop started (volatile
+    # QoS, discovery takes a moment and the run lasts well under a second); from then on it gets
+    # every estimate, in order, up to the last sample
+    assert len(model) >= 512, len(model)
+    assert stamps == list(range(stamps[0], 1024)), "estimates missing after the first received"
     assert_allclose(model[-1].position, results[c.TOPIC_RESULT]["theta"], rtol=0, atol=1e-12)
     assert all(np.isfinite(model[-1].velocity)) and min(model[-1].velocity) > 0
     statuses = [s for arr in extra[c.TOPIC_DIAGNOSTICS] for s in arr.status

@@ -6,8 +6,8 @@ acknowledge). Default topics: the loop signals and the controller description, s
 estimator can run on the replay. ``remap`` entries ``from:=to`` rename topics; ``loop: true``
 repeats the recording with every stamp shifted by the recording's length, so the estimator sees
 one continuous run. Publishers use the recorded offered QoS (transient local for the
-description). Waits for ``wait_for_subscribers`` subscribers on ``/clid/y`` before the first
-message.
+description). Waits for ``wait_for_subscribers`` subscribers on ``/clid/u`` (every estimator
+subscribes it), then 0.5 s more, before the first message.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class PlayerNode(Node):
         remaps = c.declare(self, "remap", None, "topic renames 'from:=to'", read_only=True,
                            type_=c.STRING_ARRAY)  # fmt: skip
         self.wait_for = c.declare(self, "wait_for_subscribers", 1,
-                                  "subscribers of /clid/y to wait for before the first message",
+                                  "subscribers of /clid/u to wait for before the first message",
                                   int_range=(0, 64))  # fmt: skip
         if not self.path:
             raise BagError("player: parameter 'path' (the .mcap file) is required")
@@ -79,7 +79,9 @@ class PlayerNode(Node):
                 self.pubs[m.topic] = self.create_publisher(cls, self.remap.get(m.topic, m.topic),
                                                            qos)  # fmt: skip
         self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/player", c.LATCHED_QOS)
-        self.y_pub = self.pubs.get("/" + c.TOPIC_Y)
+        # every estimator subscribes clid/u (whatever its y_source): wait on that topic
+        self.gate_pub = self.pubs.get("/" + c.TOPIC_U) or self.pubs.get("/" + c.TOPIC_Y)
+        self.gate_since: float | None = None
         span = self.messages[-1].log_time - self.messages[0].log_time
         stamps = [m.publish_time for m in self.messages if m.topic == "/" + c.TOPIC_Y]
         period = (stamps[1] - stamps[0]) if len(stamps) > 1 else 1
@@ -95,7 +97,16 @@ class PlayerNode(Node):
         )
 
     def ready(self) -> bool:
-        return self.y_pub is None or self.y_pub.get_subscription_count() >= self.wait_for
+        """``wait_for_subscribers`` subscribers on clid/u, then a 0.5 s grace period so that the
+        same nodes' other subscriptions (clid/y, the description) are matched too."""
+        if self.gate_pub is None or self.wait_for == 0:
+            return True
+        if self.gate_pub.get_subscription_count() < self.wait_for:
+            self.gate_since = None
+            return False
+        if self.gate_since is None:
+            self.gate_since = time.monotonic()
+        return time.monotonic() - self.gate_since >= 0.5
 
     def shifted(self, m: BagMessage) -> bytes:
         if self.iteration == 0 or not hasattr(self.classes[m.topic], "header"):
