@@ -190,12 +190,15 @@ def load_data(path: str) -> tuple[Any, RST | None, dict[str, Any]]:
     return read_csv(path), None, {}
 
 
-def cmd_identify(args: argparse.Namespace) -> int:
-    from .core.identification import IdentifyRequest, format_table, run_identification
-
+def prepare_input(
+    args: argparse.Namespace, command: str, doing: str
+) -> tuple[Any, RST, str, dict[str, int] | None, dict[str, Any]]:
+    """Data, the predictor's controller, injection point, default orders and recording metadata
+    for ``clid identify`` / ``clid report`` (flags override the recording, which overrides the
+    scenario). A recovered (incomplete) recording gets a warning on stderr."""
     data, recorded, meta = load_data(args.file)
     if meta and not meta.get("recording_complete", True):
-        print(f"clid identify: warning: {args.file}: {meta['read_report']}; identifying the "
+        print(f"clid {command}: warning: {args.file}: {meta['read_report']}; {doing} the "
               f"{len(data)} recovered samples", file=sys.stderr)  # fmt: skip
     injection = args.injection or meta.get("injection") or data.injection
     if injection == "actuator" and data.ru is None:
@@ -205,6 +208,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
     rst, defaults = resolve_controller(args, injection, recorded)
     if meta.get("model") and defaults is None:
         defaults = meta["model"]
+    return data, rst, injection, defaults, meta
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from .core.identification import IdentifyRequest, format_table, run_identification
+
+    data, rst, injection, defaults, meta = prepare_input(args, "identify", "identifying")
     if args.sweep:
         return _sweep(args, data, rst, injection, defaults)
     cfg = estimator_config(args, defaults)

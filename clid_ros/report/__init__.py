@@ -318,28 +318,14 @@ def parse_algorithms(text: str) -> list[str]:
 def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """``clid report`` without the printing: resolve data, controller, orders and truth exactly
     as ``clid identify`` does (cli.cmd_identify), then :func:`make_report`."""
-    from ..cli import CliError, estimator_config, load_data, resolve_controller
+    from ..cli import CliError, estimator_config, prepare_input
     from ..core.scenarios import build, scenario_spec
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out: {out} exists and is not a directory")
     algorithms = parse_algorithms(args.algorithm)
-    data, recorded, meta = load_data(args.file)
-    if meta and not meta.get("recording_complete", True):
-        print(
-            f"clid report: warning: {args.file}: {meta['read_report']}; reporting on the "
-            f"{len(data)} recovered samples",
-            file=sys.stderr,
-        )
-    injection = args.injection or meta.get("injection") or data.injection
-    if injection == "actuator" and data.ru is None:
-        raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")
-    if args.scenario is None and meta.get("scenario"):
-        args.scenario = meta["scenario"]
-    rst, defaults = resolve_controller(args, injection, recorded)
-    if meta.get("model") and defaults is None:
-        defaults = meta["model"]
+    data, rst, injection, defaults, meta = prepare_input(args, "report", "reporting on")
     configs = [
         estimator_config(argparse.Namespace(**{**vars(args), "algorithm": a}), defaults)
         for a in algorithms
