@@ -232,7 +232,7 @@ def test_sigkill_recorder_loses_at_most_one_second(tmp_path: Path) -> None:
     d = json.loads(info.stdout)
     assert not d["complete"] and "INCOMPLETE" in d["status"]
     recovered_y = d["topics"]["/clid/y"]["messages"]
-    assert recovered_y >= published - 12, (recovered_y, published)  # ≤ 1 s at 10 Hz (+ slack)
+    assert recovered_y >= published - 10, (recovered_y, published)  # ≤ 1 s at 10 Hz
     res = clid("identify", str(bag), "--json")
     assert "INCOMPLETE" in res.stderr and "recovered" in res.stderr
     assert json.loads(res.stdout)["samples"] >= recovered_y - 2

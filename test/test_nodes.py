@@ -254,7 +254,10 @@ def test_estimator_bad_samples_are_detected_and_never_corrupt(tmp_path: Path) ->
                         and pub_u.get_subscription_count() >= 1, 30, "the estimator")  # fmt: skip
             feed_y = data.y.copy()
             feed_y[5] = math.nan
-            sent = []
+
+            def model_stamps() -> set[int]:
+                return {m.header.stamp.sec for m in pr.got(c.TOPIC_MODEL)}
+
             for k in range(60):
                 if k in (20, 21):  # a gap of two samples
                     continue
@@ -264,12 +267,18 @@ def test_estimator_bad_samples_are_detected_and_never_corrupt(tmp_path: Path) ->
                     pub_y.publish(c.sample_msg(ns, ["y"], [123.0]))
                 vals = [data.u[k], data.u[k], data.r[k], data.r[k]]
                 pub_u.publish(c.sample_msg(ns, ["u", "u_c", "r", "x"], vals))
-                if k == 40:  # a stale sample from the past (far enough back that it cannot be
-                    # the estimator's latest sample, which would make it a duplicate instead)
+                if k == 40:
+                    # a stale sample from the past, once sample 40 has been estimated (before
+                    # that, y(8) could still be pending and this would be a duplicate of it)
+                    pr.wait_for(lambda: 40 in model_stamps(), 30, "the estimate of sample 40")
                     pub_y.publish(c.sample_msg(8 * 1_000_000_000, ["y"], [0.0]))
-                sent.append(k)
+
+            def final_diagnostics() -> bool:
+                arrs = pr.got(c.TOPIC_DIAGNOSTICS)
+                return bool(arrs) and diag_values(arrs)[2].get("samples") == "60"
+
             pr.wait_for(lambda: len(pr.got(c.TOPIC_MODEL)) >= 58, 30, "58 estimates")
-            time.sleep(0.6)
+            pr.wait_for(final_diagnostics, 30, "diagnostics after the 60th sample")
             level, message, vals = diag_values(pr.got(c.TOPIC_DIAGNOSTICS))
             theta_live = np.array(pr.got(c.TOPIC_MODEL)[-1].position)
     finally:

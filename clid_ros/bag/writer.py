@@ -22,7 +22,7 @@ from .errors import BagError
 from .msgdefs import schema_text, type_hash
 from .qos import to_yaml
 
-DEFAULT_FLUSH_PERIOD = 1.0  # s: the crash-loss bound stated in the README
+DEFAULT_FLUSH_PERIOD = 0.5  # s: half the 1-s crash-loss bound stated in the README
 DEFAULT_CHUNK_SIZE = 256 * 1024
 
 

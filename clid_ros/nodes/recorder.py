@@ -6,8 +6,8 @@ message with ``log_time`` = receive time (node clock) and ``publish_time`` = the
 header stamp of stamped messages; the receive time otherwise). The channel's offered QoS (from the
 publishers found in the graph) goes into the channel metadata.
 
-Crash safety: chunks are flushed to the file at least every ``flush_period`` seconds (1 s by
-default), also when no message arrives, so a SIGKILL loses at most that much; SIGINT / SIGTERM
+Crash safety: chunks are flushed to the file at least every ``flush_period`` seconds (0.5 s by
+default), also when no message arrives, so a SIGKILL loses at most the last second; SIGINT / SIGTERM
 close the file with its summary section and the ``rosbag2`` metadata record.
 """
 
@@ -23,7 +23,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ..bag.errors import BagError
 from ..bag.qos import profile_dict
-from ..bag.writer import BagWriter
+from ..bag.writer import DEFAULT_FLUSH_PERIOD, BagWriter
 from . import common as c
 
 #: default topics and their types (absolute names, as recorded)
@@ -68,8 +68,10 @@ class RecorderNode(Node):
                                 read_only=True)  # fmt: skip
         chunk_size = c.declare(self, "chunk_size", 256 * 1024, "chunk size in bytes",
                                read_only=True, int_range=(1024, 1 << 30))  # fmt: skip
-        flush = c.declare(self, "flush_period", 1.0, "seconds between chunk flushes (crash "
-                          "loss bound)", read_only=True, float_range=(0.01, 3600.0))  # fmt: skip
+        flush = c.declare(self, "flush_period", DEFAULT_FLUSH_PERIOD,
+                          "seconds between chunk flushes (a SIGKILL loses at most about this "
+                          "much, plus scheduling delay)", read_only=True,
+                          float_range=(0.01, 3600.0))  # fmt: skip
         fsync = c.declare(self, "fsync", False, "fsync after every flush", read_only=True)
         if not path:
             raise BagError("recorder: parameter 'path' (the output .mcap file) is required")
