@@ -60,7 +60,7 @@ def full_state() -> MonitorState:
         "rn1",
         "rn2",
     ]
-    vals = [1024.0, 0.0238, 2.17 / 32, 0.0306, 0.018, 57.9, 0.173, 0.0266, 0.0219, 0.0238]
+    vals = [1024.0, 0.0238, 2.17 / 32, 0.0306, 0.018, 57.9, 0.31, 0.0266, 0.0219, 0.0238]
     st.on_validation(names, vals, stamp_ns=4 * 10**9)
     st.on_status({"state": "complete", "sample": 1024, "samples": 1024, "rate": 1183.4})
     st.on_diagnostics(

@@ -196,7 +196,7 @@ def test_html_numbers_equal_identify_json(simubf: dict[str, Any]) -> None:
     expected = {
         "uncorrelation": (v["rn_max"], v["rn_threshold"]),
         "uncorrelation_practical": (v["rn_max"], v["rn_practical_threshold"]),
-        "pole_closeness": (v["pole_distance"], 0.15),
+        "pole_closeness": (v["pole_distance"], 0.25),
         "nu_gap": (v["nu_gap"], 0.1),
         "fit": (v["fit_percent"], 50.0),
     }

@@ -120,6 +120,7 @@ def format_table(res: dict[str, Any]) -> str:
     if res.get("C") is not None:
         lines.append("  C = [" + ", ".join(f"{x:.6g}" for x in res["C"]) + "]")
     if v is not None:
+        th = v.get("thresholds", {})
         lines.append("validation")
         lines.append(f"  {'test':<26}{'value':>12}{'bound':>12}  verdict")
         rows = [
@@ -127,9 +128,10 @@ def format_table(res: dict[str, Any]) -> str:
              v["verdicts"]["uncorrelation"]),
             ("uncorrelation (practical)", v["rn_max"], v["rn_practical_threshold"],
              v["verdicts"]["uncorrelation_practical"]),
-            ("pole closeness", v["pole_distance"], None, v["verdicts"]["pole_closeness"]),
-            ("Vinnicombe nu-gap", v["nu_gap"], None, v["verdicts"]["nu_gap"]),
-            ("fit %", v["fit_percent"], None, v["verdicts"]["fit"]),
+            ("pole closeness", v["pole_distance"], th.get("pole_distance"),
+             v["verdicts"]["pole_closeness"]),
+            ("Vinnicombe nu-gap", v["nu_gap"], th.get("nu_gap"), v["verdicts"]["nu_gap"]),
+            ("fit %", v["fit_percent"], th.get("fit_percent"), v["verdicts"]["fit"]),
             ("loss R(0)", v["loss"], None, ""),
         ]  # fmt: skip
         for name, val, bound, verdict in rows:

@@ -52,7 +52,9 @@ class Thresholds:
     """Pass thresholds of the tests whose bound the seed does not fix."""
 
     nu_gap: float = 0.1
-    pole_distance: float = 0.15
+    pole_distance: float = (
+        0.25  # true SIMUBF model: 95th percentile 0.10 (setpoint), 0.21 (actuator)
+    )
     pole_min_magnitude: float = 0.3
     fit_percent: float = 50.0
     max_cl_order: int = 8  # order cap of the closed loop identified from [r, y]
@@ -75,6 +77,7 @@ class ValidationResult:
     fit_percent: float
     verdicts: dict[str, str]
     yhat: FloatArray = field(repr=False)
+    thresholds: Thresholds = field(default_factory=Thresholds)
     identified_cl: TransferFunction | None = field(default=None, repr=False)
     computed_cl: TransferFunction | None = field(default=None, repr=False)
 
@@ -99,6 +102,12 @@ class ValidationResult:
             "pole_distance": self.pole_distance,
             "fit_percent": self.fit_percent,
             "verdicts": dict(self.verdicts),
+            "thresholds": {
+                "nu_gap": self.thresholds.nu_gap,
+                "pole_distance": self.thresholds.pole_distance,
+                "pole_min_magnitude": self.thresholds.pole_min_magnitude,
+                "fit_percent": self.thresholds.fit_percent,
+            },
         }
 
 
@@ -289,6 +298,7 @@ def validate(
         fit_percent=fit,
         verdicts=verdicts,
         yhat=yhat,
+        thresholds=th,
         identified_cl=ident,
         computed_cl=computed,
     )
