@@ -6,15 +6,17 @@ Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes 
   then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
   ``k·T`` from 0. Deterministic: the same numbers as ``clid simulate``.
 * **realtime**: after the same wait and the controller's description (published once the
-  controller's own consumers are matched), a timer ticking twice per sample period emits each
-  sample when its instant has come: it applies the latest ``u`` (zero-order hold; a missing
-  answer is counted as late and the previous input is held), samples ``y`` and stamps it with
-  its nominal instant ``t0 + k·T`` on the node clock.
+  controller's own consumers are matched), a sampler thread sleeps until each instant
+  ``t0 + k·T`` (system clock, the node clock without sim time), applies the latest ``u``
+  (zero-order hold; a missing answer is counted as late and the previous input is held),
+  samples ``y`` and stamps it with that instant.
 """
 
 from __future__ import annotations
 
 import math
+import threading
+import time
 from typing import Any
 
 from rclpy.node import Node
@@ -28,10 +30,6 @@ from .scenario_params import declare_scenario, setup_from_params
 
 #: lockstep: the plant also publishes its status every this many samples
 STATUS_EVERY = 256
-#: realtime: at most this many overdue samples are emitted by one timer tick
-MAX_CATCH_UP = 20
-#: realtime: timer ticks per sample period (a sample is emitted at most T/2 after its instant)
-RT_TICKS_PER_SAMPLE = 2
 
 
 class PlantNode(Node):
@@ -58,6 +56,7 @@ class PlantNode(Node):
         self.late_u = 0
         self.unexpected_u = 0
         self._u_pending: float | None = None
+        self._lock = threading.Lock()
         self.rt_started = False
         self.t0_ns = 0
         self.pub_y = self.create_publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
@@ -116,8 +115,12 @@ class PlantNode(Node):
         self.started = True
         self.start_timer.cancel()
         if self.mode == "realtime":
-            # tick faster than the sample rate: each tick emits the samples that are due
-            self.create_timer(self.setup.sample_time / RT_TICKS_PER_SAMPLE, self.on_tick)
+            # a sampler thread sleeps until each sample's instant (rclpy timers fire late and
+            # drift); the executor thread keeps taking the controller's answers
+            self.t0_ns = time.time_ns()
+            self.rt_started = True
+            self._sampler = threading.Thread(target=self._sample_loop, daemon=True)
+            self._sampler.start()
             return
         self.publish_y(0)
 
@@ -125,7 +128,8 @@ class PlantNode(Node):
         stamp, vals = c.decode_sample(data)
         u = vals.get("u", math.nan)
         if self.mode == "realtime":
-            self._u_pending = u
+            with self._lock:
+                self._u_pending = u
             return
         if not self.started or stamp != self.k * self.ts_ns:
             self.unexpected_u += 1
@@ -143,23 +147,33 @@ class PlantNode(Node):
         self.publish_y(self.k * self.ts_ns)
 
     # -- real time --------------------------------------------------------------------------------
-    def on_tick(self) -> None:
-        """Emit every sample whose nominal instant ``t0 + k·T`` has come (timers drift and
-        arrive late; the plant keeps its sample rate, and a tick that comes too late emits the
-        samples it owes at once: their controller answers are then counted as late)."""
-        now = self.get_clock().now().nanoseconds
-        if not self.rt_started:
-            self.rt_started = True
-            self.t0_ns = now
-        owed = 0
-        while self.t0_ns + self.k * self.ts_ns <= now and owed < MAX_CATCH_UP:
-            if 0 < self.samples <= self.k:
-                self.finish()
-                return
-            self.rt_sample()
-            owed += 1
+    def _sample_loop(self) -> None:
+        """Real-time sampling: sleep until ``t0 + k·T``, then take the sample. A sample whose
+        instant has passed is taken at once (never skipped: the plant is a discrete-time
+        system and every k must happen)."""
+        while not self.done:
+            due = self.t0_ns + self.k * self.ts_ns
+            wait = (due - time.time_ns()) / 1e9
+            if wait > 0:
+                time.sleep(wait)
+            with self._lock:
+                if self.done:
+                    return
+                if 0 < self.samples <= self.k:
+                    self.finish()
+                    return
+                self.rt_sample()
+
+    def destroy_node(self) -> None:
+        """Stop the sampler thread before the node (and its publishers) go away."""
+        self.done = True
+        sampler = getattr(self, "_sampler", None)
+        if sampler is not None:
+            sampler.join(timeout=2.0)
+        super().destroy_node()
 
     def rt_sample(self) -> None:
+        """One real-time sample (called with ``self._lock`` held)."""
         if self.k > 0:
             if self._u_pending is None:
                 self.late_u += 1
