@@ -160,10 +160,11 @@ class Launcher:
                 return ch
         return None
 
-    def stop(self, grace: float = 5.0) -> None:
-        """SIGINT every child, then SIGTERM, then SIGKILL: no orphans."""
+    def stop(self, grace: float = 5.0, children: list[Child] | None = None) -> None:
+        """SIGINT every child (or those given), then SIGTERM, then SIGKILL: no orphans."""
+        targets = self.children if children is None else children
         for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
-            alive = [ch for ch in self.children if ch.proc.poll() is None]
+            alive = [ch for ch in targets if ch.proc.poll() is None]
             if not alive:
                 return
             for ch in alive:
@@ -276,12 +277,8 @@ def run_plan(
                 code = 1
                 error = (f"the recorder did not receive every sample and the result in time "
                          f"(received {watcher.recorder.get('received')})")  # fmt: skip
-        others = [ch for ch in launcher.children if ch.name != "recorder"]
-        launcher.children = others
-        launcher.stop()
-        launcher.children = rec
-        launcher.stop()
-        launcher.children = others + rec
+        launcher.stop(children=[ch for ch in launcher.children if ch.name != "recorder"])
+        launcher.stop(children=rec)  # last: it takes in what the others sent until the end
         watcher.close()
     return code, watcher.result, error
 

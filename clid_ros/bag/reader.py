@@ -45,10 +45,6 @@ class ReadReport:
     topics: dict[str, list[Any]] = field(default_factory=dict)  # name -> [type, count]
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
 
-    @property
-    def recovered_fraction(self) -> float:
-        return self.bytes_read / self.size if self.size else 0.0
-
     def describe(self) -> str:
         if self.complete:
             return f"complete ({self.messages} messages)"
@@ -70,11 +66,6 @@ class _Counting:
         b = self.fh.read(n)
         self.pos += len(b)
         return bytes(b)
-
-    def readinto(self, buf: Any) -> int:
-        n = int(self.fh.readinto(buf))
-        self.pos += n
-        return n
 
 
 def check_mcap(path: str | Path) -> Path:

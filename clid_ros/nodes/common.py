@@ -7,7 +7,6 @@ names, ``position`` = values (DESIGN.md). Stamps cross the ROS boundary as integ
 from __future__ import annotations
 
 import json
-import math
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -96,11 +95,6 @@ def sample_msg(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> 
     return msg
 
 
-def sample_values(msg: JointState) -> dict[str, float]:
-    """``{name: value}`` of a sample message (extra or missing velocity/effort ignored)."""
-    return {n: float(v) for n, v in zip(msg.name, msg.position, strict=False)}
-
-
 _ENCODERS: dict[tuple[str, ...], JointStateEncoder] = {}
 
 
@@ -179,10 +173,6 @@ def reject(reason: str) -> SetParametersResult:
 
 def accept() -> SetParametersResult:
     return SetParametersResult(successful=True)
-
-
-def finite(x: float) -> bool:
-    return isinstance(x, float) and math.isfinite(x)
 
 
 # -- main ---------------------------------------------------------------------------------------

@@ -303,17 +303,21 @@ class EstimatorNode(Node):
             if len(self.buffer) < 2 * self.p_history:
                 self.buffer.append((kind, stamp, vals))
             return
-        before = self.aligner.counters.as_dict()
+        cnt = self.aligner.counters
+        before = (cnt.duplicates, cnt.out_of_order, cnt.lost)
         for sample in self.aligner.add(kind, stamp, vals):
             self.process(sample.stamp_ns, sample.values, sample.missing_before)
-        after = self.aligner.counters.as_dict()
-        for key in ("duplicates", "out_of_order", "lost"):
-            if after[key] > before[key]:
-                self.bad_input_events += 1
-                self.get_logger().warning(
-                    f"{key.replace('_', ' ')} sample on {kind} at stamp {stamp} ns: ignored "
-                    f"(total {after[key]})"
-                )
+        cnt = self.aligner.counters
+        after = (cnt.duplicates, cnt.out_of_order, cnt.lost)
+        if after != before:
+            for key, b, a in zip(("duplicates", "out_of_order", "lost"), before, after,
+                                 strict=True):  # fmt: skip
+                if a > b:
+                    self.bad_input_events += 1
+                    self.get_logger().warning(
+                        f"{key.replace('_', ' ')} sample on {kind} at stamp {stamp} ns: "
+                        f"ignored (total {a})"
+                    )
 
     def process(self, stamp: int, vals: dict[str, float], missing: int) -> None:
         est = self.est
