@@ -121,6 +121,12 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     # x goes to the controller [, recorder]
     plan.nodes["excitation"] = {**common, "wait_for_subscribers": 1 + extra_sub}
     plan.nodes["estimator"] = est
+    prio = getattr(args, "rt_priority", 0) or 0
+    if prio:
+        # the loop's four processes; the recorder stays under the default policy (it writes
+        # files and has a deep queue)
+        for name in NODE_NAMES:
+            plan.nodes[name]["realtime_priority"] = int(prio)
     if recorder:
         plan.nodes["recorder"] = {"path": str(Path(args.record).resolve())}
     if getattr(args, "params_file", None):
@@ -292,6 +298,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         raise CliError(f"--samples must be >= 10, got {args.samples}")
     if args.two_pass:
         raise CliError("--two-pass needs the whole record: it is for `clid identify` only")
+    check_rt_priority(args)
     # -- report (issue #5): the report is made from the run's recording --------------------------
     if args.report:
         report_dir = Path(args.report)
@@ -340,6 +347,17 @@ def cmd_launch(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_rt_priority(args: argparse.Namespace) -> None:
+    from .nodes.sched import MAX_PRIORITY
+
+    prio = args.rt_priority
+    if prio and not args.realtime:
+        raise CliError("--rt-priority needs --realtime (a lock-step loop runs flat out and "
+                       "must not hold the CPUs under SCHED_FIFO)")  # fmt: skip
+    if not 0 <= prio <= MAX_PRIORITY:
+        raise CliError(f"--rt-priority must be 0 (off) or 1..{MAX_PRIORITY}, got {prio}")
+
+
 def plan_sample_time(args: argparse.Namespace) -> float:
     from .core.scenarios import scenario_spec
 
@@ -363,6 +381,9 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--realtime", action="store_true",
                    help="run on timers at the sample period instead of lock-step")  # fmt: skip
+    p.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                   help="with --realtime: the loop's nodes under SCHED_FIFO at priority N "
+                   "(1..98; needs CAP_SYS_NICE or an rtprio limit; default 0 = off)")  # fmt: skip
     add_model_args(p)
     p.add_argument("--validate-every", type=int, default=500,
                    help="live validation every n samples (0 = only at the end)")  # fmt: skip

@@ -82,41 +82,83 @@ def string_msg(buf: bytes) -> str:
         raise BagError(f"corrupt String message ({exc})") from exc
 
 
+def _pad(body: bytearray, n: int) -> None:
+    while len(body) % n:
+        body += b"\x00"
+
+
+def _cdr_string(body: bytearray, text: str) -> None:
+    raw = text.encode() + b"\x00"
+    _pad(body, 4)
+    body += _U32.pack(len(raw)) + raw
+
+
 class JointStateEncoder:
     """Serialise ``sensor_msgs/msg/JointState`` samples with fixed channel names, fast.
 
-    The bytes are the CDR of a JointState with ``frame_id = ""``, the given names, the positions
-    and empty velocity/effort — rclpy's ``deserialize_message`` gives that message back (tested;
-    rclpy's own serialiser appends a few padding bytes that carry nothing) — so a publisher can
-    send them as a serialised message without building a message object (≈1 µs instead of ≈19).
+    The bytes are the CDR of a JointState with ``frame_id = ""``, the given names, the positions,
+    the velocities if ``with_velocity`` (else empty) and empty effort — rclpy's
+    ``deserialize_message`` gives that message back (tested; rclpy's own serialiser appends a few
+    padding bytes that carry nothing) — so a publisher can send them as a serialised message
+    without building a message object (≈1 µs instead of ≈19).
     """
 
-    def __init__(self, names: list[str]) -> None:
+    def __init__(self, names: list[str], *, with_velocity: bool = False) -> None:
         self.names = list(names)
+        n = len(self.names)
         # layout after the 4-byte encapsulation header (offsets relative to its end):
         # stamp (8) | frame_id "" (4 + 1, padded to 4) | names | position count (4) [pad to 8]
-        # | doubles | velocity count (4) | effort count (4)
-        body = bytearray()
-        body += b"\x00" * 8  # stamp placeholder
-        body += _U32.pack(1) + b"\x00"  # frame_id = "" (length 1 incl. the terminator)
-        while len(body) % 4:
-            body += b"\x00"
-        body += _U32.pack(len(self.names))
+        # | doubles | velocity count (4) [pad to 8 | doubles] | effort count (4)
+        body = bytearray(b"\x00" * 8)  # stamp placeholder
+        _cdr_string(body, "")  # frame_id
+        _pad(body, 4)
+        body += _U32.pack(n)
         for name in self.names:
-            raw = name.encode() + b"\x00"
-            while len(body) % 4:
-                body += b"\x00"
-            body += _U32.pack(len(raw)) + raw
-        while len(body) % 4:
-            body += b"\x00"
-        body += _U32.pack(len(self.names))
-        while len(body) % 8:
-            body += b"\x00"
+            _cdr_string(body, name)
+        _pad(body, 4)
+        body += _U32.pack(n)
+        _pad(body, 8)
         self._prefix = b"\x00\x01\x00\x00" + bytes(body[8:])
-        self._values = struct.Struct(f"<{len(self.names)}d")
-        self._tail = _U32.pack(0) + _U32.pack(0)
+        self.with_velocity = with_velocity
+        # the doubles end 8-aligned: the velocity count is followed by 4 bytes of padding
+        self._values = struct.Struct(f"<{n}d")
+        self._mid = _U32.pack(n) + b"\x00" * 4 if with_velocity and n else _U32.pack(0)
+        self._tail = _U32.pack(0)
 
-    def encode(self, stamp_ns: int, values: list[float] | tuple[float, ...]) -> bytes:
+    def encode(
+        self, stamp_ns: int, values: list[float] | tuple[float, ...],
+        velocity: list[float] | tuple[float, ...] | None = None,
+    ) -> bytes:  # fmt: skip
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        return b"".join((self._prefix[:4], _TIME.pack(sec, nsec), self._prefix[4:],
-                         self._values.pack(*values), self._tail))  # fmt: skip
+        parts = [self._prefix[:4], _TIME.pack(sec, nsec), self._prefix[4:],
+                 self._values.pack(*values), self._mid]  # fmt: skip
+        if self.with_velocity:
+            if velocity is None:
+                raise ValueError("this encoder writes velocities: pass velocity=")
+            if self.names:
+                parts.append(self._values.pack(*velocity))
+        parts.append(self._tail)
+        return b"".join(parts)
+
+
+class Float64MultiArrayEncoder:
+    """Serialise ``std_msgs/msg/Float64MultiArray`` with one fixed layout dimension ``label``
+    (size = stride = the number of values) and ``data_offset = 0``, like
+    :class:`JointStateEncoder` (tested against rclpy's ``deserialize_message``)."""
+
+    def __init__(self, label: str, size: int) -> None:
+        body = bytearray()
+        body += _U32.pack(1)  # layout.dim: one MultiArrayDimension
+        _cdr_string(body, label)
+        _pad(body, 4)
+        body += _U32.pack(size) + _U32.pack(size)  # size, stride
+        body += _U32.pack(0)  # data_offset
+        body += _U32.pack(size)  # data count
+        if size:
+            _pad(body, 8)
+        self.size = size
+        self._prefix = b"\x00\x01\x00\x00" + bytes(body)
+        self._values = struct.Struct(f"<{size}d")
+
+    def encode(self, values: list[float] | tuple[float, ...]) -> bytes:
+        return self._prefix + self._values.pack(*values)

@@ -196,6 +196,22 @@ def make_executor() -> Any:
     return SingleThreadedExecutor()
 
 
+def apply_realtime_priority(node: Node) -> str | None:
+    """Declare the read-only ``realtime_priority`` parameter (0 = default scheduling, 1..98 =
+    ``SCHED_FIFO`` at that priority, see :mod:`clid_ros.nodes.sched`) and apply it to the
+    process. Returns ``None`` or the reason it could not be applied."""
+    from . import sched
+
+    prio = declare(node, "realtime_priority", 0,
+                   "0 = default scheduling; 1..98 = SCHED_FIFO at this priority for every "
+                   "thread of the node (needs CAP_SYS_NICE or an rtprio limit)",
+                   read_only=True, int_range=(0, sched.MAX_PRIORITY))  # fmt: skip
+    reason = sched.set_fifo_priority(int(prio))
+    if reason is None and prio:
+        node.get_logger().info(f"SCHED_FIFO priority {prio} for every thread")
+    return reason
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Jazzy's shutdown idiom (demo_nodes_py talker): spin until Ctrl-C or an external shutdown.
 
@@ -217,12 +233,17 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     node: Node | None = None
     code = 0
     try:
+        # the executor first: its import and set-up must not delay the first callbacks once the
+        # node's subscriptions exist
+        executor = make_executor()
         try:
             node = factory()
+            reason = apply_realtime_priority(node)
         except (ClidError, ParameterNotDeclaredException, InvalidParameterValueException) as exc:
             print(f"[FATAL] {factory.__name__}: {exc}", file=sys.stderr)
             return 2
-        executor = make_executor()
+        if reason is not None:
+            node.get_logger().warning(reason + ": running under the default policy")
         executor.add_node(node)
         while rclpy.ok() and not stop["requested"] and not getattr(node, "done", False):
             executor.spin_once(timeout_sec=0.1)

@@ -8,12 +8,15 @@ description (JSON: type, settings, exact or equivalent RST, injection, sample ti
 
 Setpoint injection: ``r = setpoint + x``, ``u = u_c``. Actuator injection: ``r = setpoint``,
 ``u = u_c + x``. In lockstep mode ``u(k)`` waits for both ``y(k)`` and ``x(k)`` (same stamp); in
-realtime mode the latest excitation sample is used.
+realtime mode the excitation is held between its samples: ``y`` stamped ``t`` is answered with
+the excitation sample of the latest stamp ``≤ t`` received (the excitation node publishes
+ahead), or the last one used if none has arrived (0 before the first).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 from rcl_interfaces.msg import SetParametersResult
@@ -60,6 +63,7 @@ class ControllerNode(Node):
         self.pending_y: dict[int, float] = {}
         self.pending_x: dict[int, float] = {}
         self.x_latest = 0.0
+        self.x_ahead: deque[tuple[int, float]] = deque()  # realtime: (stamp, x) in stamp order
         self.u_prev = 0.0
         self.matched = False
         self.last_answered = -1
@@ -139,7 +143,9 @@ class ControllerNode(Node):
         stamp, vals = c.decode_sample(data)
         x = vals.get("x", math.nan)
         if self.mode == "realtime":
-            self.x_latest = x
+            if self.x_ahead and stamp <= self.x_ahead[-1][0]:
+                self.x_ahead.clear()  # the excitation restarted: its new grid from here on
+            self.x_ahead.append((stamp, x))
             return
         self.pending_x[stamp] = x
         self.flush()
@@ -161,13 +167,20 @@ class ControllerNode(Node):
                     return
                 x = self.pending_x.pop(stamp)
             else:
-                x = self.x_latest
+                x = self.x_at(stamp)
             self.answer(stamp, self.pending_y.pop(stamp), x)
             self.last_answered = stamp
         # excitation samples older than the last answered measurement can never be used
         if len(self.pending_x) > 100_000:
             for s in [s for s in self.pending_x if s < self.last_answered]:
                 del self.pending_x[s]
+
+    def x_at(self, stamp: int) -> float:
+        """Real time: the excitation in effect at ``stamp`` (zero-order hold of its samples)."""
+        ahead = self.x_ahead
+        while ahead and ahead[0][0] <= stamp:
+            self.x_latest = ahead.popleft()[1]
+        return self.x_latest
 
     def answer(self, stamp: int, y: float, x: float) -> None:
         if not math.isfinite(x):

@@ -29,9 +29,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from ..bag.cdr import Float64MultiArrayEncoder, JointStateEncoder
 from ..core.alignment import SampleAligner
 from ..core.errors import ClidError
 from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
@@ -46,6 +47,7 @@ WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 DIVERGENCE_LIMIT = 1e8
 LATENCY_KEEP = 200_000
+PREDICTION_NAMES = ("yhat", "eps0")
 
 
 class EstimatorNode(Node):
@@ -70,11 +72,23 @@ class EstimatorNode(Node):
         self.bad_input_events = 0
         self.last_stamp = 0
         self.t_start: float | None = None
-        # latency sample stamp -> estimate published [ns], last LATENCY_KEEP samples
+        # latency sample stamp -> estimate published [ns], and stamp -> its message received,
+        # last LATENCY_KEEP samples (system clock, as the real-time plant's stamps)
         self.latency = np.zeros(LATENCY_KEEP, dtype=np.int64)
+        self.arrival = np.zeros(LATENCY_KEEP, dtype=np.int64)
+        self._t_recv = 0
+        self._enc_names: tuple[str, ...] = ()
+        self._enc_model = JointStateEncoder([], with_velocity=True)
+        self._enc_theta = Float64MultiArrayEncoder("theta:", 0)
         self.n_latency = 0
 
-        # load (or compile) the estimator kernel now, before any sample can arrive
+        # the first log call (rclpy sets up its /rosout path then: ~60 ms measured) and the
+        # kernel's loading (or compiling) happen now, before any subscription exists
+        cfg = self.config
+        self.get_logger().info(
+            f"estimator {cfg.algorithm} na={cfg.na} nb={cfg.nb} d={cfg.d}; controller from "
+            + ("clid/controller/description" if self.p_source == "topic" else "parameters")
+        )
         Estimator(self.config, RST.of([0.0], [1.0], [0.0])).run(np.zeros(3), np.zeros(3),
                                                                  np.zeros(3))  # fmt: skip
         self.pub_model = self.create_publisher(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS)
@@ -85,9 +99,6 @@ class EstimatorNode(Node):
         self.pub_result = self.create_publisher(String, c.TOPIC_RESULT, c.LATCHED_QOS)
         self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/estimator",
                                                 c.LATCHED_QOS)  # fmt: skip
-        if self.p_y_source == "plant":
-            self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
-        self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
@@ -98,6 +109,11 @@ class EstimatorNode(Node):
             self._controller_from_params()
         self.create_timer(self.p_diag_period, self.publish_diagnostics)
         self.create_timer(0.5, self.publish_status)
+        # the loop's subscriptions last: once they are matched the loop may start, and nothing
+        # slow (type support loading, first log) may be left to do
+        if self.p_y_source == "plant":
+            self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
+        self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS, raw=True)
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> None:
@@ -290,9 +306,11 @@ class EstimatorNode(Node):
 
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
+        self._t_recv = time.time_ns()
         self.add("y", *c.decode_sample(data))
 
     def on_u(self, data: bytes) -> None:
+        self._t_recv = time.time_ns()
         stamp, vals = c.decode_sample(data)
         if self.p_y_source == "plant":
             vals.pop("y", None)  # the plant's own message is the measurement of record
@@ -356,7 +374,9 @@ class EstimatorNode(Node):
         n = est.samples
         if n % self.p_publish_every == 0:
             self.publish_estimate(stamp, yhat)
-            self.latency[self.n_latency % LATENCY_KEEP] = self.get_clock().now().nanoseconds - stamp
+            i = self.n_latency % LATENCY_KEEP
+            self.latency[i] = time.time_ns() - stamp
+            self.arrival[i] = self._t_recv - stamp
             self.n_latency += 1
         if self.p_samples and n >= self.p_samples:
             self.finish()
@@ -373,19 +393,19 @@ class EstimatorNode(Node):
 
     # -- outputs ------------------------------------------------------------------------------
     def publish_estimate(self, stamp: int, yhat: float) -> None:
+        """θ̂ ± σ on clid/estimator/model, θ̂ on clid/estimator/theta, ŷ and ε⁰ on
+        clid/estimator/prediction — serialised directly (≈15 µs for the three instead of ≈60)."""
         est = self.est
         assert est is not None
-        names = est.parameter_names()
-        th = est.theta
-        msg = c.sample_msg(stamp, names, th)
-        msg.velocity = [float(x) for x in est.std_devs()]
-        self.pub_model.publish(msg)
-        arr = Float64MultiArray()
-        arr.layout.dim = [MultiArrayDimension(label="theta:" + ",".join(names), size=th.size,
-                                              stride=th.size)]  # fmt: skip
-        arr.data = [float(x) for x in th]
-        self.pub_theta.publish(arr)
-        self.pub_pred.publish(c.sample_msg(stamp, ["yhat", "eps0"], [yhat, est.last_eps0]))
+        names = tuple(est.parameter_names())
+        if self._enc_names != names:
+            self._enc_names = names
+            self._enc_model = JointStateEncoder(list(names), with_velocity=True)
+            self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))
+        th = est.theta.tolist()
+        self.pub_model.publish(self._enc_model.encode(stamp, th, est.std_devs().tolist()))
+        self.pub_theta.publish(self._enc_theta.encode(th))
+        self.pub_pred.publish(c.encode_sample(stamp, PREDICTION_NAMES, (yhat, est.last_eps0)))
 
     def run_validation(self) -> ValidationResult | None:
         est = self.est
@@ -409,14 +429,24 @@ class EstimatorNode(Node):
         return val
 
     def latency_stats(self) -> dict[str, float] | None:
-        """p50 / p99 / max of stamp → estimate-published latency in µs (real-time runs: the stamp
-        is the plant's clock at sampling; in lock-step the stamps are k·T and this is moot)."""
+        """Latency in µs from the sample stamp (the real-time plant's clock at sampling) to the
+        estimate being published — p50 / p99 / max, and the estimate (1-based, among the last
+        LATENCY_KEEP) where the max occurred — and to the sample's message reaching this node
+        (``arrival_*``: plant → controller → here). In lock-step the stamps are k·T and these
+        figures are moot."""
         n = min(self.n_latency, LATENCY_KEEP)
         if n == 0:
             return None
         lat = self.latency[:n] / 1e3
+        arr = self.arrival[:n] / 1e3
+        if self.n_latency > LATENCY_KEEP:  # ring buffer: oldest first
+            k = self.n_latency % LATENCY_KEEP
+            lat, arr = np.roll(lat, -k), np.roll(arr, -k)
         return {"p50_us": float(np.percentile(lat, 50)), "p99_us": float(np.percentile(lat, 99)),
-                "max_us": float(lat.max()), "n": n}  # fmt: skip
+                "max_us": float(lat.max()), "max_at": int(np.argmax(lat)) + 1 + max(
+                    0, self.n_latency - LATENCY_KEEP),
+                "arrival_p50_us": float(np.percentile(arr, 50)),
+                "arrival_p99_us": float(np.percentile(arr, 99)), "n": n}  # fmt: skip
 
     def result(self) -> dict[str, Any]:
         assert self.est is not None

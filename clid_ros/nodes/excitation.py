@@ -9,7 +9,14 @@ offset) and the sequence keeps advancing, so the signal stays a function of the 
   comes from its status topic (every 256 samples): the excitation is never on the loop's
   critical path and costs no callback per sample. A runtime change (``~/enable``, ``amplitude``)
   applies from the next sample not yet published; the service reply names it.
-* **realtime**: a timer at the sample period, stamped with the node clock.
+* **realtime**: samples on the grid ``t_e0 + k·T`` of the node clock (``t_e0`` = when the
+  subscribers were matched), each stamped with its instant. With ``realtime_lookahead`` = L > 0
+  (default 0.05 s) a timer every L/4 publishes every sample due up to L ahead, so the node wakes
+  at 80 Hz instead of 1 kHz and the sample is at the controller before its instant; the clid
+  controller applies each sample from its stamp on (zero-order hold at the measurement instant).
+  A consumer that applies a sample when it arrives needs L = 0: one sample per period, published
+  at its instant. A runtime change applies from the next sample not yet published (at most L
+  later); the service reply names it.
 """
 
 from __future__ import annotations
@@ -79,6 +86,11 @@ class ExcitationNode(Node):
         self.lookahead = c.declare(self, "lookahead", 2048,
                                    "lockstep: samples published ahead of the plant",
                                    read_only=True, int_range=(1, 9000))  # fmt: skip
+        self.rt_lookahead_ns = c.seconds_to_ns(c.declare(
+            self, "realtime_lookahead", 0.05,
+            "realtime: publish samples up to this many seconds ahead of their instant (0 = each "
+            "at its instant)", read_only=True, float_range=(0.0, 10.0)))  # fmt: skip
+        self.t_e0_ns = 0
         if self.mode == "lockstep":
             self.create_subscription(String, c.TOPIC_STATUS + "/plant", self.on_plant_status,
                                      c.LATCHED_QOS)  # fmt: skip
@@ -121,7 +133,10 @@ class ExcitationNode(Node):
         self.start_timer.cancel()
         self.started = True
         if self.mode == "realtime":
-            self.create_timer(self.setup.sample_time, self.on_tick)
+            self.t_e0_ns = self.get_clock().now().nanoseconds
+            period = max(self.setup.sample_time, self.rt_lookahead_ns / 4e9)
+            self.create_timer(period, self.on_tick)
+            self.on_tick()
             return
         self.pump()
 
@@ -140,9 +155,14 @@ class ExcitationNode(Node):
             self.emit(self.k * self.ts_ns)
 
     def on_tick(self) -> None:
-        if 0 < self.samples <= self.k:
-            return
-        self.emit(self.get_clock().now().nanoseconds)
+        """Real time: publish every sample whose instant is at most ``realtime_lookahead``
+        ahead (a late timer catches up: no grid point is skipped)."""
+        horizon = self.get_clock().now().nanoseconds + self.rt_lookahead_ns
+        while not (0 < self.samples <= self.k):
+            stamp = self.t_e0_ns + self.k * self.ts_ns
+            if stamp > horizon:
+                return
+            self.emit(stamp)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -26,6 +26,7 @@ from std_msgs.msg import String
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
 from . import common as c
+from . import sched
 from .scenario_params import declare_scenario, setup_from_params
 
 #: lockstep: the plant also publishes its status every this many samples
@@ -151,6 +152,7 @@ class PlantNode(Node):
         """Real-time sampling: sleep until ``t0 + k·T``, then take the sample. A sample whose
         instant has passed is taken at once (never skipped: the plant is a discrete-time
         system and every k must happen)."""
+        sched.set_timer_slack(1000)  # wake within ~10 µs of the instant, not ~60
         while not self.done:
             due = self.t0_ns + self.k * self.ts_ns
             wait = (due - time.time_ns()) / 1e9

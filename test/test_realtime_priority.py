@@ -1,0 +1,199 @@
+"""SCHED_FIFO for the real-time loop (``realtime_priority`` / ``clid launch --rt-priority``).
+
+The policy is read back from the kernel (``os.sched_getscheduler`` on every thread id of the
+node processes), not from the code's own bookkeeping. Changing the policy needs CAP_SYS_NICE:
+the success cases are skipped on a machine that does not grant it; the refusal case drops the
+capability (or runs unprivileged) in the child so it is exercised everywhere.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from clid_ros.nodes import sched
+
+from .rosutil import isolate_ros
+
+PR_CAPBSET_DROP = 24
+CAP_SYS_NICE = 23
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _ros_isolation() -> None:
+    isolate_ros()
+
+
+def can_use_fifo() -> bool:
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
+def drop_sys_nice() -> None:
+    """preexec_fn: the child (and what it execs) loses CAP_SYS_NICE; an unprivileged user has
+    no capability to lose and is refused by RLIMIT_RTPRIO = 0 instead."""
+    if os.geteuid() == 0:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+
+
+needs_fifo = pytest.mark.skipif(not can_use_fifo(), reason="SCHED_FIFO not permitted here")
+
+THREADS_SCRIPT = """
+import json, os, sys, threading, time
+from clid_ros.nodes import sched
+stop = threading.Event()
+before = [threading.Thread(target=stop.wait) for _ in range(3)]
+for t in before: t.start()
+reason = sched.set_fifo_priority(int(sys.argv[1]))
+after = threading.Thread(target=stop.wait); after.start()  # started after: inherits
+time.sleep(0.05)
+pol = {tid: sched.policy_of(tid) for tid in sched.thread_ids()}
+stop.set()
+print(json.dumps({"reason": reason, "policies": list(pol.values())}))
+"""
+
+
+def run_threads_script(priority: int, **kw: object) -> dict[str, object]:
+    out = subprocess.run([sys.executable, "-c", THREADS_SCRIPT, str(priority)],
+                         capture_output=True, text=True, timeout=60, **kw)  # type: ignore[call-overload]  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def test_bad_priorities_are_refused_with_the_reason() -> None:
+    assert sched.set_fifo_priority(0) is None  # off: nothing changes
+    for bad, word in ((-1, "0 (off) or 1..98"), (99, "0 (off) or 1..98"), (1.5, "integer"),
+                      (True, "integer"), ("5", "integer")):  # fmt: skip
+        reason = sched.set_fifo_priority(bad)  # type: ignore[arg-type]
+        assert reason is not None and word in reason, (bad, reason)
+    assert sched.policy_of() == (os.SCHED_OTHER, 0)  # this process untouched
+
+
+@needs_fifo
+def test_every_thread_runs_fifo_including_those_started_later() -> None:
+    res = run_threads_script(7)
+    assert res["reason"] is None
+    pols = res["policies"]
+    assert len(pols) == 5  # main + 3 before + 1 after
+    assert all(p == [os.SCHED_FIFO, 7] for p in pols), pols
+
+
+def test_without_the_capability_the_process_keeps_its_policy_and_says_why() -> None:
+    res = run_threads_script(7, preexec_fn=drop_sys_nice)
+    assert res["reason"] is not None and "permission denied" in str(res["reason"])
+    assert all(p == [os.SCHED_OTHER, 0] for p in res["policies"]), res["policies"]
+
+
+# -- the nodes ------------------------------------------------------------------------------------
+
+
+def node_pids() -> dict[int, str]:
+    out = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"clid_ros.nodes.run" in cmd:
+                out[int(d.name)] = cmd[cmd.index(b"clid_ros.nodes.run") + 1].decode()
+    return out
+
+
+def thread_policies(pid: int) -> list[tuple[int, int]]:
+    pols = []
+    for t in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            pols.append((os.sched_getscheduler(int(t.name)),
+                         os.sched_getparam(int(t.name)).sched_priority))  # fmt: skip
+        except OSError:
+            continue
+    return pols
+
+
+@needs_fifo
+def test_launch_rt_priority_puts_every_loop_thread_under_fifo(tmp_path: Path) -> None:
+    before = set(node_pids())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "clid_ros.cli", "launch", "--scenario", "fopdt_mpc", "--realtime",
+         "--rt-priority", "11", "--samples", "60", "--json", "--quiet", "--log-dir",
+         str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    seen: dict[str, list[tuple[int, int]]] = {}
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(seen) < 4:
+        for pid, name in node_pids().items():
+            if pid in before or name in seen:
+                continue
+            log = tmp_path / f"{name}.log"
+            if log.exists() and "SCHED_FIFO priority 11" in log.read_text(errors="replace"):
+                seen[name] = thread_policies(pid)
+        time.sleep(0.1)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert sorted(seen) == ["controller", "estimator", "excitation", "plant"], seen
+    for name, pols in seen.items():
+        assert len(pols) >= 3, (name, pols)  # rclpy + DDS threads, not just the main one
+        assert all(p == (os.SCHED_FIFO, 11) for p in pols), (name, pols)
+    res = json.loads(out)
+    assert res["samples"] == 60 and res["alignment"]["lost"] == 0
+
+
+def test_node_without_the_capability_warns_and_runs(tmp_path: Path) -> None:
+    log = tmp_path / "excitation.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "clid_ros.nodes.run", "excitation", "--ros-args", "-p",
+             "scenario:=fopdt_mpc", "-p", "mode:=realtime", "-p", "realtime_priority:=30"],
+            stdout=fh, stderr=subprocess.STDOUT, preexec_fn=drop_sys_nice,
+        )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and "permission denied" not in log.read_text():
+            assert proc.poll() is None, log.read_text()
+            time.sleep(0.1)
+        time.sleep(0.5)
+        assert proc.poll() is None, log.read_text()  # still running
+        assert all(p == (os.SCHED_OTHER, 0) for p in thread_policies(proc.pid))
+    finally:
+        proc.send_signal(2)
+        assert proc.wait(timeout=10) == 0
+    text = log.read_text()
+    assert "cannot use SCHED_FIFO priority 30: permission denied" in text
+    assert "running under the default policy" in text and "Traceback" not in text
+
+
+def test_out_of_range_priority_parameter_stops_the_node(tmp_path: Path) -> None:
+    log = tmp_path / "plant.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.run(
+            [sys.executable, "-m", "clid_ros.nodes.run", "plant", "--ros-args", "-p",
+             "scenario:=fopdt_mpc", "-p", "realtime_priority:=120"],
+            stdout=fh, stderr=subprocess.STDOUT, timeout=60,
+        )  # fmt: skip
+    text = log.read_text()
+    assert proc.returncode == 2, text
+    assert "realtime_priority" in text and "Traceback" not in text
+
+
+@pytest.mark.parametrize(("flags", "word"), [
+    (["--rt-priority", "5"], "--rt-priority needs --realtime"),
+    (["--realtime", "--rt-priority", "99"], "--rt-priority must be 0 (off) or 1..98"),
+])  # fmt: skip
+def test_launch_refuses_bad_rt_priority(flags: list[str], word: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", "launch", "--samples", "20",
+                           *flags], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert word in proc.stderr and "Traceback" not in proc.stderr
