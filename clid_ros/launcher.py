@@ -27,6 +27,8 @@ from typing import Any
 from .cli import CliError, Command, add_model_args, estimator_config
 
 NODE_NAMES = ("plant", "controller", "excitation", "estimator")
+#: seconds between "every loop node matched" and the first real-time sample
+REALTIME_START_DELAY = 1.0
 
 
 @dataclass
@@ -116,6 +118,10 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     plan = LaunchPlan()
     # y goes to the controller [, recorder]
     plan.nodes["plant"] = {**common, "wait_for_subscribers": 1 + extra_sub}
+    if args.realtime:
+        # let discovery settle before the first sample: a reader still being matched can hold
+        # up a Fast DDS publisher for a few hundred ms (measured: 1 run in 8 without the delay)
+        plan.nodes["plant"]["realtime_start_delay"] = REALTIME_START_DELAY
     # u goes to plant and estimator [, recorder]
     plan.nodes["controller"] = {**common, "wait_for_subscribers": 2 + extra_sub}
     # x goes to the controller [, recorder]

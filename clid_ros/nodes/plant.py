@@ -6,7 +6,8 @@ Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes 
   then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
   ``k·T`` from 0. Deterministic: the same numbers as ``clid simulate``.
 * **realtime**: after the same wait and the controller's description (published once the
-  controller's own consumers are matched), a sampler thread sleeps until each instant
+  controller's own consumers are matched) and ``realtime_start_delay`` more seconds (discovery
+  settles), a sampler thread sleeps until each instant
   ``t0 + k·T`` (system clock, the node clock without sim time), applies the latest ``u``
   (zero-order hold; a missing answer is counted as late and the previous input is held),
   samples ``y`` and stamps it with that instant.
@@ -43,6 +44,10 @@ class PlantNode(Node):
         self.wait_for = c.declare(self, "wait_for_subscribers", 1,
                                   "subscribers of clid/y to wait for before the first sample",
                                   int_range=(0, 64))  # fmt: skip
+        self.start_delay = c.declare(
+            self, "realtime_start_delay", 0.0,
+            "realtime: seconds between 'everything matched' and the first sample",
+            read_only=True, float_range=(0.0, 60.0))  # fmt: skip
         try:
             self.setup: Setup = setup_from_params(self, p)
         except ClidError as exc:
@@ -118,7 +123,7 @@ class PlantNode(Node):
         if self.mode == "realtime":
             # a sampler thread sleeps until each sample's instant (rclpy timers fire late and
             # drift); the executor thread keeps taking the controller's answers
-            self.t0_ns = time.time_ns()
+            self.t0_ns = time.time_ns() + c.seconds_to_ns(self.start_delay)
             self.rt_started = True
             self._sampler = threading.Thread(target=self._sample_loop, daemon=True)
             self._sampler.start()
