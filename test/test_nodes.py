@@ -412,3 +412,17 @@ def test_realtime_loop_runs_on_timers(tmp_path: Path) -> None:
     assert res["alignment"]["lost"] == 0 and res["alignment"]["duplicates"] == 0
     # 40 samples at T = 0.1 s take about 4 s of wall time
     assert res["wall_time_s"] > 3.0
+    lat = res["latency"]  # stamp -> estimate published, and its first part: stamp -> arrival
+    assert lat["n"] == 40 and 1 <= lat["max_at"] <= 40
+    assert 0 < lat["arrival_p50_us"] <= lat["p50_us"] <= lat["p99_us"] <= lat["max_us"]
+    assert lat["p99_us"] < 100_000  # well inside the 100 ms period on any machine
+
+
+def test_realtime_plan_waits_for_discovery_and_passes_the_priority() -> None:
+    plan = make_plan(launch_args("--scenario", "fopdt_mpc", "--realtime", "--rt-priority", "7"))
+    assert plan.nodes["plant"]["realtime_start_delay"] == 1.0
+    for name in ("plant", "controller", "excitation", "estimator"):
+        assert plan.nodes[name]["realtime_priority"] == 7
+    plan = make_plan(launch_args("--scenario", "fopdt_mpc"))
+    assert "realtime_start_delay" not in plan.nodes["plant"]
+    assert all("realtime_priority" not in p for p in plan.nodes.values())

@@ -9,6 +9,7 @@ capability (or runs unprivileged) in the child so it is exercised everywhere.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import json
 import os
 import resource
@@ -197,3 +198,92 @@ def test_launch_refuses_bad_rt_priority(flags: list[str], word: str) -> None:
                            *flags], capture_output=True, text=True, timeout=60)  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert word in proc.stderr and "Traceback" not in proc.stderr
+
+
+# -- real-time excitation: published ahead on its grid, held at the controller ---------------------
+
+
+def _start(module: str, log: Path, *params: str) -> subprocess.Popen[bytes]:
+    cmd = [sys.executable, "-m", "clid_ros.nodes.run", module, "--ros-args"]
+    for p in params:
+        cmd += ["-p", p]
+    with open(log, "wb") as fh:
+        return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> int:
+    proc.send_signal(2)
+    try:
+        return proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()
+
+
+@pytest.mark.parametrize("lookahead", [0.2, 0.0])
+def test_realtime_excitation_publishes_its_grid_ahead(tmp_path: Path, lookahead: float) -> None:
+    from sensor_msgs.msg import JointState
+
+    from clid_ros.nodes import common as c
+
+    from .rosutil import probe
+
+    proc = _start("excitation", tmp_path / "exc.log", "scenario:=fopdt_mpc", "mode:=realtime",
+                  "sample_time:=0.01", f"realtime_lookahead:={lookahead}")  # fmt: skip
+    arrivals: list[tuple[int, int]] = []  # (stamp, receive time) [ns]
+    try:
+        with probe() as pr:
+            pr.node.create_subscription(
+                JointState, c.TOPIC_X,
+                lambda m: arrivals.append((c.stamp_to_ns(m.header.stamp), time.time_ns())),
+                c.LOOP_QOS,
+            )  # fmt: skip
+            pr.wait_for(lambda: len(arrivals) >= 150, 60, "150 excitation samples")
+    finally:
+        assert _stop(proc) == 0
+    stamps = [s for s, _ in arrivals]
+    assert {b - a for a, b in itertools.pairwise(stamps)} == {10_000_000}
+    ahead = [(s - t) / 1e9 for s, t in arrivals[30:]]  # [s]; past the start-up burst
+    if lookahead:
+        # each sample arrives before its instant, by at most the look-ahead
+        assert min(ahead) > 0.0 and max(ahead) <= lookahead + 0.005, (min(ahead), max(ahead))
+        assert max(ahead) > 0.75 * lookahead
+    else:
+        assert max(ahead) <= 0.001, max(ahead)  # published at (not before) its instant
+
+
+def test_realtime_controller_holds_the_excitation_in_effect_at_each_measurement(
+    tmp_path: Path,
+) -> None:
+    from sensor_msgs.msg import JointState
+
+    from clid_ros.nodes import common as c
+
+    from .rosutil import probe
+
+    proc = _start("controller", tmp_path / "ctrl.log", "scenario:=fopdt_mpc", "mode:=realtime",
+                  "wait_for_subscribers:=1")  # fmt: skip
+    s = 10**9
+    try:
+        with probe() as pr:
+            pr.subscribe(JointState, c.TOPIC_U, c.LOOP_QOS)
+            pub_x = pr.publisher(JointState, c.TOPIC_X, c.LOOP_QOS)
+            pub_y = pr.publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
+            pr.wait_for(lambda: pub_x.get_subscription_count() >= 1
+                        and pub_y.get_subscription_count() >= 1, 60, "the controller")  # fmt: skip
+            for k, x in enumerate([1.0, -1.0, 1.0]):  # samples ahead: t = 10.0, 10.1, 10.2 s
+                pub_x.publish(c.encode_sample(10 * s + k * s // 10, ("x",), (x,)))
+            time.sleep(1.0)  # another topic: let the excitation samples reach the controller
+            y_stamps = [9 * s, 10 * s + s // 20, 10 * s + s // 10, 10 * s + 3 * s // 20, 11 * s]
+            for t in y_stamps:
+                pub_y.publish(c.encode_sample(t, ("y",), (0.0,)))
+            pr.wait_for(lambda: len(pr.got(c.TOPIC_U)) >= 5, 20, "five answers")
+    finally:
+        assert _stop(proc) == 0
+    got = {c.stamp_to_ns(m.header.stamp): dict(zip(m.name, m.position, strict=True))
+           for m in pr.got(c.TOPIC_U)}  # fmt: skip
+    # before the first sample: 0; then the sample of the latest stamp <= t (a stamp equal to t
+    # counts); after the last: held
+    expected = [0.0, 1.0, -1.0, -1.0, 1.0]
+    assert [got[t]["x"] for t in y_stamps] == expected
+    assert [got[t]["r"] for t in y_stamps] == expected  # setpoint 0 + x (setpoint injection)
