@@ -4,7 +4,9 @@ Writes a synthetic SIMUBF recording of ``--samples`` samples in the suite's layo
 ``/clid/u`` JointState messages serialised by rclpy, the controller description), then times
 the three stages of ``clid identify FILE.mcap`` in this process: reading + CDR decoding +
 stamp alignment (``clid_ros.bag.loopdata.load_recording``), estimation (numba kernel) and
-validation, and prints samples/s overall and the share of each stage.
+validation, and prints samples/s overall and the share of each stage; then the read stage
+done the straightforward way (the mcap library's ``StreamReader``, field-by-field decoding, the
+aligner per message) as the baseline, and the ratio.
 
     python benchmarks/identify_speed.py [--samples 200000] [--algorithm afcloe]
 """
@@ -55,6 +57,31 @@ def write_recording(path: Path, samples: int) -> None:
     assert np.isfinite(y).all()
 
 
+def baseline_load(path: Path) -> int:
+    """The straightforward way, for the ratio: the mcap library's ``StreamReader``, each message
+    decoded field by field (``cdr.joint_state``) and paired by the estimator node's
+    ``SampleAligner`` one message at a time (what ``clid identify`` did before the chunk walk,
+    the layout-keyed decoder and the numpy pairing). Returns the number of paired samples."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    from clid_ros.bag import cdr
+    from clid_ros.core.alignment import SampleAligner
+
+    aligner = SampleAligner(("y", "u"), 1_000_000)
+    topics: dict[int, str] = {}
+    n = 0
+    with open(path, "rb") as fh:
+        for rec in StreamReader(fh).records:
+            if isinstance(rec, Channel):
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Message) and topics.get(rec.channel_id) in ("/clid/y", "/clid/u"):
+                stamp, names, pos, _ = cdr.joint_state(rec.data)
+                kind = "y" if topics[rec.channel_id] == "/clid/y" else "u"
+                n += len(aligner.add(kind, stamp, dict(zip(names, pos.tolist(), strict=False))))
+    return n
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=200_000)
@@ -84,6 +111,10 @@ def main() -> None:
     t_val = time.perf_counter() - t0
     total = t_read + t_est + t_val
     n = len(data)
+    t0 = time.perf_counter()
+    n_base = baseline_load(path)
+    t_base = time.perf_counter() - t0
+    assert n_base == n, (n_base, n)
     print(f"recording: {n:,} samples, {2 * n + 1:,} messages, {size / 1e6:.1f} MB "
           f"(written in {t_write:.1f} s)")  # fmt: skip
     print(f"clid identify --algorithm {args.algorithm}: {n / total:,.0f} samples/s overall "
@@ -91,6 +122,9 @@ def main() -> None:
     for name, t in (("read + decode + align", t_read), ("estimation", t_est),
                     ("validation", t_val)):  # fmt: skip
         print(f"  {name:<22}{t:8.3f} s  {100 * t / total:5.1f} %  ({n / t:,.0f} samples/s)")
+    print(f"baseline read + decode + align (mcap StreamReader, field-by-field CDR, aligner per "
+          f"message): {t_base:.3f} s ({n / t_base:,.0f} samples/s)")  # fmt: skip
+    print(f"read + decode + align vs baseline: x{t_base / t_read:.1f}")
 
 
 if __name__ == "__main__":

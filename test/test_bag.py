@@ -238,22 +238,49 @@ def test_sigkill_recorder_loses_at_most_one_second(tmp_path: Path) -> None:
     assert json.loads(res.stdout)["samples"] >= recovered_y - 2
 
 
+def chunk_ends_and_counts(path: Path) -> tuple[list[tuple[int, int]], int]:
+    """``[(end offset, messages)]`` of every chunk, and where the data section ends, from the
+    mcap library alone (summary chunk indexes + its own chunk parser): the reference for what a
+    cut file must still yield."""
+    from mcap.records import Chunk, DataEnd
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None
+    ends = [ci.chunk_start_offset + ci.chunk_length for ci in summary.chunk_indexes]
+    counts = []
+    with open(path, "rb") as fh:
+        for rec in StreamReader(fh, emit_chunks=True).records:
+            if isinstance(rec, Chunk):
+                counts.append(sum(1 for r in breakup_chunk(rec) if type(r).__name__ == "Message"))
+            elif isinstance(rec, DataEnd):
+                break
+    assert len(ends) == len(counts) and ends == sorted(ends)
+    return list(zip(ends, counts, strict=True)), ends[-1]
+
+
 def test_truncated_files_recover_every_complete_chunk(
     recorded: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
     bag, _ = recorded
     blob = bag.read_bytes()
     size = len(blob)
-    counts = []
-    for frac in (0.0005, 0.1, 0.33, 0.5, 0.77, 0.95, 0.999):
-        cut = tmp_path / f"cut{frac}.mcap"
-        cut.write_bytes(blob[: max(9, int(size * frac))])
+    chunks, _ = chunk_ends_and_counts(bag)
+    total = json.loads(clid("info", str(bag), "--json").stdout)["messages"]
+    assert sum(n for _, n in chunks) == total  # every message is in a chunk
+    cuts = [max(9, int(size * f)) for f in (0.0005, 0.1, 0.33, 0.5, 0.77, 0.95, 0.999)]
+    cuts += [end for end, _ in chunks[:3]] + [end - 1 for end, _ in chunks[:3]]
+    for pos in sorted(set(cuts)):
+        cut = tmp_path / f"cut{pos}.mcap"
+        cut.write_bytes(blob[:pos])
         info = clid("info", str(cut), "--json", check=False)
         assert info.returncode == 0, info.stderr
         assert "Traceback" not in info.stderr
         d = json.loads(info.stdout)
         assert not d["complete"]
-        counts.append(d["messages"])
+        # exactly the messages of the chunks that end before the cut
+        assert d["messages"] == sum(n for end, n in chunks if end <= pos), pos
         ident = clid("identify", str(cut), "--json", check=False)
         assert "Traceback" not in ident.stderr
         if d["topics"].get("/clid/y", {}).get("messages", 0) >= 20:
@@ -261,8 +288,6 @@ def test_truncated_files_recover_every_complete_chunk(
             assert json.loads(ident.stdout)["samples"] >= 10
         else:
             assert ident.returncode == 2 and len(ident.stderr.strip().splitlines()) == 1
-    total = json.loads(clid("info", str(bag), "--json").stdout)["messages"]
-    assert counts == sorted(counts) and 0.9 * total < counts[-1] <= total
 
 
 def _write_bag(path: Path, topics: list[tuple[str, str]]) -> None:

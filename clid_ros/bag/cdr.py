@@ -8,6 +8,7 @@ that header. Tested against the mcap-ros2-support decoder, which any other type 
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 
 import numpy as np
 
@@ -72,6 +73,76 @@ def joint_state(buf: bytes) -> tuple[int, list[str], np.ndarray, np.ndarray]:
     except (struct.error, UnicodeDecodeError, ValueError) as exc:
         raise BagError(f"corrupt JointState message ({exc})") from exc
     return sec * 1_000_000_000 + nsec, names, position, velocity
+
+
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+class JointStatePositions:
+    """``(stamp_ns, names, positions)`` of many JointState messages, fast when layouts repeat.
+
+    A recording's messages on one topic share their structure: frame_id, names, the position
+    count. The first message of each layout is decoded field by field (:func:`joint_state`),
+    and the byte ranges of those fields (not the alignment padding, which serialisers may leave
+    uninitialised) become its key: a later message whose bytes agree on every range is read
+    with one ``struct.unpack_from`` (≈1 µs instead of ≈10). Velocities and efforts are not
+    read. A message with a new layout takes the full path: the result is always what
+    :func:`joint_state` gives.
+    """
+
+    __slots__ = ("_layouts",)
+
+    def __init__(self) -> None:
+        #: ([(offset, bytes)] to match, offset of the positions, names, struct of them)
+        self._layouts: list[
+            tuple[tuple[tuple[int, bytes], ...], int, tuple[str, ...], struct.Struct]
+        ] = []
+
+    def decode(self, buf: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...]]:
+        if buf.startswith(_CDR_LE):
+            for key, off, names, vals in self._layouts:
+                if len(buf) >= off + vals.size and all(buf.startswith(b, o) for o, b in key):
+                    sec, nsec = _TIME.unpack_from(buf, 4)
+                    return sec * 1_000_000_000 + nsec, names, vals.unpack_from(buf, off)
+        stamp, names_l, pos, _ = joint_state(buf)
+        names = tuple(names_l)
+        if len(self._layouts) < 16:
+            layout = _positions_layout(buf)
+            if layout is not None and layout[2] == pos.size:
+                key, off, n = layout
+                self._layouts.append((key, off, names, struct.Struct(f"<{n}d")))
+        return stamp, names, tuple(pos.tolist())
+
+
+def _positions_layout(buf: bytes) -> tuple[tuple[tuple[int, bytes], ...], int, int] | None:
+    """``(key, offset of the first position, number of positions)`` of a well-formed
+    JointState, or None; the key lists ``(offset, bytes)`` of every field between the stamp and
+    the positions (frame_id, names, counts), adjacent fields merged, padding left out."""
+    spans: list[list[int]] = []
+    try:
+        c = _Cursor(buf)
+        c.pos = 12  # after the stamp
+
+        def field(read: Callable[[], object]) -> object:
+            c.align(4)
+            start = c.pos
+            value = read()
+            if spans and spans[-1][1] == start:
+                spans[-1][1] = c.pos
+            else:
+                spans.append([start, c.pos])
+            return value
+
+        field(c.string)  # frame_id
+        for _ in range(int(field(c.u32))):  # type: ignore[call-overload]
+            field(c.string)
+        n = int(field(c.u32))  # type: ignore[call-overload]
+        if n:
+            c.align(8)
+    except (struct.error, UnicodeDecodeError, BagError):
+        return None
+    key = tuple((a, bytes(buf[a:b])) for a, b in spans)
+    return key, c.pos, n
 
 
 def string_msg(buf: bytes) -> str:

@@ -15,12 +15,12 @@ from typing import Any
 
 import numpy as np
 
-from ..core.alignment import SampleAligner
+from ..core.alignment import AlignerCounters, SampleAligner
 from ..core.closedloop import LoopData
 from ..core.poly import RST
 from . import cdr
 from .errors import BagError
-from .reader import ReadReport, read_bag
+from .reader import ReadReport, iter_raw
 
 Y = "/clid/y"
 U = "/clid/u"
@@ -36,64 +36,76 @@ def _check_type(topic: str, type_name: str, expected: str) -> None:
 
 
 def load_recording(
-    path: str | Path, progress: Callable[[int, int], None] | None = None
+    path: str | Path,
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    fast_pairing: bool = True,
 ) -> tuple[LoopData, RST | None, dict[str, Any]]:
     """``(LoopData, recorded RST or None, metadata)`` of a clid_ros recording.
 
     Raises :class:`BagError` (one line) for a missing or non-MCAP file, a recording without the
     loop topics, or an unknown schema; a truncated file gives what its complete chunks hold, and
     ``metadata["recording_complete"]`` / ``metadata["read_report"]`` say so.
+
+    ``fast_pairing``: a recording whose ``y`` and ``u`` stamps are the same increasing sequence
+    (the normal case) is paired with numpy (:func:`_pair_regular`); anything else — and
+    everything when this is False — goes message by message through the estimator node's
+    :class:`SampleAligner`. Both give the same rows and counters (tested).
     """
     report = ReadReport(path=Path(path), size=0)
     desc: dict[str, Any] | None = None
     live: dict[str, Any] | None = None
-    events: list[tuple[str, int, dict[str, float]]] = []
-    for m in read_bag(path, topics={Y, U, DESCRIPTION, RESULT}, progress=progress, report=report):
-        if m.topic in (Y, U):
-            _check_type(m.topic, m.type_name, JOINT_STATE)
-            stamp, names, pos, _ = cdr.joint_state(m.data)
-            events.append(("y" if m.topic == Y else "u", stamp,
-                           dict(zip(names, pos.tolist(), strict=False))))  # fmt: skip
-        elif m.topic == DESCRIPTION:
-            _check_type(m.topic, m.type_name, STRING)
+    decoder = cdr.JointStatePositions()
+    kinds = bytearray()  # file order: 0 = /clid/y, 1 = /clid/u
+    stamps: list[int] = []
+    names: list[tuple[str, ...]] = []
+    values: list[tuple[float, ...]] = []
+    for topic, type_name, _, _, data in iter_raw(path, topics={Y, U, DESCRIPTION, RESULT},
+                                                  progress=progress, report=report):  # fmt: skip
+        if topic in (Y, U):
+            if type_name != JOINT_STATE:
+                _check_type(topic, type_name, JOINT_STATE)
+            stamp, nm, vals = decoder.decode(data)
+            kinds.append(0 if topic == Y else 1)
+            stamps.append(stamp)
+            names.append(nm)
+            values.append(vals)
+        elif topic == DESCRIPTION:
+            _check_type(topic, type_name, STRING)
             try:
-                desc = json.loads(cdr.string_msg(m.data))
+                desc = json.loads(cdr.string_msg(data))
             except ValueError as exc:
                 raise BagError(f"{path}: unreadable controller description ({exc})") from exc
-        elif m.topic == RESULT:
+        elif topic == RESULT:
             try:
-                live = json.loads(cdr.string_msg(m.data))
+                live = json.loads(cdr.string_msg(data))
             except ValueError:
                 live = None
     missing = [t for t in (Y, U) if t not in report.topics]
     if missing:
         raise BagError(f"{path}: the recording has no {' and no '.join(missing)} topic "
                        f"(topics: {', '.join(sorted(report.topics)) or 'none'})")  # fmt: skip
-    if not events:
+    if not stamps:
         raise BagError(f"{path}: no loop samples could be read ({report.describe()})")
     if desc is not None and "sample_time" in desc:
         ts = float(desc["sample_time"])
     else:
-        stamps = np.unique([e[1] for e in events if e[0] == "y"])
-        if stamps.size < 2:
+        y_stamps = np.unique([s for k, s in zip(kinds, stamps, strict=True) if k == 0])
+        if y_stamps.size < 2:
             raise BagError(f"{path}: cannot infer the sample time (no controller description)")
-        ts = float(np.median(np.diff(stamps))) / 1e9
-    aligner = SampleAligner(("y", "u"), round(ts * 1e9))
-    rows: list[tuple[float, float, float, float, float]] = []
-    for kind, stamp, vals in events:
-        for s in aligner.add(kind, stamp, vals):
-            for g in range(s.missing_before, 0, -1):
-                rows.append((s.stamp_ns / 1e9 - g * ts, math.nan, math.nan, math.nan, math.nan))
-            v = s.values
-            rows.append((s.stamp_ns / 1e9, v.get("y", math.nan), v.get("r", math.nan),
-                         v.get("u", math.nan), v.get("x", math.nan)))  # fmt: skip
-    if not rows:
+        ts = float(np.median(np.diff(y_stamps))) / 1e9
+    ts_ns = round(ts * 1e9)
+    paired = _pair_regular(kinds, stamps, names, values, ts) if fast_pairing else None
+    if paired is None:
+        paired = _pair_aligned(kinds, stamps, names, values, ts)
+    arr, counters = paired
+    if arr.shape[0] == 0:
         raise BagError(f"{path}: no /clid/y sample has its /clid/u answer in the recording")
-    arr = np.asarray(rows, dtype=float)
     injection = (desc or {}).get("injection", "setpoint")
     ru = arr[:, 4].copy() if injection == "actuator" else None
     data = LoopData(t=arr[:, 0].copy(), y=arr[:, 1].copy(), r=arr[:, 2].copy(),
                     u=arr[:, 3].copy(), ru=ru)  # fmt: skip
+    assert ts_ns > 0
     rst = None
     if desc is not None and "rst" in desc:
         try:
@@ -107,7 +119,7 @@ def load_recording(
         "controller_description": desc,
         "recording_complete": report.complete,
         "read_report": report.describe(),
-        "alignment": aligner.counters.as_dict(),
+        "alignment": counters,
         "topics": {k: {"type": v[0], "messages": v[1]} for k, v in report.topics.items()},
     }
     if desc and desc.get("model"):
@@ -116,3 +128,91 @@ def load_recording(
         meta["live_result"] = {"algorithm": live.get("algorithm"), "theta": live.get("theta"),
                                "samples": live.get("samples")}  # fmt: skip
     return data, rst, meta
+
+
+#: the loop data columns after the time: y, r, u, x
+COLUMNS = ("y", "r", "u", "x")
+
+
+def _pair_aligned(
+    kinds: bytearray, stamps: list[int], names: list[tuple[str, ...]],
+    values: list[tuple[float, ...]], ts: float,
+) -> tuple[np.ndarray, dict[str, int]]:  # fmt: skip
+    """Rows ``[t, y, r, u, x]`` by the estimator node's own pairing, message by message: a gap
+    of g sample periods becomes g rows of NaN (the time base stays right)."""
+    aligner = SampleAligner(("y", "u"), round(ts * 1e9))
+    rows: list[tuple[float, float, float, float, float]] = []
+    for k, stamp, nm, vals in zip(kinds, stamps, names, values, strict=True):
+        for s in aligner.add("u" if k else "y", stamp, dict(zip(nm, vals, strict=False))):
+            for g in range(s.missing_before, 0, -1):
+                rows.append((s.stamp_ns / 1e9 - g * ts, math.nan, math.nan, math.nan, math.nan))
+            v = s.values
+            rows.append((s.stamp_ns / 1e9, v.get("y", math.nan), v.get("r", math.nan),
+                         v.get("u", math.nan), v.get("x", math.nan)))  # fmt: skip
+    arr = np.asarray(rows, dtype=float).reshape(-1, 5)
+    return arr, aligner.counters.as_dict()
+
+
+def _pair_regular(
+    kinds: bytearray, stamps: list[int], names: list[tuple[str, ...]],
+    values: list[tuple[float, ...]], ts: float, max_pending: int = 10000,
+) -> tuple[np.ndarray, dict[str, int]] | None:  # fmt: skip
+    """The same rows and counters as :func:`_pair_aligned`, with numpy, for the regular case;
+    None when the recording is not regular.
+
+    Regular: each topic keeps one channel layout; the ``y`` stamps and the ``u`` stamps are
+    strictly increasing and equal up to the shorter sequence; at no point of the file is one
+    topic more than ``max_pending`` messages ahead of the other. Then, as the aligner works,
+    sample k completes when the later of ``y(k)``, ``u(k)`` arrives, after sample k−1: nothing
+    is a duplicate, out of order, lost or overflowed; the surplus tail of the longer topic stays
+    pending (never emitted); and the gaps are ``round(Δs / T) − 1`` between paired stamps.
+    """
+    k = np.frombuffer(bytes(kinds), dtype=np.uint8)
+    st = np.asarray(stamps, dtype=np.int64)
+    yi, ui = np.flatnonzero(k == 0), np.flatnonzero(k == 1)
+    if yi.size == 0 or ui.size == 0:
+        return None
+    ynames, unames = {names[i] for i in yi}, {names[i] for i in ui}
+    if len(ynames) != 1 or len(unames) != 1:
+        return None
+    (yn,), (un,) = ynames, unames
+    if len(set(yn)) != len(yn) or len(set(un)) != len(un):
+        return None  # a repeated channel name: the aligner's dict keeps the last one
+    ys, us = st[yi], st[ui]
+    if np.any(np.diff(ys) <= 0) or np.any(np.diff(us) <= 0):
+        return None
+    n = min(ys.size, us.size)
+    if not np.array_equal(ys[:n], us[:n]):
+        return None
+    ahead = np.cumsum(np.where(k == 0, 1, -1))  # y messages seen minus u messages seen
+    if np.abs(ahead).max() > max_pending:
+        return None
+    period = round(ts * 1e9)
+    s = ys[:n]
+    gaps = np.zeros(n, dtype=np.int64)
+    if n > 1:
+        steps = np.rint(np.diff(s) / period).astype(np.int64)
+        gaps[1:] = np.maximum(0, steps - 1)
+    total = n + int(gaps.sum())
+    arr = np.full((total, 5), math.nan)
+    real = np.arange(n) + np.cumsum(gaps)
+    t = s / 1e9
+    arr[real, 0] = t
+    # u's channels overwrite y's (the aligner merges the y message, then the u message)
+    yv = np.asarray([values[i] for i in yi[:n]], dtype=float).reshape(n, len(yn))
+    uv = np.asarray([values[i] for i in ui[:n]], dtype=float).reshape(n, len(un))
+    for col, name in enumerate(COLUMNS, start=1):
+        if name in un:
+            arr[real, col] = uv[:, un.index(name)]
+        elif name in yn:
+            arr[real, col] = yv[:, yn.index(name)]
+    if total > n:
+        inserted = np.ones(total, dtype=bool)
+        inserted[real] = False
+        owner = np.repeat(np.arange(n), gaps)  # the sample each inserted row precedes
+        first = np.cumsum(gaps) - gaps
+        within = np.arange(total - n) - np.repeat(first, gaps)
+        j = np.repeat(gaps, gaps) - within  # g, g-1, …, 1 before each sample
+        arr[inserted, 0] = t[owner] - j * ts
+    counters = AlignerCounters(samples=n, gap_samples=int(gaps.sum())).as_dict()
+    return arr, counters

@@ -1,22 +1,33 @@
 """Read MCAP recordings in one linear pass, recovering what a crash or a cut left behind.
 
-The pass uses :class:`mcap.stream_reader.StreamReader` (no seeking, no reliance on the summary
+The pass reads the file record by record from the start (no seeking, no reliance on the summary
 section), so a file whose writer was killed, or that was cut at any byte, still yields every
 message of every complete chunk; :class:`ReadReport` says whether the file was complete and, if
 not, where reading stopped and how much was recovered.
+
+The record framing (MCAP spec: ``opcode u8 | length u64 | body``) and the chunk and message
+records are parsed here with ``struct`` over whole decompressed chunks; every other record
+(header, schema, channel, metadata) is parsed by the ``mcap`` library's record classes. The
+library's own ``StreamReader`` parses each message, and every entry of every message index,
+field by field in Python: 38 µs per message in the profile of ``clid identify`` against ~1 µs
+here (``benchmarks/identify_speed.py``). Chunk CRCs are checked (a damaged chunk ends the
+pass like a cut: reported, never silently decoded).
 """
 
 from __future__ import annotations
 
 import struct
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.opcode import Opcode
+from mcap.records import Channel, Header, Metadata, Schema
 
 from .errors import BagError
 
@@ -55,19 +66,6 @@ class ReadReport:
                 f"chunks (the first {self.bytes_read} of {self.size} bytes)")  # fmt: skip
 
 
-class _Counting:
-    """File wrapper that remembers how far the reader got (for progress and the report)."""
-
-    def __init__(self, fh: Any) -> None:
-        self.fh = fh
-        self.pos = 0
-
-    def read(self, n: int = -1) -> bytes:
-        b = self.fh.read(n)
-        self.pos += len(b)
-        return bytes(b)
-
-
 def check_mcap(path: str | Path) -> Path:
     """Raise :class:`BagError` with a one-line reason unless ``path`` is an existing MCAP file."""
     p = Path(path)
@@ -85,14 +83,81 @@ def check_mcap(path: str | Path) -> Path:
     return p
 
 
-def read_bag(
+class _TruncatedError(EOFError):
+    """The file ends inside a record."""
+
+
+_OPLEN = struct.Struct("<BQ")
+_MSG_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
+_U64 = struct.Struct("<Q")
+
+#: (topic, schema name, log_time, publish_time, serialised message)
+RawMessage = tuple[str, str, int, int, bytes]
+
+
+def _records(fh: Any, size_limit: int) -> Iterator[tuple[int, bytes]]:
+    """``(opcode, body)`` of each top-level record, up to and including the footer."""
+    if fh.read(len(MAGIC)) != MAGIC:
+        raise BagError("not an MCAP file (bad magic bytes)")
+    while True:
+        head = fh.read(9)
+        if len(head) < 9:
+            raise _TruncatedError("the file ends between records")
+        op, length = _OPLEN.unpack(head)
+        if length > size_limit:
+            raise ValueError(f"record length {length} exceeds the file size")
+        body = fh.read(length)
+        if len(body) < length:
+            raise _TruncatedError("the file ends inside a record")
+        yield op, body
+        if op == Opcode.FOOTER:
+            if fh.read(len(MAGIC)) != MAGIC:
+                raise _TruncatedError("no closing magic after the footer")
+            return
+
+
+def _chunk_data(body: bytes) -> bytes:
+    """The decompressed records of a chunk record, CRC-checked."""
+    _, _, usize, crc, clen = _CHUNK_HEAD.unpack_from(body, 0)
+    pos = _CHUNK_HEAD.size
+    compression = body[pos : pos + clen].decode()
+    pos += clen
+    (dlen,) = _U64.unpack_from(body, pos)
+    pos += 8
+    data = body[pos : pos + dlen]
+    if len(data) < dlen:
+        raise ValueError("chunk data shorter than its length")
+    if compression == "zstd":
+        import zstandard
+
+        data = zstandard.decompress(data, usize)
+    elif compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.decompress(data)
+    elif compression:
+        raise BagError(f"unsupported chunk compression {compression!r}")
+    if len(data) != usize:
+        raise ValueError(f"chunk decompresses to {len(data)} bytes, expected {usize}")
+    if crc and zlib.crc32(data) != crc:
+        raise ValueError("chunk CRC mismatch (damaged data)")
+    return bytes(data)
+
+
+def _stream(body: bytes) -> ReadDataStream:
+    return ReadDataStream(BytesIO(body))
+
+
+def iter_raw(
     path: str | Path,
     *,
     topics: set[str] | None = None,
     progress: Callable[[int, int], None] | None = None,
     report: ReadReport | None = None,
-) -> Iterator[BagMessage]:
-    """All messages in file order (optionally only ``topics``), filling ``report`` as it goes.
+) -> Iterator[RawMessage]:
+    """All messages in file order (optionally only ``topics``) as :data:`RawMessage` tuples,
+    filling ``report`` as it goes (what :func:`read_bag` yields, without the objects).
 
     Schemas must be ``ros2msg`` and messages ``cdr`` (the ``ros2`` profile); anything else
     raises :class:`BagError` naming the channel.
@@ -102,60 +167,105 @@ def read_bag(
     rep = report if report is not None else ReadReport(path=p, size=size)
     rep.size = size
     schemas: dict[int, Schema] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    with open(p, "rb") as raw:
-        fh = _Counting(raw)
-        reader = StreamReader(fh, record_size_limit=size)  # type: ignore[arg-type]
-        n = 0
-        footer = False
+    #: channel id -> (topic, schema name, wanted, the report's [type, count] entry)
+    channels: dict[int, tuple[str, str, bool, list[Any]]] = {}
+    footer = False
+    pos = len(MAGIC)
+    n = 0
+
+    def add_channel(ch: Channel) -> None:
+        if ch.id in channels:
+            return  # the summary section repeats channels
+        sch = schemas.get(ch.schema_id)
+        if sch is None:
+            raise BagError(f"{p}: channel {ch.topic} refers to a missing schema")
+        if ch.message_encoding != "cdr" or sch.encoding != "ros2msg":
+            raise BagError(
+                f"{p}: topic {ch.topic} has schema encoding {sch.encoding!r} / "
+                f"message encoding {ch.message_encoding!r}; this reader knows "
+                "ROS 2 recordings (ros2msg / cdr) only"
+            )
+        entry = rep.topics.setdefault(ch.topic, [sch.name, 0])
+        channels[ch.id] = (ch.topic, sch.name, topics is None or ch.topic in topics, entry)
+
+    def message(body: bytes, start: int, end: int) -> RawMessage | None:
+        cid, _, log_time, publish_time = _MSG_HEAD.unpack_from(body, start)
+        ch = channels.get(cid)
+        if ch is None:
+            raise BagError(f"{p}: message on unknown channel {cid}")
+        rep.messages += 1
+        ch[3][1] += 1
+        if not ch[2]:
+            return None
+        return (ch[0], ch[1], log_time, publish_time, body[start + _MSG_HEAD.size : end])
+
+    with open(p, "rb") as fh:
         try:
-            for rec in reader.records:
-                n += 1
-                if isinstance(rec, Message):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        raise BagError(f"{p}: message on unknown channel {rec.channel_id}")
-                    rep.messages += 1
-                    rep.topics[ch[0]][1] += 1
-                    if topics is None or ch[0] in topics:
-                        yield BagMessage(ch[0], ch[1], rec.log_time, rec.publish_time, rec.data)
-                elif isinstance(rec, Schema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    if rec.id in channels:
-                        continue  # the summary section repeats channels
-                    sch = schemas.get(rec.schema_id)
-                    if sch is None:
-                        raise BagError(f"{p}: channel {rec.topic} refers to a missing schema")
-                    if rec.message_encoding != "cdr" or sch.encoding != "ros2msg":
-                        raise BagError(
-                            f"{p}: topic {rec.topic} has schema encoding {sch.encoding!r} / "
-                            f"message encoding {rec.message_encoding!r}; this reader knows "
-                            "ROS 2 recordings (ros2msg / cdr) only"
-                        )
-                    channels[rec.id] = (rec.topic, sch.name)
-                    rep.topics.setdefault(rec.topic, [sch.name, 0])
-                elif isinstance(rec, Header):
-                    rep.profile = rec.profile
-                elif isinstance(rec, Metadata):
-                    rep.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, DataEnd):
+            for op, body in _records(fh, size):
+                pos += 9 + len(body)
+                if op == Opcode.CHUNK:
+                    data = _chunk_data(body)
+                    i, end = 0, len(data)
+                    while i < end:
+                        cop, length = _OPLEN.unpack_from(data, i)
+                        i += 9
+                        j = i + length
+                        if j > end:
+                            raise ValueError("a record overruns its chunk")
+                        if cop == Opcode.MESSAGE:
+                            m = message(data, i, j)
+                            if m is not None:
+                                yield m
+                        elif cop == Opcode.SCHEMA:
+                            sch = Schema.read(_stream(data[i:j]))
+                            schemas[sch.id] = sch
+                        elif cop == Opcode.CHANNEL:
+                            add_channel(Channel.read(_stream(data[i:j])))
+                        i = j
+                elif op == Opcode.MESSAGE:
+                    m = message(body, 0, len(body))
+                    if m is not None:
+                        yield m
+                elif op == Opcode.SCHEMA:
+                    sch = Schema.read(_stream(body))
+                    schemas[sch.id] = sch
+                elif op == Opcode.CHANNEL:
+                    add_channel(Channel.read(_stream(body)))
+                elif op == Opcode.HEADER:
+                    rep.profile = Header.read(_stream(body)).profile
+                elif op == Opcode.METADATA:
+                    md = Metadata.read(_stream(body))
+                    rep.metadata[md.name] = dict(md.metadata)
+                elif op == Opcode.DATA_END:
                     rep.data_complete = True
-                elif isinstance(rec, Footer):
+                elif op == Opcode.FOOTER:
                     footer = True
-                rep.bytes_read = fh.pos
-                if progress is not None and n % 2000 == 0:
-                    progress(fh.pos, size)
+                rep.bytes_read = pos
+                n += 1
+                if progress is not None and n % 64 == 0:
+                    progress(pos, size)
         except BagError:
             raise
-        except (McapError, EOFError, struct.error, ValueError, OSError, MemoryError) as exc:
-            rep.error = f"file ends or is damaged at byte {fh.pos} ({type(exc).__name__})"
+        except (McapError, EOFError, struct.error, ValueError, OSError, MemoryError,
+                UnicodeDecodeError) as exc:  # fmt: skip
+            rep.error = f"file ends or is damaged at byte {pos} ({type(exc).__name__})"
         except Exception as exc:  # decompression errors of a cut chunk (zstd, lz4)
-            rep.error = f"file ends or is damaged at byte {fh.pos} ({type(exc).__name__}: {exc})"
+            rep.error = f"file ends or is damaged at byte {pos} ({type(exc).__name__}: {exc})"
         rep.complete = rep.data_complete and footer and rep.error is None
         if not rep.data_complete and rep.error is None:
             rep.error = "no data-end record (the writer did not finish)"
-        if rep.error is None:
-            rep.bytes_read = fh.pos
         if progress is not None:
             progress(size, size)
+
+
+def read_bag(
+    path: str | Path,
+    *,
+    topics: set[str] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    report: ReadReport | None = None,
+) -> Iterator[BagMessage]:
+    """All messages in file order (optionally only ``topics``) as :class:`BagMessage`, filling
+    ``report`` as it goes (see :func:`iter_raw`)."""
+    for m in iter_raw(path, topics=topics, progress=progress, report=report):
+        yield BagMessage(*m)

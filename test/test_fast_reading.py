@@ -1,0 +1,216 @@
+"""The fast recording path (chunk walk, layout-keyed JointState decoding, numpy pairing) gives
+exactly what the straightforward one gives: the mcap library's own reader, field-by-field CDR
+decoding (checked against rclpy's deserialiser), and the estimator node's SampleAligner."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from clid_ros.bag.cdr import JointStateEncoder, JointStatePositions, joint_state
+from clid_ros.bag.loopdata import load_recording
+from clid_ros.bag.reader import ReadReport, iter_raw
+from clid_ros.bag.writer import BagWriter
+from clid_ros.nodes.common import sample_msg
+
+REPO = Path(__file__).resolve().parent.parent
+SHIPPED = sorted((REPO / "bags").glob("*.mcap"))
+JS = "sensor_msgs/msg/JointState"
+
+
+def library_messages(path: Path) -> list[tuple[str, int, int, bytes]]:
+    """Every message by the mcap library's StreamReader (the independent reference)."""
+    topics: dict[int, str] = {}
+    out = []
+    with open(path, "rb") as fh:
+        for rec in StreamReader(fh, validate_crcs=True).records:
+            if isinstance(rec, Channel):
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Message):
+                out.append((topics[rec.channel_id], rec.log_time, rec.publish_time, rec.data))
+    return out
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_chunk_walk_yields_what_the_mcap_library_reads(path: Path) -> None:
+    rep = ReadReport(path=path, size=0)
+    ours = [(t, lt, pt, d) for t, _, lt, pt, d in iter_raw(path, report=rep)]
+    assert ours == library_messages(path)
+    assert rep.complete and rep.messages == len(ours)
+
+
+def test_a_damaged_chunk_is_reported_not_decoded(tmp_path: Path) -> None:
+    path = tmp_path / "plain.mcap"
+    enc = JointStateEncoder(["y"])
+    with BagWriter(path, compression="none", chunk_size=4096) as w:
+        w.add_topic("/clid/y", JS, [])
+        for k in range(2000):
+            w.write("/clid/y", enc.encode(k * 1000, [float(k)]), k, k)
+    blob = bytearray(path.read_bytes())
+    payload = enc.encode(1000 * 1000, [1000.0])  # message 1000's bytes, somewhere mid-file
+    at = blob.find(payload)
+    assert at > 0
+    blob[at + len(payload) - 1] ^= 0xFF  # one flipped bit pattern in its value
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(blob))
+    rep = ReadReport(path=bad, size=0)
+    got = list(iter_raw(bad, report=rep))
+    assert not rep.complete and "damaged" in (rep.error or "")
+    assert 0 < len(got) < 1000  # the chunks before the damaged one, nothing after
+    values = [joint_state(m[4])[2][0] for m in got]
+    assert values == [float(k) for k in range(len(got))]  # and nothing corrupt among them
+
+
+def rclpy_bytes(stamp: int, names: list[str], pos: list[float], frame: str = "",
+                vel: list[float] | None = None) -> bytes:  # fmt: skip
+    msg = sample_msg(stamp, names, pos)
+    msg.header.frame_id = frame
+    if vel is not None:
+        msg.velocity = vel
+    return bytes(serialize_message(msg))
+
+
+def test_layout_keyed_decoder_equals_the_full_decoder_on_every_message() -> None:
+    rng = np.random.default_rng(3)
+    dec = JointStatePositions()
+    msgs = []
+    for k in range(3000):
+        case = k % 6
+        stamp = int(rng.integers(0, 2**60))
+        if case == 0:  # our encoder (zero padding)
+            msgs.append(JointStateEncoder(["y"]).encode(stamp, [rng.normal()]))
+        elif case == 1:  # rclpy's serialiser: padding bytes are left uninitialised
+            msgs.append(rclpy_bytes(stamp, ["u", "u_c", "r", "x", "y"], list(rng.normal(size=5))))
+        elif case == 2:  # a frame id, velocities
+            msgs.append(rclpy_bytes(stamp, ["y"], [rng.normal()], frame="plant", vel=[1.0]))
+        elif case == 3:  # names and positions of different lengths
+            msgs.append(rclpy_bytes(stamp, ["a", "b"], [rng.normal()]))
+        elif case == 4:  # same names, a different name length after them
+            msgs.append(rclpy_bytes(stamp, ["y", "x" * int(rng.integers(1, 4))], [1.0, 2.0]))
+        else:  # no positions at all
+            msgs.append(rclpy_bytes(stamp, ["y"], []))
+    for data in msgs:
+        stamp, names, pos = dec.decode(data)
+        ref = deserialize_message(data, JointState)
+        assert stamp == ref.header.stamp.sec * 10**9 + ref.header.stamp.nanosec
+        assert list(names) == list(ref.name)
+        assert np.array_equal(np.asarray(pos), np.asarray(ref.position))
+
+
+# -- pairing: numpy for the regular case, the aligner for everything, same result ---------------
+
+
+def write_loop(path: Path, events: list[tuple[str, int, float]], *, u_has_y: bool = True,
+               description: bool = True) -> None:  # fmt: skip
+    """A recording of ``(kind, stamp in periods, value)`` events in file order (T = 1 ms)."""
+    import json
+
+    from rclpy.serialization import serialize_message as ser
+    from std_msgs.msg import String
+
+    y_enc = JointStateEncoder(["y"])
+    u_names = ["u", "u_c", "r", "x", "y"] if u_has_y else ["u", "u_c", "r", "x"]
+    u_enc = JointStateEncoder(u_names)
+    with BagWriter(path) as w:
+        w.add_topic("/clid/controller/description", "std_msgs/msg/String", [])
+        w.add_topic("/clid/y", JS, [])
+        w.add_topic("/clid/u", JS, [])
+        if description:
+            desc = {"sample_time": 0.001, "injection": "setpoint",
+                    "rst": {"R": [1.0], "S": [1.0], "T": [1.0]}}  # fmt: skip
+            w.write("/clid/controller/description", bytes(ser(String(data=json.dumps(desc)))),
+                    0, 0)  # fmt: skip
+        for i, (kind, k, v) in enumerate(events):
+            stamp = 1_700_000_000_000_000_000 + k * 1_000_000
+            if kind == "y":
+                w.write("/clid/y", y_enc.encode(stamp, [v]), i + 1, stamp)
+            else:
+                vals = [v, v, 2 * v, 3 * v, v + 0.5][: len(u_names)]
+                w.write("/clid/u", u_enc.encode(stamp, vals), i + 1, stamp)
+
+
+def regular(
+    n: int, start: int = 0, skip: frozenset[int] = frozenset()
+) -> list[tuple[str, int, float]]:
+    ev: list[tuple[str, int, float]] = []
+    for k in range(start, start + n):
+        if k not in skip:
+            ev += [("y", k, k * 0.1), ("u", k, -k * 0.1)]
+    return ev
+
+
+def both(path: Path) -> tuple[tuple, tuple]:  # type: ignore[type-arg]
+    return load_recording(path), load_recording(path, fast_pairing=False)
+
+
+def assert_same(path: Path) -> dict[str, int]:
+    fast, slow = both(path)
+    for name in ("t", "y", "r", "u"):
+        a, b = getattr(fast[0], name), getattr(slow[0], name)
+        assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), name
+    assert fast[2] == slow[2]  # metadata, alignment counters included
+    return fast[2]["alignment"]
+
+
+E = list[tuple[str, int, float]]
+SHUFFLED: E = [("y", 31, 1.0), ("y", 30, 1.0), ("u", 30, 1.0), ("u", 31, 1.0)]
+CASES: dict[str, E] = {
+    "regular": regular(500),
+    "gaps": regular(300, skip=frozenset({7, 8, 9, 100, 250})),
+    "u before y": [e for k in range(200) for e in (("u", k, 1.0 * k), ("y", k, 0.5 * k))],
+    "y far ahead": [("y", k, 0.1 * k) for k in range(300)] + [("u", k, 1.0) for k in range(300)],
+    "trailing y": [*regular(100), ("y", 100, 9.0), ("y", 101, 9.0)],
+    "lost u": [*regular(50), ("y", 50, 1.0), *regular(50, start=51)],
+    "duplicate": [*regular(60), ("u", 59, 3.0), *regular(40, start=60)],
+    "stale": [*regular(60), ("y", 10, 3.0), *regular(40, start=60)],
+    "shuffled pair": [*regular(30), *SHUFFLED, *regular(30, start=32)],
+}
+
+
+REGULAR = {"regular", "gaps", "u before y", "y far ahead", "trailing y"}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_numpy_pairing_equals_the_aligner(
+    tmp_path: Path, case: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from clid_ros.bag import loopdata
+
+    path = tmp_path / "loop.mcap"
+    write_loop(path, CASES[case])
+    counters = assert_same(path)
+    # which way the default call went: numpy for the regular cases, the aligner otherwise
+    calls = []
+    real = loopdata._pair_aligned
+    monkeypatch.setattr(loopdata, "_pair_aligned", lambda *a: calls.append(1) or real(*a))
+    load_recording(path)
+    assert bool(calls) == (case not in REGULAR), case
+    if case == "gaps":
+        assert counters["gap_samples"] == 5
+    if case == "lost u":
+        assert counters["lost"] == 1
+    if case in ("duplicate", "stale"):
+        assert counters["duplicates"] + counters["out_of_order"] == 1
+
+
+def test_pairing_without_y_in_u_and_without_description(tmp_path: Path) -> None:
+    path = tmp_path / "loop.mcap"
+    write_loop(path, regular(200, skip=frozenset({50})), u_has_y=False, description=False)
+    counters = assert_same(path)
+    data, _, meta = load_recording(path)
+    assert meta["sample_time"] == pytest.approx(0.001)
+    assert counters["gap_samples"] == 1 and math.isnan(data.y[50])
+    assert data.y[51] == pytest.approx(5.1)  # y from the plant's message when u has none
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
+def test_shipped_bags_pair_the_same_both_ways(path: Path) -> None:
+    counters = assert_same(path)
+    assert counters["lost"] == 0 and counters["gap_samples"] == 0
