@@ -210,6 +210,23 @@ def test_pairing_without_y_in_u_and_without_description(tmp_path: Path) -> None:
     assert data.y[51] == pytest.approx(5.1)  # y from the plant's message when u has none
 
 
+def test_pairing_when_names_and_values_differ_in_length(tmp_path: Path) -> None:
+    path = tmp_path / "loop.mcap"
+    y_enc = JointStateEncoder(["y"])
+    with BagWriter(path) as w:
+        w.add_topic("/clid/y", JS, [])
+        w.add_topic("/clid/u", JS, [])
+        for k in range(100):
+            stamp = k * 1_000_000
+            w.write("/clid/y", y_enc.encode(stamp, [0.1 * k]), 2 * k, stamp)
+            # four names, three values: the aligner's zip pairs the first three
+            w.write("/clid/u", rclpy_bytes(stamp, ["u", "r", "x", "u_c"], [1.0, 2.0, 3.0]),
+                    2 * k + 1, stamp)  # fmt: skip
+    assert_same(path)
+    data, _, _ = load_recording(path)
+    assert np.all(data.u == 1.0) and np.all(data.r == 2.0)
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_shipped_bags_pair_the_same_both_ways(path: Path) -> None:
     counters = assert_same(path)

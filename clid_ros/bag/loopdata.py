@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from array import array
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -56,20 +57,13 @@ def load_recording(
     desc: dict[str, Any] | None = None
     live: dict[str, Any] | None = None
     decoder = cdr.JointStatePositions()
-    kinds = bytearray()  # file order: 0 = /clid/y, 1 = /clid/u
-    stamps: list[int] = []
-    names: list[tuple[str, ...]] = []
-    values: list[tuple[float, ...]] = []
+    msgs = LoopMessages()
     for topic, type_name, _, _, data in iter_raw(path, topics={Y, U, DESCRIPTION, RESULT},
                                                   progress=progress, report=report):  # fmt: skip
         if topic in (Y, U):
             if type_name != JOINT_STATE:
                 _check_type(topic, type_name, JOINT_STATE)
-            stamp, nm, vals = decoder.decode(data)
-            kinds.append(0 if topic == Y else 1)
-            stamps.append(stamp)
-            names.append(nm)
-            values.append(vals)
+            msgs.add(0 if topic == Y else 1, *decoder.decode(data))
         elif topic == DESCRIPTION:
             _check_type(topic, type_name, STRING)
             try:
@@ -85,19 +79,20 @@ def load_recording(
     if missing:
         raise BagError(f"{path}: the recording has no {' and no '.join(missing)} topic "
                        f"(topics: {', '.join(sorted(report.topics)) or 'none'})")  # fmt: skip
-    if not stamps:
+    if not msgs.stamps:
         raise BagError(f"{path}: no loop samples could be read ({report.describe()})")
     if desc is not None and "sample_time" in desc:
         ts = float(desc["sample_time"])
     else:
-        y_stamps = np.unique([s for k, s in zip(kinds, stamps, strict=True) if k == 0])
+        kinds = np.frombuffer(msgs.kinds, dtype=np.uint8)
+        y_stamps = np.unique(np.asarray(msgs.stamps, dtype=np.int64)[kinds == 0])
         if y_stamps.size < 2:
             raise BagError(f"{path}: cannot infer the sample time (no controller description)")
         ts = float(np.median(np.diff(y_stamps))) / 1e9
     ts_ns = round(ts * 1e9)
-    paired = _pair_regular(kinds, stamps, names, values, ts) if fast_pairing else None
+    paired = _pair_regular(msgs, ts) if fast_pairing else None
     if paired is None:
-        paired = _pair_aligned(kinds, stamps, names, values, ts)
+        paired = _pair_aligned(msgs, ts)
     arr, counters = paired
     if arr.shape[0] == 0:
         raise BagError(f"{path}: no /clid/y sample has its /clid/u answer in the recording")
@@ -134,16 +129,50 @@ def load_recording(
 COLUMNS = ("y", "r", "u", "x")
 
 
-def _pair_aligned(
-    kinds: bytearray, stamps: list[int], names: list[tuple[str, ...]],
-    values: list[tuple[float, ...]], ts: float,
-) -> tuple[np.ndarray, dict[str, int]]:  # fmt: skip
+class LoopMessages:
+    """The ``/clid/y`` and ``/clid/u`` messages of a recording in file order, compactly
+    (≈100 bytes per sample instead of ≈2 KB as Python tuples): kind (0 = y, 1 = u), stamp, the
+    index of its channel names, and its values in one flat array."""
+
+    def __init__(self) -> None:
+        self.kinds = bytearray()
+        self.stamps = array("q")
+        self.layout = array("H")
+        self.offsets = array("q")
+        self.flat = array("d")
+        self.layouts: list[tuple[str, ...]] = []
+        self._index: dict[tuple[str, ...], int] = {}
+
+    def add(self, kind: int, stamp: int, names: tuple[str, ...], values: tuple[float, ...]) -> None:
+        idx = self._index.get(names)
+        if idx is None:
+            if len(self.layouts) >= 65535:
+                raise BagError("more than 65535 different channel layouts on the loop topics")
+            idx = self._index[names] = len(self.layouts)
+            self.layouts.append(names)
+        self.kinds.append(kind)
+        self.stamps.append(stamp)
+        self.layout.append(idx)
+        self.offsets.append(len(self.flat))
+        self.flat.extend(values)
+
+    def __len__(self) -> int:
+        return len(self.kinds)
+
+    def values(self, i: int) -> dict[str, float]:
+        """Message ``i`` as ``{name: value}`` (a repeated name keeps its last value)."""
+        names = self.layouts[self.layout[i]]
+        end = self.offsets[i + 1] if i + 1 < len(self.offsets) else len(self.flat)
+        return dict(zip(names, self.flat[self.offsets[i] : end], strict=False))
+
+
+def _pair_aligned(msgs: LoopMessages, ts: float) -> tuple[np.ndarray, dict[str, int]]:
     """Rows ``[t, y, r, u, x]`` by the estimator node's own pairing, message by message: a gap
     of g sample periods becomes g rows of NaN (the time base stays right)."""
     aligner = SampleAligner(("y", "u"), round(ts * 1e9))
     rows: list[tuple[float, float, float, float, float]] = []
-    for k, stamp, nm, vals in zip(kinds, stamps, names, values, strict=True):
-        for s in aligner.add("u" if k else "y", stamp, dict(zip(nm, vals, strict=False))):
+    for i, (k, stamp) in enumerate(zip(msgs.kinds, msgs.stamps, strict=True)):
+        for s in aligner.add("u" if k else "y", stamp, msgs.values(i)):
             for g in range(s.missing_before, 0, -1):
                 rows.append((s.stamp_ns / 1e9 - g * ts, math.nan, math.nan, math.nan, math.nan))
             v = s.values
@@ -154,9 +183,8 @@ def _pair_aligned(
 
 
 def _pair_regular(
-    kinds: bytearray, stamps: list[int], names: list[tuple[str, ...]],
-    values: list[tuple[float, ...]], ts: float, max_pending: int = 10000,
-) -> tuple[np.ndarray, dict[str, int]] | None:  # fmt: skip
+    msgs: LoopMessages, ts: float, max_pending: int = 10000
+) -> tuple[np.ndarray, dict[str, int]] | None:
     """The same rows and counters as :func:`_pair_aligned`, with numpy, for the regular case;
     None when the recording is not regular.
 
@@ -167,15 +195,20 @@ def _pair_regular(
     is a duplicate, out of order, lost or overflowed; the surplus tail of the longer topic stays
     pending (never emitted); and the gaps are ``round(Δs / T) − 1`` between paired stamps.
     """
-    k = np.frombuffer(bytes(kinds), dtype=np.uint8)
-    st = np.asarray(stamps, dtype=np.int64)
+    k = np.frombuffer(msgs.kinds, dtype=np.uint8)
+    st = np.frombuffer(msgs.stamps, dtype=np.int64)
     yi, ui = np.flatnonzero(k == 0), np.flatnonzero(k == 1)
     if yi.size == 0 or ui.size == 0:
         return None
-    ynames, unames = {names[i] for i in yi}, {names[i] for i in ui}
-    if len(ynames) != 1 or len(unames) != 1:
+    lay = np.frombuffer(msgs.layout, dtype=np.uint16)
+    ylay, ulay = np.unique(lay[yi]), np.unique(lay[ui])
+    if ylay.size != 1 or ulay.size != 1:
         return None
-    (yn,), (un,) = ynames, unames
+    yn, un = msgs.layouts[int(ylay[0])], msgs.layouts[int(ulay[0])]
+    off = np.frombuffer(msgs.offsets, dtype=np.int64)
+    counts = np.diff(off, append=len(msgs.flat))
+    if np.any(counts[yi] != len(yn)) or np.any(counts[ui] != len(un)):
+        return None  # values and names of different lengths: the aligner's zip decides
     if len(set(yn)) != len(yn) or len(set(un)) != len(un):
         return None  # a repeated channel name: the aligner's dict keeps the last one
     ys, us = st[yi], st[ui]
@@ -199,8 +232,9 @@ def _pair_regular(
     t = s / 1e9
     arr[real, 0] = t
     # u's channels overwrite y's (the aligner merges the y message, then the u message)
-    yv = np.asarray([values[i] for i in yi[:n]], dtype=float).reshape(n, len(yn))
-    uv = np.asarray([values[i] for i in ui[:n]], dtype=float).reshape(n, len(un))
+    flat = np.frombuffer(msgs.flat, dtype=np.float64)
+    yv = flat[off[yi[:n], None] + np.arange(len(yn))]
+    uv = flat[off[ui[:n], None] + np.arange(len(un))]
     for col, name in enumerate(COLUMNS, start=1):
         if name in un:
             arr[real, col] = uv[:, un.index(name)]
