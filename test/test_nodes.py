@@ -94,8 +94,10 @@ def run_until_results(
         return results, extra
 
 
-def offline_theta(scenario: str, injection: str, seed: int, algorithm: str) -> np.ndarray:
-    setup = build(scenario, injection=injection, seed=seed)
+def offline_theta(
+    scenario: str, injection: str, seed: int, algorithm: str, samples: int | None = None
+) -> np.ndarray:
+    setup = build(scenario, injection=injection, seed=seed, samples=samples)
     data = simulate(setup)
     m = setup.model
     cfg = EstimatorConfig(algorithm, m["na"], m["nb"], m["d"], nc=m["nc"])
@@ -366,7 +368,8 @@ def test_estimator_controller_description_missing_or_inconsistent(tmp_path: Path
 
 def test_excitation_switch_and_amplitude_at_runtime(tmp_path: Path) -> None:
     log = tmp_path / "exc.log"
-    proc = start_node("excitation", "scenario:=fopdt_mpc", "mode:=realtime", log=log)
+    proc = start_node("excitation", "scenario:=fopdt_mpc", "mode:=realtime",
+                      "realtime_anchor:=own", log=log)  # fmt: skip
     try:
         with probe() as pr:
             pr.subscribe(JointState, c.TOPIC_X, c.LOOP_QOS)
@@ -412,6 +415,10 @@ def test_realtime_loop_runs_on_timers(tmp_path: Path) -> None:
     assert res["alignment"]["lost"] == 0 and res["alignment"]["duplicates"] == 0
     # 40 samples at T = 0.1 s take about 4 s of wall time
     assert res["wall_time_s"] > 3.0
+    # the excitation on the plant's grid: with every answer in time (10 Hz) the loop is the
+    # offline simulation sample for sample, so the estimate is the offline one
+    ref = offline_theta("fopdt_mpc", "setpoint", 0, res["algorithm"], samples=40)
+    assert_allclose(res["theta"], ref, rtol=0, atol=1e-12)
     lat = res["latency"]  # stamp -> estimate published, and its first part: stamp -> arrival
     assert lat["n"] == 40 and 1 <= lat["max_at"] <= 40
     assert 0 < lat["arrival_p50_us"] <= lat["p50_us"] <= lat["p99_us"] <= lat["max_us"]

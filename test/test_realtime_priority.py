@@ -229,7 +229,8 @@ def test_realtime_excitation_publishes_its_grid_ahead(tmp_path: Path, lookahead:
     from .rosutil import probe
 
     proc = _start("excitation", tmp_path / "exc.log", "scenario:=fopdt_mpc", "mode:=realtime",
-                  "sample_time:=0.01", f"realtime_lookahead:={lookahead}")  # fmt: skip
+                  "sample_time:=0.01", f"realtime_lookahead:={lookahead}",
+                  "realtime_anchor:=own")  # fmt: skip
     arrivals: list[tuple[int, int]] = []  # (stamp, receive time) [ns]
     try:
         with probe() as pr:

@@ -9,10 +9,15 @@ offset) and the sequence keeps advancing, so the signal stays a function of the 
   comes from its status topic (every 256 samples): the excitation is never on the loop's
   critical path and costs no callback per sample. A runtime change (``~/enable``, ``amplitude``)
   applies from the next sample not yet published; the service reply names it.
-* **realtime**: samples on the grid ``t_e0 + k·T`` of the node clock (``t_e0`` = when the
-  subscribers were matched), each stamped with its instant. With ``realtime_lookahead`` = L > 0
+* **realtime**: samples on the grid ``t_e0 + k·T``, each stamped with its instant. With
+  ``realtime_anchor`` = ``plant`` (default) ``t_e0`` is the plant's first sampling instant
+  ``t0`` (from its latched status), so ``x(k)`` carries the stamp of ``y(k)`` — the loop gets
+  the same excitation sample by sample as ``clid simulate`` — and ``samples`` counts from
+  there; with ``own``, ``t_e0`` is when the subscribers were matched (an excitation for a loop
+  without the clid plant node). With ``realtime_lookahead`` = L > 0
   (default 0.05 s) a timer every L/4 publishes every sample due up to L ahead, so the node wakes
-  at 80 Hz instead of 1 kHz and the sample is at the controller before its instant; the clid
+  at 80 Hz (instead of 1 kHz at T = 1 ms) and the sample is at the controller before its
+  instant; the clid
   controller applies each sample from its stamp on (zero-order hold at the measurement instant).
   A consumer that applies a sample when it arrives needs L = 0: one sample per period, published
   at its instant. A runtime change applies from the next sample not yet published (at most L
@@ -90,8 +95,16 @@ class ExcitationNode(Node):
             self, "realtime_lookahead", 0.05,
             "realtime: publish samples up to this many seconds ahead of their instant (0 = each "
             "at its instant)", read_only=True, float_range=(0.0, 10.0)))  # fmt: skip
+        self.rt_anchor = c.declare(self, "realtime_anchor", "plant",
+                                   "realtime: grid origin, 'plant' (its first sampling instant, "
+                                   "from clid/status/plant) or 'own' (when matched)",
+                                   read_only=True)  # fmt: skip
+        if self.rt_anchor not in ("plant", "own"):
+            raise ClidError(f"realtime_anchor must be 'plant' or 'own', got {self.rt_anchor!r}")
         self.t_e0_ns = 0
-        if self.mode == "lockstep":
+        self.plant_t0_ns: int | None = None
+        self.grid_started = False
+        if self.mode == "lockstep" or self.rt_anchor == "plant":
             self.create_subscription(String, c.TOPIC_STATUS + "/plant", self.on_plant_status,
                                      c.LATCHED_QOS)  # fmt: skip
         self.start_timer = self.create_timer(0.01, self.try_start)
@@ -133,18 +146,56 @@ class ExcitationNode(Node):
         self.start_timer.cancel()
         self.started = True
         if self.mode == "realtime":
-            self.t_e0_ns = self.get_clock().now().nanoseconds
-            period = max(self.setup.sample_time, self.rt_lookahead_ns / 4e9)
-            self.create_timer(period, self.on_tick)
-            self.on_tick()
+            if self.rt_anchor == "own":
+                self.start_grid(self.get_clock().now().nanoseconds)
+            elif self.plant_t0_ns is not None:
+                self.start_grid(self.plant_t0_ns)
+            else:
+                self.get_logger().info("waiting for the plant's first sampling instant "
+                                       "(clid/status/plant)")  # fmt: skip
             return
         self.pump()
 
+    def start_grid(self, t0_ns: int) -> None:
+        """Real time: samples at ``t0_ns + k·T`` from now on. With a look-ahead L the timer
+        runs every L/4 (each sample goes out at least 3L/4 before its instant, whatever the
+        sample period); without, it runs at the sample period, phased on the grid."""
+        if self.grid_started:
+            return
+        self.grid_started = True
+        self.t_e0_ns = t0_ns
+        if self.rt_lookahead_ns > 0:
+            self.create_timer(self.rt_lookahead_ns / 4e9, self.on_tick)
+            self.on_tick()
+            return
+        delay = (t0_ns - self.get_clock().now().nanoseconds) / 1e9
+        if delay <= 0:
+            self._periodic()
+            return
+        self._phase_timer = self.create_timer(delay, self._periodic)
+
+    def _periodic(self) -> None:
+        timer = getattr(self, "_phase_timer", None)
+        if timer is not None:
+            timer.cancel()
+            self._phase_timer = None
+        self.create_timer(self.setup.sample_time, self.on_tick)
+        self.on_tick()
+
     def on_plant_status(self, msg: String) -> None:
         try:
-            self.plant_k = max(self.plant_k, int(json.loads(msg.data).get("sample", 0)))
-        except (ValueError, TypeError):
+            status = json.loads(msg.data)
+            sample = int(status.get("sample", 0))
+            t0 = status.get("t0_ns")
+        except (ValueError, TypeError, AttributeError):
             return
+        if self.mode == "realtime":
+            if isinstance(t0, int) and self.plant_t0_ns is None:
+                self.plant_t0_ns = t0
+                if self.started:
+                    self.start_grid(t0)
+            return
+        self.plant_k = max(self.plant_k, sample)
         self.pump()
 
     def pump(self) -> None:

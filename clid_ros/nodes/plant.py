@@ -105,6 +105,7 @@ class PlantNode(Node):
         self.pub_status.publish(c.json_msg({
             "node": "plant", "state": state, "sample": self.k, "samples": self.samples,
             "bad_u": self.bad_u, "late_u": self.late_u, "unexpected_u": self.unexpected_u,
+            "t0_ns": self.t0_ns if self.rt_started else None,
         }))  # fmt: skip
 
     # -- lock-step ------------------------------------------------------------------------------
@@ -125,6 +126,7 @@ class PlantNode(Node):
             # drift); the executor thread keeps taking the controller's answers
             self.t0_ns = time.time_ns() + c.seconds_to_ns(self.start_delay)
             self.rt_started = True
+            self.publish_status()  # t0: the excitation puts its samples on the same grid
             self._sampler = threading.Thread(target=self._sample_loop, daemon=True)
             self._sampler.start()
             return
