@@ -81,9 +81,19 @@ def run_once(args: argparse.Namespace, priority: int) -> dict[str, object]:
     return {"result": watcher.result, "plant": plant_status, "cpu": cpu}
 
 
+def fifo_permitted() -> bool:
+    """Whether a process may use SCHED_FIFO here (tried in a child, this one is untouched)."""
+    import subprocess
+
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
 def report(priority: int, run: dict[str, Any]) -> None:
     res, plant, cpu = run["result"], run["plant"], run["cpu"]
     policy = f"SCHED_FIFO priority {priority}" if priority else "default scheduling (SCHED_OTHER)"
+    if priority and not fifo_permitted():
+        policy += " REFUSED here (no CAP_SYS_NICE / rtprio limit): default scheduling"
     print(f"-- {policy}")
     al = res["alignment"]
     print(f"estimator: {res['samples']} samples; gaps {al['gap_samples']}, lost {al['lost']}, "
