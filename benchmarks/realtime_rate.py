@@ -48,7 +48,7 @@ def run_once(args: argparse.Namespace, priority: int) -> dict[str, object]:
     parser, _ = build_parser()
     largs = parser.parse_args(["launch", "--scenario", "simubf", "--realtime", "--sample-time",
                                repr(1.0 / args.rate), "--samples", str(samples), "--algorithm",
-                               args.algorithm, "--validate-every", "0",
+                               args.algorithm, "--validate-every", str(args.validate_every),
                                "--rt-priority", str(priority)])  # fmt: skip
     plan = make_plan(largs)
     launcher = Launcher(plan, log_dir=Path(tempfile.mkdtemp(prefix="clid_rt_")))
@@ -115,6 +115,9 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz]")
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--algorithm", default="afcloe")
+    ap.add_argument("--validate-every", type=int, default=0,
+                    help="live validation period in samples, in the background as clid launch "
+                    "--realtime does (default 0 = only at the end: the loop alone)")  # fmt: skip
     ap.add_argument("--rt-priority", default="0,20",
                     help="comma-separated SCHED_FIFO priorities to run, 0 = default scheduling "
                     "(the baseline; default: 0,20)")  # fmt: skip

@@ -106,6 +106,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         "lam0": cfg.schedule.lam0, "samples": setup.samples,
         "validate_every": args.validate_every, "publish_every": args.publish_every,
     }  # fmt: skip
+    if args.realtime:
+        est["validate_in_background"] = True  # the periodic validation never holds up a sample
     if cfg.schedule.trace_target is not None:
         est["trace_target"] = cfg.schedule.trace_target
     if cfg.schedule.trace_max is not None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from array import array
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,7 @@ from std_srvs.srv import Trigger
 
 from ..bag.cdr import Float64MultiArrayEncoder, JointStateEncoder
 from ..core.alignment import SampleAligner
+from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
 from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
 from ..core.identification import result_dict
@@ -62,9 +64,10 @@ class EstimatorNode(Node):
         self.injection: str | None = self.p_injection or None
         self.error: str | None = None
         self.buffer: list[tuple[int, dict[str, float], int]] = []
-        self.hist_y: list[float] = []
-        self.hist_r: list[float] = []
-        self.hist_u: list[float] = []
+        # the kept history (validation), trimmed to `history` samples in batches
+        self.hist_y = array("d")
+        self.hist_r = array("d")
+        self.hist_u = array("d")
         self.last_val: ValidationResult | None = None
         self.resets = 0
         self.finished = False
@@ -109,6 +112,10 @@ class EstimatorNode(Node):
             self._controller_from_params()
         self.create_timer(self.p_diag_period, self.publish_diagnostics)
         self.create_timer(0.5, self.publish_status)
+        self.validator: BackgroundValidator | None = None
+        if self.p_validate_bg:
+            self.validator = BackgroundValidator()
+            self.create_timer(0.05, self.collect_validation)
         # the loop's subscriptions last: once they are matched the loop may start, and nothing
         # slow (type support loading, first log) may be left to do
         if self.p_y_source == "plant":
@@ -175,6 +182,9 @@ class EstimatorNode(Node):
                            read_only=True, int_range=(10, 100_000_000))  # fmt: skip
         self.p_diag_period = d(self, "diagnostics_period", 1.0, "seconds between diagnostics",
                                read_only=True, float_range=(0.01, 3600.0))  # fmt: skip
+        self.p_validate_bg = d(self, "validate_in_background", False,
+                               "run the periodic validation in a worker process (real time: the "
+                               "estimate is never held up by it)", read_only=True)  # fmt: skip
         if self.p_algorithm not in ALGORITHMS:
             raise ClidError(f"algorithm must be one of {algs}, got {self.p_algorithm!r}")
         if self.p_source not in ("topic", "parameters"):
@@ -299,6 +309,11 @@ class EstimatorNode(Node):
         for kind, stamp, vals in pending:  # samples that came before the description
             self.add(kind, stamp, vals)
 
+    def destroy_node(self) -> None:
+        if self.validator is not None:
+            self.validator.close()
+        super().destroy_node()
+
     def fail(self, reason: str) -> None:
         self.error = reason
         self.get_logger().error(reason)
@@ -387,9 +402,16 @@ class EstimatorNode(Node):
         self.hist_y.append(y)
         self.hist_r.append(r)
         self.hist_u.append(u)
-        if len(self.hist_y) > self.p_history:
-            drop = len(self.hist_y) - self.p_history
+        if len(self.hist_y) > self.p_history + max(1, self.p_history // 4):
+            drop = len(self.hist_y) - self.p_history  # one memmove per history/4 samples
             del self.hist_y[:drop], self.hist_r[:drop], self.hist_u[:drop]
+
+    def history(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the last ``history`` samples of y and r."""
+        n = self.p_history
+        y = np.frombuffer(self.hist_y, dtype=np.float64)[-n:].copy()
+        r = np.frombuffer(self.hist_r, dtype=np.float64)[-n:].copy()
+        return y, r
 
     # -- outputs ------------------------------------------------------------------------------
     def publish_estimate(self, stamp: int, yhat: float) -> None:
@@ -407,26 +429,50 @@ class EstimatorNode(Node):
         self.pub_theta.publish(self._enc_theta.encode(th))
         self.pub_pred.publish(c.encode_sample(stamp, PREDICTION_NAMES, (yhat, est.last_eps0)))
 
-    def run_validation(self) -> ValidationResult | None:
+    def run_validation(self, *, final: bool = False) -> ValidationResult | None:
+        """Validate the current model on the kept history. With ``validate_in_background``
+        a periodic run is handed to the worker process (skipped while the previous one is
+        still running) and published by :meth:`collect_validation`; the final one always runs
+        here."""
         est = self.est
         if est is None or self.ctrl is None:
             return None
         m = est.model()
         cfg = self.config
+        args = (m.A, m.B, self.ctrl, *self.history())
+        kw = {"na": cfg.na, "nb": cfg.nb, "d": cfg.d}
+        if self.validator is not None and not final:
+            self.validator.submit(self.last_stamp, args, kw)
+            return None
         try:
-            val = validate(m.A, m.B, self.ctrl, np.asarray(self.hist_y), np.asarray(self.hist_r),
-                           na=cfg.na, nb=cfg.nb, d=cfg.d)  # fmt: skip
+            val = validate(*args, **kw)
         except ClidError as exc:
             self.get_logger().warning(f"validation not possible yet: {exc}")
             return None
+        self.publish_validation(val, self.last_stamp)
+        return val
+
+    def collect_validation(self) -> None:
+        """Publish a finished background validation (timer)."""
+        assert self.validator is not None
+        done = self.validator.collect()
+        if done is None or self.finished:
+            return
+        stamp, val, error = done
+        if error is not None:
+            self.get_logger().warning(f"validation not possible yet: {error}")
+            return
+        assert val is not None
+        self.publish_validation(val, stamp)
+
+    def publish_validation(self, val: ValidationResult, stamp: int) -> None:
         self.last_val = val
         names = ["samples", "rn_max", "rn_threshold", "loss", "nu_gap", "fit_percent",
                  "pole_distance"] + [f"rn{i}" for i in range(val.rn.size)]  # fmt: skip
         vals = [val.samples, val.rn_max, val.rn_threshold, val.loss, val.nu_gap,
                 val.fit_percent, val.pole_distance, *val.rn]  # fmt: skip
-        self.pub_val.publish(c.sample_msg(self.last_stamp, names, vals))
+        self.pub_val.publish(c.sample_msg(stamp, names, vals))
         self.publish_diagnostics()
-        return val
 
     def latency_stats(self) -> dict[str, float] | None:
         """Latency in µs from the sample stamp (the real-time plant's clock at sampling) to the
@@ -461,7 +507,7 @@ class EstimatorNode(Node):
                            extra=extra)  # fmt: skip
 
     def finish(self) -> None:
-        self.run_validation()
+        self.run_validation(final=True)
         self.finished = True
         res = self.result()
         if self.t_start is not None:
@@ -527,9 +573,7 @@ class EstimatorNode(Node):
             resp.message = "no estimator yet (waiting for the controller description)"
             return resp
         self.est.reset()
-        self.hist_y.clear()
-        self.hist_r.clear()
-        self.hist_u.clear()
+        del self.hist_y[:], self.hist_r[:], self.hist_u[:]
         self.last_val = None
         self.error = None
         self.finished = False

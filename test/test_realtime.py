@@ -1,4 +1,5 @@
-"""SCHED_FIFO for the real-time loop (``realtime_priority`` / ``clid launch --rt-priority``).
+"""Real-time operation: SCHED_FIFO (``realtime_priority`` / ``clid launch --rt-priority``), the
+excitation's grid and look-ahead, the controller's hold, validation in the background.
 
 The policy is read back from the kernel (``os.sched_getscheduler`` on every thread id of the
 node processes), not from the code's own bookkeeping. Changing the policy needs CAP_SYS_NICE:
@@ -18,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from clid_ros.nodes import sched
@@ -288,3 +290,66 @@ def test_realtime_controller_holds_the_excitation_in_effect_at_each_measurement(
     expected = [0.0, 1.0, -1.0, -1.0, 1.0]
     assert [got[t]["x"] for t in y_stamps] == expected
     assert [got[t]["r"] for t in y_stamps] == expected  # setpoint 0 + x (setpoint injection)
+
+
+def validation_worker() -> int | None:
+    """PID of a spawned multiprocessing worker whose parent is an estimator node process."""
+    for pid, name in node_pids().items():
+        if name != "estimator":
+            continue
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                status = (d / "status").read_text()
+                cmd = (d / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if f"PPid:\t{pid}\n" in status and b"spawn_main" in cmd:
+                return int(d.name)
+    return None
+
+
+def test_realtime_validation_runs_in_the_background_during_the_run(tmp_path: Path) -> None:
+    """clid launch --realtime validates in a worker process: validation messages arrive while
+    the loop runs (stamped with the sample they were asked at, on the history up to it)."""
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+
+    from clid_ros.nodes import common as c
+
+    from .rosutil import probe
+
+    with probe() as pr:
+        pr.subscribe(JointState, c.TOPIC_VALIDATION, c.OUTPUT_QOS)
+        pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "clid_ros.cli", "launch", "--scenario", "fopdt_mpc",
+             "--realtime", "--sample-time", "0.01", "--samples", "500", "--validate-every",
+             "100", "--json", "--quiet", "--log-dir", str(tmp_path)],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        worker = None
+        deadline = time.monotonic() + 60
+        while worker is None and proc.poll() is None and time.monotonic() < deadline:
+            worker = validation_worker()
+            time.sleep(0.1)
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+        assert worker is not None, "no validation worker process beside the estimator"
+        time.sleep(1.0)
+        assert not Path(f"/proc/{worker}").exists(), "the validation worker outlived its node"
+        pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 10, "the result")
+        vals = pr.got(c.TOPIC_VALIDATION)
+    res = json.loads(out)
+    assert res["samples"] == 500
+    periodic = [dict(zip(m.name, m.position, strict=True)) for m in vals]
+    # the periodic ones (100, 200, …; one may be skipped while the previous is running) + final
+    counts = [int(v["samples"]) for v in periodic]
+    assert counts[-1] == 500 and len(counts) >= 3, counts
+    assert all(n % 100 == 0 for n in counts) and counts == sorted(counts), counts
+    stamps = [c.stamp_to_ns(m.header.stamp) for m in vals]
+    assert stamps == sorted(stamps)
+    assert all(np.isfinite(v["rn_max"]) and np.isfinite(v["nu_gap"]) for v in periodic)
+    est_log = (tmp_path / "estimator.log").read_text()
+    assert "Traceback" not in est_log and "worker failed" not in est_log

@@ -1,0 +1,101 @@
+"""Closed-loop validation in a worker process, so that a live estimator never waits for it.
+
+``validate`` (``clid_ros.core.validation``) fits the identified closed loop by batch output
+error over the whole kept history: tens to hundreds of milliseconds, far longer than a 1 ms
+sample period. :class:`BackgroundValidator` runs it in one spawned worker process (not forked:
+a ROS node's middleware threads do not survive ``fork``), one job at a time; a request made
+while the previous one is still running is skipped (counted), so the results are always of a
+recent model and the queue never grows.
+
+The worker yields to everything else: every one of its threads (the BLAS library's included)
+runs under Linux ``SCHED_IDLE`` — it gets a core only when nothing else wants it; no privileges
+needed; ``nice 19`` where the policy is missing — and BLAS is held to one thread.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from concurrent.futures import Future, ProcessPoolExecutor
+from typing import Any
+
+from .errors import ClidError
+from .validation import ValidationResult, validate
+
+#: environment of the worker: one BLAS/OpenMP thread (the fits are small; more threads only
+#: compete with the loop)
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def _yield_every_thread() -> None:
+    """Initializer of the worker: ``SCHED_IDLE`` for each of its threads (nice 19 if absent)."""
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        except (AttributeError, OSError):
+            with contextlib.suppress(OSError):
+                os.nice(19)
+            return
+
+
+def _job(args: tuple[Any, ...], kw: dict[str, Any]) -> ValidationResult:
+    return validate(*args, **kw)
+
+
+class BackgroundValidator:
+    """``submit(tag, args, kw)`` a :func:`validate` call; ``collect()`` its outcome when done."""
+
+    def __init__(self) -> None:
+        import multiprocessing
+
+        saved = {k: os.environ.get(k) for k in WORKER_ENV}
+        os.environ.update(WORKER_ENV)  # inherited by the worker spawned just below
+        try:
+            ctx = multiprocessing.get_context("spawn")
+            self.pool = ProcessPoolExecutor(max_workers=1, initializer=_yield_every_thread,
+                                            mp_context=ctx)  # fmt: skip
+            self.pool.submit(int).result(timeout=120)  # the worker is up (imports done)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        self.pending: tuple[Any, Future[ValidationResult]] | None = None
+        self.skipped = 0
+
+    def submit(self, tag: Any, args: tuple[Any, ...], kw: dict[str, Any]) -> bool:
+        """Start a validation unless one is running (then it is skipped: returns False)."""
+        if self.pending is not None:
+            self.skipped += 1
+            return False
+        self.pending = (tag, self.pool.submit(_job, args, kw))
+        return True
+
+    def collect(self) -> tuple[Any, ValidationResult | None, str | None] | None:
+        """``(tag, result, None)`` or ``(tag, None, reason)`` of a finished job, else None."""
+        if self.pending is None or not self.pending[1].done():
+            return None
+        tag, fut = self.pending
+        self.pending = None
+        exc = fut.exception()
+        if isinstance(exc, ClidError):
+            return tag, None, str(exc)
+        if exc is not None:
+            return tag, None, f"the validation worker failed ({type(exc).__name__}: {exc})"
+        return tag, fut.result(), None
+
+    def close(self) -> None:
+        """Stop the worker now (a running fit is abandoned) and wait for it to be gone."""
+        procs = list(getattr(self.pool, "_processes", {}).values())  # not public API: best effort
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            with contextlib.suppress(Exception):
+                proc.terminate()
+        for proc in procs:
+            with contextlib.suppress(Exception):
+                proc.join(timeout=2.0)
