@@ -89,6 +89,12 @@ class BackgroundValidator:
             return tag, None, f"the validation worker failed ({type(exc).__name__}: {exc})"
         return tag, fut.result(), None
 
+    def discard(self) -> None:
+        """Forget the running job: its result will not be collected."""
+        if self.pending is not None:
+            self.pending[1].cancel()
+            self.pending = None
+
     def close(self) -> None:
         """Stop the worker now (a running fit is abandoned) and wait for it to be gone."""
         procs = list(getattr(self.pool, "_processes", {}).values())  # not public API: best effort

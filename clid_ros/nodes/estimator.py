@@ -114,8 +114,14 @@ class EstimatorNode(Node):
         self.create_timer(0.5, self.publish_status)
         self.validator: BackgroundValidator | None = None
         if self.p_validate_bg:
-            self.validator = BackgroundValidator()
-            self.create_timer(0.05, self.collect_validation)
+            try:
+                self.validator = BackgroundValidator()
+                self.create_timer(0.05, self.collect_validation)
+            except Exception as exc:  # the worker could not start: validate here, say so
+                self.get_logger().warning(
+                    f"validation worker unavailable ({type(exc).__name__}: {exc}): "
+                    "validating in the node (the estimate waits for each validation)"
+                )
         # the loop's subscriptions last: once they are matched the loop may start, and nothing
         # slow (type support loading, first log) may be left to do
         if self.p_y_source == "plant":
@@ -574,6 +580,8 @@ class EstimatorNode(Node):
             return resp
         self.est.reset()
         del self.hist_y[:], self.hist_r[:], self.hist_u[:]
+        if self.validator is not None:
+            self.validator.discard()  # a running validation is of the model before the reset
         self.last_val = None
         self.error = None
         self.finished = False

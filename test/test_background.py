@@ -1,0 +1,72 @@
+"""Validation in a worker process (``clid_ros.core.background``) gives the in-process result."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+from clid_ros.core.background import BackgroundValidator
+from clid_ros.core.closedloop import simulate
+from clid_ros.core.estimators import EstimatorConfig, identify
+from clid_ros.core.scenarios import build
+from clid_ros.core.validation import validate
+
+
+def wait(bv: BackgroundValidator, timeout: float = 60.0):  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        done = bv.collect()
+        if done is not None:
+            return done
+        time.sleep(0.01)
+    raise AssertionError("the background validation did not finish")
+
+
+def test_background_equals_in_process_and_skips_while_busy() -> None:
+    s = build("simubf", seed=4)
+    d = simulate(s)
+    ctrl = s.predictor_controller
+    est, _ = identify(EstimatorConfig("afcloe", 2, 2, 0), ctrl, d.y, d.excitation(), d.u)
+    m = est.model()
+    args = (m.A, m.B, ctrl, d.y, d.excitation())
+    kw = {"na": 2, "nb": 2, "d": 0}
+    ref = validate(*args, **kw)
+    bv = BackgroundValidator()
+    try:
+        assert bv.submit("first", args, kw)
+        assert not bv.submit("second", args, kw) and bv.skipped == 1  # one at a time
+        tag, val, err = wait(bv)
+        assert tag == "first" and err is None and val is not None
+        assert json.dumps(val.as_dict()) == json.dumps(ref.as_dict())  # every number, exactly
+        assert bv.collect() is None  # nothing left
+        # an impossible validation comes back as the reason, not as an exception
+        assert bv.submit("short", (m.A, m.B, ctrl, d.y[:3], d.excitation()[:3]), kw)
+        tag, val, err = wait(bv)
+        assert tag == "short" and val is None and err
+        # the worker yields: SCHED_IDLE for every thread
+        procs = list(bv.pool._processes.values())
+        assert len(procs) == 1
+        tids = os.listdir(f"/proc/{procs[0].pid}/task")
+        assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in tids)
+    finally:
+        bv.close()
+    assert not procs[0].is_alive()
+
+
+def test_discard_drops_the_running_job() -> None:
+    s = build("simubf", seed=1)
+    d = simulate(s)
+    ctrl = s.predictor_controller
+    est, _ = identify(EstimatorConfig("cloe", 2, 2, 0), ctrl, d.y, d.excitation(), d.u)
+    m = est.model()
+    bv = BackgroundValidator()
+    try:
+        assert bv.submit(1, (m.A, m.B, ctrl, d.y, d.excitation()), {"na": 2, "nb": 2, "d": 0})
+        bv.discard()
+        time.sleep(0.5)
+        assert bv.collect() is None
+        assert bv.submit(2, (m.A, m.B, ctrl, d.y, d.excitation()), {"na": 2, "nb": 2, "d": 0})
+        assert wait(bv)[0] == 2
+    finally:
+        bv.close()
