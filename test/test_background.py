@@ -49,6 +49,11 @@ def test_background_equals_in_process_and_skips_while_busy() -> None:
         assert len(procs) == 1
         tids = os.listdir(f"/proc/{procs[0].pid}/task")
         assert all(os.sched_getscheduler(int(t)) == os.SCHED_IDLE for t in tids)
+        # … and stays on one CPU when there is more than one (the others keep room for the loop)
+        expected = {max(os.sched_getaffinity(0))} if len(os.sched_getaffinity(0)) > 1 else None
+        for t in tids:
+            got = os.sched_getaffinity(int(t))
+            assert got == (expected or os.sched_getaffinity(0)), (t, got)
     finally:
         bv.close()
     assert not procs[0].is_alive()

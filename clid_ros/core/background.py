@@ -9,7 +9,8 @@ recent model and the queue never grows.
 
 The worker yields to everything else: every one of its threads (the BLAS library's included)
 runs under Linux ``SCHED_IDLE`` — it gets a core only when nothing else wants it; no privileges
-needed; ``nice 19`` where the policy is missing — and BLAS is held to one thread.
+needed; ``nice 19`` where the policy is missing — on one CPU only (:func:`worker_cpus`), and
+BLAS is held to one thread.
 """
 
 from __future__ import annotations
@@ -27,19 +28,35 @@ from .validation import ValidationResult, validate
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def _yield_every_thread() -> None:
-    """Initializer of the worker: ``SCHED_IDLE`` for each of its threads (nice 19 if absent)."""
+def worker_cpus() -> set[int] | None:
+    """The CPU the worker is confined to: the last one this process may use, when it may use
+    more than one (None: no choice to make, or no affinity API). Measured on the README's
+    2-vCPU machine at 1 kHz with a validation every 500 samples, default scheduler: p99
+    3.2 ms and 595 late answers in 20 s with the worker free to move, 1.75 ms and 274 with it
+    kept on one CPU (the other one then always has room for the loop)."""
+    try:
+        allowed = os.sched_getaffinity(0)
+    except (AttributeError, OSError):
+        return None
+    return {max(allowed)} if len(allowed) > 1 else None
+
+
+def _yield_every_thread(cpus: set[int] | None = None) -> None:
+    """Initializer of the worker: ``SCHED_IDLE`` (nice 19 if absent) and the CPU set ``cpus``
+    for each of its threads."""
     try:
         tids = [int(t) for t in os.listdir("/proc/self/task")]
     except OSError:
         tids = [0]
     for tid in tids:
+        if cpus:
+            with contextlib.suppress(AttributeError, OSError):
+                os.sched_setaffinity(tid, cpus)
         try:
             os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
         except (AttributeError, OSError):
             with contextlib.suppress(OSError):
                 os.nice(19)
-            return
 
 
 def _job(args: tuple[Any, ...], kw: dict[str, Any]) -> ValidationResult:
@@ -56,8 +73,9 @@ class BackgroundValidator:
         os.environ.update(WORKER_ENV)  # inherited by the worker spawned just below
         try:
             ctx = multiprocessing.get_context("spawn")
+            self.cpus = worker_cpus()
             self.pool = ProcessPoolExecutor(max_workers=1, initializer=_yield_every_thread,
-                                            mp_context=ctx)  # fmt: skip
+                                            initargs=(self.cpus,), mp_context=ctx)  # fmt: skip
             self.pool.submit(int).result(timeout=120)  # the worker is up (imports done)
         finally:
             for k, v in saved.items():
