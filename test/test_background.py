@@ -23,14 +23,22 @@ def wait(bv: BackgroundValidator, timeout: float = 60.0):  # type: ignore[no-unt
     raise AssertionError("the background validation did not finish")
 
 
-def test_background_equals_in_process_and_skips_while_busy() -> None:
-    s = build("simubf", seed=4)
+KW = {"na": 2, "nb": 2, "d": 0}
+
+
+def validation_args(seed: int, algorithm: str) -> tuple:  # type: ignore[type-arg]
+    """``validate`` arguments for a SIMUBF run identified with ``algorithm``."""
+    s = build("simubf", seed=seed)
     d = simulate(s)
     ctrl = s.predictor_controller
-    est, _ = identify(EstimatorConfig("afcloe", 2, 2, 0), ctrl, d.y, d.excitation(), d.u)
+    est, _ = identify(EstimatorConfig(algorithm, 2, 2, 0), ctrl, d.y, d.excitation(), d.u)
     m = est.model()
-    args = (m.A, m.B, ctrl, d.y, d.excitation())
-    kw = {"na": 2, "nb": 2, "d": 0}
+    return (m.A, m.B, ctrl, d.y, d.excitation())
+
+
+def test_background_equals_in_process_and_skips_while_busy() -> None:
+    args = validation_args(4, "afcloe")
+    kw = KW
     ref = validate(*args, **kw)
     bv = BackgroundValidator()
     try:
@@ -41,7 +49,7 @@ def test_background_equals_in_process_and_skips_while_busy() -> None:
         assert json.dumps(val.as_dict()) == json.dumps(ref.as_dict())  # every number, exactly
         assert bv.collect() is None  # nothing left
         # an impossible validation comes back as the reason, not as an exception
-        assert bv.submit("short", (m.A, m.B, ctrl, d.y[:3], d.excitation()[:3]), kw)
+        assert bv.submit("short", (*args[:3], args[3][:3], args[4][:3]), kw)
         tag, val, err = wait(bv)
         assert tag == "short" and val is None and err
         # the worker yields: SCHED_IDLE for every thread
@@ -60,18 +68,14 @@ def test_background_equals_in_process_and_skips_while_busy() -> None:
 
 
 def test_discard_drops_the_running_job() -> None:
-    s = build("simubf", seed=1)
-    d = simulate(s)
-    ctrl = s.predictor_controller
-    est, _ = identify(EstimatorConfig("cloe", 2, 2, 0), ctrl, d.y, d.excitation(), d.u)
-    m = est.model()
+    args = validation_args(1, "cloe")
     bv = BackgroundValidator()
     try:
-        assert bv.submit(1, (m.A, m.B, ctrl, d.y, d.excitation()), {"na": 2, "nb": 2, "d": 0})
+        assert bv.submit(1, args, KW)
         bv.discard()
         time.sleep(0.5)
         assert bv.collect() is None
-        assert bv.submit(2, (m.A, m.B, ctrl, d.y, d.excitation()), {"na": 2, "nb": 2, "d": 0})
+        assert bv.submit(2, args, KW)
         assert wait(bv)[0] == 2
     finally:
         bv.close()
