@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clid_ros.nodes import sched
+from clid_ros.core import sched
 
 from .rosutil import isolate_ros
 
@@ -35,11 +35,6 @@ def _ros_isolation() -> None:
     isolate_ros()
 
 
-def can_use_fifo() -> bool:
-    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
-    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
-
-
 def drop_sys_nice() -> None:
     """preexec_fn: the child (and what it execs) loses CAP_SYS_NICE; an unprivileged user has
     no capability to lose and is refused by RLIMIT_RTPRIO = 0 instead."""
@@ -50,11 +45,11 @@ def drop_sys_nice() -> None:
     resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
 
 
-needs_fifo = pytest.mark.skipif(not can_use_fifo(), reason="SCHED_FIFO not permitted here")
+needs_fifo = pytest.mark.skipif(not sched.fifo_permitted(), reason="SCHED_FIFO not permitted here")
 
 THREADS_SCRIPT = """
 import json, os, sys, threading, time
-from clid_ros.nodes import sched
+from clid_ros.core import sched
 stop = threading.Event()
 before = [threading.Thread(target=stop.wait) for _ in range(3)]
 for t in before: t.start()

@@ -21,6 +21,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
 from .errors import ClidError
+from .sched import idle_every_thread
 from .validation import ValidationResult, validate
 
 #: environment of the worker: one BLAS/OpenMP thread (the fits are small; more threads only
@@ -41,24 +42,6 @@ def worker_cpus() -> set[int] | None:
     return {max(allowed)} if len(allowed) > 1 else None
 
 
-def _yield_every_thread(cpus: set[int] | None = None) -> None:
-    """Initializer of the worker: ``SCHED_IDLE`` (nice 19 if absent) and the CPU set ``cpus``
-    for each of its threads."""
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = [0]
-    for tid in tids:
-        if cpus:
-            with contextlib.suppress(AttributeError, OSError):
-                os.sched_setaffinity(tid, cpus)
-        try:
-            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-        except (AttributeError, OSError):
-            with contextlib.suppress(OSError):
-                os.nice(19)
-
-
 def _job(args: tuple[Any, ...], kw: dict[str, Any]) -> ValidationResult:
     return validate(*args, **kw)
 
@@ -74,7 +57,7 @@ class BackgroundValidator:
         try:
             ctx = multiprocessing.get_context("spawn")
             self.cpus = worker_cpus()
-            self.pool = ProcessPoolExecutor(max_workers=1, initializer=_yield_every_thread,
+            self.pool = ProcessPoolExecutor(max_workers=1, initializer=idle_every_thread,
                                             initargs=(self.cpus,), mp_context=ctx)  # fmt: skip
             self.pool.submit(int).result(timeout=120)  # the worker is up (imports done)
         finally:

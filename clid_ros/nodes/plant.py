@@ -24,10 +24,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from ..core import sched
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
 from . import common as c
-from . import sched
 from .scenario_params import declare_scenario, setup_from_params
 
 #: lockstep: the plant also publishes its status every this many samples

@@ -1,4 +1,5 @@
-"""Real-time scheduling for a node process: ``SCHED_FIFO`` at a given priority.
+"""Linux scheduling of this process's threads: ``SCHED_FIFO`` for the real-time loop's nodes,
+``SCHED_IDLE`` on one CPU for background work, timer slack for a sampler (no ROS import).
 
 What ROS 2 real-time guides do for a control loop (the ros2_control node's ``thread_priority``,
 the ROS 2 "real-time programming" demo): run the loop's threads under the Linux ``SCHED_FIFO``
@@ -64,6 +65,29 @@ def set_fifo_priority(priority: int) -> str | None:
                 "CAP_SYS_NICE, i.e. root, or an rtprio limit in /etc/security/limits.conf)"
             )
     return None
+
+
+def fifo_permitted() -> bool:
+    """Whether a process may use SCHED_FIFO here (tried in a child; this one is untouched)."""
+    import subprocess
+    import sys
+
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
+def idle_every_thread(cpus: set[int] | None = None) -> None:
+    """Every thread of this process under ``SCHED_IDLE`` (it runs only on a CPU nothing else
+    wants; no privileges needed; nice 19 where the policy is missing), on ``cpus`` if given."""
+    for tid in thread_ids():
+        if cpus:
+            with contextlib.suppress(AttributeError, OSError):
+                os.sched_setaffinity(tid, cpus)
+        try:
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        except (AttributeError, OSError):
+            with contextlib.suppress(OSError):
+                os.nice(19)
 
 
 def policy_of(tid: int = 0) -> tuple[int, int]:
