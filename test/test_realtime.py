@@ -25,6 +25,7 @@ import pytest
 from clid_ros.core import sched
 
 from .rosutil import isolate_ros
+from .test_nodes import start_node, stop
 
 PR_CAPBSET_DROP = 24
 CAP_SYS_NICE = 23
@@ -166,8 +167,7 @@ def test_node_without_the_capability_warns_and_runs(tmp_path: Path) -> None:
         assert proc.poll() is None, log.read_text()  # still running
         assert all(p == (os.SCHED_OTHER, 0) for p in thread_policies(proc.pid))
     finally:
-        proc.send_signal(2)
-        assert proc.wait(timeout=10) == 0
+        assert stop(proc) == 0
     text = log.read_text()
     assert "cannot use SCHED_FIFO priority 30: permission denied" in text
     assert "running under the default policy" in text and "Traceback" not in text
@@ -200,23 +200,6 @@ def test_launch_refuses_bad_rt_priority(flags: list[str], word: str) -> None:
 # -- real-time excitation: published ahead on its grid, held at the controller ---------------------
 
 
-def _start(module: str, log: Path, *params: str) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, "-m", "clid_ros.nodes.run", module, "--ros-args"]
-    for p in params:
-        cmd += ["-p", p]
-    with open(log, "wb") as fh:
-        return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
-
-
-def _stop(proc: subprocess.Popen[bytes]) -> int:
-    proc.send_signal(2)
-    try:
-        return proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
-
-
 @pytest.mark.parametrize("lookahead", [0.2, 0.0])
 def test_realtime_excitation_publishes_its_grid_ahead(tmp_path: Path, lookahead: float) -> None:
     from sensor_msgs.msg import JointState
@@ -225,9 +208,9 @@ def test_realtime_excitation_publishes_its_grid_ahead(tmp_path: Path, lookahead:
 
     from .rosutil import probe
 
-    proc = _start("excitation", tmp_path / "exc.log", "scenario:=fopdt_mpc", "mode:=realtime",
-                  "sample_time:=0.01", f"realtime_lookahead:={lookahead}",
-                  "realtime_anchor:=own")  # fmt: skip
+    proc = start_node("excitation", "scenario:=fopdt_mpc", "mode:=realtime", "sample_time:=0.01",
+                      f"realtime_lookahead:={lookahead}", "realtime_anchor:=own",
+                      log=tmp_path / "exc.log")  # fmt: skip
     arrivals: list[tuple[int, int]] = []  # (stamp, receive time) [ns]
     try:
         with probe() as pr:
@@ -238,7 +221,7 @@ def test_realtime_excitation_publishes_its_grid_ahead(tmp_path: Path, lookahead:
             )  # fmt: skip
             pr.wait_for(lambda: len(arrivals) >= 150, 60, "150 excitation samples")
     finally:
-        assert _stop(proc) == 0
+        assert stop(proc) == 0
     stamps = [s for s, _ in arrivals]
     assert {b - a for a, b in itertools.pairwise(stamps)} == {10_000_000}
     ahead = [(s - t) / 1e9 for s, t in arrivals[30:]]  # [s]; past the start-up burst
@@ -259,8 +242,8 @@ def test_realtime_controller_holds_the_excitation_in_effect_at_each_measurement(
 
     from .rosutil import probe
 
-    proc = _start("controller", tmp_path / "ctrl.log", "scenario:=fopdt_mpc", "mode:=realtime",
-                  "wait_for_subscribers:=1")  # fmt: skip
+    proc = start_node("controller", "scenario:=fopdt_mpc", "mode:=realtime",
+                      "wait_for_subscribers:=1", log=tmp_path / "ctrl.log")  # fmt: skip
     s = 10**9
     try:
         with probe() as pr:
@@ -277,7 +260,7 @@ def test_realtime_controller_holds_the_excitation_in_effect_at_each_measurement(
                 pub_y.publish(c.encode_sample(t, ("y",), (0.0,)))
             pr.wait_for(lambda: len(pr.got(c.TOPIC_U)) >= 5, 20, "five answers")
     finally:
-        assert _stop(proc) == 0
+        assert stop(proc) == 0
     got = {c.stamp_to_ns(m.header.stamp): dict(zip(m.name, m.position, strict=True))
            for m in pr.got(c.TOPIC_U)}  # fmt: skip
     # before the first sample: 0; then the sample of the latest stamp <= t (a stamp equal to t
