@@ -80,7 +80,7 @@ class EstimatorNode(Node):
         self.latency = np.zeros(LATENCY_KEEP, dtype=np.int64)
         self.arrival = np.zeros(LATENCY_KEEP, dtype=np.int64)
         self._t_recv = 0
-        self._enc_names: tuple[str, ...] = ()
+        # serialisers of the estimate's messages (the parameter names are fixed per estimator)
         self._enc_model = JointStateEncoder([], with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:", 0)
         self.n_latency = 0
@@ -303,6 +303,9 @@ class EstimatorNode(Node):
         except ClidError as exc:
             self.fail(f"cannot build the estimator: {exc}")
             return
+        names = list(self.est.parameter_names())
+        self._enc_model = JointStateEncoder(names, with_velocity=True)
+        self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))
         self.sample_time = sample_time
         kinds = ("y", "u") if self.p_y_source == "plant" else ("u",)
         self.aligner = SampleAligner(kinds, c.seconds_to_ns(sample_time))
@@ -425,11 +428,6 @@ class EstimatorNode(Node):
         clid/estimator/prediction — serialised directly (≈15 µs for the three instead of ≈60)."""
         est = self.est
         assert est is not None
-        names = tuple(est.parameter_names())
-        if self._enc_names != names:
-            self._enc_names = names
-            self._enc_model = JointStateEncoder(list(names), with_velocity=True)
-            self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))
         th = est.theta.tolist()
         self.pub_model.publish(self._enc_model.encode(stamp, th, est.std_devs().tolist()))
         self.pub_theta.publish(self._enc_theta.encode(th))
