@@ -300,22 +300,10 @@ def test_bode_curves_equal_independent_sensitivities(
         f = lines[f"model:{name}"].get_xdata()
         assert f[0] > 0 and f[-1] == 0.5
         w = 2 * np.pi * f
-        model = sensitivities(ref["A"], ref["B"], ctrl)[name].freqresp(w)
-        assert_allclose(
-            lines[f"model:{name}"].get_ydata(),
-            20 * np.log10(np.abs(model)),
-            rtol=1e-12,
-            atol=1e-12,
-            err_msg=name,
-        )
-        true = sensitivities(truth.A, truth.B, ctrl)[name].freqresp(w)
-        assert_allclose(
-            lines[f"reference:{name}"].get_ydata(),
-            20 * np.log10(np.abs(true)),
-            rtol=1e-12,
-            atol=1e-12,
-            err_msg=name,
-        )
+        for curve, (A, B) in (("model", (ref["A"], ref["B"])), ("reference", (truth.A, truth.B))):
+            resp = sensitivities(A, B, ctrl)[name].freqresp(w)
+            assert_allclose(lines[f"{curve}:{name}"].get_ydata(), 20 * np.log10(np.abs(resp)),
+                            rtol=1e-12, atol=1e-12, err_msg=f"{curve} {name}")  # fmt: skip
     assert f"{ref['validation']['nu_gap']:.4f}" in fig.get_suptitle()
 
 

@@ -140,24 +140,13 @@ def uncorrelation_figure(u: d.Uncorrelation) -> Figure:
         _verdict_colour("pass" if abs(x) <= u.threshold else "fail") for x in u.rn[1:]
     ]
     ax.bar(u.lags, u.rn, color=colours, width=0.6, gid="rn")
+    bounds = (("band", u.threshold, "k", "--", "±2.17/√N"),
+              ("practical", u.practical, "0.5", ":", "±0.15 (practical)"))  # fmt: skip
     for sign in (1, -1):
         tag = "+" if sign > 0 else "-"
-        ax.axhline(
-            sign * u.threshold,
-            color="k",
-            ls="--",
-            lw=1.0,
-            gid=f"band:{tag}",
-            label="±2.17/√N" if sign > 0 else None,
-        )
-        ax.axhline(
-            sign * u.practical,
-            color="0.5",
-            ls=":",
-            lw=1.0,
-            gid=f"practical:{tag}",
-            label="±0.15 (practical)" if sign > 0 else None,
-        )
+        for gid, level, colour, style, label in bounds:
+            ax.axhline(sign * level, color=colour, ls=style, lw=1.0, gid=f"{gid}:{tag}",
+                       label=label if sign > 0 else None)  # fmt: skip
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set_xticks(u.lags)
     ax.set_xlabel("lag i")
