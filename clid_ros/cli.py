@@ -174,52 +174,60 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # -- identify ------------------------------------------------------------------------------------
 
 
-def load_data(path: str) -> tuple[Any, RST | None, dict[str, Any]]:
-    """Loop data from a CSV (or, when the MCAP module is present, a recording).
-
-    Returns ``(LoopData, recorded_controller_or_None, metadata)``.
-    """
+def open_source(path: str) -> Any:
+    """A CSV file or an MCAP recording as a loop-data source, read block by block on each pass
+    (:class:`~clid_ros.io.csvio.CsvSource`, :class:`~clid_ros.bag.loopdata.RecordingSource`)."""
     if path.lower().endswith(".mcap"):
-        try:
-            from .bag.loopdata import load_recording
-        except ImportError as exc:  # pragma: no cover - until the MCAP issue lands
-            raise CliError(f"{path}: MCAP input is not available ({exc})") from exc
-        return load_recording(path)
-    from .io.csvio import read_csv
+        from .bag.loopdata import RecordingSource
 
-    return read_csv(path), None, {}
+        return RecordingSource(path)
+    from .io.csvio import CsvSource
+
+    return CsvSource(path)
 
 
 def prepare_input(
-    args: argparse.Namespace, command: str, doing: str
-) -> tuple[Any, RST, str, dict[str, int] | None, dict[str, Any]]:
-    """Data, the predictor's controller, injection point, default orders and recording metadata
-    for ``clid identify`` / ``clid report`` (flags override the recording, which overrides the
-    scenario). A recovered (incomplete) recording gets a warning on stderr."""
-    data, recorded, meta = load_data(args.file)
-    if meta and not meta.get("recording_complete", True):
-        print(f"clid {command}: warning: {args.file}: {meta['read_report']}; {doing} the "
-              f"{len(data)} recovered samples", file=sys.stderr)  # fmt: skip
-    injection = args.injection or meta.get("injection") or data.injection
-    if injection == "actuator" and data.ru is None:
+    args: argparse.Namespace,
+) -> tuple[Any, RST, str, dict[str, int] | None]:
+    """The source, the predictor's controller, the injection point and the default orders for
+    ``clid identify`` / ``clid report`` (flags override the recording, which overrides the
+    scenario)."""
+    src = open_source(args.file)
+    injection = args.injection or src.injection
+    if injection == "actuator" and not src.has_actuator_excitation:
         raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")
-    if args.scenario is None and meta.get("scenario"):
-        args.scenario = meta["scenario"]
-    rst, defaults = resolve_controller(args, injection, recorded)
-    if meta.get("model") and defaults is None:
-        defaults = meta["model"]
-    return data, rst, injection, defaults, meta
+    head = src.head_meta
+    if args.scenario is None and head.get("scenario"):
+        args.scenario = head["scenario"]
+    rst, defaults = resolve_controller(args, injection, src.recorded_rst)
+    if head.get("model") and defaults is None:
+        defaults = head["model"]
+    return src, rst, injection, defaults
+
+
+def warn_if_incomplete(meta: dict[str, Any], command: str, path: str, samples: int) -> None:
+    """A recovered (incomplete) recording gets a warning on stderr."""
+    if meta and not meta.get("recording_complete", True):
+        print(f"clid {command}: warning: {path}: {meta['read_report']}; used the {samples} "
+              "recovered samples", file=sys.stderr)  # fmt: skip
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
     from .core.identification import IdentifyRequest, format_table, run_identification
 
-    data, rst, injection, defaults, meta = prepare_input(args, "identify", "identifying")
+    src, rst, injection, defaults = prepare_input(args)
     if args.sweep:
+        data, meta = src.load()
+        warn_if_incomplete(meta, "identify", args.file, len(data))
         return _sweep(args, data, rst, injection, defaults)
     cfg = estimator_config(args, defaults)
-    req = IdentifyRequest(config=cfg, controller=rst, injection=injection, two_pass=args.two_pass)
-    _, _, res = run_identification(data, req)
+    if args.history < 10:
+        raise CliError(f"--history must be >= 10, got {args.history}")
+    req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
+                          two_pass=args.two_pass, history=args.history)  # fmt: skip
+    _, _, res = run_identification(src, req)
+    meta = src.meta()
+    warn_if_incomplete(meta, "identify", args.file, res["samples"])
     res["source"] = str(args.file)
     if meta:
         res["recording"] = {k: v for k, v in meta.items() if k != "model"}
@@ -301,6 +309,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
         default=None,
         help="processes for --sweep (default: the number of cores)",
     )
+    p.add_argument("--history", type=int, default=200_000, metavar="N",
+                   help="validate on the last N samples (default 200000, as the live "
+                   "estimator's history)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--compact", action="store_true", help="JSON on one line")
     handlers["identify"] = cmd_identify

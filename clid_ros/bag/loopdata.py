@@ -1,27 +1,33 @@
-"""Loop data from a recording, paired exactly as the live estimator pairs it.
+"""The loop of a clid_ros recording, read as a stream of message batches.
 
-``/clid/y`` and ``/clid/u`` messages are fed, in file order, to the same
-:class:`clid_ros.core.alignment.SampleAligner` the estimator node uses, and gaps become rows of
-missing samples, so identifying a recording reproduces the live estimate bit for bit.
+:class:`LoopRecording` reads the controller's description first (the predictor needs it before
+the first sample), then walks the file once and yields the ``/clid/y`` and ``/clid/u`` messages
+in file order as :class:`~clid_ros.core.alignment.MessageBatch` chunks: ``clid identify`` feeds
+them to the same :class:`~clid_ros.core.online.OnlineIdentifier` the live estimator node runs,
+so the estimate of a recording is the live one by construction, and memory does not grow with
+the file. :func:`load_recording` pairs the whole recording into :class:`LoopData` arrays (for the
+reports, sweeps and tests) with the same aligner.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import operator
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..core.alignment import AlignerCounters, SampleAligner
+from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
 from ..core.closedloop import LoopData
 from ..core.poly import RST
 from . import cdr
 from .errors import BagError
-from .reader import ReadReport, iter_raw
+from .reader import ReadReport, check_mcap, iter_raw
 
 Y = "/clid/y"
 U = "/clid/u"
@@ -29,6 +35,12 @@ DESCRIPTION = "/clid/controller/description"
 RESULT = "/clid/estimator/result"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 STRING = "std_msgs/msg/String"
+#: the message kinds of the loop topics, in the aligner's order
+KINDS = ("y", "u")
+#: y stamps used to infer the sample time of a recording without a controller description
+INFER_STAMPS = 10001
+#: loop messages per batch
+BATCH_MESSAGES = 65536
 
 
 def _check_type(topic: str, type_name: str, expected: str) -> None:
@@ -36,217 +48,283 @@ def _check_type(topic: str, type_name: str, expected: str) -> None:
         raise BagError(f"topic {topic} has type {type_name}, expected {expected}")
 
 
-def load_recording(
-    path: str | Path,
-    progress: Callable[[int, int], None] | None = None,
-    *,
-    fast_pairing: bool = True,
-) -> tuple[LoopData, RST | None, dict[str, Any]]:
-    """``(LoopData, recorded RST or None, metadata)`` of a clid_ros recording.
+@dataclass
+class RecordingHead:
+    """What the predictor needs before the first sample: the controller description (the first
+    one in the file) and the sample time (from it, or the median spacing of the first
+    :data:`INFER_STAMPS` ``/clid/y`` stamps)."""
 
-    Raises :class:`BagError` (one line) for a missing or non-MCAP file, a recording without the
-    loop topics, or an unknown schema; a truncated file gives what its complete chunks hold, and
-    ``metadata["recording_complete"]`` / ``metadata["read_report"]`` say so.
+    description: dict[str, Any] | None
+    sample_time: float
 
-    ``fast_pairing``: a recording whose ``y`` and ``u`` stamps are the same increasing sequence
-    (the normal case) is paired with numpy (:func:`_pair_regular`); anything else — and
-    everything when this is False — goes message by message through the estimator node's
-    :class:`SampleAligner`. Both give the same rows and counters (tested).
-    """
-    report = ReadReport(path=Path(path), size=0)
+    @property
+    def injection(self) -> str:
+        return str((self.description or {}).get("injection", "setpoint"))
+
+    def rst(self, path: Path) -> RST | None:
+        """The recorded controller, if the description has one."""
+        desc = self.description
+        if desc is None or "rst" not in desc:
+            return None
+        try:
+            return RST.of(desc["rst"]["R"], desc["rst"]["S"], desc["rst"]["T"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BagError(f"{path}: controller description has no usable rst ({exc})") from exc
+
+
+def read_head(path: Path) -> RecordingHead:
+    """Read until the controller description (normally in the first chunk); without one, the
+    whole file, keeping the first :data:`INFER_STAMPS` ``/clid/y`` stamps."""
     desc: dict[str, Any] | None = None
-    live: dict[str, Any] | None = None
-    decoder = cdr.JointStatePositions()
-    msgs = LoopMessages()
-    for topic, type_name, _, _, data in iter_raw(path, topics={Y, U, DESCRIPTION, RESULT},
-                                                  progress=progress, report=report):  # fmt: skip
-        if topic in (Y, U):
-            if type_name != JOINT_STATE:
-                _check_type(topic, type_name, JOINT_STATE)
-            msgs.add(0 if topic == Y else 1, *decoder.decode(data))
-        elif topic == DESCRIPTION:
+    stamps: list[int] = []
+    for topic, type_name, _, _, data in iter_raw(path, topics={Y, DESCRIPTION}):
+        if topic == DESCRIPTION:
             _check_type(topic, type_name, STRING)
             try:
                 desc = json.loads(cdr.string_msg(data))
             except ValueError as exc:
                 raise BagError(f"{path}: unreadable controller description ({exc})") from exc
-        elif topic == RESULT:
+            if not isinstance(desc, dict):
+                raise BagError(f"{path}: the controller description is not a JSON object")
+            break
+        if type_name == JOINT_STATE and len(stamps) < INFER_STAMPS:
             try:
-                live = json.loads(cdr.string_msg(data))
-            except ValueError:
-                live = None
-    missing = [t for t in (Y, U) if t not in report.topics]
-    if missing:
-        raise BagError(f"{path}: the recording has no {' and no '.join(missing)} topic "
-                       f"(topics: {', '.join(sorted(report.topics)) or 'none'})")  # fmt: skip
-    if not msgs.stamps:
-        raise BagError(f"{path}: no loop samples could be read ({report.describe()})")
+                stamps.append(cdr.joint_state(data)[0])
+            except BagError:
+                continue
     if desc is not None and "sample_time" in desc:
-        ts = float(desc["sample_time"])
+        try:
+            ts = float(desc["sample_time"])
+        except (TypeError, ValueError) as exc:
+            raise BagError(f"{path}: controller description has a bad sample_time") from exc
     else:
-        kinds = np.frombuffer(msgs.kinds, dtype=np.uint8)
-        y_stamps = np.unique(np.asarray(msgs.stamps, dtype=np.int64)[kinds == 0])
+        y_stamps = np.unique(np.asarray(stamps, dtype=np.int64))
         if y_stamps.size < 2:
             raise BagError(f"{path}: cannot infer the sample time (no controller description)")
         ts = float(np.median(np.diff(y_stamps))) / 1e9
-    ts_ns = round(ts * 1e9)
-    paired = _pair_regular(msgs, ts) if fast_pairing else None
-    if paired is None:
-        paired = _pair_aligned(msgs, ts)
-    arr, counters = paired
-    if arr.shape[0] == 0:
-        raise BagError(f"{path}: no /clid/y sample has its /clid/u answer in the recording")
-    injection = (desc or {}).get("injection", "setpoint")
-    ru = arr[:, 4].copy() if injection == "actuator" else None
-    data = LoopData(t=arr[:, 0].copy(), y=arr[:, 1].copy(), r=arr[:, 2].copy(),
-                    u=arr[:, 3].copy(), ru=ru)  # fmt: skip
-    assert ts_ns > 0
-    rst = None
-    if desc is not None and "rst" in desc:
-        try:
-            rst = RST.of(desc["rst"]["R"], desc["rst"]["S"], desc["rst"]["T"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise BagError(f"{path}: controller description has no usable rst ({exc})") from exc
-    meta: dict[str, Any] = {
-        "scenario": (desc or {}).get("scenario"),
-        "injection": injection,
-        "sample_time": ts,
-        "controller_description": desc,
-        "recording_complete": report.complete,
-        "read_report": report.describe(),
-        "alignment": counters,
-        "topics": {k: {"type": v[0], "messages": v[1]} for k, v in report.topics.items()},
-    }
-    if desc and desc.get("model"):
-        meta["model"] = desc["model"]
-    if live is not None:
-        meta["live_result"] = {"algorithm": live.get("algorithm"), "theta": live.get("theta"),
-                               "samples": live.get("samples")}  # fmt: skip
-    return data, rst, meta
+    if not (math.isfinite(ts) and ts > 0):
+        raise BagError(f"{path}: the sample time must be > 0 s, got {ts}")
+    return RecordingHead(description=desc, sample_time=ts)
 
 
-#: the loop data columns after the time: y, r, u, x
-COLUMNS = ("y", "r", "u", "x")
-
-
-class LoopMessages:
-    """The ``/clid/y`` and ``/clid/u`` messages of a recording in file order, compactly
-    (≈100 bytes per sample instead of ≈2 KB as Python tuples): kind (0 = y, 1 = u), stamp, the
-    index of its channel names, and its values in one flat array."""
+class _BatchBuilder:
+    """Loop messages → :class:`MessageBatch`: each message's channels over
+    :data:`~clid_ros.core.alignment.CHANNELS` (the value of a repeated name is its last one; a
+    name without a value is missing, as ``dict(zip(names, values))`` has it), by one
+    ``itemgetter`` per channel layout."""
 
     def __init__(self) -> None:
+        self._getters: dict[tuple[tuple[str, ...], int], Callable[[Any], tuple[float, ...]]] = {}
+        self.clear()
+
+    def clear(self) -> None:
         self.kinds = bytearray()
         self.stamps = array("q")
-        self.layout = array("H")
-        self.offsets = array("q")
         self.flat = array("d")
-        self.layouts: list[tuple[str, ...]] = []
-        self._index: dict[tuple[str, ...], int] = {}
-
-    def add(self, kind: int, stamp: int, names: tuple[str, ...], values: tuple[float, ...]) -> None:
-        idx = self._index.get(names)
-        if idx is None:
-            if len(self.layouts) >= 65535:
-                raise BagError("more than 65535 different channel layouts on the loop topics")
-            idx = self._index[names] = len(self.layouts)
-            self.layouts.append(names)
-        self.kinds.append(kind)
-        self.stamps.append(stamp)
-        self.layout.append(idx)
-        self.offsets.append(len(self.flat))
-        self.flat.extend(values)
 
     def __len__(self) -> int:
         return len(self.kinds)
 
-    def values(self, i: int) -> dict[str, float]:
-        """Message ``i`` as ``{name: value}`` (a repeated name keeps its last value)."""
-        names = self.layouts[self.layout[i]]
-        end = self.offsets[i + 1] if i + 1 < len(self.offsets) else len(self.flat)
-        return dict(zip(names, self.flat[self.offsets[i] : end], strict=False))
+    def add(self, kind: int, stamp: int, names: tuple[str, ...], values: tuple[float, ...]) -> None:
+        key = (names, len(values))
+        get = self._getters.get(key)
+        if get is None:
+            if len(self._getters) >= 4096:
+                raise BagError("more than 4096 different channel layouts on the loop topics")
+            pos = dict(zip(names, range(len(values)), strict=False))
+            nan_at = len(values)
+            get = operator.itemgetter(*(pos.get(c, nan_at) for c in CHANNELS))
+            self._getters[key] = get
+        self.kinds.append(kind)
+        self.stamps.append(stamp)
+        self.flat.extend(get((*values, math.nan)))
+
+    def take(self) -> MessageBatch:
+        batch = MessageBatch(
+            kinds=np.frombuffer(bytes(self.kinds), dtype=np.uint8),
+            stamps=np.frombuffer(self.stamps, dtype=np.int64).copy(),
+            values=np.frombuffer(self.flat, dtype=np.float64).reshape(-1, len(CHANNELS)).copy(),
+        )
+        self.clear()
+        return batch
 
 
-def _pair_aligned(msgs: LoopMessages, ts: float) -> tuple[np.ndarray, dict[str, int]]:
-    """Rows ``[t, y, r, u, x]`` by the estimator node's own pairing, message by message: a gap
-    of g sample periods becomes g rows of NaN (the time base stays right)."""
-    aligner = SampleAligner(("y", "u"), round(ts * 1e9))
-    rows: list[tuple[float, float, float, float, float]] = []
-    for i, (k, stamp) in enumerate(zip(msgs.kinds, msgs.stamps, strict=True)):
-        for s in aligner.add("u" if k else "y", stamp, msgs.values(i)):
-            for g in range(s.missing_before, 0, -1):
-                rows.append((s.stamp_ns / 1e9 - g * ts, math.nan, math.nan, math.nan, math.nan))
-            v = s.values
-            rows.append((s.stamp_ns / 1e9, v.get("y", math.nan), v.get("r", math.nan),
-                         v.get("u", math.nan), v.get("x", math.nan)))  # fmt: skip
-    arr = np.asarray(rows, dtype=float).reshape(-1, 5)
-    return arr, aligner.counters.as_dict()
+@dataclass
+class LoopRecording:
+    """A clid_ros recording: its head (:class:`RecordingHead`), then its loop messages by
+    :meth:`batches`, one pass over the file; :attr:`report` says how the reading went."""
+
+    path: Path
+    progress: Callable[[int, int], None] | None = None
+    batch_messages: int = BATCH_MESSAGES
+    head: RecordingHead = field(init=False)
+    report: ReadReport = field(init=False)
+    live_result: dict[str, Any] | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        self.path = check_mcap(self.path)
+        self.head = read_head(self.path)
+        self.report = ReadReport(path=self.path, size=0)
+
+    @property
+    def sample_time(self) -> float:
+        return self.head.sample_time
+
+    @property
+    def injection(self) -> str:
+        return self.head.injection
+
+    @property
+    def rst(self) -> RST | None:
+        return self.head.rst(self.path)
+
+    def aligner(self) -> SampleAligner:
+        return SampleAligner(KINDS, round(self.sample_time * 1e9))
+
+    def batches(self) -> Iterator[MessageBatch]:
+        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``)."""
+        self.report = ReadReport(path=self.path, size=0)
+        self.live_result = None
+        decoder = cdr.JointStatePositions()
+        build = _BatchBuilder()
+        for topic, type_name, _, _, data in iter_raw(self.path, topics={Y, U, RESULT},
+                                                      progress=self.progress,
+                                                      report=self.report):  # fmt: skip
+            if topic == RESULT:
+                try:
+                    live = json.loads(cdr.string_msg(data))
+                except (ValueError, BagError):
+                    live = None
+                self.live_result = live if isinstance(live, dict) else None
+                continue
+            if type_name != JOINT_STATE:
+                _check_type(topic, type_name, JOINT_STATE)
+            build.add(0 if topic == Y else 1, *decoder.decode(data))
+            if len(build) >= self.batch_messages:
+                yield build.take()
+        if len(build):
+            yield build.take()
+
+    def check(self, samples: int) -> None:
+        """After the pass: the one-line errors of a recording without a usable loop."""
+        missing = [t for t in (Y, U) if t not in self.report.topics]
+        p, topics = self.path, self.report.topics
+        if missing:
+            raise BagError(f"{p}: the recording has no {' and no '.join(missing)} topic "
+                           f"(topics: {', '.join(sorted(topics)) or 'none'})")  # fmt: skip
+        if not any(topics[t][1] for t in (Y, U)):
+            raise BagError(f"{p}: no loop samples could be read ({self.report.describe()})")
+        if samples == 0:
+            raise BagError(f"{p}: no /clid/y sample has its /clid/u answer in the recording")
+
+    def meta(self, alignment: dict[str, int]) -> dict[str, Any]:
+        """The recording's metadata (printed by ``clid identify --json`` as ``recording``)."""
+        desc = self.head.description
+        rep = self.report
+        meta: dict[str, Any] = {
+            "scenario": (desc or {}).get("scenario"),
+            "injection": self.injection,
+            "sample_time": self.sample_time,
+            "controller_description": desc,
+            "recording_complete": rep.complete,
+            "read_report": rep.describe(),
+            "alignment": alignment,
+            "topics": {k: {"type": v[0], "messages": v[1]} for k, v in rep.topics.items()},
+        }
+        if desc and desc.get("model"):
+            meta["model"] = desc["model"]
+        live = self.live_result
+        if live is not None:
+            meta["live_result"] = {"algorithm": live.get("algorithm"), "theta": live.get("theta"),
+                                   "samples": live.get("samples")}  # fmt: skip
+        return meta
 
 
-def _pair_regular(
-    msgs: LoopMessages, ts: float, max_pending: int = 10000
-) -> tuple[np.ndarray, dict[str, int]] | None:
-    """The same rows and counters as :func:`_pair_aligned`, with numpy, for the regular case;
-    None when the recording is not regular.
-
-    Regular: each topic keeps one channel layout; the ``y`` stamps and the ``u`` stamps are
-    strictly increasing and equal up to the shorter sequence; at no point of the file is one
-    topic more than ``max_pending`` messages ahead of the other. Then, as the aligner works,
-    sample k completes when the later of ``y(k)``, ``u(k)`` arrives, after sample k−1: nothing
-    is a duplicate, out of order, lost or overflowed; the surplus tail of the longer topic stays
-    pending (never emitted); and the gaps are ``round(Δs / T) − 1`` between paired stamps.
-    """
-    k = np.frombuffer(msgs.kinds, dtype=np.uint8)
-    st = np.frombuffer(msgs.stamps, dtype=np.int64)
-    yi, ui = np.flatnonzero(k == 0), np.flatnonzero(k == 1)
-    if yi.size == 0 or ui.size == 0:
-        return None
-    lay = np.frombuffer(msgs.layout, dtype=np.uint16)
-    ylay, ulay = np.unique(lay[yi]), np.unique(lay[ui])
-    if ylay.size != 1 or ulay.size != 1:
-        return None
-    yn, un = msgs.layouts[int(ylay[0])], msgs.layouts[int(ulay[0])]
-    off = np.frombuffer(msgs.offsets, dtype=np.int64)
-    counts = np.diff(off, append=len(msgs.flat))
-    if np.any(counts[yi] != len(yn)) or np.any(counts[ui] != len(un)):
-        return None  # values and names of different lengths: the aligner's zip decides
-    if len(set(yn)) != len(yn) or len(set(un)) != len(un):
-        return None  # a repeated channel name: the aligner's dict keeps the last one
-    ys, us = st[yi], st[ui]
-    if np.any(np.diff(ys) <= 0) or np.any(np.diff(us) <= 0):
-        return None
-    n = min(ys.size, us.size)
-    if not np.array_equal(ys[:n], us[:n]):
-        return None
-    ahead = np.cumsum(np.where(k == 0, 1, -1))  # y messages seen minus u messages seen
-    if np.abs(ahead).max() > max_pending:
-        return None
-    period = round(ts * 1e9)
-    s = ys[:n]
-    gaps = np.zeros(n, dtype=np.int64)
-    if n > 1:
-        steps = np.rint(np.diff(s) / period).astype(np.int64)
-        gaps[1:] = np.maximum(0, steps - 1)
-    total = n + int(gaps.sum())
-    arr = np.full((total, 5), math.nan)
-    real = np.arange(n) + np.cumsum(gaps)
-    t = s / 1e9
-    arr[real, 0] = t
-    # u's channels overwrite y's (the aligner merges the y message, then the u message)
-    flat = np.frombuffer(msgs.flat, dtype=np.float64)
-    yv = flat[off[yi[:n], None] + np.arange(len(yn))]
-    uv = flat[off[ui[:n], None] + np.arange(len(un))]
-    for col, name in enumerate(COLUMNS, start=1):
-        if name in un:
-            arr[real, col] = uv[:, un.index(name)]
-        elif name in yn:
-            arr[real, col] = yv[:, yn.index(name)]
+def loop_data(blocks: list[AlignedBlock], sample_time: float, actuator: bool) -> LoopData:
+    """Aligned samples as :class:`LoopData` rows ``t, r, u, y[, ru]``: a gap of g instants
+    becomes g rows of NaN at the instants of the grid."""
+    block = AlignedBlock.concat(blocks)
+    miss = block.missing
+    n = len(block)
+    pos = np.arange(n) + np.cumsum(miss)
+    total = n + int(miss.sum())
+    cols = np.full((total, len(CHANNELS)), math.nan)
+    cols[pos] = block.values
+    t = np.full(total, math.nan)
+    stamps = block.stamps / 1e9
+    t[pos] = stamps
     if total > n:
-        inserted = np.ones(total, dtype=bool)
-        inserted[real] = False
-        owner = np.repeat(np.arange(n), gaps)  # the sample each inserted row precedes
-        first = np.cumsum(gaps) - gaps
-        within = np.arange(total - n) - np.repeat(first, gaps)
-        j = np.repeat(gaps, gaps) - within  # g, g-1, …, 1 before each sample
-        arr[inserted, 0] = t[owner] - j * ts
-    counters = AlignerCounters(samples=n, gap_samples=int(gaps.sum())).as_dict()
-    return arr, counters
+        gap = np.ones(total, dtype=bool)
+        gap[pos] = False
+        owner = np.repeat(np.arange(n), miss)  # the sample each inserted row precedes
+        within = np.arange(total - n) - np.repeat(np.cumsum(miss) - miss, miss)
+        t[gap] = stamps[owner] - (np.repeat(miss, miss) - within) * sample_time
+    y, u, r, x = (cols[:, CHANNELS.index(c)].copy() for c in ("y", "u", "r", "x"))
+    return LoopData(t=t, r=r, u=u, y=y, ru=x if actuator else None)
+
+
+def load_recording(
+    path: str | Path, progress: Callable[[int, int], None] | None = None
+) -> tuple[LoopData, RST | None, dict[str, Any]]:
+    """``(LoopData, recorded RST or None, metadata)`` of a clid_ros recording, paired by the
+    estimator's aligner.
+
+    Raises :class:`BagError` (one line) for a missing or non-MCAP file, a recording without the
+    loop topics, or an unknown schema; a truncated file gives what its complete chunks hold, and
+    ``metadata["recording_complete"]`` / ``metadata["read_report"]`` say so.
+    """
+    rec = LoopRecording(Path(path), progress=progress)
+    aligner = rec.aligner()
+    blocks = [aligner.add_batch(b) for b in rec.batches()]
+    rec.check(aligner.counters.samples)
+    data = loop_data(blocks, rec.sample_time, rec.injection == "actuator")
+    return data, rec.rst, rec.meta(aligner.counters.as_dict())
+
+
+class RecordingSource:
+    """A recording as a :class:`~clid_ros.core.identification.LoopSource`: each pass walks the
+    file once, feeding its loop messages batch by batch (memory independent of its length)."""
+
+    kinds = KINDS
+
+    def __init__(self, path: str | Path, progress: Callable[[int, int], None] | None = None):
+        self.recording = LoopRecording(Path(path), progress=progress)
+        self._samples = 0
+        self._alignment: dict[str, int] = {}
+
+    @property
+    def sample_time(self) -> float:
+        return self.recording.sample_time
+
+    @property
+    def injection(self) -> str:
+        return self.recording.injection
+
+    @property
+    def has_actuator_excitation(self) -> bool:
+        return self.injection == "actuator"
+
+    @property
+    def recorded_rst(self) -> RST | None:
+        return self.recording.rst
+
+    @property
+    def head_meta(self) -> dict[str, Any]:
+        """What is known before the pass: scenario and model of the description."""
+        desc = self.recording.head.description or {}
+        return {"scenario": desc.get("scenario"), "model": desc.get("model") or None}
+
+    def feed(self, ident: Any) -> None:
+        for batch in self.recording.batches():
+            ident.add_batch(batch)
+        self._samples = ident.aligner.counters.samples
+        self._alignment = ident.alignment()
+        self.recording.check(self._samples)
+
+    def meta(self) -> dict[str, Any]:
+        """The recording's metadata after a pass (alignment counters of that pass)."""
+        return self.recording.meta(self._alignment)
+
+    def load(self) -> tuple[LoopData, dict[str, Any]]:
+        data, _, meta = load_recording(self.recording.path, self.recording.progress)
+        return data, meta

@@ -8,6 +8,7 @@ in stamp order, and never pairs values of different instants. It detects and cou
 * **duplicates** — a second message of the same kind with an already-seen stamp (ignored);
 * **out-of-order** — a message older than the last emitted sample (dropped);
 * **lost** — an incomplete sample overtaken by a complete later one (its partial data dropped);
+* **overflow** — the oldest incomplete sample dropped when more than ``max_pending`` wait;
 * **gaps** — missing sample instants between consecutive emitted samples, from the sample period:
   ``round((s_k − s_{k−1}) / Ts) − 1`` (the estimator feeds that many missing samples, so its time
   base stays right).
@@ -15,20 +16,105 @@ in stamp order, and never pairs values of different instants. It detects and cou
 Per-publisher delivery is in order (reliable QoS), and in the closed loop ``u(k+1)`` cannot exist
 before ``y(k)`` and ``u(k)`` were sent, so "a later sample is complete while an earlier one is not"
 means the earlier one's missing part was lost.
+
+A sample is a row over :data:`CHANNELS` (``y, u, r, x``); each message kind contributes its own
+channels (:data:`DEFAULT_SOURCES`): the plant's ``clid/y`` message gives ``y``, the controller's
+``clid/u`` message ``u, r, x`` — and ``y`` too when it is paired alone (``kinds = ("u",)``: the
+estimator taking ``y`` from the controller's answer). A channel a message lacks is NaN.
+
+Two ways in, one contract: :meth:`SampleAligner.add` takes one message (the live node);
+:meth:`SampleAligner.add_batch` takes many (a recording, chunk by chunk) and pairs them with numpy
+when they are regular — both kinds' stamps strictly increasing and the same sequence, no
+duplicate, nothing stale, never more than ``max_pending`` waiting — and message by message
+through :meth:`add` otherwise. Both give the same samples and counters (tested on random message
+sequences).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+from numpy.typing import NDArray
+
 from .errors import ParameterError
+
+#: the columns of an aligned sample
+CHANNELS: tuple[str, ...] = ("y", "u", "r", "x")
+Y, U, R, X = range(4)
+
+#: which channels each message kind contributes
+DEFAULT_SOURCES: dict[str, tuple[str, ...]] = {"y": ("y",), "u": ("u", "r", "x")}
+#: the controller's message alone: it carries the measurement it answered too
+ALONE_SOURCES: dict[str, tuple[str, ...]] = {"u": ("y", "u", "r", "x")}
 
 
 @dataclass(frozen=True)
 class AlignedSample:
     stamp_ns: int
-    values: dict[str, float]
+    values: tuple[float, ...]  # over CHANNELS (NaN where no message gave the channel)
     missing_before: int  # sample instants missing between the previous emitted sample and this one
+
+
+@dataclass
+class AlignedBlock:
+    """Many aligned samples at once: ``stamps`` (int64 ns), ``missing`` (instants missing before
+    each), ``values`` (``(n, len(CHANNELS))``)."""
+
+    stamps: NDArray[np.int64]
+    missing: NDArray[np.int64]
+    values: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.stamps.size)
+
+    @classmethod
+    def empty(cls) -> AlignedBlock:
+        return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, len(CHANNELS))))
+
+    @classmethod
+    def of(cls, samples: Sequence[AlignedSample]) -> AlignedBlock:
+        if not samples:
+            return cls.empty()
+        return cls(
+            np.fromiter((s.stamp_ns for s in samples), np.int64, len(samples)),
+            np.fromiter((s.missing_before for s in samples), np.int64, len(samples)),
+            np.array([s.values for s in samples], dtype=float).reshape(-1, len(CHANNELS)),
+        )
+
+    @classmethod
+    def concat(cls, blocks: Sequence[AlignedBlock]) -> AlignedBlock:
+        blocks = [b for b in blocks if len(b)]
+        if not blocks:
+            return cls.empty()
+        if len(blocks) == 1:
+            return blocks[0]
+        return cls(
+            np.concatenate([b.stamps for b in blocks]),
+            np.concatenate([b.missing for b in blocks]),
+            np.concatenate([b.values for b in blocks]),
+        )
+
+
+@dataclass
+class MessageBatch:
+    """Messages in arrival order: ``kinds[i]`` indexes the aligner's ``kinds``, ``stamps[i]`` in
+    ns, ``values[i]`` the message's channels over :data:`CHANNELS` (NaN where it has none; what
+    the message gives beyond its kind's channels is ignored by the aligner)."""
+
+    kinds: NDArray[np.uint8]
+    stamps: NDArray[np.int64]
+    values: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.stamps.size)
+
+
+def channel_row(values: Mapping[str, float]) -> tuple[float, ...]:
+    """A message's ``{name: value}`` as a row over :data:`CHANNELS` (NaN where absent)."""
+    return tuple(float(values.get(name, math.nan)) for name in CHANNELS)
 
 
 @dataclass
@@ -51,6 +137,7 @@ class SampleAligner:
     kinds: tuple[str, ...]
     sample_period_ns: int
     max_pending: int = 10000
+    sources: Mapping[str, tuple[str, ...]] | None = None
     counters: AlignerCounters = field(default_factory=AlignerCounters)
 
     def __post_init__(self) -> None:
@@ -58,22 +145,48 @@ class SampleAligner:
             raise ParameterError("kinds must name at least one message kind")
         if self.sample_period_ns <= 0:
             raise ParameterError(f"sample period must be > 0 ns, got {self.sample_period_ns}")
-        self._pending: dict[int, dict[str, dict[str, float]]] = {}
+        src = self.sources or (ALONE_SOURCES if self.kinds == ("u",) else DEFAULT_SOURCES)
+        unknown = [k for k in self.kinds if k not in src]
+        if unknown:
+            raise ParameterError(f"no channels known for message kind(s) {unknown}")
+        #: per kind index: the columns of CHANNELS it contributes
+        self._cols: list[list[int]] = [[CHANNELS.index(c) for c in src[k]] for k in self.kinds]
+        owner = np.full(len(CHANNELS), -1)
+        for i, cols in enumerate(self._cols):
+            owner[cols] = i
+        self._owner = owner
+        self._index = {k: i for i, k in enumerate(self.kinds)}
+        self._pending: dict[int, dict[int, tuple[float, ...]]] = {}
         self._last_emitted: int | None = None
 
     @property
     def last_stamp_ns(self) -> int | None:
         return self._last_emitted
 
+    @property
+    def pending(self) -> int:
+        """Incomplete samples waiting for their other message(s)."""
+        return len(self._pending)
+
     def reset(self) -> None:
         self._pending.clear()
         self._last_emitted = None
         self.counters = AlignerCounters()
 
-    def add(self, kind: str, stamp_ns: int, values: dict[str, float]) -> list[AlignedSample]:
+    def kind_index(self, kind: str) -> int:
+        try:
+            return self._index[kind]
+        except KeyError:
+            raise ParameterError(
+                f"unknown message kind {kind!r}; expected one of {self.kinds}"
+            ) from None
+
+    # -- one message ------------------------------------------------------------------------------
+    def add(self, kind: str, stamp_ns: int, values: Mapping[str, float]) -> list[AlignedSample]:
         """Register one message; returns the samples that became complete, in stamp order."""
-        if kind not in self.kinds:
-            raise ParameterError(f"unknown message kind {kind!r}; expected one of {self.kinds}")
+        return self._add(self.kind_index(kind), int(stamp_ns), channel_row(values))
+
+    def _add(self, ki: int, stamp_ns: int, row: tuple[float, ...]) -> list[AlignedSample]:
         if self._last_emitted is not None and stamp_ns <= self._last_emitted:
             if stamp_ns == self._last_emitted:
                 self.counters.duplicates += 1
@@ -81,10 +194,10 @@ class SampleAligner:
                 self.counters.out_of_order += 1
             return []
         slot = self._pending.setdefault(stamp_ns, {})
-        if kind in slot:
+        if ki in slot:
             self.counters.duplicates += 1
             return []
-        slot[kind] = values
+        slot[ki] = row
         if len(self._pending) > self.max_pending:
             oldest = min(self._pending)
             del self._pending[oldest]
@@ -92,14 +205,15 @@ class SampleAligner:
         if len(slot) < len(self.kinds):
             return []
         # stamp complete: everything older still pending was lost
-        out = []
         for old in sorted(s for s in self._pending if s < stamp_ns):
             del self._pending[old]
             self.counters.lost += 1
-        merged: dict[str, float] = {}
-        for k in self.kinds:
-            merged.update(slot[k])
         del self._pending[stamp_ns]
+        merged = [math.nan] * len(CHANNELS)
+        for i, cols in enumerate(self._cols):
+            part = slot[i]
+            for col in cols:
+                merged[col] = part[col]
         missing = 0
         if self._last_emitted is not None:
             steps = round((stamp_ns - self._last_emitted) / self.sample_period_ns)
@@ -107,5 +221,95 @@ class SampleAligner:
         self.counters.gap_samples += missing
         self.counters.samples += 1
         self._last_emitted = stamp_ns
-        out.append(AlignedSample(stamp_ns=stamp_ns, values=merged, missing_before=missing))
-        return out
+        return [AlignedSample(stamp_ns=stamp_ns, values=tuple(merged), missing_before=missing)]
+
+    # -- many messages ----------------------------------------------------------------------------
+    def add_batch(self, batch: MessageBatch) -> AlignedBlock:
+        """Register many messages in arrival order; the samples that became complete, as arrays
+        (the same samples and counters as :meth:`add` message by message)."""
+        if len(batch) == 0:
+            return AlignedBlock.empty()
+        if int(batch.kinds.max()) >= len(self.kinds):
+            raise ParameterError(f"message kind index out of range for kinds {self.kinds}")
+        fast = self._pair_regular(batch)
+        if fast is not None:
+            return fast
+        out: list[AlignedSample] = []
+        for ki, stamp, row in zip(batch.kinds.tolist(), batch.stamps.tolist(),
+                                  batch.values.tolist(), strict=True):  # fmt: skip
+            out += self._add(ki, stamp, tuple(row))
+        return AlignedBlock.of(out)
+
+    def _pair_regular(self, batch: MessageBatch) -> AlignedBlock | None:
+        """The numpy way for a regular batch (see the module docstring), None otherwise.
+
+        What is pending before the batch counts as messages that came first, so a sample whose
+        other half is in the next batch still pairs. In a regular sequence sample k completes
+        when the later of its messages arrives, after sample k − 1: nothing is a duplicate, out
+        of order, lost or overflowed, and the surplus tail of the longer kind stays pending."""
+        nk = len(self.kinds)
+        if nk > 2:
+            return None
+        pend_stamps = sorted(self._pending)
+        pend_kind = -1
+        if pend_stamps:
+            kinds_pending = {k for slot in self._pending.values() for k in slot}
+            if len(kinds_pending) != 1 or any(len(s) != 1 for s in self._pending.values()):
+                return None
+            pend_kind = kinds_pending.pop()
+        k = batch.kinds
+        st = batch.stamps
+        last = self._last_emitted
+        if nk == 1:
+            if pend_stamps:
+                return None
+            if np.any(np.diff(st) <= 0) or (last is not None and st[0] <= last):
+                return None
+            return self._emit(st, [batch.values], last)
+        idx = [np.flatnonzero(k == i) for i in range(2)]
+        seqs = [st[i] for i in idx]
+        rows = [batch.values[i] for i in idx]
+        if pend_stamps:
+            p = np.asarray(pend_stamps, dtype=np.int64)
+            prow = np.array([self._pending[s][pend_kind] for s in pend_stamps], dtype=float)
+            seqs[pend_kind] = np.concatenate([p, seqs[pend_kind]])
+            rows[pend_kind] = np.concatenate([prow.reshape(-1, len(CHANNELS)), rows[pend_kind]])
+        for s in seqs:
+            if s.size and (np.any(np.diff(s) <= 0) or (last is not None and s[0] <= last)):
+                return None
+        n = min(seqs[0].size, seqs[1].size)
+        if not np.array_equal(seqs[0][:n], seqs[1][:n]):
+            return None
+        # messages of kind 0 seen minus kind 1, after each message (the pending ones first)
+        start = len(pend_stamps) * (1 if pend_kind == 0 else -1)
+        ahead = start + np.cumsum(np.where(k == 0, 1, -1))
+        if np.abs(ahead).max(initial=abs(start)) > self.max_pending:
+            return None
+        # the surplus of the longer kind: pending afterwards (ascending, one kind)
+        self._pending.clear()
+        for i in range(2):
+            for s, row in zip(seqs[i][n:].tolist(), rows[i][n:].tolist(), strict=True):
+                self._pending[s] = {i: tuple(row)}
+        return self._emit(seqs[0][:n], [rows[0][:n], rows[1][:n]], last)
+
+    def _emit(
+        self, stamps: NDArray[np.int64], rows: list[NDArray[np.float64]], last: int | None
+    ) -> AlignedBlock:
+        n = stamps.size
+        values = np.full((n, len(CHANNELS)), math.nan)
+        for i, cols in enumerate(self._cols):
+            values[:, cols] = rows[i][:, cols]
+        missing = np.zeros(n, dtype=np.int64)
+        if n:
+            prev = np.empty(n, dtype=np.int64)
+            prev[1:] = stamps[:-1]
+            if last is not None:
+                prev[0] = last
+            steps = np.rint((stamps - prev) / self.sample_period_ns).astype(np.int64)
+            missing = np.maximum(0, steps - 1)
+            if last is None:
+                missing[0] = 0
+            self._last_emitted = int(stamps[-1])
+        self.counters.samples += n
+        self.counters.gap_samples += int(missing.sum())
+        return AlignedBlock(stamps.astype(np.int64, copy=True), missing, values)

@@ -51,6 +51,22 @@ class LoopData:
             return self.ru
         return self.r
 
+    @classmethod
+    def concat(cls, parts: list[LoopData]) -> LoopData:
+        """Blocks of one recording, in order, as one."""
+        if not parts:
+            raise DataError("no loop data")
+        if len(parts) == 1:
+            return parts[0]
+        ru = (
+            None
+            if parts[0].ru is None
+            else np.concatenate([p.ru for p in parts if p.ru is not None])
+        )
+        return cls(t=np.concatenate([p.t for p in parts]), r=np.concatenate([p.r for p in parts]),
+                   u=np.concatenate([p.u for p in parts]), y=np.concatenate([p.y for p in parts]),
+                   ru=ru)  # fmt: skip
+
     def columns(self) -> dict[str, NDArray[np.float64]]:
         cols = {"t": self.t, "r": self.r, "u": self.u, "y": self.y}
         if self.ru is not None:

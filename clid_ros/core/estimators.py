@@ -205,6 +205,7 @@ class Trajectory:
     theta: NDArray[np.float64]  # (N, n_theta), θ̂ after sample t
     yhat: NDArray[np.float64]  # (N,), a posteriori closed-loop prediction ŷ(t)
     eps0: NDArray[np.float64]  # (N,), a priori error ε⁰(t) (NaN where no update happened)
+    consumed: int = 0  # samples consumed (TEMPORARY until the kernel branch lands)
 
 
 def xcloe_noise_order(na: int, nb: int, d: int, nc: int, ctrl: RST) -> int:
@@ -400,12 +401,18 @@ class Estimator:
         yhat = np.zeros(yy.size)
         eps = np.zeros(yy.size)
         self._call(yy, rr, uu, theta, yhat, eps, record)
-        return Trajectory(theta=theta if record else theta[:0], yhat=yhat, eps0=eps)
+        return Trajectory(
+            theta=theta if record else theta[:0], yhat=yhat, eps0=eps, consumed=yy.size
+        )
 
     # -- results --------------------------------------------------------------------------------
     @property
     def theta(self) -> FloatArray:
         return self._state["theta"].copy()
+
+    @property
+    def diverged(self) -> bool:  # TEMPORARY until the kernel branch lands
+        return False
 
     @property
     def samples(self) -> int:

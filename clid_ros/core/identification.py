@@ -1,20 +1,26 @@
 """One identification run on recorded loop data → the JSON-able result every front end prints.
 
 ``clid identify`` (CSV or MCAP), ``clid launch --json`` (the live estimator's final state) and the
-reports all produce this same shape (see README, "Result JSON").
+reports all produce this same shape (see README, "Result JSON"). Offline, the data are fed to the
+live estimator's own :class:`~clid_ros.core.online.OnlineIdentifier` from a :class:`LoopSource`
+(a recording chunk by chunk, a CSV file block by block, or arrays in memory), so the estimate of a
+recording is the live one by construction and memory does not grow with the file.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
+
+import numpy as np
 
 from .closedloop import LoopData
 from .errors import DataError
-from .estimators import Estimator, EstimatorConfig, identify
-from .poly import RST
-from .validation import Thresholds, ValidationResult, validate
+from .estimators import Estimator, EstimatorConfig
+from .online import DEFAULT_HISTORY, Events, OnlineIdentifier, OnlineSettings
+from .poly import RST, char_poly, is_schur_stable
+from .validation import Thresholds, ValidationResult
 
 
 @dataclass(frozen=True)
@@ -23,6 +29,47 @@ class IdentifyRequest:
     controller: RST | None  # as the predictor sees it (T = S for actuator injection)
     injection: str
     two_pass: bool = False
+    history: int = DEFAULT_HISTORY  # samples kept for the validation (the last ones)
+
+
+class LoopSource(Protocol):
+    """Loop data that can be fed to an :class:`OnlineIdentifier`, once per pass."""
+
+    #: message kinds paired by stamp, and the sample period [s] of the stamps
+    kinds: tuple[str, ...]
+    sample_time: float
+
+    def feed(self, ident: OnlineIdentifier) -> None:
+        """Feed every sample, in order (raises :class:`ClidError` on unusable data)."""
+
+
+def _stamps(t: np.ndarray) -> np.ndarray:
+    return np.rint(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+
+
+def feed_loop_data(ident: OnlineIdentifier, data: LoopData) -> None:
+    """Samples in memory (consecutive rows, as ``clid simulate`` writes them)."""
+    x = data.excitation("actuator") if ident.settings.injection == "actuator" else None
+    ident.add_samples(_stamps(data.t), data.y, data.u, data.r, x)
+
+
+@dataclass
+class ArraySource:
+    """:class:`LoopData` in memory as a :class:`LoopSource`."""
+
+    data: LoopData
+    kinds: tuple[str, ...] = ("y", "u")
+
+    @property
+    def sample_time(self) -> float:
+        dt = np.diff(self.data.t[np.isfinite(self.data.t)])
+        med = float(np.median(dt)) if dt.size else 1.0
+        return med if math.isfinite(med) and med > 0 else 1.0
+
+    def feed(self, ident: OnlineIdentifier) -> None:
+        if len(self.data) < 10:
+            raise DataError(f"need at least 10 samples, got {len(self.data)}")
+        feed_loop_data(ident, self.data)
 
 
 def _clean(x: float) -> float | None:
@@ -82,26 +129,50 @@ def result_dict(
 
 
 def run_identification(
-    data: LoopData,
+    data: LoopData | LoopSource,
     req: IdentifyRequest,
     *,
     thresholds: Thresholds | None = None,
+    events: Events | None = None,
+    record_theta: bool = False,
 ) -> tuple[Estimator, ValidationResult, dict[str, Any]]:
-    """Estimate over ``data``, validate the final model, and build the result JSON."""
-    c = req.config
+    """Estimate over ``data`` (fed to an :class:`OnlineIdentifier`), validate the final model on
+    the last ``req.history`` samples, and build the result JSON. ``events`` (of the final pass)
+    see every block of estimates, with θ̂ after each sample when ``record_theta``.
+
+    F-CLOE ``two_pass`` first runs CLOE over the data for its filter (CLID style: Landau,
+    001_d05c7d16d2c69aac.txt, "F-CLOE needs an « estimated model » for filtering").
+    """
     if req.controller is None:
         raise DataError("identification needs the controller (give --scenario or --R/--S/--T)")
-    if len(data) < 10:
-        raise DataError(f"need at least 10 samples, got {len(data)}")
-    r = data.excitation(req.injection)
-    est, _ = identify(c, req.controller, data.y, r, data.u, two_pass=req.two_pass)
-    m = est.model()
-    val = validate(
-        m.A, m.B, req.controller, data.y, r, na=c.na, nb=c.nb, d=c.d, thresholds=thresholds
-    )
-    res = result_dict(est, val, injection=req.injection)
-    res["two_pass"] = bool(req.two_pass and c.algorithm == "fcloe")
-    return est, val, res
+    source = ArraySource(data) if isinstance(data, LoopData) else data
+    cfg = req.config
+
+    def run(config: EstimatorConfig, ev: Events | None, record: bool) -> OnlineIdentifier:
+        assert req.controller is not None
+        settings = OnlineSettings(
+            config=config, controller=req.controller, injection=req.injection,
+            sample_time=source.sample_time, kinds=source.kinds, history=req.history,
+            thresholds=thresholds, record_theta=record,
+        )  # fmt: skip
+        ident = OnlineIdentifier(settings, ev)
+        source.feed(ident)
+        if ident.error is not None:
+            raise DataError(f"{ident.error}: the estimate is unusable (try other settings)")
+        return ident
+
+    if req.two_pass and cfg.algorithm == "fcloe" and cfg.filter_model is None:
+        first = run(cfg.with_(algorithm="cloe"), None, False).estimator
+        m = first.model()
+        if is_schur_stable(char_poly(m.A, m.B, first.controller)):
+            cfg = cfg.with_(filter_model=(tuple(m.A.tolist()), tuple(m.B.tolist())))
+    ident = run(cfg, events, record_theta)
+    if ident.samples < 10:
+        raise DataError(f"need at least 10 samples, got {ident.samples}")
+    val = ident.validate_final()
+    res = result_dict(ident.estimator, val, injection=req.injection)
+    res["two_pass"] = bool(req.two_pass and req.config.algorithm == "fcloe")
+    return ident.estimator, val, res
 
 
 def format_table(res: dict[str, Any]) -> str:

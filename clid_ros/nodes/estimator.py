@@ -1,9 +1,10 @@
-"""``estimator`` node: a recursive closed-loop estimator on the topic stream.
+"""``estimator`` node: the ROS plumbing around :class:`clid_ros.core.online.OnlineIdentifier`.
 
-Subscribes ``clid/y`` (plant output) and ``clid/u`` (plant input, reference, excitation), pairs them
-by stamp (:class:`clid_ros.core.alignment.SampleAligner`: gaps, duplicates, out-of-order and lost
-samples are detected and counted; a gap of g samples feeds g missing samples so the time base stays
-right), and runs :class:`clid_ros.core.estimators.Estimator` one sample at a time.
+Subscribes ``clid/y`` (plant output) and ``clid/u`` (plant input, reference, excitation) and hands
+every message to the identifier, which pairs them by stamp, feeds gaps as missing samples, applies
+the NaN policy and the divergence stop, keeps the history and decides when to validate — the
+same object ``clid identify`` feeds a recording into, so live = offline by construction. This
+node turns the identifier's events into log lines, topics and diagnostics.
 
 The controller (R, S, T) comes from the controller's latched description on
 ``clid/controller/description`` (``controller_source: topic``) or from the ``rst.*`` parameters;
@@ -20,9 +21,7 @@ controller), and after ``samples`` samples the final result (``clid/estimator/re
 from __future__ import annotations
 
 import json
-import math
 import time
-from array import array
 from typing import Any
 
 import numpy as np
@@ -34,22 +33,57 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ..bag.cdr import Float64MultiArrayEncoder, JointStateEncoder
-from ..core.alignment import SampleAligner
 from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
 from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
 from ..core.identification import result_dict
+from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
-from ..core.validation import ValidationResult, validate
+from ..core.validation import ValidationResult
 from . import common as c
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
-DIVERGENCE_LIMIT = 1e8
 LATENCY_KEEP = 200_000
 PREDICTION_NAMES = ("yhat", "eps0")
+
+
+class _NodeEvents(Events):
+    """The identifier's events, turned into log lines and topics by the node."""
+
+    def __init__(self, node: EstimatorNode) -> None:
+        self.node = node
+
+    def rejected(self, what: str, kind: str, stamp_ns: int | None, total: int) -> None:
+        self.node.get_logger().warning(
+            f"{what.replace('_', ' ')} sample on {kind} at stamp {stamp_ns} ns: ignored "
+            f"(total {total})"
+        )
+
+    def gap(self, stamp_ns: int, missing: int) -> None:
+        self.node.get_logger().warning(
+            f"gap of {missing} sample(s) before stamp {stamp_ns} ns: fed as missing samples"
+        )
+
+    def nonfinite(self, stamp_ns: int, y: float, r: float) -> None:
+        self.node.get_logger().warning(
+            f"non-finite sample at stamp {stamp_ns} ns (y={y}, r={r}): "
+            "skipped by the estimator (counted)"
+        )
+
+    def estimate(self, stamp_ns: int, yhat: float, eps0: float, samples: int) -> None:
+        self.node.on_estimate(stamp_ns, yhat, eps0, samples)
+
+    def validation_due(self, request: ValidationRequest) -> None:
+        self.node.run_validation(request)
+
+    def diverged(self, stamp_ns: int, reason: str) -> None:
+        self.node.fail(f"{reason}: stopped; call ~/reset")
+
+    def finished(self, stamp_ns: int) -> None:
+        self.node.finish()
 
 
 class EstimatorNode(Node):
@@ -57,23 +91,12 @@ class EstimatorNode(Node):
         super().__init__("estimator", **kwargs)
         self.done = False
         self._declare()
-        self.aligner: SampleAligner | None = None
-        self.est: Estimator | None = None
-        self.ctrl: RST | None = None
+        self.ident: OnlineIdentifier | None = None
         self.ctrl_desc: dict[str, Any] | None = None
         self.injection: str | None = self.p_injection or None
         self.error: str | None = None
-        self.buffer: list[tuple[int, dict[str, float], int]] = []
-        # the kept history (validation), trimmed to `history` samples in batches
-        self.hist_y = array("d")
-        self.hist_r = array("d")
-        self.hist_u = array("d")
-        self.last_val: ValidationResult | None = None
-        self.resets = 0
-        self.finished = False
-        self.ignored_after_finish = 0
-        self.bad_input_events = 0
-        self.last_stamp = 0
+        #: messages that came before the controller was known (replayed once it is)
+        self.buffer: list[tuple[str, int, dict[str, float]]] = []
         self.t_start: float | None = None
         # latency sample stamp -> estimate published [ns], and stamp -> its message received,
         # last LATENCY_KEEP samples (system clock, as the real-time plant's stamps)
@@ -84,6 +107,7 @@ class EstimatorNode(Node):
         self._enc_model = JointStateEncoder([], with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:", 0)
         self.n_latency = 0
+        self.events = _NodeEvents(self)
 
         # the first log call (rclpy sets up its /rosout path then: ~60 ms measured) and the
         # kernel's loading (or compiling) happen now, before any subscription exists
@@ -241,13 +265,15 @@ class EstimatorNode(Node):
         for prm in params:
             if prm.name in ("lam1", "lam0"):
                 setattr(self, f"p_{prm.name}", float(prm.value))
-                if self.est is not None:
-                    self.est.set_forgetting(**{prm.name: float(prm.value)})
+                if self.ident is not None:
+                    self.ident.estimator.set_forgetting(**{prm.name: float(prm.value)})
                 self.get_logger().info(f"{prm.name} set to {prm.value}")
             elif prm.name == "publish_every":
                 self.p_publish_every = int(prm.value)
             elif prm.name == "validate_every":
                 self.p_validate_every = int(prm.value)
+                if self.ident is not None:
+                    self.ident.validate_every = self.p_validate_every
 
     # -- controller ---------------------------------------------------------------------------
     def _controller_from_params(self) -> None:
@@ -288,7 +314,7 @@ class EstimatorNode(Node):
                 "the controller is constrained/saturating: its RST is only the unconstrained "
                 "equivalent, estimates are biased whenever the constraints are active"
             )
-        if self.est is not None:
+        if self.ident is not None:
             if self.ctrl_desc is not None and desc.get("rst") == self.ctrl_desc.get("rst"):
                 return
             self.get_logger().warning("controller description changed: estimator restarted")
@@ -297,18 +323,20 @@ class EstimatorNode(Node):
 
     def start(self, rst: RST, injection: str, sample_time: float) -> None:
         self.injection = injection
-        self.ctrl = rst.for_injection(injection)
+        kinds = ("y", "u") if self.p_y_source == "plant" else ("u",)
         try:
-            self.est = Estimator(self.config, self.ctrl)
+            settings = OnlineSettings(
+                config=self.config, controller=rst.for_injection(injection), injection=injection,
+                sample_time=sample_time, kinds=kinds, samples=self.p_samples,
+                validate_every=self.p_validate_every, history=self.p_history,
+            )  # fmt: skip
+            self.ident = OnlineIdentifier(settings, self.events)
         except ClidError as exc:
             self.fail(f"cannot build the estimator: {exc}")
             return
-        names = list(self.est.parameter_names())
+        names = list(self.ident.estimator.parameter_names())
         self._enc_model = JointStateEncoder(names, with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))
-        self.sample_time = sample_time
-        kinds = ("y", "u") if self.p_y_source == "plant" else ("u",)
-        self.aligner = SampleAligner(kinds, c.seconds_to_ns(sample_time))
         self.error = None
         self.get_logger().info(
             f"estimator {self.config.algorithm} na={self.config.na} nb={self.config.nb} "
@@ -335,132 +363,57 @@ class EstimatorNode(Node):
 
     def on_u(self, data: bytes) -> None:
         self._t_recv = time.time_ns()
-        stamp, vals = c.decode_sample(data)
-        if self.p_y_source == "plant":
-            vals.pop("y", None)  # the plant's own message is the measurement of record
-        self.add("u", stamp, vals)
+        self.add("u", *c.decode_sample(data))
 
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
-        if self.aligner is None:
+        ident = self.ident
+        if ident is None:
             if len(self.buffer) < 2 * self.p_history:
                 self.buffer.append((kind, stamp, vals))
             return
-        cnt = self.aligner.counters
-        before = (cnt.duplicates, cnt.out_of_order, cnt.lost)
-        for sample in self.aligner.add(kind, stamp, vals):
-            self.process(sample.stamp_ns, sample.values, sample.missing_before)
-        cnt = self.aligner.counters
-        after = (cnt.duplicates, cnt.out_of_order, cnt.lost)
-        if after != before:
-            for key, b, a in zip(("duplicates", "out_of_order", "lost"), before, after,
-                                 strict=True):  # fmt: skip
-                if a > b:
-                    self.bad_input_events += 1
-                    self.get_logger().warning(
-                        f"{key.replace('_', ' ')} sample on {kind} at stamp {stamp} ns: "
-                        f"ignored (total {a})"
-                    )
-
-    def process(self, stamp: int, vals: dict[str, float], missing: int) -> None:
-        est = self.est
-        if est is None or self.error is not None:
-            return
-        if self.finished:
-            self.ignored_after_finish += 1
-            return
-        if self.t_start is None:
-            self.t_start = time.monotonic()
-        if missing:
-            self.bad_input_events += 1
-            self.get_logger().warning(
-                f"gap of {missing} sample(s) before stamp {stamp} ns: fed as missing samples"
-            )
-            for _ in range(missing):
-                est.update(math.nan, math.nan, math.nan)
-                self._remember(math.nan, math.nan, math.nan)
-        y = vals.get("y", math.nan)
-        u = vals.get("u", math.nan)
-        r = vals.get("x" if self.injection == "actuator" else "r", math.nan)
-        if not math.isfinite(y) or not math.isfinite(r):
-            self.bad_input_events += 1
-            self.get_logger().warning(
-                f"non-finite sample at stamp {stamp} ns (y={y}, r={r}): "
-                "skipped by the estimator (counted)"
-            )
-        yhat = est.update(y, r, u)
-        self._remember(y, r, u)
-        self.last_stamp = stamp
-        th = est.theta
-        if not np.all(np.isfinite(th)) or float(np.max(np.abs(th), initial=0.0)) > DIVERGENCE_LIMIT:
-            self.fail(f"estimator diverged at stamp {stamp} ns (theta = {th.tolist()}): "
-                      "stopped; call ~/reset")  # fmt: skip
-            return
-        n = est.samples
-        if n % self.p_publish_every == 0:
-            self.publish_estimate(stamp, yhat)
-            i = self.n_latency % LATENCY_KEEP
-            self.latency[i] = time.time_ns() - stamp
-            self.arrival[i] = self._t_recv - stamp
-            self.n_latency += 1
-        if self.p_samples and n >= self.p_samples:
-            self.finish()
-        elif self.p_validate_every and n % self.p_validate_every == 0:
-            self.run_validation()
-
-    def _remember(self, y: float, r: float, u: float) -> None:
-        self.hist_y.append(y)
-        self.hist_r.append(r)
-        self.hist_u.append(u)
-        if len(self.hist_y) > self.p_history + max(1, self.p_history // 4):
-            drop = len(self.hist_y) - self.p_history  # one memmove per history/4 samples
-            del self.hist_y[:drop], self.hist_r[:drop], self.hist_u[:drop]
-
-    def history(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of the last ``history`` samples of y and r."""
-        n = self.p_history
-        y = np.frombuffer(self.hist_y, dtype=np.float64)[-n:].copy()
-        r = np.frombuffer(self.hist_r, dtype=np.float64)[-n:].copy()
-        return y, r
+        if self.error is None:
+            ident.add(kind, stamp, vals)
 
     # -- outputs ------------------------------------------------------------------------------
-    def publish_estimate(self, stamp: int, yhat: float) -> None:
-        """θ̂ ± σ on clid/estimator/model, θ̂ on clid/estimator/theta, ŷ and ε⁰ on
-        clid/estimator/prediction — serialised directly (≈15 µs for the three instead of ≈60)."""
-        est = self.est
-        assert est is not None
+    def on_estimate(self, stamp: int, yhat: float, eps0: float, n: int) -> None:
+        """After every sample: θ̂ ± σ on clid/estimator/model, θ̂ on clid/estimator/theta, ŷ and
+        ε⁰ on clid/estimator/prediction (every ``publish_every``) — serialised directly (≈15 µs
+        for the three instead of ≈60)."""
+        if self.t_start is None:
+            self.t_start = time.monotonic()
+        if n % self.p_publish_every:
+            return
+        assert self.ident is not None
+        est = self.ident.estimator
         th = est.theta.tolist()
         self.pub_model.publish(self._enc_model.encode(stamp, th, est.std_devs().tolist()))
         self.pub_theta.publish(self._enc_theta.encode(th))
-        self.pub_pred.publish(c.encode_sample(stamp, PREDICTION_NAMES, (yhat, est.last_eps0)))
+        self.pub_pred.publish(c.encode_sample(stamp, PREDICTION_NAMES, (yhat, eps0)))
+        i = self.n_latency % LATENCY_KEEP
+        self.latency[i] = time.time_ns() - stamp
+        self.arrival[i] = self._t_recv - stamp
+        self.n_latency += 1
 
-    def run_validation(self, *, final: bool = False) -> ValidationResult | None:
-        """Validate the current model on the kept history. With ``validate_in_background``
-        a periodic run is handed to the worker process (skipped while the previous one is
-        still running) and published by :meth:`collect_validation`; the final one always runs
-        here."""
-        est = self.est
-        if est is None or self.ctrl is None:
-            return None
-        m = est.model()
-        cfg = self.config
-        args = (m.A, m.B, self.ctrl, *self.history())
-        kw = {"na": cfg.na, "nb": cfg.nb, "d": cfg.d}
-        if self.validator is not None and not final:
-            self.validator.submit(self.last_stamp, args, kw)
-            return None
+    def run_validation(self, request: ValidationRequest) -> None:
+        """A periodic validation: handed to the worker process with ``validate_in_background``
+        (skipped while the previous one is still running) and published by
+        :meth:`collect_validation`, else run here."""
+        if self.validator is not None:
+            args, kw = request.arguments()
+            self.validator.submit(request.stamp_ns, args, kw)
+            return
         try:
-            val = validate(*args, **kw)
+            val = request.run()
         except ClidError as exc:
             self.get_logger().warning(f"validation not possible yet: {exc}")
-            return None
-        self.publish_validation(val, self.last_stamp)
-        return val
+            return
+        self.publish_validation(val, request.stamp_ns)
 
     def collect_validation(self) -> None:
         """Publish a finished background validation (timer)."""
         assert self.validator is not None
         done = self.validator.collect()
-        if done is None or self.finished:
+        if done is None or self.ident is None or self.ident.finished:
             return
         stamp, val, error = done
         if error is not None:
@@ -470,7 +423,8 @@ class EstimatorNode(Node):
         self.publish_validation(val, stamp)
 
     def publish_validation(self, val: ValidationResult, stamp: int) -> None:
-        self.last_val = val
+        if self.ident is not None:
+            self.ident.record_validation(val)
         names = ["samples", "rn_max", "rn_threshold", "loss", "nu_gap", "fit_percent",
                  "pole_distance"] + [f"rn{i}" for i in range(val.rn.size)]  # fmt: skip
         vals = [val.samples, val.rn_max, val.rn_threshold, val.loss, val.nu_gap,
@@ -499,42 +453,50 @@ class EstimatorNode(Node):
                 "arrival_p99_us": float(np.percentile(arr, 99)), "n": n}  # fmt: skip
 
     def result(self) -> dict[str, Any]:
-        assert self.est is not None
+        ident = self.ident
+        assert ident is not None
         extra = {
             "latency": self.latency_stats(),
-            "alignment": self.aligner.counters.as_dict() if self.aligner else {},
-            "resets": self.resets,
+            "alignment": ident.alignment(),
+            "resets": ident.resets,
             "controller_description": self.ctrl_desc,
             "live": True,
         }
-        return result_dict(self.est, self.last_val, injection=self.injection or "setpoint",
-                           extra=extra)  # fmt: skip
+        return result_dict(ident.estimator, ident.last_validation,
+                           injection=self.injection or "setpoint", extra=extra)  # fmt: skip
 
     def finish(self) -> None:
-        self.run_validation(final=True)
-        self.finished = True
+        """``samples`` samples done: the final validation (here, not in the worker), the result."""
+        ident = self.ident
+        assert ident is not None
+        try:
+            val = ident.validate_final()
+        except ClidError as exc:
+            self.get_logger().warning(f"validation not possible yet: {exc}")
+        else:
+            self.publish_validation(val, ident.last_stamp)
         res = self.result()
         if self.t_start is not None:
             res["wall_time_s"] = time.monotonic() - self.t_start
         self.pub_result.publish(c.json_msg(res))
         self.publish_status()
-        self.get_logger().info(
-            f"final estimate after {self.est.samples if self.est else 0} samples: "
-            f"theta = {res['theta']}"
-        )
+        self.get_logger().info(f"final estimate after {ident.samples} samples: "
+                               f"theta = {res['theta']}")  # fmt: skip
 
     def level(self) -> tuple[bytes, str]:
+        ident = self.ident
         if self.error is not None:
             return ERROR, self.error
-        if self.est is None:
+        if ident is None:
             return WARN, "waiting for the controller description"
-        if self.last_val is not None and not self.last_val.passed:
-            failed = [k for k, v in self.last_val.verdicts.items() if v != "pass"]
+        val = ident.last_validation
+        if val is not None and not val.passed:
+            failed = [k for k, v in val.verdicts.items() if v != "pass"]
             return WARN, f"validation fails: {', '.join(failed)}"
-        if self.bad_input_events:
-            return WARN, f"{self.bad_input_events} bad input event(s): see counters"
-        if self.last_val is None:
-            return OK, f"estimating ({self.est.samples} samples, not validated yet)"
+        if ident.bad_input_events:
+            return WARN, f"{ident.bad_input_events} bad input event(s): see counters"
+        if val is None:
+            return OK, f"estimating ({ident.samples} samples, not validated yet)"
         return OK, "all validation tests pass"
 
     def publish_diagnostics(self) -> None:
@@ -542,18 +504,21 @@ class EstimatorNode(Node):
         st = DiagnosticStatus(level=level, name="clid_ros: estimator",
                               message=message, hardware_id=self.p_algorithm)  # fmt: skip
         kv: list[tuple[str, Any]] = [("algorithm", self.p_algorithm)]
-        if self.est is not None:
-            kv += list(self.est.counters().items())
-            kv += list(zip(self.est.parameter_names(), self.est.theta.tolist(), strict=True))
-        if self.aligner is not None:
-            kv += [(f"alignment_{k}", v) for k, v in self.aligner.counters.as_dict().items()]
-        kv += [("resets", self.resets), ("bad_input_events", self.bad_input_events)]
-        if self.last_val is not None:
-            v = self.last_val
-            kv += [("rn_max", v.rn_max), ("rn_threshold", v.rn_threshold), ("loss", v.loss),
-                   ("nu_gap", v.nu_gap), ("fit_percent", v.fit_percent),
-                   ("pole_distance", v.pole_distance)]  # fmt: skip
-            kv += [(f"verdict_{k}", s) for k, s in v.verdicts.items()]
+        ident = self.ident
+        if ident is not None:
+            est = ident.estimator
+            kv += list(ident.counters().items())
+            kv += list(zip(est.parameter_names(), est.theta.tolist(), strict=True))
+            kv += [(f"alignment_{k}", v) for k, v in ident.alignment().items()]
+            kv += [("resets", ident.resets), ("bad_input_events", ident.bad_input_events)]
+            v = ident.last_validation
+            if v is not None:
+                kv += [("rn_max", v.rn_max), ("rn_threshold", v.rn_threshold), ("loss", v.loss),
+                       ("nu_gap", v.nu_gap), ("fit_percent", v.fit_percent),
+                       ("pole_distance", v.pole_distance)]  # fmt: skip
+                kv += [(f"verdict_{k}", s) for k, s in v.verdicts.items()]
+        else:
+            kv += [("resets", 0), ("bad_input_events", 0)]
         st.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
                      for k, x in kv]  # fmt: skip
         arr = DiagnosticArray()
@@ -562,30 +527,29 @@ class EstimatorNode(Node):
         self.pub_diag.publish(arr)
 
     def publish_status(self) -> None:
-        n = self.est.samples if self.est is not None else 0
+        ident = self.ident
+        n = ident.samples if ident is not None else 0
         rate = None
         if self.t_start is not None and n:
             rate = n / max(time.monotonic() - self.t_start, 1e-9)
         self.pub_status.publish(c.json_msg({
-            "node": "estimator", "state": "complete" if self.finished else "running",
+            "node": "estimator",
+            "state": "complete" if ident is not None and ident.finished else "running",
             "sample": n, "samples": self.p_samples, "rate": rate, "error": self.error,
         }))  # fmt: skip
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        if self.est is None:
+        ident = self.ident
+        if ident is None:
             resp.success = False
             resp.message = "no estimator yet (waiting for the controller description)"
             return resp
-        self.est.reset()
-        del self.hist_y[:], self.hist_r[:], self.hist_u[:]
+        ident.reset()
         if self.validator is not None:
             self.validator.discard()  # a running validation is of the model before the reset
-        self.last_val = None
         self.error = None
-        self.finished = False
-        self.resets += 1
         resp.success = True
-        resp.message = f"estimator reset (reset #{self.resets})"
+        resp.message = f"estimator reset (reset #{ident.resets})"
         self.get_logger().info(resp.message)
         return resp
 

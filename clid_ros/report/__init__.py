@@ -11,7 +11,7 @@ passed.
 Computation (:mod:`.data`) is apart from drawing (:mod:`.figures`) and from the page
 (:mod:`.html`). Every number is that of ``clid identify --json`` with the same settings: each
 algorithm goes through :func:`clid_ros.core.identification.run_identification`, and its
-trajectory through :func:`clid_ros.core.estimators.identify` with the same configuration.
+trajectory recorded on the way (:class:`clid_ros.core.online.TrajectoryRecorder`).
 """
 
 from __future__ import annotations
@@ -91,8 +91,8 @@ def run_algorithm(
     data: LoopData, controller: RST, config: EstimatorConfig, settings: ReportSettings
 ) -> AlgorithmRun:
     """One algorithm as ``clid identify`` runs it, plus its per-sample trajectory."""
-    from ..core.estimators import identify
     from ..core.identification import IdentifyRequest, run_identification
+    from ..core.online import TrajectoryRecorder
     from .data import AlgorithmRun
 
     req = IdentifyRequest(
@@ -101,9 +101,9 @@ def run_algorithm(
         injection=settings.injection,
         two_pass=settings.two_pass,
     )
-    est, val, res = run_identification(data, req)
-    r = data.excitation(settings.injection)
-    _, traj = identify(config, controller, data.y, r, data.u, two_pass=settings.two_pass)
+    recorder = TrajectoryRecorder()
+    est, val, res = run_identification(data, req, events=recorder, record_theta=True)
+    traj = recorder.trajectory()
     return AlgorithmRun(
         config=config,
         estimator=est,
@@ -317,14 +317,16 @@ def parse_algorithms(text: str) -> list[str]:
 def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """``clid report`` without the printing: resolve data, controller, orders and truth exactly
     as ``clid identify`` does (cli.cmd_identify), then :func:`make_report`."""
-    from ..cli import CliError, estimator_config, prepare_input
+    from ..cli import CliError, estimator_config, prepare_input, warn_if_incomplete
     from ..core.scenarios import build, scenario_spec
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out: {out} exists and is not a directory")
     algorithms = parse_algorithms(args.algorithm)
-    data, rst, injection, defaults, meta = prepare_input(args, "report", "reporting on")
+    src, rst, injection, defaults = prepare_input(args)
+    data, meta = src.load()
+    warn_if_incomplete(meta, "report", args.file, len(data))
     configs = [
         estimator_config(argparse.Namespace(**{**vars(args), "algorithm": a}), defaults)
         for a in algorithms

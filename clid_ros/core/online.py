@@ -1,0 +1,469 @@
+"""Online identification: samples in, estimates out — the one path from a sample to an estimate.
+
+:class:`OnlineIdentifier` is what the estimator node wraps and what ``clid identify`` feeds a
+recording or a CSV file into, chunk by chunk; live = offline holds by construction. It owns, per
+sample and in this order:
+
+1. **alignment** of the loop messages by stamp (:class:`~clid_ros.core.alignment.SampleAligner`:
+   duplicates, stale and lost messages are counted and never fed);
+2. **gaps**: ``g`` missing sample instants are fed as ``g`` samples with ``y = r = u = NaN``, so
+   the predictor's time base stays right (the estimator skips their update and holds ``r``);
+3. the **NaN policy**: a non-finite ``y`` skips its parameter update, a non-finite excitation is
+   held at its previous value (both in the estimator kernel; counted there, and reported here);
+4. the **estimate** (:class:`~clid_ros.core.estimators.Estimator`, Landau,
+   001_d05c7d16d2c69aac.txt, "The CLOE Algorithms"), the excitation being ``r`` (setpoint
+   injection) or ``x`` (actuator injection, ``T = S``);
+5. the **divergence stop**: a non-finite θ̂ or ``max|θ̂| > divergence_limit`` (checked in the
+   kernel after every update) stops the identifier with :attr:`error` set until :meth:`reset`;
+6. the **bounded history**: the last ``history`` samples of ``y`` and ``r`` (gaps included), on
+   which the model is validated (Landau, 001_d05c7d16d2c69aac.txt, "Validation of models
+   identified in closed loop");
+7. the **cadence**: with ``n`` the samples fed so far (gaps included), after a sample with
+   ``n ≥ samples`` the identifier is finished (later samples are ignored and counted); otherwise
+   ``n % validate_every == 0`` requests a periodic validation (:class:`ValidationRequest`: the
+   owner runs it in-process or in a worker and hands the result back with
+   :meth:`OnlineIdentifier.record_validation`);
+8. the **counters** of all of the above.
+
+Three ways in, one contract: :meth:`~OnlineIdentifier.add` (one message: the live node),
+:meth:`~OnlineIdentifier.add_batch` (many messages: a recording), and
+:meth:`~OnlineIdentifier.add_samples` (samples already paired: a CSV file). The first goes
+sample by sample through the estimator's per-sample update, the others through its block run
+(the same kernel); a test pins them to each other (same estimates, counters, events). What
+happens is reported to an :class:`Events` object (the node logs and publishes; offline ignores).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .alignment import AlignedBlock, MessageBatch, R, SampleAligner, U, X, Y
+from .errors import DataError, ParameterError
+from .estimators import Estimator, EstimatorConfig, Trajectory
+from .poly import RST
+from .validation import Thresholds, ValidationResult, validate
+
+#: samples kept for validation by default
+DEFAULT_HISTORY = 200_000
+
+_REJECTIONS = ("duplicates", "out_of_order", "lost", "overflow")
+
+
+@dataclass(frozen=True)
+class OnlineSettings:
+    """What an :class:`OnlineIdentifier` needs to know before the first sample.
+
+    ``controller`` is the RST controller as the predictor sees it (``rst.for_injection``:
+    ``T = S`` for actuator injection); ``kinds`` the message kinds paired by stamp (``("y",
+    "u")``: the plant's output and the controller's answer; ``("u",)``: the answer alone, which
+    carries the measurement too); ``samples`` the number of samples after which the identifier
+    finishes (0 = never); ``validate_every`` the period of the periodic validation (0 = none);
+    ``history`` the samples kept for validation.
+    """
+
+    config: EstimatorConfig
+    controller: RST
+    injection: str = "setpoint"
+    sample_time: float = 1.0
+    kinds: tuple[str, ...] = ("y", "u")
+    samples: int = 0
+    validate_every: int = 0
+    history: int = DEFAULT_HISTORY
+    thresholds: Thresholds | None = None
+    record_theta: bool = False
+
+    def __post_init__(self) -> None:
+        if self.injection not in ("setpoint", "actuator"):
+            raise ParameterError(f"injection must be setpoint or actuator, got {self.injection!r}")
+        if not (math.isfinite(self.sample_time) and self.sample_time > 0):
+            raise ParameterError(f"sample_time must be a finite number > 0, got {self.sample_time}")
+        for name, low in (("samples", 0), ("validate_every", 0), ("history", 10)):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int) or val < low:
+                raise ParameterError(f"{name} must be an integer >= {low}, got {val!r}")
+
+
+@dataclass(frozen=True)
+class ValidationRequest:
+    """A validation of the model at ``stamp_ns`` (after ``samples`` samples) on the kept history
+    (copies): run it with :meth:`run`, or hand :meth:`arguments` to a worker."""
+
+    stamp_ns: int
+    samples: int
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    controller: RST
+    y: NDArray[np.float64]
+    r: NDArray[np.float64]
+    orders: dict[str, int]
+    thresholds: Thresholds | None = None
+
+    def arguments(self) -> tuple[tuple[Any, ...], dict[str, Any]]:
+        """``(args, kwargs)`` of :func:`~clid_ros.core.validation.validate`."""
+        kw: dict[str, Any] = dict(self.orders)
+        if self.thresholds is not None:
+            kw["thresholds"] = self.thresholds
+        return (self.A, self.B, self.controller, self.y, self.r), kw
+
+    def run(self) -> ValidationResult:
+        args, kw = self.arguments()
+        return validate(*args, **kw)
+
+
+class Events:
+    """What an :class:`OnlineIdentifier` reports; every method does nothing here (override the
+    ones you need). Stamps are integer nanoseconds."""
+
+    def rejected(self, what: str, kind: str, stamp_ns: int | None, total: int) -> None:
+        """A message was not fed: ``what`` is ``duplicates``, ``out_of_order``, ``lost`` or
+        ``overflow``; ``stamp_ns`` is None when a batch was paired at once."""
+
+    def gap(self, stamp_ns: int, missing: int) -> None:
+        """``missing`` sample instants before ``stamp_ns``: fed as missing samples."""
+
+    def nonfinite(self, stamp_ns: int, y: float, r: float) -> None:
+        """A sample with a non-finite ``y`` (update skipped) or ``r`` (held)."""
+
+    def estimate(self, stamp_ns: int, yhat: float, eps0: float, samples: int) -> None:
+        """After each sample fed one at a time (:meth:`OnlineIdentifier.add`)."""
+
+    def block(
+        self,
+        stamps: NDArray[np.int64],
+        yhat: NDArray[np.float64],
+        eps0: NDArray[np.float64],
+        theta: NDArray[np.float64] | None,
+    ) -> None:
+        """After samples fed as a block (``add_batch``, ``add_samples``): their stamps, ŷ, ε⁰
+        and, with ``record_theta``, θ̂ after each."""
+
+    def validation_due(self, request: ValidationRequest) -> None:
+        """The periodic validation is due (``validate_every``)."""
+
+    def diverged(self, stamp_ns: int, reason: str) -> None:
+        """The estimate diverged at ``stamp_ns``; the identifier is stopped until reset."""
+
+    def finished(self, stamp_ns: int) -> None:
+        """``samples`` samples were fed; later ones are ignored."""
+
+
+@dataclass
+class History:
+    """The last ``capacity`` samples of ``y`` and ``r`` (a ring buffer: no allocation per
+    sample, one copy per snapshot)."""
+
+    capacity: int
+    y: NDArray[np.float64] = field(init=False, repr=False)
+    r: NDArray[np.float64] = field(init=False, repr=False)
+    count: int = 0
+
+    def __post_init__(self) -> None:
+        self.y = np.zeros(self.capacity)
+        self.r = np.zeros(self.capacity)
+
+    def clear(self) -> None:
+        self.count = 0
+
+    def append(self, y: float, r: float) -> None:
+        i = self.count % self.capacity
+        self.y[i] = y
+        self.r[i] = r
+        self.count += 1
+
+    def extend(self, y: NDArray[np.float64], r: NDArray[np.float64]) -> None:
+        n = y.size
+        cap = self.capacity
+        if n >= cap:
+            self.y[:] = y[n - cap :]
+            self.r[:] = r[n - cap :]
+            self.count += n
+            self.count -= self.count % cap  # the buffer now starts at index 0
+            return
+        i = self.count % cap
+        first = min(n, cap - i)
+        self.y[i : i + first] = y[:first]
+        self.r[i : i + first] = r[:first]
+        if first < n:
+            self.y[: n - first] = y[first:]
+            self.r[: n - first] = r[first:]
+        self.count += n
+
+    def snapshot(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Copies of the kept ``y`` and ``r``, oldest first."""
+        cap = self.capacity
+        if self.count <= cap:
+            return self.y[: self.count].copy(), self.r[: self.count].copy()
+        i = self.count % cap
+        return np.concatenate([self.y[i:], self.y[:i]]), np.concatenate([self.r[i:], self.r[:i]])
+
+
+class OnlineIdentifier:
+    """One recursive closed-loop identification fed sample by sample or block by block (see the
+    module docstring for what it owns, in which order)."""
+
+    def __init__(self, settings: OnlineSettings, events: Events | None = None) -> None:
+        self.settings = settings
+        self.events = events if events is not None else Events()
+        self.estimator = Estimator(settings.config, settings.controller)
+        self.aligner = SampleAligner(settings.kinds, round(settings.sample_time * 1e9))
+        self.validate_every = settings.validate_every
+        self.history = History(settings.history)
+        self._r_col = X if settings.injection == "actuator" else R
+        self.last_validation: ValidationResult | None = None
+        self.error: str | None = None
+        self.finished = False
+        self.ignored_after_finish = 0
+        self.bad_input_events = 0
+        self.resets = 0
+        self.last_stamp = 0
+
+    # -- state -----------------------------------------------------------------------------------
+    @property
+    def samples(self) -> int:
+        """Samples fed to the estimator (gap samples included)."""
+        return self.estimator.samples
+
+    def reset(self) -> None:
+        """Back to the initial estimate with an empty history; the alignment goes on (a stale
+        message stays stale)."""
+        self.estimator.reset()
+        self.history.clear()
+        self.last_validation = None
+        self.error = None
+        self.finished = False
+        self.resets += 1
+
+    def record_validation(self, val: ValidationResult) -> None:
+        """A validation's result (periodic ones come back from the owner)."""
+        self.last_validation = val
+
+    def validation_request(self, stamp_ns: int | None = None) -> ValidationRequest:
+        """The current model and a copy of the history, ready to validate."""
+        cfg = self.settings.config
+        m = self.estimator.model()
+        y, r = self.history.snapshot()
+        return ValidationRequest(
+            stamp_ns=self.last_stamp if stamp_ns is None else stamp_ns,
+            samples=self.samples, A=m.A, B=m.B, controller=self.estimator.controller, y=y, r=r,
+            orders={"na": cfg.na, "nb": cfg.nb, "d": cfg.d}, thresholds=self.settings.thresholds,
+        )  # fmt: skip
+
+    def validate_final(self) -> ValidationResult:
+        """Validate the current model on the history now (raises :class:`DataError` when the
+        history cannot be validated, e.g. too few samples) and keep the result."""
+        if self.samples == 0:
+            raise DataError("no sample was fed: nothing to validate")
+        val = self.validation_request().run()
+        self.last_validation = val
+        return val
+
+    def counters(self) -> dict[str, int]:
+        """The estimator's counters (``samples``, ``updates``, ``skipped_nonfinite_y``, …)."""
+        return self.estimator.counters()
+
+    def alignment(self) -> dict[str, int]:
+        return self.aligner.counters.as_dict()
+
+    # -- one message at a time (live) ----------------------------------------------------------
+    def add(self, kind: str, stamp_ns: int, values: Mapping[str, float]) -> None:
+        """One loop message (``kind`` one of ``settings.kinds``); feeds what became complete."""
+        cnt = self.aligner.counters
+        before = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        done = self.aligner.add(kind, stamp_ns, values)
+        cnt = self.aligner.counters
+        after = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        if after != before:
+            self._report_rejections(before, after, kind, stamp_ns)
+        for s in done:
+            self._feed_one(s.stamp_ns, s.values, s.missing_before)
+
+    def _report_rejections(
+        self, before: tuple[int, ...], after: tuple[int, ...], kind: str, stamp: int | None
+    ) -> None:
+        for what, b, a in zip(_REJECTIONS, before, after, strict=True):
+            if a > b:
+                self.bad_input_events += a - b
+                self.events.rejected(what, kind, stamp, a)
+
+    def _feed_one(self, stamp: int, vals: tuple[float, ...], missing: int) -> None:
+        if self.error is not None:
+            return
+        if self.finished:
+            self.ignored_after_finish += 1
+            return
+        est = self.estimator
+        if missing:
+            self.bad_input_events += 1
+            self.events.gap(stamp, missing)
+            for _ in range(missing):
+                est.update(math.nan, math.nan, math.nan)
+                self.history.append(math.nan, math.nan)
+        y = vals[Y]
+        r = vals[self._r_col]
+        if not (math.isfinite(y) and math.isfinite(r)):
+            self.bad_input_events += 1
+            self.events.nonfinite(stamp, y, r)
+        yhat = est.update(y, r, vals[U])
+        self.history.append(y, r)
+        self.last_stamp = stamp
+        if est.diverged:
+            self._diverged(stamp)
+            return
+        n = est.samples
+        self.events.estimate(stamp, yhat, est.last_eps0, n)
+        self._after_sample(stamp, n)
+
+    def _after_sample(self, stamp: int, n: int) -> bool:
+        """The cadence after a sample; True when the identifier finished."""
+        s = self.settings
+        if s.samples and n >= s.samples:
+            self.finished = True
+            self.events.finished(stamp)
+            return True
+        if self.validate_every and n % self.validate_every == 0:
+            self.events.validation_due(self.validation_request(stamp))
+        return False
+
+    def _diverged(self, stamp: int) -> None:
+        th = self.estimator.theta.tolist()
+        self.error = f"estimator diverged at stamp {stamp} ns (theta = {th})"
+        self.events.diverged(stamp, self.error)
+
+    # -- many at a time (offline) --------------------------------------------------------------
+    def add_batch(self, batch: MessageBatch) -> None:
+        """Many loop messages in arrival order (kind indices into ``settings.kinds``)."""
+        cnt = self.aligner.counters
+        before = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        block = self.aligner.add_batch(batch)
+        cnt = self.aligner.counters
+        after = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        if after != before:
+            self._report_rejections(before, after, "batch", None)
+        self.feed_block(block)
+
+    def add_samples(
+        self,
+        stamps: NDArray[np.int64],
+        y: NDArray[np.float64],
+        u: NDArray[np.float64],
+        r: NDArray[np.float64],
+        x: NDArray[np.float64] | None = None,
+    ) -> None:
+        """Samples already paired (consecutive instants: no alignment, no gaps)."""
+        n = int(np.asarray(y).size)
+        values = np.full((n, 4), math.nan)
+        values[:, Y] = y
+        values[:, U] = u
+        values[:, R] = r
+        if x is not None:
+            values[:, X] = x
+        stamps = np.asarray(stamps, dtype=np.int64)
+        self.feed_block(AlignedBlock(stamps, np.zeros(n, dtype=np.int64), values))
+
+    def feed_block(self, block: AlignedBlock) -> None:
+        """Aligned samples (with the instants missing before each) through the estimator's block
+        run, cut at the cadence points so that every event happens after the sample it follows,
+        exactly as sample by sample."""
+        n_in = len(block)
+        if n_in == 0 or self.error is not None:
+            return
+        if self.finished:
+            self.ignored_after_finish += n_in
+            return
+        est = self.estimator
+        s = self.settings
+        miss = block.missing
+        y_real = block.values[:, Y]
+        r_real = block.values[:, self._r_col]
+        u_real = block.values[:, U]
+        n_missing = int(miss.sum())
+        pos = np.arange(n_in) + np.cumsum(miss)  # row of each real sample among all fed rows
+        if n_missing:
+            rows = n_in + n_missing
+            y, r, u = (np.full(rows, math.nan) for _ in range(3))
+            y[pos], r[pos], u[pos] = y_real, r_real, u_real
+        else:
+            y, r, u = (np.ascontiguousarray(a) for a in (y_real, r_real, u_real))
+        n_after = est.samples + pos + 1  # samples fed after each real sample
+        cuts: list[int] = []
+        end = n_in - 1
+        if s.samples:
+            over = np.flatnonzero(n_after >= s.samples)
+            if over.size:
+                end = int(over[0])
+        if self.validate_every:
+            cuts = np.flatnonzero(n_after[: end + 1] % self.validate_every == 0).tolist()
+        if not cuts or cuts[-1] != end:
+            cuts.append(end)
+        bad = ~(np.isfinite(y_real) & np.isfinite(r_real))
+        first = 0  # first real sample of the segment
+        for last in cuts:
+            self._report_block(block, first, last, bad)
+            lo = int(pos[first] - miss[first])
+            hi = int(pos[last]) + 1
+            traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], record=s.record_theta)
+            fed = traj.consumed
+            self.history.extend(y[lo : lo + fed], r[lo : lo + fed])
+            local = pos[first : last + 1] - lo
+            keep = local < fed
+            self.events.block(
+                block.stamps[first : last + 1][keep], traj.yhat[local[keep]],
+                traj.eps0[local[keep]], traj.theta[local[keep]] if s.record_theta else None,
+            )  # fmt: skip
+            if fed < hi - lo:  # diverged at the last consumed row (a real sample: gaps skip)
+                j = first + int(np.count_nonzero(keep)) - 1
+                self.last_stamp = int(block.stamps[j])
+                self._diverged(self.last_stamp)
+                return
+            stamp = int(block.stamps[last])
+            self.last_stamp = stamp
+            if self._after_sample(stamp, est.samples):
+                self.ignored_after_finish += n_in - 1 - last
+                return
+            first = last + 1
+
+    def _report_block(self, block: AlignedBlock, first: int, last: int, bad: NDArray[Any]) -> None:
+        """Gap and non-finite events of real samples ``first … last``, in sample order."""
+        miss = block.missing[first : last + 1]
+        flagged = np.flatnonzero((miss > 0) | bad[first : last + 1])
+        for j in (first + flagged).tolist():
+            stamp = int(block.stamps[j])
+            if block.missing[j]:
+                self.bad_input_events += 1
+                self.events.gap(stamp, int(block.missing[j]))
+            if bad[j]:
+                self.bad_input_events += 1
+                self.events.nonfinite(stamp, float(block.values[j, Y]),
+                                      float(block.values[j, self._r_col]))  # fmt: skip
+
+
+class TrajectoryRecorder(Events):
+    """Collects the estimates of the samples fed as blocks (:meth:`Events.block`) into a
+    :class:`~clid_ros.core.estimators.Trajectory` (θ̂ needs ``record_theta``)."""
+
+    def __init__(self) -> None:
+        self._parts: list[tuple[NDArray[np.float64], NDArray[np.float64],
+                                NDArray[np.float64] | None]] = []  # fmt: skip
+
+    def block(
+        self,
+        stamps: NDArray[np.int64],
+        yhat: NDArray[np.float64],
+        eps0: NDArray[np.float64],
+        theta: NDArray[np.float64] | None,
+    ) -> None:
+        self._parts.append((yhat, eps0, theta))
+
+    def trajectory(self) -> Trajectory:
+        parts = self._parts
+        yhat = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0)
+        eps0 = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0)
+        thetas = [p[2] for p in parts if p[2] is not None]
+        theta = np.concatenate(thetas) if thetas else np.zeros((0, 0))
+        return Trajectory(theta=theta, yhat=yhat, eps0=eps0, consumed=int(yhat.size))
