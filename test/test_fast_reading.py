@@ -15,9 +15,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from clid_ros.bag.cdr import JointStateEncoder, JointStatePositions, joint_state
-from clid_ros.bag.loopdata import load_recording
+from clid_ros.bag.loopdata import KINDS, LoopRecording, load_recording
 from clid_ros.bag.reader import ReadReport, iter_raw
 from clid_ros.bag.writer import BagWriter
+from clid_ros.core.alignment import CHANNELS
 from clid_ros.nodes.common import sample_msg
 
 REPO = Path(__file__).resolve().parent.parent
@@ -146,17 +147,36 @@ def regular(
     return ev
 
 
-def both(path: Path) -> tuple[tuple, tuple]:  # type: ignore[type-arg]
-    return load_recording(path), load_recording(path, fast_pairing=False)
+def one_by_one(path: Path) -> tuple[list[tuple[int, int, tuple[float, ...]]], dict[str, int]]:
+    """The recording's loop messages through the aligner one message at a time (what the live
+    node does): ``[(stamp, missing before, values)]`` and the counters."""
+    rec = LoopRecording(path)
+    al = rec.aligner()
+    rows = []
+    for batch in rec.batches():
+        for k, stamp, vals in zip(batch.kinds.tolist(), batch.stamps.tolist(),
+                                  batch.values.tolist(), strict=True):  # fmt: skip
+            names = dict(zip(CHANNELS, vals, strict=True))
+            rows += [(s.stamp_ns, s.missing_before, s.values)
+                     for s in al.add(KINDS[k], stamp, names)]  # fmt: skip
+    return rows, al.counters.as_dict()
 
 
 def assert_same(path: Path) -> dict[str, int]:
-    fast, slow = both(path)
-    for name in ("t", "y", "r", "u"):
-        a, b = getattr(fast[0], name), getattr(slow[0], name)
-        assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), name
-    assert fast[2] == slow[2]  # metadata, alignment counters included
-    return fast[2]["alignment"]
+    """load_recording (batches, numpy where regular) equals pairing message by message, a gap
+    of g instants being g rows of NaN at the grid's instants."""
+    data, _, meta = load_recording(path)
+    rows, counters = one_by_one(path)
+    assert meta["alignment"] == counters
+    ts = meta["sample_time"]
+    want: list[tuple[float, ...]] = []
+    for stamp, missing, (y, u, r, _x) in rows:
+        nan = math.nan
+        want += [(stamp / 1e9 - g * ts, nan, nan, nan) for g in range(missing, 0, -1)]
+        want.append((stamp / 1e9, y, r, u))
+    got = np.column_stack([data.t, data.y, data.r, data.u])
+    assert np.array_equal(got, np.array(want).reshape(-1, 4), equal_nan=True)
+    return counters
 
 
 E = list[tuple[str, int, float]]
@@ -178,20 +198,16 @@ REGULAR = {"regular", "gaps", "u before y", "y far ahead", "trailing y"}
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_numpy_pairing_equals_the_aligner(
-    tmp_path: Path, case: str, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from clid_ros.bag import loopdata
-
+def test_numpy_pairing_equals_the_aligner(tmp_path: Path, case: str) -> None:
     path = tmp_path / "loop.mcap"
     write_loop(path, CASES[case])
     counters = assert_same(path)
-    # which way the default call went: numpy for the regular cases, the aligner otherwise
-    calls = []
-    real = loopdata._pair_aligned
-    monkeypatch.setattr(loopdata, "_pair_aligned", lambda *a: calls.append(1) or real(*a))
-    load_recording(path)
-    assert bool(calls) == (case not in REGULAR), case
+    # which way the batch went: numpy for the regular cases, message by message otherwise
+    rec = LoopRecording(path)
+    al = rec.aligner()
+    for batch in rec.batches():
+        al.add_batch(batch)
+    assert (al.batches_per_message == 0) == (case in REGULAR), case
     if case == "gaps":
         assert counters["gap_samples"] == 5
     if case == "lost u":

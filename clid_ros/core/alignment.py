@@ -158,6 +158,9 @@ class SampleAligner:
         self._index = {k: i for i, k in enumerate(self.kinds)}
         self._pending: dict[int, dict[int, tuple[float, ...]]] = {}
         self._last_emitted: int | None = None
+        #: batches paired the numpy way, and message by message (what add_batch chose)
+        self.batches_vectorised = 0
+        self.batches_per_message = 0
 
     @property
     def last_stamp_ns(self) -> int | None:
@@ -233,7 +236,9 @@ class SampleAligner:
             raise ParameterError(f"message kind index out of range for kinds {self.kinds}")
         fast = self._pair_regular(batch)
         if fast is not None:
+            self.batches_vectorised += 1
             return fast
+        self.batches_per_message += 1
         out: list[AlignedSample] = []
         for ki, stamp, row in zip(batch.kinds.tolist(), batch.stamps.tolist(),
                                   batch.values.tolist(), strict=True):  # fmt: skip
