@@ -2,11 +2,12 @@
 
 Writes a synthetic SIMUBF recording of ``--samples`` samples in the suite's layout (``/clid/y``,
 ``/clid/u`` JointState messages serialised by rclpy, the controller description), then times
-the three stages of ``clid identify FILE.mcap`` in this process: reading + CDR decoding +
-stamp alignment (``clid_ros.bag.loopdata.load_recording``), estimation (numba kernel) and
-validation, and prints samples/s overall and the share of each stage; then the read stage
-done the straightforward way (the mcap library's ``StreamReader``, field-by-field decoding, the
-aligner per message) as the baseline, and the ratio.
+``clid identify FILE.mcap`` in this process as it runs (the recording streamed chunk by chunk
+into the online identifier: reading, CDR decoding, stamp alignment and estimation interleaved,
+then the validation), and apart from it a pass that only reads, decodes and aligns, so that the
+share of each stage shows; then the read stage done the straightforward way (the mcap library's
+``StreamReader``, field-by-field decoding, the aligner per message) as the baseline, and the
+ratio.
 
     python benchmarks/identify_speed.py [--samples 200000] [--algorithm afcloe]
 """
@@ -87,38 +88,51 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--algorithm", default="afcloe")
     args = ap.parse_args()
-    from clid_ros.bag.loopdata import load_recording
-    from clid_ros.core.estimators import EstimatorConfig, identify
-    from clid_ros.core.validation import validate
+    from clid_ros.bag.loopdata import LoopRecording, RecordingSource
+    from clid_ros.core.estimators import EstimatorConfig
+    from clid_ros.core.identification import IdentifyRequest, run_identification
+    from clid_ros.core.online import Events
+
+    class Timed(Events):
+        """Notes when the last block of estimates came (the validation follows)."""
+
+        t_last = 0.0
+
+        def block(self, *_: object) -> None:
+            self.t_last = time.perf_counter()
 
     path = Path(tempfile.mkdtemp()) / "long.mcap"
     t0 = time.perf_counter()
     write_recording(path, args.samples)
     t_write = time.perf_counter() - t0
     size = path.stat().st_size
-    t0 = time.perf_counter()
-    data, rst, _ = load_recording(path)
-    t_read = time.perf_counter() - t0
-    assert rst is not None
     cfg = EstimatorConfig(args.algorithm, 2, 2, 0)
-    identify(cfg, rst, data.y[:100], data.r[:100], data.u[:100])  # compile outside the timing
+    src = RecordingSource(path)
+    rst = src.recorded_rst
+    assert rst is not None
+    req = IdentifyRequest(cfg, rst, "setpoint")
+    run_identification(RecordingSource(path), req)  # compile/load the kernel outside the timing
+    timed = Timed()
     t0 = time.perf_counter()
-    est, _ = identify(cfg, rst, data.y, data.r, data.u)
-    t_est = time.perf_counter() - t0
+    _, val, res = run_identification(src, req, events=timed)
+    total = time.perf_counter() - t0
+    t_val = time.perf_counter() - t0 - (timed.t_last - t0)
     t0 = time.perf_counter()
-    m = est.model()
-    validate(m.A, m.B, rst, data.y, data.r, na=2, nb=2, d=0)
-    t_val = time.perf_counter() - t0
-    total = t_read + t_est + t_val
-    n = len(data)
+    rec = LoopRecording(path)
+    al = rec.aligner()
+    for batch in rec.batches():
+        al.add_batch(batch)
+    t_read = time.perf_counter() - t0
+    t_est = total - t_val - t_read
+    n = res["samples"]
     t0 = time.perf_counter()
     n_base = baseline_load(path)
     t_base = time.perf_counter() - t0
-    assert n_base == n, (n_base, n)
+    assert n_base == n == al.counters.samples, (n_base, n)
     print(f"recording: {n:,} samples, {2 * n + 1:,} messages, {size / 1e6:.1f} MB "
           f"(written in {t_write:.1f} s)")  # fmt: skip
     print(f"clid identify --algorithm {args.algorithm}: {n / total:,.0f} samples/s overall "
-          f"({total:.2f} s)")  # fmt: skip
+          f"({total:.2f} s; validation on the last {val.samples:,} samples)")  # fmt: skip
     for name, t in (("read + decode + align", t_read), ("estimation", t_est),
                     ("validation", t_val)):  # fmt: skip
         print(f"  {name:<22}{t:8.3f} s  {100 * t / total:5.1f} %  ({n / t:,.0f} samples/s)")

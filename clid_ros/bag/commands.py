@@ -39,7 +39,7 @@ class ProgressBar:
 def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
     from pathlib import Path
 
-    from .loopdata import load_recording
+    from .loopdata import scan_recording
     from .reader import check_mcap
 
     p = check_mcap(path)
@@ -63,14 +63,14 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
         "rosbag2_metadata": "rosbag2" in report.metadata,
     }
     try:
-        data, _, meta = load_recording(p)
+        rows, meta = scan_recording(p)
     except BagError as exc:
         out["loop"] = None
         out["loop_error"] = str(exc)
         return out
     desc = meta.get("controller_description") or {}
     out["loop"] = {
-        "samples": len(data),
+        "samples": rows,
         "sample_time": meta["sample_time"],
         "scenario": meta.get("scenario"),
         "injection": meta.get("injection"),

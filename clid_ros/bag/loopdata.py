@@ -328,3 +328,17 @@ class RecordingSource:
     def load(self) -> tuple[LoopData, dict[str, Any]]:
         data, _, meta = load_recording(self.recording.path, self.recording.progress)
         return data, meta
+
+
+def scan_recording(
+    path: str | Path, progress: Callable[[int, int], None] | None = None
+) -> tuple[int, dict[str, Any]]:
+    """``(rows, metadata)`` of a recording's loop without keeping it: ``rows`` is what
+    :func:`load_recording` would give (paired samples plus gap rows)."""
+    rec = LoopRecording(Path(path), progress=progress)
+    aligner = rec.aligner()
+    for batch in rec.batches():
+        aligner.add_batch(batch)
+    cnt = aligner.counters
+    rec.check(cnt.samples)
+    return cnt.samples + cnt.gap_samples, rec.meta(cnt.as_dict())
