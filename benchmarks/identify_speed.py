@@ -59,14 +59,17 @@ def write_recording(path: Path, samples: int) -> None:
 
 def baseline_load(path: Path) -> int:
     """The straightforward way, for the ratio: the mcap library's ``StreamReader``, each message
-    decoded field by field (``cdr.joint_state``) and paired by the estimator node's
-    ``SampleAligner`` one message at a time (what ``clid identify`` did before the chunk walk,
-    the layout-keyed decoder and the numpy pairing). Returns the number of paired samples."""
+    decoded field by field (``JointStateDecoder.decode_with_velocity``) and paired by the
+    estimator node's ``SampleAligner`` one message at a time (what ``clid identify`` did before
+    the chunk walk, the layout-keyed decoder and the numpy pairing). Returns the number of paired
+    samples."""
     from mcap.records import Channel, Message
     from mcap.stream_reader import StreamReader
 
-    from clid_ros.bag import cdr
     from clid_ros.core.alignment import SampleAligner
+    from clid_ros.wire import JointStateDecoder
+
+    decoder = JointStateDecoder()
 
     aligner = SampleAligner(("y", "u"), 1_000_000)
     topics: dict[int, str] = {}
@@ -76,9 +79,9 @@ def baseline_load(path: Path) -> int:
             if isinstance(rec, Channel):
                 topics[rec.id] = rec.topic
             elif isinstance(rec, Message) and topics.get(rec.channel_id) in ("/clid/y", "/clid/u"):
-                stamp, names, pos, _ = cdr.joint_state(rec.data)
+                stamp, names, pos, _ = decoder.decode_with_velocity(rec.data)
                 kind = "y" if topics[rec.channel_id] == "/clid/y" else "u"
-                n += len(aligner.add(kind, stamp, dict(zip(names, pos.tolist(), strict=False))))
+                n += len(aligner.add(kind, stamp, dict(zip(names, pos, strict=False))))
     return n
 
 

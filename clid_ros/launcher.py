@@ -198,6 +198,7 @@ class ResultWatcher:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import String
 
+        from . import wire
         from .nodes import common as c
 
         self._rclpy = rclpy
@@ -207,10 +208,10 @@ class ResultWatcher:
         self.result: dict[str, Any] | None = None
         self.status: dict[str, Any] = {}
         self.recorder: dict[str, Any] = {}
-        self.node.create_subscription(String, c.TOPIC_RESULT, self._on_result, c.LATCHED_QOS)
-        self.node.create_subscription(String, c.TOPIC_STATUS + "/estimator", self._on_status,
+        self.node.create_subscription(String, wire.TOPIC_RESULT, self._on_result, c.LATCHED_QOS)
+        self.node.create_subscription(String, wire.status_topic("estimator"), self._on_status,
                                       c.LATCHED_QOS)  # fmt: skip
-        self.node.create_subscription(String, c.TOPIC_STATUS + "/recorder", self._on_recorder,
+        self.node.create_subscription(String, wire.status_topic("recorder"), self._on_recorder,
                                       c.LATCHED_QOS)  # fmt: skip
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -229,8 +230,10 @@ class ResultWatcher:
 
     def recorder_has(self, samples: int) -> bool:
         """The recorder received every loop sample and the final result."""
+        from .wire import TOPIC_RESULT, TOPIC_Y, absolute
+
         got = self.recorder.get("received", {})
-        return bool(got.get("/clid/estimator/result")) and got.get("/clid/y", 0) >= samples
+        return bool(got.get(absolute(TOPIC_RESULT))) and got.get(absolute(TOPIC_Y), 0) >= samples
 
     def _spin(self) -> None:
         while not self._stop.is_set() and self.context.ok():

@@ -39,6 +39,10 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from .core.validation import RN_PRACTICAL, Thresholds
+from .wire import ESTIMATOR_NS, absolute
+
+#: where the estimator's outputs are (``--topic-prefix``)
+DEFAULT_PREFIX = absolute(ESTIMATOR_NS)
 
 GREEN = "\x1b[32m"
 RED = "\x1b[31m"
@@ -111,7 +115,7 @@ def status_topic_for(prefix: str) -> str:
 class MonitorState:
     """What the monitor knows; updated by the ``on_*`` methods (one per topic)."""
 
-    prefix: str = "/clid/estimator"
+    prefix: str = DEFAULT_PREFIX
     trend_window: int = 50
     names: list[str] = field(default_factory=list)
     theta: list[float] = field(default_factory=list)
@@ -325,7 +329,7 @@ def render(state: MonitorState, *, color: bool = False) -> str:
 
 @dataclass(frozen=True)
 class MonitorOptions:
-    prefix: str = "/clid/estimator"
+    prefix: str = DEFAULT_PREFIX
     status_topic: str | None = None
     diagnostics_name: str = "clid_ros: estimator"
     once: bool = False
@@ -341,13 +345,13 @@ def _subscribe(node: Any, state: MonitorState, opts: MonitorOptions) -> None:
     import json
 
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
+    from . import wire
     from .nodes import common as c
 
-    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    qos = c.qos_profile(wire.MONITOR_QOS)
 
     def on_model(msg: JointState) -> None:
         state.on_model(
@@ -368,12 +372,13 @@ def _subscribe(node: Any, state: MonitorState, opts: MonitorOptions) -> None:
                 state.on_diagnostics(level, st.message, {kv.key: kv.value for kv in st.values})
 
     prefix = opts.prefix.rstrip("/")
-    node.create_subscription(JointState, f"{prefix}/model", on_model, qos)
-    node.create_subscription(JointState, f"{prefix}/validation", on_validation, qos)
+    for topic, cb in ((wire.TOPIC_MODEL, on_model), (wire.TOPIC_VALIDATION, on_validation)):
+        # the estimator's output under the prefix: clid/estimator/model → <prefix>/model
+        node.create_subscription(JointState, prefix + topic[len(wire.ESTIMATOR_NS) :], cb, qos)
     node.create_subscription(
         String, opts.status_topic or status_topic_for(prefix), on_status, c.LATCHED_QOS
     )
-    node.create_subscription(DiagnosticArray, c.TOPIC_DIAGNOSTICS, on_diag, 10)
+    node.create_subscription(DiagnosticArray, wire.TOPIC_DIAGNOSTICS, on_diag, c.DIAGNOSTICS_QOS)
 
 
 def run_monitor(opts: MonitorOptions, out: TextIO | None = None) -> int:
@@ -497,8 +502,8 @@ def register(sub: Any, handlers: dict[str, Any]) -> None:
     p = sub.add_parser("monitor", help="watch a live estimator: parameters, validation, counters")
     p.add_argument(
         "--topic-prefix",
-        default="/clid/estimator",
-        help="the estimator's output topics (default /clid/estimator)",
+        default=DEFAULT_PREFIX,
+        help=f"the estimator's output topics (default {DEFAULT_PREFIX})",
     )
     p.add_argument(
         "--status-topic",

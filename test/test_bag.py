@@ -23,7 +23,6 @@ from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from clid_ros.bag import cdr
 from clid_ros.bag.loopdata import load_recording
 from clid_ros.bag.msgdefs import schema_text
 from clid_ros.bag.writer import BagWriter
@@ -31,6 +30,7 @@ from clid_ros.core.closedloop import simulate
 from clid_ros.core.scenarios import build
 from clid_ros.launcher import Launcher, make_plan
 from clid_ros.nodes import common as c
+from clid_ros.wire import JointStateDecoder, decode_string
 
 from .rosutil import isolate_ros, probe
 from .test_nodes import launch_args
@@ -143,7 +143,7 @@ def test_rosbag2_layout(recorded: tuple[Path, dict[str, Any]]) -> None:
         assert info["rosbag2_bagfile_information"]["storage_identifier"] == "mcap"
         # log_time = receive time (wall clock); publish_time = the sample's stamp (k·T)
         for _, _ch, msg in reader.iter_messages(topics=["/clid/y"]):
-            stamp, *_ = cdr.joint_state(msg.data)
+            stamp, *_ = JointStateDecoder().decode(msg.data)
             assert msg.publish_time == stamp
             assert msg.log_time > 1_600_000_000 * 10**9
         assert stamp == 1023 * 10**9
@@ -332,14 +332,16 @@ def test_cdr_decoder_matches_mcap_ros2(recorded: tuple[Path, dict[str, Any]]) ->
     with open(bag, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         n = 0
+        decoder = JointStateDecoder()
         wanted = ["/clid/u", "/clid/estimator/model", "/clid/controller/description"]
         for _, ch, msg, dec in reader.iter_decoded_messages(topics=wanted):
             if ch.topic == "/clid/controller/description":
-                assert cdr.string_msg(msg.data) == dec.data
+                assert decode_string(msg.data) == dec.data
                 continue
-            stamp, names, pos, vel = cdr.joint_state(msg.data)
+            stamp, names, pos, vel = decoder.decode_with_velocity(msg.data)
             assert stamp == dec.header.stamp.sec * 10**9 + dec.header.stamp.nanosec
-            assert names == list(dec.name)
+            assert list(names) == list(dec.name)
+            assert decoder.decode(msg.data) == (stamp, names, pos)
             assert np.array_equal(pos, np.asarray(dec.position), equal_nan=True)
             assert np.array_equal(vel, np.asarray(dec.velocity), equal_nan=True)
             n += 1

@@ -1,6 +1,6 @@
 """The fast recording path (chunk walk, layout-keyed JointState decoding, numpy pairing) gives
-exactly what the straightforward one gives: the mcap library's own reader, field-by-field CDR
-decoding (checked against rclpy's deserialiser), and the estimator node's SampleAligner."""
+exactly what the straightforward one gives: the mcap library's own reader and the estimator
+node's SampleAligner (the layout-keyed decoder against rclpy's deserialiser: test_wire.py)."""
 
 from __future__ import annotations
 
@@ -11,14 +11,13 @@ import numpy as np
 import pytest
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import JointState
 
-from clid_ros.bag.cdr import JointStateEncoder, JointStatePositions, joint_state
 from clid_ros.bag.loopdata import load_recording
 from clid_ros.bag.reader import ReadReport, iter_raw
 from clid_ros.bag.writer import BagWriter
-from clid_ros.nodes.common import sample_msg
+from clid_ros.wire import JointStateDecoder, JointStateEncoder
+
+from .test_wire import rclpy_bytes
 
 REPO = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((REPO / "bags").glob("*.mcap"))
@@ -64,44 +63,8 @@ def test_a_damaged_chunk_is_reported_not_decoded(tmp_path: Path) -> None:
     got = list(iter_raw(bad, report=rep))
     assert not rep.complete and "damaged" in (rep.error or "")
     assert 0 < len(got) < 1000  # the chunks before the damaged one, nothing after
-    values = [joint_state(m[4])[2][0] for m in got]
+    values = [JointStateDecoder().decode(m[4])[2][0] for m in got]
     assert values == [float(k) for k in range(len(got))]  # and nothing corrupt among them
-
-
-def rclpy_bytes(stamp: int, names: list[str], pos: list[float], frame: str = "",
-                vel: list[float] | None = None) -> bytes:  # fmt: skip
-    msg = sample_msg(stamp, names, pos)
-    msg.header.frame_id = frame
-    if vel is not None:
-        msg.velocity = vel
-    return bytes(serialize_message(msg))
-
-
-def test_layout_keyed_decoder_equals_the_full_decoder_on_every_message() -> None:
-    rng = np.random.default_rng(3)
-    dec = JointStatePositions()
-    msgs = []
-    for k in range(3000):
-        case = k % 6
-        stamp = int(rng.integers(0, 2**60))
-        if case == 0:  # our encoder (zero padding)
-            msgs.append(JointStateEncoder(["y"]).encode(stamp, [rng.normal()]))
-        elif case == 1:  # rclpy's serialiser: padding bytes are left uninitialised
-            msgs.append(rclpy_bytes(stamp, ["u", "u_c", "r", "x", "y"], list(rng.normal(size=5))))
-        elif case == 2:  # a frame id, velocities
-            msgs.append(rclpy_bytes(stamp, ["y"], [rng.normal()], frame="plant", vel=[1.0]))
-        elif case == 3:  # names and positions of different lengths
-            msgs.append(rclpy_bytes(stamp, ["a", "b"], [rng.normal()]))
-        elif case == 4:  # same names, a different name length after them
-            msgs.append(rclpy_bytes(stamp, ["y", "x" * int(rng.integers(1, 4))], [1.0, 2.0]))
-        else:  # no positions at all
-            msgs.append(rclpy_bytes(stamp, ["y"], []))
-    for data in msgs:
-        stamp, names, pos = dec.decode(data)
-        ref = deserialize_message(data, JointState)
-        assert stamp == ref.header.stamp.sec * 10**9 + ref.header.stamp.nanosec
-        assert list(names) == list(ref.name)
-        assert np.array_equal(np.asarray(pos), np.asarray(ref.position))
 
 
 # -- pairing: numpy for the regular case, the aligner for everything, same result ---------------

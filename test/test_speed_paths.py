@@ -1,20 +1,16 @@
-"""The fast paths give the same numbers as the plain ones: numba fallback, CDR encoder, sweeps."""
+"""The fast paths give the same numbers as the plain ones: numba fallback, sweeps (the CDR
+encoders are tested in test_wire.py)."""
 
 from __future__ import annotations
 
 import json
-import math
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 
-from clid_ros.bag.cdr import Float64MultiArrayEncoder, JointStateEncoder, joint_state
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.errors import ParameterError
 from clid_ros.core.estimators import EstimatorConfig
@@ -52,52 +48,6 @@ import json; print(json.dumps(e.theta.tolist()))
     e = Estimator(EstimatorConfig("afcloe", 2, 2, 0), s.predictor_controller)
     e.run(d.y, d.r, d.u)
     assert_allclose(e.theta, theta_pure, rtol=0, atol=1e-12)
-
-
-@pytest.mark.parametrize("names", [["y"], ["x"], ["u", "u_c", "r", "x", "y"], ["a1", "b10"]])
-def test_joint_state_encoder_round_trips_through_rclpy(names: list[str]) -> None:
-    rng = np.random.default_rng(len(names))
-    enc = JointStateEncoder(names)
-    for _ in range(50):
-        stamp = int(rng.integers(0, 2**60))  # builtin_interfaces/Time: int32 seconds
-        vals = rng.normal(size=len(names)) * 10.0 ** rng.integers(-20, 20)
-        vals[rng.integers(len(names))] = rng.choice([math.nan, math.inf, -0.0, 1e308])
-        data = enc.encode(stamp, vals.tolist())
-        msg = deserialize_message(data, JointState)
-        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == stamp
-        assert list(msg.name) == names and msg.header.frame_id == ""
-        assert np.array_equal(np.asarray(msg.position), vals, equal_nan=True)
-        assert len(msg.velocity) == 0 and len(msg.effort) == 0
-        s2, n2, p2, _ = joint_state(data)
-        assert s2 == stamp and n2 == names and np.array_equal(p2, vals, equal_nan=True)
-
-
-@pytest.mark.parametrize("names", [[], ["a1"], ["a1", "a2", "b1", "b2"], ["c1", "b10", "a3"]])
-def test_joint_state_encoder_with_velocity_round_trips_through_rclpy(names: list[str]) -> None:
-    rng = np.random.default_rng(7 + len(names))
-    enc = JointStateEncoder(names, with_velocity=True)
-    for _ in range(30):
-        stamp = int(rng.integers(0, 2**60))
-        pos, vel = rng.normal(size=len(names)), np.abs(rng.normal(size=len(names)))
-        msg = deserialize_message(enc.encode(stamp, pos.tolist(), vel.tolist()), JointState)
-        assert msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec == stamp
-        assert list(msg.name) == names
-        assert np.array_equal(np.asarray(msg.position), pos)
-        assert np.array_equal(np.asarray(msg.velocity), vel) and len(msg.effort) == 0
-    with pytest.raises(ValueError, match="velocity"):
-        enc.encode(0, [0.0] * len(names))
-
-
-@pytest.mark.parametrize("size", [0, 1, 4, 9])
-def test_float64_multiarray_encoder_round_trips_through_rclpy(size: int) -> None:
-    rng = np.random.default_rng(size)
-    label = "theta:" + ",".join(f"p{i}" for i in range(size))
-    enc = Float64MultiArrayEncoder(label, size)
-    vals = rng.normal(size=size) * 1e3
-    msg = deserialize_message(enc.encode(vals.tolist()), Float64MultiArray)
-    assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [(label, size, size)]
-    assert msg.layout.data_offset == 0
-    assert np.array_equal(np.asarray(msg.data), vals)
 
 
 def test_parse_grid() -> None:

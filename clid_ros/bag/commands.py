@@ -7,6 +7,7 @@ import json
 import sys
 from typing import Any
 
+from ..wire import WireError
 from .errors import BagError
 from .reader import ReadReport, read_bag
 
@@ -64,7 +65,7 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
     }
     try:
         data, _, meta = load_recording(p)
-    except BagError as exc:
+    except (BagError, WireError) as exc:
         out["loop"] = None
         out["loop_error"] = str(exc)
         return out

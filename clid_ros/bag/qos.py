@@ -1,39 +1,35 @@
 """QoS profiles as rosbag2 serialises them in ``offered_qos_profiles`` (metadata version ≥ 9:
-policies as strings, durations as ``{sec, nsec}``; rosbag2_storage ``qos.cpp``)."""
+policies as strings, durations as ``{sec, nsec}``; rosbag2_storage ``qos.cpp``).
+
+The profiles are :class:`clid_ros.wire.Qos` data (``clid_ros.nodes.common.qos_data`` turns the
+rclpy profile of a publisher found in the graph into one)."""
 
 from __future__ import annotations
 
 from typing import Any
 
+from ..wire import Qos
+
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 
-HISTORY = {0: "system_default", 1: "keep_last", 2: "keep_all", 3: "unknown"}
-RELIABILITY = {0: "system_default", 1: "reliable", 2: "best_effort", 3: "unknown",
-               4: "best_available"}  # fmt: skip
-DURABILITY = {0: "system_default", 1: "transient_local", 2: "volatile", 3: "unknown",
-              4: "best_available"}  # fmt: skip
-LIVELINESS = {0: "system_default", 1: "automatic", 3: "manual_by_topic", 4: "unknown",
-              5: "best_available"}  # fmt: skip
 
-
-def _duration(d: Any) -> dict[str, int]:
-    ns = int(getattr(d, "nanoseconds", 0))
+def _duration(ns: int) -> dict[str, int]:
     if ns <= 0 or ns >= 9223372036854775807:
         return dict(INFINITE)
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
-def profile_dict(qos: Any) -> dict[str, Any]:
-    """An rclpy ``QoSProfile`` as the rosbag2 mapping."""
+def profile_dict(qos: Qos) -> dict[str, Any]:
+    """A QoS profile as the rosbag2 mapping."""
     return {
-        "history": HISTORY.get(int(qos.history), "unknown"),
+        "history": qos.history,
         "depth": int(qos.depth),
-        "reliability": RELIABILITY.get(int(qos.reliability), "unknown"),
-        "durability": DURABILITY.get(int(qos.durability), "unknown"),
-        "deadline": _duration(qos.deadline),
-        "lifespan": _duration(qos.lifespan),
-        "liveliness": LIVELINESS.get(int(qos.liveliness), "unknown"),
-        "liveliness_lease_duration": _duration(qos.liveliness_lease_duration),
+        "reliability": qos.reliability,
+        "durability": qos.durability,
+        "deadline": _duration(qos.deadline_ns),
+        "lifespan": _duration(qos.lifespan_ns),
+        "liveliness": qos.liveliness,
+        "liveliness_lease_duration": _duration(qos.liveliness_lease_duration_ns),
         "avoid_ros_namespace_conventions": bool(qos.avoid_ros_namespace_conventions),
     }
 

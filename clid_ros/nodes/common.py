@@ -1,7 +1,8 @@
-"""What every clid_ros node shares: topic names, QoS, sample messages, parameters, main().
+"""What every clid_ros node shares: the wire names as rclpy objects, parameters, main().
 
-Sample messages are ``sensor_msgs/JointState``: ``header.stamp`` = sample time, ``name`` = channel
-names, ``position`` = values (DESIGN.md). Stamps cross the ROS boundary as integer nanoseconds.
+Topic and channel names, QoS and the message codecs are :mod:`clid_ros.wire` (no ROS import);
+this module turns its QoS data into rclpy profiles (:func:`qos_profile`) and back
+(:func:`qos_data`). Stamps cross the ROS boundary as integer nanoseconds.
 """
 
 from __future__ import annotations
@@ -26,47 +27,71 @@ from rclpy.exceptions import InvalidParameterValueException, ParameterNotDeclare
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..bag.cdr import JointStateEncoder, joint_state
-
-# -- topics (relative names: a namespace or remapping moves them) -------------------------------
-TOPIC_Y = "clid/y"  # plant output:      JointState name ["y"]
-TOPIC_U = "clid/u"  # controller answer: JointState name ["u", "u_c", "r", "x"]
-TOPIC_X = "clid/excitation"  # excitation:  JointState name ["x"]
-TOPIC_CONTROLLER = "clid/controller/description"  # String (JSON), transient local
-TOPIC_MODEL = "clid/estimator/model"  # JointState: name = parameter names, position = θ̂,
-#                                       velocity = standard deviations
-TOPIC_THETA = "clid/estimator/theta"  # Float64MultiArray, layout label "theta:a1,a2,…"
-TOPIC_PREDICTION = "clid/estimator/prediction"  # JointState ["yhat", "eps0"]
-TOPIC_VALIDATION = "clid/estimator/validation"  # JointState of the numeric validation values
-TOPIC_RESULT = "clid/estimator/result"  # String (JSON, same shape as `clid identify --json`)
-TOPIC_STATUS = "clid/status"  # String (JSON) progress/state of plant and estimator
-TOPIC_DIAGNOSTICS = "/diagnostics"
+from .. import wire
+from ..wire import (  # noqa: F401 - the topic names every node module uses as c.TOPIC_*
+    TOPIC_CONTROLLER,
+    TOPIC_DIAGNOSTICS,
+    TOPIC_MODEL,
+    TOPIC_PREDICTION,
+    TOPIC_RESULT,
+    TOPIC_STATUS,
+    TOPIC_THETA,
+    TOPIC_U,
+    TOPIC_VALIDATION,
+    TOPIC_X,
+    TOPIC_Y,
+)
 
 MODES = ("lockstep", "realtime")
 
-#: the loop signals: reliable, deep queue so nothing is dropped while a subscriber is busy
-LOOP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=10000,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
+_POLICIES: tuple[tuple[str, Any], ...] = (
+    ("history", HistoryPolicy),
+    ("reliability", ReliabilityPolicy),
+    ("durability", DurabilityPolicy),
+    ("liveliness", LivelinessPolicy),
 )
-#: descriptions and final results: latched (late joiners get the last one)
-LATCHED_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.TRANSIENT_LOCAL,
-)
-#: estimator outputs for live plots (deep: a slow monitor or recorder still gets every sample
-#: of a fast lock-step run)
-OUTPUT_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10000, reliability=ReliabilityPolicy.RELIABLE
-)
+_DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+
+
+def qos_profile(q: wire.Qos) -> QoSProfile:
+    """The rclpy profile of a :class:`clid_ros.wire.Qos`."""
+    kw: dict[str, Any] = {name: enum[getattr(q, name).upper()] for name, enum in _POLICIES}
+    for name in _DURATIONS:
+        kw[name] = Duration(nanoseconds=getattr(q, name + "_ns"))
+    kw["avoid_ros_namespace_conventions"] = q.avoid_ros_namespace_conventions
+    return QoSProfile(depth=q.depth, **kw)
+
+
+def qos_data(profile: QoSProfile) -> wire.Qos:
+    """A rclpy profile (e.g. of a publisher found in the graph) as :class:`clid_ros.wire.Qos`;
+    a policy value rclpy has no name for is ``unknown``."""
+    kw: dict[str, Any] = {}
+    for name, enum in _POLICIES:
+        try:
+            kw[name] = enum(int(getattr(profile, name))).name.lower()
+        except ValueError:
+            kw[name] = "unknown"
+    for name in _DURATIONS:
+        kw[name + "_ns"] = int(getattr(profile, name).nanoseconds)
+    return wire.Qos(depth=int(profile.depth),
+                    avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+                    **kw)  # fmt: skip
+
+
+LOOP_QOS = qos_profile(wire.LOOP_QOS)
+LATCHED_QOS = qos_profile(wire.LATCHED_QOS)
+OUTPUT_QOS = qos_profile(wire.OUTPUT_QOS)
+DIAGNOSTICS_QOS = qos_profile(wire.DIAGNOSTICS_QOS)
 
 
 def stamp_to_ns(stamp: Time) -> int:
@@ -95,22 +120,24 @@ def sample_msg(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> 
     return msg
 
 
-_ENCODERS: dict[tuple[str, ...], JointStateEncoder] = {}
+_ENCODERS: dict[tuple[str, ...], wire.JointStateEncoder] = {}
+_DECODER = wire.JointStateDecoder()
 
 
 def encode_sample(stamp_ns: int, names: Sequence[str], values: Sequence[float]) -> bytes:
-    """Serialised JointState sample (publish it as is): ~1 µs instead of building a message."""
+    """Serialised JointState sample (publish it as is), for publishers whose channel names
+    change; a node with fixed channels keeps its own :class:`clid_ros.wire.JointStateEncoder`."""
     key = tuple(names)
     enc = _ENCODERS.get(key)
     if enc is None:
-        enc = _ENCODERS[key] = JointStateEncoder(list(key))
+        enc = _ENCODERS[key] = wire.JointStateEncoder(key)
     return enc.encode(stamp_ns, [float(v) for v in values])
 
 
 def decode_sample(data: bytes) -> tuple[int, dict[str, float]]:
-    """``(stamp_ns, {name: value})`` of a serialised JointState (raw subscription)."""
-    stamp, names, pos, _ = joint_state(bytes(data))
-    return stamp, dict(zip(names, pos.tolist(), strict=False))
+    """``(stamp_ns, {name: value})`` of a serialised JointState (raw subscription), by the one
+    decoder of :mod:`clid_ros.wire`."""
+    return _DECODER.channels(data)
 
 
 def json_msg(obj: Any) -> String:

@@ -25,13 +25,12 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from .. import wire
+from ..core.closedloop import ControllerStep
 from ..core.errors import ClidError
 from . import common as c
 from .scenario_params import declare_scenario, setup_from_params
 
-#: channels of clid/u: plant input, controller output, reference, excitation, and the measurement
-#: answered (so an estimator can take y from here and spare itself a subscription)
-U_NAMES = ("u", "u_c", "r", "x", "y")
 PID_KEYS = ("kp", "ki", "kd", "tf", "u_min", "u_max")
 DMC_FLOAT_KEYS = ("gamma", "lam", "u_min", "u_max")
 DMC_INT_KEYS = ("p", "m")
@@ -58,16 +57,16 @@ class ControllerNode(Node):
                                   type_=c.DOUBLE)  # fmt: skip
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
-        self.actuator = s.injection == "actuator"
+        self.loop = ControllerStep(s.controller, s.injection, self.setpoint)
+        self.decoder = wire.JointStateDecoder()
+        self.encoder = wire.JointStateEncoder(wire.U_CHANNELS)
         self.ts_ns = c.seconds_to_ns(s.sample_time)
         self.pending_y: dict[int, float] = {}
         self.pending_x: dict[int, float] = {}
         self.x_latest = 0.0
         self.x_ahead: deque[tuple[int, float]] = deque()  # realtime: (stamp, x) in stamp order
-        self.u_prev = 0.0
         self.matched = False
         self.last_answered = -1
-        self.bad_y = 0
         self.answered = 0
         self.pub_u = self.create_publisher(JointState, c.TOPIC_U, c.LOOP_QOS)
         self.pub_desc = self.create_publisher(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
@@ -119,7 +118,7 @@ class ControllerNode(Node):
     def _apply_params(self, params: list[Parameter]) -> None:
         for prm in params:
             if prm.name == "setpoint":
-                self.setpoint = float(prm.value)
+                self.setpoint = self.loop.setpoint = float(prm.value)
                 self.get_logger().info(f"setpoint changed to {self.setpoint}")
 
     def publish_description(self) -> None:
@@ -135,12 +134,12 @@ class ControllerNode(Node):
 
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
-        stamp, vals = c.decode_sample(data)
+        stamp, vals = self.decoder.channels(data)
         self.pending_y[stamp] = vals.get("y", math.nan)
         self.flush()
 
     def on_x(self, data: bytes) -> None:
-        stamp, vals = c.decode_sample(data)
+        stamp, vals = self.decoder.channels(data)
         x = vals.get("x", math.nan)
         if self.mode == "realtime":
             if self.x_ahead and stamp <= self.x_ahead[-1][0]:
@@ -183,20 +182,14 @@ class ControllerNode(Node):
         return self.x_latest
 
     def answer(self, stamp: int, y: float, x: float) -> None:
-        if not math.isfinite(x):
-            x = 0.0
-        r = self.setpoint if self.actuator else self.setpoint + x
-        if math.isfinite(y):
-            uc = self.setup.controller.step(y, r)
-        else:
-            self.bad_y += 1
+        """The core's controller step (:class:`clid_ros.core.closedloop.ControllerStep`, as
+        ``clid simulate`` runs it) on one measurement, published on clid/u."""
+        a = self.loop.answer(y, x)
+        if self.loop.held:
             self.get_logger().warning(
                 f"non-finite measurement y at stamp {stamp} ns: holding the previous output"
             )
-            uc = self.u_prev
-        self.u_prev = uc
-        u = uc + x if self.actuator else uc
-        self.pub_u.publish(c.encode_sample(stamp, U_NAMES, (u, uc, r, x, y)))
+        self.pub_u.publish(self.encoder.encode(stamp, a))
         self.answered += 1
 
 

@@ -33,7 +33,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..bag.cdr import Float64MultiArrayEncoder, JointStateEncoder
 from ..core.alignment import SampleAligner
 from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
@@ -42,6 +41,7 @@ from ..core.identification import result_dict
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult, validate
+from ..wire import Float64MultiArrayEncoder, JointStateEncoder
 from . import common as c
 
 OK = DiagnosticStatus.OK

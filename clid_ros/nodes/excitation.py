@@ -32,10 +32,12 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
+from .. import wire
 from ..core.errors import ClidError
 from . import common as c
 from .scenario_params import declare_scenario, setup_from_params
@@ -87,6 +89,7 @@ class ExcitationNode(Node):
         self.plant_k = 0  # samples the plant has completed (lockstep, from its status)
         self.started = False
         self.pub = self.create_publisher(JointState, c.TOPIC_X, c.LOOP_QOS)
+        self.encoder = wire.JointStateEncoder(wire.X_CHANNELS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.lookahead = c.declare(self, "lookahead", 2048,
                                    "lockstep: samples published ahead of the plant",
@@ -105,7 +108,7 @@ class ExcitationNode(Node):
         self.plant_t0_ns: int | None = None
         self.grid_started = False
         if self.mode == "lockstep" or self.rt_anchor == "plant":
-            self.create_subscription(String, c.TOPIC_STATUS + "/plant", self.on_plant_status,
+            self.create_subscription(String, wire.status_topic("plant"), self.on_plant_status,
                                      c.LATCHED_QOS)  # fmt: skip
         self.start_timer = self.create_timer(0.01, self.try_start)
 
@@ -136,8 +139,7 @@ class ExcitationNode(Node):
         return resp
 
     def emit(self, stamp_ns: int) -> None:
-        x = self.exc.next()
-        self.pub.publish(c.encode_sample(stamp_ns, ("x",), (x,)))
+        self.pub.publish(self.encoder.encode(stamp_ns, (self.exc.next(),)))
         self.k += 1
 
     def try_start(self) -> None:
@@ -172,10 +174,10 @@ class ExcitationNode(Node):
         if delay <= 0:
             self._periodic()
             return
-        self._phase_timer = self.create_timer(delay, self._periodic)
+        self._phase_timer: Timer | None = self.create_timer(delay, self._periodic)
 
     def _periodic(self) -> None:
-        timer = getattr(self, "_phase_timer", None)
+        timer: Timer | None = getattr(self, "_phase_timer", None)
         if timer is not None:
             timer.cancel()
             self._phase_timer = None

@@ -24,7 +24,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
+from .. import wire
 from ..core import sched
+from ..core.closedloop import PlantStep
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
 from . import common as c
@@ -57,8 +59,9 @@ class PlantNode(Node):
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
         self.k = 0
         self.started = False
-        self.u_last = 0.0
-        self.bad_u = 0
+        self.loop = PlantStep(self.setup.plant)
+        self.decoder = wire.JointStateDecoder()
+        self.encoder = wire.JointStateEncoder(wire.Y_CHANNELS)
         self.late_u = 0
         self.unexpected_u = 0
         self._u_pending: float | None = None
@@ -66,8 +69,7 @@ class PlantNode(Node):
         self.rt_started = False
         self.t0_ns = 0
         self.pub_y = self.create_publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
-        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/plant",
-                                                c.LATCHED_QOS)  # fmt: skip
+        self.pub_status = self.create_publisher(String, wire.status_topic("plant"), c.LATCHED_QOS)
         self.controller_ready = self.mode == "lockstep"
         self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description, c.LATCHED_QOS)
         self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS,
@@ -82,18 +84,16 @@ class PlantNode(Node):
 
     # -- helpers ----------------------------------------------------------------------------------
     def publish_y(self, stamp_ns: int) -> None:
-        y = self.setup.plant.output()
-        self.pub_y.publish(c.encode_sample(stamp_ns, ("y",), (y,)))
+        self.pub_y.publish(self.encoder.encode(stamp_ns, (self.loop.output(),)))
 
     def advance(self, u: float) -> None:
-        if not math.isfinite(u):
-            self.bad_u += 1
+        """The core's plant step (:class:`clid_ros.core.closedloop.PlantStep`: a non-finite u
+        holds the previous input)."""
+        if self.loop.advance(u):
+            held = self.loop.u_last
             self.get_logger().warning(
-                f"non-finite plant input u = {u} at sample {self.k}: holding u = {self.u_last}"
+                f"non-finite plant input u = {u} at sample {self.k}: holding u = {held}"
             )
-            u = self.u_last
-        self.setup.plant.advance(u)
-        self.u_last = u
 
     def finish(self) -> None:
         self.get_logger().info(f"plant: {self.k} samples done")
@@ -104,7 +104,8 @@ class PlantNode(Node):
         state = "complete" if final else ("running" if self.started else "waiting")
         self.pub_status.publish(c.json_msg({
             "node": "plant", "state": state, "sample": self.k, "samples": self.samples,
-            "bad_u": self.bad_u, "late_u": self.late_u, "unexpected_u": self.unexpected_u,
+            "bad_u": self.loop.nonfinite_u, "late_u": self.late_u,
+            "unexpected_u": self.unexpected_u,
             "t0_ns": self.t0_ns if self.rt_started else None,
         }))  # fmt: skip
 
@@ -133,7 +134,7 @@ class PlantNode(Node):
         self.publish_y(0)
 
     def on_u(self, data: bytes) -> None:
-        stamp, vals = c.decode_sample(data)
+        stamp, vals = self.decoder.channels(data)
         u = vals.get("u", math.nan)
         if self.mode == "realtime":
             with self._lock:
@@ -186,7 +187,7 @@ class PlantNode(Node):
         if self.k > 0:
             if self._u_pending is None:
                 self.late_u += 1
-                self.advance(self.u_last)
+                self.advance(self.loop.u_last)
             else:
                 self.advance(self._u_pending)
             self._u_pending = None

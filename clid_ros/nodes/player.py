@@ -23,10 +23,21 @@ from std_msgs.msg import String
 from ..bag.errors import BagError
 from ..bag.msgdefs import split_type
 from ..bag.reader import BagMessage, ReadReport, check_mcap, read_bag
+from ..wire import (
+    LATCHED_QOS,
+    TOPIC_CONTROLLER,
+    TOPIC_U,
+    TOPIC_X,
+    TOPIC_Y,
+    TOPICS,
+    absolute,
+    status_topic,
+)
 from . import common as c
 
-DEFAULT_TOPICS = ["/" + c.TOPIC_Y, "/" + c.TOPIC_U, "/" + c.TOPIC_X, "/" + c.TOPIC_CONTROLLER]
-LATCHED_TOPICS = {"/" + c.TOPIC_CONTROLLER, "/" + c.TOPIC_RESULT}
+DEFAULT_TOPICS = [absolute(t) for t in (TOPIC_Y, TOPIC_U, TOPIC_X, TOPIC_CONTROLLER)]
+#: published once (not again on each loop) with the latched QoS
+LATCHED_TOPICS = {absolute(t.name) for t in TOPICS if t.qos == LATCHED_QOS}
 
 
 def message_class(type_name: str) -> Any:
@@ -78,12 +89,12 @@ class PlayerNode(Node):
                 qos = c.LATCHED_QOS if m.topic in LATCHED_TOPICS else c.LOOP_QOS
                 self.pubs[m.topic] = self.create_publisher(cls, self.remap.get(m.topic, m.topic),
                                                            qos)  # fmt: skip
-        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/player", c.LATCHED_QOS)
+        self.pub_status = self.create_publisher(String, status_topic("player"), c.LATCHED_QOS)
         # every estimator subscribes clid/u (whatever its y_source): wait on that topic
-        self.gate_pub = self.pubs.get("/" + c.TOPIC_U) or self.pubs.get("/" + c.TOPIC_Y)
+        self.gate_pub = self.pubs.get(absolute(TOPIC_U)) or self.pubs.get(absolute(TOPIC_Y))
         self.gate_since: float | None = None
         span = self.messages[-1].log_time - self.messages[0].log_time
-        stamps = [m.publish_time for m in self.messages if m.topic == "/" + c.TOPIC_Y]
+        stamps = [m.publish_time for m in self.messages if m.topic == absolute(TOPIC_Y)]
         period = (stamps[1] - stamps[0]) if len(stamps) > 1 else 1
         self.loop_shift = max(span, (stamps[-1] - stamps[0]) if stamps else 0) + period
         self.index = 0

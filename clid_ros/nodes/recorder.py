@@ -13,7 +13,6 @@ close the file with its summary section and the ``rosbag2`` metadata record.
 
 from __future__ import annotations
 
-import struct
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -21,40 +20,21 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
+from .. import wire
 from ..bag.errors import BagError
 from ..bag.qos import profile_dict
 from ..bag.writer import DEFAULT_FLUSH_PERIOD, BagWriter
 from . import common as c
 
-#: default topics and their types (absolute names, as recorded)
-CLID_TOPICS: dict[str, tuple[type, Any]] = {
-    "/" + c.TOPIC_Y: (JointState, c.LOOP_QOS),
-    "/" + c.TOPIC_U: (JointState, c.LOOP_QOS),
-    "/" + c.TOPIC_X: (JointState, c.LOOP_QOS),
-    "/" + c.TOPIC_CONTROLLER: (String, c.LATCHED_QOS),
-    "/" + c.TOPIC_MODEL: (JointState, c.OUTPUT_QOS),
-    "/" + c.TOPIC_THETA: (Float64MultiArray, c.OUTPUT_QOS),
-    "/" + c.TOPIC_PREDICTION: (JointState, c.OUTPUT_QOS),
-    "/" + c.TOPIC_VALIDATION: (JointState, c.OUTPUT_QOS),
-    "/" + c.TOPIC_RESULT: (String, c.LATCHED_QOS),
-    c.TOPIC_DIAGNOSTICS: (DiagnosticArray, 10),
+#: the message classes of the clid topics' types
+TYPE_CLASSES: dict[str, type] = {
+    wire.JOINT_STATE: JointState,
+    wire.STRING: String,
+    wire.FLOAT64_MULTI_ARRAY: Float64MultiArray,
+    wire.DIAGNOSTIC_ARRAY: DiagnosticArray,
 }
-TYPE_NAMES = {
-    JointState: "sensor_msgs/msg/JointState",
-    String: "std_msgs/msg/String",
-    Float64MultiArray: "std_msgs/msg/Float64MultiArray",
-    DiagnosticArray: "diagnostic_msgs/msg/DiagnosticArray",
-}
-STAMPED = {"sensor_msgs/msg/JointState", "diagnostic_msgs/msg/DiagnosticArray"}
-_TIME = struct.Struct("<iI")
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """Stamp of a message whose first field is ``std_msgs/Header`` (CDR offset 4)."""
-    if len(data) < 12:
-        return None
-    sec, nsec = _TIME.unpack_from(data, 4)
-    return sec * 1_000_000_000 + nsec
+#: default topics (absolute names, as recorded) and their specs
+CLID_TOPICS: dict[str, wire.TopicSpec] = {wire.absolute(t.name): t for t in wire.TOPICS}
 
 
 class RecorderNode(Node):
@@ -85,10 +65,11 @@ class RecorderNode(Node):
         self.received: dict[str, int] = {t: 0 for t in wanted}
         self.closed = False
         for topic in wanted:
-            msg_type, qos = CLID_TOPICS[topic]
-            self.create_subscription(msg_type, topic, self._callback(topic, TYPE_NAMES[msg_type]),
-                                     qos, raw=True)  # fmt: skip
-        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/recorder",
+            spec = CLID_TOPICS[topic]
+            self.create_subscription(TYPE_CLASSES[spec.type_name], topic,
+                                     self._callback(topic, spec.type_name),
+                                     c.qos_profile(spec.qos), raw=True)  # fmt: skip
+        self.pub_status = self.create_publisher(String, wire.status_topic("recorder"),
                                                 c.LATCHED_QOS)  # fmt: skip
         self.create_timer(flush, self.periodic_flush)
         self.create_timer(0.5, self.publish_status)
@@ -100,9 +81,9 @@ class RecorderNode(Node):
             if topic not in self.writer.counts:
                 infos = self.get_publishers_info_by_topic(topic)
                 self.writer.add_topic(
-                    topic, type_name, [profile_dict(i.qos_profile) for i in infos]
+                    topic, type_name, [profile_dict(c.qos_data(i.qos_profile)) for i in infos]
                 )
-            stamp = header_stamp_ns(data) if type_name in STAMPED else None
+            stamp = wire.header_stamp_ns(data) if type_name in wire.STAMPED_TYPES else None
             self.writer.write(topic, bytes(data), now, stamp if stamp is not None else now)
             self.received[topic] += 1
 
