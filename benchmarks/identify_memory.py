@@ -32,8 +32,8 @@ def write_recording(path: Path, samples: int, block: int = 1_000_000) -> None:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from clid_ros.bag.cdr import JointStateEncoder
     from clid_ros.bag.writer import BagWriter
+    from clid_ros.wire import JointStateEncoder
 
     y, r, u, ctrl = simubf_data(min(samples, block))
     desc = {"type": "rst", "rst": ctrl.as_dict(), "linear": True, "injection": "setpoint",

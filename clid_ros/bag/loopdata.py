@@ -25,16 +25,25 @@ import numpy as np
 from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
 from ..core.closedloop import LoopData
 from ..core.poly import RST
-from . import cdr
+from ..wire import (
+    JOINT_STATE,
+    STRING,
+    TOPIC_CONTROLLER,
+    TOPIC_RESULT,
+    TOPIC_U,
+    TOPIC_Y,
+    JointStateDecoder,
+    WireError,
+    absolute,
+    decode_string,
+)
 from .errors import BagError
 from .reader import ReadReport, check_mcap, iter_raw
 
-Y = "/clid/y"
-U = "/clid/u"
-DESCRIPTION = "/clid/controller/description"
-RESULT = "/clid/estimator/result"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-STRING = "std_msgs/msg/String"
+Y = absolute(TOPIC_Y)
+U = absolute(TOPIC_U)
+DESCRIPTION = absolute(TOPIC_CONTROLLER)
+RESULT = absolute(TOPIC_RESULT)
 #: the message kinds of the loop topics, in the aligner's order
 KINDS = ("y", "u")
 #: y stamps used to infer the sample time of a recording without a controller description
@@ -46,6 +55,13 @@ BATCH_MESSAGES = 65536
 def _check_type(topic: str, type_name: str, expected: str) -> None:
     if type_name != expected:
         raise BagError(f"topic {topic} has type {type_name}, expected {expected}")
+
+
+def _check_topics(path: Path, report: ReadReport) -> None:
+    missing = [t for t in (Y, U) if t not in report.topics]
+    if missing:
+        raise BagError(f"{path}: the recording has no {' and no '.join(missing)} topic "
+                       f"(topics: {', '.join(sorted(report.topics)) or 'none'})")  # fmt: skip
 
 
 @dataclass
@@ -77,20 +93,22 @@ def read_head(path: Path) -> RecordingHead:
     whole file, keeping the first :data:`INFER_STAMPS` ``/clid/y`` stamps."""
     desc: dict[str, Any] | None = None
     stamps: list[int] = []
-    for topic, type_name, _, _, data in iter_raw(path, topics={Y, DESCRIPTION}):
+    decoder = JointStateDecoder()
+    report = ReadReport(path=path, size=0)
+    for topic, type_name, _, _, data in iter_raw(path, topics={Y, DESCRIPTION}, report=report):
         if topic == DESCRIPTION:
             _check_type(topic, type_name, STRING)
             try:
-                desc = json.loads(cdr.string_msg(data))
-            except ValueError as exc:
+                desc = json.loads(decode_string(data))
+            except (ValueError, WireError) as exc:
                 raise BagError(f"{path}: unreadable controller description ({exc})") from exc
             if not isinstance(desc, dict):
                 raise BagError(f"{path}: the controller description is not a JSON object")
             break
         if type_name == JOINT_STATE and len(stamps) < INFER_STAMPS:
             try:
-                stamps.append(cdr.joint_state(data)[0])
-            except BagError:
+                stamps.append(decoder.decode(data)[0])
+            except WireError:
                 continue
     if desc is not None and "sample_time" in desc:
         try:
@@ -98,6 +116,7 @@ def read_head(path: Path) -> RecordingHead:
         except (TypeError, ValueError) as exc:
             raise BagError(f"{path}: controller description has a bad sample_time") from exc
     else:
+        _check_topics(path, report)  # the whole file was read: say what is missing first
         y_stamps = np.unique(np.asarray(stamps, dtype=np.int64))
         if y_stamps.size < 2:
             raise BagError(f"{path}: cannot infer the sample time (no controller description)")
@@ -185,15 +204,15 @@ class LoopRecording:
         """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``)."""
         self.report = ReadReport(path=self.path, size=0)
         self.live_result = None
-        decoder = cdr.JointStatePositions()
+        decoder = JointStateDecoder()
         build = _BatchBuilder()
         for topic, type_name, _, _, data in iter_raw(self.path, topics={Y, U, RESULT},
                                                       progress=self.progress,
                                                       report=self.report):  # fmt: skip
             if topic == RESULT:
                 try:
-                    live = json.loads(cdr.string_msg(data))
-                except (ValueError, BagError):
+                    live = json.loads(decode_string(data))
+                except (ValueError, WireError):
                     live = None
                 self.live_result = live if isinstance(live, dict) else None
                 continue
@@ -207,11 +226,8 @@ class LoopRecording:
 
     def check(self, samples: int) -> None:
         """After the pass: the one-line errors of a recording without a usable loop."""
-        missing = [t for t in (Y, U) if t not in self.report.topics]
         p, topics = self.path, self.report.topics
-        if missing:
-            raise BagError(f"{p}: the recording has no {' and no '.join(missing)} topic "
-                           f"(topics: {', '.join(sorted(topics)) or 'none'})")  # fmt: skip
+        _check_topics(p, self.report)
         if not any(topics[t][1] for t in (Y, U)):
             raise BagError(f"{p}: no loop samples could be read ({self.report.describe()})")
         if samples == 0:

@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ..bag.cdr import Float64MultiArrayEncoder, JointStateEncoder
+from .. import wire
 from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
 from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
@@ -41,13 +41,13 @@ from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRe
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult
+from ..wire import PREDICTION_CHANNELS, Float64MultiArrayEncoder, JointStateEncoder
 from . import common as c
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 LATENCY_KEEP = 200_000
-PREDICTION_NAMES = ("yhat", "eps0")
 
 
 class _NodeEvents(Events):
@@ -124,7 +124,7 @@ class EstimatorNode(Node):
         self.pub_val = self.create_publisher(JointState, c.TOPIC_VALIDATION, c.OUTPUT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)
         self.pub_result = self.create_publisher(String, c.TOPIC_RESULT, c.LATCHED_QOS)
-        self.pub_status = self.create_publisher(String, c.TOPIC_STATUS + "/estimator",
+        self.pub_status = self.create_publisher(String, wire.status_topic("estimator"),
                                                 c.LATCHED_QOS)  # fmt: skip
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.add_on_set_parameters_callback(self._check_params)
@@ -388,7 +388,7 @@ class EstimatorNode(Node):
         th = est.theta.tolist()
         self.pub_model.publish(self._enc_model.encode(stamp, th, est.std_devs().tolist()))
         self.pub_theta.publish(self._enc_theta.encode(th))
-        self.pub_pred.publish(c.encode_sample(stamp, PREDICTION_NAMES, (yhat, eps0)))
+        self.pub_pred.publish(c.encode_sample(stamp, PREDICTION_CHANNELS, (yhat, eps0)))
         i = self.n_latency % LATENCY_KEEP
         self.latency[i] = time.time_ns() - stamp
         self.arrival[i] = self._t_recv - stamp
