@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from clid_ros.core.alignment import CHANNELS, MessageBatch, SampleAligner
 from clid_ros.core.closedloop import simulate
-from clid_ros.core.estimators import Estimator, EstimatorConfig
+from clid_ros.core.estimators import ALGORITHMS, Estimator, EstimatorConfig
 from clid_ros.core.online import Events, History, OnlineIdentifier, OnlineSettings
 from clid_ros.core.scenarios import build
 from clid_ros.core.validation import validate
@@ -128,7 +128,8 @@ def assert_same(a: tuple[OnlineIdentifier, Log], b: tuple[OnlineIdentifier, Log]
     assert la.events == lb.events
     assert la.rejected_total == lb.rejected_total
     assert la.stamps == lb.stamps
-    assert np.array_equal(la.yhat, lb.yhat) and np.array_equal(la.eps0, lb.eps0, equal_nan=True)
+    assert np.array_equal(la.yhat, lb.yhat, equal_nan=True)
+    assert np.array_equal(la.eps0, lb.eps0, equal_nan=True)
     ya, ra = ia.history.snapshot()
     yb, rb = ib.history.snapshot()
     assert np.array_equal(ya, yb, equal_nan=True) and np.array_equal(ra, rb, equal_nan=True)
@@ -175,11 +176,15 @@ def streams(draw: st.DrawFn) -> list[Message]:
     validate_every=st.sampled_from([0, 7, 50]),
     samples=st.sampled_from([0, 30, 90]),
     history=st.sampled_from([10, 64, 1000]),
+    algorithm=st.sampled_from(list(ALGORITHMS)),
 )
 def test_message_by_message_equals_batches(
-    messages: list[Message], cuts: list[int], validate_every: int, samples: int, history: int
-) -> None:
-    kw = {"validate_every": validate_every, "samples": samples, "history": history}
+    messages: list[Message], cuts: list[int], validate_every: int, samples: int, history: int,
+    algorithm: str,
+) -> None:  # fmt: skip
+    """What the live node does (one message at a time) = what clid identify does (batches)."""
+    kw = {"validate_every": validate_every, "samples": samples, "history": history,
+          "config": EstimatorConfig(algorithm, 2, 2, 0)}  # fmt: skip
     assert_same(per_message(messages, **kw), batched(messages, cuts, **kw))
 
 
