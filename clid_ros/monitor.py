@@ -38,7 +38,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-from .core.validation import RN_PRACTICAL, Thresholds
+from .core.validation import Thresholds, threshold_channels, validation_from_channels, verdict_rows
 
 GREEN = "\x1b[32m"
 RED = "\x1b[31m"
@@ -50,43 +50,14 @@ CLEAR = "\x1b[H\x1b[2J"  # cursor home, clear screen
 DIAG_LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
-def validation_tests(values: dict[str, float]) -> list[tuple[str, str, float, float, str]]:
-    """``(test, label, value, bound, relation)`` per test: the rules of core.validation.validate
-    (bounds: 2.17/√N as published, 0.15, and :class:`~clid_ros.core.validation.Thresholds`)."""
-    th = Thresholds()
-    return [
-        (
-            "uncorrelation",
-            "uncorrelation |RN|max",
-            values.get("rn_max", math.nan),
-            values.get("rn_threshold", math.nan),
-            "<=",
-        ),
-        (
-            "uncorrelation_practical",
-            "uncorrelation (practical)",
-            values.get("rn_max", math.nan),
-            RN_PRACTICAL,
-            "<=",
-        ),
-        (
-            "pole_closeness",
-            "pole closeness",
-            values.get("pole_distance", math.nan),
-            th.pole_distance,
-            "<=",
-        ),
-        ("nu_gap", "Vinnicombe nu-gap", values.get("nu_gap", math.nan), th.nu_gap, "<="),
-        ("fit", "fit %", values.get("fit_percent", math.nan), th.fit_percent, ">="),
-    ]
-
-
-def verdict(value: float, bound: float, relation: str) -> str:
-    """``pass`` / ``fail`` as the core decides (a non-finite value or bound fails)."""
-    if not (math.isfinite(value) and math.isfinite(bound)):
-        return "fail"
-    ok = value <= bound if relation == "<=" else value >= bound
-    return "pass" if ok else "fail"
+def shown_validation(channels: dict[str, float]) -> tuple[dict[str, Any], list[str]]:
+    """The live validation (channel → value) in the result JSON's shape, with the bounds the
+    estimator published (:func:`~clid_ros.core.validation.validation_channels`). A bound it did
+    not publish (an estimator that predates the threshold channels) is the default of
+    :class:`~clid_ros.core.validation.Thresholds`; those channels are returned too."""
+    defaults = threshold_channels(Thresholds())
+    missing = [k for k in defaults if k not in channels]
+    return validation_from_channels({**defaults, **channels}), missing
 
 
 #: diagnostics KeyValues shown as counters: (key, label)
@@ -222,8 +193,8 @@ def arrow(change: float, std: float) -> str:
     return "→"
 
 
-def _fmt(x: float, spec: str) -> str:
-    return format(x, spec) if math.isfinite(x) else "n/a"
+def _fmt(x: float | None, spec: str) -> str:
+    return format(x, spec) if x is not None and math.isfinite(x) else "n/a"
 
 
 def render(state: MonitorState, *, color: bool = False) -> str:
@@ -278,27 +249,24 @@ def render(state: MonitorState, *, color: bool = False) -> str:
         lines.append(f"parameters: waiting for {state.prefix}/model")
     # validation
     lines.append("")
-    v = state.validation
-    if v:
-        n_val = v.get("samples", math.nan)
-        n_s = f"{n_val:.0f}" if math.isfinite(n_val) else "?"
+    if state.validation:
+        v, defaulted = shown_validation(state.validation)
+        n_s = str(v["samples"]) if "samples" in v else "?"
         lines.append(f"validation at {n_s} samples")
         lines.append(f"  {'test':<28}{'value':>10}{'bound':>12}  verdict")
-        for _, label, value, bound, rel in validation_tests(v):
-            sym = "≤" if rel == "<=" else "≥"
+        for row in verdict_rows(v):
+            sym = "≤" if row.relation == "<=" else "≥"
             lines.append(
-                f"  {label:<28}{_fmt(value, '.4g'):>10}{sym:>4} {_fmt(bound, '<7.4g')}"
-                f"  {by_verdict(verdict(value, bound, rel))}"
+                f"  {row.label:<28}{_fmt(row.value, '.4g'):>10}{sym:>4} {_fmt(row.bound, '<7.4g')}"
+                f"  {by_verdict(row.verdict)}"
             )
-        lines.append(f"  {'loss R(0)':<28}{_fmt(v.get('loss', math.nan), '.4g'):>10}")
-        rn = [
-            v[k]
-            for k in sorted(
-                (k for k in v if k[:2] == "rn" and k[2:].isdigit()), key=lambda k: int(k[2:])
+        lines.append(f"  {'loss R(0)':<28}{_fmt(v.get('loss'), '.4g'):>10}")
+        if v["rn"]:
+            lines.append("  RN(i): " + " ".join(_fmt(x, ".4f") for x in v["rn"]))
+        if defaulted:
+            lines.append(
+                f"  default bounds (not published by the estimator): {', '.join(defaulted)}"
             )
-        ]
-        if rn:
-            lines.append("  RN(i): " + " ".join(_fmt(x, ".4f") for x in rn))
     else:
         lines.append(f"validation: waiting for {state.prefix}/validation")
     # diagnostics counters

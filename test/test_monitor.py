@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from clid_ros.core.validation import validation_channels
 from clid_ros.monitor import (
     GREEN,
     RED,
@@ -22,10 +23,10 @@ from clid_ros.monitor import (
     arrow,
     render,
     status_topic_for,
-    verdict,
 )
 
 from .rosutil import isolate_ros, probe
+from .test_validation import LABELS, custom_threshold_run, expected_rows
 
 REPO = Path(__file__).resolve().parent.parent
 SIMUBF_BAG = REPO / "bags" / "simubf.mcap"
@@ -135,10 +136,32 @@ def test_trend_arrows_over_the_last_estimates() -> None:
     assert len(st.history) == 1 and all(math.isnan(x) for x in st.trend())
 
 
-def test_verdicts_waiting_screen_and_readiness() -> None:
-    assert verdict(0.0678, 0.0678, "<=") == "pass" and verdict(0.07, 0.0678, "<=") == "fail"
-    assert verdict(49.9, 50.0, ">=") == "fail" and verdict(math.inf, 0.15, "<=") == "fail"
-    assert verdict(math.nan, 0.1, "<=") == "fail"
+def test_screen_shows_the_estimators_own_bounds() -> None:
+    """The bounds on the screen are the ones the estimator published with its validation."""
+    run = custom_threshold_run()
+    expected = expected_rows(run.result["validation"])
+    names, values = validation_channels(run.validation)
+    st = MonitorState()
+    st.on_validation(names, values, stamp_ns=1)
+    text = render(st)
+    for test, (value, bound, ver) in expected.items():
+        row = line_with(text, f"  {LABELS[test]} ").split()
+        assert row[-4:] == [f"{value:.4g}", "≥" if test == "fit" else "≤", f"{bound:.4g}",
+                            "pass" if ver == "pass" else "FAIL"], (test, row)  # fmt: skip
+    assert "default bounds" not in text
+    # an estimator that publishes no bounds: the defaults are shown, and said to be
+    k = names.index("rn_practical_threshold")
+    st.on_validation(names[:k], values[:k], stamp_ns=2)
+    text = render(st)
+    assert line_with(text, "Vinnicombe nu-gap").split()[-2:] == ["0.1", "pass"]
+    assert line_with(text, "fit %").split()[-2:] == ["50", "pass"]
+    assert (
+        "default bounds (not published by the estimator): rn_practical_threshold, "
+        "pole_distance_threshold, nu_gap_threshold, fit_percent_threshold" in text
+    )
+
+
+def test_waiting_screen_and_readiness() -> None:
     st = MonitorState()
     text = render(st)
     assert "waiting for /clid/estimator/model" in text

@@ -22,10 +22,13 @@ from clid_ros.core.batch import closed_loop_output
 from clid_ros.core.estimators import EstimatorConfig, identify
 from clid_ros.core.poly import RST, sensitivities
 from clid_ros.core.scenarios import build
+from clid_ros.report import data as report_data
 from clid_ros.report import report_from_args
 from clid_ros.report.figures import lines_by_gid
+from clid_ros.report.html import validation_table
 
 from .rosutil import isolate_ros
+from .test_validation import custom_threshold_run, expected_rows
 
 REPO = Path(__file__).resolve().parent.parent
 SIMUBF_BAG = REPO / "bags" / "simubf.mcap"
@@ -210,6 +213,29 @@ def test_html_numbers_equal_identify_json(simubf: dict[str, Any]) -> None:
     assert [r["algorithm"] for r in simubf["json"]["results"]] == list(ALGORITHMS)
     for res in simubf["json"]["results"]:
         assert res == simubf["refs"][res["algorithm"]], res["algorithm"]
+
+
+def test_html_shows_the_results_own_bounds() -> None:
+    """A result validated with non-default thresholds: the page shows those bounds."""
+    run = custom_threshold_run()
+    expected = expected_rows(run.result["validation"])
+    page = Page(validation_table(run.result))
+    rows = {r["attrs"]["data-test"]: r["attrs"] for r in page.rows["validation"]}
+    for test, (value, bound, ver) in expected.items():
+        assert jval(rows[test]["data-value"]) == value, test
+        assert jval(rows[test]["data-threshold"]) == bound, test
+        assert rows[test]["data-verdict"] == ver and rows[test]["class"] == ver, test
+    # … and so does the pole map's caption
+    algorithm_run = report_data.AlgorithmRun(
+        config=run.estimator.config,
+        estimator=run.estimator,
+        validation=run.validation,
+        result=run.result,
+        trajectory=None,  # type: ignore[arg-type]  # the pole map does not read it
+        std=run.estimator.std_devs(),
+    )
+    poles = report_data.pole_map([algorithm_run], run.controller, None)
+    assert poles.threshold == 0.0456 and poles.verdict == "pass"
 
 
 def test_comparison_table_rows_equal_each_identify_json(simubf: dict[str, Any]) -> None:

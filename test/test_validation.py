@@ -17,10 +17,16 @@ Reference facts, none taken from the code under test:
 
 from __future__ import annotations
 
+import functools
+import json
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 from scipy.signal import lfilter, tf2zpk
 from scipy.stats import binom, norm
@@ -29,10 +35,21 @@ from clid_ros.core import accel
 from clid_ros.core.batch import closed_loop_output, fit_cloe_batch, fit_oe
 from clid_ros.core.closedloop import LoopData, simulate
 from clid_ros.core.errors import DataError
-from clid_ros.core.estimators import EstimatorConfig, identify
+from clid_ros.core.estimators import Estimator, EstimatorConfig, identify
+from clid_ros.core.identification import IdentifyRequest, format_table, run_identification
 from clid_ros.core.poly import RST, TransferFunction
 from clid_ros.core.scenarios import build
-from clid_ros.core.validation import ValidationResult, nu_gap, uncorrelation_test, validate
+from clid_ros.core.validation import (
+    Thresholds,
+    ValidationResult,
+    nu_gap,
+    uncorrelation_test,
+    validate,
+    validation_channels,
+    validation_from_channels,
+    verdict,
+    verdict_rows,
+)
 
 A_TRUE = np.array([1.0, -1.5, 0.7])
 B_TRUE = np.array([0.0, 1.0, 0.5])
@@ -391,3 +408,164 @@ def test_validate_ignores_missing_y(simubf_runs: list[LoopData]) -> None:
     yhat = lfilter(np.convolve(B_TRUE, SIMUBF_RST.T), P_HAND, data.r)
     assert_allclose(res.loss, np.mean((y[ok] - yhat[ok]) ** 2), rtol=1e-9, err_msg="loss")
     assert np.all(np.isfinite(res.rn)) and math.isfinite(res.nu_gap)
+
+
+# ----------------------------------------------------------------------------------------------
+# 7. verdict tables and the live validation channels
+# ----------------------------------------------------------------------------------------------
+
+#: bounds unlike the defaults (ν-gap 0.1, pole distance 0.25, fit 50 %)
+CUSTOM = Thresholds(nu_gap=0.0123, pole_distance=0.0456, fit_percent=61.5)
+#: the tables' labels, as the README's tables print them
+LABELS = {
+    "uncorrelation": "uncorrelation |RN|max",
+    "uncorrelation_practical": "uncorrelation (practical)",
+    "pole_closeness": "pole closeness",
+    "nu_gap": "Vinnicombe nu-gap",
+    "fit": "fit %",
+}
+#: today's channels of clid/estimator/validation before RN(i) (README, "Topics")
+TODAYS_CHANNELS = ["samples", "rn_max", "rn_threshold", "loss", "nu_gap", "fit_percent",
+                   "pole_distance"]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class CustomRun:
+    data: LoopData
+    controller: RST
+    estimator: Estimator
+    validation: ValidationResult
+    result: dict[str, Any]  # as `clid identify --json` prints it
+
+
+@functools.cache
+def custom_threshold_run() -> CustomRun:
+    """SIMUBF (seed 3) identified by AF-CLOE and validated with :data:`CUSTOM`."""
+    s = build("simubf", seed=3)
+    data = simulate(s)
+    req = IdentifyRequest(EstimatorConfig("afcloe", 2, 2, 0), s.predictor_controller, s.injection)
+    est, val, res = run_identification(data, req, thresholds=CUSTOM)
+    return CustomRun(data, s.predictor_controller, est, val, json.loads(json.dumps(res)))
+
+
+def expected_rows(v: dict[str, Any]) -> dict[str, tuple[float, float, str]]:
+    """``test -> (value, bound, verdict)`` written out from a result JSON's validation."""
+    th = v["thresholds"]
+
+    def pf(ok: bool) -> str:
+        return "pass" if ok else "fail"
+
+    return {
+        "uncorrelation": (v["rn_max"], v["rn_threshold"], pf(v["rn_max"] <= v["rn_threshold"])),
+        "uncorrelation_practical": (v["rn_max"], 0.15, pf(v["rn_max"] <= 0.15)),
+        "pole_closeness": (v["pole_distance"], th["pole_distance"],
+                           pf(v["pole_distance"] <= th["pole_distance"])),
+        "nu_gap": (v["nu_gap"], th["nu_gap"], pf(v["nu_gap"] <= th["nu_gap"])),
+        "fit": (v["fit_percent"], th["fit_percent"], pf(v["fit_percent"] >= th["fit_percent"])),
+    }  # fmt: skip
+
+
+def test_verdicts_and_table_follow_the_results_own_thresholds() -> None:
+    v = custom_threshold_run().result["validation"]
+    assert v["thresholds"] == {"nu_gap": 0.0123, "pole_distance": 0.0456,
+                               "pole_min_magnitude": 0.3, "fit_percent": 61.5}  # fmt: skip
+    expected = expected_rows(v)
+    # the case is telling: ν-gap and fit fail these bounds but pass the defaults, the pole
+    # distance passes a bound far below the default
+    default = Thresholds()
+    assert expected["nu_gap"][2] == "fail" and v["nu_gap"] <= default.nu_gap
+    assert expected["fit"][2] == "fail" and v["fit_percent"] >= default.fit_percent
+    assert expected["pole_closeness"][2] == "pass"
+    assert v["verdicts"] == {test: row[2] for test, row in expected.items()}
+    rows = verdict_rows(v)
+    assert [r.test for r in rows] == list(expected)
+    for r in rows:
+        assert (r.value, r.bound, r.verdict) == expected[r.test], r.test
+        assert r.relation == (">=" if r.test == "fit" else "<=")
+    # without the verdicts it carries, a validation is decided the same way
+    bare = {k: x for k, x in v.items() if k != "verdicts"}
+    assert [r.verdict for r in verdict_rows(bare)] == [r.verdict for r in rows]
+    # `clid identify` prints those bounds and verdicts
+    text = format_table(custom_threshold_run().result)
+    assert text.splitlines()[0] == "VALIDATION FAILED: nu_gap, fit"
+    for test, (value, bound, ver) in expected.items():
+        line = next(x for x in text.splitlines() if x.startswith(f"  {LABELS[test]} "))
+        assert line.split()[-3:] == [f"{value:.4g}", f"{bound:.4g}", ver], line
+
+
+def test_validation_channels_keep_todays_order_then_the_bounds() -> None:
+    val = custom_threshold_run().validation
+    names, values = validation_channels(val)
+    today = TODAYS_CHANNELS + [f"rn{i}" for i in range(val.rn.size)]
+    assert names[: len(today)] == today
+    stats = [val.samples, val.rn_max, val.rn_threshold, val.loss, val.nu_gap, val.fit_percent,
+             val.pole_distance]  # fmt: skip
+    assert values[: len(today)] == [*stats, *val.rn]
+    assert dict(zip(names[len(today) :], values[len(today) :], strict=True)) == {
+        "rn_practical_threshold": 0.15,
+        "pole_distance_threshold": 0.0456,
+        "nu_gap_threshold": 0.0123,
+        "fit_percent_threshold": 61.5,
+    }
+    back = validation_from_channels(dict(zip(names, values, strict=True)))
+    full = val.as_dict()
+    assert back["thresholds"] == {k: full["thresholds"][k] for k in ("pole_distance", "nu_gap",
+                                                                     "fit_percent")}  # fmt: skip
+    assert {k: x for k, x in back.items() if k != "thresholds"} == {
+        k: full[k] for k in back if k != "thresholds"
+    }
+    assert [r.verdict for r in verdict_rows(back)] == list(val.verdicts.values())
+
+
+finite = st.floats(-1e6, 1e6, allow_nan=False)
+stat = st.one_of(finite, st.just(math.inf), st.just(-math.inf), st.just(math.nan))
+
+
+@given(
+    samples=st.integers(10, 10**7),
+    rn=st.lists(finite, min_size=1, max_size=6),
+    stats=st.tuples(stat, stat, finite, stat, stat, stat),
+    bounds=st.tuples(st.floats(0, 1), st.floats(0, 2), st.floats(-100, 100)),
+)
+def test_channels_round_trip_and_verdicts_written_out(
+    samples: int,
+    rn: list[float],
+    stats: tuple[float, float, float, float, float, float],
+    bounds: tuple[float, float, float],
+) -> None:
+    rn_threshold, rn_max, loss, gap, pdist, fit = stats
+    th = Thresholds(nu_gap=bounds[0], pole_distance=bounds[1], fit_percent=bounds[2])
+    val = ValidationResult(
+        samples=samples, rn=np.array(rn), rn_threshold=rn_threshold, rn_max=rn_max, loss=loss,
+        nu_gap=gap, poles_computed=np.zeros(0), poles_identified=np.zeros(0),
+        pole_distance=pdist, fit_percent=fit, verdicts={}, yhat=np.zeros(0), thresholds=th,
+    )  # fmt: skip
+    names, values = validation_channels(val)
+    back = validation_from_channels(dict(zip(names, values, strict=True)))
+    assert back["samples"] == samples
+    assert np.array_equal(back["rn"], rn)
+    for key, x in zip(TODAYS_CHANNELS[1:], (rn_max, rn_threshold, loss, gap, fit, pdist),
+                      strict=True):  # fmt: skip
+        assert back[key] == x or (math.isnan(back[key]) and math.isnan(x)), key
+    assert back["rn_practical_threshold"] == 0.15
+    assert back["thresholds"] == {"pole_distance": th.pole_distance, "nu_gap": th.nu_gap,
+                                  "fit_percent": th.fit_percent}  # fmt: skip
+    # the live verdicts, written out: a NaN statistic fails every comparison
+    got = {r.test: r.verdict for r in verdict_rows(back)}
+    assert got == {
+        "uncorrelation": "pass" if rn_max <= rn_threshold else "fail",
+        "uncorrelation_practical": "pass" if rn_max <= 0.15 else "fail",
+        "pole_closeness": "pass" if pdist <= th.pole_distance else "fail",
+        "nu_gap": "pass" if gap <= th.nu_gap else "fail",
+        "fit": "pass" if fit >= th.fit_percent else "fail",
+    }
+
+
+def test_verdict_rule() -> None:
+    assert verdict(0.0678, 0.0678, "<=") == "pass" and verdict(0.07, 0.0678, "<=") == "fail"
+    assert verdict(50.0, 50.0, ">=") == "pass" and verdict(49.9, 50.0, ">=") == "fail"
+    assert verdict(math.inf, 0.15, "<=") == "fail" and verdict(-math.inf, 50.0, ">=") == "fail"
+    assert verdict(math.nan, 0.1, "<=") == "fail" and verdict(0.05, math.nan, "<=") == "fail"
+    assert verdict(None, 0.1, "<=") == "fail" and verdict(0.05, None, "<=") == "fail"
+    with pytest.raises(ValueError, match="relation"):
+        verdict(0.0, 1.0, "<")

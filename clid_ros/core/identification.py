@@ -14,7 +14,7 @@ from .closedloop import LoopData
 from .errors import DataError
 from .estimators import Estimator, EstimatorConfig, identify
 from .poly import RST
-from .validation import Thresholds, ValidationResult, validate
+from .validation import Thresholds, ValidationResult, validate, verdict_rows
 
 
 @dataclass(frozen=True)
@@ -120,20 +120,10 @@ def format_table(res: dict[str, Any]) -> str:
     if res.get("C") is not None:
         lines.append("  C = [" + ", ".join(f"{x:.6g}" for x in res["C"]) + "]")
     if v is not None:
-        th = v.get("thresholds", {})
         lines.append("validation")
         lines.append(f"  {'test':<26}{'value':>12}{'bound':>12}  verdict")
-        rows = [
-            ("uncorrelation |RN|max", v["rn_max"], v["rn_threshold"],
-             v["verdicts"]["uncorrelation"]),
-            ("uncorrelation (practical)", v["rn_max"], v["rn_practical_threshold"],
-             v["verdicts"]["uncorrelation_practical"]),
-            ("pole closeness", v["pole_distance"], th.get("pole_distance"),
-             v["verdicts"]["pole_closeness"]),
-            ("Vinnicombe nu-gap", v["nu_gap"], th.get("nu_gap"), v["verdicts"]["nu_gap"]),
-            ("fit %", v["fit_percent"], th.get("fit_percent"), v["verdicts"]["fit"]),
-            ("loss R(0)", v["loss"], None, ""),
-        ]  # fmt: skip
+        rows = [(r.label, r.value, r.bound, r.verdict) for r in verdict_rows(v)]
+        rows.append(("loss R(0)", v["loss"], None, ""))
         for name, val, bound, verdict in rows:
             vs = "n/a" if val is None else f"{val:.4g}"
             bs = "" if bound is None else f"{bound:.4g}"

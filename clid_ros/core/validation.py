@@ -23,14 +23,13 @@ defaults (the seed's good model has ν-gap 0.0105).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import linear_sum_assignment
 
-from .batch import closed_loop_output, fit_oe
 from .errors import DataError
 from .poly import (
     RST,
@@ -59,6 +58,96 @@ class Thresholds:
     fit_percent: float = 50.0
     max_cl_order: int = 8  # order cap of the closed loop identified from [r, y]
     cancellation_distance: float = 0.1  # identified-loop fits with a closer pole-zero pair: skipped
+
+
+@dataclass(frozen=True)
+class ValidationTest:
+    """One pass/fail test of :func:`validate`: ``value relation bound``.
+
+    ``value`` names the statistic and ``bound`` its bound, both keys of
+    :meth:`ValidationResult.as_dict` (``bound`` a key of its ``thresholds`` when ``threshold``)
+    and channels of :func:`validation_channels` (a threshold's channel is ``<bound>_threshold``).
+    """
+
+    test: str  # the key in ``verdicts``
+    label: str
+    value: str
+    relation: str  # "<=" or ">="
+    bound: str
+    threshold: bool = False  # the bound is a field of :class:`Thresholds`
+
+    @property
+    def bound_channel(self) -> str:
+        return f"{self.bound}_threshold" if self.threshold else self.bound
+
+
+#: the tests, in the order of ``verdicts`` and of every table of them (README, "Reading the
+#: validation verdicts")
+VALIDATION_TESTS = (
+    ValidationTest("uncorrelation", "uncorrelation |RN|max", "rn_max", "<=", "rn_threshold"),
+    ValidationTest("uncorrelation_practical", "uncorrelation (practical)", "rn_max", "<=",
+                   "rn_practical_threshold"),
+    ValidationTest("pole_closeness", "pole closeness", "pole_distance", "<=", "pole_distance",
+                   threshold=True),
+    ValidationTest("nu_gap", "Vinnicombe nu-gap", "nu_gap", "<=", "nu_gap", threshold=True),
+    ValidationTest("fit", "fit %", "fit_percent", ">=", "fit_percent", threshold=True),
+)  # fmt: skip
+
+#: the channels of ``clid/estimator/validation`` before the RN(i) (README, "Topics")
+VALIDATION_CHANNELS = ("samples", "rn_max", "rn_threshold", "loss", "nu_gap", "fit_percent",
+                       "pole_distance")  # fmt: skip
+
+
+def verdict(value: float | None, bound: float | None, relation: str) -> str:
+    """``"pass"`` when ``value <= bound`` (``relation`` ``"<="``) or ``value >= bound``
+    (``">="``) holds, else ``"fail"``; a missing (None) or NaN value or bound fails."""
+    if relation not in ("<=", ">="):
+        raise ValueError(f"relation must be '<=' or '>=', got {relation!r}")
+    if value is None or bound is None:
+        return "fail"
+    ok = value <= bound if relation == "<=" else value >= bound
+    return "pass" if ok else "fail"
+
+
+@dataclass(frozen=True)
+class VerdictRow:
+    """One line of a verdict table: the test, its value, relation, bound and verdict."""
+
+    test: str
+    label: str
+    value: float | None  # None: not finite (null in the JSON) or not known
+    relation: str
+    bound: float | None  # None: not known
+    verdict: str
+
+
+def verdict_rows(v: Mapping[str, Any]) -> list[VerdictRow]:
+    """The rows of the verdict table of a validation in the shape of
+    :meth:`ValidationResult.as_dict` (the result JSON's ``validation``, or
+    :func:`validation_from_channels` of the live topic), with the bounds it carries.
+
+    The verdict is the one ``v["verdicts"]`` carries; a test without one gets
+    :func:`verdict` of its value and bound (how :func:`validate` decides).
+    """
+    thresholds = v.get("thresholds") or {}
+    carried = v.get("verdicts") or {}
+    rows = []
+    for t in VALIDATION_TESTS:
+        value = v.get(t.value)
+        bound = thresholds.get(t.bound) if t.threshold else v.get(t.bound)
+        value = None if value is None else float(value)
+        bound = None if bound is None else float(bound)
+        rows.append(
+            VerdictRow(
+                test=t.test,
+                label=t.label,
+                value=value,
+                relation=t.relation,
+                bound=bound,
+                verdict=carried.get(t.test) or verdict(value, bound, t.relation),
+            )
+        )
+    return rows
 
 
 @dataclass
@@ -109,6 +198,65 @@ class ValidationResult:
                 "fit_percent": self.thresholds.fit_percent,
             },
         }
+
+
+def threshold_channels(th: Thresholds) -> dict[str, float]:
+    """The bounds of :data:`VALIDATION_TESTS` that are not among :data:`VALIDATION_CHANNELS`,
+    by channel name (``rn_practical_threshold``, ``pole_distance_threshold``, …)."""
+    bounds = {
+        "rn_practical_threshold": RN_PRACTICAL,
+        "pole_distance": th.pole_distance,
+        "nu_gap": th.nu_gap,
+        "fit_percent": th.fit_percent,
+    }
+    return {
+        t.bound_channel: float(bounds[t.bound])
+        for t in VALIDATION_TESTS
+        if t.bound_channel not in VALIDATION_CHANNELS
+    }
+
+
+def validation_channels(val: ValidationResult) -> tuple[list[str], list[float]]:
+    """Names and values of the ``clid/estimator/validation`` JointState: ``samples, rn_max,
+    rn_threshold, loss, nu_gap, fit_percent, pole_distance, rn0…rn<imax>``, then the bounds the
+    validation used (:func:`threshold_channels`: ``rn_practical_threshold,
+    pole_distance_threshold, nu_gap_threshold, fit_percent_threshold``)."""
+    stats = {
+        "samples": val.samples,
+        "rn_max": val.rn_max,
+        "rn_threshold": val.rn_threshold,
+        "loss": val.loss,
+        "nu_gap": val.nu_gap,
+        "fit_percent": val.fit_percent,
+        "pole_distance": val.pole_distance,
+    }
+    bounds = threshold_channels(val.thresholds)
+    names = [*VALIDATION_CHANNELS, *(f"rn{i}" for i in range(val.rn.size)), *bounds]
+    values = [float(stats[n]) for n in VALIDATION_CHANNELS]
+    values += [float(x) for x in val.rn]
+    values += list(bounds.values())
+    return names, values
+
+
+def validation_from_channels(channels: Mapping[str, float]) -> dict[str, Any]:
+    """The inverse of :func:`validation_channels`: the channels (name → value) in the shape of
+    :meth:`ValidationResult.as_dict` (no verdicts, no poles); missing channels stay missing."""
+    out: dict[str, Any] = {k: float(channels[k]) for k in VALIDATION_CHANNELS if k in channels}
+    if "samples" in out:
+        n = out.pop("samples")
+        if math.isfinite(n):
+            out["samples"] = int(n)
+    lags = sorted(int(k[2:]) for k in channels if k[:2] == "rn" and k[2:].isdigit())
+    out["rn"] = [float(channels[f"rn{i}"]) for i in lags]
+    thresholds = {}
+    for t in VALIDATION_TESTS:
+        if t.bound_channel in channels and t.bound_channel not in VALIDATION_CHANNELS:
+            if t.threshold:
+                thresholds[t.bound] = float(channels[t.bound_channel])
+            else:
+                out[t.bound] = float(channels[t.bound_channel])
+    out["thresholds"] = thresholds
+    return out
 
 
 def hold_nonfinite(x: np.ndarray) -> np.ndarray:
@@ -198,6 +346,8 @@ def pole_distance(
     if dom.size == 0 or identified.size == 0:
         return math.inf
     cost = np.abs(dom[:, None] - identified[None, :])
+    from scipy.optimize import linear_sum_assignment  # here: importing scipy takes 0.2 s
+
     rows, cols = linear_sum_assignment(cost)
     return float(np.max(cost[rows, cols]))
 
@@ -219,6 +369,8 @@ def validate(
     ``ctrl`` is the controller as the predictor sees it (``T = S`` for actuator injection);
     ``r`` is the excitation entering through ``T``.
     """
+    from .batch import closed_loop_output, fit_oe  # here: batch imports scipy (0.4 s)
+
     th = thresholds or Thresholds()
     yy = np.asarray(y, dtype=float)
     rr = np.asarray(r, dtype=float)
@@ -275,15 +427,16 @@ def validate(
         gap = 1.0
     pdist = pole_distance(poles_c, poles_i, th.pole_min_magnitude)
 
-    def verdict(cond: bool) -> str:
-        return "pass" if cond else "fail"
-
+    values = {"rn_max": rn_max, "pole_distance": pdist, "nu_gap": gap, "fit_percent": fit}
+    bounds = {
+        "rn_threshold": rn_threshold,
+        "rn_practical_threshold": RN_PRACTICAL,
+        "pole_distance": th.pole_distance,
+        "nu_gap": th.nu_gap,
+        "fit_percent": th.fit_percent,
+    }
     verdicts = {
-        "uncorrelation": verdict(rn_max <= rn_threshold),
-        "uncorrelation_practical": verdict(rn_max <= RN_PRACTICAL),
-        "pole_closeness": verdict(pdist <= th.pole_distance),
-        "nu_gap": verdict(gap <= th.nu_gap),
-        "fit": verdict(fit >= th.fit_percent),
+        t.test: verdict(values[t.value], bounds[t.bound], t.relation) for t in VALIDATION_TESTS
     }
     return ValidationResult(
         samples=N,

@@ -33,7 +33,7 @@ from ..core.closedloop import LoopData
 from ..core.estimators import Estimator, EstimatorConfig, PlantModel, Trajectory
 from ..core.plants import step_response
 from ..core.poly import RST, char_poly, roots, sensitivities
-from ..core.validation import RN_PRACTICAL, Thresholds, ValidationResult
+from ..core.validation import RN_PRACTICAL, ValidationResult
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -238,7 +238,7 @@ def pole_map(runs: list[AlgorithmRun], controller: RST, truth: PlantModel | None
         identified=np.asarray(v.poles_identified),
         truth=None if truth is None else roots(char_poly(truth.A, truth.B, controller)),
         pole_distance=float(v.pole_distance),
-        threshold=Thresholds().pole_distance,
+        threshold=v.thresholds.pole_distance,
         verdict=v.verdicts["pole_closeness"],
     )
 

@@ -14,7 +14,7 @@ from html import escape
 from pathlib import Path
 from typing import Any
 
-from ..core.validation import RN_PRACTICAL, Thresholds
+from ..core.validation import verdict_rows
 from . import data as d
 
 CSS = """
@@ -48,38 +48,16 @@ def _poly(p: list[float]) -> str:
     return "[" + ", ".join(f"{x:.6g}" for x in p) + "]"
 
 
-def validation_rows(v: dict[str, Any]) -> list[tuple[str, str, float | None, str, float, str]]:
-    """``(test, label, value, relation, bound, verdict)`` for the five tests (README table)."""
-    th = Thresholds()
-    ver = v["verdicts"]
-    return [
-        (
-            "uncorrelation",
-            "uncorrelation |RN(i)| max, i ≥ 1",
-            v["rn_max"],
-            "≤",
-            v["rn_threshold"],
-            ver["uncorrelation"],
-        ),
-        (
-            "uncorrelation_practical",
-            "uncorrelation, practical bound",
-            v["rn_max"],
-            "≤",
-            RN_PRACTICAL,
-            ver["uncorrelation_practical"],
-        ),
-        (
-            "pole_closeness",
-            "pole closeness (dominant poles)",
-            v["pole_distance"],
-            "≤",
-            th.pole_distance,
-            ver["pole_closeness"],
-        ),
-        ("nu_gap", "Vinnicombe ν-gap", v["nu_gap"], "≤", th.nu_gap, ver["nu_gap"]),
-        ("fit", "closed-loop fit %", v["fit_percent"], "≥", th.fit_percent, ver["fit"]),
-    ]
+#: the labels of the tests on the page (the terminal tables use the ASCII ones of
+#: :data:`~clid_ros.core.validation.VALIDATION_TESTS`)
+LABELS = {
+    "uncorrelation": "uncorrelation |RN(i)| max, i ≥ 1",
+    "uncorrelation_practical": "uncorrelation, practical bound",
+    "pole_closeness": "pole closeness (dominant poles)",
+    "nu_gap": "Vinnicombe ν-gap",
+    "fit": "closed-loop fit %",
+}
+RELATIONS = {"<=": "≤", ">=": "≥"}
 
 
 def _parameters_table(run: d.AlgorithmRun, truth: dict[str, float]) -> str:
@@ -99,17 +77,19 @@ def _parameters_table(run: d.AlgorithmRun, truth: dict[str, float]) -> str:
     return "\n".join(rows)
 
 
-def _validation_table(res: dict[str, Any]) -> str:
+def validation_table(res: dict[str, Any]) -> str:
     v = res["validation"]
     rows = [
         f'<table id="validation" data-samples="{int(v["samples"])}">',
         "<tr><th>test</th><th>value</th><th>bound</th><th>verdict</th></tr>",
     ]
-    for test, label, value, rel, bound, verdict in validation_rows(v):
+    for row in verdict_rows(v):
+        verdict, label = row.verdict, LABELS.get(row.test, row.label)
         rows.append(
-            f'<tr class="{escape(verdict)}" data-test="{test}" data-value="{_attr(value)}" '
-            f'data-threshold="{_attr(bound)}" data-verdict="{escape(verdict)}">'
-            f"<td>{escape(label)}</td><td>{_num(value, '{:.4g}')}</td><td>{rel} {bound:.4g}</td>"
+            f'<tr class="{escape(verdict)}" data-test="{row.test}" data-value="{_attr(row.value)}" '
+            f'data-threshold="{_attr(row.bound)}" data-verdict="{escape(verdict)}">'
+            f"<td>{escape(label)}</td><td>{_num(row.value, '{:.4g}')}</td>"
+            f"<td>{RELATIONS[row.relation]} {_num(row.bound, '{:.4g}')}</td>"
             f'<td class="verdict">{"pass" if verdict == "pass" else "FAIL"}</td></tr>'
         )
     rows.append(
@@ -206,7 +186,7 @@ def write_index(
         model += f", C = <code>{_poly(res['C'])}</code>"
     parts.append(f"<p>{model} (B carries its d + 1 leading zeros).</p>")
     parts.append("<h2>Validation</h2>")
-    parts.append(_validation_table(res))
+    parts.append(validation_table(res))
     if comparison is not None:
         parts.append("<h2>Comparison of algorithms on the same data</h2>")
         parts.append(_comparison_table(comparison))
