@@ -11,7 +11,7 @@ Runs the suite on timers (``clid launch --realtime``) at ``--rate`` Hz (default 
 * CPU per node process (user + system time over the run / wall time), from /proc;
 
 once under the default scheduler (the baseline) and once with ``--rt-priority 20`` (the loop's
-nodes under SCHED_FIFO, see ``clid_ros/core/sched.py``), then the ratio of the two latencies.
+nodes under SCHED_FIFO, see ``clid_ros/runtime/sched.py``), then the ratio of the two latencies.
 
     python benchmarks/realtime_rate.py [--rate 1000] [--seconds 60] [--algorithm afcloe]
         [--rt-priority 0,20]
@@ -84,7 +84,7 @@ def run_once(args: argparse.Namespace, priority: int) -> dict[str, object]:
 def report(priority: int, run: dict[str, Any]) -> None:
     res, plant, cpu = run["result"], run["plant"], run["cpu"]
     policy = f"SCHED_FIFO priority {priority}" if priority else "default scheduling (SCHED_OTHER)"
-    from clid_ros.core.sched import fifo_permitted
+    from clid_ros.runtime.sched import fifo_permitted
 
     if priority and not fifo_permitted():
         policy += " REFUSED here (no CAP_SYS_NICE / rtprio limit): default scheduling"

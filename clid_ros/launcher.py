@@ -356,7 +356,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
 
 
 def check_rt_priority(args: argparse.Namespace) -> None:
-    from .core.sched import MAX_PRIORITY
+    from .runtime.sched import MAX_PRIORITY
 
     prio = args.rt_priority
     if prio and not args.realtime:

@@ -1,16 +1,20 @@
-"""Validation in a worker process (``clid_ros.core.background``) gives the in-process result."""
+"""Validation in a worker process (``clid_ros.runtime.background``) gives the in-process result."""
 
 from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-from clid_ros.core.background import BackgroundValidator
+import clid_ros.core
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.estimators import EstimatorConfig, identify
 from clid_ros.core.scenarios import build
 from clid_ros.core.validation import validate
+from clid_ros.runtime.background import BackgroundValidator
 
 
 def wait(bv: BackgroundValidator, timeout: float = 60.0):  # type: ignore[no-untyped-def]
@@ -79,3 +83,18 @@ def test_discard_drops_the_running_job() -> None:
         assert wait(bv)[0] == 2
     finally:
         bv.close()
+
+
+def test_core_does_no_os_scheduling() -> None:
+    """The numerical core neither imports the runtime package nor calls the scheduler."""
+    core = Path(clid_ros.core.__file__).parent
+    modules = sorted(f"clid_ros.core.{f.stem}" for f in core.glob("*.py") if f.stem != "__init__")
+    code = (
+        f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+        "bad = [m for m in sys.modules if m.startswith('clid_ros.runtime')]\n"
+        "assert not bad, bad"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    for f in core.glob("*.py"):
+        assert "os.sched_" not in f.read_text(encoding="utf-8"), f.name

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clid_ros.core import sched
+from clid_ros.runtime import sched
 
 from .rosutil import isolate_ros
 from .test_nodes import start_node, stop
@@ -50,7 +50,7 @@ needs_fifo = pytest.mark.skipif(not sched.fifo_permitted(), reason="SCHED_FIFO n
 
 THREADS_SCRIPT = """
 import json, os, sys, threading, time
-from clid_ros.core import sched
+from clid_ros.runtime import sched
 stop = threading.Event()
 before = [threading.Thread(target=stop.wait) for _ in range(3)]
 for t in before: t.start()

@@ -198,9 +198,9 @@ def make_executor() -> Any:
 
 def apply_realtime_priority(node: Node) -> str | None:
     """Declare the read-only ``realtime_priority`` parameter (0 = default scheduling, 1..98 =
-    ``SCHED_FIFO`` at that priority, see :mod:`clid_ros.core.sched`) and apply it to the
+    ``SCHED_FIFO`` at that priority, see :mod:`clid_ros.runtime.sched`) and apply it to the
     process. Returns ``None`` or the reason it could not be applied."""
-    from ..core import sched
+    from ..runtime import sched
 
     prio = declare(node, "realtime_priority", 0,
                    "0 = default scheduling; 1..98 = SCHED_FIFO at this priority for every "

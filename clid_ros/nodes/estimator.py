@@ -35,13 +35,13 @@ from std_srvs.srv import Trigger
 
 from ..bag.cdr import Float64MultiArrayEncoder, JointStateEncoder
 from ..core.alignment import SampleAligner
-from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
 from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
 from ..core.identification import result_dict
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult, validate
+from ..runtime.background import BackgroundValidator
 from . import common as c
 
 OK = DiagnosticStatus.OK

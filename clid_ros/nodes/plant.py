@@ -24,9 +24,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ..core import sched
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
+from ..runtime import sched
 from . import common as c
 from .scenario_params import declare_scenario, setup_from_params
 

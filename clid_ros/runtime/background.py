@@ -20,9 +20,9 @@ import os
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
-from .errors import ClidError
+from ..core.errors import ClidError
+from ..core.validation import ValidationResult, validate
 from .sched import idle_every_thread
-from .validation import ValidationResult, validate
 
 #: environment of the worker: one BLAS/OpenMP thread (the fits are small; more threads only
 #: compete with the loop)
