@@ -8,7 +8,7 @@ import random
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, MutableMapping
 from contextlib import contextmanager
 from typing import Any
 
@@ -22,13 +22,35 @@ def unique_domain_id() -> int:
     return rnd.randint(1, 200)
 
 
-def isolate_ros(env: dict[str, str] | None = None) -> dict[str, str]:
-    """Environment for this test run's participants: own domain, loopback-only discovery."""
+#: what :func:`isolate_ros` sets
+ISOLATION_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "PYTHONUNBUFFERED")
+
+
+def isolate_ros(env: MutableMapping[str, str] | None = None) -> dict[str, str]:
+    """Environment for this test run's participants (``env``, default ``os.environ``, is
+    changed): the caller's ``ROS_DOMAIN_ID`` when it is set, else one of this process's own
+    (:func:`unique_domain_id`); loopback-only discovery; unbuffered output. Returns a copy."""
     e = os.environ if env is None else env
-    e["ROS_DOMAIN_ID"] = str(unique_domain_id())
+    if not e.get("ROS_DOMAIN_ID"):
+        e["ROS_DOMAIN_ID"] = str(unique_domain_id())
     e["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     e["PYTHONUNBUFFERED"] = "1"
     return dict(e)
+
+
+@contextmanager
+def isolated_ros() -> Iterator[dict[str, str]]:
+    """:func:`isolate_ros` on ``os.environ`` for the block; afterwards the variables it set are
+    as the caller had them (unset ones unset again)."""
+    saved = {k: os.environ.get(k) for k in ISOLATION_KEYS}
+    try:
+        yield isolate_ros()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 class Probe:

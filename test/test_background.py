@@ -67,22 +67,33 @@ def test_background_equals_in_process_and_skips_while_busy() -> None:
             got = os.sched_getaffinity(int(t))
             assert got == (expected or os.sched_getaffinity(0)), (t, got)
     finally:
-        bv.close()
-    assert not procs[0].is_alive()
+        gone = bv.close()
+    assert gone and not procs[0].is_alive()  # close() waits for the worker to exit
 
 
 def test_discard_drops_the_running_job() -> None:
-    args = validation_args(1, "cloe")
+    """A discarded job's result never comes back, even once it has certainly finished: the next
+    job is accepted at once (not skipped as busy), and what is collected is that job's result."""
+    discarded = validation_args(1, "cloe")
+    kept = validation_args(2, "afcloe")
+    ref = validate(*kept, **KW)
+    assert json.dumps(ref.as_dict()) != json.dumps(validate(*discarded, **KW).as_dict())
     bv = BackgroundValidator()
     try:
-        assert bv.submit(1, args, KW)
+        assert bv.submit("discarded", discarded, KW)
+        assert bv.pending is not None
+        first = bv.pending[1]
         bv.discard()
-        time.sleep(0.5)
-        assert bv.collect() is None
-        assert bv.submit(2, args, KW)
-        assert wait(bv)[0] == 2
+        assert bv.submit("kept", kept, KW) and bv.skipped == 0
+        tag, val, err = wait(bv)
+        # one worker runs the jobs in order: the discarded one has run to its end or was
+        # cancelled before it started
+        assert first.done()
+        assert tag == "kept" and err is None and val is not None
+        assert json.dumps(val.as_dict()) == json.dumps(ref.as_dict())
+        assert bv.collect() is None and bv.pending is None
     finally:
-        bv.close()
+        assert bv.close()
 
 
 def test_core_does_no_os_scheduling() -> None:

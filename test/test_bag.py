@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,7 @@ from clid_ros.core.scenarios import build
 from clid_ros.launcher import Launcher, make_plan
 from clid_ros.nodes import common as c
 
-from .rosutil import isolate_ros, probe
+from .rosutil import isolated_ros, probe
 from .test_nodes import launch_args
 
 pytestmark = pytest.mark.ros
@@ -43,8 +44,9 @@ SHIPPED = sorted(BAGS.glob("*.mcap"))
 
 
 @pytest.fixture(scope="module", autouse=True)
-def ros_isolation() -> None:
-    isolate_ros()
+def ros_isolation() -> Iterator[None]:
+    with isolated_ros():
+        yield
 
 
 def clid(*args: str, check: bool = True, timeout: float = 180) -> subprocess.CompletedProcess[str]:

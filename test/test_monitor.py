@@ -9,6 +9,7 @@ import re
 import signal
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -25,7 +26,7 @@ from clid_ros.monitor import (
     status_topic_for,
 )
 
-from .rosutil import isolate_ros, probe
+from .rosutil import isolated_ros, probe
 from .test_validation import LABELS, custom_threshold_run, expected_rows
 
 REPO = Path(__file__).resolve().parent.parent
@@ -34,8 +35,9 @@ NAMES = ["a1", "a2", "b1", "b2"]
 
 
 @pytest.fixture(scope="module", autouse=True)
-def ros_isolation() -> None:
-    isolate_ros()
+def ros_isolation() -> Iterator[None]:
+    with isolated_ros():
+        yield
 
 
 def full_state() -> MonitorState:

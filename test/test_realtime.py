@@ -17,6 +17,7 @@ import resource
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +25,7 @@ import pytest
 
 from clid_ros.runtime import sched
 
-from .rosutil import isolate_ros
+from .rosutil import isolated_ros
 from .test_nodes import start_node, stop
 
 PR_CAPBSET_DROP = 24
@@ -32,8 +33,9 @@ CAP_SYS_NICE = 23
 
 
 @pytest.fixture(scope="module", autouse=True)
-def _ros_isolation() -> None:
-    isolate_ros()
+def _ros_isolation() -> Iterator[None]:
+    with isolated_ros():
+        yield
 
 
 def drop_sys_nice() -> None:

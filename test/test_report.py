@@ -7,6 +7,7 @@ import json
 import math
 import subprocess
 import sys
+from collections.abc import Iterator
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ from clid_ros.report import report_from_args
 from clid_ros.report.figures import lines_by_gid
 from clid_ros.report.html import validation_table
 
-from .rosutil import isolate_ros
+from .rosutil import isolated_ros
 from .test_validation import custom_threshold_run, expected_rows
 
 REPO = Path(__file__).resolve().parent.parent
@@ -46,8 +47,9 @@ PNGS = (
 
 
 @pytest.fixture(scope="module", autouse=True)
-def ros_isolation() -> None:
-    isolate_ros()
+def ros_isolation() -> Iterator[None]:
+    with isolated_ros():
+        yield
 
 
 def cmd(*args: str) -> list[str]:

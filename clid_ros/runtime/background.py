@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
 
 from ..core.errors import ClidError
 from ..core.validation import ValidationResult, validate
-from .sched import idle_every_thread
+from .sched import idle_every_thread, unidle
 
 #: environment of the worker: one BLAS/OpenMP thread (the fits are small; more threads only
 #: compete with the loop)
@@ -96,13 +97,34 @@ class BackgroundValidator:
             self.pending[1].cancel()
             self.pending = None
 
-    def close(self) -> None:
-        """Stop the worker now (a running fit is abandoned) and wait for it to be gone."""
-        procs = list(getattr(self.pool, "_processes", {}).values())  # not public API: best effort
+    def close(self, timeout: float = 10.0) -> bool:
+        """Stop the worker now (a running fit is abandoned) and wait up to ``timeout`` s for it
+        to exit; returns whether it has.
+
+        Under ``SCHED_IDLE`` on a busy CPU the worker may get no CPU time to exit in for many
+        seconds (measured: 17 s with three busy processes on its CPU), so it is first put back
+        under the default policy on every allowed CPU (:func:`~clid_ros.runtime.sched.unidle`),
+        then sent SIGTERM, and SIGKILL if it is still there after half the timeout.
+        """
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())  # not public API
         self.pool.shutdown(wait=False, cancel_futures=True)
+        try:
+            allowed: set[int] | None = os.sched_getaffinity(0)
+        except (AttributeError, OSError):
+            allowed = None
         for proc in procs:
-            with contextlib.suppress(Exception):
+            if proc.pid is not None:
+                unidle(proc.pid, allowed)
+            with contextlib.suppress(OSError, ValueError):
                 proc.terminate()
+        half = time.monotonic() + timeout / 2
         for proc in procs:
-            with contextlib.suppress(Exception):
-                proc.join(timeout=2.0)
+            proc.join(max(0.0, half - time.monotonic()))
+        for proc in procs:
+            if proc.is_alive():
+                with contextlib.suppress(OSError, ValueError):
+                    proc.kill()
+        end = time.monotonic() + timeout / 2
+        for proc in procs:
+            proc.join(max(0.0, end - time.monotonic()))
+        return not any(proc.is_alive() for proc in procs)

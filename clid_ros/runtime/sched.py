@@ -26,12 +26,13 @@ from pathlib import Path
 MAX_PRIORITY = 98
 
 
-def thread_ids() -> list[int]:
-    """Kernel ids of this process's threads (``/proc/self/task``)."""
+def thread_ids(pid: int | None = None) -> list[int]:
+    """Kernel ids of the threads of process ``pid`` (``/proc/<pid>/task``; None: this process,
+    and ``[0]``, the calling thread, when ``/proc`` cannot be read)."""
     try:
-        return sorted(int(p.name) for p in Path("/proc/self/task").iterdir())
+        return sorted(int(p.name) for p in Path(f"/proc/{pid or 'self'}/task").iterdir())
     except OSError:
-        return [0]  # 0 = the calling thread
+        return [0] if pid is None else []
 
 
 def set_fifo_priority(priority: int) -> str | None:
@@ -88,6 +89,19 @@ def idle_every_thread(cpus: set[int] | None = None) -> None:
         except (AttributeError, OSError):
             with contextlib.suppress(OSError):
                 os.nice(19)
+
+
+def unidle(pid: int, cpus: set[int] | None = None) -> None:
+    """Undo :func:`idle_every_thread` for process ``pid``: its threads back under
+    ``SCHED_OTHER`` and on ``cpus`` (best effort: without ``CAP_SYS_NICE`` the policy may stay).
+    Done before stopping a worker, which under ``SCHED_IDLE`` on a busy CPU can wait seconds
+    for the CPU time to exit."""
+    for tid in thread_ids(pid):
+        if cpus:
+            with contextlib.suppress(AttributeError, OSError):
+                os.sched_setaffinity(tid, cpus)
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
 
 
 def policy_of(tid: int = 0) -> tuple[int, int]:
