@@ -26,13 +26,13 @@ from clid_ros.core.validation import validate
 
 TRUTH = np.array([-1.5, 0.7, 1.0, 0.5])
 ORDER = ["afcloe", "cloe", "fcloe", "xcloe", "xcloe_vf", "rls"]
-#: X-CLOE's convergence condition 1/C − λ2/2 strictly positive real (seeds/001, "X-CLOE
-#: Properties") fails for SIMUBF's C = 1 + 1.6q⁻¹ + 0.9q⁻² (min Re 1/C(e^jω) = −3.0), so with a
-#: decreasing gain its noise parameters converge slowly; CLID's variable forgetting
+#: X-CLOE's convergence condition 1/C − λ2/2 strictly positive real (001_d05c7d16d2c69aac.txt,
+#: "X-CLOE Properties") fails for SIMUBF's C = 1 + 1.6q⁻¹ + 0.9q⁻² (min Re 1/C(e^jω) = −3.0), so
+#: with a decreasing gain its noise parameters converge slowly; CLID's variable forgetting
 #: (0.95 < lam1, lam0 < 1) forgets the initial transient. Both rows are printed.
 XCLOE_VF = GainSchedule(lam1=0.95, lam0=0.995)
 TITLES = dict(ALGORITHM_TITLES, xcloe_vf="X-CLOE (var. forget. .95/.995)")
-SEED_TABLE = {  # seeds/001, "File SIMUBF – comparison of identified models"
+SEED_TABLE = {  # 001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models"
     "afcloe": (-1.4689, 0.6699, 0.991, 0.5276, 0.03176, 0.0092),
     "cloe": (-1.476, 0.6674, 0.9592, 0.4862, 0.03181, 0.0284),
     "fcloe": (-1.4692, 0.6704, 0.9591, 0.5152, 0.03175, 0.0085),

@@ -5,16 +5,19 @@ Subscribes the estimator's outputs (README, "Topics"):
 * ``<prefix>/model`` (JointState: ``name`` = parameter names, ``position`` = θ̂, ``velocity`` =
   standard deviations √(σ̂² diag F) from the adaptation gain F and the error variance σ̂²);
 * ``<prefix>/validation`` (JointState of ``samples, rn_max, rn_threshold, loss, nu_gap,
-  fit_percent, pole_distance, rn0…``);
+  fit_percent, pole_distance, rn0…`` and the bounds the estimator validated with,
+  ``rn_practical_threshold, pole_distance_threshold, nu_gap_threshold, fit_percent_threshold``;
+  :func:`clid_ros.core.validation.validation_channels`);
 * the estimator's progress ``clid/status/estimator`` (String JSON ``sample, samples, rate``;
   derived from the prefix: ``/a/b`` → ``/a/status/b``);
 * ``/diagnostics`` (status ``clid_ros: estimator``: level, message and the counters).
 
 and shows the parameters with their standard deviations and trend (change over the last N
 estimates), the sample count and rate, each validation test with its value, bound and verdict
-(Landau, seeds/001, "Validation of models identified in closed loop": ``|RN(i)| ≤ 2.17/√N``,
-pole closeness, Vinnicombe ν-gap; bounds of :mod:`clid_ros.core.validation`), and the
-diagnostics counters (gaps, NaNs skipped, resets).
+(Landau, 001_d05c7d16d2c69aac.txt, "Validation of models identified in closed loop":
+``|RN(i)| ≤ 2.17/√N``, pole closeness, Vinnicombe ν-gap; the bounds are the ones the estimator
+published, the defaults of :class:`clid_ros.core.validation.Thresholds` where it published none,
+and the screen says so), and the diagnostics counters (gaps, NaNs skipped, resets).
 
 The screen is a pure function, :func:`render`, of a small :class:`MonitorState` (unit-tested
 without ROS); the rclpy part only converts messages into ``MonitorState.on_*`` calls. On a TTY

@@ -36,7 +36,8 @@ from clid_ros.core.errors import DataError, ParameterError
 from clid_ros.core.lti import StreamFilter
 from clid_ros.core.poly import RST, char_poly, is_schur_stable, pmul
 
-# seeds/000 Example 1: e^{-0.1 s}/(s+1) at T = 0.1 by ZOH (one sample dead time + ZOH delay)
+# Rivera, 000_fd42851cc57276d6.txt, "Example 1": e^{-0.1 s}/(s+1) at T = 0.1 by ZOH (one sample dead
+# time + ZOH delay)
 A_FO = np.array([1.0, -np.exp(-0.1)])
 B_FO = np.array([0.0, 0.0, 1.0 - np.exp(-0.1)])
 N_MODEL = 100
@@ -213,7 +214,8 @@ def test_imc_pid_equals_imc_controller(k: float, tau: float, theta: float, lam: 
 
 
 def test_imc_pid_fifth_order_closed_loop() -> None:
-    # seeds/000 ITCLI: fifth-order plant 1/(s+1)^5 under an IMC-tuned PID with filter
+    # Rivera, 000_fd42851cc57276d6.txt, "ITCLI": fifth-order plant 1/(s+1)^5 under an IMC-tuned PID
+    # with filter
     ts = 0.1
     num, den, _ = cont2discrete(([1.0], np.poly([-1.0] * 5)), ts, method="zoh")
     B = np.asarray(num, dtype=float).ravel()
@@ -284,7 +286,8 @@ def test_dmc_seed_closed_loop() -> None:
         y, _ = closed_loop(dmc, B_FO, A_FO, np.ones(800))
         assert_allclose(y[-50:], 1.0, atol=1e-6, err_msg=f"Λ={lam}: zero steady-state error")
         rise[lam] = int(np.argmax(y >= 1.0 - np.exp(-1.0)))
-    # seeds/000: Λ=20 slow, Λ=3 similar to open loop, Λ=0.5 fast tuning
+    # Rivera, 000_fd42851cc57276d6.txt, "Example 1": Λ=20 slow, Λ=3 similar to open loop, Λ=0.5 fast
+    # tuning
     open_loop_rise = 1 + 10  # one sample of dead time + τ = 1 = 10 samples
     assert rise[20.0] > rise[3.0] > rise[0.5], f"rise times {rise}"
     assert 0.5 * open_loop_rise <= rise[3.0] <= 2.0 * open_loop_rise, f"rise times {rise}"
@@ -353,7 +356,8 @@ def test_dmc_constrained_bounds_respected() -> None:
 def test_dmc_constrained_step_is_qp_optimum(
     lo: float, hi: float, r_now: float, at_bound: bool
 ) -> None:
-    # the cost of seeds/000 written from its definition, minimised by another solver
+    # the cost of Rivera, 000_fd42851cc57276d6.txt, "Example 1", written from its definition,
+    # minimised by another solver
     rng = np.random.default_rng(4)
     dmc = seed_dmc(3.0, u_min=lo, u_max=hi)
     dmc.run(rng.uniform(-1, 1, 40), rng.uniform(-1, 1, 40))  # some history

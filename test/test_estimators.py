@@ -4,15 +4,15 @@ Reference facts, none taken from the code under test:
 
 * noise-free ARX data: recursive least squares is the regularised batch least-squares solution
   ``θ̂ = (F0⁻¹ + Σ φφᵀ)⁻¹ Σ φ y``, whose distance to the truth is ``F(t) F0⁻¹ θ`` (bounded below);
-* straightforward numpy implementations of the PAA of Landau, seeds/001 ("CLOE – The Parameter
-  Adaptation Algorithm": ``F(t+1) = [F − FΦΦᵀF/(λ1/λ2 + ΦᵀFΦ)]/λ1``,
+* straightforward numpy implementations of the PAA of Landau, 001_d05c7d16d2c69aac.txt ("The
+  Parameter Adaptation Algorithm": ``F(t+1) = [F − FΦΦᵀF/(λ1/λ2 + ΦᵀFΦ)]/λ1``,
   ``θ̂(t+1) = θ̂(t) + F(t+1)Φ(t)ε⁰(t+1)``) with the *standard* (symmetrised) covariance update, the
   open-loop output-error predictor, the closed-loop predictor ``S û = −R ŷ + T r``, the filters
   ``S/P̂`` of F-CLOE/AF-CLOE and X-CLOE's ``ε_CLf = ε_CL/S`` — written from the seed's equations;
-* the SIMUBF truth ``A = 1 − 1.5q⁻¹ + 0.7q⁻²``, ``B = q⁻¹ + 0.5q⁻²`` (seeds/001, "File SIMUBF")
-  for Monte-Carlo bias checks; the X-CLOE identity ``H* = C*S − A*S − B*R`` (seeds/001,
-  "Identification in Closed Loop of ARMAX Models") under which the predictor error is the white
-  noise ``e`` itself;
+* the SIMUBF truth ``A = 1 − 1.5q⁻¹ + 0.7q⁻²``, ``B = q⁻¹ + 0.5q⁻²`` (001_d05c7d16d2c69aac.txt,
+  "File SIMUBF") for Monte-Carlo bias checks; the X-CLOE identity ``H* = C*S − A*S − B*R``
+  (001_d05c7d16d2c69aac.txt, "Identification in Closed Loop of ARMAX Models") under which the
+  predictor error is the white noise ``e`` itself;
 * the closed form ``λ1(k) = 1 − (1 − λ1(0)) λ0ᵏ`` of the variable forgetting factor and the
   exponentially weighted least-squares solution for fixed forgetting.
 """
@@ -45,13 +45,14 @@ from clid_ros.core.scenarios import Setup, build
 
 ALGS = ("rls", "cloe", "fcloe", "afcloe", "xcloe")
 
-# Landau, seeds/001, "File SIMUBF": plant and RST controller
+# Landau, 001_d05c7d16d2c69aac.txt, "File SIMUBF": plant and RST controller
 A_TRUE = np.array([1.0, -1.5, 0.7])
 B_TRUE = np.array([0.0, 1.0, 0.5])
 C_SIMUBF = np.array([1.0, 1.6, 0.9])
 THETA_TRUE = np.array([-1.5, 0.7, 1.0, 0.5])  # a1, a2, b1, b2
 SIMUBF_RST = RST.of([0.8659, -1.2763, 0.5204], [1.0, -0.6283, -0.3717], [0.11])
-# seeds/001 "An interesting connection CL/OL": R = 0, S = T = 1 gives the open-loop algorithms
+# 001_d05c7d16d2c69aac.txt "An interesting connection CL/OL": R = 0, S = T = 1 gives the open-loop
+# algorithms
 OPEN_LOOP = RST.of([0.0], [1.0], [1.0])
 
 NUMBA = accel.backend_name() == "numba"
@@ -78,7 +79,8 @@ def _strictly_stable(p: np.ndarray) -> bool:
 def _paa_step(
     theta: np.ndarray, F: np.ndarray, Phi: np.ndarray, eps0: float, lam1: float, lam2: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """seeds/001: F(t+1) = [F − FΦΦᵀF/(λ1/λ2 + ΦᵀFΦ)]/λ1 (symmetrised); θ += F(t+1) Φ ε⁰."""
+    """001_d05c7d16d2c69aac.txt, "The Parameter Adaptation Algorithm":
+    F(t+1) = [F − FΦΦᵀF/(λ1/λ2 + ΦᵀFΦ)]/λ1 (symmetrised); θ += F(t+1) Φ ε⁰."""
     FPhi = F @ Phi
     F_new = (F - np.outer(FPhi, FPhi) / (lam1 / lam2 + Phi @ FPhi)) / lam1
     F_new = 0.5 * (F_new + F_new.T)
@@ -128,7 +130,8 @@ def reference_closed_loop(
     filter_P: np.ndarray | None = None,
     nc: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """RLS / CLOE / F-CLOE / AF-CLOE / X-CLOE written from seeds/001 ("The CLOE Algorithms").
+    """RLS / CLOE / F-CLOE / AF-CLOE / X-CLOE written from 001_d05c7d16d2c69aac.txt ("The CLOE
+    Algorithms").
 
     Closed-loop predictor ``S û(t) = −R ŷ(t) + T r(t)``; ``φ(t) = [−ŷ(t) …, û(t−d) …]`` (RLS: the
     measured y and u); ``Φ = (S/P̂) φ`` for F-CLOE/AF-CLOE once a Schur-stable ``P̂ = ÂS + B̂R``
@@ -481,7 +484,7 @@ def test_pure_and_numba_kernels_agree(alg: str, simubf5000: LoopData) -> None:
 
 
 # ----------------------------------------------------------------------------------------------
-# 5. Monte-Carlo bias on SIMUBF (seeds/001 "CLOE Properties"; table "File SIMUBF")
+# 5. Monte-Carlo bias on SIMUBF (001_d05c7d16d2c69aac.txt "CLOE Properties"; table "File SIMUBF")
 # ----------------------------------------------------------------------------------------------
 
 MC_SEEDS = range(20)
@@ -533,7 +536,8 @@ def test_cloe_family_unbiased_on_simubf(
 
 @needs_numba
 def test_xcloe_close_and_rls_biased_on_simubf(mc_simubf: list[tuple[RST, LoopData]]) -> None:
-    # SIMUBF's C = 1 + 1.6q⁻¹ + 0.9q⁻² violates X-CLOE's condition 1/C − λ/2 SPR (seeds/001):
+    # SIMUBF's C = 1 + 1.6q⁻¹ + 0.9q⁻² violates X-CLOE's condition 1/C − λ/2 SPR
+    # (001_d05c7d16d2c69aac.txt, "X-CLOE Properties"):
     # only a looser agreement is expected (the seed's table has b2 = 0.3775 for X-CLOE)
     assert min_real_part_minus_half(C_SIMUBF) < 0
     assert_allclose(mc_mean(mc_simubf, "xcloe"), THETA_TRUE, atol=0.05, err_msg="X-CLOE mean")
@@ -715,7 +719,8 @@ def test_xcloe_recovers_spr_noise_polynomial_on_long_data() -> None:
 
 def test_xcloe_predictor_error_is_the_white_noise_with_true_parameters() -> None:
     """With Â = A, B̂ = B, Ĥ* = C*S − A*S − B*R the X-CLOE predictor is the optimal closed-loop
-    predictor (seeds/001) and ε_CL(t) = σ e(t) exactly (zero initial conditions everywhere)."""
+    predictor (001_d05c7d16d2c69aac.txt, "X-CLOE – the algorithm") and ε_CL(t) = σ e(t) exactly
+    (zero initial conditions everywhere)."""
     seed = 5
     setup = build("simubf", seed=seed, overrides={"plant": {"C": [1.0, 0.5]}})
     data = simulate(setup)
@@ -742,7 +747,8 @@ def test_xcloe_noise_order_and_polynomial(na: int, nb: int, d: int, nc: int) -> 
     A = np.concatenate([[1.0], 0.3 * rng.standard_normal(na)])
     B = np.concatenate([np.zeros(d + 1), rng.standard_normal(nb)])
     C = np.concatenate([[1.0], 0.3 * rng.standard_normal(nc)])
-    # H* = C*S − A*S − B*R with A = 1 + q⁻¹A*, B = q⁻¹B*, C = 1 + q⁻¹C* (seeds/001)
+    # H* = C*S − A*S − B*R with A = 1 + q⁻¹A*, B = q⁻¹B*, C = 1 + q⁻¹C*
+    # (001_d05c7d16d2c69aac.txt, "Identification in Closed Loop of ARMAX Models")
     parts = [np.convolve(C[1:], ctrl.S), -np.convolve(A[1:], ctrl.S), -np.convolve(B[1:], ctrl.R)]
     H = np.zeros(max(p.size for p in parts))
     for p in parts:

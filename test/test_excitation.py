@@ -144,7 +144,8 @@ def test_disabled_keeps_advancing_and_amplitude_changes_between_samples() -> Non
 
 # --------------------------------------------------------------------------- Rivera
 def test_rivera_design_reproduces_seed_example() -> None:
-    # Rivera, seeds/000, "Example 1"/"Example 2": T_sw = 1.4 min, n_r = 4, 21-minute cycle, T = 0.1
+    # Rivera, 000_fd42851cc57276d6.txt, "Example 1"/"Example 2": T_sw = 1.4 min, n_r = 4, 21-minute
+    # cycle, T = 0.1
     d = rivera_prbs_design(1.05, 1.05, 2.0, 3.0, 0.1)
     assert d.switching_time == 1.4
     assert d.divider == 14

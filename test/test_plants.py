@@ -18,7 +18,7 @@ from clid_ros.core.plants import (
     zoh_discretize,
 )
 
-# SIMUBF data-generation plant (Landau, seeds/001, "File SIMUBF")
+# SIMUBF data-generation plant (Landau, 001_d05c7d16d2c69aac.txt, "File SIMUBF")
 A_SIMUBF = [1.0, -1.5, 0.7]
 B_SIMUBF = [0.0, 1.0, 0.5]
 C_SIMUBF = [1.0, 1.6, 0.9]
@@ -224,7 +224,7 @@ def test_closed_loop_stepping() -> None:
 
 
 def test_zoh_fopdt_integer_delay_closed_form() -> None:
-    # Rivera, seeds/000 "Example 1": e^{-0.1 s}/(s+1) at T = 0.1
+    # Rivera, 000_fd42851cc57276d6.txt "Example 1": e^{-0.1 s}/(s+1) at T = 0.1
     B, A = zoh_discretize([1.0], [1.0, 1.0], 0.1, 0.1)
     a = math.exp(-0.1)
     assert_allclose(B, [0.0, 0.0, 1.0 - a], rtol=0, atol=1e-12, err_msg="FOPDT B")

@@ -1,10 +1,11 @@
 """Tests of clid_ros.core.poly against hand computations, closed forms and numpy/scipy.
 
 Reference facts: products and sums of polynomials expanded by hand; the SIMUBF closed-loop
-polynomial ``P = A S + B R`` expanded by hand from the seed's coefficients (Landau, seeds/001,
-"File SIMUBF"); the algebraic identity ``Syp + Syr = (A S + B R)/P = 1``; the integrator of ``S``
-(``S(1) = 0``) and ``T(1) = R(1) = 0.11`` of the SIMUBF controller; ``numpy.roots`` for stability;
-``scipy.signal.freqz`` for frequency responses; ``Σ a^{2k} = 1/(1 - a²)`` for an H2 norm.
+polynomial ``P = A S + B R`` expanded by hand from the seed's coefficients (Landau,
+001_d05c7d16d2c69aac.txt, "File SIMUBF"); the algebraic identity ``Syp + Syr = (A S + B R)/P = 1``;
+the integrator of ``S`` (``S(1) = 0``) and ``T(1) = R(1) = 0.11`` of the SIMUBF controller;
+``numpy.roots`` for stability; ``scipy.signal.freqz`` for frequency responses;
+``Σ a^{2k} = 1/(1 - a²)`` for an H2 norm.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from clid_ros.core.poly import (
     trim,
 )
 
-# Landau, seeds/001, "File SIMUBF"
+# Landau, 001_d05c7d16d2c69aac.txt, "File SIMUBF"
 A_SIMUBF = [1.0, -1.5, 0.7]
 B_SIMUBF = [0.0, 1.0, 0.5]
 R_SIMUBF = [0.8659, -1.2763, 0.5204]
@@ -164,7 +165,8 @@ def test_roots_trim_degree_delay() -> None:
 def test_rst_for_injection() -> None:
     rst = simubf_rst()
     act = rst.for_injection("actuator")
-    assert_array_equal(act.T, S_SIMUBF, err_msg="actuator injection: T = S (seeds/001)")
+    # 001_d05c7d16d2c69aac.txt, "CLID Toolbox": excitation at the plant input, T = S
+    assert_array_equal(act.T, S_SIMUBF, err_msg="actuator injection: T = S")
     assert_array_equal(act.R, R_SIMUBF)
     assert_array_equal(act.S, S_SIMUBF)
     assert rst.for_injection("setpoint") is rst

@@ -2,11 +2,12 @@
 
 Reference facts, none taken from the code under test:
 
-* the uncorrelation statistic written from its formula (Landau, seeds/001, "« Uncorrelation »
-  Test") and the seed's bounds ``2.17/√1024 = 0.0678``, ``2.17/√256 = 0.136``;
+* the uncorrelation statistic written from its formula (Landau, 001_d05c7d16d2c69aac.txt,
+  "« Uncorrelation » Test") and the seed's bounds ``2.17/√1024 = 0.0678``, ``2.17/√256 = 0.136``;
 * ``P(|Z| > 2.17) = 0.030`` for independent white sequences, and Bartlett's formula
   ``cov(RN(i), RN(j)) ≈ (1/N) Σ_k ρ_ε(k) ρ_ŷ(k + i − j)`` for coloured ones;
-* the scenario's noise scaling ``R(0) = σ² ‖C S / P‖²₂ = 0.032`` (seeds/001 table, 0.031–0.032);
+* the scenario's noise scaling ``R(0) = σ² ‖C S / P‖²₂ = 0.032`` (001_d05c7d16d2c69aac.txt,
+  "File SIMUBF – comparison of identified models": 0.031–0.032);
 * Vinnicombe's ν-gap (IEEE TAC 38(9), 1993): ``δν(k1, k2) = |k1 − k2|/√((1+k1²)(1+k2²))`` for
   static gains; the stability-margin theorem "C stabilises P1 but not P2 ⇒ δν(P1, P2) ≥ b(P1, C)"
   which with ``P1 = 0, C = 0`` gives ``δν(0, P2) = 1`` for every unstable ``P2``; the winding
@@ -86,7 +87,8 @@ def test_uncorrelation_test_matches_the_formula() -> None:
     N, imax = 1024, 4
     yhat = lfilter([1.0], [1.0, -0.7], rng.standard_normal(N)) + 0.3
     eps = 0.5 + rng.standard_normal(N) + 0.2 * np.concatenate([[0.0, 0.0], yhat[:-2]])
-    # seeds/001: ε centred; R(i) = 1/N Σ_t ε(t) ŷ(t−i);  RN(i) = R(i)/[(1/N Σŷ²)(1/N Σε²)]^½
+    # 001_d05c7d16d2c69aac.txt, "Statistical Model Validation":
+    # ε centred; R(i) = 1/N Σ_t ε(t) ŷ(t−i);  RN(i) = R(i)/[(1/N Σŷ²)(1/N Σε²)]^½
     e = eps - eps.mean()
     expected = np.zeros(imax + 1)
     for i in range(imax + 1):
@@ -176,7 +178,8 @@ def test_true_model_uncorrelation_and_loss(true_model_results: list[ValidationRe
         )
         assert res.rn_max < 0.15 * 1.5, "far beyond the practical bound 0.15"
     loss = np.mean([res.loss for res in true_model_results])
-    assert_allclose(loss, 0.032, rtol=0.05, err_msg="R(0) = σ²‖CS/P‖² = 0.032 (seeds/001)")
+    # 001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models": R(0) 0.031–0.032
+    assert_allclose(loss, 0.032, rtol=0.05, err_msg="R(0) = σ²‖CS/P‖² = 0.032")
     assert np.median([res.nu_gap for res in true_model_results]) < 0.05
 
 
@@ -319,7 +322,8 @@ def test_identified_closed_loop_recovers_BT_over_P_noise_free(noise_free: LoopDa
 
 
 # ----------------------------------------------------------------------------------------------
-# 6. open-loop RLS vs AF-CLOE (seeds/001 table: RLS RN max 0.0843 > 0.0678, AF-CLOE 0.0092)
+# 6. open-loop RLS vs AF-CLOE (001_d05c7d16d2c69aac.txt, "File SIMUBF –
+# comparison of identified models": RLS RN max 0.0843 > 0.0678, AF-CLOE 0.0092)
 # ----------------------------------------------------------------------------------------------
 
 

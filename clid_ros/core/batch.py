@@ -2,13 +2,13 @@
 
 Two uses:
 
-* the *identified closed loop* of the validation (seeds/001, "Closed loop poles/Sensitivity
-  functions Estimation": the closed-loop transfer r → y fitted with an open-loop algorithm on the
-  same signals), :func:`fit_oe`;
+* the *identified closed loop* of the validation (001_d05c7d16d2c69aac.txt, "Closed loop
+  poles/Sensitivity functions Estimation": the closed-loop transfer r → y fitted with an open-loop
+  algorithm on the same signals), :func:`fit_oe`;
 * an independent reference for the recursive CLOE family: the batch closed-loop output-error
   estimate ``argmin_θ Σ (y(t) − ŷ(t, θ))²`` with ``ŷ = B̂ T / (Â S + B̂ R) · r`` — the criterion
-  CLOE minimises asymptotically (seeds/001, "Criterion minimized by CLOE algorithms"),
-  :func:`fit_cloe_batch`.
+  CLOE minimises asymptotically (001_d05c7d16d2c69aac.txt, "Criterion minimized by CLOE
+  algorithms"), :func:`fit_cloe_batch`.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Closed-loop simulation, one sample at a time, in exactly the order the ROS nodes use.
 
-Per sample ``t`` (timing of DESIGN.md, "Two clocks"):
+Per sample ``t`` (the lock-step timing of README, "Clocks"):
 
 1. the plant measures ``y(t)`` (depends on ``u(t−1)``, … and the noise at ``t``);
 2. the excitation node produces ``x(t)``;

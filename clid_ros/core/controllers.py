@@ -8,8 +8,8 @@ produces ``y(t+1)`` (the plant numerator has ``B[0] = 0``). Every controller the
 * ``run(y_array, r_array) -> u_array``: repeated ``step`` from the current state (for open-loop
   evaluation on recorded ``y``; chunk-safe: two runs on consecutive chunks equal one run);
 * ``reset()``: back to zero initial conditions (all past ``y``, ``r``, ``u`` and internal states 0);
-* ``to_rst()``: the linear controller ``S u = -R y + T r`` (Landau, seeds/001, "Notations"), exact
-  when the controller is linear, the unconstrained equivalent otherwise;
+* ``to_rst()``: the linear controller ``S u = -R y + T r`` (Landau, 001_d05c7d16d2c69aac.txt,
+  "Notations"), exact when the controller is linear, the unconstrained equivalent otherwise;
 * ``description()``: a JSON-able dict ``{"type", "settings", "rst": {"R","S","T"}, "linear"}``;
   ``"linear"`` is ``True`` when ``rst`` reproduces the controller exactly, ``False`` when output
   limits / input bounds make the controller nonlinear and ``rst`` is only its unconstrained
@@ -224,7 +224,8 @@ def check_controller(rst: RST, *, allow_unstable: bool = False, tol: float = 1e-
 class RSTController(Controller):
     """Direct-form RST controller ``S(q⁻¹) u(t) = -R(q⁻¹) y(t) + T(q⁻¹) r(t)``.
 
-    Landau, seeds/001, "Notations" (``K = R/S``). Realised literally as the difference equation
+    Landau, 001_d05c7d16d2c69aac.txt, "Notations" (``K = R/S``). Realised literally as the
+    difference equation
 
         ``u(t) = [Σ_i t_i r(t-i) - Σ_i r_i y(t-i) - Σ_{i≥1} s_i u(t-i)] / s0``
 
@@ -321,7 +322,7 @@ class PID(Controller):
     ``t = 0``) is what the RST form with zero initial conditions does too.
 
     ITCLI's fifth-order plant is run under "PI-PID-PID with filter controllers tuned using the IMC
-    tuning rules" (Rivera, seeds/000, ITCLI); see ``imc_pid_fopdt``.
+    tuning rules" (Rivera, 000_fd42851cc57276d6.txt, "ITCLI"); see ``imc_pid_fopdt``.
     """
 
     kind = "pid"
@@ -545,8 +546,8 @@ def half_rule_fopdt(
 
         ``τ = τ1 + τ2/2``,  ``θ = θ0 + τ2/2 + Σ_{i≥3} τi``.
 
-    ``1/(s+1)^5`` (ITCLI's fifth-order plant, seeds/000) gives ``(1, 1.5, 3.5)``.
-    Returns ``(k, tau, theta)``.
+    ``1/(s+1)^5`` (ITCLI's fifth-order plant, 000_fd42851cc57276d6.txt, "ITCLI") gives
+    ``(1, 1.5, 3.5)``. Returns ``(k, tau, theta)``.
     """
     kv = _real("k", k)
     if isinstance(time_constants, str | bytes):
@@ -589,10 +590,11 @@ def step_response_from_tf(B: ArrayLike, A: ArrayLike, n: int) -> FloatArray:
 
 
 class DMC(Controller):
-    """Dynamic Matrix Control (step-response MPC) of seeds/000, Examples 1-2.
+    """Dynamic Matrix Control (step-response MPC) of Rivera, 000_fd42851cc57276d6.txt, "Example 1"
+    and "Example 2".
 
-    Rivera, seeds/000, "Example 1: No Noise, Unconstrained": "unconstrained MPC control for p = 50,
-    m = 5, Γ = 1 and Λ = 20, 3, and 0.5" on ``e^{-0.1s}/(s+1)`` at ``T = 0.1``.
+    Rivera, 000_fd42851cc57276d6.txt, "Example 1: No Noise, Unconstrained": "unconstrained MPC
+    control for p = 50, m = 5, Γ = 1 and Λ = 20, 3, and 0.5" on ``e^{-0.1s}/(s+1)`` at ``T = 0.1``.
 
     Model: step-response coefficients ``s_1 … s_N`` (``N ≥ p``), ``s_l = s_N`` for ``l ≥ N``.
     At sample ``t`` the moves ``Δu(t), …, Δu(t+m-1)`` minimise

@@ -1,12 +1,12 @@
 """Recursive closed-loop estimators: open-loop RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE.
 
 All five share one parameter adaptation algorithm (PAA) and one sample loop
-(:mod:`clid_ros.core.kernels`, equations in its docstring; Landau, seeds/001 "The CLOE
-Algorithms", "X-CLOE – the algorithm", "CLOE – The Parameter Adaptation Algorithm"). The
+(:mod:`clid_ros.core.kernels`, equations in its docstring; Landau, 001_d05c7d16d2c69aac.txt,
+"The CLOE Algorithms", "X-CLOE – the algorithm", "The Parameter Adaptation Algorithm"). The
 per-sample API (:meth:`Estimator.update`) and the batch API (:meth:`Estimator.run`) call the same
 kernel and therefore give identical numbers.
 
-Gain schedules (CLID ``lam1``/``lam0``, seeds/001 "CLID Toolbox"):
+Gain schedules (CLID ``lam1``/``lam0``, 001_d05c7d16d2c69aac.txt "CLID Toolbox"):
 
 * decreasing gain: ``lam1 = 1`` (``lam0`` irrelevant);
 * fixed forgetting: ``0 < lam1 < 1``, ``lam0 = 1``;
@@ -208,7 +208,8 @@ class Trajectory:
 
 
 def xcloe_noise_order(na: int, nb: int, d: int, nc: int, ctrl: RST) -> int:
-    """``nH = max(nC + nS, nA + nS, nB + d + nR)`` for ``H* = C*S - A*S - B*R`` (seeds/001)."""
+    """``nH = max(nC + nS, nA + nS, nB + d + nR)`` for ``H* = C*S - A*S - B*R``
+    (001_d05c7d16d2c69aac.txt, "Identification in Closed Loop of ARMAX Models")."""
     ns = ctrl.S.size - 1
     nr = ctrl.R.size - 1
     return max(nc + ns, na + ns, nb + d + nr)
@@ -220,7 +221,7 @@ def xcloe_noise_polynomial(
     """Recover ``C`` from X-CLOE's ``H*``: ``C* S = H* + A* S + B* R`` (least squares in C*).
 
     With ``A = 1 + q⁻¹A*``, ``B = q⁻¹B*``, ``C = 1 + q⁻¹C*`` and ``H* = C*S − A*S − B*R``
-    (seeds/001, "Identification in Closed Loop of ARMAX Models").
+    (001_d05c7d16d2c69aac.txt, "Identification in Closed Loop of ARMAX Models").
     """
     hh = np.asarray(h, dtype=float)
     Astar = np.asarray(A, dtype=float)[1:]
@@ -478,8 +479,8 @@ def identify(
 ) -> tuple[Estimator, Trajectory]:
     """Run one estimator over recorded data; F-CLOE ``two_pass`` first runs CLOE for its filter.
 
-    ``two_pass`` reproduces CLID's ``fcloe`` usage (seeds/001: "F-CLOE needs an « estimated model »
-    for filtering … a model identified with CLOE").
+    ``two_pass`` reproduces CLID's ``fcloe`` usage (001_d05c7d16d2c69aac.txt, "CLID Toolbox":
+    "F-CLOE needs an « estimated model » for filtering … a model identified with CLOE").
     """
     if two_pass and config.algorithm == "fcloe" and config.filter_model is None:
         first = Estimator(config.with_(algorithm="cloe"), controller, pure=pure)

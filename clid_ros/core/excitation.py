@@ -16,11 +16,11 @@ with a unit shape ``s(k) ∈ [-1, 1]`` that is periodic with ``period_samples``.
 sample index keeps advancing while the signal is disabled, so re-enabling resumes the sequence
 where the clock is, not where it was switched off.
 
-Sources: Rivera, seeds/000 (ITCLI), "Example 1" and "Example 2" (PRBS with T_sw = 1.4 min,
-n_r = 4, a 21-minute cycle); Schoukens et al., seeds/003, Section IV "Periodic signals" and
-Section VI.D (multisines on a selected set of frequencies, odd multisines); M. R. Schroeder,
-"Synthesis of low-peak-factor signals and binary sequences with low autocorrelation", IEEE Trans.
-Inf. Theory 16(1):85-89, 1970 (the phases).
+Sources: Rivera, 000_fd42851cc57276d6.txt (ITCLI), "Example 1" and "Example 2" (PRBS with T_sw = 1.4
+min, n_r = 4, a 21-minute cycle); Schoukens et al., 003_7d7a14986243d5ce.txt, Section IV "Periodic
+signals" and Section VI.D (multisines on a selected set of frequencies, odd multisines); M. R.
+Schroeder, "Synthesis of low-peak-factor signals and binary sequences with low autocorrelation",
+IEEE Trans. Inf. Theory 16(1):85-89, 1970 (the phases).
 """
 
 from __future__ import annotations
@@ -200,7 +200,8 @@ def _gf2_matpow(m: NDArray[np.int64], e: int) -> NDArray[np.int64]:
 
 
 class Prbs(Excitation):
-    """Maximum-length PRBS held for ``divider`` samples per bit (Rivera, seeds/000, "Example 1").
+    """Maximum-length PRBS held for ``divider`` samples per bit (Rivera, 000_fd42851cc57276d6.txt,
+    "Example 1").
 
     The bit sequence ``b(j) ∈ {0, 1}``, ``j = 0, 1, …``, is ``scipy.signal.max_len_seq(registers,
     state=state)`` (its default taps; a Fibonacci LFSR, period ``N = 2**registers − 1``) continued
@@ -349,7 +350,8 @@ def rivera_prbs_design(
     beta_s: float,
     sample_time: float,
 ) -> RiveraPrbsDesign:
-    """Rivera's PRBS design from the dominant time constant (seeds/000, "Example 1")::
+    """Rivera's PRBS design from the dominant time constant
+    (000_fd42851cc57276d6.txt, "Example 1")::
 
         T_sw ≤ 2.8·τ_dom^L / α_s,          N_s = 2**n_r − 1 ≥ 2π·β_s·τ_dom^H / T_sw.
 
@@ -419,7 +421,8 @@ def schroeder_phases(n_harmonics: int) -> FloatArray:
 
 
 class Multisine(Excitation):
-    """Periodic Schroeder multisine (Schoukens et al., seeds/003, Sections IV and VI.D)::
+    """Periodic Schroeder multisine (Schoukens et al., 003_7d7a14986243d5ce.txt, Sections IV and
+    VI.D)::
 
         s(k) = c · Σ_{i=1..K} cos(2π·h_i·k/P + φ_i),    φ_i = −π·i·(i−1)/K   (Schroeder 1970),
         u(k) = offset + amplitude · s(k),
@@ -432,7 +435,8 @@ class Multisine(Excitation):
     ``harmonics`` is an explicit list of distinct integers ``1 ≤ h < P/2``, or a grid up to
     ``k_max`` (default: the largest harmonic below ``P/2``): ``"all"`` (1, 2, 3, …), ``"odd"``
     (1, 3, 5, …), ``"odd-odd"`` (1, 5, 9, …, i.e. h ≡ 1 mod 4; leaves the even and the 3-mod-4
-    lines free to detect nonlinear distortions, seeds/003, Section VI.F). The DC term is ``offset``.
+    lines free to detect nonlinear distortions, 003_7d7a14986243d5ce.txt, Section VI.F). The DC term
+    is ``offset``.
     """
 
     def __init__(

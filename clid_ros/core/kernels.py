@@ -4,8 +4,8 @@ Everything here is plain loops over numpy arrays and scalars, so the *same* sour
 (the reference implementation) and compiled by ``numba.njit`` (``clid_ros.core.accel``); per-sample
 and batch estimation both call :func:`run_block` (with a block of one sample, or of N).
 
-Algorithms (Landau, seeds/001, "The CLOE Algorithms", "X-CLOE – the algorithm"; direct approach
-"Identification in closed loop – direct approach"):
+Algorithms (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE Algorithms", "X-CLOE – the algorithm";
+direct approach "Identification in closed loop – direct approach"):
 
 * predictor controller  ``S û(t) = -R ŷ(t) + T r(t)``  (``T = S`` for actuator injection)
 * regressor  ``φ(t) = [-ŷ(t) … -ŷ(t-nA+1), û(t-d) … û(t-d-nB+1)]`` (RLS: measured y, u)
@@ -14,14 +14,14 @@ Algorithms (Landau, seeds/001, "The CLOE Algorithms", "X-CLOE – the algorithm"
 * observation vector  ``Φ = φ`` (RLS, CLOE, X-CLOE), ``Φ = (S/P̂) φ`` (F-CLOE with a fixed P̂,
   AF-CLOE with ``P̂(t) = Â(t) S + B̂(t) R``, adopted only when Schur-stable)
 * PAA  ``F(t+1) = [F - FΦΦᵀF / (λ1/λ2 + ΦᵀFΦ)] / λ1``,  ``θ̂(t+1) = θ̂(t) + F(t+1) Φ ε⁰(t+1)``
-  (seeds/001 "CLOE – The Parameter Adaptation Algorithm"), with
+  (001_d05c7d16d2c69aac.txt, "The Parameter Adaptation Algorithm"), with
   ``λ1(t) = λ0 λ1(t-1) + 1 - λ0`` (CLID ``lam1``/``lam0``: decreasing gain, fixed or variable
   forgetting), optional constant trace, and a trace ceiling against covariance wind-up.
 * a posteriori prediction  ``ŷ(t+1) = θ̂ᵀ(t+1) φ(t)``.
 
 F is kept as ``U D Uᵀ`` (U unit upper triangular, D > 0) and updated by Bierman's UD measurement
 update, so it stays symmetric positive definite by construction (the textbook update went negative
-after ≈73k steps with λ1 = 0.99 — DESIGN.md, "Known traps").
+after ≈73k steps with λ1 = 0.99).
 """
 
 from __future__ import annotations

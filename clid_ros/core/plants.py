@@ -6,12 +6,12 @@ The discrete plant (q⁻¹ polynomials as in :mod:`clid_ros.core.poly`) is
 
 with ``e`` and ``w_u`` independent unit-variance white Gaussian sequences. Special cases:
 
-* ARMAX, Landau's data-generation plant (seeds/001, "File SIMUBF", "Plant model for data
-  generation"): ``D = A``, so that ``A y(t) = B u(t) + σ C e(t)`` exactly (``B`` is the full
+* ARMAX, Landau's data-generation plant (001_d05c7d16d2c69aac.txt, "File SIMUBF", "Plant model for
+  data generation"): ``D = A``, so that ``A y(t) = B u(t) + σ C e(t)`` exactly (``B`` is the full
   numerator ``q⁻ᵈ B'``; with ``σ_u > 0`` the input noise adds ``σ_u B w_u(t)``).
 * Output error: ``C = D = 1``, white measurement noise. With ``σ_u > 0`` this is Rivera's plant
-  ``y(t) = p(q)(u(t) + n1(t)) + n2(t)`` with white input and output disturbances (seeds/000,
-  "ITCLI", the fifth-order plant).
+  ``y(t) = p(q)(u(t) + n1(t)) + n2(t)`` with white input and output disturbances
+  (000_fd42851cc57276d6.txt, "ITCLI", the fifth-order plant).
 * Box–Jenkins: ``B/F`` for the plant and ``C/D`` for the noise.
 
 Timing of a sampled loop (the whole project uses it): at sample ``t`` the plant first produces
@@ -33,8 +33,8 @@ the same numbers.
 
 Continuous plants with dead time ``e^{-τs} N(s)/D(s)`` are sampled exactly under a zero-order hold
 by :func:`zoh_discretize` (Åström & Wittenmark, *Computer-Controlled Systems*, ch. 2, sampling of
-systems with a time delay); Rivera's ``e^{-0.1s}/(s+1)`` at ``T = 0.1`` (seeds/000, "Example 1")
-gives ``B = [0, 0, 1 - e^{-0.1}]``, ``A = [1, -e^{-0.1}]``.
+systems with a time delay); Rivera's ``e^{-0.1s}/(s+1)`` at ``T = 0.1`` (000_fd42851cc57276d6.txt,
+"Example 1") gives ``B = [0, 0, 1 - e^{-0.1}]``, ``A = [1, -e^{-0.1}]``.
 """
 
 from __future__ import annotations
@@ -161,8 +161,9 @@ class DiscretePlant:
 
     ``A`` is monic and ``B`` is the full numerator with ``B[0] == 0`` (``y(t)`` depends on
     ``u(t-1)`` and earlier); ``C`` and ``D`` are monic. ``A`` and ``D`` may be unstable (plants with
-    integrators, seeds/001 "Appendix"). The state starts at rest (all past inputs and noises zero).
-    See the module docstring for the per-sample timing and the noise draw order ``[e(t), w_u(t)]``.
+    integrators, 001_d05c7d16d2c69aac.txt "Appendix"). The state starts at rest (all past inputs and
+    noises zero). See the module docstring for the per-sample timing and the noise draw order
+    ``[e(t), w_u(t)]``.
 
     Stepping (:meth:`output` then :meth:`advance`) and the batch :meth:`simulate` share the state,
     so they can be mixed and chunked: the numbers are those of one ``lfilter`` pass over the
@@ -214,7 +215,8 @@ class DiscretePlant:
         seed: int = 0,
         sample_time: float = 1.0,
     ) -> DiscretePlant:
-        """ARMAX ``A y(t) = B [u(t) + σ_u w_u(t)] + σ C e(t)``, ``D = A`` (seeds/001 SIMUBF)."""
+        """ARMAX ``A y(t) = B [u(t) + σ_u w_u(t)] + σ C e(t)``, ``D = A``
+        (001_d05c7d16d2c69aac.txt, "File SIMUBF")."""
         a = check_monic(A, "A")
         return cls(B, a, C=C, D=a, sigma=sigma, sigma_u=sigma_u, seed=seed, sample_time=sample_time)
 
@@ -229,7 +231,8 @@ class DiscretePlant:
         seed: int = 0,
         sample_time: float = 1.0,
     ) -> DiscretePlant:
-        """Output-error plant ``y(t) = (B/F)[u(t) + σ_u w_u(t)] + σ e(t)`` (seeds/000, ITCLI)."""
+        """Output-error plant ``y(t) = (B/F)[u(t) + σ_u w_u(t)] + σ e(t)``
+        (000_fd42851cc57276d6.txt, "ITCLI")."""
         return cls(
             B,
             check_monic(F, "F"),

@@ -1,14 +1,14 @@
 """Polynomials in the backward shift operator q⁻¹ and RST closed-loop algebra.
 
-Conventions (Landau, seeds/001 "Notations"; CLID's conventions):
+Conventions (Landau, 001_d05c7d16d2c69aac.txt "Notations"; CLID's conventions):
 
 * A polynomial ``X(q⁻¹) = x0 + x1 q⁻¹ + … + xn q⁻ⁿ`` is the 1-D float array ``[x0, x1, …, xn]``.
 * The plant is ``A(q⁻¹) y(t) = B(q⁻¹) u(t) + C(q⁻¹) e(t)`` where ``A`` is monic and ``B`` is the
   *full* numerator ``q⁻ᵈ B'(q⁻¹)``, i.e. it carries the ``d + 1`` leading zeros of the pure delay
   and of the one-sample computation delay (``B = [0]*(d+1) + [b1, …, b_nb]``).
 * The controller is ``S(q⁻¹) u(t) = -R(q⁻¹) y(t) + T(q⁻¹) r(t)``.
-* The closed-loop characteristic polynomial is ``P = A S + B R`` (seeds/001, "Notations":
-  ``P(z⁻¹) = A(z⁻¹) S(z⁻¹) + z⁻ᵈ B(z⁻¹) R(z⁻¹)``).
+* The closed-loop characteristic polynomial is ``P = A S + B R`` (001_d05c7d16d2c69aac.txt,
+  "Notations": ``P(z⁻¹) = A(z⁻¹) S(z⁻¹) + z⁻ᵈ B(z⁻¹) R(z⁻¹)``).
 
 The roots of ``X(z⁻¹)`` in the z-plane are the roots of ``x0 zⁿ + x1 zⁿ⁻¹ + … + xn``, which is why
 ``numpy.roots`` applies directly to the coefficient array.
@@ -125,10 +125,12 @@ def is_schur_stable(p: ArrayLike) -> bool:
 
 @dataclass(frozen=True)
 class RST:
-    """A two-degree-of-freedom digital controller ``S u = -R y + T r`` (seeds/001, CLID ``cloe``).
+    """A two-degree-of-freedom digital controller ``S u = -R y + T r`` (001_d05c7d16d2c69aac.txt,
+    "R-S-T Controller"; CLID ``cloe``).
 
     Excitation added to the reference of a unit-feedback controller gives ``T = R``; excitation
-    added to the controller output (plant input) gives ``T = S`` (seeds/001, "CLID Toolbox").
+    added to the controller output (plant input) gives ``T = S`` (001_d05c7d16d2c69aac.txt, "CLID
+    Toolbox").
     """
 
     R: FloatArray
@@ -164,7 +166,8 @@ class RST:
 
 
 def char_poly(A: ArrayLike, B: ArrayLike, ctrl: RST) -> FloatArray:
-    """Closed-loop characteristic polynomial ``P = A S + B R`` (seeds/001, "Notations")."""
+    """Closed-loop characteristic polynomial ``P = A S + B R`` (001_d05c7d16d2c69aac.txt,
+    "Notations")."""
     return padd(pmul(A, ctrl.S), pmul(B, ctrl.R))
 
 
@@ -188,7 +191,8 @@ class TransferFunction:
 
 
 def sensitivities(A: ArrayLike, B: ArrayLike, ctrl: RST) -> dict[str, TransferFunction]:
-    """The four sensitivity functions of seeds/001 "Notations", plus the r→y transfer.
+    """The four sensitivity functions of 001_d05c7d16d2c69aac.txt "Notations", plus the r→y
+    transfer.
 
     ``Syp = A S / P``, ``Sup = -A R / P``, ``Syv = B S / P``, ``Syr = B R / P`` and
     ``Hyr = B T / P`` (the closed-loop transfer from the external reference).

@@ -5,18 +5,19 @@ excitation, the default number of samples and the default model structure, with 
 overrides. :func:`build` resolves it into a :class:`Setup` of ready objects; there is no
 scenario-specific code path anywhere else.
 
-* ``simubf`` — Landau, seeds/001 "DEMOCLID" / "File SIMUBF": ``A = 1 − 1.5q⁻¹ + 0.7q⁻²``,
-  ``B = q⁻¹ + 0.5q⁻²``, ``d = 0``, ``C = 1 + 1.6q⁻¹ + 0.9q⁻²``; RST ``R = 0.8659 − 1.2763q⁻¹ +
-  0.5204q⁻²``, ``S = 1 − 0.6283q⁻¹ − 0.3717q⁻²``, ``T = 0.11``; PRBS on the reference; N = 1024;
-  noise scaled so that the closed-loop error variance ``R(0) = σ²‖C S / P‖²₂ = 0.032`` (the table's
-  0.031–0.032). The PRBS (10 registers, divider 1, ±1) is our choice: the seed does not give it.
-* ``fopdt_mpc`` — Rivera, seeds/000 "Example 2": ``e^{−0.1s}/(s+1)`` sampled at T = 0.1 (ZOH),
-  unconstrained DMC ``p = 50``, ``m = 5``, ``Γ = 1``, ``Λ = 3`` (setpoint injection) or ``0.5``
-  (actuator injection), PRBS from Rivera's rule (τ = 1.05, α_s = 2, β_s = 3 → T_sw = 1.4,
+* ``simubf`` — Landau, 001_d05c7d16d2c69aac.txt "DEMOCLID" / "File SIMUBF":
+  ``A = 1 − 1.5q⁻¹ + 0.7q⁻²``, ``B = q⁻¹ + 0.5q⁻²``, ``d = 0``, ``C = 1 + 1.6q⁻¹ + 0.9q⁻²``; RST
+  ``R = 0.8659 − 1.2763q⁻¹ + 0.5204q⁻²``, ``S = 1 − 0.6283q⁻¹ − 0.3717q⁻²``, ``T = 0.11``; PRBS on
+  the reference; N = 1024; noise scaled so that the closed-loop error variance
+  ``R(0) = σ²‖C S / P‖²₂ = 0.032`` (the table's 0.031–0.032). The PRBS (10 registers, divider 1, ±1)
+  is our choice: the seed does not give it.
+* ``fopdt_mpc`` — Rivera, 000_fd42851cc57276d6.txt "Example 2": ``e^{−0.1s}/(s+1)`` sampled at T =
+  0.1 (ZOH), unconstrained DMC ``p = 50``, ``m = 5``, ``Γ = 1``, ``Λ = 3`` (setpoint injection) or
+  ``0.5`` (actuator injection), PRBS from Rivera's rule (τ = 1.05, α_s = 2, β_s = 3 → T_sw = 1.4,
   n_r = 4, 21-min cycle), ±1.5 at the setpoint or ±1.0 at the manipulated variable, two cycles,
   white measurement noise of the same variance in both cases (σ = 0.1, our choice).
-* ``itcli5`` — Rivera, seeds/000 "ITCLI": ``1/(s+1)^5`` under an IMC-tuned PID (FOPDT by
-  Skogestad's half rule: k = 1, τ = 1.5, θ = 3.5; λ = θ), ``y = p(q)(u + n1) + n2`` with white
+* ``itcli5`` — Rivera, 000_fd42851cc57276d6.txt "ITCLI": ``1/(s+1)^5`` under an IMC-tuned PID (FOPDT
+  by Skogestad's half rule: k = 1, τ = 1.5, θ = 3.5; λ = θ), ``y = p(q)(u + n1) + n2`` with white
   input and output disturbances; T = 1 (our choice), PRBS from Rivera's rule with τ_dom = 5.
 """
 
@@ -224,7 +225,8 @@ def build(
     rst = ctrl.to_rst()
     sigma = float(p.get("sigma", 0.0))
     if "cl_error_variance" in p:
-        # R(0) of the true model is sigma² ‖C S / P‖²₂ (ε_CL = C S / P e, seeds/001)
+        # R(0) of the true model is sigma² ‖C S / P‖²₂ (ε_CL = C S / P e;
+        # 001_d05c7d16d2c69aac.txt, "CLOE analysis – Stochastic environment")
         P = char_poly(A, B, rst.for_injection(spec["injection"]))
         sigma = math.sqrt(p["cl_error_variance"] / h2_norm_sq(TransferFunction(pmul(C, rst.S), P)))
     plant = DiscretePlant(

@@ -2,8 +2,8 @@
 
 ``parse_grid("na=1:4,nb=1:4,d=0:2")`` gives every (na, nb, d) combination (inclusive ranges);
 :func:`run_sweep` identifies each with the same algorithm and adaptation settings in a process
-pool over the available cores, validates it (seeds/001, "Validation of models identified in
-closed loop") and ranks the models:
+pool over the available cores, validates it (001_d05c7d16d2c69aac.txt, "Validation of models
+identified in closed loop") and ranks the models:
 
 1. the uncorrelation test passed (a model whose residuals correlate with ŷ is wrong whatever its
    loss), then the ν-gap test passed;

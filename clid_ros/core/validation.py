@@ -1,5 +1,5 @@
-"""Validation of models identified in closed loop (Landau, seeds/001, "Validation of models
-identified in closed loop"; CLID's ``clvalid``).
+"""Validation of models identified in closed loop (Landau, 001_d05c7d16d2c69aac.txt, "Validation of
+models identified in closed loop"; CLID's ``clvalid``).
 
 One call, :func:`validate`, returns every statistic with a pass/fail verdict per test:
 
@@ -42,8 +42,10 @@ from .poly import (
     roots,
 )
 
-RN_FACTOR = 2.17  # seeds/001: |RN(i)| <= 2.17/sqrt(N)
-RN_PRACTICAL = 0.15  # seeds/001: practical value
+# 001_d05c7d16d2c69aac.txt, "Statistical Model Validation":
+# |RN(i)| <= 2.17/sqrt(N), practical value 0.15
+RN_FACTOR = 2.17
+RN_PRACTICAL = 0.15
 
 
 @dataclass(frozen=True)
@@ -271,7 +273,8 @@ def hold_nonfinite(x: np.ndarray) -> np.ndarray:
 
 
 def uncorrelation_test(eps: ArrayLike, yhat: ArrayLike, imax: int) -> FloatArray:
-    """``RN(i)``, ``i = 0 … imax`` (seeds/001, "« Uncorrelation » Test"); ε is centred."""
+    """``RN(i)``, ``i = 0 … imax`` (001_d05c7d16d2c69aac.txt, "« Uncorrelation » Test"); ε is
+    centred."""
     e = np.asarray(eps, dtype=float)
     yh = np.asarray(yhat, dtype=float)
     N = e.size

@@ -1,7 +1,8 @@
 """What every clid_ros node shares: topic names, QoS, sample messages, parameters, main().
 
 Sample messages are ``sensor_msgs/JointState``: ``header.stamp`` = sample time, ``name`` = channel
-names, ``position`` = values (DESIGN.md). Stamps cross the ROS boundary as integer nanoseconds.
+names, ``position`` = values (README, "Topics"). Stamps cross the ROS boundary as integer
+nanoseconds.
 """
 
 from __future__ import annotations

@@ -3,10 +3,10 @@
 
 Writes PNG figures (matplotlib, Agg canvas, no display) and an ``index.html`` that shows them with
 the numbers: parameter trajectories (with the true values when the scenario is known), ITCLI's
-signal plots and step-response comparison (Rivera, seeds/000), CLID's uncorrelation test, pole
-map, sensitivity functions and ν-gap, and the comparison table of algorithms (Landau,
-seeds/001). The first line (stdout and the page's heading) says in words whether validation
-passed.
+signal plots and step-response comparison (Rivera, 000_fd42851cc57276d6.txt, "ITCLI"), CLID's
+uncorrelation test, pole map, sensitivity functions and ν-gap, and the comparison table of
+algorithms (Landau, 001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed Loop"). The
+first line (stdout and the page's heading) says in words whether validation passed.
 
 Computation (:mod:`.data`) is apart from drawing (:mod:`.figures`) and from the page
 (:mod:`.html`). Every number is that of ``clid identify --json`` with the same settings: each

@@ -4,20 +4,24 @@ One small frozen dataclass per figure, built by a pure numpy function from an id
 (:class:`AlgorithmRun`); :mod:`clid_ros.report.figures` only draws them, so tests check the numbers
 here and the artists there against each other.
 
-* :class:`ParameterTrajectories` — θ̂(t) of the recursive estimator (Landau, seeds/001, "CLOE
-  Algorithms"), with the true values when the scenario is known and the structure matches.
+* :class:`ParameterTrajectories` — θ̂(t) of the recursive estimator (Landau,
+  001_d05c7d16d2c69aac.txt, "CLOE Algorithms"), with the true values when the scenario is known and
+  the structure matches.
 * :class:`LoopSignals` — excitation, setpoint, plant input and output with the model's closed-loop
-  prediction ŷ (Rivera, seeds/000, ITCLI's "Input signal" / "Output signal" / "Full input signal").
-* :class:`Uncorrelation` — RN(i) with the ±2.17/√N band (seeds/001, "« Uncorrelation » Test").
+  prediction ŷ (Rivera, 000_fd42851cc57276d6.txt, ITCLI's "Input signal" / "Output signal" /
+  "Full input signal").
+* :class:`Uncorrelation` — RN(i) with the ±2.17/√N band
+  (001_d05c7d16d2c69aac.txt, "« Uncorrelation » Test").
 * :class:`PoleMap` — closed-loop poles computed from model + controller (x) against those
-  identified from [r, y] (o) (seeds/001, "Poles map").
+  identified from [r, y] (o) (001_d05c7d16d2c69aac.txt, "Poles map").
 * :class:`SensitivityCurves` — |Syp|, |Syr|, |Sup|, |Syv| and the r→y transfer in dB over the
   normalised frequency, model against truth (or a second model), with the Vinnicombe ν-gap
-  (seeds/001, "Notations" and "Validation"; seeds/000, ITCLI's "Additive Error" panel).
+  (001_d05c7d16d2c69aac.txt, "Notations" and "Validation"; 000_fd42851cc57276d6.txt, ITCLI's
+  "Additive Error" panel).
 * :class:`StepResponses` — open-loop step responses of the identified plants against the true one
-  (seeds/000, "Model Step Response Comparison").
-* :class:`ComparisonTable` — the algorithms on the same data (seeds/001, "File SIMUBF –
-  comparison of identified models").
+  (000_fd42851cc57276d6.txt, "Model Step Response Comparison").
+* :class:`ComparisonTable` — the algorithms on the same data
+  (001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models").
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from ..core.validation import RN_PRACTICAL, ValidationResult
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
-#: the four sensitivity functions of seeds/001 "Notations", then the r → y transfer
+#: the four sensitivity functions of 001_d05c7d16d2c69aac.txt "Notations", then the r → y transfer
 SENSITIVITY_NAMES = ("Syp", "Syr", "Sup", "Syv", "Hyr")
 
 #: labels of the seed 001 table ("File SIMUBF – comparison of identified models")
@@ -165,8 +169,9 @@ class LoopSignals:
 def loop_signals(
     data: LoopData, run: AlgorithmRun, injection: str, setpoint: float | None
 ) -> LoopSignals:
-    """ITCLI's signal plots (seeds/000): x, setpoint, r, u, y and ŷ. ``setpoint`` ``None``
-    (a CSV without scenario) is taken as 0 and said so (``setpoint_known``)."""
+    """ITCLI's signal plots (000_fd42851cc57276d6.txt, "ITCLI"): x, setpoint, r, u, y and ŷ.
+    ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so
+    (``setpoint_known``)."""
     sp = 0.0 if setpoint is None else float(setpoint)
     r = np.asarray(data.r, dtype=float)
     x = (

@@ -6,8 +6,9 @@ state and no display is needed. Every plotted series carries a ``gid`` (``theta:
 ``signal:y``, ``model:Syp`` …) so that tests read the plotted data back from the figure objects
 (:func:`lines_by_gid`) and compare it with what :mod:`~clid_ros.report.data` computed.
 
-Figures follow the seeds: ITCLI's signal plots and step-response comparison (Rivera, seeds/000),
-CLID's RN(i) bars, pole map and ν-gap (Landau, seeds/001).
+Figures follow the seeds: ITCLI's signal plots and step-response comparison (Rivera,
+000_fd42851cc57276d6.txt, "ITCLI"), CLID's RN(i) bars, pole map and ν-gap (Landau,
+001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed Loop").
 """
 
 from __future__ import annotations
@@ -52,8 +53,9 @@ MAX_LEGEND_NOISE = 8
 
 
 def parameters_figure(p: d.ParameterTrajectories) -> Figure:
-    """θ̂(t) per parameter; the true value dashed in the same colour (seeds/001 CLOE family).
-    X-CLOE's noise-model parameters h (up to deg S + … of them) go to a second panel."""
+    """θ̂(t) per parameter; the true value dashed in the same colour (001_d05c7d16d2c69aac.txt,
+    "CLOE Algorithms"). X-CLOE's noise-model parameters h (up to deg S + … of them) go to a second
+    panel."""
     plant = [i for i, n in enumerate(p.names) if not n.startswith("h")]
     noise = [i for i, n in enumerate(p.names) if n.startswith("h")]
     fig = _new(8.0, 6.5 if noise else 4.5)
@@ -94,7 +96,8 @@ def parameters_figure(p: d.ParameterTrajectories) -> Figure:
 
 
 def signals_figure(s: d.LoopSignals) -> Figure:
-    """ITCLI's signal plots (seeds/000): excitation, setpoint/reference, plant input, output."""
+    """ITCLI's signal plots (000_fd42851cc57276d6.txt, "ITCLI"): excitation, setpoint/reference,
+    plant input, output."""
     fig = _new(8.0, 8.0)
     axes = fig.subplots(4, 1, sharex=True)
     where = "setpoint" if s.injection == "setpoint" else "controller output"
@@ -132,8 +135,8 @@ def signals_figure(s: d.LoopSignals) -> Figure:
 
 
 def uncorrelation_figure(u: d.Uncorrelation) -> Figure:
-    """RN(i) bars with the ±2.17/√N band (seeds/001, "« Uncorrelation » Test"); RN(0) grey: it
-    is not part of the test."""
+    """RN(i) bars with the ±2.17/√N band (001_d05c7d16d2c69aac.txt, "« Uncorrelation » Test"); RN(0)
+    grey: it is not part of the test."""
     fig = _new(7.0, 4.0)
     ax = fig.add_subplot()
     colours = ["0.6"] + [
@@ -165,8 +168,9 @@ def uncorrelation_figure(u: d.Uncorrelation) -> Figure:
 
 
 def poles_figure(p: d.PoleMap) -> Figure:
-    """Pole map (seeds/001): x computed poles of the simulated closed loop (model + controller),
-    o identified poles of the true closed loop (from [r, y]), + the true plant's, unit circle."""
+    """Pole map (001_d05c7d16d2c69aac.txt, "Poles map"): x computed poles of the simulated closed
+    loop (model + controller), o identified poles of the true closed loop (from [r, y]), + the true
+    plant's, unit circle."""
     fig = _new(6.0, 6.0)
     ax = fig.add_subplot()
     w = np.linspace(0.0, 2.0 * math.pi, 361)
@@ -230,8 +234,9 @@ SENS_TITLES = {
 
 
 def sensitivity_figure(s: d.SensitivityCurves) -> Figure:
-    """Bode magnitudes of the sensitivity functions (seeds/001 "Notations"), model vs truth;
-    the r → y panel adds the closed loop identified from data, on which the ν-gap is taken."""
+    """Bode magnitudes of the sensitivity functions (001_d05c7d16d2c69aac.txt "Notations"), model vs
+    truth; the r → y panel adds the closed loop identified from data, on which the ν-gap is
+    taken."""
     fig = _new(10.0, 10.0)
     axes = fig.subplots(3, 2, sharex=True).ravel()
     for ax, name in zip(axes, d.SENSITIVITY_NAMES, strict=False):
@@ -281,7 +286,8 @@ def sensitivity_figure(s: d.SensitivityCurves) -> Figure:
 
 
 def step_figure(s: d.StepResponses) -> Figure:
-    """Model step response comparison (seeds/000): identified plants vs the true one."""
+    """Model step response comparison (000_fd42851cc57276d6.txt, "Model Step Response
+    Comparison"): identified plants vs the true one."""
     fig = _new(7.0, 4.5)
     ax = fig.add_subplot()
     if s.truth is not None:
