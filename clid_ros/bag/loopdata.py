@@ -58,21 +58,21 @@ def load_recording(
     live: dict[str, Any] | None = None
     decoder = cdr.JointStatePositions()
     msgs = LoopMessages()
-    for topic, type_name, _, _, data in iter_raw(path, topics={Y, U, DESCRIPTION, RESULT},
+    for topic, type_name, _, _, raw in iter_raw(path, topics={Y, U, DESCRIPTION, RESULT},
                                                   progress=progress, report=report):  # fmt: skip
         if topic in (Y, U):
             if type_name != JOINT_STATE:
                 _check_type(topic, type_name, JOINT_STATE)
-            msgs.add(0 if topic == Y else 1, *decoder.decode(data))
+            msgs.add(0 if topic == Y else 1, *decoder.decode(raw))
         elif topic == DESCRIPTION:
             _check_type(topic, type_name, STRING)
             try:
-                desc = json.loads(cdr.string_msg(data))
+                desc = json.loads(cdr.string_msg(raw))
             except ValueError as exc:
                 raise BagError(f"{path}: unreadable controller description ({exc})") from exc
         elif topic == RESULT:
             try:
-                live = json.loads(cdr.string_msg(data))
+                live = json.loads(cdr.string_msg(raw))
             except ValueError:
                 live = None
     missing = [t for t in (Y, U) if t not in report.topics]

@@ -34,9 +34,10 @@ def _share_dirs(package: str) -> list[Path]:
     out.append(Path(sys.prefix) / "share" / package)
     try:
         mod = __import__(package)
-        if getattr(mod, "__file__", None):
+        init = getattr(mod, "__file__", None)
+        if init:
             # <prefix>/lib/pythonX.Y/site-packages/<pkg>/__init__.py -> <prefix>/share/<pkg>
-            out.append(Path(mod.__file__).resolve().parents[4] / "share" / package)
+            out.append(Path(init).resolve().parents[4] / "share" / package)
     except ImportError:
         pass
     return out

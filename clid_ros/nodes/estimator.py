@@ -63,7 +63,7 @@ class EstimatorNode(Node):
         self.ctrl_desc: dict[str, Any] | None = None
         self.injection: str | None = self.p_injection or None
         self.error: str | None = None
-        self.buffer: list[tuple[int, dict[str, float], int]] = []
+        self.buffer: list[tuple[str, int, dict[str, float]]] = []
         # the kept history (validation), trimmed to `history` samples in batches
         self.hist_y = array("d")
         self.hist_r = array("d")
@@ -444,7 +444,7 @@ class EstimatorNode(Node):
         m = est.model()
         cfg = self.config
         args = (m.A, m.B, self.ctrl, *self.history())
-        kw = {"na": cfg.na, "nb": cfg.nb, "d": cfg.d}
+        kw: dict[str, Any] = {"na": cfg.na, "nb": cfg.nb, "d": cfg.d}
         if self.validator is not None and not final:
             self.validator.submit(self.last_stamp, args, kw)
             return None

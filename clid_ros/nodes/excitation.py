@@ -32,6 +32,7 @@ from typing import Any
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
@@ -172,7 +173,7 @@ class ExcitationNode(Node):
         if delay <= 0:
             self._periodic()
             return
-        self._phase_timer = self.create_timer(delay, self._periodic)
+        self._phase_timer: Timer | None = self.create_timer(delay, self._periodic)
 
     def _periodic(self) -> None:
         timer = getattr(self, "_phase_timer", None)
