@@ -41,8 +41,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-from .core.validation import Thresholds, threshold_channels, validation_from_channels, verdict_rows
-
 GREEN = "\x1b[32m"
 RED = "\x1b[31m"
 YELLOW = "\x1b[33m"
@@ -58,6 +56,8 @@ def shown_validation(channels: dict[str, float]) -> tuple[dict[str, Any], list[s
     estimator published (:func:`~clid_ros.core.validation.validation_channels`). A bound it did
     not publish (an estimator that predates the threshold channels) is the default of
     :class:`~clid_ros.core.validation.Thresholds`; those channels are returned too."""
+    from .core.validation import Thresholds, threshold_channels, validation_from_channels
+
     defaults = threshold_channels(Thresholds())
     missing = [k for k in defaults if k not in channels]
     return validation_from_channels({**defaults, **channels}), missing
@@ -202,6 +202,8 @@ def _fmt(x: float | None, spec: str) -> str:
 
 def render(state: MonitorState, *, color: bool = False) -> str:
     """The monitor's screen as text; ANSI colours only when ``color``."""
+    # imported here, not by `clid` for every command: core.validation imports scipy (0.4 s)
+    from .core.validation import verdict_rows
 
     def paint(text: str, code: str) -> str:
         return f"{code}{text}{RESET}" if color else text

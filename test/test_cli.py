@@ -166,3 +166,20 @@ def test_nan_samples_are_skipped_and_counted(tmp_path: Path, simubf_csv: Path) -
     assert res["counters"]["skipped_nonfinite_y"] == 1
     assert res["validation"]["samples"] == 1023
     assert all(np.isfinite(res["theta"]))
+
+
+def test_clid_info_imports_neither_scipy_nor_ros() -> None:
+    """`clid info` reads a recording with numpy and mcap alone: scipy's signal, optimize and
+    linalg (what validation, the plants and the controllers need; 0.6 s to import) and rclpy stay
+    out of the process. (numba, while core.kernels imports it, brings in scipy's top level.)"""
+    bag = Path(__file__).resolve().parent.parent / "bags" / "simubf.mcap"
+    code = (
+        "import sys\nfrom clid_ros.cli import main\n"
+        f"rc = main(['info', {str(bag)!r}])\n"
+        "heavy = sorted(set(sys.modules) & {'scipy.signal', 'scipy.optimize', 'scipy.linalg',"
+        " 'rclpy', 'matplotlib'})\n"
+        "print('heavy:', heavy, file=sys.stderr)\nsys.exit(rc or (3 if heavy else 0))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "paired samples" in proc.stdout

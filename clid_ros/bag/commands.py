@@ -8,7 +8,6 @@ import sys
 from typing import Any
 
 from .errors import BagError
-from .reader import ReadReport, read_bag
 
 PROGRESS_MIN_BYTES = 4 * 1024 * 1024
 
@@ -40,7 +39,7 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
     from pathlib import Path
 
     from .loopdata import load_recording
-    from .reader import check_mcap
+    from .reader import ReadReport, check_mcap, read_bag
 
     p = check_mcap(path)
     size = p.stat().st_size

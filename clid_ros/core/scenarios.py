@@ -26,16 +26,19 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .controllers import Controller, half_rule_fopdt, imc_pid_fopdt, make_controller
 from .errors import ParameterError
-from .estimators import PlantModel
-from .excitation import Excitation, make_excitation, rivera_prbs_design
-from .plants import DiscretePlant, zoh_discretize
 from .poly import RST, TransferFunction, char_poly, h2_norm_sq, pmul
+
+if TYPE_CHECKING:  # imported where a scenario is built: `clid info` and the CLI's parser
+    # need only the names and specs, and these bring in scipy.signal (0.6 s)
+    from .controllers import Controller
+    from .estimators import PlantModel
+    from .excitation import Excitation
+    from .plants import DiscretePlant
 
 INJECTIONS = ("setpoint", "actuator")
 
@@ -180,12 +183,16 @@ def _plant_polys(p: dict[str, Any], ts: float) -> tuple[np.ndarray, np.ndarray, 
     if p["type"] == "armax":
         return (np.asarray(p["B"], float), np.asarray(p["A"], float), np.asarray(p["C"], float))
     if p["type"] == "continuous":
+        from .plants import zoh_discretize
+
         B, A = zoh_discretize(p["num"], p["den"], ts, p.get("dead_time", 0.0))
         return B, A, np.array([1.0])
     raise ParameterError(f"plant type must be 'armax' or 'continuous', got {p['type']!r}")
 
 
 def _controller(c: dict[str, Any], B: np.ndarray, A: np.ndarray, ts: float) -> Controller:
+    from .controllers import half_rule_fopdt, imc_pid_fopdt, make_controller
+
     c = dict(c)
     kind = c.pop("kind")
     if kind == "dmc" and "step_response" not in c:
@@ -209,6 +216,10 @@ def build(
     overrides: dict[str, Any] | None = None,
 ) -> Setup:
     """Resolve scenario ``name`` (with ``injection`` overrides, then ``overrides``) into objects."""
+    from .estimators import PlantModel
+    from .excitation import make_excitation, rivera_prbs_design
+    from .plants import DiscretePlant
+
     spec = scenario_spec(name, injection)
     if overrides:
         overrides = dict(overrides)

@@ -29,7 +29,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.optimize import linear_sum_assignment
 
+from .batch import closed_loop_output, fit_oe
 from .errors import DataError
 from .poly import (
     RST,
@@ -349,8 +351,6 @@ def pole_distance(
     if dom.size == 0 or identified.size == 0:
         return math.inf
     cost = np.abs(dom[:, None] - identified[None, :])
-    from scipy.optimize import linear_sum_assignment  # here: importing scipy takes 0.2 s
-
     rows, cols = linear_sum_assignment(cost)
     return float(np.max(cost[rows, cols]))
 
@@ -372,8 +372,6 @@ def validate(
     ``ctrl`` is the controller as the predictor sees it (``T = S`` for actuator injection);
     ``r`` is the excitation entering through ``T``.
     """
-    from .batch import closed_loop_output, fit_oe  # here: batch imports scipy (0.4 s)
-
     th = thresholds or Thresholds()
     yy = np.asarray(y, dtype=float)
     rr = np.asarray(r, dtype=float)
