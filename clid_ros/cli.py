@@ -1,8 +1,8 @@
 """``clid``: offline and orchestration commands of clid_ros (see README, "Command line").
 
 Subcommands: ``simulate``, ``identify`` (this module); the ROS-facing ones (``launch``, ``replay``,
-``info``, ``report``, ``monitor``) are added by their own modules when present. Errors print one
-line ``clid <command>: error: …`` on stderr and exit with status 2.
+``info``, ``report``, ``monitor``) are added by their own modules (:data:`EXTENSION_MODULES`).
+Errors print one line ``clid <command>: error: …`` on stderr and exit with status 2.
 """
 
 from __future__ import annotations
@@ -311,21 +311,11 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
 
 
 def _extensions() -> list[Callable[[Any, dict[str, Command]], None]]:
-    """Subcommands contributed by other modules (ROS launcher, recordings, reports)."""
+    """Subcommands contributed by other modules (ROS launcher, recordings, reports, monitor);
+    each module imports what its command needs when the command runs."""
     import importlib
-    import importlib.util
 
-    found = []
-    for mod_name in EXTENSION_MODULES:
-        try:
-            if importlib.util.find_spec(mod_name) is None:
-                continue
-        except ModuleNotFoundError:  # its parent package is not there either
-            continue
-        register = getattr(importlib.import_module(mod_name), "register", None)
-        if register is not None:
-            found.append(register)
-    return found
+    return [importlib.import_module(name).register for name in EXTENSION_MODULES]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
