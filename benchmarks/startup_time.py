@@ -71,7 +71,7 @@ def main() -> int:
     env0 = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     if not env0.get("ROS_DOMAIN_ID"):
         env0["ROS_DOMAIN_ID"] = str(random.Random(os.getpid()).randint(1, 200))
-    trees = args.tree or [str(REPO)]
+    trees = [str(Path(t).resolve()) for t in args.tree] or [str(REPO)]
     kinds = ("info", "estimator", "plant")
     results: dict[tuple[str, str], list[float]] = {(t, k): [] for t in trees for k in kinds}
     first: dict[tuple[str, str], str] = {}
