@@ -5,16 +5,19 @@ Subscribes the estimator's outputs (README, "Topics"):
 * ``<prefix>/model`` (JointState: ``name`` = parameter names, ``position`` = θ̂, ``velocity`` =
   standard deviations √(σ̂² diag F) from the adaptation gain F and the error variance σ̂²);
 * ``<prefix>/validation`` (JointState of ``samples, rn_max, rn_threshold, loss, nu_gap,
-  fit_percent, pole_distance, rn0…``);
+  fit_percent, pole_distance, rn0…`` and the bounds the estimator validated with,
+  ``rn_practical_threshold, pole_distance_threshold, nu_gap_threshold, fit_percent_threshold``;
+  :func:`clid_ros.core.validation.validation_channels`);
 * the estimator's progress ``clid/status/estimator`` (String JSON ``sample, samples, rate``;
   derived from the prefix: ``/a/b`` → ``/a/status/b``);
 * ``/diagnostics`` (status ``clid_ros: estimator``: level, message and the counters).
 
 and shows the parameters with their standard deviations and trend (change over the last N
 estimates), the sample count and rate, each validation test with its value, bound and verdict
-(Landau, seeds/001, "Validation of models identified in closed loop": ``|RN(i)| ≤ 2.17/√N``,
-pole closeness, Vinnicombe ν-gap; bounds of :mod:`clid_ros.core.validation`), and the
-diagnostics counters (gaps, NaNs skipped, resets).
+(Landau, 001_d05c7d16d2c69aac.txt, "Validation of models identified in closed loop":
+``|RN(i)| ≤ 2.17/√N``, pole closeness, Vinnicombe ν-gap; the bounds are the ones the estimator
+published, the defaults of :class:`clid_ros.core.validation.Thresholds` where it published none,
+and the screen says so), and the diagnostics counters (gaps, NaNs skipped, resets).
 
 The screen is a pure function, :func:`render`, of a small :class:`MonitorState` (unit-tested
 without ROS); the rclpy part only converts messages into ``MonitorState.on_*`` calls. On a TTY
@@ -38,7 +41,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-from .core.validation import RN_PRACTICAL, Thresholds
 from .wire import ESTIMATOR_NS, absolute
 
 #: where the estimator's outputs are (``--topic-prefix``)
@@ -54,43 +56,16 @@ CLEAR = "\x1b[H\x1b[2J"  # cursor home, clear screen
 DIAG_LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
 
 
-def validation_tests(values: dict[str, float]) -> list[tuple[str, str, float, float, str]]:
-    """``(test, label, value, bound, relation)`` per test: the rules of core.validation.validate
-    (bounds: 2.17/√N as published, 0.15, and :class:`~clid_ros.core.validation.Thresholds`)."""
-    th = Thresholds()
-    return [
-        (
-            "uncorrelation",
-            "uncorrelation |RN|max",
-            values.get("rn_max", math.nan),
-            values.get("rn_threshold", math.nan),
-            "<=",
-        ),
-        (
-            "uncorrelation_practical",
-            "uncorrelation (practical)",
-            values.get("rn_max", math.nan),
-            RN_PRACTICAL,
-            "<=",
-        ),
-        (
-            "pole_closeness",
-            "pole closeness",
-            values.get("pole_distance", math.nan),
-            th.pole_distance,
-            "<=",
-        ),
-        ("nu_gap", "Vinnicombe nu-gap", values.get("nu_gap", math.nan), th.nu_gap, "<="),
-        ("fit", "fit %", values.get("fit_percent", math.nan), th.fit_percent, ">="),
-    ]
+def shown_validation(channels: dict[str, float]) -> tuple[dict[str, Any], list[str]]:
+    """The live validation (channel → value) in the result JSON's shape, with the bounds the
+    estimator published (:func:`~clid_ros.core.validation.validation_channels`). A bound it did
+    not publish (an estimator that predates the threshold channels) is the default of
+    :class:`~clid_ros.core.validation.Thresholds`; those channels are returned too."""
+    from .core.validation import Thresholds, threshold_channels, validation_from_channels
 
-
-def verdict(value: float, bound: float, relation: str) -> str:
-    """``pass`` / ``fail`` as the core decides (a non-finite value or bound fails)."""
-    if not (math.isfinite(value) and math.isfinite(bound)):
-        return "fail"
-    ok = value <= bound if relation == "<=" else value >= bound
-    return "pass" if ok else "fail"
+    defaults = threshold_channels(Thresholds())
+    missing = [k for k in defaults if k not in channels]
+    return validation_from_channels({**defaults, **channels}), missing
 
 
 #: diagnostics KeyValues shown as counters: (key, label)
@@ -226,12 +201,14 @@ def arrow(change: float, std: float) -> str:
     return "→"
 
 
-def _fmt(x: float, spec: str) -> str:
-    return format(x, spec) if math.isfinite(x) else "n/a"
+def _fmt(x: float | None, spec: str) -> str:
+    return format(x, spec) if x is not None and math.isfinite(x) else "n/a"
 
 
 def render(state: MonitorState, *, color: bool = False) -> str:
     """The monitor's screen as text; ANSI colours only when ``color``."""
+    # imported here, not by `clid` for every command: core.validation imports scipy (0.4 s)
+    from .core.validation import verdict_rows
 
     def paint(text: str, code: str) -> str:
         return f"{code}{text}{RESET}" if color else text
@@ -282,27 +259,24 @@ def render(state: MonitorState, *, color: bool = False) -> str:
         lines.append(f"parameters: waiting for {state.prefix}/model")
     # validation
     lines.append("")
-    v = state.validation
-    if v:
-        n_val = v.get("samples", math.nan)
-        n_s = f"{n_val:.0f}" if math.isfinite(n_val) else "?"
+    if state.validation:
+        v, defaulted = shown_validation(state.validation)
+        n_s = str(v["samples"]) if "samples" in v else "?"
         lines.append(f"validation at {n_s} samples")
         lines.append(f"  {'test':<28}{'value':>10}{'bound':>12}  verdict")
-        for _, label, value, bound, rel in validation_tests(v):
-            sym = "≤" if rel == "<=" else "≥"
+        for row in verdict_rows(v):
+            sym = "≤" if row.relation == "<=" else "≥"
             lines.append(
-                f"  {label:<28}{_fmt(value, '.4g'):>10}{sym:>4} {_fmt(bound, '<7.4g')}"
-                f"  {by_verdict(verdict(value, bound, rel))}"
+                f"  {row.label:<28}{_fmt(row.value, '.4g'):>10}{sym:>4} {_fmt(row.bound, '<7.4g')}"
+                f"  {by_verdict(row.verdict)}"
             )
-        lines.append(f"  {'loss R(0)':<28}{_fmt(v.get('loss', math.nan), '.4g'):>10}")
-        rn = [
-            v[k]
-            for k in sorted(
-                (k for k in v if k[:2] == "rn" and k[2:].isdigit()), key=lambda k: int(k[2:])
+        lines.append(f"  {'loss R(0)':<28}{_fmt(v.get('loss'), '.4g'):>10}")
+        if v["rn"]:
+            lines.append("  RN(i): " + " ".join(_fmt(x, ".4f") for x in v["rn"]))
+        if defaulted:
+            lines.append(
+                f"  default bounds (not published by the estimator): {', '.join(defaulted)}"
             )
-        ]
-        if rn:
-            lines.append("  RN(i): " + " ".join(_fmt(x, ".4f") for x in rn))
     else:
         lines.append(f"validation: waiting for {state.prefix}/validation")
     # diagnostics counters

@@ -1,16 +1,20 @@
-"""Validation in a worker process (``clid_ros.core.background``) gives the in-process result."""
+"""Validation in a worker process (``clid_ros.runtime.background``) gives the in-process result."""
 
 from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-from clid_ros.core.background import BackgroundValidator
+import clid_ros.core
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.estimators import EstimatorConfig, identify
 from clid_ros.core.scenarios import build
 from clid_ros.core.validation import validate
+from clid_ros.runtime.background import BackgroundValidator
 
 
 def wait(bv: BackgroundValidator, timeout: float = 60.0):  # type: ignore[no-untyped-def]
@@ -63,19 +67,45 @@ def test_background_equals_in_process_and_skips_while_busy() -> None:
             got = os.sched_getaffinity(int(t))
             assert got == (expected or os.sched_getaffinity(0)), (t, got)
     finally:
-        bv.close()
-    assert not procs[0].is_alive()
+        gone = bv.close()
+    assert gone and not procs[0].is_alive()  # close() waits for the worker to exit
 
 
 def test_discard_drops_the_running_job() -> None:
-    args = validation_args(1, "cloe")
+    """A discarded job's result never comes back, even once it has certainly finished: the next
+    job is accepted at once (not skipped as busy), and what is collected is that job's result."""
+    discarded = validation_args(1, "cloe")
+    kept = validation_args(2, "afcloe")
+    ref = validate(*kept, **KW)
+    assert json.dumps(ref.as_dict()) != json.dumps(validate(*discarded, **KW).as_dict())
     bv = BackgroundValidator()
     try:
-        assert bv.submit(1, args, KW)
+        assert bv.submit("discarded", discarded, KW)
+        assert bv.pending is not None
+        first = bv.pending[1]
         bv.discard()
-        time.sleep(0.5)
-        assert bv.collect() is None
-        assert bv.submit(2, args, KW)
-        assert wait(bv)[0] == 2
+        assert bv.submit("kept", kept, KW) and bv.skipped == 0
+        tag, val, err = wait(bv)
+        # one worker runs the jobs in order: the discarded one has run to its end or was
+        # cancelled before it started
+        assert first.done()
+        assert tag == "kept" and err is None and val is not None
+        assert json.dumps(val.as_dict()) == json.dumps(ref.as_dict())
+        assert bv.collect() is None and bv.pending is None
     finally:
-        bv.close()
+        assert bv.close()
+
+
+def test_core_does_no_os_scheduling() -> None:
+    """The numerical core neither imports the runtime package nor calls the scheduler."""
+    core = Path(clid_ros.core.__file__).parent
+    modules = sorted(f"clid_ros.core.{f.stem}" for f in core.glob("*.py") if f.stem != "__init__")
+    code = (
+        f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+        "bad = [m for m in sys.modules if m.startswith('clid_ros.runtime')]\n"
+        "assert not bad, bad"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    for f in core.glob("*.py"):
+        assert "os.sched_" not in f.read_text(encoding="utf-8"), f.name

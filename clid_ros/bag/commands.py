@@ -9,7 +9,6 @@ from typing import Any
 
 from ..wire import WireError
 from .errors import BagError
-from .reader import ReadReport, read_bag
 
 PROGRESS_MIN_BYTES = 4 * 1024 * 1024
 
@@ -41,7 +40,7 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
     from pathlib import Path
 
     from .loopdata import scan_recording
-    from .reader import check_mcap
+    from .reader import ReadReport, check_mcap, read_bag
 
     p = check_mcap(path)
     size = p.stat().st_size

@@ -18,12 +18,11 @@ from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
-from ..core.closedloop import LoopData
 from ..core.poly import RST
 from ..wire import (
     JOINT_STATE,
@@ -39,6 +38,9 @@ from ..wire import (
 )
 from .errors import BagError
 from .reader import ReadReport, check_mcap, iter_raw
+
+if TYPE_CHECKING:  # the loop simulation (and scipy) only where arrays are wanted
+    from ..core.closedloop import LoopData
 
 Y = absolute(TOPIC_Y)
 U = absolute(TOPIC_U)
@@ -259,6 +261,8 @@ class LoopRecording:
 def loop_data(blocks: list[AlignedBlock], sample_time: float, actuator: bool) -> LoopData:
     """Aligned samples as :class:`LoopData` rows ``t, r, u, y[, ru]``: a gap of g instants
     becomes g rows of NaN at the instants of the grid."""
+    from ..core.closedloop import LoopData
+
     block = AlignedBlock.concat(blocks)
     miss = block.missing
     n = len(block)

@@ -5,18 +5,19 @@ excitation, the default number of samples and the default model structure, with 
 overrides. :func:`build` resolves it into a :class:`Setup` of ready objects; there is no
 scenario-specific code path anywhere else.
 
-* ``simubf`` — Landau, seeds/001 "DEMOCLID" / "File SIMUBF": ``A = 1 − 1.5q⁻¹ + 0.7q⁻²``,
-  ``B = q⁻¹ + 0.5q⁻²``, ``d = 0``, ``C = 1 + 1.6q⁻¹ + 0.9q⁻²``; RST ``R = 0.8659 − 1.2763q⁻¹ +
-  0.5204q⁻²``, ``S = 1 − 0.6283q⁻¹ − 0.3717q⁻²``, ``T = 0.11``; PRBS on the reference; N = 1024;
-  noise scaled so that the closed-loop error variance ``R(0) = σ²‖C S / P‖²₂ = 0.032`` (the table's
-  0.031–0.032). The PRBS (10 registers, divider 1, ±1) is our choice: the seed does not give it.
-* ``fopdt_mpc`` — Rivera, seeds/000 "Example 2": ``e^{−0.1s}/(s+1)`` sampled at T = 0.1 (ZOH),
-  unconstrained DMC ``p = 50``, ``m = 5``, ``Γ = 1``, ``Λ = 3`` (setpoint injection) or ``0.5``
-  (actuator injection), PRBS from Rivera's rule (τ = 1.05, α_s = 2, β_s = 3 → T_sw = 1.4,
+* ``simubf`` — Landau, 001_d05c7d16d2c69aac.txt "DEMOCLID" / "File SIMUBF":
+  ``A = 1 − 1.5q⁻¹ + 0.7q⁻²``, ``B = q⁻¹ + 0.5q⁻²``, ``d = 0``, ``C = 1 + 1.6q⁻¹ + 0.9q⁻²``; RST
+  ``R = 0.8659 − 1.2763q⁻¹ + 0.5204q⁻²``, ``S = 1 − 0.6283q⁻¹ − 0.3717q⁻²``, ``T = 0.11``; PRBS on
+  the reference; N = 1024; noise scaled so that the closed-loop error variance
+  ``R(0) = σ²‖C S / P‖²₂ = 0.032`` (the table's 0.031–0.032). The PRBS (10 registers, divider 1, ±1)
+  is our choice: the seed does not give it.
+* ``fopdt_mpc`` — Rivera, 000_fd42851cc57276d6.txt "Example 2": ``e^{−0.1s}/(s+1)`` sampled at T =
+  0.1 (ZOH), unconstrained DMC ``p = 50``, ``m = 5``, ``Γ = 1``, ``Λ = 3`` (setpoint injection) or
+  ``0.5`` (actuator injection), PRBS from Rivera's rule (τ = 1.05, α_s = 2, β_s = 3 → T_sw = 1.4,
   n_r = 4, 21-min cycle), ±1.5 at the setpoint or ±1.0 at the manipulated variable, two cycles,
   white measurement noise of the same variance in both cases (σ = 0.1, our choice).
-* ``itcli5`` — Rivera, seeds/000 "ITCLI": ``1/(s+1)^5`` under an IMC-tuned PID (FOPDT by
-  Skogestad's half rule: k = 1, τ = 1.5, θ = 3.5; λ = θ), ``y = p(q)(u + n1) + n2`` with white
+* ``itcli5`` — Rivera, 000_fd42851cc57276d6.txt "ITCLI": ``1/(s+1)^5`` under an IMC-tuned PID (FOPDT
+  by Skogestad's half rule: k = 1, τ = 1.5, θ = 3.5; λ = θ), ``y = p(q)(u + n1) + n2`` with white
   input and output disturbances; T = 1 (our choice), PRBS from Rivera's rule with τ_dom = 5.
 """
 
@@ -25,16 +26,19 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .controllers import Controller, half_rule_fopdt, imc_pid_fopdt, make_controller
 from .errors import ParameterError
-from .estimators import PlantModel
-from .excitation import Excitation, make_excitation, rivera_prbs_design
-from .plants import DiscretePlant, zoh_discretize
 from .poly import RST, TransferFunction, char_poly, h2_norm_sq, pmul
+
+if TYPE_CHECKING:  # imported where a scenario is built: `clid info` and the CLI's parser
+    # need only the names and specs, and these bring in scipy.signal (0.6 s)
+    from .controllers import Controller
+    from .estimators import PlantModel
+    from .excitation import Excitation
+    from .plants import DiscretePlant
 
 INJECTIONS = ("setpoint", "actuator")
 
@@ -179,12 +183,16 @@ def _plant_polys(p: dict[str, Any], ts: float) -> tuple[np.ndarray, np.ndarray, 
     if p["type"] == "armax":
         return (np.asarray(p["B"], float), np.asarray(p["A"], float), np.asarray(p["C"], float))
     if p["type"] == "continuous":
+        from .plants import zoh_discretize
+
         B, A = zoh_discretize(p["num"], p["den"], ts, p.get("dead_time", 0.0))
         return B, A, np.array([1.0])
     raise ParameterError(f"plant type must be 'armax' or 'continuous', got {p['type']!r}")
 
 
 def _controller(c: dict[str, Any], B: np.ndarray, A: np.ndarray, ts: float) -> Controller:
+    from .controllers import half_rule_fopdt, imc_pid_fopdt, make_controller
+
     c = dict(c)
     kind = c.pop("kind")
     if kind == "dmc" and "step_response" not in c:
@@ -208,6 +216,10 @@ def build(
     overrides: dict[str, Any] | None = None,
 ) -> Setup:
     """Resolve scenario ``name`` (with ``injection`` overrides, then ``overrides``) into objects."""
+    from .estimators import PlantModel
+    from .excitation import make_excitation, rivera_prbs_design
+    from .plants import DiscretePlant
+
     spec = scenario_spec(name, injection)
     if overrides:
         overrides = dict(overrides)
@@ -224,7 +236,8 @@ def build(
     rst = ctrl.to_rst()
     sigma = float(p.get("sigma", 0.0))
     if "cl_error_variance" in p:
-        # R(0) of the true model is sigma² ‖C S / P‖²₂ (ε_CL = C S / P e, seeds/001)
+        # R(0) of the true model is sigma² ‖C S / P‖²₂ (ε_CL = C S / P e;
+        # 001_d05c7d16d2c69aac.txt, "CLOE analysis – Stochastic environment")
         P = char_poly(A, B, rst.for_injection(spec["injection"]))
         sigma = math.sqrt(p["cl_error_variance"] / h2_norm_sq(TransferFunction(pmul(C, rst.S), P)))
     plant = DiscretePlant(

@@ -33,14 +33,14 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from .. import wire
-from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
 from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
 from ..core.identification import result_dict
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
-from ..core.validation import ValidationResult
+from ..core.validation import ValidationResult, validation_channels
+from ..runtime.background import BackgroundValidator
 from ..wire import PREDICTION_CHANNELS, Float64MultiArrayEncoder, JointStateEncoder
 from . import common as c
 
@@ -425,10 +425,7 @@ class EstimatorNode(Node):
     def publish_validation(self, val: ValidationResult, stamp: int) -> None:
         if self.ident is not None:
             self.ident.record_validation(val)
-        names = ["samples", "rn_max", "rn_threshold", "loss", "nu_gap", "fit_percent",
-                 "pole_distance"] + [f"rn{i}" for i in range(val.rn.size)]  # fmt: skip
-        vals = [val.samples, val.rn_max, val.rn_threshold, val.loss, val.nu_gap,
-                val.fit_percent, val.pole_distance, *val.rn]  # fmt: skip
+        names, vals = validation_channels(val)
         self.pub_val.publish(c.sample_msg(stamp, names, vals))
         self.publish_diagnostics()
 
