@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from .core.errors import ClidError, ParameterError
-from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule
+from .core.estimators import EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
@@ -39,43 +39,16 @@ def parse_poly(text: str, name: str) -> list[float]:
 # -- shared argument groups --------------------------------------------------------------------
 
 
-def add_model_args(p: argparse.ArgumentParser, *, with_algorithm: bool = True) -> None:
-    if with_algorithm:
-        p.add_argument("--algorithm", default="afcloe", choices=list(ALGORITHMS),
-                       help="estimator (default afcloe)")  # fmt: skip
-    p.add_argument("--na", type=int, help="order of A (default: the scenario's)")
-    p.add_argument("--nb", type=int, help="order of B (default: the scenario's)")
-    p.add_argument("--d", type=int, help="pure delay in samples (default: the scenario's)")
-    p.add_argument("--nc", type=int, help="order of C for xcloe (default: the scenario's, or na)")
-    p.add_argument("--fin", type=float, default=1000.0, help="F0 = fin*I (default 1000)")
-    p.add_argument(
-        "--lam1",
-        type=float,
-        default=1.0,
-        help="forgetting factor lambda1(0), (0,1] (default 1: decreasing gain)",
-    )
-    p.add_argument(
-        "--lam0",
-        type=float,
-        default=1.0,
-        help="variable-forgetting lambda0, (0,1] (default 1: fixed lambda1)",
-    )
-    p.add_argument(
-        "--trace", type=float, default=None, help="constant-trace target for F (default: off)"
-    )
-    p.add_argument(
-        "--trace-max",
-        type=float,
-        default=None,
-        help="ceiling on trace F against wind-up (default trace F0)",
-    )
-    p.add_argument(
-        "--filter-after",
-        type=int,
-        default=None,
-        help="F-CLOE/AF-CLOE: updates before the filter S/P is adopted "
-        "(default 256 for fcloe, 50 for afcloe)",
-    )
+def add_model_args(
+    p: argparse.ArgumentParser, *, with_algorithm: bool = True, command: str | None = None
+) -> None:
+    """The estimator flags of ``clid <command>`` (generated from
+    :class:`clid_ros.settings.EstimatorSettings`), and ``--two-pass``. ``command`` defaults to
+    ``identify`` (``report`` without ``--algorithm``, which it spells its own way)."""
+    from .settings import EstimatorSettings, add_flags
+
+    cmd = command or ("identify" if with_algorithm else "report")
+    add_flags(p, EstimatorSettings, cmd, skip=() if with_algorithm else ("algorithm",))
     p.add_argument("--two-pass", action="store_true",
                    help="F-CLOE: filter by a first CLOE pass (CLID style)")  # fmt: skip
 
@@ -91,24 +64,18 @@ def add_controller_args(p: argparse.ArgumentParser) -> None:
 
 def estimator_config(args: argparse.Namespace, defaults: dict[str, int] | None) -> EstimatorConfig:
     """Build the estimator configuration from flags, falling back to scenario defaults."""
-    dflt = defaults or {}
-    orders = {}
-    for key in ("na", "nb", "d"):
-        val = getattr(args, key)
-        if val is None:
-            if key not in dflt:
-                raise CliError(f"--{key} is required (or give --scenario for its default orders)")
-            val = dflt[key]
-        orders[key] = val
-    nc = args.nc if args.nc is not None else dflt.get("nc")
+    from . import settings as st
+
     try:
-        sched = GainSchedule(
-            lam1=args.lam1, lam0=args.lam0, trace_target=args.trace, trace_max=args.trace_max
-        )
-        return EstimatorConfig(
-            algorithm=args.algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
-            fin=args.fin, schedule=sched, filter_after=args.filter_after,
-        )  # fmt: skip
+        given = st.given_flags(st.EstimatorSettings, args)
+        return st.estimator_config(st.from_args(st.EstimatorSettings, args), defaults, given)
+    except st.SettingError as exc:
+        flag = exc.setting.flag or exc.setting.name
+        if exc.missing:
+            raise CliError(
+                f"{flag} is required (or give --scenario for its default orders)"
+            ) from exc
+        raise CliError(f"{flag}: {exc}") from exc
     except ParameterError as exc:
         raise CliError(f"--{str(exc).split(' ', 1)[0].replace('_', '-')}: {exc}") from exc
 

@@ -83,52 +83,72 @@ class LaunchPlan:
         return args
 
 
+def node_params(s: object, names: Any) -> dict[str, Any]:
+    """``{parameter: value}`` of the settings object's parameters ``names``, each value of its
+    setting's type (a double stays a double on the command line)."""
+    from . import settings as st
+
+    out: dict[str, Any] = {}
+    for name in names:
+        attr, spec = st.spec_of(s, name)
+        v = getattr(s, attr)
+        out[name] = float(v) if spec.type == "float" else v
+    return out
+
+
 def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan:
-    """Node parameters for a ``clid launch`` run (shared by recording and tests)."""
-    from .core.scenarios import build
+    """Node parameters for a ``clid launch`` run (shared by recording and tests), from the
+    nodes' settings objects; ``wait_for_subscribers`` counts who subscribes what."""
+    from . import settings as st
 
     over = {"sample_time": args.sample_time} if getattr(args, "sample_time", None) else None
-    setup = build(args.scenario, injection=args.injection, samples=args.samples, overrides=over)
-    cfg = estimator_config(args, setup.model)
-    common = {
-        "scenario": args.scenario,
-        "injection": setup.injection,
-        "seed": args.seed,
-        "samples": setup.samples,
-        "mode": "realtime" if args.realtime else "lockstep",
-    }
-    if over:
-        common["sample_time"] = float(args.sample_time)
-    extra_sub = 1 if recorder else 0
-    est: dict[str, Any] = {
-        "algorithm": cfg.algorithm, "scenario": args.scenario, "na": cfg.na, "nb": cfg.nb,
-        "d": cfg.d, "nc": cfg.nc_eff, "fin": cfg.fin, "lam1": cfg.schedule.lam1,
-        "lam0": cfg.schedule.lam0, "samples": setup.samples,
-        "validate_every": args.validate_every, "publish_every": args.publish_every,
+    loop: dict[str, Any] = {
+        "scenario": args.scenario, "injection": args.injection or "", "seed": args.seed,
+        "samples": args.samples or 0, "mode": "realtime" if args.realtime else "lockstep",
     }  # fmt: skip
-    if args.realtime:
-        est["validate_in_background"] = True  # the periodic validation never holds up a sample
-    if cfg.schedule.trace_target is not None:
-        est["trace_target"] = cfg.schedule.trace_target
-    if cfg.schedule.trace_max is not None:
-        est["trace_max"] = cfg.schedule.trace_max
-    if cfg.filter_after is not None:
-        est["filter_after"] = cfg.filter_after
-    # the estimator takes y from the controller's answer (one subscription less per sample; the
-    # recorder still records the plant's own clid/y)
-    est["y_source"] = "controller"
+    if over:
+        loop["sample_time"] = float(args.sample_time)
+    setup = st.PlantSettings(**loop).build_setup()
+    loop.update(injection=setup.injection, samples=setup.samples)
+    cfg = estimator_config(args, setup.model)
+    est = st.from_args(
+        st.EstimatorSettings, args, scenario=args.scenario, na=cfg.na, nb=cfg.nb, d=cfg.d,
+        nc=cfg.nc_eff, samples=setup.samples,
+        # the periodic validation never holds up a real-time sample
+        validate_in_background=bool(args.realtime),
+        # the estimator takes y from the controller's answer (one subscription less per sample;
+        # the recorder still records the plant's own clid/y)
+        y_source="controller",
+    )  # fmt: skip
+    nodes: dict[str, object] = {
+        # let discovery settle before the first real-time sample: a reader still being matched
+        # can hold up a Fast DDS publisher for a few hundred ms (measured: 1 run in 8 without)
+        "plant": st.PlantSettings(**loop, realtime_start_delay=REALTIME_START_DELAY
+                                  if args.realtime else 0.0),
+        "controller": st.ControllerSettings(**loop),
+        "excitation": st.ExcitationSettings(**loop),
+        "estimator": est,
+    }  # fmt: skip
+    if recorder:
+        nodes["recorder"] = st.RecorderSettings(path=str(Path(args.record).resolve()))
+    nodes = st.with_wait_counts(nodes)
+    for s in nodes.values():
+        st.validate(s)
     plan = LaunchPlan()
-    # y goes to the controller [, recorder]
-    plan.nodes["plant"] = {**common, "wait_for_subscribers": 1 + extra_sub}
+    names = [*loop, "wait_for_subscribers"]
+    plan.nodes["plant"] = node_params(nodes["plant"], names)
     if args.realtime:
-        # let discovery settle before the first sample: a reader still being matched can hold
-        # up a Fast DDS publisher for a few hundred ms (measured: 1 run in 8 without the delay)
         plan.nodes["plant"]["realtime_start_delay"] = REALTIME_START_DELAY
-    # u goes to plant and estimator [, recorder]
-    plan.nodes["controller"] = {**common, "wait_for_subscribers": 2 + extra_sub}
-    # x goes to the controller [, recorder]
-    plan.nodes["excitation"] = {**common, "wait_for_subscribers": 1 + extra_sub}
-    plan.nodes["estimator"] = est
+    plan.nodes["controller"] = node_params(nodes["controller"], names)
+    plan.nodes["excitation"] = node_params(nodes["excitation"], names)
+    est_names = ["algorithm", "scenario", "na", "nb", "d", "nc", "fin", "lam1", "lam0",
+                 "samples", "validate_every", "publish_every"]  # fmt: skip
+    if args.realtime:
+        est_names.append("validate_in_background")
+    est_names += [n for n, v in (("trace_target", est.trace_target), ("trace_max", est.trace_max),
+                                 ("filter_after", est.filter_after >= 0)) if v]  # fmt: skip
+    est_names.append("y_source")
+    plan.nodes["estimator"] = node_params(est, est_names)
     prio = getattr(args, "rt_priority", 0) or 0
     if prio:
         # the loop's four processes; the recorder stays under the default policy (it writes
@@ -136,7 +156,7 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         for name in NODE_NAMES:
             plan.nodes[name]["realtime_priority"] = int(prio)
     if recorder:
-        plan.nodes["recorder"] = {"path": str(Path(args.record).resolve())}
+        plan.nodes["recorder"] = node_params(nodes["recorder"], ["path"])
     if getattr(args, "params_file", None):
         for name in plan.nodes:
             plan.ros_args[name] = ["--params-file", str(args.params_file)]
@@ -395,10 +415,7 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="with --realtime: the loop's nodes under SCHED_FIFO at priority N "
                    "(1..98; needs CAP_SYS_NICE or an rtprio limit; default 0 = off)")  # fmt: skip
-    add_model_args(p)
-    p.add_argument("--validate-every", type=int, default=500,
-                   help="live validation every n samples (0 = only at the end)")  # fmt: skip
-    p.add_argument("--publish-every", type=int, default=1, help="publish the estimate every n")
+    add_model_args(p, command="launch")  # with --validate-every, --publish-every
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="record every clid topic to this MCAP file")  # fmt: skip
     p.add_argument(

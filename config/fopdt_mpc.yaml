@@ -1,43 +1,57 @@
-# Rivera's example 2 (seed 000): e^{-0.1s}/(s+1) at T = 0.1 under unconstrained DMC, PRBS at the
-# setpoint (±1.5, Lambda = 3). For actuator injection use injection: actuator, dmc.lam: 0.5 and
-# amplitude: 1.0 (the scenario's actuator variant).
+# Rivera's example 2 (seed 000): e^{-0.1s}/(s+1), T=0.1, unconstrained DMC
+# Generated from scenario 'fopdt_mpc' and the nodes' settings (clid_ros/settings.py) by
+# `python -m clid_ros.settings --write-config config/`: edit a copy, not this file.
+# Use: ros2 run clid_ros <node> --ros-args --params-file config/fopdt_mpc.yaml
+#      clid launch --scenario fopdt_mpc --params-file config/fopdt_mpc.yaml
+# wait_for_subscribers: the nodes below that subscribe the node's output topic (+1 per
+# recorder).
 plant:
   ros__parameters:
     scenario: fopdt_mpc
     injection: setpoint
     seed: 0
     samples: 420
+    sample_time: 0.0
     mode: lockstep
-    wait_for_subscribers: 3
+    wait_for_subscribers: 2
+    realtime_start_delay: 0.0
 controller:
   ros__parameters:
     scenario: fopdt_mpc
     injection: setpoint
+    seed: 0
     samples: 420
+    sample_time: 0.0
     mode: lockstep
     wait_for_subscribers: 2
     type: dmc
-    dmc.p: 50
-    dmc.m: 5
     dmc.gamma: 1.0
     dmc.lam: 3.0
+    dmc.p: 50
+    dmc.m: 5
     setpoint: 0.0
 excitation:
   ros__parameters:
     scenario: fopdt_mpc
     injection: setpoint
+    seed: 0
     samples: 420
+    sample_time: 0.0
     mode: lockstep
     wait_for_subscribers: 1
     kind: prbs
-    registers: 4              # Rivera's rule: n_r = 4
-    divider: 14               # T_sw = 1.4 min at T = 0.1 min
+    registers: 4
+    divider: 14
+    harmonics: ''
     amplitude: 1.5
     enabled: true
+    lookahead: 2048
+    realtime_lookahead: 0.05
+    realtime_anchor: plant
 estimator:
   ros__parameters:
-    scenario: fopdt_mpc
     algorithm: afcloe
+    scenario: fopdt_mpc
     na: 1
     nb: 1
     d: 1
@@ -45,6 +59,16 @@ estimator:
     fin: 1000.0
     lam1: 1.0
     lam0: 1.0
-    samples: 420
-    validate_every: 0
+    trace_target: 0.0
+    trace_max: 0.0
+    filter_after: -1
+    injection: ''
     controller_source: topic
+    y_source: plant
+    sample_time: 0.0
+    samples: 420
+    publish_every: 1
+    validate_every: 500
+    history: 200000
+    diagnostics_period: 1.0
+    validate_in_background: false

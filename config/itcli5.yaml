@@ -1,38 +1,53 @@
-# ITCLI fifth-order plant 1/(s+1)^5 (seed 000) under an IMC-tuned PID, white input and output
-# disturbances, PRBS at the setpoint.
+# ITCLI fifth-order plant 1/(s+1)^5 under an IMC-tuned PID (seed 000)
+# Generated from scenario 'itcli5' and the nodes' settings (clid_ros/settings.py) by
+# `python -m clid_ros.settings --write-config config/`: edit a copy, not this file.
+# Use: ros2 run clid_ros <node> --ros-args --params-file config/itcli5.yaml
+#      clid launch --scenario itcli5 --params-file config/itcli5.yaml
+# wait_for_subscribers: the nodes below that subscribe the node's output topic (+1 per
+# recorder).
 plant:
   ros__parameters:
     scenario: itcli5
     injection: setpoint
     seed: 0
     samples: 630
+    sample_time: 0.0
     mode: lockstep
-    wait_for_subscribers: 3
+    wait_for_subscribers: 2
+    realtime_start_delay: 0.0
 controller:
   ros__parameters:
     scenario: itcli5
     injection: setpoint
+    seed: 0
     samples: 630
+    sample_time: 0.0
     mode: lockstep
     wait_for_subscribers: 2
-    type: pid                 # IMC tuning (half rule k=1, tau=1.5, theta=3.5, lambda=3.5)
+    type: pid
     setpoint: 0.0
 excitation:
   ros__parameters:
     scenario: itcli5
     injection: setpoint
+    seed: 0
     samples: 630
+    sample_time: 0.0
     mode: lockstep
     wait_for_subscribers: 1
     kind: prbs
     registers: 4
     divider: 7
+    harmonics: ''
     amplitude: 1.0
     enabled: true
+    lookahead: 2048
+    realtime_lookahead: 0.05
+    realtime_anchor: plant
 estimator:
   ros__parameters:
-    scenario: itcli5
     algorithm: afcloe
+    scenario: itcli5
     na: 3
     nb: 3
     d: 0
@@ -40,6 +55,16 @@ estimator:
     fin: 1000.0
     lam1: 1.0
     lam0: 1.0
-    samples: 630
-    validate_every: 0
+    trace_target: 0.0
+    trace_max: 0.0
+    filter_after: -1
+    injection: ''
     controller_source: topic
+    y_source: plant
+    sample_time: 0.0
+    samples: 630
+    publish_every: 1
+    validate_every: 500
+    history: 200000
+    diagnostics_period: 1.0
+    validate_in_background: false

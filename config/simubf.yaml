@@ -1,23 +1,29 @@
-# SIMUBF benchmark (Landau, seed 001): ARMAX plant under an RST controller, PRBS on the reference.
+# Landau's SIMUBF benchmark (seed 001): ARMAX plant under an RST controller
+# Generated from scenario 'simubf' and the nodes' settings (clid_ros/settings.py) by
+# `python -m clid_ros.settings --write-config config/`: edit a copy, not this file.
 # Use: ros2 run clid_ros <node> --ros-args --params-file config/simubf.yaml
 #      clid launch --scenario simubf --params-file config/simubf.yaml
-# Every value below equals the scenario's built-in default; edit to override.
+# wait_for_subscribers: the nodes below that subscribe the node's output topic (+1 per
+# recorder).
 plant:
   ros__parameters:
     scenario: simubf
     injection: setpoint
     seed: 0
     samples: 1024
-    mode: lockstep            # lockstep | realtime
-    wait_for_subscribers: 3   # controller, estimator, excitation (+1 per recorder)
+    sample_time: 0.0
+    mode: lockstep
+    wait_for_subscribers: 2
+    realtime_start_delay: 0.0
 controller:
   ros__parameters:
     scenario: simubf
     injection: setpoint
     seed: 0
     samples: 1024
+    sample_time: 0.0
     mode: lockstep
-    wait_for_subscribers: 2   # plant, estimator
+    wait_for_subscribers: 2
     type: rst
     rst.R: [0.8659, -1.2763, 0.5204]
     rst.S: [1.0, -0.6283, -0.3717]
@@ -29,17 +35,22 @@ excitation:
     injection: setpoint
     seed: 0
     samples: 1024
+    sample_time: 0.0
     mode: lockstep
-    wait_for_subscribers: 1   # controller
+    wait_for_subscribers: 1
     kind: prbs
     registers: 10
     divider: 1
+    harmonics: ''
     amplitude: 1.0
     enabled: true
+    lookahead: 2048
+    realtime_lookahead: 0.05
+    realtime_anchor: plant
 estimator:
   ros__parameters:
+    algorithm: afcloe
     scenario: simubf
-    algorithm: afcloe          # rls | cloe | fcloe | afcloe | xcloe
     na: 2
     nb: 2
     d: 0
@@ -47,7 +58,16 @@ estimator:
     fin: 1000.0
     lam1: 1.0
     lam0: 1.0
+    trace_target: 0.0
+    trace_max: 0.0
+    filter_after: -1
+    injection: ''
+    controller_source: topic
+    y_source: plant
+    sample_time: 0.0
     samples: 1024
     publish_every: 1
     validate_every: 500
-    controller_source: topic
+    history: 200000
+    diagnostics_period: 1.0
+    validate_in_background: false

@@ -68,7 +68,10 @@ def add_estimator(plan: LaunchPlan, algorithm: str) -> str:
 def run_until_results(
     plan: LaunchPlan, result_topics: list[str], log_dir: Path, timeout: float = 90.0,
     extra_subs: list[tuple[Any, str, Any]] | None = None,
+    until: Any = None,
 ) -> tuple[dict[str, dict[str, Any]], Any]:  # fmt: skip
+    """Run the plan until every result topic has a message (and ``until(probe)`` holds: the
+    results and another topic's stream are not ordered with each other)."""
     with probe() as pr:
         for t in result_topics:
             pr.subscribe(String, t, c.LATCHED_QOS)
@@ -82,7 +85,7 @@ def run_until_results(
                 bad = launcher.failed_child()
                 if bad is not None:
                     raise AssertionError(f"{bad.name} failed:\n{bad.tail(40)}")
-                return all(pr.got(t) for t in result_topics)
+                return all(pr.got(t) for t in result_topics) and (until is None or until(pr))
 
             pr.wait_for(done, timeout, f"results on {result_topics}")
             results = {t: pr.json_results(t)[-1] for t in result_topics}
@@ -112,7 +115,13 @@ def test_live_equals_offline_every_algorithm(tmp_path: Path) -> None:
     topics = [c.TOPIC_RESULT] + [f"clid/{n}/result" for n in others]
     subs = [(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS),
             (DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)]  # fmt: skip
-    results, extra = run_until_results(plan, topics, tmp_path, extra_subs=subs)
+
+    def last_estimate(pr: Any) -> bool:
+        got = pr.got(c.TOPIC_MODEL)
+        return bool(got) and got[-1].header.stamp.sec == 1023
+
+    results, extra = run_until_results(plan, topics, tmp_path, extra_subs=subs,
+                                       until=last_estimate)  # fmt: skip
     for topic, res in results.items():
         alg = res["algorithm"]
         ref = offline_theta("simubf", "setpoint", 5, alg)
@@ -157,7 +166,9 @@ def test_live_equals_offline_other_loops(
 
 
 def _node_processes() -> set[int]:
-    """PIDs of running clid_ros node processes (scan of /proc)."""
+    """PIDs of running clid_ros node processes of this interpreter (scan of /proc: other test
+    runs on the machine, with their own venvs, do not count)."""
+    me = sys.executable.encode()
     pids = set()
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
@@ -166,7 +177,7 @@ def _node_processes() -> set[int]:
             cmd = (d / "cmdline").read_bytes()
         except OSError:
             continue
-        if b"clid_ros.nodes" in cmd:
+        if b"clid_ros.nodes" in cmd and cmd.startswith(me):
             pids.add(int(d.name))
     return pids
 
@@ -433,3 +444,93 @@ def test_realtime_plan_waits_for_discovery_and_passes_the_priority() -> None:
     plan = make_plan(launch_args("--scenario", "fopdt_mpc"))
     assert "realtime_start_delay" not in plan.nodes["plant"]
     assert all("realtime_priority" not in p for p in plan.nodes.values())
+
+
+# -- settings declared once: the nodes' parameters and a ros2-run start from the YAML files ------
+
+
+def _node(name: str, ctx: Any, **overrides: Any) -> Any:
+    import importlib
+
+    from rclpy.parameter import Parameter
+
+    mod = importlib.import_module(f"clid_ros.nodes.{name}")
+    cls = getattr(mod, name.capitalize() + "Node")
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    return cls(context=ctx, parameter_overrides=params)
+
+
+def test_declared_parameters_and_subscriptions_are_the_settings(tmp_path: Path) -> None:
+    """Each node declares exactly its settings class's parameters, with the descriptor of each
+    (type, read-only, range), and subscribes the topics settings.subscribed_topics says (what
+    the generated wait_for_subscribers counts)."""
+    import rclpy
+    from rcl_interfaces.msg import ParameterType as PType
+
+    from clid_ros import settings as st
+
+    types = {"bool": PType.PARAMETER_BOOL, "int": PType.PARAMETER_INTEGER,
+             "float": PType.PARAMETER_DOUBLE, "str": PType.PARAMETER_STRING,
+             "float[]": PType.PARAMETER_DOUBLE_ARRAY,
+             "str[]": PType.PARAMETER_STRING_ARRAY}  # fmt: skip
+    overrides = {"recorder": {"path": str(tmp_path / "r.mcap")},
+                 "player": {"path": str(Path(__file__).parent.parent / "bags" / "simubf.mcap")},
+                 "estimator": {"scenario": "simubf"}}  # fmt: skip
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        for name, cls in st.NODE_SETTINGS.items():
+            node = _node(name, ctx, **overrides.get(name, {}))
+            try:
+                # rclpy's own: use_sim_time, start_type_description_service
+                declared = set(node._parameters) - {"use_sim_time",
+                                                    "start_type_description_service"}  # fmt: skip
+                assert declared == {s.name for _, s in st.specs(cls)}, name
+                for _, s in st.specs(cls):
+                    d = node.describe_parameter(s.name)
+                    assert (d.type, d.read_only) == (types[s.type], not s.runtime), s.name
+                    rng = d.floating_point_range or d.integer_range
+                    got = (rng[0].from_value, rng[0].to_value) if rng else None
+                    assert got == (s.range if s.type in ("int", "float") else None), s.name
+                subs = {sub.topic_name for sub in node.subscriptions}
+                assert subs == st.subscribed_topics(name, node.settings), name
+            finally:
+                node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("scenario", ["simubf", "fopdt_mpc", "itcli5"])
+def test_params_file_alone_runs_every_scenario(tmp_path: Path, scenario: str) -> None:
+    """As a ros2 run user starts them: each node with only --params-file config/<s>.yaml."""
+    config = Path(__file__).resolve().parent.parent / "config" / f"{scenario}.yaml"
+    procs = {}
+    with probe() as pr:
+        pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+        try:
+            for node in ("plant", "controller", "excitation", "estimator"):
+                fh = open(tmp_path / f"{node}.log", "wb")  # noqa: SIM115 - the child owns it
+                cmd = [sys.executable, "-m", "clid_ros.nodes.run", node, "--ros-args",
+                       "--params-file", str(config)]  # fmt: skip
+                procs[node] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+                fh.close()
+
+            def done() -> bool:
+                for node, proc in procs.items():
+                    if proc.poll() not in (None, 0):
+                        log = (tmp_path / f"{node}.log").read_text()
+                        raise AssertionError(f"{node} exited with {proc.returncode}:\n{log}")
+                return bool(pr.got(c.TOPIC_RESULT))
+
+            pr.wait_for(done, 120, f"the estimator's result of {scenario}")
+            res = pr.json_results(c.TOPIC_RESULT)[-1]
+        finally:
+            for proc in procs.values():
+                if proc.poll() is None:
+                    stop(proc)
+    setup = build(scenario)
+    assert res["samples"] == setup.samples
+    ref = offline_theta(scenario, setup.injection, 0, "afcloe")
+    assert_allclose(res["theta"], ref, rtol=0, atol=1e-12, err_msg=scenario)
+    for node in procs:
+        assert "Traceback" not in (tmp_path / f"{node}.log").read_text(), node

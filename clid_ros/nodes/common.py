@@ -7,11 +7,12 @@ this module turns its QoS data into rclpy profiles (:func:`qos_profile`) and bac
 
 from __future__ import annotations
 
+import copy
 import json
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -19,7 +20,6 @@ from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
     ParameterDescriptor,
-    ParameterType,
     SetParametersResult,
 )
 from rclpy.duration import Duration
@@ -37,7 +37,9 @@ from rclpy.qos import (
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from .. import wire
+from .. import settings, wire
+from ..core.errors import ParameterError
+from ..settings import Setting
 from ..wire import (  # noqa: F401 - the topic names every node module uses as c.TOPIC_*
     TOPIC_CONTROLLER,
     TOPIC_DIAGNOSTICS,
@@ -149,49 +151,96 @@ def json_msg(obj: Any) -> String:
 # -- parameters ---------------------------------------------------------------------------------
 
 
-def declare(
-    node: Node,
-    name: str,
-    default: Any,
-    description: str,
-    *,
-    read_only: bool = False,
-    float_range: tuple[float, float] | None = None,
-    int_range: tuple[int, int] | None = None,
-    type_: int | None = None,
-) -> Any:
-    """Declare a parameter with a descriptor (range, read-only) and return its value.
+# -- settings (clid_ros.settings) as ROS parameters ---------------------------------------------
 
-    ``type_`` (a ``ParameterType``) makes the type explicit where the default could mislead
-    (an int default for a double, ``[]`` for an array).
-    """
-    desc = ParameterDescriptor(description=description, read_only=read_only)
-    if float_range is not None:
+_PARAM_TYPES = {"bool": Parameter.Type.BOOL, "int": Parameter.Type.INTEGER,
+                "float": Parameter.Type.DOUBLE, "str": Parameter.Type.STRING,
+                "float[]": Parameter.Type.DOUBLE_ARRAY,
+                "str[]": Parameter.Type.STRING_ARRAY}  # fmt: skip
+_NO_DEFAULT = object()
+S = TypeVar("S")
+
+
+def descriptor(s: Setting) -> ParameterDescriptor:
+    """The ParameterDescriptor of a setting: description, type, range, read-only (every
+    setting that is not ``runtime``), choices as ``additional_constraints``."""
+    desc = ParameterDescriptor(description=s.description, read_only=not s.runtime,
+                               type=_PARAM_TYPES[s.type].value)  # fmt: skip
+    if s.range is not None and s.type == "float":
         desc.floating_point_range = [
-            FloatingPointRange(from_value=float(float_range[0]), to_value=float(float_range[1]))
+            FloatingPointRange(from_value=float(s.range[0]), to_value=float(s.range[1]))
         ]
-    if int_range is not None:
+    if s.range is not None and s.type == "int":
         desc.integer_range = [
-            IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]), step=1)
+            IntegerRange(from_value=int(s.range[0]), to_value=int(s.range[1]), step=1)
         ]
-    if type_ is not None:
-        desc.type = type_
-    if default is None:
-        # statically typed, no value unless the user sets one (.value is then None)
-        if type_ is None:
-            raise ValueError(f"parameter {name}: a None default needs type_")
-        ptype = {DOUBLE: Parameter.Type.DOUBLE, DOUBLE_ARRAY: Parameter.Type.DOUBLE_ARRAY,
-                 STRING: Parameter.Type.STRING, INTEGER: Parameter.Type.INTEGER,
-                 STRING_ARRAY: Parameter.Type.STRING_ARRAY}[type_]  # fmt: skip
-        return node.declare_parameter(name, ptype, desc).value
-    return node.declare_parameter(name, default, desc).value
+    if s.choices is not None:
+        desc.additional_constraints = f"{s.name} must be {settings.choice_text(s.choices)}"
+    return desc
 
 
-DOUBLE = ParameterType.PARAMETER_DOUBLE
-DOUBLE_ARRAY = ParameterType.PARAMETER_DOUBLE_ARRAY
-STRING = ParameterType.PARAMETER_STRING
-INTEGER = ParameterType.PARAMETER_INTEGER
-STRING_ARRAY = ParameterType.PARAMETER_STRING_ARRAY
+def declare_setting(node: Node, s: Setting, default: Any = _NO_DEFAULT) -> Any:
+    """Declare one setting (its default, or ``default``) and return its checked value; a
+    value it refuses raises ParameterError (the node exits with status 2 and that line)."""
+    value = s.default if default is _NO_DEFAULT else default
+    if value is None:  # statically typed, no value unless the user sets one
+        got = node.declare_parameter(s.name, _PARAM_TYPES[s.type], descriptor(s)).value
+    else:
+        if s.type == "float":
+            value = float(value)
+        got = node.declare_parameter(s.name, value, descriptor(s)).value
+    reason = s.check(got)
+    if reason is not None:
+        raise ParameterError(reason)
+    return got
+
+
+def declare_settings(node: Node, cls: type[S], *, skip: Sequence[str] = ()) -> S:
+    """Declare every setting of ``cls`` (but the parameter names in ``skip``, left at their
+    defaults: the node declares them itself, e.g. with a default that depends on the
+    scenario) and return the settings object of their values."""
+    kw = {attr: declare_setting(node, s) for attr, s in settings.specs(cls) if s.name not in skip}
+    return cls(**kw)
+
+
+def check_settings(
+    obj: Any, params: Sequence[Parameter], extra: Callable[[Any], str | None] | None = None
+) -> SetParametersResult:
+    """Runtime change of ``params``: each runtime setting's own check, then ``extra`` on the
+    settings as they would be (a check across settings); the reason of the first refusal.
+    rclpy itself refuses read-only parameters, wrong types and out-of-range values."""
+    by_name = {s.name: (attr, s) for attr, s in settings.specs(obj)}
+    candidate = copy.copy(obj)
+    for prm in params:
+        if prm.name not in by_name or not by_name[prm.name][1].runtime:
+            continue
+        attr, s = by_name[prm.name]
+        reason = s.check(prm.value)
+        if reason is not None:
+            return reject(reason)
+        setattr(candidate, attr, prm.value)
+    reason = extra(candidate) if extra is not None else None
+    return accept() if reason is None else reject(reason)
+
+
+def apply_settings(obj: Any, params: Sequence[Parameter]) -> list[str]:
+    """Set the runtime settings of ``params`` in ``obj`` (after :func:`check_settings`
+    accepted them); returns their parameter names."""
+    by_name = {s.name: (attr, s) for attr, s in settings.specs(obj)}
+    changed = []
+    for prm in params:
+        if prm.name in by_name and by_name[prm.name][1].runtime:
+            setattr(obj, by_name[prm.name][0], prm.value)
+            changed.append(prm.name)
+    return changed
+
+
+def watch_settings(node: Node, obj: Any, apply: Callable[[list[str]], None],
+                   extra: Callable[[Any], str | None] | None = None) -> None:  # fmt: skip
+    """Validate runtime changes in ``add_on_set_parameters_callback`` (with a reason) and apply
+    them in ``add_post_set_parameters_callback``: ``obj`` is updated, then ``apply(names)``."""
+    node.add_on_set_parameters_callback(lambda ps: check_settings(obj, ps, extra))
+    node.add_post_set_parameters_callback(lambda ps: apply(apply_settings(obj, ps)))
 
 
 def reject(reason: str) -> SetParametersResult:
@@ -229,10 +278,7 @@ def apply_realtime_priority(node: Node) -> str | None:
     process. Returns ``None`` or the reason it could not be applied."""
     from ..core import sched
 
-    prio = declare(node, "realtime_priority", 0,
-                   "0 = default scheduling; 1..98 = SCHED_FIFO at this priority for every "
-                   "thread of the node (needs CAP_SYS_NICE or an rtprio limit)",
-                   read_only=True, int_range=(0, sched.MAX_PRIORITY))  # fmt: skip
+    prio = declare_setting(node, settings.REALTIME_PRIORITY)
     reason = sched.set_fifo_priority(int(prio))
     if reason is None and prio:
         node.get_logger().info(f"SCHED_FIFO priority {prio} for every thread")

@@ -19,44 +19,34 @@ import math
 from collections import deque
 from typing import Any
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from .. import wire
 from ..core.closedloop import ControllerStep
 from ..core.errors import ClidError
+from ..settings import ControllerSettings, spec_of
 from . import common as c
-from .scenario_params import declare_scenario, setup_from_params
-
-PID_KEYS = ("kp", "ki", "kd", "tf", "u_min", "u_max")
-DMC_FLOAT_KEYS = ("gamma", "lam", "u_min", "u_max")
-DMC_INT_KEYS = ("p", "m")
 
 
 class ControllerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", **kwargs)
         self.done = False
-        p = declare_scenario(self)
-        self.mode = p["mode"]
-        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
-                                  "subscribers of clid/u to wait for before the first answer",
-                                  int_range=(0, 64))  # fmt: skip
-        overrides = self._declare_overrides()
+        # the setpoint's default is the scenario's: declared once the scenario is built
+        cs = self.settings = c.declare_settings(self, ControllerSettings, skip=("setpoint",))
+        self.mode = cs.mode
+        self.wait_for = cs.wait_for_subscribers
         try:
-            self.setup = setup_from_params(self, p, overrides or None)
+            self.setup = cs.build_setup(cs.controller_overrides() or None)
         except ClidError as exc:
             self.get_logger().fatal(f"invalid controller settings: {exc}")
             raise
         s = self.setup
-        self.setpoint = c.declare(self, "setpoint", float(s.setpoint),
-                                  "reference value around which the excitation is applied",
-                                  type_=c.DOUBLE)  # fmt: skip
-        self.add_on_set_parameters_callback(self._check_params)
-        self.add_post_set_parameters_callback(self._apply_params)
+        cs.setpoint = c.declare_setting(self, spec_of(cs, "setpoint")[1], float(s.setpoint))
+        self.setpoint = float(cs.setpoint)
+        c.watch_settings(self, cs, self._apply_settings)
         self.loop = ControllerStep(s.controller, s.injection, self.setpoint)
         self.decoder = wire.JointStateDecoder()
         self.encoder = wire.JointStateEncoder(wire.U_CHANNELS)
@@ -78,48 +68,10 @@ class ControllerNode(Node):
             f"{s.injection} injection, {self.mode}"
         )
 
-    def _declare_overrides(self) -> dict[str, Any]:
-        """Typed parameters that override the scenario's controller settings when set."""
-        ctype = c.declare(self, "type", "", "controller type: pid | dmc | rst "
-                          "('' = the scenario's)", read_only=True)  # fmt: skip
-        ctrl: dict[str, Any] = {}
-        for key in PID_KEYS:
-            v = c.declare(self, f"pid.{key}", None, f"PID {key} (unset = scenario's)",
-                          read_only=True, type_=c.DOUBLE)  # fmt: skip
-            if v is not None:
-                ctrl[key] = v
-        for key in DMC_FLOAT_KEYS:
-            v = c.declare(self, f"dmc.{key}", None, f"DMC {key} (unset = scenario's)",
-                          read_only=True, type_=c.DOUBLE)  # fmt: skip
-            if v is not None:
-                ctrl[key] = v
-        for key in DMC_INT_KEYS:
-            v = c.declare(self, f"dmc.{key}", None, f"DMC horizon {key} (unset = scenario's)",
-                          read_only=True, type_=c.INTEGER)  # fmt: skip
-            if v is not None:
-                ctrl[key] = v
-        for key in ("R", "S", "T"):
-            v = c.declare(self, f"rst.{key}", None, f"RST polynomial {key} in q^-1",
-                          read_only=True, type_=c.DOUBLE_ARRAY)  # fmt: skip
-            if v is not None:
-                ctrl[key] = list(v)
-        if ctype:
-            ctrl["kind"] = ctype
-        return {"controller": ctrl} if ctrl else {}
-
-    def _check_params(self, params: list[Parameter]) -> SetParametersResult:
-        for prm in params:
-            if prm.name == "setpoint" and not (
-                isinstance(prm.value, float) and math.isfinite(prm.value)
-            ):
-                return c.reject(f"setpoint must be a finite number, got {prm.value!r}")
-        return c.accept()
-
-    def _apply_params(self, params: list[Parameter]) -> None:
-        for prm in params:
-            if prm.name == "setpoint":
-                self.setpoint = self.loop.setpoint = float(prm.value)
-                self.get_logger().info(f"setpoint changed to {self.setpoint}")
+    def _apply_settings(self, names: list[str]) -> None:
+        if "setpoint" in names:
+            self.setpoint = self.loop.setpoint = float(self.settings.setpoint)  # type: ignore[arg-type]
+            self.get_logger().info(f"setpoint changed to {self.setpoint}")
 
     def publish_description(self) -> None:
         d = self.setup.controller.description()

@@ -36,11 +36,12 @@ from std_srvs.srv import Trigger
 from ..core.alignment import SampleAligner
 from ..core.background import BackgroundValidator
 from ..core.errors import ClidError
-from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
+from ..core.estimators import Estimator, EstimatorConfig
 from ..core.identification import result_dict
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult, validate
+from ..settings import EstimatorSettings, SettingError, estimator_config
 from ..wire import Float64MultiArrayEncoder, JointStateEncoder
 from . import common as c
 
@@ -130,124 +131,50 @@ class EstimatorNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> None:
-        d = c.declare
-        algs = " | ".join(ALGORITHMS)
-        self.p_algorithm = d(self, "algorithm", "afcloe", f"estimator: {algs}", read_only=True)
-        self.p_scenario = d(self, "scenario", "", "scenario giving default orders ('' = none)",
-                            read_only=True)  # fmt: skip
-        self.p_na = d(self, "na", -1, "order of A (-1 = scenario's)", read_only=True,
-                      int_range=(-1, 100))  # fmt: skip
-        self.p_nb = d(self, "nb", -1, "order of B (-1 = scenario's)", read_only=True,
-                      int_range=(-1, 100))  # fmt: skip
-        self.p_d = d(self, "d", -1, "pure delay in samples (-1 = scenario's)", read_only=True,
-                     int_range=(-1, 1000))  # fmt: skip
-        self.p_nc = d(self, "nc", -1, "order of C for xcloe (-1 = scenario's / na)",
-                      read_only=True, int_range=(-1, 100))  # fmt: skip
-        self.p_fin = d(self, "fin", 1000.0, "initial adaptation gain F0 = fin*I", read_only=True,
-                       float_range=(1e-9, 1e12))  # fmt: skip
-        self.p_lam1 = d(self, "lam1", 1.0, "forgetting factor lambda1 (runtime)",
-                        float_range=(1e-6, 1.0))  # fmt: skip
-        self.p_lam0 = d(self, "lam0", 1.0, "variable-forgetting lambda0 (runtime)",
-                        float_range=(1e-6, 1.0))  # fmt: skip
-        self.p_trace = d(self, "trace_target", 0.0, "constant-trace target (0 = off)",
-                         read_only=True, float_range=(0.0, 1e15))  # fmt: skip
-        self.p_trace_max = d(self, "trace_max", 0.0, "trace ceiling (0 = trace F0)",
-                             read_only=True, float_range=(0.0, 1e15))  # fmt: skip
-        self.p_filter_after = d(self, "filter_after", -1,
-                                "fcloe/afcloe updates before filtering (-1 = default)",
-                                read_only=True, int_range=(-1, 2**31 - 1))  # fmt: skip
-        self.p_injection = d(self, "injection", "",
-                             "setpoint | actuator ('' = from the controller description)",
-                             read_only=True)  # fmt: skip
-        self.p_source = d(self, "controller_source", "topic",
-                          "topic (the controller's description) | parameters (rst.*)",
-                          read_only=True)  # fmt: skip
-        self.p_rst = {
-            k: d(self, f"rst.{k}", None, f"controller {k} when controller_source = parameters",
-                 read_only=True, type_=c.DOUBLE_ARRAY)
-            for k in ("R", "S", "T")
-        }  # fmt: skip
-        self.p_y_source = d(
-            self,
-            "y_source",
-            "plant",
-            "where y comes from: plant (clid/y, paired by stamp) | controller "
-            "(the 'y' channel of clid/u: one subscription less)",
-            read_only=True,
-        )
-        self.p_ts = d(self, "sample_time", 0.0, "sample period [s] (0 = from the description)",
-                      read_only=True, float_range=(0.0, 1e6))  # fmt: skip
-        self.p_samples = d(self, "samples", 0, "publish the final result after this many "
-                           "samples (0 = never)", read_only=True, int_range=(0, 2**62))  # fmt: skip
-        self.p_publish_every = d(self, "publish_every", 1, "publish the estimate every n samples",
-                                 int_range=(1, 1_000_000))  # fmt: skip
-        self.p_validate_every = d(self, "validate_every", 500,
-                                  "validate every n samples (0 = only at the end)",
-                                  int_range=(0, 2**31 - 1))  # fmt: skip
-        self.p_history = d(self, "history", 200_000, "samples kept for validation",
-                           read_only=True, int_range=(10, 100_000_000))  # fmt: skip
-        self.p_diag_period = d(self, "diagnostics_period", 1.0, "seconds between diagnostics",
-                               read_only=True, float_range=(0.01, 3600.0))  # fmt: skip
-        self.p_validate_bg = d(self, "validate_in_background", False,
-                               "run the periodic validation in a worker process (real time: the "
-                               "estimate is never held up by it)", read_only=True)  # fmt: skip
-        if self.p_algorithm not in ALGORITHMS:
-            raise ClidError(f"algorithm must be one of {algs}, got {self.p_algorithm!r}")
-        if self.p_source not in ("topic", "parameters"):
-            raise ClidError(f"controller_source must be topic or parameters, got {self.p_source!r}")
-        if self.p_y_source not in ("plant", "controller"):
-            raise ClidError(f"y_source must be plant or controller, got {self.p_y_source!r}")
-        if self.p_injection not in ("", "setpoint", "actuator"):
-            raise ClidError(f"injection must be setpoint or actuator, got {self.p_injection!r}")
+        """The parameters of :class:`clid_ros.settings.EstimatorSettings` (descriptors, ranges,
+        choices), mirrored as the ``p_*`` attributes the node reads."""
+        s = self.settings = c.declare_settings(self, EstimatorSettings)
+        self.p_algorithm, self.p_scenario = s.algorithm, s.scenario
+        self.p_na, self.p_nb, self.p_d, self.p_nc = s.na, s.nb, s.d, s.nc
+        self.p_fin, self.p_lam1, self.p_lam0 = s.fin, s.lam1, s.lam0
+        self.p_trace, self.p_trace_max = s.trace_target, s.trace_max
+        self.p_filter_after, self.p_injection = s.filter_after, s.injection
+        self.p_source, self.p_y_source = s.controller_source, s.y_source
+        self.p_rst = {"R": s.rst_R, "S": s.rst_S, "T": s.rst_T}
+        self.p_ts, self.p_samples = s.sample_time, s.samples
+        self.p_publish_every, self.p_validate_every = s.publish_every, s.validate_every
+        self.p_history, self.p_diag_period = s.history, s.diagnostics_period
+        self.p_validate_bg = s.validate_in_background
         self.config = self._config()
 
     def _config(self) -> EstimatorConfig:
-        dflt: dict[str, int] = {}
-        if self.p_scenario:
-            dflt = dict(scenario_spec(self.p_scenario)["model"])
-        orders = {}
-        for key, val in (("na", self.p_na), ("nb", self.p_nb), ("d", self.p_d)):
-            if val < 0:
-                if key not in dflt:
-                    raise ClidError(f"parameter {key} is required (or set scenario)")
-                val = dflt[key]
-            orders[key] = val
-        nc = self.p_nc if self.p_nc >= 0 else dflt.get("nc")
-        sched = GainSchedule(
-            lam1=self.p_lam1, lam0=self.p_lam0,
-            trace_target=self.p_trace or None, trace_max=self.p_trace_max or None,
-        )  # fmt: skip
-        return EstimatorConfig(
-            algorithm=self.p_algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
-            fin=self.p_fin, schedule=sched,
-            filter_after=None if self.p_filter_after < 0 else self.p_filter_after,
-        )  # fmt: skip
+        s = self.settings
+        try:
+            return estimator_config(s, scenario_spec(s.scenario)["model"] if s.scenario else None)
+        except SettingError as exc:
+            if exc.missing:
+                name = exc.setting.name
+                raise ClidError(f"parameter {name} is required (or set scenario)") from exc
+            raise
 
     def _check_params(self, params: list[Parameter]) -> Any:
-        lam1 = self.p_lam1
-        lam0 = self.p_lam0
-        for prm in params:
-            if prm.name == "lam1":
-                lam1 = prm.value
-            elif prm.name == "lam0":
-                lam0 = prm.value
-        try:
-            GainSchedule(lam1=lam1, lam0=lam0)
-        except ClidError as exc:
-            return c.reject(str(exc))
-        return c.accept()
+        def schedule_ok(cand: EstimatorSettings) -> str | None:
+            try:
+                cand.schedule()
+            except ClidError as exc:
+                return str(exc)
+            return None
+
+        return c.check_settings(self.settings, params, schedule_ok)
 
     def _apply_params(self, params: list[Parameter]) -> None:
-        for prm in params:
-            if prm.name in ("lam1", "lam0"):
-                setattr(self, f"p_{prm.name}", float(prm.value))
+        s = self.settings
+        for name in c.apply_settings(s, params):
+            setattr(self, f"p_{name}", getattr(s, name))
+            if name in ("lam1", "lam0"):
                 if self.est is not None:
-                    self.est.set_forgetting(**{prm.name: float(prm.value)})
-                self.get_logger().info(f"{prm.name} set to {prm.value}")
-            elif prm.name == "publish_every":
-                self.p_publish_every = int(prm.value)
-            elif prm.name == "validate_every":
-                self.p_validate_every = int(prm.value)
+                    self.est.set_forgetting(**{name: float(getattr(s, name))})
+                self.get_logger().info(f"{name} set to {getattr(s, name)}")
 
     # -- controller ---------------------------------------------------------------------------
     def _controller_from_params(self) -> None:

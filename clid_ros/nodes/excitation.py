@@ -27,7 +27,6 @@ offset) and the sequence keeps advancing, so the signal stays a function of the 
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 from rclpy.node import Node
@@ -39,71 +38,40 @@ from std_srvs.srv import SetBool
 
 from .. import wire
 from ..core.errors import ClidError
+from ..settings import ExcitationSettings, spec_of
 from . import common as c
-from .scenario_params import declare_scenario, setup_from_params
 
 
 class ExcitationNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("excitation", **kwargs)
         self.done = False
-        p = declare_scenario(self)
-        self.mode = p["mode"]
-        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
-                                  "subscribers of clid/excitation to wait for before x(0)",
-                                  int_range=(0, 64))  # fmt: skip
-        over: dict[str, Any] = {}
-        kind = c.declare(self, "kind", "", "prbs | multisine ('' = the scenario's)",
-                         read_only=True)  # fmt: skip
-        for key, typ, desc in (
-            ("registers", c.INTEGER, "PRBS shift-register length n (period 2^n - 1)"),
-            ("divider", c.INTEGER, "PRBS frequency divider p (switching every p samples)"),
-            ("period", c.INTEGER, "multisine period in samples"),
-            ("k_max", c.INTEGER, "multisine highest harmonic"),
-        ):
-            v = c.declare(self, key, None, desc + " (unset = scenario's)", read_only=True,
-                          type_=typ)  # fmt: skip
-            if v is not None:
-                over[key] = v
-        harmonics = c.declare(self, "harmonics", "", "multisine grid: all | odd | odd-odd",
-                              read_only=True)  # fmt: skip
-        if harmonics:
-            over["harmonics"] = harmonics
-        if kind:
-            over["kind"] = kind
+        # the amplitude's default is the scenario's: declared once the scenario is built
+        es = self.settings = c.declare_settings(self, ExcitationSettings, skip=("amplitude",))
+        self.mode = es.mode
+        self.wait_for = es.wait_for_subscribers
         try:
-            self.setup = setup_from_params(self, p, {"excitation": over} if over else None)
+            self.setup = es.build_setup(es.excitation_overrides() or None)
         except ClidError as exc:
             self.get_logger().fatal(f"invalid excitation settings: {exc}")
             raise
         self.exc = self.setup.excitation
-        amp0 = float(self.exc.amplitude)
-        self.exc.amplitude = c.declare(self, "amplitude", amp0, "peak amplitude (runtime)",
-                                       float_range=(1e-12, 1e12))  # fmt: skip
-        self.exc.enabled = c.declare(self, "enabled", True, "excitation on/off (runtime)")
-        self.add_on_set_parameters_callback(self._check_params)
-        self.add_post_set_parameters_callback(self._apply_params)
+        es.amplitude = c.declare_setting(self, spec_of(es, "amplitude")[1],
+                                         float(self.exc.amplitude))  # fmt: skip
+        self.exc.amplitude = es.amplitude
+        self.exc.enabled = es.enabled
+        c.watch_settings(self, es, self._apply_settings)
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
-        self.samples = self.setup.samples if p["samples"] == 0 else p["samples"]
+        self.samples = self.setup.samples if es.samples == 0 else es.samples
         self.k = 0
         self.plant_k = 0  # samples the plant has completed (lockstep, from its status)
         self.started = False
         self.pub = self.create_publisher(JointState, c.TOPIC_X, c.LOOP_QOS)
         self.encoder = wire.JointStateEncoder(wire.X_CHANNELS)
         self.create_service(SetBool, "~/enable", self.on_enable)
-        self.lookahead = c.declare(self, "lookahead", 2048,
-                                   "lockstep: samples published ahead of the plant",
-                                   read_only=True, int_range=(1, 9000))  # fmt: skip
-        self.rt_lookahead_ns = c.seconds_to_ns(c.declare(
-            self, "realtime_lookahead", 0.05,
-            "realtime: publish samples up to this many seconds ahead of their instant (0 = each "
-            "at its instant)", read_only=True, float_range=(0.0, 10.0)))  # fmt: skip
-        self.rt_anchor = c.declare(self, "realtime_anchor", "plant",
-                                   "realtime: grid origin, 'plant' (its first sampling instant, "
-                                   "from clid/status/plant) or 'own' (when matched)",
-                                   read_only=True)  # fmt: skip
-        if self.rt_anchor not in ("plant", "own"):
-            raise ClidError(f"realtime_anchor must be 'plant' or 'own', got {self.rt_anchor!r}")
+        self.lookahead = es.lookahead
+        self.rt_lookahead_ns = c.seconds_to_ns(es.realtime_lookahead)
+        self.rt_anchor = es.realtime_anchor
         self.t_e0_ns = 0
         self.plant_t0_ns: int | None = None
         self.grid_started = False
@@ -112,25 +80,16 @@ class ExcitationNode(Node):
                                      c.LATCHED_QOS)  # fmt: skip
         self.start_timer = self.create_timer(0.01, self.try_start)
 
-    def _check_params(self, params: list[Parameter]) -> c.SetParametersResult:
-        for prm in params:
-            if prm.name == "amplitude" and not (
-                isinstance(prm.value, float) and math.isfinite(prm.value) and prm.value > 0
-            ):
-                return c.reject(f"amplitude must be a finite number > 0, got {prm.value!r}")
-            if prm.name == "enabled" and not isinstance(prm.value, bool):
-                return c.reject(f"enabled must be a bool, got {prm.value!r}")
-        return c.accept()
-
-    def _apply_params(self, params: list[Parameter]) -> None:
-        for prm in params:
-            if prm.name == "amplitude":
-                self.exc.amplitude = float(prm.value)
-            elif prm.name == "enabled":
-                self.exc.enabled = bool(prm.value)
+    def _apply_settings(self, names: list[str]) -> None:
+        for name in names:
+            if name == "amplitude":
+                self.exc.amplitude = float(self.settings.amplitude)  # type: ignore[arg-type]
+            elif name == "enabled":
+                self.exc.enabled = bool(self.settings.enabled)
             else:
                 continue
-            self.get_logger().info(f"{prm.name} set to {prm.value} from sample {self.k}")
+            self.get_logger().info(f"{name} set to {getattr(self.settings, name)} from sample "
+                                   f"{self.k}")  # fmt: skip
 
     def on_enable(self, req: SetBool.Request, resp: SetBool.Response) -> SetBool.Response:
         self.set_parameters([Parameter("enabled", Parameter.Type.BOOL, bool(req.data))])

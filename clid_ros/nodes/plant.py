@@ -29,8 +29,8 @@ from ..core import sched
 from ..core.closedloop import PlantStep
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
+from ..settings import PlantSettings
 from . import common as c
-from .scenario_params import declare_scenario, setup_from_params
 
 #: lockstep: the plant also publishes its status every this many samples
 STATUS_EVERY = 256
@@ -41,21 +41,16 @@ class PlantNode(Node):
         super().__init__("plant", **kwargs)
         self.done = False
         self.exit_code = 0
-        p = declare_scenario(self)
-        self.mode: str = p["mode"]
-        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
-                                  "subscribers of clid/y to wait for before the first sample",
-                                  int_range=(0, 64))  # fmt: skip
-        self.start_delay = c.declare(
-            self, "realtime_start_delay", 0.0,
-            "realtime: seconds between 'everything matched' and the first sample",
-            read_only=True, float_range=(0.0, 60.0))  # fmt: skip
+        s = self.settings = c.declare_settings(self, PlantSettings)
+        self.mode: str = s.mode
+        self.wait_for = s.wait_for_subscribers
+        self.start_delay = s.realtime_start_delay
         try:
-            self.setup: Setup = setup_from_params(self, p)
+            self.setup: Setup = s.build_setup()
         except ClidError as exc:
             self.get_logger().fatal(f"cannot build the plant: {exc}")
             raise
-        self.samples = self.setup.samples if p["samples"] == 0 else p["samples"]
+        self.samples = self.setup.samples if s.samples == 0 else s.samples
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
         self.k = 0
         self.started = False
@@ -79,7 +74,7 @@ class PlantNode(Node):
         self.create_timer(0.5, self.publish_status)
         self.get_logger().info(
             f"plant {self.setup.name}: {self.mode}, T = {self.setup.sample_time} s, "
-            f"{self.samples if self.samples > 0 else 'unlimited'} samples, seed {p['seed']}"
+            f"{self.samples if self.samples > 0 else 'unlimited'} samples, seed {s.seed}"
         )
 
     # -- helpers ----------------------------------------------------------------------------------

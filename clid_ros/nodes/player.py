@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import time
+from pathlib import Path
 from typing import Any
 
 from rclpy.node import Node
@@ -23,6 +24,7 @@ from std_msgs.msg import String
 from ..bag.errors import BagError
 from ..bag.msgdefs import split_type
 from ..bag.reader import BagMessage, ReadReport, check_mcap, read_bag
+from ..settings import PlayerSettings
 from ..wire import (
     LATCHED_QOS,
     TOPIC_CONTROLLER,
@@ -52,17 +54,9 @@ class PlayerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("player", **kwargs)
         self.done = False
-        self.path = c.declare(self, "path", "", "MCAP file to replay", read_only=True)
-        self.rate = c.declare(self, "rate", 1.0, "time scale (0 = as fast as possible)",
-                              read_only=True, float_range=(0.0, 1e6))  # fmt: skip
-        self.loop = c.declare(self, "loop", False, "repeat the recording", read_only=True)
-        topics = c.declare(self, "topics", None, "topics to replay (unset = loop topics)",
-                           read_only=True, type_=c.STRING_ARRAY)  # fmt: skip
-        remaps = c.declare(self, "remap", None, "topic renames 'from:=to'", read_only=True,
-                           type_=c.STRING_ARRAY)  # fmt: skip
-        self.wait_for = c.declare(self, "wait_for_subscribers", 1,
-                                  "subscribers of /clid/u to wait for before the first message",
-                                  int_range=(0, 64))  # fmt: skip
+        ps = self.settings = c.declare_settings(self, PlayerSettings)
+        self.path, self.rate, self.loop = ps.path, ps.rate, ps.loop
+        topics, remaps, self.wait_for = ps.topics, ps.remap, ps.wait_for_subscribers
         if not self.path:
             raise BagError("player: parameter 'path' (the .mcap file) is required")
         check_mcap(self.path)
@@ -73,7 +67,7 @@ class PlayerNode(Node):
                 raise BagError(f"player: remap entries are 'from:=to', got {entry!r}")
             a, b = entry.split(":=", 1)
             self.remap["/" + a.lstrip("/")] = "/" + b.lstrip("/")
-        report = ReadReport(path=self.path, size=0)
+        report = ReadReport(path=Path(self.path), size=0)
         self.messages: list[BagMessage] = list(read_bag(self.path, topics=self.topics,
                                                         report=report))  # fmt: skip
         if not report.complete:

@@ -13,6 +13,7 @@ close the file with its summary section and the ``rosbag2`` metadata record.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -23,7 +24,8 @@ from std_msgs.msg import Float64MultiArray, String
 from .. import wire
 from ..bag.errors import BagError
 from ..bag.qos import profile_dict
-from ..bag.writer import DEFAULT_FLUSH_PERIOD, BagWriter
+from ..bag.writer import BagWriter
+from ..settings import RecorderSettings
 from . import common as c
 
 #: the message classes of the clid topics' types
@@ -41,18 +43,8 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("recorder", **kwargs)
         self.done = False
-        path = c.declare(self, "path", "", "output MCAP file", read_only=True)
-        topics = c.declare(self, "topics", None, "topics to record (unset = every clid topic)",
-                           read_only=True, type_=c.STRING_ARRAY)  # fmt: skip
-        compression = c.declare(self, "compression", "zstd", "none | zstd | lz4",
-                                read_only=True)  # fmt: skip
-        chunk_size = c.declare(self, "chunk_size", 256 * 1024, "chunk size in bytes",
-                               read_only=True, int_range=(1024, 1 << 30))  # fmt: skip
-        flush = c.declare(self, "flush_period", DEFAULT_FLUSH_PERIOD,
-                          "seconds between chunk flushes (a SIGKILL loses at most about this "
-                          "much, plus scheduling delay)", read_only=True,
-                          float_range=(0.01, 3600.0))  # fmt: skip
-        fsync = c.declare(self, "fsync", False, "fsync after every flush", read_only=True)
+        rs = self.settings = c.declare_settings(self, RecorderSettings)
+        path, topics, flush = rs.path, rs.topics, rs.flush_period
         if not path:
             raise BagError("recorder: parameter 'path' (the output .mcap file) is required")
         wanted = list(topics) if topics else list(CLID_TOPICS)
@@ -60,8 +52,8 @@ class RecorderNode(Node):
         if unknown:
             raise BagError(f"recorder: cannot record {unknown}: only clid topics "
                            f"{sorted(CLID_TOPICS)} have known types")  # fmt: skip
-        self.writer = BagWriter(path, compression=compression, chunk_size=chunk_size,
-                                flush_period=flush, fsync=fsync)  # fmt: skip
+        self.writer = BagWriter(Path(path), compression=rs.compression, chunk_size=rs.chunk_size,
+                                flush_period=flush, fsync=rs.fsync)  # fmt: skip
         self.received: dict[str, int] = {t: 0 for t in wanted}
         self.closed = False
         for topic in wanted:

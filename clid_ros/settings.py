@@ -1,0 +1,701 @@
+"""Node settings declared once: one dataclass per node, each field a ROS parameter.
+
+A field's metadata is its :class:`Setting`: ROS parameter name (dotted names such as ``pid.kp``
+allowed), type, default, description, range or choices, whether it may change at runtime, and
+the ``clid`` command-line flag that sets it, if any. Everything else is generated from these
+classes:
+
+* the ROS parameter declarations with their descriptors and validation
+  (``clid_ros.nodes.common.declare_settings`` / ``watch_settings``);
+* the estimator flags of ``clid identify``, ``clid launch`` and ``clid report``
+  (:func:`add_flags`, :func:`from_args`) and the estimator configuration of both
+  (:func:`estimator_config`);
+* the node parameters ``clid launch`` passes (``clid_ros.launcher.make_plan``);
+* the ``config/<scenario>.yaml`` parameter files (:func:`scenario_settings`,
+  :func:`render_yaml`; ``python -m clid_ros.settings --write-config config/``), with
+  ``wait_for_subscribers`` counted from the subscriptions the nodes really make
+  (:func:`subscribed_topics`).
+
+No ROS import: the CLI and the file generator work without rclpy.
+"""
+
+# ruff: noqa: RUF009 - the field helpers (setting, _unset, _wait) return dataclasses.field
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, TypeVar
+
+from . import wire
+from .core.errors import ParameterError
+from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule
+from .core.excitation import HARMONIC_GRIDS
+from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
+
+TYPES = ("bool", "int", "float", "str", "float[]", "str[]")
+MODES = ("lockstep", "realtime")
+INJECTIONS = ("", "setpoint", "actuator")
+#: the commands whose estimator flags come from :class:`EstimatorSettings`
+COMMANDS = ("identify", "launch", "report")
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One ROS parameter of a node (and the CLI flag that sets it, if any)."""
+
+    name: str
+    type: str
+    default: Any
+    description: str
+    range: tuple[float, float] | None = None
+    choices: tuple[str, ...] | None = None
+    #: changeable while the node runs (validated, then applied); read-only otherwise
+    runtime: bool = False
+    #: the ``clid`` flag (``--lam1``) and the commands that have it
+    flag: str | None = None
+    commands: tuple[str, ...] = ()
+    #: CLI help, when it should say more than the description
+    help: str | None = None
+    #: the parameter value meaning "not given" (the flag's default None maps to it)
+    unset: Any = None
+
+    def check(self, value: Any) -> str | None:
+        """Why ``value`` is not a valid value of this parameter, or None. (rclpy enforces type,
+        range and read-only on its own; this is also used without ROS.)"""
+        if value is None:
+            return None if self.default is None else f"{self.name} must be set"
+        ok = {
+            "bool": lambda v: isinstance(v, bool),
+            "int": lambda v: isinstance(v, int) and not isinstance(v, bool),
+            "float": lambda v: isinstance(v, float),
+            "str": lambda v: isinstance(v, str),
+            "float[]": lambda v: all(isinstance(x, float) for x in v),
+            "str[]": lambda v: all(isinstance(x, str) for x in v),
+        }[self.type]
+        if not ok(value):
+            return f"{self.name} must be of type {self.type}, got {value!r}"
+        if self.type in ("float", "float[]"):
+            vals = [value] if self.type == "float" else list(value)
+            if not all(math.isfinite(v) for v in vals):
+                return f"{self.name} must be finite, got {value!r}"
+        if self.range is not None and not self.range[0] <= value <= self.range[1]:
+            lo, hi = self.range
+            return f"{self.name} must be in [{lo}, {hi}], got {value!r}"
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name} must be {choice_text(self.choices)}, got {value!r}"
+        return None
+
+    @property
+    def dest(self) -> str:
+        """The argparse destination of the flag."""
+        assert self.flag is not None
+        return self.flag.lstrip("-").replace("-", "_")
+
+
+def choice_text(choices: Sequence[str]) -> str:
+    shown = [c if c else "''" for c in choices]
+    return " or ".join(shown) if len(shown) == 2 else "one of " + ", ".join(shown)
+
+
+def setting(name: str, type_: str, default: Any, description: str, **kw: Any) -> Any:
+    """A dataclass field carrying its :class:`Setting`."""
+    assert type_ in TYPES, type_
+    spec = Setting(name, type_, default, description, **kw)
+    return field(default=default, metadata={"setting": spec})
+
+
+T = TypeVar("T")
+
+
+def specs(cls: type | object) -> tuple[tuple[str, Setting], ...]:
+    """``(attribute, Setting)`` of every field of a settings class (or object), in order."""
+    return tuple((f.name, f.metadata["setting"]) for f in fields(cls)  # type: ignore[arg-type]
+                 if "setting" in f.metadata)  # fmt: skip
+
+
+def spec_of(cls: type | object, name: str) -> tuple[str, Setting]:
+    """``(attribute, Setting)`` of the parameter ``name``."""
+    for attr, s in specs(cls):
+        if s.name == name:
+            return attr, s
+    raise KeyError(name)
+
+
+def values(obj: object) -> dict[str, Any]:
+    """``{parameter name: value}`` of a settings object."""
+    return {s.name: getattr(obj, attr) for attr, s in specs(obj)}
+
+
+def validate(obj: object) -> None:
+    """Raise :class:`ParameterError` naming the first invalid setting of ``obj``."""
+    for attr, s in specs(obj):
+        reason = s.check(getattr(obj, attr))
+        if reason is not None:
+            raise ParameterError(reason)
+
+
+def from_params(cls: type[T], params: Mapping[str, Any]) -> T:
+    """A validated settings object from ``{parameter name: value}`` (others at their default)."""
+    names = {s.name: attr for attr, s in specs(cls)}
+    unknown = sorted(set(params) - set(names))
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) {', '.join(unknown)}")
+    obj = cls(**{names[k]: v for k, v in params.items()})
+    validate(obj)
+    return obj
+
+
+# -- the settings of each node ------------------------------------------------------------------
+
+
+def _wait(topic: str, before: str) -> Any:
+    what = f"subscribers of {topic} to wait for before {before}"
+    return setting("wait_for_subscribers", "int", 1, what, range=(0, 64))
+
+
+@dataclass
+class LoopSettings:
+    """What the simulation nodes (plant, controller, excitation) share: the scenario they
+    build, injection point, seed, length and clock."""
+
+    scenario: str = setting("scenario", "str", "simubf",
+                            f"benchmark scenario ({', '.join(SCENARIOS)})",
+                            choices=tuple(SCENARIOS))  # fmt: skip
+    injection: str = setting("injection", "str", "", "excitation injection point: setpoint | "
+                             "actuator ('' = the scenario's default)",
+                             choices=INJECTIONS)  # fmt: skip
+    seed: int = setting("seed", "int", 0, "noise seed of the simulated plant",
+                        range=(0, 2**31 - 1))  # fmt: skip
+    samples: int = setting("samples", "int", 0,
+                           "samples to run (0 = the scenario's default, -1 = unlimited)",
+                           range=(-1, 2**31 - 1))  # fmt: skip
+    sample_time: float = setting("sample_time", "float", 0.0,
+                                 "sample period [s] (0 = the scenario's; a continuous plant is "
+                                 "re-sampled by ZOH)", range=(0.0, 1e6))  # fmt: skip
+    mode: str = setting("mode", "str", "lockstep",
+                        "clock: lockstep (deterministic, as fast as DDS allows) or realtime "
+                        "(timers at the sample period)", choices=MODES)  # fmt: skip
+
+    def build_setup(self, overrides: Mapping[str, Any] | None = None) -> Setup:
+        """The scenario resolved with these settings (and the node's ``overrides``)."""
+        over = dict(overrides or {})
+        if self.sample_time:
+            over["sample_time"] = self.sample_time
+        return build(self.scenario, injection=self.injection or None, seed=self.seed,
+                     samples=self.samples if self.samples > 0 else None,
+                     overrides=over or None)  # fmt: skip
+
+
+@dataclass
+class PlantSettings(LoopSettings):
+    wait_for_subscribers: int = _wait("clid/y", "the first sample")
+    realtime_start_delay: float = setting(
+        "realtime_start_delay", "float", 0.0,
+        "realtime: seconds between 'everything matched' and the first sample",
+        range=(0.0, 60.0))  # fmt: skip
+
+
+PID_KEYS = ("kp", "ki", "kd", "tf", "u_min", "u_max")
+DMC_FLOAT_KEYS = ("gamma", "lam", "u_min", "u_max")
+DMC_INT_KEYS = ("p", "m")
+RST_KEYS = ("R", "S", "T")
+
+
+def _unset(name: str, type_: str, what: str) -> Any:
+    return setting(name, type_, None, what)
+
+
+@dataclass
+class ControllerSettings(LoopSettings):
+    """The controller type and its settings override the scenario's when set."""
+
+    wait_for_subscribers: int = _wait("clid/u", "the first answer")
+    type: str = setting("type", "str", "", "controller type: pid | dmc | rst ('' = the "
+                        "scenario's)", choices=("", "pid", "dmc", "rst"))  # fmt: skip
+    pid_kp: float | None = _unset("pid.kp", "float", "PID kp (unset = scenario's)")
+    pid_ki: float | None = _unset("pid.ki", "float", "PID ki (unset = scenario's)")
+    pid_kd: float | None = _unset("pid.kd", "float", "PID kd (unset = scenario's)")
+    pid_tf: float | None = _unset("pid.tf", "float", "PID tf (unset = scenario's)")
+    pid_u_min: float | None = _unset("pid.u_min", "float", "PID u_min (unset = scenario's)")
+    pid_u_max: float | None = _unset("pid.u_max", "float", "PID u_max (unset = scenario's)")
+    dmc_gamma: float | None = _unset("dmc.gamma", "float", "DMC gamma (unset = scenario's)")
+    dmc_lam: float | None = _unset("dmc.lam", "float", "DMC lam (unset = scenario's)")
+    dmc_u_min: float | None = _unset("dmc.u_min", "float", "DMC u_min (unset = scenario's)")
+    dmc_u_max: float | None = _unset("dmc.u_max", "float", "DMC u_max (unset = scenario's)")
+    dmc_p: int | None = _unset("dmc.p", "int", "DMC horizon p (unset = scenario's)")
+    dmc_m: int | None = _unset("dmc.m", "int", "DMC horizon m (unset = scenario's)")
+    rst_R: list[float] | None = _unset("rst.R", "float[]", "RST polynomial R in q^-1")
+    rst_S: list[float] | None = _unset("rst.S", "float[]", "RST polynomial S in q^-1")
+    rst_T: list[float] | None = _unset("rst.T", "float[]", "RST polynomial T in q^-1")
+    #: declared with the scenario's setpoint as its value when not given
+    setpoint: float | None = setting("setpoint", "float", None, "reference value around which "
+                                     "the excitation is applied (runtime)",
+                                     runtime=True)  # fmt: skip
+
+    def controller_overrides(self) -> dict[str, Any]:
+        """The scenario overrides of the set controller parameters (``{}`` if none)."""
+        ctrl: dict[str, Any] = {}
+        for attr, s in specs(self):
+            group, _, key = s.name.partition(".")
+            if group in ("pid", "dmc", "rst") and getattr(self, attr) is not None:
+                v = getattr(self, attr)
+                ctrl[key] = list(v) if group == "rst" else v
+        if self.type:
+            ctrl["kind"] = self.type
+        return {"controller": ctrl} if ctrl else {}
+
+
+@dataclass
+class ExcitationSettings(LoopSettings):
+    """The excitation kind and its settings override the scenario's when set."""
+
+    wait_for_subscribers: int = _wait("clid/excitation", "x(0)")
+    kind: str = setting("kind", "str", "", "prbs | multisine ('' = the scenario's)",
+                        choices=("", "prbs", "multisine"))  # fmt: skip
+    registers: int | None = _unset("registers", "int", "PRBS shift-register length n (period "
+                                   "2^n - 1) (unset = scenario's)")  # fmt: skip
+    divider: int | None = _unset("divider", "int", "PRBS frequency divider p (switching every "
+                                 "p samples) (unset = scenario's)")  # fmt: skip
+    period: int | None = _unset("period", "int", "multisine period in samples (unset = "
+                                "scenario's)")  # fmt: skip
+    k_max: int | None = _unset("k_max", "int", "multisine highest harmonic (unset = "
+                               "scenario's)")  # fmt: skip
+    harmonics: str = setting("harmonics", "str", "", "multisine grid: all | odd | odd-odd "
+                             "('' = the scenario's)", choices=("", *HARMONIC_GRIDS))  # fmt: skip
+    #: declared with the scenario's amplitude as its value when not given
+    amplitude: float | None = setting("amplitude", "float", None, "peak amplitude (runtime)",
+                                      range=(1e-12, 1e12), runtime=True)  # fmt: skip
+    enabled: bool = setting("enabled", "bool", True, "excitation on/off (runtime)", runtime=True)
+    lookahead: int = setting("lookahead", "int", 2048,
+                             "lockstep: samples published ahead of the plant",
+                             range=(1, 9000))  # fmt: skip
+    realtime_lookahead: float = setting(
+        "realtime_lookahead", "float", 0.05,
+        "realtime: publish samples up to this many seconds ahead of their instant (0 = each "
+        "at its instant)", range=(0.0, 10.0))  # fmt: skip
+    realtime_anchor: str = setting(
+        "realtime_anchor", "str", "plant",
+        "realtime: grid origin, 'plant' (its first sampling instant, from clid/status/plant) "
+        "or 'own' (when matched)", choices=("plant", "own"))  # fmt: skip
+
+    def excitation_overrides(self) -> dict[str, Any]:
+        over = {k: getattr(self, k) for k in ("registers", "divider", "period", "k_max")
+                if getattr(self, k) is not None}  # fmt: skip
+        if self.harmonics:
+            over["harmonics"] = self.harmonics
+        if self.kind:
+            over["kind"] = self.kind
+        return {"excitation": over} if over else {}
+
+
+_IDL = ("identify", "launch", "report")
+
+
+@dataclass
+class EstimatorSettings:
+    algorithm: str = setting("algorithm", "str", "afcloe", f"estimator: {' | '.join(ALGORITHMS)}",
+                             choices=tuple(ALGORITHMS), flag="--algorithm",
+                             commands=("identify", "launch"),
+                             help="estimator (default afcloe)")  # fmt: skip
+    scenario: str = setting("scenario", "str", "", "scenario giving default orders ('' = none)",
+                            choices=("", *SCENARIOS))  # fmt: skip
+    na: int = setting("na", "int", -1, "order of A (-1 = scenario's)", range=(-1, 100),
+                      flag="--na", commands=_IDL, unset=-1,
+                      help="order of A (default: the scenario's)")  # fmt: skip
+    nb: int = setting("nb", "int", -1, "order of B (-1 = scenario's)", range=(-1, 100),
+                      flag="--nb", commands=_IDL, unset=-1,
+                      help="order of B (default: the scenario's)")  # fmt: skip
+    d: int = setting("d", "int", -1, "pure delay in samples (-1 = scenario's)", range=(-1, 1000),
+                     flag="--d", commands=_IDL, unset=-1,
+                     help="pure delay in samples (default: the scenario's)")  # fmt: skip
+    nc: int = setting("nc", "int", -1, "order of C for xcloe (-1 = scenario's / na)",
+                      range=(-1, 100), flag="--nc", commands=_IDL, unset=-1,
+                      help="order of C for xcloe (default: the scenario's, or na)")  # fmt: skip
+    fin: float = setting("fin", "float", 1000.0, "initial adaptation gain F0 = fin*I",
+                         range=(1e-9, 1e12), flag="--fin", commands=_IDL,
+                         help="F0 = fin*I (default 1000)")  # fmt: skip
+    lam1: float = setting("lam1", "float", 1.0, "forgetting factor lambda1 (runtime)",
+                          range=(1e-6, 1.0), runtime=True, flag="--lam1", commands=_IDL,
+                          help="forgetting factor lambda1(0), (0,1] (default 1: decreasing "
+                          "gain)")  # fmt: skip
+    lam0: float = setting("lam0", "float", 1.0, "variable-forgetting lambda0 (runtime)",
+                          range=(1e-6, 1.0), runtime=True, flag="--lam0", commands=_IDL,
+                          help="variable-forgetting lambda0, (0,1] (default 1: fixed "
+                          "lambda1)")  # fmt: skip
+    trace_target: float = setting("trace_target", "float", 0.0,
+                                  "constant-trace target (0 = off)", range=(0.0, 1e15),
+                                  flag="--trace", commands=_IDL, unset=0.0,
+                                  help="constant-trace target for F (default: off)")  # fmt: skip
+    trace_max: float = setting("trace_max", "float", 0.0, "trace ceiling (0 = trace F0)",
+                               range=(0.0, 1e15), flag="--trace-max", commands=_IDL, unset=0.0,
+                               help="ceiling on trace F against wind-up "
+                               "(default trace F0)")  # fmt: skip
+    filter_after: int = setting(
+        "filter_after", "int", -1, "fcloe/afcloe updates before filtering (-1 = default)",
+        range=(-1, 2**31 - 1), flag="--filter-after", commands=_IDL, unset=-1,
+        help="F-CLOE/AF-CLOE: updates before the filter S/P is adopted (default 256 for "
+        "fcloe, 50 for afcloe)")  # fmt: skip
+    injection: str = setting("injection", "str", "",
+                             "setpoint | actuator ('' = from the controller description)",
+                             choices=INJECTIONS)  # fmt: skip
+    controller_source: str = setting("controller_source", "str", "topic",
+                                     "topic (the controller's description) | parameters (rst.*)",
+                                     choices=("topic", "parameters"))  # fmt: skip
+    rst_R: list[float] | None = _unset(
+        "rst.R", "float[]", "controller R when controller_source = parameters"
+    )
+    rst_S: list[float] | None = _unset(
+        "rst.S", "float[]", "controller S when controller_source = parameters"
+    )
+    rst_T: list[float] | None = _unset(
+        "rst.T", "float[]", "controller T when controller_source = parameters"
+    )
+    y_source: str = setting("y_source", "str", "plant",
+                            "where y comes from: plant (clid/y, paired by stamp) | controller "
+                            "(the 'y' channel of clid/u: one subscription less)",
+                            choices=("plant", "controller"))  # fmt: skip
+    sample_time: float = setting("sample_time", "float", 0.0,
+                                 "sample period [s] (0 = from the description)",
+                                 range=(0.0, 1e6))  # fmt: skip
+    samples: int = setting("samples", "int", 0,
+                           "publish the final result after this many samples (0 = never)",
+                           range=(0, 2**62))  # fmt: skip
+    publish_every: int = setting("publish_every", "int", 1,
+                                 "publish the estimate every n samples (runtime)",
+                                 range=(1, 1_000_000), runtime=True, flag="--publish-every",
+                                 commands=("launch",),
+                                 help="publish the estimate every n")  # fmt: skip
+    validate_every: int = setting("validate_every", "int", 500,
+                                  "validate every n samples (0 = only at the end; runtime)",
+                                  range=(0, 2**31 - 1), runtime=True, flag="--validate-every",
+                                  commands=("launch",),
+                                  help="live validation every n samples (0 = only at the "
+                                  "end)")  # fmt: skip
+    history: int = setting("history", "int", 200_000, "samples kept for validation",
+                           range=(10, 100_000_000))  # fmt: skip
+    diagnostics_period: float = setting("diagnostics_period", "float", 1.0,
+                                        "seconds between diagnostics",
+                                        range=(0.01, 3600.0))  # fmt: skip
+    validate_in_background: bool = setting(
+        "validate_in_background", "bool", False,
+        "run the periodic validation in a worker process (real time: the estimate is never "
+        "held up by it)")  # fmt: skip
+
+    def schedule(self) -> GainSchedule:
+        """The adaptation gain schedule (raises ParameterError for a bad lam1/lam0)."""
+        return GainSchedule(lam1=self.lam1, lam0=self.lam0,
+                            trace_target=self.trace_target or None,
+                            trace_max=self.trace_max or None)  # fmt: skip
+
+
+@dataclass
+class RecorderSettings:
+    path: str = setting("path", "str", "", "output MCAP file")
+    topics: list[str] | None = _unset("topics", "str[]",
+                                      "topics to record (unset = every clid topic)")  # fmt: skip
+    compression: str = setting("compression", "str", "zstd", "none | zstd | lz4",
+                               choices=("none", "zstd", "lz4"))  # fmt: skip
+    chunk_size: int = setting("chunk_size", "int", 256 * 1024, "chunk size in bytes",
+                              range=(1024, 1 << 30))  # fmt: skip
+    flush_period: float = setting("flush_period", "float", 0.5,
+                                  "seconds between chunk flushes (a SIGKILL loses at most about "
+                                  "this much, plus scheduling delay)",
+                                  range=(0.01, 3600.0))  # fmt: skip
+    fsync: bool = setting("fsync", "bool", False, "fsync after every flush")
+
+
+@dataclass
+class PlayerSettings:
+    path: str = setting("path", "str", "", "MCAP file to replay")
+    rate: float = setting("rate", "float", 1.0, "time scale (0 = as fast as possible)",
+                          range=(0.0, 1e6))  # fmt: skip
+    loop: bool = setting("loop", "bool", False, "repeat the recording")
+    topics: list[str] | None = _unset("topics", "str[]", "topics to replay (unset = loop topics)")
+    remap: list[str] | None = _unset("remap", "str[]", "topic renames 'from:=to'")
+    wait_for_subscribers: int = _wait("/clid/u", "the first message")
+
+
+#: every node's settings (``realtime_priority`` is declared for every node by run_node)
+NODE_SETTINGS: dict[str, type] = {
+    "plant": PlantSettings,
+    "controller": ControllerSettings,
+    "excitation": ExcitationSettings,
+    "estimator": EstimatorSettings,
+    "recorder": RecorderSettings,
+    "player": PlayerSettings,
+}
+#: declared by every node (``clid_ros.nodes.common.apply_realtime_priority``)
+REALTIME_PRIORITY = Setting(
+    "realtime_priority", "int", 0,
+    "0 = default scheduling; 1..98 = SCHED_FIFO at this priority for every thread of the node "
+    "(needs CAP_SYS_NICE or an rtprio limit)", range=(0, 98))  # fmt: skip
+
+
+# -- who subscribes what: wait_for_subscribers --------------------------------------------------
+
+
+def subscribed_topics(node: str, s: object) -> set[str]:
+    """The topics (absolute names) the node subscribes with these settings (mirrors the
+    ``create_subscription`` calls of ``clid_ros/nodes/<node>.py``; tested against them)."""
+    a = wire.absolute
+    if node == "plant":
+        return {a(wire.TOPIC_U), a(wire.TOPIC_CONTROLLER)}
+    if node == "controller":
+        return {a(wire.TOPIC_Y), a(wire.TOPIC_X)}
+    if node == "excitation":
+        assert isinstance(s, ExcitationSettings)
+        if s.mode == "lockstep" or s.realtime_anchor == "plant":
+            return {a(wire.status_topic("plant"))}
+        return set()
+    if node == "estimator":
+        assert isinstance(s, EstimatorSettings)
+        out = {a(wire.TOPIC_U)}
+        if s.y_source == "plant":
+            out.add(a(wire.TOPIC_Y))
+        if s.controller_source == "topic":
+            out.add(a(wire.TOPIC_CONTROLLER))
+        return out
+    if node == "recorder":
+        assert isinstance(s, RecorderSettings)
+        return {a(t) for t in s.topics} if s.topics else {a(t.name) for t in wire.TOPICS}
+    return set()
+
+
+#: the topic each waiting node publishes and counts the subscribers of
+WAITS_ON = {"plant": wire.TOPIC_Y, "controller": wire.TOPIC_U, "excitation": wire.TOPIC_X,
+            "player": wire.TOPIC_U}  # fmt: skip
+
+
+def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
+    """The nodes' settings with ``wait_for_subscribers`` = the number of the other nodes that
+    subscribe the topic the node publishes (nodes keyed by name; ``estimator_x`` is an
+    estimator, ``recorder_x`` a recorder)."""
+    subs = {name: subscribed_topics(_kind(name), s) for name, s in nodes.items()}
+    out = dict(nodes)
+    for name, s in nodes.items():
+        topic = WAITS_ON.get(_kind(name))
+        if topic is not None:
+            n = sum(wire.absolute(topic) in t for other, t in subs.items() if other != name)
+            out[name] = replace(s, wait_for_subscribers=n)  # type: ignore[type-var]
+    return out
+
+
+def _kind(name: str) -> str:
+    return name.split("_", 1)[0] if name.split("_", 1)[0] in NODE_SETTINGS else name
+
+
+# -- the scenario parameter files ---------------------------------------------------------------
+
+CONFIG_NODES = ("plant", "controller", "excitation", "estimator")
+
+
+def scenario_settings(name: str) -> dict[str, object]:
+    """The four loop nodes' settings that reproduce scenario ``name`` (its default injection)
+    when each node is started with only these parameters."""
+    setup = build(name)
+    spec = scenario_spec(name)
+    loop: dict[str, Any] = {"scenario": name, "injection": setup.injection,
+                            "samples": setup.samples}  # fmt: skip
+    ctrl: dict[str, Any] = {"type": spec["controller"]["kind"], "setpoint": setup.setpoint}
+    for attr, s in specs(ControllerSettings):
+        group, _, key = s.name.partition(".")
+        if group == ctrl["type"] and key in spec["controller"]:
+            val = spec["controller"][key]
+            ctrl[attr] = [float(v) for v in val] if s.type == "float[]" else val
+    exc = setup.excitation
+    ex: dict[str, Any] = {"kind": spec["excitation"]["kind"], "amplitude": float(exc.amplitude)}
+    for key in ("registers", "divider", "period", "k_max"):
+        if hasattr(exc, key):  # the PRBS of a Rivera design has its registers computed
+            ex[key] = int(getattr(exc, key))
+    if "harmonics" in spec["excitation"]:
+        ex["harmonics"] = spec["excitation"]["harmonics"]
+    m = setup.model
+    nodes: dict[str, object] = {
+        "plant": PlantSettings(**loop),
+        "controller": ControllerSettings(**loop, **ctrl),
+        "excitation": ExcitationSettings(**loop, **ex),
+        "estimator": EstimatorSettings(scenario=name, na=m["na"], nb=m["nb"], d=m["d"],
+                                       nc=m.get("nc", -1), samples=setup.samples),
+    }  # fmt: skip
+    nodes = with_wait_counts(nodes)
+    for obj in nodes.values():
+        validate(obj)
+    return nodes
+
+
+def yaml_value(s: Setting, value: Any) -> str:
+    """A parameter value as YAML of the parameter's type (``1.0``, not ``1``, for a double)."""
+    if s.type == "bool":
+        return "true" if value else "false"
+    if s.type == "float":
+        return repr(float(value))
+    if s.type == "int":
+        return str(int(value))
+    if s.type == "float[]":
+        return "[" + ", ".join(repr(float(v)) for v in value) + "]"
+    if s.type == "str[]":
+        return "[" + ", ".join(_yaml_str(v) for v in value) + "]"
+    return _yaml_str(value)
+
+
+_YAML_WORDS = {"true", "false", "yes", "no", "on", "off", "y", "n", "null", "~"}
+
+
+def _yaml_str(text: str) -> str:
+    """Plain when YAML reads it back as this string, else single-quoted."""
+    if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_./-]*", text) and text.lower() not in _YAML_WORDS:
+        return text
+    return "'" + text.replace("'", "''") + "'"
+
+
+def render_yaml(name: str, nodes: Mapping[str, object] | None = None) -> str:
+    """The ``config/<name>.yaml`` text: every parameter of the four loop nodes that has a
+    value, as the scenario sets it or as its default."""
+    nodes = scenario_settings(name) if nodes is None else nodes
+    lines = [
+        f"# {SCENARIOS[name]['description']}",
+        f"# Generated from scenario '{name}' and the nodes' settings (clid_ros/settings.py) by",
+        "# `python -m clid_ros.settings --write-config config/`: edit a copy, not this file.",
+        f"# Use: ros2 run clid_ros <node> --ros-args --params-file config/{name}.yaml",
+        f"#      clid launch --scenario {name} --params-file config/{name}.yaml",
+        "# wait_for_subscribers: the nodes below that subscribe the node's output topic (+1 per",
+        "# recorder).",
+    ]
+    for node in CONFIG_NODES:
+        lines += [f"{node}:", "  ros__parameters:"]
+        s = nodes[node]
+        for attr, spec in specs(s):
+            value = getattr(s, attr)
+            if value is not None:
+                lines.append(f"    {spec.name}: {yaml_value(spec, value)}")
+    return "\n".join(lines) + "\n"
+
+
+def write_config(directory: Path) -> list[Path]:
+    directory.mkdir(parents=True, exist_ok=True)
+    out = []
+    for name in SCENARIOS:
+        path = directory / f"{name}.yaml"
+        path.write_text(render_yaml(name), encoding="utf-8")
+        out.append(path)
+    return out
+
+
+# -- command-line flags -------------------------------------------------------------------------
+
+
+def add_flags(p: argparse.ArgumentParser, cls: type, command: str,
+              skip: Iterable[str] = ()) -> None:  # fmt: skip
+    """The flags of ``clid <command>`` that set fields of ``cls`` (skipping parameter names in
+    ``skip``). A flag whose setting has an ``unset`` value defaults to None (= not given)."""
+    skipped = set(skip)
+    for _, s in specs(cls):
+        if s.flag is None or command not in s.commands or s.name in skipped:
+            continue
+        kw: dict[str, Any] = {"dest": s.dest, "help": s.help or s.description}
+        kw["type"] = {"int": int, "float": float, "str": str}[s.type]
+        kw["default"] = None if s.unset is not None else s.default
+        if s.choices is not None:
+            kw["choices"] = list(s.choices)
+        p.add_argument(s.flag, **kw)
+
+
+def from_args(cls: type[T], args: argparse.Namespace, **overrides: Any) -> T:
+    """The settings object of the flags in ``args`` (a flag not given: its ``unset`` value or
+    the default; a flag the command does not have: the default), then ``overrides``. Not
+    validated: the core checks the values (as for any other input)."""
+    kw: dict[str, Any] = {}
+    for attr, s in specs(cls):
+        if s.flag is None or not hasattr(args, s.dest):
+            continue
+        v = getattr(args, s.dest)
+        kw[attr] = (s.unset if s.unset is not None else s.default) if v is None else v
+    kw.update(overrides)
+    return cls(**kw)
+
+
+class SettingError(ParameterError):
+    """A setting that cannot be used; ``setting`` names it (callers name the flag or the
+    parameter)."""
+
+    def __init__(self, setting: Setting, message: str, *, missing: bool = False) -> None:
+        super().__init__(message)
+        self.setting = setting
+        self.missing = missing  # a required setting not given
+
+
+def given_flags(cls: type, args: argparse.Namespace) -> set[str]:
+    """The parameter names whose flags were given in ``args``."""
+    return {s.name for _, s in specs(cls)
+            if s.flag is not None and getattr(args, s.dest, None) is not None}  # fmt: skip
+
+
+def estimator_config(s: EstimatorSettings, default_orders: Mapping[str, int] | None,
+                     given: Iterable[str] = ()) -> EstimatorConfig:  # fmt: skip
+    """The estimator configuration of the settings; orders left at -1 come from
+    ``default_orders`` (a scenario's or a recording's). A setting at its "not given" value
+    (-1, 0) means the default unless it is named in ``given`` (a flag the user gave: then the
+    value goes to the core, which refuses it, e.g. ``--na -1``). Raises :class:`SettingError`."""
+    dflt = dict(default_orders or {})
+    explicit = set(given)
+    orders = {}
+    for key in ("na", "nb", "d"):
+        val = getattr(s, key)
+        if val < 0 and key not in explicit:
+            if key not in dflt:
+                raise SettingError(spec_of(s, key)[1], f"{key} is required", missing=True)
+            val = dflt[key]
+        orders[key] = int(val)
+    nc = s.nc if s.nc >= 0 or "nc" in explicit else dflt.get("nc")
+    floor = s.trace_target if "trace_target" in explicit else s.trace_target or None
+    ceiling = s.trace_max if "trace_max" in explicit else s.trace_max or None
+    keep = "filter_after" in explicit
+    try:
+        return EstimatorConfig(
+            algorithm=s.algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
+            fin=s.fin, schedule=GainSchedule(lam1=s.lam1, lam0=s.lam0, trace_target=floor,
+                                             trace_max=ceiling),
+            filter_after=None if s.filter_after < 0 and not keep else s.filter_after,
+        )  # fmt: skip
+    except ParameterError as exc:
+        word = str(exc).split(" ", 1)[0]
+        by_name = {sp.name: sp for _, sp in specs(s)}
+        target = by_name.get({"trace": "trace_target"}.get(word, word))
+        if target is None:
+            raise
+        raise SettingError(target, str(exc)) from exc
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m clid_ros.settings",
+                                 description="generate the scenario parameter files")  # fmt: skip
+    ap.add_argument("--write-config", metavar="DIR", help="write DIR/<scenario>.yaml")
+    ap.add_argument(
+        "--check-config",
+        metavar="DIR",
+        help="exit 1 if DIR/<scenario>.yaml differ from the generated files",
+    )
+    args = ap.parse_args(argv)
+    if args.write_config:
+        for path in write_config(Path(args.write_config)):
+            print(f"wrote {path}")
+    if args.check_config:
+        where = Path(args.check_config)
+        stale = [n for n in SCENARIOS if not (where / f"{n}.yaml").is_file()
+                 or (where / f"{n}.yaml").read_text() != render_yaml(n)]  # fmt: skip
+        if stale:
+            print(f"out of date: {', '.join(stale)} (run --write-config)", file=sys.stderr)
+            return 1
+    if not (args.write_config or args.check_config):
+        ap.print_help()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
