@@ -27,20 +27,20 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from .. import wire
 from ..core.errors import ClidError
-from ..core.estimators import ALGORITHMS, Estimator, EstimatorConfig, GainSchedule
+from ..core.estimators import Estimator, EstimatorConfig
 from ..core.identification import result_dict
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult, validation_channels
 from ..runtime.background import BackgroundValidator
+from ..settings import EstimatorSettings, SettingError, estimator_config
 from ..wire import PREDICTION_CHANNELS, Float64MultiArrayEncoder, JointStateEncoder
 from . import common as c
 
@@ -93,7 +93,7 @@ class EstimatorNode(Node):
         self._declare()
         self.ident: OnlineIdentifier | None = None
         self.ctrl_desc: dict[str, Any] | None = None
-        self.injection: str | None = self.p_injection or None
+        self.injection: str | None = self.settings.injection or None
         self.error: str | None = None
         #: messages that came before the controller was known (replayed once it is)
         self.buffer: list[tuple[str, int, dict[str, float]]] = []
@@ -114,7 +114,11 @@ class EstimatorNode(Node):
         cfg = self.config
         self.get_logger().info(
             f"estimator {cfg.algorithm} na={cfg.na} nb={cfg.nb} d={cfg.d}; controller from "
-            + ("clid/controller/description" if self.p_source == "topic" else "parameters")
+            + (
+                "clid/controller/description"
+                if self.settings.controller_source == "topic"
+                else "parameters"
+            )
         )
         Estimator(self.config, RST.of([0.0], [1.0], [0.0])).run(np.zeros(3), np.zeros(3),
                                                                  np.zeros(3))  # fmt: skip
@@ -127,17 +131,16 @@ class EstimatorNode(Node):
         self.pub_status = self.create_publisher(String, wire.status_topic("estimator"),
                                                 c.LATCHED_QOS)  # fmt: skip
         self.create_service(Trigger, "~/reset", self.on_reset)
-        self.add_on_set_parameters_callback(self._check_params)
-        self.add_post_set_parameters_callback(self._apply_params)
-        if self.p_source == "topic":
+        c.watch_settings(self, self.settings, self._apply, self._schedule_ok)
+        if self.settings.controller_source == "topic":
             self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description,
                                      c.LATCHED_QOS)  # fmt: skip
         else:
             self._controller_from_params()
-        self.create_timer(self.p_diag_period, self.publish_diagnostics)
+        self.create_timer(self.settings.diagnostics_period, self.publish_diagnostics)
         self.create_timer(0.5, self.publish_status)
         self.validator: BackgroundValidator | None = None
-        if self.p_validate_bg:
+        if self.settings.validate_in_background:
             try:
                 self.validator = BackgroundValidator()
                 self.create_timer(0.05, self.collect_validation)
@@ -148,140 +151,55 @@ class EstimatorNode(Node):
                 )
         # the loop's subscriptions last: once they are matched the loop may start, and nothing
         # slow (type support loading, first log) may be left to do
-        if self.p_y_source == "plant":
+        if self.settings.y_source == "plant":
             self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
         self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS, raw=True)
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> None:
-        d = c.declare
-        algs = " | ".join(ALGORITHMS)
-        self.p_algorithm = d(self, "algorithm", "afcloe", f"estimator: {algs}", read_only=True)
-        self.p_scenario = d(self, "scenario", "", "scenario giving default orders ('' = none)",
-                            read_only=True)  # fmt: skip
-        self.p_na = d(self, "na", -1, "order of A (-1 = scenario's)", read_only=True,
-                      int_range=(-1, 100))  # fmt: skip
-        self.p_nb = d(self, "nb", -1, "order of B (-1 = scenario's)", read_only=True,
-                      int_range=(-1, 100))  # fmt: skip
-        self.p_d = d(self, "d", -1, "pure delay in samples (-1 = scenario's)", read_only=True,
-                     int_range=(-1, 1000))  # fmt: skip
-        self.p_nc = d(self, "nc", -1, "order of C for xcloe (-1 = scenario's / na)",
-                      read_only=True, int_range=(-1, 100))  # fmt: skip
-        self.p_fin = d(self, "fin", 1000.0, "initial adaptation gain F0 = fin*I", read_only=True,
-                       float_range=(1e-9, 1e12))  # fmt: skip
-        self.p_lam1 = d(self, "lam1", 1.0, "forgetting factor lambda1 (runtime)",
-                        float_range=(1e-6, 1.0))  # fmt: skip
-        self.p_lam0 = d(self, "lam0", 1.0, "variable-forgetting lambda0 (runtime)",
-                        float_range=(1e-6, 1.0))  # fmt: skip
-        self.p_trace = d(self, "trace_target", 0.0, "constant-trace target (0 = off)",
-                         read_only=True, float_range=(0.0, 1e15))  # fmt: skip
-        self.p_trace_max = d(self, "trace_max", 0.0, "trace ceiling (0 = trace F0)",
-                             read_only=True, float_range=(0.0, 1e15))  # fmt: skip
-        self.p_filter_after = d(self, "filter_after", -1,
-                                "fcloe/afcloe updates before filtering (-1 = default)",
-                                read_only=True, int_range=(-1, 2**31 - 1))  # fmt: skip
-        self.p_injection = d(self, "injection", "",
-                             "setpoint | actuator ('' = from the controller description)",
-                             read_only=True)  # fmt: skip
-        self.p_source = d(self, "controller_source", "topic",
-                          "topic (the controller's description) | parameters (rst.*)",
-                          read_only=True)  # fmt: skip
-        self.p_rst = {
-            k: d(self, f"rst.{k}", None, f"controller {k} when controller_source = parameters",
-                 read_only=True, type_=c.DOUBLE_ARRAY)
-            for k in ("R", "S", "T")
-        }  # fmt: skip
-        self.p_y_source = d(
-            self,
-            "y_source",
-            "plant",
-            "where y comes from: plant (clid/y, paired by stamp) | controller "
-            "(the 'y' channel of clid/u: one subscription less)",
-            read_only=True,
-        )
-        self.p_ts = d(self, "sample_time", 0.0, "sample period [s] (0 = from the description)",
-                      read_only=True, float_range=(0.0, 1e6))  # fmt: skip
-        self.p_samples = d(self, "samples", 0, "publish the final result after this many "
-                           "samples (0 = never)", read_only=True, int_range=(0, 2**62))  # fmt: skip
-        self.p_publish_every = d(self, "publish_every", 1, "publish the estimate every n samples",
-                                 int_range=(1, 1_000_000))  # fmt: skip
-        self.p_validate_every = d(self, "validate_every", 500,
-                                  "validate every n samples (0 = only at the end)",
-                                  int_range=(0, 2**31 - 1))  # fmt: skip
-        self.p_history = d(self, "history", 200_000, "samples kept for validation",
-                           read_only=True, int_range=(10, 100_000_000))  # fmt: skip
-        self.p_diag_period = d(self, "diagnostics_period", 1.0, "seconds between diagnostics",
-                               read_only=True, float_range=(0.01, 3600.0))  # fmt: skip
-        self.p_validate_bg = d(self, "validate_in_background", False,
-                               "run the periodic validation in a worker process (real time: the "
-                               "estimate is never held up by it)", read_only=True)  # fmt: skip
-        if self.p_algorithm not in ALGORITHMS:
-            raise ClidError(f"algorithm must be one of {algs}, got {self.p_algorithm!r}")
-        if self.p_source not in ("topic", "parameters"):
-            raise ClidError(f"controller_source must be topic or parameters, got {self.p_source!r}")
-        if self.p_y_source not in ("plant", "controller"):
-            raise ClidError(f"y_source must be plant or controller, got {self.p_y_source!r}")
-        if self.p_injection not in ("", "setpoint", "actuator"):
-            raise ClidError(f"injection must be setpoint or actuator, got {self.p_injection!r}")
+        """The parameters of :class:`clid_ros.settings.EstimatorSettings` (descriptors, ranges,
+        choices); ``self.settings`` holds their values (runtime changes applied to it)."""
+        self.settings = c.declare_settings(self, EstimatorSettings)
         self.config = self._config()
 
     def _config(self) -> EstimatorConfig:
-        dflt: dict[str, int] = {}
-        if self.p_scenario:
-            dflt = dict(scenario_spec(self.p_scenario)["model"])
-        orders = {}
-        for key, val in (("na", self.p_na), ("nb", self.p_nb), ("d", self.p_d)):
-            if val < 0:
-                if key not in dflt:
-                    raise ClidError(f"parameter {key} is required (or set scenario)")
-                val = dflt[key]
-            orders[key] = val
-        nc = self.p_nc if self.p_nc >= 0 else dflt.get("nc")
-        sched = GainSchedule(
-            lam1=self.p_lam1, lam0=self.p_lam0,
-            trace_target=self.p_trace or None, trace_max=self.p_trace_max or None,
-        )  # fmt: skip
-        return EstimatorConfig(
-            algorithm=self.p_algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
-            fin=self.p_fin, schedule=sched,
-            filter_after=None if self.p_filter_after < 0 else self.p_filter_after,
-        )  # fmt: skip
-
-    def _check_params(self, params: list[Parameter]) -> Any:
-        lam1 = self.p_lam1
-        lam0 = self.p_lam0
-        for prm in params:
-            if prm.name == "lam1":
-                lam1 = prm.value
-            elif prm.name == "lam0":
-                lam0 = prm.value
+        s = self.settings
         try:
-            GainSchedule(lam1=lam1, lam0=lam0)
-        except ClidError as exc:
-            return c.reject(str(exc))
-        return c.accept()
+            return estimator_config(s, scenario_spec(s.scenario)["model"] if s.scenario else None)
+        except SettingError as exc:
+            if exc.missing:
+                name = exc.setting.name
+                raise ClidError(f"parameter {name} is required (or set scenario)") from exc
+            raise
 
-    def _apply_params(self, params: list[Parameter]) -> None:
-        for prm in params:
-            if prm.name in ("lam1", "lam0"):
-                setattr(self, f"p_{prm.name}", float(prm.value))
+    @staticmethod
+    def _schedule_ok(candidate: EstimatorSettings) -> str | None:
+        """The forgetting factors as they would be, checked together (the gain schedule)."""
+        try:
+            candidate.schedule()
+        except ClidError as exc:
+            return str(exc)
+        return None
+
+    def _apply(self, names: list[str]) -> None:
+        """Runtime changes (already in ``self.settings``) that the identifier must follow."""
+        s = self.settings
+        for name in names:
+            if name in ("lam1", "lam0"):
                 if self.ident is not None:
-                    self.ident.estimator.set_forgetting(**{prm.name: float(prm.value)})
-                self.get_logger().info(f"{prm.name} set to {prm.value}")
-            elif prm.name == "publish_every":
-                self.p_publish_every = int(prm.value)
-            elif prm.name == "validate_every":
-                self.p_validate_every = int(prm.value)
-                if self.ident is not None:
-                    self.ident.validate_every = self.p_validate_every
+                    self.ident.estimator.set_forgetting(**{name: float(getattr(s, name))})
+                self.get_logger().info(f"{name} set to {getattr(s, name)}")
+            elif name == "validate_every" and self.ident is not None:
+                self.ident.validate_every = s.validate_every
 
     # -- controller ---------------------------------------------------------------------------
     def _controller_from_params(self) -> None:
-        R, S, T = (self.p_rst[k] for k in ("R", "S", "T"))
+        s = self.settings
+        R, S, T = s.rst_R, s.rst_S, s.rst_T
         if R is None or S is None:
             self.fail("controller_source is 'parameters' but rst.R / rst.S are not set")
             return
-        if not self.p_ts:
+        if not self.settings.sample_time:
             self.fail("controller_source is 'parameters': set sample_time too")
             return
         try:
@@ -289,7 +207,7 @@ class EstimatorNode(Node):
         except ClidError as exc:
             self.fail(f"invalid controller parameters: {exc}")
             return
-        self.start(rst, self.p_injection or "setpoint", self.p_ts)
+        self.start(rst, self.settings.injection or "setpoint", self.settings.sample_time)
 
     def on_description(self, msg: String) -> None:
         try:
@@ -301,12 +219,13 @@ class EstimatorNode(Node):
         except (ValueError, KeyError, TypeError, ClidError) as exc:
             self.fail(f"controller description unusable ({type(exc).__name__}: {exc})")
             return
-        if self.p_injection and self.p_injection != inj:
-            self.fail(f"inconsistent settings: estimator injection '{self.p_injection}' but the "
+        own = self.settings
+        if own.injection and own.injection != inj:
+            self.fail(f"inconsistent settings: estimator injection '{own.injection}' but the "
                       f"controller adds the excitation at the {inj}")  # fmt: skip
             return
-        if self.p_ts and abs(self.p_ts - ts) > 1e-12 * max(ts, 1.0):
-            self.fail(f"inconsistent settings: estimator sample_time {self.p_ts} s but the "
+        if own.sample_time and abs(own.sample_time - ts) > 1e-12 * max(ts, 1.0):
+            self.fail(f"inconsistent settings: estimator sample_time {own.sample_time} s but the "
                       f"controller runs at {ts} s")  # fmt: skip
             return
         if not desc.get("linear", True):
@@ -323,12 +242,12 @@ class EstimatorNode(Node):
 
     def start(self, rst: RST, injection: str, sample_time: float) -> None:
         self.injection = injection
-        kinds = ("y", "u") if self.p_y_source == "plant" else ("u",)
+        kinds = ("y", "u") if self.settings.y_source == "plant" else ("u",)
         try:
             settings = OnlineSettings(
                 config=self.config, controller=rst.for_injection(injection), injection=injection,
-                sample_time=sample_time, kinds=kinds, samples=self.p_samples,
-                validate_every=self.p_validate_every, history=self.p_history,
+                sample_time=sample_time, kinds=kinds, samples=self.settings.samples,
+                validate_every=self.settings.validate_every, history=self.settings.history,
             )  # fmt: skip
             self.ident = OnlineIdentifier(settings, self.events)
         except ClidError as exc:
@@ -368,7 +287,7 @@ class EstimatorNode(Node):
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
         ident = self.ident
         if ident is None:
-            if len(self.buffer) < 2 * self.p_history:
+            if len(self.buffer) < 2 * self.settings.history:
                 self.buffer.append((kind, stamp, vals))
             return
         if self.error is None:
@@ -381,7 +300,7 @@ class EstimatorNode(Node):
         for the three instead of ≈60)."""
         if self.t_start is None:
             self.t_start = time.monotonic()
-        if n % self.p_publish_every:
+        if n % self.settings.publish_every:
             return
         assert self.ident is not None
         est = self.ident.estimator
@@ -499,8 +418,8 @@ class EstimatorNode(Node):
     def publish_diagnostics(self) -> None:
         level, message = self.level()
         st = DiagnosticStatus(level=level, name="clid_ros: estimator",
-                              message=message, hardware_id=self.p_algorithm)  # fmt: skip
-        kv: list[tuple[str, Any]] = [("algorithm", self.p_algorithm)]
+                              message=message, hardware_id=self.settings.algorithm)  # fmt: skip
+        kv: list[tuple[str, Any]] = [("algorithm", self.settings.algorithm)]
         ident = self.ident
         if ident is not None:
             est = ident.estimator
@@ -532,7 +451,7 @@ class EstimatorNode(Node):
         self.pub_status.publish(c.json_msg({
             "node": "estimator",
             "state": "complete" if ident is not None and ident.finished else "running",
-            "sample": n, "samples": self.p_samples, "rate": rate, "error": self.error,
+            "sample": n, "samples": self.settings.samples, "rate": rate, "error": self.error,
         }))  # fmt: skip
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:

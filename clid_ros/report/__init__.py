@@ -75,6 +75,7 @@ class ReportSettings:
     sample_time: float | None = None  # None: from the data's time column
     setpoint: float | None = None  # None: unknown (plotted as 0, and said so)
     dpi: int = 100
+    history: int | None = None  # samples the validation uses (the last ones; None: default)
 
 
 def _sample_time(data: LoopData, given: float | None) -> float:
@@ -100,6 +101,7 @@ def run_algorithm(
         controller=controller,
         injection=settings.injection,
         two_pass=settings.two_pass,
+        **({} if settings.history is None else {"history": settings.history}),
     )
     recorder = TrajectoryRecorder()
     est, val, res = run_identification(data, req, events=recorder, record_theta=True)
@@ -343,6 +345,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         scenario=args.scenario,
         sample_time=meta.get("sample_time"),
         setpoint=setpoint,
+        history=args.history,
     )
     return make_report(data, rst, meta, truth, configs, out, settings)
 
