@@ -15,9 +15,9 @@ import yaml
 from clid_ros import settings as st
 from clid_ros.bag.writer import DEFAULT_FLUSH_PERIOD
 from clid_ros.cli import build_parser, estimator_config
-from clid_ros.core import sched
 from clid_ros.core.estimators import EstimatorConfig, GainSchedule
 from clid_ros.core.scenarios import SCENARIOS, build
+from clid_ros.runtime import sched
 
 REPO = Path(__file__).resolve().parent.parent
 
