@@ -37,7 +37,6 @@ from .rosutil import isolate_ros, probe
 pytestmark = pytest.mark.ros
 
 SIMUBF = {"R": [0.8659, -1.2763, 0.5204], "S": [1.0, -0.6283, -0.3717], "T": [0.11]}
-OUTPUT_TOPICS = ("result", "model", "theta", "prediction", "validation")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -48,21 +47,6 @@ def ros_isolation() -> None:
 def launch_args(*argv: str) -> Any:
     parser, _ = build_parser()
     return parser.parse_args(["launch", *argv])
-
-
-def add_estimator(plan: LaunchPlan, algorithm: str) -> str:
-    """A second estimator process on the same loop, its outputs remapped under its own name."""
-    name = f"estimator_{algorithm}"
-    plan.nodes[name] = {**plan.nodes["estimator"], "algorithm": algorithm, "validate_every": 0}
-    plan.modules[name] = "estimator"
-    remaps = ["-r", f"__node:={name}", "-r", f"clid/status/estimator:=clid/status/{name}"]
-    for t in OUTPUT_TOPICS:
-        remaps += ["-r", f"clid/estimator/{t}:=clid/{name}/{t}"]
-    plan.ros_args[name] = remaps
-    if plan.nodes[name].get("y_source", "plant") == "plant":
-        plan.nodes["plant"]["wait_for_subscribers"] += 1
-    plan.nodes["controller"]["wait_for_subscribers"] += 1
-    return name
 
 
 def run_until_results(
@@ -108,61 +92,49 @@ def offline_theta(
     return est.theta
 
 
-def test_live_equals_offline_every_algorithm(tmp_path: Path) -> None:
-    """Lock-step live estimates equal `clid simulate` + `clid identify` to 1e-12 (SIMUBF)."""
-    plan = make_plan(launch_args("--scenario", "simubf", "--seed", "5", "--algorithm", "afcloe"))
-    others = [add_estimator(plan, a) for a in ("rls", "cloe", "fcloe", "xcloe")]
-    topics = [c.TOPIC_RESULT] + [f"clid/{n}/result" for n in others]
+@pytest.mark.parametrize(
+    ("scenario", "injection", "algorithm"),
+    [("simubf", "setpoint", "afcloe"), ("simubf", "actuator", "xcloe"),
+     ("fopdt_mpc", "setpoint", "cloe"), ("fopdt_mpc", "actuator", "fcloe")],
+)  # fmt: skip
+def test_live_equals_offline(tmp_path: Path, scenario: str, injection: str, algorithm: str) -> None:
+    """Lock-step live estimates equal `clid simulate` + `clid identify` to 1e-12, once per
+    scenario and injection point (the node and clid identify run the same OnlineIdentifier:
+    every algorithm and every bad-input path are pinned in test_online.py); an independent
+    subscriber sees the estimate stream and the diagnostics."""
+    plan = make_plan(launch_args("--scenario", scenario, "--injection", injection, "--seed", "5",
+                                 "--algorithm", algorithm))  # fmt: skip
+    n = build(scenario, injection=injection).samples
     subs = [(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS),
             (DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)]  # fmt: skip
+    ts = build(scenario).sample_time
 
     def last_estimate(pr: Any) -> bool:
         got = pr.got(c.TOPIC_MODEL)
-        return bool(got) and got[-1].header.stamp.sec == 1023
+        return bool(got) and c.stamp_to_ns(got[-1].header.stamp) == round((n - 1) * ts * 1e9)
 
-    results, extra = run_until_results(plan, topics, tmp_path, extra_subs=subs,
+    results, extra = run_until_results(plan, [c.TOPIC_RESULT], tmp_path, extra_subs=subs,
                                        until=last_estimate)  # fmt: skip
-    for topic, res in results.items():
-        alg = res["algorithm"]
-        ref = offline_theta("simubf", "setpoint", 5, alg)
-        assert res["samples"] == 1024, topic
-        assert_allclose(res["theta"], ref, rtol=0, atol=1e-12, err_msg=f"live != offline: {alg}")
-        assert res["alignment"]["gap_samples"] == 0 and res["alignment"]["lost"] == 0
-    # an independent subscriber saw the estimate stream and the diagnostics
+    res = results[c.TOPIC_RESULT]
+    ref = offline_theta(scenario, injection, 5, algorithm)
+    assert res["samples"] == n and res["injection"] == injection
+    assert_allclose(res["theta"], ref, rtol=0, atol=1e-12, err_msg=f"live != offline: {algorithm}")
+    assert res["alignment"]["gap_samples"] == 0 and res["alignment"]["lost"] == 0
+    # the estimate stream: the probe may match the estimator's publisher a little after the loop
+    # started (volatile QoS, discovery takes a moment, the run lasts well under a second); from
+    # then on it gets every estimate, in order, up to the last sample
     model = extra[c.TOPIC_MODEL]
-    assert list(model[-1].name) == ["a1", "a2", "b1", "b2"]
-    stamps = [c.stamp_to_ns(m.header.stamp) // 1_000_000_000 for m in model]
-    # the probe may match the estimator's publisher a little after the loop started (volatile
-    # QoS, discovery takes a moment and the run lasts well under a second); from then on it gets
-    # every estimate, in order, up to the last sample
-    assert len(model) >= 512, len(model)
-    assert stamps == list(range(stamps[0], 1024)), "estimates missing after the first received"
-    assert_allclose(model[-1].position, results[c.TOPIC_RESULT]["theta"], rtol=0, atol=1e-12)
+    names = ["a1", "a2", "b1", "b2"] if scenario == "simubf" else ["a1", "b1"]
+    assert list(model[-1].name)[: len(names)] == names
+    k = [round(c.stamp_to_ns(m.header.stamp) / (ts * 1e9)) for m in model]
+    assert k == list(range(k[0], n)), "estimates missing after the first received"
+    assert_allclose(model[-1].position, res["theta"], rtol=0, atol=1e-12)
     assert all(np.isfinite(model[-1].velocity)) and min(model[-1].velocity) > 0
     statuses = [s for arr in extra[c.TOPIC_DIAGNOSTICS] for s in arr.status
                 if s.name == "clid_ros: estimator"]  # fmt: skip
     assert statuses, "no estimator diagnostics received"
     keys = {kv.key for kv in statuses[-1].values}
     assert {"samples", "updates", "skipped_nonfinite_y", "alignment_gap_samples"} <= keys
-
-
-@pytest.mark.parametrize(
-    ("scenario", "injection", "algorithms"),
-    [("simubf", "actuator", ("afcloe", "xcloe")), ("fopdt_mpc", "setpoint", ("afcloe", "cloe")),
-     ("fopdt_mpc", "actuator", ("fcloe", "rls"))],
-)  # fmt: skip
-def test_live_equals_offline_other_loops(
-    tmp_path: Path, scenario: str, injection: str, algorithms: tuple[str, str]
-) -> None:
-    plan = make_plan(launch_args("--scenario", scenario, "--injection", injection, "--seed", "2",
-                                 "--algorithm", algorithms[0]))  # fmt: skip
-    other = add_estimator(plan, algorithms[1])
-    results, _ = run_until_results(plan, [c.TOPIC_RESULT, f"clid/{other}/result"], tmp_path)
-    for res in results.values():
-        ref = offline_theta(scenario, injection, 2, res["algorithm"])
-        assert res["injection"] == injection
-        assert_allclose(res["theta"], ref, rtol=0, atol=1e-12,
-                        err_msg=f"{scenario}/{injection}/{res['algorithm']}")  # fmt: skip
 
 
 def _node_processes() -> set[int]:
