@@ -726,7 +726,7 @@ def test_xcloe_predictor_error_is_the_white_noise_with_true_parameters() -> None
     # tiny adaptation gain: θ̂ stays at the value written below (white-box: kernel state)
     est = Estimator(EstimatorConfig("xcloe", 2, 2, 0, nc=1, fin=1e-300), ctrl)
     assert est.n_theta == 4 + H.size
-    est._state["theta"][:] = np.concatenate([THETA_TRUE, H])
+    est._state.theta[:] = np.concatenate([THETA_TRUE, H])
     traj = est.run(data.y, data.r)
     # the plant's noise: column 0 of default_rng(seed).standard_normal((N, 2)) (plants.py)
     e = np.random.default_rng(seed).standard_normal((data.y.size, 2))[:, 0]

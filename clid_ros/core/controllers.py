@@ -34,10 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import lsq_linear
-from scipy.signal import lfilter
 
 from .errors import DataError, ModelError, ParameterError
-from .poly import RST, FloatArray, as_poly, padd, pmul, trim
+from .poly import RST, FloatArray, as_poly, padd, pmul, step_response, trim
 
 __all__ = [
     "DMC",
@@ -575,7 +574,7 @@ def step_response_from_tf(B: ArrayLike, A: ArrayLike, n: int) -> FloatArray:
     """Step-response coefficients ``s_1 … s_n`` of ``y = B/A u`` (``u(t) = 1`` for ``t ≥ 0``).
 
     ``s_i = y(i)``; ``B[0]`` must be 0 (project convention: ``y(t)`` depends on ``u(t-1)`` and
-    earlier), so ``s_0 = 0`` and is not returned.
+    earlier), so ``s_0 = 0`` and is not returned. The response is ``poly.step_response``.
     """
     bb = _poly_setting("B", B)
     aa = _poly_setting("A", A)
@@ -584,8 +583,7 @@ def step_response_from_tf(B: ArrayLike, A: ArrayLike, n: int) -> FloatArray:
         raise ParameterError(f"B[0] must be 0 (one-sample delay, y(t) from u(t-1)), got {bb[0]!r}")
     if aa[0] == 0.0:
         raise ParameterError("A[0] must be non-zero (monic A expected), got 0.0")
-    y = lfilter(bb, aa, np.ones(nn + 1))
-    return np.asarray(y[1:], dtype=float)
+    return step_response(bb, aa, nn + 1)[1:]
 
 
 class DMC(Controller):

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import kernels as K
-from .accel import get_run_block
+from .accel import get_kernel
 from .errors import DataError, ModelError, ParameterError
 from .poly import RST, FloatArray, char_poly, check_monic, delay_numerator, is_schur_stable, pmul
 
@@ -132,6 +132,8 @@ class EstimatorConfig:
     updates and then freezes the filter at its own current estimate (the first stable one from
     then on). AF-CLOE
     runs as CLOE for ``filter_after`` updates, then filters by the latest stable ``P̂(t)``.
+    ``divergence_limit``: an estimate with an entry above it in magnitude (or not finite)
+    stops the estimator until :meth:`Estimator.reset` (see :attr:`Estimator.diverged`).
     """
 
     algorithm: str
@@ -143,6 +145,7 @@ class EstimatorConfig:
     schedule: GainSchedule = field(default_factory=GainSchedule)
     filter_after: int | None = None
     filter_model: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    divergence_limit: float = 1e8
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
@@ -159,6 +162,8 @@ class EstimatorConfig:
             raise ParameterError(f"fin must be > 0, got {self.fin}")
         if self.filter_after is not None:
             _check_int("filter_after", self.filter_after, 0)
+        if not _check_number("divergence_limit", self.divergence_limit) > 0.0:
+            raise ParameterError(f"divergence_limit must be > 0, got {self.divergence_limit}")
 
     @property
     def filter_after_eff(self) -> int:
@@ -200,11 +205,16 @@ class PlantModel:
 
 @dataclass
 class Trajectory:
-    """Per-sample outputs of :meth:`Estimator.run`."""
+    """Per-sample outputs of :meth:`Estimator.run`.
 
-    theta: NDArray[np.float64]  # (N, n_theta), θ̂ after sample t
+    ``consumed`` is the number of samples the estimator took: ``len(yhat)`` unless the
+    estimate diverged, in which case the rows from ``consumed`` on are NaN.
+    """
+
+    theta: NDArray[np.float64]  # (N, n_theta), θ̂ after sample t (empty without record)
     yhat: NDArray[np.float64]  # (N,), a posteriori closed-loop prediction ŷ(t)
     eps0: NDArray[np.float64]  # (N,), a priori error ε⁰(t) (NaN where no update happened)
+    consumed: int
 
 
 def xcloe_noise_order(na: int, nb: int, d: int, nc: int, ctrl: RST) -> int:
@@ -250,6 +260,10 @@ class Estimator:
     ``controller`` is the RST controller *as seen by the predictor*: use
     ``rst.for_injection("actuator")`` (``T = S``) when the excitation is added to the plant input.
     RLS ignores it.
+
+    Divergence: once an update leaves θ̂ not finite or above ``config.divergence_limit`` in
+    magnitude, that sample is completed and the estimator stops (:attr:`diverged`):
+    :meth:`update` returns NaN and :meth:`run` consumes nothing until :meth:`reset`.
     """
 
     def __init__(
@@ -263,7 +277,9 @@ class Estimator:
         self.controller = controller if controller is not None else RST.of([0.0], [1.0], [0.0])
         if self.controller.S[0] == 0.0:
             raise ModelError("controller S must have s0 != 0")
-        self._run_block = get_run_block(pure=pure)
+        self._kernel = get_kernel(pure=pure)
+        self._run_block = self._kernel.run_block
+        self._run_one = self._kernel.run_one
         self.nh = (
             xcloe_noise_order(config.na, config.nb, config.d, config.nc_eff, self.controller)
             if config.algorithm == "xcloe"
@@ -274,80 +290,46 @@ class Estimator:
 
     # -- state -------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Back to ``θ̂ = 0``, ``F = F0``, empty histories (a reset service calls this)."""
+        """Back to ``θ̂ = 0``, ``F = F0``, empty histories, not diverged (a reset service calls
+        this)."""
         c = self.config
         ctrl = self.controller
-        self._state = K.alloc_state(
-            self._alg, c.na, c.nb, c.d, self.nh, ctrl.S.size - 1, ctrl.R.size - 1,
-            ctrl.T.size - 1, c.fin,
-        )  # fmt: skip
-        n = self.n_theta
-        self._icfg = np.zeros(K.IC_SIZE, dtype=np.int64)
-        self._icfg[K.IC_ALG] = self._alg
-        self._icfg[K.IC_NA] = c.na
-        self._icfg[K.IC_NB] = c.nb
-        self._icfg[K.IC_D] = c.d
-        self._icfg[K.IC_NH] = self.nh
-        self._icfg[K.IC_FILTER_AFTER] = c.filter_after_eff
-        self._fcfg = np.zeros(K.FC_SIZE)
         sch = c.schedule
-        self._fcfg[K.FC_LAM0] = sch.lam0
-        self._fcfg[K.FC_LAM2] = sch.lam2
-        self._fcfg[K.FC_TRACE_MAX] = sch.trace_max if sch.trace_max is not None else n * c.fin
-        if sch.trace_target is not None and sch.trace_target > self._fcfg[K.FC_TRACE_MAX]:
+        trace_max = sch.trace_max if sch.trace_max is not None else self.n_theta * c.fin
+        if sch.trace_target is not None and sch.trace_target > trace_max:
             raise ParameterError(
                 f"trace_target ({sch.trace_target}) exceeds the trace ceiling "
-                f"({self._fcfg[K.FC_TRACE_MAX]}, trace F0 by default): raise trace_max"
+                f"({trace_max}, trace F0 by default): raise trace_max"
             )
-        self._fcfg[K.FC_TRACE_TARGET] = sch.trace_target if sch.trace_target is not None else 0.0
-        self._state["fst"][K.FS_LAM1] = sch.lam1
+        st = K.new_state(
+            self._alg, c.na, c.nb, c.d, self.nh, ctrl.R, ctrl.S, ctrl.T,
+            fin=c.fin, lam1=sch.lam1, lam0=sch.lam0, lam2=sch.lam2, trace_max=trace_max,
+            trace_target=sch.trace_target if sch.trace_target is not None else 0.0,
+            filter_after=c.filter_after_eff, divergence_limit=float(c.divergence_limit),
+        )  # fmt: skip
         if c.algorithm == "fcloe" and c.filter_model is not None:
             A_f = check_monic(c.filter_model[0], "filter model A")
             B_f = np.asarray(c.filter_model[1], dtype=float)
             P_f = char_poly(A_f, B_f, ctrl)
             if not is_schur_stable(P_f):
                 raise ModelError("F-CLOE filter model gives an unstable P = A S + B R")
-            Pf = self._state["Pf"]
-            if P_f.size > Pf.size:
+            if P_f.size > st.Pf.size:
                 raise ModelError(
                     f"F-CLOE filter model is of higher order than the estimated model "
-                    f"(deg P = {P_f.size - 1} > {Pf.size - 1})"
+                    f"(deg P = {P_f.size - 1} > {st.Pf.size - 1})"
                 )
-            Pf[: P_f.size] = P_f
-            self._icfg[K.IC_FILTER_GIVEN] = 1
-        self._ctrl_arrays = (
-            np.ascontiguousarray(ctrl.R, dtype=float),
-            np.ascontiguousarray(ctrl.S, dtype=float),
-            np.ascontiguousarray(ctrl.T, dtype=float),
-        )
-        self._one_y = np.zeros(1)
-        self._one_r = np.zeros(1)
-        self._one_u = np.zeros(1)
-        self._one_theta = np.zeros((1, n))
-        self._one_yhat = np.zeros(1)
-        self._one_eps = np.zeros(1)
+            st.Pf[: P_f.size] = P_f
+            st = st._replace(filter_given=1)
+        self._bind(st)
+
+    def _bind(self, state: K.KernelState) -> None:
+        self._state = state
+        self._handle = self._kernel.bind(state)
 
     @property
     def n_theta(self) -> int:
         c = self.config
         return c.na + c.nb + self.nh
-
-    def _call(
-        self,
-        y: NDArray[np.float64],
-        r: NDArray[np.float64],
-        u: NDArray[np.float64],
-        theta_out: NDArray[np.float64],
-        yhat_out: NDArray[np.float64],
-        eps_out: NDArray[np.float64],
-        record: bool,
-    ) -> None:
-        st = self._state
-        R, S, T = self._ctrl_arrays
-        self._run_block(
-            self._icfg, self._fcfg, R, S, T, *(st[name] for name in K.STATE_ORDER),
-            y, r, u, theta_out, yhat_out, eps_out, record,
-        )  # fmt: skip
 
     # -- per sample ---------------------------------------------------------------------------
     def update(self, y: float, r: float, u: float = math.nan) -> float:
@@ -355,21 +337,20 @@ class Estimator:
 
         ``r`` is the excitation as it enters the controller's ``T`` (setpoint injection) or the
         plant input (actuator injection, with ``T = S``); ``u`` (the measured plant input) is
-        only used by RLS.
+        only used by RLS. On a diverged estimator: returns NaN and consumes nothing.
         """
-        self._one_y[0] = y
-        self._one_r[0] = r
-        self._one_u[0] = u
-        self._call(
-            self._one_y, self._one_r, self._one_u, self._one_theta, self._one_yhat,
-            self._one_eps, False,
-        )  # fmt: skip
-        return float(self._one_yhat[0])
+        return float(self._run_one(self._handle, float(y), float(r), float(u)))
 
     @property
     def last_eps0(self) -> float:
-        """A priori error ε⁰ of the last :meth:`update` (NaN if that sample made no update)."""
-        return float(self._one_eps[0])
+        """A priori error ε⁰ of the last sample consumed (NaN if it made no update, before the
+        first sample, and after an :meth:`update` refused by a diverged estimator)."""
+        return float(self._state.eps0[0])
+
+    @property
+    def diverged(self) -> bool:
+        """True once θ̂ diverged (not finite, or above ``config.divergence_limit``)."""
+        return bool(self._state.diverged[0])
 
     def std_devs(self) -> FloatArray:
         """Parameter standard deviations ``√(σ̂² diag F)`` with σ̂² the mean ε⁰² (decreasing-gain
@@ -382,7 +363,10 @@ class Estimator:
     def run(
         self, y: ArrayLike, r: ArrayLike, u: ArrayLike | None = None, *, record: bool = True
     ) -> Trajectory:
-        """Consume whole arrays (continuing from the current state); same numbers as update()."""
+        """Consume whole arrays (continuing from the current state); same numbers as update().
+
+        Stops after the sample on which the estimate diverged (``Trajectory.consumed``).
+        """
         yy = np.ascontiguousarray(y, dtype=float)
         rr = np.ascontiguousarray(r, dtype=float)
         if yy.ndim != 1 or rr.shape != yy.shape:
@@ -399,26 +383,33 @@ class Estimator:
         theta = np.zeros((yy.size if record else 0, n)) if record else np.zeros((1, n))
         yhat = np.zeros(yy.size)
         eps = np.zeros(yy.size)
-        self._call(yy, rr, uu, theta, yhat, eps, record)
-        return Trajectory(theta=theta if record else theta[:0], yhat=yhat, eps0=eps)
+        consumed = int(self._run_block(self._handle, yy, rr, uu, theta, yhat, eps, record))
+        if consumed < yy.size:
+            yhat[consumed:] = math.nan
+            eps[consumed:] = math.nan
+            if record:
+                theta[consumed:] = math.nan
+        return Trajectory(
+            theta=theta if record else theta[:0], yhat=yhat, eps0=eps, consumed=consumed
+        )
 
     # -- results --------------------------------------------------------------------------------
     @property
     def theta(self) -> FloatArray:
-        return self._state["theta"].copy()
+        return self._state.theta.copy()
 
     @property
     def samples(self) -> int:
-        return int(self._state["ist"][K.IS_T])
+        return int(self._state.t[0])
 
     def covariance(self) -> FloatArray:
         """Adaptation gain ``F = U D Uᵀ``."""
-        U = self._state["U"]
-        return np.asarray((U * self._state["D"]) @ U.T, dtype=float)
+        U = self._state.U
+        return np.asarray((U * self._state.D) @ U.T, dtype=float)
 
     @property
     def lam1(self) -> float:
-        return float(self._state["fst"][K.FS_LAM1])
+        return float(self._state.lam1[0])
 
     def set_forgetting(self, lam1: float | None = None, lam0: float | None = None) -> None:
         """Change the forgetting factors at runtime (validated like :class:`GainSchedule`)."""
@@ -430,29 +421,29 @@ class Estimator:
         )
         self.config = replace(self.config, schedule=new)
         if lam1 is not None:
-            self._state["fst"][K.FS_LAM1] = new.lam1
-        self._fcfg[K.FC_LAM0] = new.lam0
+            self._state.lam1[0] = new.lam1
+        self._bind(self._state._replace(lam0=float(new.lam0)))
 
     def counters(self) -> dict[str, int]:
-        ist = self._state["ist"]
+        st = self._state
         return {
-            "samples": int(ist[K.IS_T]),
-            "updates": int(ist[K.IS_UPDATES]),
-            "skipped_nonfinite_y": int(ist[K.IS_SKIPPED_Y]),
-            "held_nonfinite_r": int(ist[K.IS_HELD_R]),
-            "filter_adopted": int(ist[K.IS_FILTER_ADOPTED]),
-            "filter_rejected_unstable": int(ist[K.IS_FILTER_REJECTED]),
-            "trace_clipped": int(ist[K.IS_TRACE_CLIPPED]),
+            "samples": int(st.t[0]),
+            "updates": int(st.updates[0]),
+            "skipped_nonfinite_y": int(st.skipped_y[0]),
+            "held_nonfinite_r": int(st.held_r[0]),
+            "filter_adopted": int(st.filter_adopted[0]),
+            "filter_rejected_unstable": int(st.filter_rejected[0]),
+            "trace_clipped": int(st.trace_clipped[0]),
         }
 
     def error_variance(self) -> float:
         """Mean of ε⁰² over the updates performed (NaN before the first update)."""
-        upd = int(self._state["ist"][K.IS_UPDATES])
-        return float(self._state["fst"][K.FS_SUM_EPS2] / upd) if upd else math.nan
+        upd = int(self._state.updates[0])
+        return float(self._state.sum_eps2[0] / upd) if upd else math.nan
 
     def model(self) -> PlantModel:
         c = self.config
-        th = self._state["theta"]
+        th = self._state.theta
         m = PlantModel.from_theta(th, c.na, c.nb, c.d)
         if c.algorithm == "xcloe":
             h = th[c.na + c.nb :]

@@ -1,46 +1,45 @@
 """Sample loop of the recursive estimators, written once for the interpreter and for numba.
 
-Everything here is plain loops over numpy arrays and scalars, so the *same* source runs interpreted
-(the reference implementation) and compiled by ``numba.njit`` (``clid_ros.core.accel``); per-sample
-and batch estimation both call :func:`run_block` (with a block of one sample, or of N).
+Everything here is plain Python over numpy arrays and scalars and imports no numba: the *same*
+source runs interpreted (the reference implementation, and the fallback without numba) and
+compiled by ``numba.njit`` (:mod:`clid_ros.core.accel` registers the functions listed in
+:data:`JITABLE` and compiles the entry points :func:`run_block` and :func:`run_one`). Batch and
+per-sample estimation both go through :func:`sample`, so they give the same numbers to the bit.
 
-Algorithms (Landau, seeds/001, "The CLOE Algorithms", "X-CLOE – the algorithm"; direct approach
-"Identification in closed loop – direct approach"):
+The whole state of one estimator is one :class:`KernelState`: settings, θ̂, the UD factors of
+F, the signal histories, counters and scratch, each a named field. :func:`consume` (the sample
+loop) binds its fields once and runs, per sample t (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE
+Algorithms", "X-CLOE – the algorithm"; RLS is the open-loop type estimator of "Identification
+in closed loop – direct approach"):
 
-* predictor controller  ``S û(t) = -R ŷ(t) + T r(t)``  (``T = S`` for actuator injection)
-* regressor  ``φ(t) = [-ŷ(t) … -ŷ(t-nA+1), û(t-d) … û(t-d-nB+1)]`` (RLS: measured y, u)
-* X-CLOE appends ``ε_CLf(t) … ε_CLf(t-nH+1)`` with ``ε_CLf = ε_CL / S``
-* a priori error  ``ε⁰(t+1) = y(t+1) - θ̂ᵀ(t) φ(t)``
-* observation vector  ``Φ = φ`` (RLS, CLOE, X-CLOE), ``Φ = (S/P̂) φ`` (F-CLOE with a fixed P̂,
-  AF-CLOE with ``P̂(t) = Â(t) S + B̂(t) R``, adopted only when Schur-stable)
-* PAA  ``F(t+1) = [F - FΦΦᵀF / (λ1/λ2 + ΦᵀFΦ)] / λ1``,  ``θ̂(t+1) = θ̂(t) + F(t+1) Φ ε⁰(t+1)``
-  (seeds/001 "CLOE – The Parameter Adaptation Algorithm"), with
-  ``λ1(t) = λ0 λ1(t-1) + 1 - λ0`` (CLID ``lam1``/``lam0``: decreasing gain, fixed or variable
-  forgetting), optional constant trace, and a trace ceiling against covariance wind-up.
-* a posteriori prediction  ``ŷ(t+1) = θ̂ᵀ(t+1) φ(t)``.
+1. a non-finite ``r(t)`` is replaced by the previous excitation (counted);
+2. :func:`adapt_parameters` — the PAA on the new ``y(t)`` with the previous ``φ``, ``Φ``; then
+   :func:`bound_trace`, the λ1 schedule, the divergence check (:func:`is_diverged`) and the a
+   posteriori prediction ``ŷ(t) = θ̂ᵀ(t) φ(t-1)``;
+3. :func:`closed_loop_predictor` — ``S û(t) = -R ŷ(t) + T r(t)``;
+4. :func:`regressor` — ``φ(t)``, and for X-CLOE :func:`xcloe_error` (``ε_CLf(t)``);
+5. the observation vector ``Φ(t) = φ(t)``, or ``(S/P̂) φ(t)`` for F-CLOE / AF-CLOE once a
+   stable ``P̂`` is adopted (:func:`stable_filter_candidate`, :func:`filtered_observation`).
+
+The stages take the arrays they work on as arguments, not the state: numba passes a NamedTuple
+by value, field by field, so a stage taking the ~50-field state would copy it on every call.
 
 F is kept as ``U D Uᵀ`` (U unit upper triangular, D > 0) and updated by Bierman's UD measurement
-update, so it stays symmetric positive definite by construction (the textbook update went negative
-after ≈73k steps with λ1 = 0.99 — DESIGN.md, "Known traps").
+update (:func:`ud_update`), so it stays symmetric positive definite by construction: the
+textbook update went negative after ≈73k steps with λ1 = 0.99 on exciting data.
+
+Divergence: after every parameter update, a θ̂ with a non-finite entry or an entry larger in
+magnitude than ``divergence_limit`` sets ``diverged``; that sample is completed, and from then
+on :func:`run_block` and :func:`run_one` consume nothing until a new state is made (reset).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import NamedTuple
 
 import numpy as np
-
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-try:  # numba present: helpers become inlinable into the compiled run_block, yet stay plain Python
-    from numba.extending import register_jitable as _jitable
-except Exception:  # pragma: no cover - exercised only where numba is missing or broken
-
-    def _jitable(fn: _F) -> _F:  # type: ignore[no-redef]
-        return fn
-
+from numpy.typing import NDArray
 
 ALG_RLS = 0
 ALG_CLOE = 1
@@ -48,43 +47,140 @@ ALG_FCLOE = 2
 ALG_AFCLOE = 3
 ALG_XCLOE = 4
 
-# integer configuration (icfg)
-IC_ALG = 0
-IC_NA = 1
-IC_NB = 2
-IC_D = 3
-IC_NH = 4
-IC_FILTER_AFTER = 5
-IC_FILTER_GIVEN = 6
-IC_SIZE = 7
+#: reflection coefficients with ``|k| >= 1 - SCHUR_MARGIN`` count as unstable: a root on the unit
+#: circle (an integrator) must not pass because rounding put it at ``|z| = 1 - 1e-17``
+SCHUR_MARGIN = 1e-12
 
-# float configuration (fcfg)
-FC_LAM0 = 0
-FC_LAM2 = 1
-FC_TRACE_MAX = 2
-FC_TRACE_TARGET = 3
-FC_SIZE = 4
-
-# integer state (ist)
-IS_T = 0  # samples consumed
-IS_UPDATES = 1  # parameter updates performed
-IS_SKIPPED_Y = 2  # updates skipped because y (or, for RLS, the regressor) was not finite
-IS_HELD_R = 3  # non-finite excitation samples replaced by the previous value
-IS_FILTER_ADOPTED = 4  # 1 once a stable filter P̂ is in use (F-CLOE / AF-CLOE)
-IS_FILTER_REJECTED = 5  # AF-CLOE: samples where P̂(t) was unstable and the old filter was kept
-IS_TRACE_CLIPPED = 6  # updates where the trace ceiling was applied
-IS_SIZE = 7
-
-# float state (fst)
-FS_LAM1 = 0
-FS_LAST_R = 1
-FS_LAST_EPS0 = 2
-FS_SUM_EPS2 = 3  # Σ ε⁰² over performed updates (error-variance estimate for the monitor)
-FS_SIZE = 4
+Floats = NDArray[np.float64]
+Ints = NDArray[np.int64]
 
 
-@_jitable
-def shift_in(buf: np.ndarray, value: float) -> None:
+class KernelState(NamedTuple):
+    """Settings and state of one estimator's sample loop (one structure, named fields).
+
+    Scalars that the loop changes are one-element arrays (``st.updates[0] += 1``), so the
+    caller reads what the compiled kernel wrote; settings are plain numbers (a change, such as
+    ``lam0``, is a new state: ``state._replace(lam0=…)``).
+    """
+
+    # settings (fixed while running)
+    alg: int  # ALG_*
+    na: int  # order of Â
+    nb: int  # order of B̂
+    d: int  # pure delay
+    nh: int  # X-CLOE: order of Ĥ* (0 otherwise)
+    filter_after: int  # F-CLOE / AF-CLOE: updates before P̂ may be adopted
+    filter_given: int  # 1: F-CLOE filters by the given P̂ in Pf from the first sample
+    lam0: float  # variable forgetting λ1(t) = λ0 λ1(t-1) + 1 - λ0
+    lam2: float  # λ2 of F⁻¹(t+1) = λ1 F⁻¹(t) + λ2 Φ Φᵀ
+    trace_max: float  # ceiling on trace F (against covariance wind-up)
+    trace_target: float  # constant trace: floor on trace F (0: off)
+    divergence_limit: float  # |θ̂_i| above this (or non-finite) stops the estimator
+    R: Floats  # controller S û = -R ŷ + T r as the predictor sees it
+    S: Floats
+    T: Floats
+    # parameter estimate and adaptation gain F = U D Uᵀ
+    theta: Floats  # θ̂ = [a1 … a_na, b1 … b_nb, h1 … h_nh]
+    U: Floats  # (n, n) unit upper triangular
+    D: Floats  # (n,)
+    # scalars the loop updates
+    lam1: Floats  # λ1(t)
+    last_r: Floats  # excitation of the previous sample (held in place of a non-finite one)
+    eps0: Floats  # a priori error ε⁰ of the latest sample (NaN if it made no update)
+    sum_eps2: Floats  # Σ ε⁰² over the updates (error-variance estimate)
+    t: Ints  # samples consumed
+    updates: Ints  # parameter updates performed
+    skipped_y: Ints  # updates skipped: y (or, for RLS, the regressor) not finite
+    held_r: Ints  # non-finite excitation samples replaced by the previous value
+    filter_adopted: Ints  # 1 once a stable filter P̂ is in use (F-CLOE / AF-CLOE)
+    filter_rejected: Ints  # AF-CLOE: samples where P̂(t) was unstable and the old one kept
+    trace_clipped: Ints  # updates where the trace ceiling was applied
+    diverged: Ints  # 1 once θ̂ diverged (nothing is consumed any more)
+    # histories, index i = i samples ago
+    yhat_h: Floats  # ŷ
+    uhat_h: Floats  # û
+    r_h: Floats  # r
+    ym_h: Floats  # measured y (RLS)
+    um_h: Floats  # measured u (RLS)
+    epsf_h: Floats  # X-CLOE ε_CLf
+    # regressor and observation vector, with their histories for the filter S/P̂
+    phi: Floats
+    Phi: Floats
+    phi_h: Floats  # (ns + 1, n) for F-CLOE / AF-CLOE, else (0, n)
+    Phi_h: Floats  # (deg P̂, n) for F-CLOE / AF-CLOE, else (0, n)
+    Pf: Floats  # P̂ in use
+    # scratch
+    Ptmp: Floats  # candidate P̂(t)
+    work: Floats  # Schur-Cohn recursion
+    f: Floats  # UD update
+    v: Floats
+    b: Floats
+    io: Floats  # run_one: y, r, u in; ŷ, ε⁰ out
+    theta_row: Floats  # run_one: (1, n), the theta_out it does not record into
+
+
+def new_state(
+    alg: int,
+    na: int,
+    nb: int,
+    d: int,
+    nh: int,
+    R: Floats,
+    S: Floats,
+    T: Floats,
+    *,
+    fin: float,
+    lam1: float,
+    lam0: float,
+    lam2: float,
+    trace_max: float,
+    trace_target: float,
+    filter_after: int,
+    divergence_limit: float,
+) -> KernelState:
+    """State at ``t = 0``: ``θ̂ = 0``, ``F0 = fin·I`` (U = I, D = fin), zero histories."""
+    n = na + nb + (nh if alg == ALG_XCLOE else 0)
+    ns = S.shape[0] - 1
+    nr = R.shape[0] - 1
+    nt = T.shape[0] - 1
+    npf = max(na + ns, d + nb + nr)
+    filtered = alg in (ALG_FCLOE, ALG_AFCLOE)
+
+    def one(x: float) -> Floats:
+        return np.full(1, x, dtype=np.float64)
+
+    def count() -> Ints:
+        return np.zeros(1, dtype=np.int64)
+
+    return KernelState(
+        alg=int(alg), na=int(na), nb=int(nb), d=int(d), nh=int(nh),
+        filter_after=int(filter_after), filter_given=0,
+        lam0=float(lam0), lam2=float(lam2), trace_max=float(trace_max),
+        trace_target=float(trace_target), divergence_limit=float(divergence_limit),
+        R=np.ascontiguousarray(R, dtype=np.float64),
+        S=np.ascontiguousarray(S, dtype=np.float64),
+        T=np.ascontiguousarray(T, dtype=np.float64),
+        theta=np.zeros(n), U=np.eye(n), D=np.full(n, float(fin)),
+        lam1=one(lam1), last_r=one(0.0), eps0=one(math.nan), sum_eps2=one(0.0),
+        t=count(), updates=count(), skipped_y=count(), held_r=count(), filter_adopted=count(),
+        filter_rejected=count(), trace_clipped=count(), diverged=count(),
+        yhat_h=np.zeros(max(na, nr + 1)), uhat_h=np.zeros(max(d + nb, ns, 1)),
+        r_h=np.zeros(nt + 1), ym_h=np.zeros(max(na, 1)), um_h=np.zeros(max(d + nb, 1)),
+        epsf_h=np.zeros(max(nh, ns, 1)),
+        phi=np.zeros(n), Phi=np.zeros(n),
+        phi_h=np.zeros((ns + 1 if filtered else 0, n)),
+        Phi_h=np.zeros((npf if filtered else 0, n)),
+        Pf=np.zeros(npf + 1), Ptmp=np.zeros(npf + 1), work=np.zeros(npf + 1),
+        f=np.zeros(n), v=np.zeros(n), b=np.zeros(n), io=np.zeros(5), theta_row=np.zeros((1, n)),
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------
+# small helpers
+# ----------------------------------------------------------------------------------------------
+
+
+def shift_in(buf: Floats, value: float) -> None:
     """``buf[i] <- buf[i-1]``, ``buf[0] <- value`` (index i holds the value of i samples ago)."""
     for i in range(buf.shape[0] - 1, 0, -1):
         buf[i] = buf[i - 1]
@@ -92,8 +188,7 @@ def shift_in(buf: np.ndarray, value: float) -> None:
         buf[0] = value
 
 
-@_jitable
-def shift_rows(buf: np.ndarray, row: np.ndarray) -> None:
+def shift_rows(buf: Floats, row: Floats) -> None:
     """Row-wise :func:`shift_in` for a history of vectors."""
     for i in range(buf.shape[0] - 1, 0, -1):
         for j in range(buf.shape[1]):
@@ -103,11 +198,14 @@ def shift_rows(buf: np.ndarray, row: np.ndarray) -> None:
             buf[0, j] = row[j]
 
 
-@_jitable
-def schur_stable(p: np.ndarray, work: np.ndarray) -> bool:
+def schur_stable(p: Floats, work: Floats) -> bool:
     """Schur–Cohn step-down test: every root of ``p(z⁻¹)`` strictly inside the unit circle.
 
-    Same recursion as ``clid_ros.core.poly.is_schur_stable`` (``work`` is scratch of len(p)).
+    For ``p`` normalised monic of degree n (exact trailing zeros dropped), the reflection
+    coefficient is ``k = p[n]``; stable only if ``|k| < 1 - SCHUR_MARGIN``; then
+    ``p <- (p - k·reverse(p)) / (1 - k²)`` truncated to degree n-1, and repeat. O(n²), no root
+    finding. ``work`` is scratch of ``len(p)``. This is the one implementation:
+    ``poly.is_schur_stable`` calls it.
     """
     n = p.shape[0] - 1
     while n > 0 and p[n] == 0.0:
@@ -118,7 +216,7 @@ def schur_stable(p: np.ndarray, work: np.ndarray) -> bool:
         work[i] = p[i] / p[0]
     while n > 0:
         k = work[n]
-        if not abs(k) < 1.0 - 1e-12:  # poly.SCHUR_MARGIN: an integrator is not stable
+        if not abs(k) < 1.0 - SCHUR_MARGIN:
             return False
         den = 1.0 - k * k
         # in-place step-down: a_i <- (a_i - k a_{n-i}) / (1 - k²), i = 0..n-1 (pairwise)
@@ -133,11 +231,16 @@ def schur_stable(p: np.ndarray, work: np.ndarray) -> bool:
     return True
 
 
-@_jitable
 def char_poly_from_theta(
-    theta: np.ndarray, na: int, nb: int, d: int, R: np.ndarray, S: np.ndarray, out: np.ndarray
+    theta: Floats, na: int, nb: int, d: int, R: Floats, S: Floats, out: Floats
 ) -> None:
-    """``out <- Â S + B̂ R`` with ``Â = [1, a1..a_na]``, ``B̂ = [0]*(d+1) + [b1..b_nb]``."""
+    """``out <- P̂ = Â S + q⁻ᵈ B̂ R`` with ``Â = [1, a1..a_na]``, ``B̂ = [0]*(d+1) + [b1..b_nb]``
+    (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE Algorithms", AF-CLOE's ``P̂(q⁻¹, t)``).
+
+    The in-place, allocation-free form of ``poly.char_poly`` for the sample loop; it sums in
+    its own order (terms of Â S, then of B̂ R, into one accumulator), so the two agree to
+    rounding, not to the bit (both are pinned against ``numpy.convolve`` in test_poly).
+    """
     for i in range(out.shape[0]):
         out[i] = 0.0
     ns1 = S.shape[0]
@@ -154,15 +257,14 @@ def char_poly_from_theta(
             out[d + 1 + i + j] += bi * R[j]
 
 
-@_jitable
 def ud_update(
-    U: np.ndarray,
-    D: np.ndarray,
-    h: np.ndarray,
+    U: Floats,
+    D: Floats,
+    h: Floats,
     r: float,
-    f: np.ndarray,
-    v: np.ndarray,
-    b: np.ndarray,
+    f: Floats,
+    v: Floats,
+    b: Floats,
 ) -> float:
     """Bierman's UD measurement update of ``F = U D Uᵀ`` with observation ``h`` and variance ``r``.
 
@@ -194,8 +296,7 @@ def ud_update(
     return alpha
 
 
-@_jitable
-def ud_trace(U: np.ndarray, D: np.ndarray) -> float:
+def ud_trace(U: Floats, D: Floats) -> float:
     """``trace(U D Uᵀ) = Σ_j D_j (1 + Σ_{i<j} U_ij²)``."""
     n = D.shape[0]
     tr = 0.0
@@ -207,229 +308,403 @@ def ud_trace(U: np.ndarray, D: np.ndarray) -> float:
     return tr
 
 
-def run_block(
-    icfg: np.ndarray,
-    fcfg: np.ndarray,
-    R: np.ndarray,
-    S: np.ndarray,
-    T: np.ndarray,
-    theta: np.ndarray,
-    U: np.ndarray,
-    D: np.ndarray,
-    ist: np.ndarray,
-    fst: np.ndarray,
-    yhat_h: np.ndarray,
-    uhat_h: np.ndarray,
-    r_h: np.ndarray,
-    ym_h: np.ndarray,
-    um_h: np.ndarray,
-    epsf_h: np.ndarray,
-    phi: np.ndarray,
-    Phi: np.ndarray,
-    phi_h: np.ndarray,
-    Phi_h: np.ndarray,
-    Pf: np.ndarray,
-    Ptmp: np.ndarray,
-    work: np.ndarray,
-    f: np.ndarray,
-    v: np.ndarray,
-    b: np.ndarray,
-    y_in: np.ndarray,
-    r_in: np.ndarray,
-    u_in: np.ndarray,
-    theta_out: np.ndarray,
-    yhat_out: np.ndarray,
-    eps0_out: np.ndarray,
-    record_theta: bool,
-) -> None:
-    """Consume ``y_in[k], r_in[k], u_in[k]`` for every k, updating all state arrays in place.
+def bound_trace(U: Floats, D: Floats, trace_target: float, trace_max: float) -> bool:
+    """Rescale F = U D Uᵀ so that ``trace_target <= trace F <= trace_max``; True if clipped.
 
-    ``theta_out[k]`` (when ``record_theta``), ``yhat_out[k]`` (a posteriori ŷ(t)) and
-    ``eps0_out[k]`` (a priori error ε⁰(t), NaN where no update happened) are written per sample.
+    Constant trace (Landau, Lozano & M'Saad, "Adaptive Control", 1997, §3.2.3) when
+    ``trace_target > 0``; the ceiling keeps forgetting without excitation from winding F up.
     """
-    alg = icfg[IC_ALG]
-    na = icfg[IC_NA]
-    nb = icfg[IC_NB]
-    d = icfg[IC_D]
-    nh = icfg[IC_NH]
-    filter_after = icfg[IC_FILTER_AFTER]
-    filter_given = icfg[IC_FILTER_GIVEN]
-    lam0 = fcfg[FC_LAM0]
-    lam2 = fcfg[FC_LAM2]
-    trace_max = fcfg[FC_TRACE_MAX]
-    trace_target = fcfg[FC_TRACE_TARGET]
+    n = D.shape[0]
+    tr = ud_trace(U, D)
+    if trace_target > 0.0 and tr < trace_target:
+        scale = trace_target / tr
+        for i in range(n):
+            D[i] *= scale
+        tr = trace_target
+    if tr > trace_max:
+        scale = trace_max / tr
+        for i in range(n):
+            D[i] *= scale
+        return True
+    return False
+
+
+def is_diverged(theta: Floats, limit: float) -> bool:
+    """Any ``θ̂_i`` not finite or ``|θ̂_i| > limit`` (``limit`` finite: ``not |x| <= limit``
+    is then true for NaN and ±inf too)."""
+    for i in range(theta.shape[0]):  # noqa: SIM110 (numba compiles loops, not any(genexpr))
+        if not abs(theta[i]) <= limit:
+            return True
+    return False
+
+
+# ----------------------------------------------------------------------------------------------
+# the stages of one sample
+# ----------------------------------------------------------------------------------------------
+
+
+def adapt_parameters(
+    y: float,
+    theta: Floats,
+    phi: Floats,
+    Phi: Floats,
+    U: Floats,
+    D: Floats,
+    lam1: float,
+    lam2: float,
+    f: Floats,
+    v: Floats,
+    b: Floats,
+) -> tuple[float, bool]:
+    """One step of the PAA on ``y(t)``; returns ``(ε⁰(t), True)``, or ``(NaN, False)`` if skipped.
+
+    Landau, 001_d05c7d16d2c69aac.txt, "The Parameter Adaptation Algorithm" (CLOE; X-CLOE
+    likewise), with ``φ = φ(t-1)``, ``Φ = Φ(t-1)``:
+
+    * ``ε⁰(t) = y(t) - θ̂ᵀ(t-1) φ`` (a priori closed-loop prediction error);
+    * ``F(t) = [F - FΦΦᵀF / (λ1/λ2 + ΦᵀFΦ)] / λ1``: :func:`ud_update` with variance λ1/λ2,
+      then ``D /= λ1``;
+    * ``θ̂(t) = θ̂(t-1) + F(t) Φ ε⁰(t)``, with ``F(t) Φ = b / (α λ2)`` from the UD update.
+
+    Skipped when ``y(t)`` or an entry of ``φ`` (RLS: a past measured y or u) is not finite.
+    """
     n = theta.shape[0]
-    ns = S.shape[0] - 1
-    nr = R.shape[0] - 1
-    nt = T.shape[0] - 1
-    npf = Pf.shape[0] - 1
+    yhat0 = 0.0
+    phi_ok = True
+    for i in range(n):
+        yhat0 += theta[i] * phi[i]
+        if not math.isfinite(phi[i]):
+            phi_ok = False
+    if not (math.isfinite(y) and phi_ok):
+        return math.nan, False
+    eps0 = y - yhat0
+    alpha = ud_update(U, D, Phi, lam1 / lam2, f, v, b)
+    gain = eps0 / (alpha * lam2)
+    for i in range(n):
+        theta[i] += b[i] * gain
+    for i in range(n):
+        D[i] = D[i] / lam1
+    return eps0, True
+
+
+def closed_loop_predictor(
+    yhat: float,
+    r: float,
+    R: Floats,
+    S: Floats,
+    T: Floats,
+    yhat_h: Floats,
+    r_h: Floats,
+    uhat_h: Floats,
+) -> None:
+    """``S û(t) = -R ŷ(t) + T r(t)``: the controller driven by the prediction instead of y.
+
+    Landau, 001_d05c7d16d2c69aac.txt, "Closed Loop Output Error Identification Algorithms
+    (CLOE)": ``û = -(R/S) ŷ + (T/S) r`` (``T = R`` for an excitation added to the reference,
+    ``T = S`` for one added to the controller output). Shifts ŷ(t), r(t) and û(t) into their
+    histories.
+    """
+    shift_in(yhat_h, yhat)
+    shift_in(r_h, r)
+    acc = 0.0
+    for i in range(T.shape[0]):
+        acc += T[i] * r_h[i]
+    for i in range(R.shape[0]):
+        acc -= R[i] * yhat_h[i]
+    for i in range(1, S.shape[0]):
+        acc -= S[i] * uhat_h[i - 1]
+    shift_in(uhat_h, acc / S[0])
+
+
+def regressor(
+    alg: int,
+    na: int,
+    nb: int,
+    d: int,
+    y: float,
+    u: float,
+    yhat_h: Floats,
+    uhat_h: Floats,
+    ym_h: Floats,
+    um_h: Floats,
+    phi: Floats,
+) -> None:
+    """The plant part of the regressor ``φ(t)`` (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE
+    Algorithms").
+
+    CLOE family: ``φ(t) = [-ŷ(t) … -ŷ(t-nA+1), û(t-d) … û(t-d-nB+1)]``; RLS (open-loop type on
+    closed-loop data, "Identification in closed loop – direct approach"): the measured y and u
+    instead (their histories are kept for every algorithm).
+    """
+    shift_in(ym_h, y)
+    shift_in(um_h, u)
+    if alg == ALG_RLS:
+        for i in range(na):
+            phi[i] = -ym_h[i]
+        for i in range(nb):
+            phi[na + i] = um_h[d + i]
+    else:
+        for i in range(na):
+            phi[i] = -yhat_h[i]
+        for i in range(nb):
+            phi[na + i] = uhat_h[d + i]
+
+
+def xcloe_error(eps: float, S: Floats, epsf_h: Floats, phi: Floats, first: int, nh: int) -> None:
+    """X-CLOE's part of ``φ(t)``: ``ε_CLf(t) … ε_CLf(t-nH+1)`` from ``index first`` on, with
+    ``S ε_CLf = ε_CL`` and ``ε_CL(t) = y(t) - ŷ(t)`` (``eps``; 0 where y is missing).
+
+    Landau, 001_d05c7d16d2c69aac.txt, "X-CLOE – the algorithm".
+    """
+    acc = eps
+    for i in range(1, S.shape[0]):
+        acc -= S[i] * epsf_h[i - 1]
+    shift_in(epsf_h, acc / S[0])
+    for i in range(nh):
+        phi[first + i] = epsf_h[i]
+
+
+def stable_filter_candidate(
+    theta: Floats,
+    na: int,
+    nb: int,
+    d: int,
+    R: Floats,
+    S: Floats,
+    Ptmp: Floats,
+    work: Floats,
+) -> bool:
+    """``Ptmp <- P̂(t) = Â(t) S + q⁻ᵈ B̂(t) R``; True if it is Schur-stable (only then may
+    F-CLOE / AF-CLOE filter by it: an unstable P̂ makes ``S/P̂`` explode)."""
+    char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
+    return schur_stable(Ptmp, work)
+
+
+def filtered_observation(
+    S: Floats, Pf: Floats, phi: Floats, phi_h: Floats, Phi_h: Floats, Phi: Floats
+) -> None:
+    """F-CLOE / AF-CLOE: ``Φ(t) = (S/P̂) φ(t)``, i.e. ``P̂ Φ(t) = S φ(t)`` entry by entry over
+    the histories (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE Algorithms"). ``phi_h`` must
+    already hold φ(t) in row 0; shifts Φ(t) into ``Phi_h``."""
+    for j in range(phi.shape[0]):
+        acc = 0.0
+        for i in range(S.shape[0]):
+            acc += S[i] * phi_h[i, j]
+        for i in range(1, Pf.shape[0]):
+            acc -= Pf[i] * Phi_h[i - 1, j]
+        Phi[j] = acc / Pf[0]
+    shift_rows(Phi_h, Phi)
+
+
+def consume(
+    st: KernelState,
+    y_in: Floats,
+    r_in: Floats,
+    u_in: Floats,
+    theta_out: Floats,
+    yhat_out: Floats,
+    eps0_out: Floats,
+    record_theta: bool,
+) -> int:
+    """Consume ``y_in[k], r_in[k], u_in[k]`` in order; returns the number of samples consumed.
+
+    Per consumed sample k: ``yhat_out[k] = ŷ(t)`` (a posteriori prediction ``θ̂ᵀ(t) φ(t-1)``,
+    0 at t = 0), ``eps0_out[k] = ε⁰(t)`` (a priori error, NaN where no update happened) and,
+    when ``record_theta``, ``theta_out[k] = θ̂(t)``. Stops after the sample on which θ̂
+    diverged (that one is consumed); on a diverged state it consumes nothing. Outputs past the
+    returned count are left as they were. The stages of one sample are listed in the module
+    docstring; the fields of ``st`` are bound to locals once, before the loop.
+    """
+    # settings
+    alg = st.alg
+    na = st.na
+    nb = st.nb
+    d = st.d
+    nh = st.nh
+    filter_after = st.filter_after
+    filter_given = st.filter_given
+    lam0 = st.lam0
+    lam2 = st.lam2
+    trace_max = st.trace_max
+    trace_target = st.trace_target
+    divergence_limit = st.divergence_limit
+    R = st.R
+    S = st.S
+    T = st.T
+    # state
+    theta = st.theta
+    U = st.U
+    D = st.D
+    lam1 = st.lam1
+    last_r = st.last_r
+    last_eps0 = st.eps0
+    sum_eps2 = st.sum_eps2
+    t = st.t
+    updates = st.updates
+    skipped_y = st.skipped_y
+    held_r = st.held_r
+    filter_adopted = st.filter_adopted
+    filter_rejected = st.filter_rejected
+    trace_clipped = st.trace_clipped
+    diverged = st.diverged
+    yhat_h = st.yhat_h
+    uhat_h = st.uhat_h
+    r_h = st.r_h
+    ym_h = st.ym_h
+    um_h = st.um_h
+    epsf_h = st.epsf_h
+    phi = st.phi
+    Phi = st.Phi
+    phi_h = st.phi_h
+    Phi_h = st.Phi_h
+    Pf = st.Pf
+    Ptmp = st.Ptmp
+    work = st.work
+    f = st.f
+    v = st.v
+    b = st.b
+    n = theta.shape[0]
     filtered = alg in (ALG_FCLOE, ALG_AFCLOE)
 
     for k in range(y_in.shape[0]):
+        if diverged[0] != 0:
+            return k
         y = y_in[k]
         r = r_in[k]
-        u = u_in[k]
-        if not math.isfinite(r):
-            r = fst[FS_LAST_R]
-            ist[IS_HELD_R] += 1
-        fst[FS_LAST_R] = r
+        if not math.isfinite(r):  # a missing excitation holds its previous value (counted)
+            r = last_r[0]
+            held_r[0] += 1
+        last_r[0] = r
         y_ok = math.isfinite(y)
-        eps0_out[k] = math.nan
 
-        # --- parameter adaptation on the new measurement y(t) ------------------------------
-        if ist[IS_T] > 0:
-            yhat0 = 0.0
-            phi_ok = True
-            for i in range(n):
-                yhat0 += theta[i] * phi[i]
-                if not math.isfinite(phi[i]):
-                    phi_ok = False
-            if y_ok and phi_ok:
-                eps0 = y - yhat0
-                lam1 = fst[FS_LAM1]
-                alpha = ud_update(U, D, Phi, lam1 / lam2, f, v, b)
-                gain = eps0 / (alpha * lam2)
-                for i in range(n):
-                    theta[i] += b[i] * gain
-                for i in range(n):
-                    D[i] = D[i] / lam1
-                tr = ud_trace(U, D)
-                if trace_target > 0.0 and tr < trace_target:
-                    scale = trace_target / tr
-                    for i in range(n):
-                        D[i] *= scale
-                    tr = trace_target
-                if tr > trace_max:
-                    scale = trace_max / tr
-                    for i in range(n):
-                        D[i] *= scale
-                    ist[IS_TRACE_CLIPPED] += 1
-                fst[FS_LAM1] = lam0 * lam1 + 1.0 - lam0
-                fst[FS_LAST_EPS0] = eps0
-                fst[FS_SUM_EPS2] += eps0 * eps0
-                eps0_out[k] = eps0
-                ist[IS_UPDATES] += 1
+        # 1. parameter adaptation on y(t), a posteriori prediction ŷ(t) = θ̂ᵀ(t) φ(t-1)
+        eps0 = math.nan
+        yhat = 0.0
+        if t[0] > 0:
+            eps0, updated = adapt_parameters(y, theta, phi, Phi, U, D, lam1[0], lam2, f, v, b)
+            if updated:
+                if bound_trace(U, D, trace_target, trace_max):
+                    trace_clipped[0] += 1
+                lam1[0] = lam0 * lam1[0] + 1.0 - lam0  # λ1(t) = λ0 λ1(t-1) + 1 - λ0
+                sum_eps2[0] += eps0 * eps0
+                updates[0] += 1
+                if is_diverged(theta, divergence_limit):
+                    diverged[0] = 1
             else:
-                ist[IS_SKIPPED_Y] += 1
-            yhat = 0.0
+                skipped_y[0] += 1
             for i in range(n):
                 yhat += theta[i] * phi[i]
-        else:
-            yhat = 0.0
-        eps = y - yhat if y_ok else 0.0
-        yhat_out[k] = yhat
+        eps = y - yhat if y_ok else 0.0  # ε_CL(t), X-CLOE's noise-model input
 
-        # --- closed-loop predictor: S û(t) = -R ŷ(t) + T r(t) ------------------------------
-        shift_in(yhat_h, yhat)
-        shift_in(r_h, r)
-        acc = 0.0
-        for i in range(nt + 1):
-            acc += T[i] * r_h[i]
-        for i in range(nr + 1):
-            acc -= R[i] * yhat_h[i]
-        for i in range(1, ns + 1):
-            acc -= S[i] * uhat_h[i - 1]
-        shift_in(uhat_h, acc / S[0])
-        shift_in(ym_h, y)
-        shift_in(um_h, u)
-
-        # --- regressor φ(t) ------------------------------------------------------------------
-        if alg == ALG_RLS:
-            for i in range(na):
-                phi[i] = -ym_h[i]
-            for i in range(nb):
-                phi[na + i] = um_h[d + i]
-        else:
-            for i in range(na):
-                phi[i] = -yhat_h[i]
-            for i in range(nb):
-                phi[na + i] = uhat_h[d + i]
+        # 2. closed-loop predictor, 3. regressor φ(t)
+        closed_loop_predictor(yhat, r, R, S, T, yhat_h, r_h, uhat_h)
+        regressor(alg, na, nb, d, y, u_in[k], yhat_h, uhat_h, ym_h, um_h, phi)
         if alg == ALG_XCLOE:
-            accf = eps
-            for i in range(1, ns + 1):
-                accf -= S[i] * epsf_h[i - 1]
-            shift_in(epsf_h, accf / S[0])
-            for i in range(nh):
-                phi[na + nb + i] = epsf_h[i]
+            xcloe_error(eps, S, epsf_h, phi, na + nb, nh)
 
-        # --- observation vector Φ(t) ---------------------------------------------------------
+        # 4. observation vector Φ(t): φ(t), or (S/P̂) φ(t) once a stable P̂ is adopted
         if filtered:
-            if alg == ALG_AFCLOE and ist[IS_UPDATES] >= filter_after:
-                char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
-                if schur_stable(Ptmp, work):
-                    for i in range(npf + 1):
+            if alg == ALG_AFCLOE and updates[0] >= filter_after:
+                # AF-CLOE: P̂(t) of the current estimate; an unstable one keeps the old filter
+                if stable_filter_candidate(theta, na, nb, d, R, S, Ptmp, work):
+                    for i in range(Pf.shape[0]):
                         Pf[i] = Ptmp[i]
-                    ist[IS_FILTER_ADOPTED] = 1
-                elif ist[IS_FILTER_ADOPTED] == 1:
-                    ist[IS_FILTER_REJECTED] += 1
-            elif ist[IS_FILTER_ADOPTED] == 0:
+                    filter_adopted[0] = 1
+                elif filter_adopted[0] == 1:
+                    filter_rejected[0] += 1
+            elif filter_adopted[0] == 0:
+                # F-CLOE: the given model's P̂, else the first stable estimate, then frozen
                 if filter_given == 1:
-                    ist[IS_FILTER_ADOPTED] = 1
-                elif ist[IS_UPDATES] >= filter_after:
-                    char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
-                    if schur_stable(Ptmp, work):
-                        for i in range(npf + 1):
-                            Pf[i] = Ptmp[i]
-                        ist[IS_FILTER_ADOPTED] = 1
+                    filter_adopted[0] = 1
+                elif updates[0] >= filter_after and stable_filter_candidate(
+                    theta, na, nb, d, R, S, Ptmp, work
+                ):
+                    for i in range(Pf.shape[0]):
+                        Pf[i] = Ptmp[i]
+                    filter_adopted[0] = 1
             shift_rows(phi_h, phi)
-            if ist[IS_FILTER_ADOPTED] == 1:
-                for j in range(n):
-                    accp = 0.0
-                    for i in range(ns + 1):
-                        accp += S[i] * phi_h[i, j]
-                    for i in range(1, npf + 1):
-                        accp -= Pf[i] * Phi_h[i - 1, j]
-                    Phi[j] = accp / Pf[0]
+            if filter_adopted[0] == 1:
+                filtered_observation(S, Pf, phi, phi_h, Phi_h, Phi)
             else:
                 for j in range(n):
                     Phi[j] = phi[j]
-            shift_rows(Phi_h, Phi)
+                shift_rows(Phi_h, Phi)
         else:
             for j in range(n):
                 Phi[j] = phi[j]
 
-        ist[IS_T] += 1
+        t[0] += 1
+        last_eps0[0] = eps0
+        yhat_out[k] = yhat
+        eps0_out[k] = eps0
         if record_theta:
             for i in range(n):
                 theta_out[k, i] = theta[i]
+    return y_in.shape[0]
 
 
-def alloc_state(
-    alg: int, na: int, nb: int, d: int, nh: int, ns: int, nr: int, nt: int, fin: float
-) -> dict[str, np.ndarray]:
-    """Zero-initialised state arrays for :func:`run_block` (``F0 = fin·I``: U = I, D = fin)."""
-    n = na + nb + (nh if alg == ALG_XCLOE else 0)
-    npf = max(na + ns, d + nb + nr)
-    n_hist_phi = ns + 1 if alg in (ALG_FCLOE, ALG_AFCLOE) else 0
-    n_hist_Phi = npf if alg in (ALG_FCLOE, ALG_AFCLOE) else 0
-    fst = np.zeros(FS_SIZE)
-    fst[FS_LAM1] = 1.0
-    return {
-        "theta": np.zeros(n),
-        "U": np.eye(n),
-        "D": np.full(n, float(fin)),
-        "ist": np.zeros(IS_SIZE, dtype=np.int64),
-        "fst": fst,
-        "yhat_h": np.zeros(max(na, nr + 1)),
-        "uhat_h": np.zeros(max(d + nb, ns, 1)),
-        "r_h": np.zeros(nt + 1),
-        "ym_h": np.zeros(max(na, 1)),
-        "um_h": np.zeros(max(d + nb, 1)),
-        "epsf_h": np.zeros(max(nh, ns, 1)),
-        "phi": np.zeros(n),
-        "Phi": np.zeros(n),
-        "phi_h": np.zeros((n_hist_phi, n)),
-        "Phi_h": np.zeros((n_hist_Phi, n)),
-        "Pf": np.zeros(npf + 1),
-        "Ptmp": np.zeros(npf + 1),
-        "work": np.zeros(npf + 1),
-        "f": np.zeros(n),
-        "v": np.zeros(n),
-        "b": np.zeros(n),
-    }
+# ----------------------------------------------------------------------------------------------
+# entry points (accel compiles these two)
+# ----------------------------------------------------------------------------------------------
 
 
-STATE_ORDER = (
-    "theta", "U", "D", "ist", "fst", "yhat_h", "uhat_h", "r_h", "ym_h", "um_h", "epsf_h",
-    "phi", "Phi", "phi_h", "Phi_h", "Pf", "Ptmp", "work", "f", "v", "b",
-)  # fmt: skip
+class StateBox:
+    """What the entry points take: ``box.state`` is the :class:`KernelState`.
+
+    The interpreter gets this plain holder; the compiled kernel gets accel's numba structref
+    with the same single field, so a call unboxes one pointer, not the ~50 fields of the state.
+    """
+
+    __slots__ = ("state",)
+
+    def __init__(self, state: KernelState) -> None:
+        self.state = state
+
+
+def run_block(
+    box: StateBox,
+    y_in: Floats,
+    r_in: Floats,
+    u_in: Floats,
+    theta_out: Floats,
+    yhat_out: Floats,
+    eps0_out: Floats,
+    record_theta: bool,
+) -> int:
+    """:func:`consume` on ``box.state`` (batch estimation)."""
+    return consume(box.state, y_in, r_in, u_in, theta_out, yhat_out, eps0_out, record_theta)
+
+
+def run_one(box: StateBox, y: float, r: float, u: float) -> float:
+    """One sample through :func:`consume` (per-sample estimation): ``ŷ(t)``, or NaN (nothing
+    consumed) once diverged. ``st.io`` is its scratch (y, r, u in; ŷ, ε⁰ out)."""
+    st = box.state
+    io = st.io
+    io[0] = y
+    io[1] = r
+    io[2] = u
+    if consume(st, io[0:1], io[1:2], io[2:3], st.theta_row, io[3:4], io[4:5], False) == 0:
+        st.eps0[0] = math.nan
+        return math.nan
+    return io[3]
+
+
+#: everything the entry points call: accel registers each with numba's ``register_jitable``
+#: (without reference counting: none of them allocates) before compiling run_block and run_one
+JITABLE = (
+    shift_in,
+    shift_rows,
+    schur_stable,
+    char_poly_from_theta,
+    ud_update,
+    ud_trace,
+    bound_trace,
+    is_diverged,
+    adapt_parameters,
+    closed_loop_predictor,
+    regressor,
+    xcloe_error,
+    stable_filter_candidate,
+    filtered_observation,
+    consume,
+)

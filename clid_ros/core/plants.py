@@ -47,11 +47,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
-from scipy.signal import cont2discrete, lfilter, tf2ss
+from scipy.signal import cont2discrete, tf2ss
 
 from .errors import ClidError, ModelError, ParameterError
 from .lti import StreamFilter
-from .poly import TransferFunction, as_poly, check_monic, trim
+from .poly import TransferFunction, as_poly, check_monic
+from .poly import dc_gain as dc_gain  # re-exported: the one implementation lives in poly
+from .poly import step_response as step_response
 
 FloatArray = NDArray[np.float64]
 
@@ -510,24 +512,3 @@ def zoh_discretize(
         x0 = Phi @ x0
     N = np.array([np.dot(a[: min(j, n) + 1], g[j::-1][: min(j, n) + 1]) for j in range(n_num)])
     return np.concatenate([np.zeros(lag), N]), a
-
-
-def step_response(B: ArrayLike, A: ArrayLike, n: int) -> FloatArray:
-    """First ``n`` samples of ``(B/A)`` driven by the unit step ``u(k) = 1, k >= 0`` (lfilter)."""
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
-        raise ParameterError(f"n must be an integer >= 0, got {n!r}")
-    b = as_poly(B, "B")
-    a = as_poly(A, "A")
-    if a[0] == 0.0:
-        raise ModelError("A: leading coefficient must be non-zero")
-    return np.asarray(lfilter(b, a, np.ones(int(n))), dtype=float)
-
-
-def dc_gain(B: ArrayLike, A: ArrayLike) -> float:
-    """Static gain ``B(1)/A(1)``; raises ``ModelError`` if ``A(1) = 0`` (an integrator)."""
-    b = as_poly(B, "B")
-    a = trim(as_poly(A, "A"))
-    a1 = float(np.sum(a))
-    if abs(a1) <= 1e-14 * float(np.sum(np.abs(a))):
-        raise ModelError(f"dc_gain: A(1) = 0 (integrator), A = {a.tolist()}")
-    return float(np.sum(b)) / a1

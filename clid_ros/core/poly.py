@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import ModelError
+from . import kernels
+from .errors import ModelError, ParameterError
 
 FloatArray = NDArray[np.float64]
 
@@ -97,7 +98,7 @@ def roots(p: ArrayLike) -> NDArray[np.complex128]:
 
 #: reflection coefficients with |k| >= 1 - SCHUR_MARGIN count as unstable: a root on the unit
 #: circle (an integrator) must not pass because rounding put it at |z| = 1 - 1e-17
-SCHUR_MARGIN = 1e-12
+SCHUR_MARGIN = kernels.SCHUR_MARGIN
 
 
 def is_schur_stable(p: ArrayLike) -> bool:
@@ -107,20 +108,11 @@ def is_schur_stable(p: ArrayLike) -> bool:
     Schur-Cohn step-down recursion (reflection coefficients): for ``p`` normalised monic with
     degree n, ``k = p[n]``; stable only if ``|k| < 1``; then
     ``p ← (p - k·reverse(p)) / (1 - k²)`` truncated to degree n-1, and repeat. O(n²), no root
-    finding, so the same test runs in the compiled kernels (clid_ros.core.kernels).
+    finding. The recursion is ``kernels.schur_stable``, the one the compiled estimator kernel
+    runs for AF-CLOE's ``P̂(t)``; a coefficient that is not finite makes ``p`` unstable.
     """
-    arr = trim(p)
-    if arr[0] == 0.0:
-        return False
-    a = arr / arr[0]
-    n = a.size - 1
-    while n > 0:
-        k = a[n]
-        if not abs(k) < 1.0 - SCHUR_MARGIN:
-            return False
-        a = (a[:n] - k * a[n:0:-1]) / (1.0 - k * k)
-        n -= 1
-    return True
+    arr = np.atleast_1d(np.asarray(p, dtype=np.float64))
+    return bool(kernels.schur_stable(arr, np.empty_like(arr)))
 
 
 @dataclass(frozen=True)
@@ -164,7 +156,14 @@ class RST:
 
 
 def char_poly(A: ArrayLike, B: ArrayLike, ctrl: RST) -> FloatArray:
-    """Closed-loop characteristic polynomial ``P = A S + B R`` (seeds/001, "Notations")."""
+    """Closed-loop characteristic polynomial ``P = A S + B R`` (Landau,
+    001_d05c7d16d2c69aac.txt, "Notations").
+
+    ``numpy.convolve`` products, then their sum. The estimator kernel builds AF-CLOE's
+    ``P̂(t)`` in place (``kernels.char_poly_from_theta``), summing the same terms in another
+    order: the two agree to rounding, and each keeps its own order so that the results (the
+    estimates, the validation's poles and ν-gap) stay the same to the last bit.
+    """
     return padd(pmul(A, ctrl.S), pmul(B, ctrl.R))
 
 
@@ -184,7 +183,8 @@ class TransferFunction:
         return roots(self.den)
 
     def dcgain(self) -> float:
-        return float(np.sum(self.num) / np.sum(self.den))
+        """Static gain ``num(1)/den(1)`` (:func:`dc_gain`; raises ``ModelError`` if den(1) = 0)."""
+        return dc_gain(self.num, self.den)
 
 
 def sensitivities(A: ArrayLike, B: ArrayLike, ctrl: RST) -> dict[str, TransferFunction]:
@@ -201,6 +201,37 @@ def sensitivities(A: ArrayLike, B: ArrayLike, ctrl: RST) -> dict[str, TransferFu
         "Syr": TransferFunction(pmul(B, ctrl.R), P),
         "Hyr": TransferFunction(pmul(B, ctrl.T), P),
     }
+
+
+def step_response(B: ArrayLike, A: ArrayLike, n: int) -> FloatArray:
+    """First ``n`` samples of ``(B/A)`` driven by the unit step ``u(k) = 1, k >= 0``
+    (``scipy.signal.lfilter``); ``B`` is the full numerator, so ``y(0) = B[0]``.
+
+    The one step response of the package: ``plants.step_response`` is this function and
+    ``controllers.step_response_from_tf`` (DMC's coefficients ``s_1 … s_n``) calls it.
+    """
+    from scipy.signal import lfilter
+
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+        raise ParameterError(f"n must be an integer >= 0, got {n!r}")
+    b = as_poly(B, "B")
+    a = as_poly(A, "A")
+    if a[0] == 0.0:
+        raise ModelError("A: leading coefficient must be non-zero")
+    return np.asarray(lfilter(b, a, np.ones(int(n))), dtype=float)
+
+
+def dc_gain(B: ArrayLike, A: ArrayLike) -> float:
+    """Static gain ``B(1)/A(1)``; raises ``ModelError`` if ``A(1) = 0`` (an integrator).
+
+    The one DC gain of the package (``plants.dc_gain``, ``TransferFunction.dcgain``).
+    """
+    b = as_poly(B, "B")
+    a = trim(as_poly(A, "A"))
+    a1 = float(np.sum(a))
+    if abs(a1) <= 1e-14 * float(np.sum(np.abs(a))):
+        raise ModelError(f"dc_gain: A(1) = 0 (integrator), A = {a.tolist()}")
+    return float(np.sum(b)) / a1
 
 
 def impulse(tf: TransferFunction, n: int) -> FloatArray:
