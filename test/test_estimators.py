@@ -474,9 +474,33 @@ def test_pure_and_numba_kernels_agree(alg: str, simubf5000: LoopData) -> None:
     assert fast._run_block is not slow._run_block, "pure=False must select the compiled kernel"
     a = fast.run(data.y, data.r, data.u)
     b = slow.run(data.y, data.r, data.u)
-    assert_allclose(a.theta, b.theta, atol=1e-12, rtol=0, err_msg=f"{alg}: θ̂ numba vs python")
-    assert_allclose(a.yhat, b.yhat, atol=1e-12, rtol=0, err_msg=f"{alg}: ŷ numba vs python")
-    assert_allclose(fast.covariance(), slow.covariance(), atol=1e-12, rtol=1e-10)
+    # the same source, no fast-math: the same numbers to the bit
+    assert_array_equal(a.theta, b.theta, err_msg=f"{alg}: θ̂ numba vs python")
+    assert_array_equal(a.yhat, b.yhat, err_msg=f"{alg}: ŷ numba vs python")
+    assert_array_equal(a.eps0, b.eps0, err_msg=f"{alg}: ε⁰ numba vs python")
+    assert_array_equal(fast.covariance(), slow.covariance(), err_msg=f"{alg}: F numba vs python")
+    assert fast.counters() == slow.counters()
+    assert fast.lam1 == slow.lam1 and fast.error_variance() == slow.error_variance()
+
+
+@needs_numba
+@pytest.mark.parametrize("alg", ALGS)
+def test_pure_and_numba_per_sample_updates_agree(alg: str, simubf3: tuple[Setup, LoopData]) -> None:
+    """``update()`` goes through the compiled per-sample entry point: same numbers as the
+    interpreter sample by sample, NaN inputs included."""
+    setup, data = simubf3
+    y, r, u = data.y[:300].copy(), data.r[:300].copy(), data.u[:300].copy()
+    y[[50, 51]], r[80], u[120] = np.nan, np.inf, np.nan
+    cfg = EstimatorConfig(alg, 2, 2, 0, filter_after=20)
+    fast = Estimator(cfg, setup.predictor_controller, pure=False)
+    slow = Estimator(cfg, setup.predictor_controller, pure=True)
+    for t in range(y.size):
+        a, b = fast.update(y[t], r[t], u[t]), slow.update(y[t], r[t], u[t])
+        assert a == b or (math.isnan(a) and math.isnan(b)), f"{alg}: ŷ({t}) {a} != {b}"
+        ea, eb = fast.last_eps0, slow.last_eps0
+        assert ea == eb or (math.isnan(ea) and math.isnan(eb)), f"{alg}: ε⁰({t}) {ea} != {eb}"
+    assert_array_equal(fast.theta, slow.theta)
+    assert_array_equal(fast.covariance(), slow.covariance())
     assert fast.counters() == slow.counters()
 
 
@@ -862,6 +886,7 @@ def test_invalid_gain_schedule_raises_parameter_error(kwargs: dict[str, Any], na
         ({"fin": float("nan")}, "fin"),
         ({"fin": True}, "fin"),
         ({"filter_after": -1}, "filter_after"),
+        ({"divergence_limit": 0.0}, "divergence_limit"),
     ],
 )
 def test_invalid_config_raises_parameter_error(kwargs: dict[str, Any], name: str) -> None:
@@ -900,7 +925,112 @@ def test_run_rejects_bad_shapes() -> None:
 
 
 # ----------------------------------------------------------------------------------------------
-# 10. the core does not import ROS
+# 10. divergence stop (contract: EstimatorConfig.divergence_limit, Trajectory.consumed,
+#     Estimator.diverged; the diverging sample is consumed, then nothing until reset())
+# ----------------------------------------------------------------------------------------------
+
+
+def _first_over(theta: np.ndarray, limit: float) -> int:
+    """Index of the first row of an unlimited run with an entry not finite or above limit."""
+    over = ~(np.abs(theta) <= limit).all(axis=1)
+    assert over.any(), "the reference run never exceeds the limit: no divergence to test"
+    return int(np.flatnonzero(over)[0])
+
+
+@pytest.mark.parametrize("alg", ALGS)
+def test_divergence_stops_block_and_per_sample_runs_at_the_same_sample(
+    alg: str, simubf3: tuple[Setup, LoopData]
+) -> None:
+    setup, data = simubf3
+    ctrl = setup.predictor_controller
+    N = 600
+    y, r, u = data.y[:N], data.r[:N], data.u[:N]
+    limit = 1.3  # |a1| of SIMUBF is 1.5: every algorithm crosses it within the first samples
+    free = Estimator(EstimatorConfig(alg, 2, 2, 0, divergence_limit=1e300), ctrl).run(y, r, u)
+    k = _first_over(free.theta, limit)
+    assert 0 < k < N - 10
+    cfg = EstimatorConfig(alg, 2, 2, 0, divergence_limit=limit)
+
+    block = Estimator(cfg, ctrl)
+    traj = block.run(y, r, u)
+    assert traj.consumed == k + 1, "the diverging sample is consumed, then the run stops"
+    assert block.diverged and block.samples == k + 1
+    assert_array_equal(traj.theta[: k + 1], free.theta[: k + 1], err_msg="θ̂ up to divergence")
+    assert_array_equal(traj.yhat[: k + 1], free.yhat[: k + 1])
+    assert np.isnan(traj.theta[k + 1 :]).all() and np.isnan(traj.yhat[k + 1 :]).all()
+    assert np.isnan(traj.eps0[k + 1 :]).all()
+
+    # the same state as an unlimited estimator given exactly k + 1 samples
+    ref = Estimator(EstimatorConfig(alg, 2, 2, 0, divergence_limit=1e300), ctrl)
+    ref.run(y[: k + 1], r[: k + 1], u[: k + 1])
+    assert_array_equal(block.theta, ref.theta)
+    assert_array_equal(block.covariance(), ref.covariance())
+    assert block.counters() == ref.counters()
+
+    step = Estimator(cfg, ctrl)
+    yhats = np.array([step.update(y[t], r[t], u[t]) for t in range(N)])
+    assert step.diverged and step.samples == k + 1
+    assert_array_equal(yhats[: k + 1], traj.yhat[: k + 1])
+    assert np.isnan(yhats[k + 1 :]).all(), "update() on a diverged estimator returns NaN"
+    assert math.isnan(step.last_eps0)
+    assert_array_equal(step.theta, block.theta)
+    assert_array_equal(step.covariance(), block.covariance())
+    assert step.counters() == block.counters()
+
+    chunked = Estimator(cfg, ctrl)
+    a = chunked.run(y[: k // 2], r[: k // 2], u[: k // 2])
+    b = chunked.run(y[k // 2 :], r[k // 2 :], u[k // 2 :])
+    c = chunked.run(y, r, u)
+    assert (a.consumed, b.consumed, c.consumed) == (k // 2, k + 1 - k // 2, 0)
+    assert np.isnan(c.yhat).all() and np.isnan(c.theta).all(), "a diverged run consumes nothing"
+    assert_array_equal(chunked.theta, block.theta)
+    assert chunked.counters() == block.counters()
+
+    block.reset()
+    assert not block.diverged and block.samples == 0
+    again = block.run(y, r, u)
+    assert again.consumed == k + 1
+    assert_array_equal(again.theta[: k + 1], traj.theta[: k + 1], err_msg="reset() restarts")
+
+
+def test_divergence_at_the_default_limit_and_a_normal_run_unaffected(
+    simubf3: tuple[Setup, LoopData],
+) -> None:
+    """RLS on data with a gain of 1e10 passes |θ̂| > 1e8 (the default limit); the SIMUBF runs
+    of every algorithm never diverge and are unchanged by the check."""
+    assert EstimatorConfig("rls", 1, 1).divergence_limit == 1e8
+    rng = np.random.default_rng(4)
+    u = rng.standard_normal(400)
+    y = lfilter([0.0, 1e10], [1.0, -0.5], u)
+    r = np.zeros(400)
+    free = Estimator(EstimatorConfig("rls", 1, 1, 0, divergence_limit=1e300)).run(y, r, u)
+    k = _first_over(free.theta, 1e8)
+    est = Estimator(EstimatorConfig("rls", 1, 1, 0))
+    traj = est.run(y, r, u)
+    assert est.diverged and traj.consumed == k + 1 < 400
+    assert_array_equal(est.theta, free.theta[k])
+
+    setup, data = simubf3
+    for alg in ALGS:
+        cfg = EstimatorConfig(alg, 2, 2, 0)
+        a = Estimator(cfg, setup.predictor_controller)
+        ta = a.run(data.y, data.r, data.u)
+        tb = Estimator(cfg.with_(divergence_limit=1e300), setup.predictor_controller).run(
+            data.y, data.r, data.u
+        )
+        assert ta.consumed == data.y.size and not a.diverged, alg
+        assert_array_equal(ta.theta, tb.theta, err_msg=f"{alg}: the check changed a normal run")
+        assert_array_equal(ta.eps0, tb.eps0)
+
+
+@pytest.mark.parametrize("limit", [0.0, -1.0, float("nan"), float("inf"), True, "1e8"])
+def test_invalid_divergence_limit_raises_parameter_error(limit: Any) -> None:
+    with pytest.raises(ParameterError, match="divergence_limit"):
+        EstimatorConfig("cloe", 2, 2, 0, divergence_limit=limit)
+
+
+# ----------------------------------------------------------------------------------------------
+# 11. the core does not import ROS, nor numba before the compiled kernel is asked for
 # ----------------------------------------------------------------------------------------------
 
 
@@ -912,6 +1042,43 @@ def test_core_does_not_import_rclpy() -> None:
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_numba_is_imported_only_when_the_compiled_kernel_is_requested() -> None:
+    code = (
+        "import sys; import clid_ros.core.scenarios, clid_ros.core.estimators, "
+        "clid_ros.core.identification, clid_ros.core.validation, clid_ros.core.closedloop; "
+        "from clid_ros.core import accel; accel.get_kernel(pure=True); "
+        "assert 'numba' not in sys.modules, sorted(m for m in sys.modules if 'numba' in m); "
+        "print(accel.get_kernel().backend, 'numba' in sys.modules)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    backend, loaded = proc.stdout.split()
+    assert loaded == ("True" if backend == "numba" else "False"), proc.stdout
+
+
+@needs_numba
+def test_compiled_kernel_is_loaded_from_numbas_cache() -> None:
+    """cache=True works: a second process compiles nothing (bind, run_block, run_one)."""
+    code = (
+        "import numpy as np\n"
+        "from clid_ros.core import accel\n"
+        "from clid_ros.core.estimators import Estimator, EstimatorConfig\n"
+        "from clid_ros.core.poly import RST\n"
+        "e = Estimator(EstimatorConfig('afcloe', 2, 2, 0), RST.of([0.5], [1.0, -0.5], [0.5]))\n"
+        "e.run(np.ones(20), np.ones(20)); e.update(1.0, 1.0)\n"
+        "k = accel.get_kernel()\n"
+        "print(sum(sum(f.stats.cache_misses.values()) for f in (k.bind, k.run_block, k.run_one)))\n"
+    )
+    misses = []
+    for _ in range(2):  # the first may compile and save (a cold cache), the second must load
+        proc = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, timeout=600
+        )
+        assert proc.returncode == 0, proc.stderr
+        misses.append(int(proc.stdout.split()[-1]))
+    assert misses[1] == 0, f"cache misses per process: {misses}"
 
 
 def test_math_nan_default_for_u_is_accepted_by_update() -> None:

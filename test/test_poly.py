@@ -4,23 +4,30 @@ Reference facts: products and sums of polynomials expanded by hand; the SIMUBF c
 polynomial ``P = A S + B R`` expanded by hand from the seed's coefficients (Landau, seeds/001,
 "File SIMUBF"); the algebraic identity ``Syp + Syr = (A S + B R)/P = 1``; the integrator of ``S``
 (``S(1) = 0``) and ``T(1) = R(1) = 0.11`` of the SIMUBF controller; ``numpy.roots`` for stability;
-``scipy.signal.freqz`` for frequency responses; ``Σ a^{2k} = 1/(1 - a²)`` for an H2 norm.
+``scipy.signal.freqz`` for frequency responses; ``Σ a^{2k} = 1/(1 - a²)`` for an H2 norm;
+``scipy.signal.dstep`` (state-space simulation of a ``dlti``) for step responses, and
+``B(1)/A(1)`` for DC gains; ``math.fsum`` of the products for ``A S + B R`` (correctly rounded).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
-from scipy.signal import freqz
+from scipy.signal import dlti, dstep, freqz
 
-from clid_ros.core.errors import ModelError
+from clid_ros.core import kernels, plants
+from clid_ros.core.controllers import step_response_from_tf
+from clid_ros.core.errors import ModelError, ParameterError
 from clid_ros.core.poly import (
     RST,
     TransferFunction,
     as_poly,
     char_poly,
     check_monic,
+    dc_gain,
     degree,
     delay_numerator,
     h2_norm_sq,
@@ -31,6 +38,7 @@ from clid_ros.core.poly import (
     poly_str,
     roots,
     sensitivities,
+    step_response,
     trim,
 )
 
@@ -144,6 +152,54 @@ def test_is_schur_stable_known_cases() -> None:
     assert is_schur_stable([2.0]), "a constant has no roots"
 
 
+def test_is_schur_stable_is_the_kernel_recursion() -> None:
+    """One stability test: poly's answer is the kernel's (the one AF-CLOE's P̂(t) goes through),
+    on random polynomials of either verdict, with zero padding and scaling."""
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        n = int(rng.integers(0, 8))
+        p = np.concatenate([[rng.uniform(0.5, 2.0)], rng.uniform(-1.2, 1.2, n)])
+        p = np.concatenate([p, np.zeros(int(rng.integers(0, 3)))])
+        assert is_schur_stable(p) is kernels.schur_stable(p, np.empty_like(p)), p.tolist()
+    for bad in ([1.0, 0.5, np.nan], [1.0, np.inf, 0.2], [np.nan, 0.1]):
+        assert not is_schur_stable(bad), f"{bad}: a non-finite coefficient is not stable"
+    assert kernels.SCHUR_MARGIN == 1e-12
+
+
+def _char_poly_fsum(A: np.ndarray, B: np.ndarray, R: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """``A S + B R`` coefficient by coefficient, each a correctly rounded sum (math.fsum)."""
+    n = max(A.size + S.size, B.size + R.size) - 1
+    terms: list[list[float]] = [[] for _ in range(n)]
+    for X, Y in ((A, S), (B, R)):
+        for i, x in enumerate(X):
+            for j, yv in enumerate(Y):
+                terms[i + j].append(float(x) * float(yv))
+    return np.array([math.fsum(t) for t in terms])
+
+
+def test_char_poly_and_the_kernels_in_place_form_agree_with_exact_sums() -> None:
+    """P = A S + B R: poly.char_poly (numpy.convolve) and kernels.char_poly_from_theta (AF-CLOE's
+    P̂ from θ̂, in place) against correctly rounded sums, for random orders and delays."""
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        na, nb, d = int(rng.integers(0, 4)), int(rng.integers(1, 4)), int(rng.integers(0, 3))
+        R = rng.standard_normal(int(rng.integers(1, 4)))
+        S = np.concatenate([[1.0], rng.standard_normal(int(rng.integers(0, 4)))])
+        theta = rng.standard_normal(na + nb)
+        A = np.concatenate([[1.0], theta[:na]])
+        B = delay_numerator(theta[na:], d)
+        exact = _char_poly_fsum(A, B, R, S)
+        scale = float(np.sum(np.abs(np.convolve(np.abs(A), np.abs(S))))) + float(
+            np.sum(np.abs(np.convolve(np.abs(B), np.abs(R))))
+        )
+        tol = 4 * np.finfo(float).eps * scale
+        P = char_poly(A, B, RST.of(R, S))
+        assert_allclose(P, exact, rtol=0, atol=tol, err_msg="poly.char_poly")
+        out = np.full(max(na + S.size - 1, d + nb + R.size - 1) + 1, np.nan)
+        kernels.char_poly_from_theta(theta, na, nb, d, R, S, out)
+        assert_allclose(out, exact, rtol=0, atol=tol, err_msg="kernels.char_poly_from_theta")
+
+
 def test_roots_trim_degree_delay() -> None:
     assert_allclose(np.sort(roots([1.0, -1.5, 0.56]).real), [0.7, 0.8], err_msg="(z-.8)(z-.7)")
     assert roots([3.0]).size == 0
@@ -227,6 +283,44 @@ def test_transfer_function_poles_dcgain_impulse_h2() -> None:
     assert_allclose(h2_norm_sq(tf), 4.0 / (1.0 - a * a), rtol=1e-12, err_msg="H2 norm")
     with pytest.raises(ModelError, match="unstable"):
         h2_norm_sq(TransferFunction(np.array([1.0]), np.array([1.0, -1.2])))
+
+
+def _dstep(B: np.ndarray, A: np.ndarray, n: int) -> np.ndarray:
+    """Unit step response of ``B(z⁻¹)/A(z⁻¹)`` by scipy's state-space ``dstep``."""
+    L = max(B.size, A.size)  # same length: z-polynomials of equal degree
+    num = np.trim_zeros(np.concatenate([B, np.zeros(L - B.size)]), "f")  # leading zeros: none
+    den = np.concatenate([A, np.zeros(L - A.size)])
+    _, (y,) = dstep(dlti(num, den, dt=1.0), n=n)
+    return np.asarray(y[:, 0], dtype=float)
+
+
+def test_step_response_and_dc_gain_against_scipy_dstep() -> None:
+    """One step response and one DC gain: poly's, which plants re-exports and the DMC's
+    coefficients (controllers.step_response_from_tf) and TransferFunction.dcgain use."""
+    assert plants.step_response is step_response and plants.dc_gain is dc_gain
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        na, nb, d = int(rng.integers(1, 4)), int(rng.integers(1, 4)), int(rng.integers(0, 3))
+        # a stable A from roots inside 0.9
+        A = np.real(np.poly(rng.uniform(-0.9, 0.9, na)))
+        B = delay_numerator(rng.standard_normal(nb), d)
+        n = 400
+        y = step_response(B, A, n)
+        assert_allclose(y, _dstep(B, A, n), rtol=1e-9, atol=1e-9, err_msg=f"A={A}, B={B}")
+        g = float(np.sum(B) / np.sum(A))  # B(1)/A(1)
+        assert_allclose(dc_gain(B, A), g, rtol=1e-12, err_msg="B(1)/A(1)")
+        assert_allclose(TransferFunction(B, A).dcgain(), g, rtol=1e-12)
+        assert_allclose(y[-1], g, rtol=1e-6, atol=1e-9, err_msg="step response tends to B(1)/A(1)")
+        s = step_response_from_tf(B, A, 60)
+        assert_array_equal(s, y[1:61], err_msg="DMC coefficients s_1 … s_N = y(1) … y(N)")
+    with pytest.raises(ModelError, match="integrator"):
+        dc_gain([0.0, 1.0], [1.0, -1.0])
+    with pytest.raises(ModelError, match="integrator"):
+        TransferFunction(np.array([0.0, 1.0]), np.array([1.0, -1.0])).dcgain()
+    with pytest.raises(ParameterError, match="n must be"):
+        step_response([0.0, 1.0], [1.0, -0.5], -1)
+    with pytest.raises(ModelError, match="leading coefficient"):
+        step_response([0.0, 1.0], [0.0, 1.0], 5)
 
 
 def test_poly_str() -> None:

@@ -109,9 +109,12 @@ def is_schur_stable(p: ArrayLike) -> bool:
     degree n, ``k = p[n]``; stable only if ``|k| < 1``; then
     ``p ← (p - k·reverse(p)) / (1 - k²)`` truncated to degree n-1, and repeat. O(n²), no root
     finding. The recursion is ``kernels.schur_stable``, the one the compiled estimator kernel
-    runs for AF-CLOE's ``P̂(t)``; a coefficient that is not finite makes ``p`` unstable.
+    runs for AF-CLOE's ``P̂(t)``. A polynomial with a coefficient that is not finite is not
+    stable.
     """
     arr = np.atleast_1d(np.asarray(p, dtype=np.float64))
+    if not np.all(np.isfinite(arr)):
+        return False
     return bool(kernels.schur_stable(arr, np.empty_like(arr)))
 
 
