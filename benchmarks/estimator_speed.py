@@ -3,13 +3,18 @@
 For RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE at na = nb = 2 and 4, on SIMUBF closed-loop data
 (one core; numba's kernel is single-threaded):
 
-* ``numba``  — ``clid_ros.core.kernels.run_block`` compiled (what ``Estimator.run`` uses);
+* ``numba``  — ``Estimator.run``: the kernel (``clid_ros.core.kernels``) compiled by
+  ``clid_ros.core.accel``;
 * ``python`` — the same kernel interpreted (the fallback when numba is missing);
 * ``numpy``  — a straightforward per-sample numpy implementation written below (textbook PAA
   with ``np.outer``, the closed-loop predictor and, for F/AF-CLOE, the filter S/P̂ with
-  ``np.roots`` as the stability test): the baseline the speed ratios refer to.
+  ``np.roots`` as the stability test): the baseline the speed ratios refer to;
+* ``update()`` — the per-sample API with the compiled kernel, in µs per call (what the live
+  estimator node pays per sample, Python call included).
 
-    python benchmarks/estimator_speed.py [--samples 1000000]
+    python benchmarks/estimator_speed.py [--samples 1000000] [--repeat 3]
+
+``--repeat N`` reports the best of N timings of every cell (the machine may be shared).
 
 Also printed: an estimate of the floating-point operations of one update and the rate achieved,
 to compare the kernel with the flop count of the algorithm.
@@ -124,38 +129,65 @@ def flops_per_update(n: int, ctrl: RST, filtered: bool) -> int:
     return base
 
 
-def rate(fn, samples: int) -> float:  # type: ignore[no-untyped-def]
-    t0 = time.perf_counter()
-    fn()
-    return samples / (time.perf_counter() - t0)
+def rate(fn, samples: int, repeat: int = 1) -> float:  # type: ignore[no-untyped-def]
+    """Best of ``repeat`` timings, in samples per second."""
+    best = 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = max(best, samples / (time.perf_counter() - t0))
+    return best
+
+
+def update_us(est: Estimator, y: list[float], r: list[float], u: list[float], repeat: int) -> float:
+    """Per-sample ``Estimator.update()`` cost in µs per call (best of ``repeat`` passes)."""
+    best = float("inf")
+    est.update(y[0], r[0], u[0])  # load the compiled entry point outside the timing
+    for _ in range(repeat):
+        est.reset()
+        upd = est.update
+        t0 = time.perf_counter()
+        for k in range(len(y)):
+            upd(y[k], r[k], u[k])
+        best = min(best, (time.perf_counter() - t0) / len(y) * 1e6)
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=1_000_000, help="samples for the compiled run")
     ap.add_argument("--slow-samples", type=int, default=4000, help="samples for python/numpy")
+    ap.add_argument("--update-samples", type=int, default=20000, help="samples for update()")
+    ap.add_argument("--repeat", type=int, default=1, help="best of N timings per cell")
     args = ap.parse_args()
     y, r, u, ctrl = simubf_data(args.samples)
     ns = args.slow_samples
+    nu = min(args.update_samples, args.samples)
+    yl, rl, ul = y[:nu].tolist(), r[:nu].tolist(), u[:nu].tolist()
+    rep = max(1, args.repeat)
     print(f"machine: {os.cpu_count()} cores (one used), kernel backend: {backend_name()}; "
           f"SIMUBF data, {args.samples:,} samples for numba, {ns:,} for python/numpy")  # fmt: skip
     print(f"{'algorithm':<8}{'na=nb':>6}{'numba':>14}{'python':>12}{'numpy':>12}"
-          f"{'numba/numpy':>13}{'numba/python':>13}{'flops/upd':>11}{'GFLOP/s':>9}")  # fmt: skip
+          f"{'numba/numpy':>13}{'numba/python':>13}{'flops/upd':>11}{'GFLOP/s':>9}"
+          f"{'update()':>11}")  # fmt: skip
     for alg in ALGS:
         for n_ab in (2, 4):
             cfg = EstimatorConfig(alg, n_ab, n_ab, 0)
             est = Estimator(cfg, ctrl)
             est.run(y[:100], r[:100], u[:100], record=False)  # compile outside the timing
             est.reset()
-            fast = rate(lambda e=est: e.run(y, r, u, record=False), args.samples)
+            fast = rate(lambda e=est: (e.reset(), e.run(y, r, u, record=False)), args.samples, rep)
             slow = Estimator(cfg, ctrl, pure=True)
-            py = rate(lambda e=slow: e.run(y[:ns], r[:ns], u[:ns], record=False), ns)
+            py = rate(lambda e=slow: (e.reset(), e.run(y[:ns], r[:ns], u[:ns], record=False)),
+                      ns, rep)  # fmt: skip
             npy = rate(lambda a=alg, k=n_ab: numpy_baseline(a, k, y[:ns], r[:ns], u[:ns], ctrl),
-                       ns)  # fmt: skip
+                       ns, rep)  # fmt: skip
+            us = update_us(est, yl, rl, ul, rep)
             fl = flops_per_update(est.n_theta, ctrl, alg in ("fcloe", "afcloe"))
             gflops = fast * fl / 1e9
             print(f"{alg:<8}{n_ab:>6}{fast:>12,.0f}/s{py:>10,.0f}/s{npy:>10,.0f}/s"
-                  f"{fast / npy:>12.0f}x{fast / py:>12.0f}x{fl:>11d}{gflops:>9.2f}")  # fmt: skip
+                  f"{fast / npy:>12.0f}x{fast / py:>12.0f}x{fl:>11d}{gflops:>9.2f}"
+                  f"{us:>9.2f}us", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
