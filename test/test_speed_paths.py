@@ -32,6 +32,7 @@ with warnings.catch_warnings(record=True) as w:
     warnings.simplefilter("always")
     fn = accel.get_run_block()
 assert fn is kernels.run_block, fn
+assert accel.get_kernel().run_one is kernels.run_one
 assert any("falling back to the pure-Python estimator kernel" in str(x.message) for x in w), w
 assert accel.backend_name() == "python"
 from clid_ros.core.estimators import Estimator, EstimatorConfig

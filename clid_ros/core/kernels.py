@@ -4,7 +4,8 @@ Everything here is plain Python over numpy arrays and scalars and imports no num
 source runs interpreted (the reference implementation, and the fallback without numba) and
 compiled by ``numba.njit`` (:mod:`clid_ros.core.accel` registers the functions listed in
 :data:`JITABLE` and compiles the entry points :func:`run_block` and :func:`run_one`). Batch and
-per-sample estimation both go through :func:`sample`, so they give the same numbers to the bit.
+per-sample estimation both go through :func:`consume` (``run_one`` hands it one sample), so
+they give the same numbers to the bit.
 
 The whole state of one estimator is one :class:`KernelState`: settings, θ̂, the UD factors of
 F, the signal histories, counters and scratch, each a named field. :func:`consume` (the sample
@@ -14,12 +15,12 @@ in closed loop – direct approach"):
 
 1. a non-finite ``r(t)`` is replaced by the previous excitation (counted);
 2. :func:`adapt_parameters` — the PAA on the new ``y(t)`` with the previous ``φ``, ``Φ``; then
-   :func:`bound_trace`, the λ1 schedule, the divergence check (:func:`is_diverged`) and the a
-   posteriori prediction ``ŷ(t) = θ̂ᵀ(t) φ(t-1)``;
+   :func:`bound_trace`, the λ1 schedule and the a posteriori prediction ``ŷ(t) = θ̂ᵀ(t) φ(t-1)``;
 3. :func:`closed_loop_predictor` — ``S û(t) = -R ŷ(t) + T r(t)``;
 4. :func:`regressor` — ``φ(t)``, and for X-CLOE :func:`xcloe_error` (``ε_CLf(t)``);
 5. the observation vector ``Φ(t) = φ(t)``, or ``(S/P̂) φ(t)`` for F-CLOE / AF-CLOE once a
-   stable ``P̂`` is adopted (:func:`stable_filter_candidate`, :func:`filtered_observation`).
+   Schur-stable ``P̂`` is adopted (:func:`char_poly_from_theta`, :func:`schur_stable`,
+   :func:`filtered_observation`).
 
 The stages take the arrays they work on as arguments, not the state: numba passes a NamedTuple
 by value, field by field, so a stage taking the ~50-field state would copy it on every call.
@@ -51,6 +52,11 @@ ALG_XCLOE = 4
 #: circle (an integrator) must not pass because rounding put it at ``|z| = 1 - 1e-17``
 SCHUR_MARGIN = 1e-12
 
+# outcome of adapt_parameters
+SKIPPED = 0  # y(t) or φ(t-1) not finite: no update
+UPDATED = 1
+DIVERGED = 2  # updated, and θ̂(t) has an entry not finite or above divergence_limit
+
 Floats = NDArray[np.float64]
 Ints = NDArray[np.int64]
 
@@ -75,7 +81,7 @@ class KernelState(NamedTuple):
     lam2: float  # λ2 of F⁻¹(t+1) = λ1 F⁻¹(t) + λ2 Φ Φᵀ
     trace_max: float  # ceiling on trace F (against covariance wind-up)
     trace_target: float  # constant trace: floor on trace F (0: off)
-    divergence_limit: float  # |θ̂_i| above this (or non-finite) stops the estimator
+    divergence_limit: float  # finite; |θ̂_i| above it (or not finite) stops the estimator
     R: Floats  # controller S û = -R ŷ + T r as the predictor sees it
     S: Floats
     T: Floats
@@ -329,15 +335,6 @@ def bound_trace(U: Floats, D: Floats, trace_target: float, trace_max: float) -> 
     return False
 
 
-def is_diverged(theta: Floats, limit: float) -> bool:
-    """Any ``θ̂_i`` not finite or ``|θ̂_i| > limit`` (``limit`` finite: ``not |x| <= limit``
-    is then true for NaN and ±inf too)."""
-    for i in range(theta.shape[0]):  # noqa: SIM110 (numba compiles loops, not any(genexpr))
-        if not abs(theta[i]) <= limit:
-            return True
-    return False
-
-
 # ----------------------------------------------------------------------------------------------
 # the stages of one sample
 # ----------------------------------------------------------------------------------------------
@@ -352,11 +349,13 @@ def adapt_parameters(
     D: Floats,
     lam1: float,
     lam2: float,
+    limit: float,
     f: Floats,
     v: Floats,
     b: Floats,
-) -> tuple[float, bool]:
-    """One step of the PAA on ``y(t)``; returns ``(ε⁰(t), True)``, or ``(NaN, False)`` if skipped.
+) -> tuple[float, int]:
+    """One step of the PAA on ``y(t)``; returns ``(ε⁰(t), UPDATED or DIVERGED)``, or
+    ``(NaN, SKIPPED)``.
 
     Landau, 001_d05c7d16d2c69aac.txt, "The Parameter Adaptation Algorithm" (CLOE; X-CLOE
     likewise), with ``φ = φ(t-1)``, ``Φ = Φ(t-1)``:
@@ -367,6 +366,8 @@ def adapt_parameters(
     * ``θ̂(t) = θ̂(t-1) + F(t) Φ ε⁰(t)``, with ``F(t) Φ = b / (α λ2)`` from the UD update.
 
     Skipped when ``y(t)`` or an entry of ``φ`` (RLS: a past measured y or u) is not finite.
+    DIVERGED: an entry of the new θ̂ is not finite or above ``limit`` in magnitude (``limit``
+    is finite, so ``not |x| <= limit`` also holds for NaN and ±inf).
     """
     n = theta.shape[0]
     yhat0 = 0.0
@@ -376,15 +377,19 @@ def adapt_parameters(
         if not math.isfinite(phi[i]):
             phi_ok = False
     if not (math.isfinite(y) and phi_ok):
-        return math.nan, False
+        return math.nan, SKIPPED
     eps0 = y - yhat0
     alpha = ud_update(U, D, Phi, lam1 / lam2, f, v, b)
     gain = eps0 / (alpha * lam2)
+    outcome = UPDATED
     for i in range(n):
-        theta[i] += b[i] * gain
+        x = theta[i] + b[i] * gain
+        theta[i] = x
+        if not abs(x) <= limit:
+            outcome = DIVERGED
     for i in range(n):
         D[i] = D[i] / lam1
-    return eps0, True
+    return eps0, outcome
 
 
 def closed_loop_predictor(
@@ -462,22 +467,6 @@ def xcloe_error(eps: float, S: Floats, epsf_h: Floats, phi: Floats, first: int, 
     shift_in(epsf_h, acc / S[0])
     for i in range(nh):
         phi[first + i] = epsf_h[i]
-
-
-def stable_filter_candidate(
-    theta: Floats,
-    na: int,
-    nb: int,
-    d: int,
-    R: Floats,
-    S: Floats,
-    Ptmp: Floats,
-    work: Floats,
-) -> bool:
-    """``Ptmp <- P̂(t) = Â(t) S + q⁻ᵈ B̂(t) R``; True if it is Schur-stable (only then may
-    F-CLOE / AF-CLOE filter by it: an unstable P̂ makes ``S/P̂`` explode)."""
-    char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
-    return schur_stable(Ptmp, work)
 
 
 def filtered_observation(
@@ -566,9 +555,9 @@ def consume(
     n = theta.shape[0]
     filtered = alg in (ALG_FCLOE, ALG_AFCLOE)
 
+    if diverged[0] != 0:
+        return 0
     for k in range(y_in.shape[0]):
-        if diverged[0] != 0:
-            return k
         y = y_in[k]
         r = r_in[k]
         if not math.isfinite(r):  # a missing excitation holds its previous value (counted)
@@ -579,19 +568,20 @@ def consume(
 
         # 1. parameter adaptation on y(t), a posteriori prediction ŷ(t) = θ̂ᵀ(t) φ(t-1)
         eps0 = math.nan
+        outcome = SKIPPED
         yhat = 0.0
         if t[0] > 0:
-            eps0, updated = adapt_parameters(y, theta, phi, Phi, U, D, lam1[0], lam2, f, v, b)
-            if updated:
+            eps0, outcome = adapt_parameters(
+                y, theta, phi, Phi, U, D, lam1[0], lam2, divergence_limit, f, v, b
+            )
+            if outcome == SKIPPED:
+                skipped_y[0] += 1
+            else:
                 if bound_trace(U, D, trace_target, trace_max):
                     trace_clipped[0] += 1
                 lam1[0] = lam0 * lam1[0] + 1.0 - lam0  # λ1(t) = λ0 λ1(t-1) + 1 - λ0
                 sum_eps2[0] += eps0 * eps0
                 updates[0] += 1
-                if is_diverged(theta, divergence_limit):
-                    diverged[0] = 1
-            else:
-                skipped_y[0] += 1
             for i in range(n):
                 yhat += theta[i] * phi[i]
         eps = y - yhat if y_ok else 0.0  # ε_CL(t), X-CLOE's noise-model input
@@ -605,8 +595,10 @@ def consume(
         # 4. observation vector Φ(t): φ(t), or (S/P̂) φ(t) once a stable P̂ is adopted
         if filtered:
             if alg == ALG_AFCLOE and updates[0] >= filter_after:
-                # AF-CLOE: P̂(t) of the current estimate; an unstable one keeps the old filter
-                if stable_filter_candidate(theta, na, nb, d, R, S, Ptmp, work):
+                # AF-CLOE: P̂(t) = Â(t) S + q⁻ᵈ B̂(t) R of the current estimate, adopted only if
+                # Schur-stable (an unstable P̂ makes S/P̂ explode); else the old filter is kept
+                char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
+                if schur_stable(Ptmp, work):
                     for i in range(Pf.shape[0]):
                         Pf[i] = Ptmp[i]
                     filter_adopted[0] = 1
@@ -616,12 +608,12 @@ def consume(
                 # F-CLOE: the given model's P̂, else the first stable estimate, then frozen
                 if filter_given == 1:
                     filter_adopted[0] = 1
-                elif updates[0] >= filter_after and stable_filter_candidate(
-                    theta, na, nb, d, R, S, Ptmp, work
-                ):
-                    for i in range(Pf.shape[0]):
-                        Pf[i] = Ptmp[i]
-                    filter_adopted[0] = 1
+                elif updates[0] >= filter_after:
+                    char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
+                    if schur_stable(Ptmp, work):
+                        for i in range(Pf.shape[0]):
+                            Pf[i] = Ptmp[i]
+                        filter_adopted[0] = 1
             shift_rows(phi_h, phi)
             if filter_adopted[0] == 1:
                 filtered_observation(S, Pf, phi, phi_h, Phi_h, Phi)
@@ -640,6 +632,9 @@ def consume(
         if record_theta:
             for i in range(n):
                 theta_out[k, i] = theta[i]
+        if outcome == DIVERGED:  # this sample is complete; stop here
+            diverged[0] = 1
+            return k + 1
     return y_in.shape[0]
 
 
@@ -699,12 +694,10 @@ JITABLE = (
     ud_update,
     ud_trace,
     bound_trace,
-    is_diverged,
     adapt_parameters,
     closed_loop_predictor,
     regressor,
     xcloe_error,
-    stable_filter_candidate,
     filtered_observation,
     consume,
 )
