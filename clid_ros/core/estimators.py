@@ -295,7 +295,7 @@ class Estimator:
         c = self.config
         ctrl = self.controller
         sch = c.schedule
-        trace_max = sch.trace_max if sch.trace_max is not None else self.n_theta * c.fin
+        trace_max = float(sch.trace_max if sch.trace_max is not None else self.n_theta * c.fin)
         if sch.trace_target is not None and sch.trace_target > trace_max:
             raise ParameterError(
                 f"trace_target ({sch.trace_target}) exceeds the trace ceiling "

@@ -456,8 +456,8 @@ def regressor(
 
 
 def xcloe_error(eps: float, S: Floats, epsf_h: Floats, phi: Floats, first: int, nh: int) -> None:
-    """X-CLOE's part of ``φ(t)``: ``ε_CLf(t) … ε_CLf(t-nH+1)`` from ``index first`` on, with
-    ``S ε_CLf = ε_CL`` and ``ε_CL(t) = y(t) - ŷ(t)`` (``eps``; 0 where y is missing).
+    """X-CLOE's part of ``φ(t)``: ``ε_CLf(t) … ε_CLf(t-nH+1)`` into ``phi[first:first+nh]``,
+    with ``S ε_CLf = ε_CL`` and ``ε_CL(t) = y(t) - ŷ(t)`` (``eps``; 0 where y is missing).
 
     Landau, 001_d05c7d16d2c69aac.txt, "X-CLOE – the algorithm".
     """
