@@ -16,6 +16,12 @@ For RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE at na = nb = 2 and 4, on SIMUBF closed
 
 ``--repeat N`` reports the best of N timings of every cell (the machine may be shared).
 
+Before/after in one run: ``--against TREE`` (another checkout, e.g. ``git worktree add
+/tmp/old <commit>``) runs this script and TREE's own ``benchmarks/estimator_speed.py``
+alternately, ``--rounds`` times each, each in a fresh process with its own ``clid_ros``, plus
+the per-sample ``update()`` cost of both (µs per call, na = nb = 2), and prints the best of the
+rounds side by side with the ratio this/TREE.
+
 Also printed: an estimate of the floating-point operations of one update and the rate achieved,
 to compare the kernel with the flop count of the algorithm.
 """
@@ -24,7 +30,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -39,6 +48,7 @@ from clid_ros.core.poly import RST, char_poly, pmul
 from clid_ros.core.scenarios import build
 
 ALGS = ("rls", "cloe", "fcloe", "afcloe", "xcloe")
+ROOT = Path(__file__).resolve().parent.parent  # this checkout
 
 
 def simubf_data(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, RST]:
@@ -153,13 +163,84 @@ def update_us(est: Estimator, y: list[float], r: list[float], u: list[float], re
     return best
 
 
+#: the per-sample cost with any checkout's public API (run with that checkout first on the path)
+UPDATE_CODE = """
+import time
+from clid_ros.core.closedloop import simulate
+from clid_ros.core.estimators import Estimator, EstimatorConfig
+from clid_ros.core.scenarios import build
+s = build("simubf", seed=1, samples=20000)
+d = simulate(s)
+y, r, u = d.y.tolist(), d.r.tolist(), d.u.tolist()
+for alg in ("rls", "cloe", "fcloe", "afcloe", "xcloe"):
+    est = Estimator(EstimatorConfig(alg, 2, 2, 0), s.predictor_controller)
+    est.update(0.0, 0.0, 0.0)
+    best = float("inf")
+    for _ in range(5):
+        est.reset()
+        upd = est.update
+        t0 = time.perf_counter()
+        for k in range(len(y)):
+            upd(y[k], r[k], u[k])
+        best = min(best, (time.perf_counter() - t0) / len(y) * 1e6)
+    print(alg, best)
+"""
+
+ROW = re.compile(r"^(\w+)\s+(\d+)\s+([\d,]+)/s\s+([\d,]+)/s\s+([\d,]+)/s")
+
+
+def compare(other: Path, rounds: int, samples: int, slow_samples: int) -> None:
+    """This checkout against ``other``, alternating fresh processes; best of ``rounds``."""
+    trees = {"this": ROOT, "other": other.resolve()}
+    rates: dict[str, dict[tuple[str, int], list[int]]] = {k: {} for k in trees}
+    upd: dict[str, dict[str, float]] = {k: {} for k in trees}
+    cwd = tempfile.gettempdir()  # not a checkout: each process imports its own tree
+    for i in range(rounds):
+        for name in ("this", "other") if i % 2 == 0 else ("other", "this"):
+            tree = trees[name]
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            script = str(tree / "benchmarks" / "estimator_speed.py")
+            cmd = [sys.executable, script, "--samples", str(samples)]
+            cmd += ["--slow-samples", str(slow_samples)]
+            out = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, check=True)
+            for line in out.stdout.splitlines():
+                m = ROW.match(line)
+                if m:
+                    vals = [int(x.replace(",", "")) for x in m.groups()[2:]]
+                    cur = rates[name].setdefault((m[1], int(m[2])), [0, 0, 0])
+                    cur[:] = [max(a, b) for a, b in zip(cur, vals, strict=True)]
+            out = subprocess.run([sys.executable, "-c", UPDATE_CODE], cwd=cwd, env=env,
+                                 capture_output=True, text=True, check=True)  # fmt: skip
+            for line in out.stdout.splitlines():
+                alg, us = line.split()
+                upd[name][alg] = min(upd[name].get(alg, float("inf")), float(us))
+            print(f"round {i + 1}/{rounds}: {name} done", file=sys.stderr, flush=True)
+    print(f"this = {trees['this']}, other = {trees['other']}; best of {rounds} alternating")
+    print(f"runs each, samples/s ({samples:,} for numba, {slow_samples:,} for python/numpy)")
+    head = f"{'algorithm':<9}{'na=nb':>5} |{'numba other':>12}{'this':>12}{'ratio':>7} |"
+    print(head + f"{'python other':>13}{'this':>9}{'ratio':>7} |{'numpy other':>12}{'this':>9}")
+    for key, o in rates["other"].items():
+        t = rates["this"][key]
+        print(f"{key[0]:<9}{key[1]:>5} |{o[0]:>12,}{t[0]:>12,}{t[0] / o[0]:>7.3f} |"
+              f"{o[1]:>13,}{t[1]:>9,}{t[1] / o[1]:>7.3f} |{o[2]:>12,}{t[2]:>9,}")  # fmt: skip
+    print("per-sample Estimator.update(), compiled kernel, na = nb = 2, µs per call (best)")
+    for alg, o_us in upd["other"].items():
+        t_us = upd["this"][alg]
+        print(f"{alg:<9} other {o_us:6.2f}  this {t_us:6.2f}  ratio {t_us / o_us:6.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=1_000_000, help="samples for the compiled run")
     ap.add_argument("--slow-samples", type=int, default=4000, help="samples for python/numpy")
     ap.add_argument("--update-samples", type=int, default=20000, help="samples for update()")
     ap.add_argument("--repeat", type=int, default=1, help="best of N timings per cell")
+    ap.add_argument("--against", type=Path, help="another checkout: compare, alternating runs")
+    ap.add_argument("--rounds", type=int, default=4, help="runs of each checkout (--against)")
     args = ap.parse_args()
+    if args.against is not None:
+        compare(args.against, max(1, args.rounds), args.samples, args.slow_samples)
+        return
     y, r, u, ctrl = simubf_data(args.samples)
     ns = args.slow_samples
     nu = min(args.update_samples, args.samples)
