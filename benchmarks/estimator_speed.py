@@ -217,11 +217,11 @@ def compare(other: Path, rounds: int, samples: int, slow_samples: int) -> None:
             print(f"round {i + 1}/{rounds}: {name} done", file=sys.stderr, flush=True)
     print(f"this = {trees['this']}, other = {trees['other']}; best of {rounds} alternating")
     print(f"runs each, samples/s ({samples:,} for numba, {slow_samples:,} for python/numpy)")
-    head = f"{'algorithm':<9}{'na=nb':>5} |{'numba other':>12}{'this':>12}{'ratio':>7} |"
+    head = f"{'algorithm':<10}{'na=nb':>5} |{'numba other':>12}{'this':>12}{'ratio':>7} |"
     print(head + f"{'python other':>13}{'this':>9}{'ratio':>7} |{'numpy other':>12}{'this':>9}")
     for key, o in rates["other"].items():
         t = rates["this"][key]
-        print(f"{key[0]:<9}{key[1]:>5} |{o[0]:>12,}{t[0]:>12,}{t[0] / o[0]:>7.3f} |"
+        print(f"{key[0]:<10}{key[1]:>5} |{o[0]:>12,}{t[0]:>12,}{t[0] / o[0]:>7.3f} |"
               f"{o[1]:>13,}{t[1]:>9,}{t[1] / o[1]:>7.3f} |{o[2]:>12,}{t[2]:>9,}")  # fmt: skip
     print("per-sample Estimator.update(), compiled kernel, na = nb = 2, µs per call (best)")
     for alg, o_us in upd["other"].items():
