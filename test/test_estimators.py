@@ -19,7 +19,9 @@ Reference facts, none taken from the code under test:
 
 from __future__ import annotations
 
+import copy
 import math
+import pickle
 import subprocess
 import sys
 from typing import Any
@@ -502,6 +504,22 @@ def test_pure_and_numba_per_sample_updates_agree(alg: str, simubf3: tuple[Setup,
     assert_array_equal(fast.theta, slow.theta)
     assert_array_equal(fast.covariance(), slow.covariance())
     assert fast.counters() == slow.counters()
+
+
+@pytest.mark.parametrize("alg", ["rls", "afcloe", "xcloe"])
+def test_copied_and_pickled_estimators_continue_independently(
+    alg: str, simubf3: tuple[Setup, LoopData]
+) -> None:
+    setup, data = simubf3
+    y, r, u = data.y, data.r, data.u
+    est = Estimator(EstimatorConfig(alg, 2, 2, 0), setup.predictor_controller)
+    est.run(y[:300], r[:300], u[:300])
+    clones = [copy.deepcopy(est), pickle.loads(pickle.dumps(est))]
+    rest = est.run(y[300:], r[300:], u[300:])
+    for c in clones:
+        assert c.samples == 300
+        assert_array_equal(c.run(y[300:], r[300:], u[300:]).theta, rest.theta)
+        assert c.counters() == est.counters()
 
 
 # ----------------------------------------------------------------------------------------------

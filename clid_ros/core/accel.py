@@ -19,6 +19,9 @@ benchmarks/estimator_speed.py):
 * the entry points take a one-field numba structref holding the ``KernelState`` (``bind``), so
   a call from Python unboxes one object instead of the ~50 fields of the state: the per-sample
   ``update()`` is dominated by that call.
+
+numba's on-disk cache of ``run_block``/``run_one`` is keyed on kernels.py (its source file): a
+change of the compile options here needs a touch of kernels.py, or the cache keeps the old code.
 """
 
 from __future__ import annotations

@@ -277,9 +277,8 @@ class Estimator:
         self.controller = controller if controller is not None else RST.of([0.0], [1.0], [0.0])
         if self.controller.S[0] == 0.0:
             raise ModelError("controller S must have s0 != 0")
-        self._kernel = get_kernel(pure=pure)
-        self._run_block = self._kernel.run_block
-        self._run_one = self._kernel.run_one
+        self._pure = pure
+        self._use_kernel()
         self.nh = (
             xcloe_noise_order(config.na, config.nb, config.d, config.nc_eff, self.controller)
             if config.algorithm == "xcloe"
@@ -322,9 +321,24 @@ class Estimator:
             st = st._replace(filter_given=1)
         self._bind(st)
 
+    def _use_kernel(self) -> None:
+        self._kernel = get_kernel(pure=self._pure)
+        self._run_block = self._kernel.run_block
+        self._run_one = self._kernel.run_one
+
     def _bind(self, state: K.KernelState) -> None:
         self._state = state
         self._handle = self._kernel.bind(state)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle / deepcopy: the state arrays, not the compiled kernel's handle on them."""
+        keep = ("_kernel", "_run_block", "_run_one", "_handle")
+        return {k: v for k, v in self.__dict__.items() if k not in keep}
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__dict__.update(d)
+        self._use_kernel()
+        self._bind(self._state)
 
     @property
     def n_theta(self) -> int:
