@@ -333,3 +333,40 @@ def test_settings_are_checked() -> None:
                 {"history": 3}, {"samples": -1}, {"validate_every": 1.5}):  # fmt: skip
         with pytest.raises(ParameterError):
             settings(**bad)
+
+
+def test_divergence_stops_both_ways_at_the_same_sample() -> None:
+    """A y of 1e200 blows θ̂ past the limit: the identifier stops at that sample, live and
+    offline, and says so; later samples are not fed until reset."""
+    messages = [m for k in range(120) for m in (y_msg(k, 1e200 if k == 60 else None), u_msg(k))]
+    a, la = per_message(messages)
+    b, lb = batched(messages, [50, 121, 200])
+    assert_same((a, la), (b, lb))
+    assert ("diverged", 60 * T) in la.events and a.samples == 61
+    assert a.error is not None and "diverged at stamp 60000000 ns" in a.error
+    a.add(*y_msg(120))
+    a.add(*u_msg(120))
+    assert a.samples == 61  # stopped
+    a.reset()
+    assert a.error is None and not a.estimator.diverged
+    a.add(*y_msg(121))
+    a.add(*u_msg(121))
+    assert a.samples == 1
+
+
+def test_identify_of_diverging_data_is_a_one_line_error(tmp_path: Any) -> None:
+    import subprocess
+    import sys
+
+    from clid_ros.io.csvio import write_csv
+
+    data = simulate(build("simubf", seed=1, samples=200))
+    data.y[100] = 1e200
+    path = tmp_path / "bad.csv"
+    write_csv(path, data)
+    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", "identify", str(path),
+                           "--scenario", "simubf"], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "diverged" in lines[0] and "Traceback" not in proc.stderr

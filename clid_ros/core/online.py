@@ -409,15 +409,16 @@ class OnlineIdentifier:
             hi = int(pos[last]) + 1
             traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], record=s.record_theta)
             fed = traj.consumed
+            diverged = fed < hi - lo  # at the last row fed (a real sample: gap rows skip)
             self.history.extend(y[lo : lo + fed], r[lo : lo + fed])
             local = pos[first : last + 1] - lo
-            keep = local < fed
+            keep = local < (fed - 1 if diverged else fed)  # a diverged sample has no estimate
             self.events.block(
                 block.stamps[first : last + 1][keep], traj.yhat[local[keep]],
                 traj.eps0[local[keep]], traj.theta[local[keep]] if s.record_theta else None,
             )  # fmt: skip
-            if fed < hi - lo:  # diverged at the last consumed row (a real sample: gaps skip)
-                j = first + int(np.count_nonzero(keep)) - 1
+            if diverged:
+                j = first + int(np.count_nonzero(keep))
                 self.last_stamp = int(block.stamps[j])
                 self._diverged(self.last_stamp)
                 return
