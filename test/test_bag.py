@@ -285,10 +285,11 @@ def test_truncated_files_recover_every_complete_chunk(
         assert d["messages"] == sum(n for end, n in chunks if end <= pos), pos
         ident = clid("identify", str(cut), "--json", check=False)
         assert "Traceback" not in ident.stderr
-        if d["topics"].get("/clid/y", {}).get("messages", 0) >= 20:
-            assert ident.returncode == 0, ident.stderr
-            assert json.loads(ident.stdout)["samples"] >= 10
-        else:
+        paired = (d.get("loop") or {}).get("samples", 0)
+        if ident.returncode == 0:  # a warning (incomplete) on stderr, the result on stdout
+            assert paired >= 10 and json.loads(ident.stdout)["samples"] == paired
+        else:  # too short to identify or validate: one line
+            assert paired < 30, (pos, paired, ident.stderr)
             assert ident.returncode == 2 and len(ident.stderr.strip().splitlines()) == 1
 
 

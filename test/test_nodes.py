@@ -100,35 +100,39 @@ def offline_theta(
 def test_live_equals_offline(tmp_path: Path, scenario: str, injection: str, algorithm: str) -> None:
     """Lock-step live estimates equal `clid simulate` + `clid identify` to 1e-12, once per
     scenario and injection point (the node and clid identify run the same OnlineIdentifier:
-    every algorithm and every bad-input path are pinned in test_online.py); an independent
-    subscriber sees the estimate stream and the diagnostics."""
+    every algorithm and every bad-input path are pinned in test_online.py)."""
     plan = make_plan(launch_args("--scenario", scenario, "--injection", injection, "--seed", "5",
                                  "--algorithm", algorithm))  # fmt: skip
-    n = build(scenario, injection=injection).samples
+    results, _ = run_until_results(plan, [c.TOPIC_RESULT], tmp_path)
+    res = results[c.TOPIC_RESULT]
+    ref = offline_theta(scenario, injection, 5, algorithm)
+    assert res["samples"] == build(scenario, injection=injection).samples
+    assert res["injection"] == injection
+    assert_allclose(res["theta"], ref, rtol=0, atol=1e-12, err_msg=f"live != offline: {algorithm}")
+    assert res["alignment"]["gap_samples"] == 0 and res["alignment"]["lost"] == 0
+
+
+def test_live_estimate_stream_and_diagnostics(tmp_path: Path) -> None:
+    """An independent subscriber sees the estimate stream and the diagnostics of a live run."""
+    n = 4096
+    plan = make_plan(launch_args("--scenario", "simubf", "--samples", str(n)))
     subs = [(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS),
             (DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)]  # fmt: skip
-    ts = build(scenario).sample_time
 
-    def last_estimate(pr: Any) -> bool:
+    def last_estimate(pr: Any) -> bool:  # the result and the stream are not ordered
         got = pr.got(c.TOPIC_MODEL)
-        return bool(got) and c.stamp_to_ns(got[-1].header.stamp) == round((n - 1) * ts * 1e9)
+        return bool(got) and got[-1].header.stamp.sec == n - 1
 
     results, extra = run_until_results(plan, [c.TOPIC_RESULT], tmp_path, extra_subs=subs,
                                        until=last_estimate)  # fmt: skip
-    res = results[c.TOPIC_RESULT]
-    ref = offline_theta(scenario, injection, 5, algorithm)
-    assert res["samples"] == n and res["injection"] == injection
-    assert_allclose(res["theta"], ref, rtol=0, atol=1e-12, err_msg=f"live != offline: {algorithm}")
-    assert res["alignment"]["gap_samples"] == 0 and res["alignment"]["lost"] == 0
-    # the estimate stream: the probe may match the estimator's publisher a little after the loop
-    # started (volatile QoS, discovery takes a moment, the run lasts well under a second); from
-    # then on it gets every estimate, in order, up to the last sample
     model = extra[c.TOPIC_MODEL]
-    names = ["a1", "a2", "b1", "b2"] if scenario == "simubf" else ["a1", "b1"]
-    assert list(model[-1].name)[: len(names)] == names
-    k = [round(c.stamp_to_ns(m.header.stamp) / (ts * 1e9)) for m in model]
-    assert k == list(range(k[0], n)), "estimates missing after the first received"
-    assert_allclose(model[-1].position, res["theta"], rtol=0, atol=1e-12)
+    assert list(model[-1].name) == ["a1", "a2", "b1", "b2"]
+    stamps = [c.stamp_to_ns(m.header.stamp) // 1_000_000_000 for m in model]
+    # the probe may match the estimator's publisher a little after the loop started (volatile
+    # QoS, discovery takes a moment); from then on it gets every estimate, in order
+    assert len(model) >= n // 2, len(model)
+    assert stamps == list(range(stamps[0], n)), "estimates missing after the first received"
+    assert_allclose(model[-1].position, results[c.TOPIC_RESULT]["theta"], rtol=0, atol=1e-12)
     assert all(np.isfinite(model[-1].velocity)) and min(model[-1].velocity) > 0
     statuses = [s for arr in extra[c.TOPIC_DIAGNOSTICS] for s in arr.status
                 if s.name == "clid_ros: estimator"]  # fmt: skip

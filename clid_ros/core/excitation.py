@@ -34,7 +34,6 @@ from typing import Any, TypeGuard
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import max_len_seq
 
 from .errors import ParameterError
 
@@ -47,6 +46,15 @@ MAX_REGISTERS = 32
 #: Largest multisine period (one period of the waveform is tabulated: 2**24 floats = 128 MiB).
 MAX_MULTISINE_PERIOD = 2**24
 HARMONIC_GRIDS = ("all", "odd", "odd-odd")
+
+
+def _mls(nbits: int, **kw: Any) -> Any:
+    """``scipy.signal.max_len_seq``, imported when a PRBS is first generated (scipy.signal
+    costs ~0.3 s to import: ``clid info`` and the settings do not need it)."""
+    from scipy.signal import max_len_seq
+
+    return max_len_seq(nbits, **kw)
+
 
 _BIT_BLOCK = 1024  # LFSR bits generated ahead for one-sample-at-a-time use
 
@@ -239,7 +247,7 @@ class Prbs(Excitation):
         eye = np.eye(n, dtype=np.int8)
         # One LFSR step is linear over GF(2): column i is the successor of the unit state e_i.
         self._step = np.stack(
-            [max_len_seq(n, state=eye[i], length=1)[1] for i in range(n)], axis=1
+            [_mls(n, state=eye[i], length=1)[1] for i in range(n)], axis=1
         ).astype(np.int64)
         self._seek_unit(0)
 
@@ -290,7 +298,7 @@ class Prbs(Excitation):
         self._buf_start = j_first
         missing = j_last - j_first + 1 - self._buf.size
         if missing > 0:
-            more, self._buf_next_state = max_len_seq(
+            more, self._buf_next_state = _mls(
                 self.registers, state=self._buf_next_state, length=max(missing, _BIT_BLOCK)
             )
             self._buf = np.concatenate([self._buf, more])
