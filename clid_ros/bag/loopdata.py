@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import operator
 from array import array
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -129,18 +128,23 @@ def read_head(path: Path) -> RecordingHead:
 
 
 class _BatchBuilder:
-    """Loop messages → :class:`MessageBatch`: each message's channels over
+    """Loop messages → :class:`MessageBatch`, each message's channels over
     :data:`~clid_ros.core.alignment.CHANNELS` (the value of a repeated name is its last one; a
-    name without a value is missing, as ``dict(zip(names, values))`` has it), by one
-    ``itemgetter`` per channel layout."""
+    name without a value is missing, as ``dict(zip(names, values))`` has it). Per message only
+    appends (kind, stamp, layout, offset, values); the channels are gathered with numpy, one
+    layout at a time, when the batch is taken."""
 
     def __init__(self) -> None:
-        self._getters: dict[tuple[tuple[str, ...], int], Callable[[Any], tuple[float, ...]]] = {}
+        #: (names, number of values) -> layout id; per layout the CHANNELS index of each value
+        self._ids: dict[tuple[tuple[str, ...], int], int] = {}
+        self._columns: list[list[tuple[int, int]]] = []
         self.clear()
 
     def clear(self) -> None:
         self.kinds = bytearray()
         self.stamps = array("q")
+        self.layouts = array("H")
+        self.offsets = array("q")
         self.flat = array("d")
 
     def __len__(self) -> int:
@@ -148,23 +152,33 @@ class _BatchBuilder:
 
     def add(self, kind: int, stamp: int, names: tuple[str, ...], values: tuple[float, ...]) -> None:
         key = (names, len(values))
-        get = self._getters.get(key)
-        if get is None:
-            if len(self._getters) >= 4096:
+        lid = self._ids.get(key)
+        if lid is None:
+            if len(self._ids) >= 4096:
                 raise BagError("more than 4096 different channel layouts on the loop topics")
             pos = dict(zip(names, range(len(values)), strict=False))
-            nan_at = len(values)
-            get = operator.itemgetter(*(pos.get(c, nan_at) for c in CHANNELS))
-            self._getters[key] = get
+            lid = self._ids[key] = len(self._columns)
+            self._columns.append([(CHANNELS.index(c), pos[c]) for c in CHANNELS if c in pos])
         self.kinds.append(kind)
         self.stamps.append(stamp)
-        self.flat.extend(get((*values, math.nan)))
+        self.layouts.append(lid)
+        self.offsets.append(len(self.flat))
+        self.flat.extend(values)
 
     def take(self) -> MessageBatch:
+        n = len(self.kinds)
+        values = np.full((n, len(CHANNELS)), math.nan)
+        flat = np.frombuffer(self.flat, dtype=np.float64)
+        off = np.frombuffer(self.offsets, dtype=np.int64)
+        lay = np.frombuffer(self.layouts, dtype=np.uint16)
+        for lid in np.unique(lay).tolist():
+            idx = np.flatnonzero(lay == lid) if len(self._columns) > 1 else np.arange(n)
+            for col, p in self._columns[lid]:
+                values[idx, col] = flat[off[idx] + p]
         batch = MessageBatch(
             kinds=np.frombuffer(bytes(self.kinds), dtype=np.uint8),
             stamps=np.frombuffer(self.stamps, dtype=np.int64).copy(),
-            values=np.frombuffer(self.flat, dtype=np.float64).reshape(-1, len(CHANNELS)).copy(),
+            values=values,
         )
         self.clear()
         return batch
