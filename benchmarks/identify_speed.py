@@ -91,7 +91,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=200_000)
     ap.add_argument("--algorithm", default="afcloe")
     args = ap.parse_args()
-    from clid_ros.bag.loopdata import LoopRecording, RecordingSource
+    from clid_ros.bag.loopdata import LoopRecording
     from clid_ros.core.estimators import EstimatorConfig
     from clid_ros.core.identification import IdentifyRequest, run_identification
     from clid_ros.core.online import Events
@@ -110,11 +110,11 @@ def main() -> None:
     t_write = time.perf_counter() - t0
     size = path.stat().st_size
     cfg = EstimatorConfig(args.algorithm, 2, 2, 0)
-    src = RecordingSource(path)
+    src = LoopRecording(path)
     rst = src.recorded_rst
     assert rst is not None
     req = IdentifyRequest(cfg, rst, "setpoint")
-    run_identification(RecordingSource(path), req)  # compile/load the kernel outside the timing
+    run_identification(LoopRecording(path), req)  # compile/load the kernel outside the timing
     timed = Timed()
     t0 = time.perf_counter()
     _, val, res = run_identification(src, req, events=timed)

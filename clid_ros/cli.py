@@ -12,6 +12,7 @@ import json
 import math
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from .core.errors import ClidError, ParameterError
@@ -143,11 +144,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def open_source(path: str) -> Any:
     """A CSV file or an MCAP recording as a loop-data source, read block by block on each pass
-    (:class:`~clid_ros.io.csvio.CsvSource`, :class:`~clid_ros.bag.loopdata.RecordingSource`)."""
+    (:class:`~clid_ros.io.csvio.CsvSource`, :class:`~clid_ros.bag.loopdata.LoopRecording`)."""
     if path.lower().endswith(".mcap"):
-        from .bag.loopdata import RecordingSource
+        from .bag.loopdata import LoopRecording
 
-        return RecordingSource(path)
+        return LoopRecording(Path(path))
     from .io.csvio import CsvSource
 
     return CsvSource(path)

@@ -187,7 +187,9 @@ class _BatchBuilder:
 @dataclass
 class LoopRecording:
     """A clid_ros recording: its head (:class:`RecordingHead`), then its loop messages by
-    :meth:`batches`, one pass over the file; :attr:`report` says how the reading went."""
+    :meth:`batches`, one pass over the file; :attr:`report` says how the reading went. It is a
+    :class:`~clid_ros.core.identification.LoopSource`: :meth:`feed` walks the file once into an
+    online identifier (memory independent of the file's length)."""
 
     path: Path
     progress: Callable[[int, int], None] | None = None
@@ -195,6 +197,9 @@ class LoopRecording:
     head: RecordingHead = field(init=False)
     report: ReadReport = field(init=False)
     live_result: dict[str, Any] | None = field(init=False, default=None)
+    #: the alignment counters of the last :meth:`feed`
+    alignment: dict[str, int] = field(init=False, default_factory=dict)
+    kinds = KINDS
 
     def __post_init__(self) -> None:
         self.path = check_mcap(self.path)
@@ -212,6 +217,30 @@ class LoopRecording:
     @property
     def rst(self) -> RST | None:
         return self.head.rst(self.path)
+
+    recorded_rst = rst
+
+    @property
+    def has_actuator_excitation(self) -> bool:
+        return self.injection == "actuator"
+
+    @property
+    def head_meta(self) -> dict[str, Any]:
+        """What is known before the pass: scenario and model of the description."""
+        desc = self.head.description or {}
+        return {"scenario": desc.get("scenario"), "model": desc.get("model") or None}
+
+    def feed(self, ident: Any) -> None:
+        """One pass: every batch into ``ident`` (an OnlineIdentifier), then :meth:`check`."""
+        for batch in self.batches():
+            ident.add_batch(batch)
+        self.alignment = ident.alignment()
+        self.check(ident.aligner.counters.samples)
+
+    def load(self) -> tuple[LoopData, dict[str, Any]]:
+        """The whole loop as arrays (reports, sweeps) and the metadata."""
+        data, _, meta = load_recording(self.path, self.progress)
+        return data, meta
 
     def aligner(self) -> SampleAligner:
         return SampleAligner(KINDS, round(self.sample_time * 1e9))
@@ -249,8 +278,11 @@ class LoopRecording:
         if samples == 0:
             raise BagError(f"{p}: no /clid/y sample has its /clid/u answer in the recording")
 
-    def meta(self, alignment: dict[str, int]) -> dict[str, Any]:
-        """The recording's metadata (printed by ``clid identify --json`` as ``recording``)."""
+    def meta(self, alignment: dict[str, int] | None = None) -> dict[str, Any]:
+        """The recording's metadata (printed by ``clid identify --json`` as ``recording``), with
+        the alignment counters given or those of the last :meth:`feed`."""
+        if alignment is None:
+            alignment = self.alignment
         desc = self.head.description
         rep = self.report
         meta: dict[str, Any] = {
@@ -313,55 +345,6 @@ def load_recording(
     rec.check(aligner.counters.samples)
     data = loop_data(blocks, rec.sample_time, rec.injection == "actuator")
     return data, rec.rst, rec.meta(aligner.counters.as_dict())
-
-
-class RecordingSource:
-    """A recording as a :class:`~clid_ros.core.identification.LoopSource`: each pass walks the
-    file once, feeding its loop messages batch by batch (memory independent of its length)."""
-
-    kinds = KINDS
-
-    def __init__(self, path: str | Path, progress: Callable[[int, int], None] | None = None):
-        self.recording = LoopRecording(Path(path), progress=progress)
-        self._samples = 0
-        self._alignment: dict[str, int] = {}
-
-    @property
-    def sample_time(self) -> float:
-        return self.recording.sample_time
-
-    @property
-    def injection(self) -> str:
-        return self.recording.injection
-
-    @property
-    def has_actuator_excitation(self) -> bool:
-        return self.injection == "actuator"
-
-    @property
-    def recorded_rst(self) -> RST | None:
-        return self.recording.rst
-
-    @property
-    def head_meta(self) -> dict[str, Any]:
-        """What is known before the pass: scenario and model of the description."""
-        desc = self.recording.head.description or {}
-        return {"scenario": desc.get("scenario"), "model": desc.get("model") or None}
-
-    def feed(self, ident: Any) -> None:
-        for batch in self.recording.batches():
-            ident.add_batch(batch)
-        self._samples = ident.aligner.counters.samples
-        self._alignment = ident.alignment()
-        self.recording.check(self._samples)
-
-    def meta(self) -> dict[str, Any]:
-        """The recording's metadata after a pass (alignment counters of that pass)."""
-        return self.recording.meta(self._alignment)
-
-    def load(self) -> tuple[LoopData, dict[str, Any]]:
-        data, _, meta = load_recording(self.recording.path, self.recording.progress)
-        return data, meta
 
 
 def scan_recording(
