@@ -525,6 +525,7 @@ finite = st.floats(-1e6, 1e6, allow_nan=False)
 stat = st.one_of(finite, st.just(math.inf), st.just(-math.inf), st.just(math.nan))
 
 
+@pytest.mark.property
 @given(
     samples=st.integers(10, 10**7),
     rn=st.lists(finite, min_size=1, max_size=6),
