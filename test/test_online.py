@@ -370,3 +370,16 @@ def test_identify_of_diverging_data_is_a_one_line_error(tmp_path: Any) -> None:
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "diverged" in lines[0] and "Traceback" not in proc.stderr
+
+
+def test_a_halted_identifier_aligns_and_counts_but_feeds_nothing() -> None:
+    ident, _ = per_message(regular(30))
+    ident.halt("inconsistent controller description")
+    for m in [*regular(10, start=30), y_msg(39)]:  # the last one a duplicate
+        ident.add(*m)
+    assert ident.samples == 30 and ident.alignment()["samples"] == 40
+    assert ident.alignment()["duplicates"] == 1
+    ident.reset()
+    for m in regular(10, start=40):
+        ident.add(*m)
+    assert ident.samples == 10 and ident.error is None

@@ -239,6 +239,11 @@ class OnlineIdentifier:
         self.finished = False
         self.resets += 1
 
+    def halt(self, reason: str) -> None:
+        """Stop feeding samples until :meth:`reset` (the owner found its input unusable, e.g.
+        an inconsistent controller description); messages are still aligned and counted."""
+        self.error = reason
+
     def record_validation(self, val: ValidationResult) -> None:
         """A validation's result (periodic ones come back from the owner)."""
         self.last_validation = val

@@ -271,7 +271,10 @@ class EstimatorNode(Node):
         super().destroy_node()
 
     def fail(self, reason: str) -> None:
+        """ERROR until ``~/reset``: the identifier feeds nothing meanwhile (but still counts)."""
         self.error = reason
+        if self.ident is not None:
+            self.ident.halt(reason)
         self.get_logger().error(reason)
         self.publish_diagnostics()
 
@@ -290,8 +293,7 @@ class EstimatorNode(Node):
             if len(self.buffer) < 2 * self.settings.history:
                 self.buffer.append((kind, stamp, vals))
             return
-        if self.error is None:
-            ident.add(kind, stamp, vals)
+        ident.add(kind, stamp, vals)
 
     # -- outputs ------------------------------------------------------------------------------
     def on_estimate(self, stamp: int, yhat: float, eps0: float, n: int) -> None:
