@@ -84,6 +84,18 @@ class AlignedBlock:
             np.array([s.values for s in samples], dtype=float).reshape(-1, len(CHANNELS)),
         )
 
+    def expanded(self) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """``(pos, rows)``: every instant, gaps included — ``rows[pos[k]]`` is sample k and the
+        ``missing[k]`` rows before it are NaN (the missing samples the estimator is fed)."""
+        n = len(self)
+        pos = np.arange(n) + np.cumsum(self.missing)
+        total = n + int(self.missing.sum())
+        if total == n:
+            return pos, self.values
+        rows = np.full((total, len(CHANNELS)), math.nan)
+        rows[pos] = self.values
+        return pos, rows
+
     @classmethod
     def concat(cls, blocks: Sequence[AlignedBlock]) -> AlignedBlock:
         blocks = [b for b in blocks if len(b)]
@@ -112,11 +124,6 @@ class MessageBatch:
         return int(self.stamps.size)
 
 
-def channel_row(values: Mapping[str, float]) -> tuple[float, ...]:
-    """A message's ``{name: value}`` as a row over :data:`CHANNELS` (NaN where absent)."""
-    return tuple(float(values.get(name, math.nan)) for name in CHANNELS)
-
-
 @dataclass
 class AlignerCounters:
     samples: int = 0
@@ -137,7 +144,6 @@ class SampleAligner:
     kinds: tuple[str, ...]
     sample_period_ns: int
     max_pending: int = 10000
-    sources: Mapping[str, tuple[str, ...]] | None = None
     counters: AlignerCounters = field(default_factory=AlignerCounters)
 
     def __post_init__(self) -> None:
@@ -145,19 +151,23 @@ class SampleAligner:
             raise ParameterError("kinds must name at least one message kind")
         if self.sample_period_ns <= 0:
             raise ParameterError(f"sample period must be > 0 ns, got {self.sample_period_ns}")
-        src = self.sources or (ALONE_SOURCES if self.kinds == ("u",) else DEFAULT_SOURCES)
+        src = ALONE_SOURCES if self.kinds == ("u",) else DEFAULT_SOURCES
         unknown = [k for k in self.kinds if k not in src]
         if unknown:
             raise ParameterError(f"no channels known for message kind(s) {unknown}")
-        #: per kind index: the columns of CHANNELS it contributes
-        self._cols: list[list[int]] = [[CHANNELS.index(c) for c in src[k]] for k in self.kinds]
-        owner = np.full(len(CHANNELS), -1)
-        for i, cols in enumerate(self._cols):
-            owner[cols] = i
-        self._owner = owner
+        #: per kind index: its channel names, and their columns of CHANNELS
+        self._names: list[tuple[str, ...]] = [src[k] for k in self.kinds]
+        self._cols: list[list[int]] = [[CHANNELS.index(c) for c in n] for n in self._names]
+        #: (kind index, position in its part, column) of every channel a sample gets
+        self._merge = [(i, j, col) for i, cols in enumerate(self._cols)
+                       for j, col in enumerate(cols)]  # fmt: skip
         self._index = {k: i for i, k in enumerate(self.kinds)}
+        #: stamp -> {kind index: the message's own channels (in ``_names`` order)}
         self._pending: dict[int, dict[int, tuple[float, ...]]] = {}
         self._last_emitted: int | None = None
+        #: messages that were not fed, one per message and reason (a message that completes a
+        #: sample and makes several older ones lost counts once)
+        self.rejections = 0
         #: batches paired the numpy way, and message by message (what add_batch chose)
         self.batches_vectorised = 0
         self.batches_per_message = 0
@@ -186,37 +196,44 @@ class SampleAligner:
 
     # -- one message ------------------------------------------------------------------------------
     def add(self, kind: str, stamp_ns: int, values: Mapping[str, float]) -> list[AlignedSample]:
-        """Register one message; returns the samples that became complete, in stamp order."""
-        return self._add(self.kind_index(kind), int(stamp_ns), channel_row(values))
+        """Register one message (``{channel: value}``; the channels its kind does not give are
+        ignored, a missing one is NaN); returns the samples that became complete, in order."""
+        ki = self.kind_index(kind)
+        part = tuple([values.get(name, math.nan) for name in self._names[ki]])
+        return self._add(ki, int(stamp_ns), part)
 
-    def _add(self, ki: int, stamp_ns: int, row: tuple[float, ...]) -> list[AlignedSample]:
+    def _add(self, ki: int, stamp_ns: int, part: tuple[float, ...]) -> list[AlignedSample]:
         if self._last_emitted is not None and stamp_ns <= self._last_emitted:
             if stamp_ns == self._last_emitted:
                 self.counters.duplicates += 1
             else:
                 self.counters.out_of_order += 1
+            self.rejections += 1
             return []
         slot = self._pending.setdefault(stamp_ns, {})
         if ki in slot:
             self.counters.duplicates += 1
+            self.rejections += 1
             return []
-        slot[ki] = row
+        slot[ki] = part
         if len(self._pending) > self.max_pending:
             oldest = min(self._pending)
             del self._pending[oldest]
             self.counters.overflow += 1
+            self.rejections += 1
         if len(slot) < len(self.kinds):
             return []
         # stamp complete: everything older still pending was lost
-        for old in sorted(s for s in self._pending if s < stamp_ns):
-            del self._pending[old]
-            self.counters.lost += 1
+        if len(self._pending) > 1:
+            older = sorted(s for s in self._pending if s < stamp_ns)
+            for old in older:
+                del self._pending[old]
+            self.counters.lost += len(older)
+            self.rejections += bool(older)
         del self._pending[stamp_ns]
         merged = [math.nan] * len(CHANNELS)
-        for i, cols in enumerate(self._cols):
-            part = slot[i]
-            for col in cols:
-                merged[col] = part[col]
+        for i, j, col in self._merge:
+            merged[col] = slot[i][j]
         missing = 0
         if self._last_emitted is not None:
             steps = round((stamp_ns - self._last_emitted) / self.sample_period_ns)
@@ -240,9 +257,10 @@ class SampleAligner:
             return fast
         self.batches_per_message += 1
         out: list[AlignedSample] = []
+        cols = self._cols
         for ki, stamp, row in zip(batch.kinds.tolist(), batch.stamps.tolist(),
                                   batch.values.tolist(), strict=True):  # fmt: skip
-            out += self._add(ki, stamp, tuple(row))
+            out += self._add(ki, stamp, tuple([row[c] for c in cols[ki]]))
         return AlignedBlock.of(out)
 
     def _pair_regular(self, batch: MessageBatch) -> AlignedBlock | None:
@@ -276,9 +294,10 @@ class SampleAligner:
         rows = [batch.values[i] for i in idx]
         if pend_stamps:
             p = np.asarray(pend_stamps, dtype=np.int64)
-            prow = np.array([self._pending[s][pend_kind] for s in pend_stamps], dtype=float)
+            prow = np.full((p.size, len(CHANNELS)), math.nan)
+            prow[:, self._cols[pend_kind]] = [self._pending[s][pend_kind] for s in pend_stamps]
             seqs[pend_kind] = np.concatenate([p, seqs[pend_kind]])
-            rows[pend_kind] = np.concatenate([prow.reshape(-1, len(CHANNELS)), rows[pend_kind]])
+            rows[pend_kind] = np.concatenate([prow, rows[pend_kind]])
         for s in seqs:
             if s.size and (np.any(np.diff(s) <= 0) or (last is not None and s[0] <= last)):
                 return None
@@ -293,8 +312,9 @@ class SampleAligner:
         # the surplus of the longer kind: pending afterwards (ascending, one kind)
         self._pending.clear()
         for i in range(2):
-            for s, row in zip(seqs[i][n:].tolist(), rows[i][n:].tolist(), strict=True):
-                self._pending[s] = {i: tuple(row)}
+            own = rows[i][n:][:, self._cols[i]].tolist()
+            for s, part in zip(seqs[i][n:].tolist(), own, strict=True):
+                self._pending[s] = {i: tuple(part)}
         return self._emit(seqs[0][:n], [rows[0][:n], rows[1][:n]], last)
 
     def _emit(

@@ -207,8 +207,9 @@ class PlantModel:
 class Trajectory:
     """Per-sample outputs of :meth:`Estimator.run`.
 
-    ``consumed`` is the number of samples the estimator took: ``len(yhat)`` unless the
-    estimate diverged, in which case the rows from ``consumed`` on are NaN.
+    ``consumed`` is the number of samples the estimator took: ``len(yhat)``, or fewer when the
+    estimate diverged on sample ``consumed - 1`` before the end (the rows from ``consumed`` on
+    are then NaN); :attr:`Estimator.diverged` says whether it diverged at all.
     """
 
     theta: NDArray[np.float64]  # (N, n_theta), θ̂ after sample t (empty without record)
@@ -472,6 +473,16 @@ class Estimator:
         return names + [f"h{i + 1}" for i in range(self.nh)]
 
 
+def with_first_pass_filter(config: EstimatorConfig, first: Estimator) -> EstimatorConfig:
+    """F-CLOE's configuration with the filter ``S/P̂`` of a first (CLOE) pass over the data, when
+    that model gives a Schur-stable ``P̂ = Â S + B̂ R`` (a diverged pass gives none: the
+    configuration is returned as it is)."""
+    m = first.model()
+    if first.diverged or not is_schur_stable(char_poly(m.A, m.B, first.controller)):
+        return config
+    return config.with_(filter_model=(tuple(m.A.tolist()), tuple(m.B.tolist())))
+
+
 def identify(
     config: EstimatorConfig,
     controller: RST | None,
@@ -490,9 +501,7 @@ def identify(
     if two_pass and config.algorithm == "fcloe" and config.filter_model is None:
         first = Estimator(config.with_(algorithm="cloe"), controller, pure=pure)
         first.run(y, r, u, record=False)
-        m = first.model()
-        if is_schur_stable(char_poly(m.A, m.B, first.controller)):
-            config = config.with_(filter_model=(tuple(m.A.tolist()), tuple(m.B.tolist())))
+        config = with_first_pass_filter(config, first)
     est = Estimator(config, controller, pure=pure)
     traj = est.run(y, r, u)
     return est, traj

@@ -17,9 +17,9 @@ import numpy as np
 
 from .closedloop import LoopData
 from .errors import DataError
-from .estimators import Estimator, EstimatorConfig
+from .estimators import Estimator, EstimatorConfig, with_first_pass_filter
 from .online import DEFAULT_HISTORY, Events, OnlineIdentifier, OnlineSettings
-from .poly import RST, char_poly, is_schur_stable
+from .poly import RST
 from .validation import Thresholds, ValidationResult, verdict_rows
 
 
@@ -44,7 +44,11 @@ class LoopSource(Protocol):
 
 
 def _stamps(t: np.ndarray) -> np.ndarray:
-    return np.rint(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
+    """Times [s] as integer ns stamps (used to name samples in events; a non-finite or
+    out-of-range time, which a CSV file cannot have, becomes 0)."""
+    tt = np.asarray(t, dtype=float)
+    ok = np.isfinite(tt) & (np.abs(tt) < 9e9)
+    return np.rint(np.where(ok, tt, 0.0) * 1e9).astype(np.int64)
 
 
 def feed_loop_data(ident: OnlineIdentifier, data: LoopData) -> None:
@@ -55,20 +59,14 @@ def feed_loop_data(ident: OnlineIdentifier, data: LoopData) -> None:
 
 @dataclass
 class ArraySource:
-    """:class:`LoopData` in memory as a :class:`LoopSource`."""
+    """:class:`LoopData` in memory as a :class:`LoopSource` (consecutive samples: no
+    alignment, so the period plays no part)."""
 
     data: LoopData
     kinds: tuple[str, ...] = ("y", "u")
-
-    @property
-    def sample_time(self) -> float:
-        dt = np.diff(self.data.t[np.isfinite(self.data.t)])
-        med = float(np.median(dt)) if dt.size else 1.0
-        return med if math.isfinite(med) and med > 0 else 1.0
+    sample_time: float = 1.0
 
     def feed(self, ident: OnlineIdentifier) -> None:
-        if len(self.data) < 10:
-            raise DataError(f"need at least 10 samples, got {len(self.data)}")
         feed_loop_data(ident, self.data)
 
 
@@ -148,25 +146,25 @@ def run_identification(
     source = ArraySource(data) if isinstance(data, LoopData) else data
     cfg = req.config
 
-    def run(config: EstimatorConfig, ev: Events | None, record: bool) -> OnlineIdentifier:
+    def run(
+        config: EstimatorConfig, ev: Events | None, record: bool, history: int
+    ) -> OnlineIdentifier:
         assert req.controller is not None
         settings = OnlineSettings(
             config=config, controller=req.controller, injection=req.injection,
-            sample_time=source.sample_time, kinds=source.kinds, history=req.history,
+            sample_time=source.sample_time, kinds=source.kinds, history=history,
             thresholds=thresholds, record_theta=record,
         )  # fmt: skip
         ident = OnlineIdentifier(settings, ev)
         source.feed(ident)
-        if ident.error is not None:
-            raise DataError(f"{ident.error}: the estimate is unusable (try other settings)")
         return ident
 
     if req.two_pass and cfg.algorithm == "fcloe" and cfg.filter_model is None:
-        first = run(cfg.with_(algorithm="cloe"), None, False).estimator
-        m = first.model()
-        if is_schur_stable(char_poly(m.A, m.B, first.controller)):
-            cfg = cfg.with_(filter_model=(tuple(m.A.tolist()), tuple(m.B.tolist())))
-    ident = run(cfg, events, record_theta)
+        first = run(cfg.with_(algorithm="cloe"), None, False, 10).estimator  # nothing validated
+        cfg = with_first_pass_filter(cfg, first)
+    ident = run(cfg, events, record_theta, req.history)
+    if ident.error is not None:
+        raise DataError(f"{ident.error}: the estimate is unusable (try other settings)")
     if ident.samples < 10:
         raise DataError(f"need at least 10 samples, got {ident.samples}")
     val = ident.validate_final()

@@ -222,6 +222,8 @@ class OnlineIdentifier:
         self.bad_input_events = 0
         self.resets = 0
         self.last_stamp = 0
+        self._rejections_seen = 0
+        self._rejected = (0, 0, 0, 0)  # the aligner's duplicates, out_of_order, lost, overflow
 
     # -- state -----------------------------------------------------------------------------------
     @property
@@ -278,23 +280,34 @@ class OnlineIdentifier:
     # -- one message at a time (live) ----------------------------------------------------------
     def add(self, kind: str, stamp_ns: int, values: Mapping[str, float]) -> None:
         """One loop message (``kind`` one of ``settings.kinds``); feeds what became complete."""
-        cnt = self.aligner.counters
-        before = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        seen = self.aligner.rejections
         done = self.aligner.add(kind, stamp_ns, values)
-        cnt = self.aligner.counters
-        after = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
-        if after != before:
-            self._report_rejections(before, after, kind, stamp_ns)
+        if self.aligner.rejections != seen:
+            self._report_rejections(kind, stamp_ns)
         for s in done:
             self._feed_one(s.stamp_ns, s.values, s.missing_before)
 
-    def _report_rejections(
-        self, before: tuple[int, ...], after: tuple[int, ...], kind: str, stamp: int | None
-    ) -> None:
-        for what, b, a in zip(_REJECTIONS, before, after, strict=True):
-            if a > b:
-                self.bad_input_events += a - b
-                self.events.rejected(what, kind, stamp, a)
+    def _report_rejections(self, kind: str, stamp: int | None) -> None:
+        """Messages the aligner did not feed: one bad input event per message and reason, and
+        an event per counter that grew (with the counter's total)."""
+        al = self.aligner
+        self.bad_input_events += al.rejections - self._rejections_seen
+        self._rejections_seen = al.rejections
+        cnt = al.counters
+        now = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        for what, before, total in zip(_REJECTIONS, self._rejected, now, strict=True):
+            if total > before:
+                self.events.rejected(what, kind, stamp, total)
+        self._rejected = now
+
+    def _flag(self, stamp: int, missing: int, y: float, r: float) -> None:
+        """A gap before the sample, a non-finite y or r in it: bad input events, reported."""
+        if missing:
+            self.bad_input_events += 1
+            self.events.gap(stamp, missing)
+        if not (math.isfinite(y) and math.isfinite(r)):
+            self.bad_input_events += 1
+            self.events.nonfinite(stamp, y, r)
 
     def _feed_one(self, stamp: int, vals: tuple[float, ...], missing: int) -> None:
         if self.error is not None:
@@ -303,17 +316,13 @@ class OnlineIdentifier:
             self.ignored_after_finish += 1
             return
         est = self.estimator
-        if missing:
-            self.bad_input_events += 1
-            self.events.gap(stamp, missing)
-            for _ in range(missing):
-                est.update(math.nan, math.nan, math.nan)
-                self.history.append(math.nan, math.nan)
         y = vals[Y]
         r = vals[self._r_col]
-        if not (math.isfinite(y) and math.isfinite(r)):
-            self.bad_input_events += 1
-            self.events.nonfinite(stamp, y, r)
+        self._flag(stamp, missing, y, r)
+        if missing:  # the missing instants, as one block
+            gap = np.full(missing, math.nan)
+            est.run(gap, gap, gap, record=False)
+            self.history.extend(gap, gap)
         yhat = est.update(y, r, vals[U])
         self.history.append(y, r)
         self.last_stamp = stamp
@@ -342,14 +351,12 @@ class OnlineIdentifier:
 
     # -- many at a time (offline) --------------------------------------------------------------
     def add_batch(self, batch: MessageBatch) -> None:
-        """Many loop messages in arrival order (kind indices into ``settings.kinds``)."""
-        cnt = self.aligner.counters
-        before = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
+        """Many loop messages in arrival order (kind indices into ``settings.kinds``); what the
+        aligner rejects is reported once per counter, with ``kind = "batch"`` and no stamp."""
+        seen = self.aligner.rejections
         block = self.aligner.add_batch(batch)
-        cnt = self.aligner.counters
-        after = (cnt.duplicates, cnt.out_of_order, cnt.lost, cnt.overflow)
-        if after != before:
-            self._report_rejections(before, after, "batch", None)
+        if self.aligner.rejections != seen:
+            self._report_rejections("batch", None)
         self.feed_block(block)
 
     def add_samples(
@@ -361,7 +368,11 @@ class OnlineIdentifier:
         x: NDArray[np.float64] | None = None,
     ) -> None:
         """Samples already paired (consecutive instants: no alignment, no gaps)."""
-        n = int(np.asarray(y).size)
+        cols = [np.asarray(a, dtype=float) for a in (stamps, y, u, r, *(() if x is None else (x,)))]
+        n = cols[1].size
+        if any(c.ndim != 1 or c.size != n for c in cols):
+            raise DataError(f"stamps, y, u, r (and x) must be 1-D of one length, got shapes "
+                            f"{[c.shape for c in cols]}")  # fmt: skip
         values = np.full((n, 4), math.nan)
         values[:, Y] = y
         values[:, U] = u
@@ -373,8 +384,9 @@ class OnlineIdentifier:
 
     def feed_block(self, block: AlignedBlock) -> None:
         """Aligned samples (with the instants missing before each) through the estimator's block
-        run, cut at the cadence points so that every event happens after the sample it follows,
-        exactly as sample by sample."""
+        run, cut at the cadence points so that each cadence event comes after the sample it
+        follows, with the state of that sample, exactly as sample by sample; the gap and
+        non-finite events of a segment come after its run (for the samples it fed)."""
         n_in = len(block)
         if n_in == 0 or self.error is not None:
             return
@@ -383,70 +395,55 @@ class OnlineIdentifier:
             return
         est = self.estimator
         s = self.settings
+        pos, rows = block.expanded()  # row of each real sample among all the rows fed
+        y = np.ascontiguousarray(rows[:, Y])
+        r = np.ascontiguousarray(rows[:, self._r_col])
+        u = np.ascontiguousarray(rows[:, U])
         miss = block.missing
-        y_real = block.values[:, Y]
-        r_real = block.values[:, self._r_col]
-        u_real = block.values[:, U]
-        n_missing = int(miss.sum())
-        pos = np.arange(n_in) + np.cumsum(miss)  # row of each real sample among all fed rows
-        if n_missing:
-            rows = n_in + n_missing
-            y, r, u = (np.full(rows, math.nan) for _ in range(3))
-            y[pos], r[pos], u[pos] = y_real, r_real, u_real
-        else:
-            y, r, u = (np.ascontiguousarray(a) for a in (y_real, r_real, u_real))
         n_after = est.samples + pos + 1  # samples fed after each real sample
-        cuts: list[int] = []
         end = n_in - 1
         if s.samples:
             over = np.flatnonzero(n_after >= s.samples)
             if over.size:
                 end = int(over[0])
+        cuts: list[int] = []
         if self.validate_every:
             cuts = np.flatnonzero(n_after[: end + 1] % self.validate_every == 0).tolist()
         if not cuts or cuts[-1] != end:
             cuts.append(end)
-        bad = ~(np.isfinite(y_real) & np.isfinite(r_real))
         first = 0  # first real sample of the segment
         for last in cuts:
-            self._report_block(block, first, last, bad)
             lo = int(pos[first] - miss[first])
             hi = int(pos[last]) + 1
             traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], record=s.record_theta)
             fed = traj.consumed
-            diverged = fed < hi - lo  # at the last row fed (a real sample: gap rows skip)
             self.history.extend(y[lo : lo + fed], r[lo : lo + fed])
             local = pos[first : last + 1] - lo
+            diverged = est.diverged  # on the last row fed: a real sample (gap rows skip)
+            j = first + int(np.count_nonzero(local < fed)) - 1  # the last real sample fed
+            self._report_block(block, first, j)
             keep = local < (fed - 1 if diverged else fed)  # a diverged sample has no estimate
             self.events.block(
                 block.stamps[first : last + 1][keep], traj.yhat[local[keep]],
                 traj.eps0[local[keep]], traj.theta[local[keep]] if s.record_theta else None,
             )  # fmt: skip
+            self.last_stamp = int(block.stamps[j])
             if diverged:
-                j = first + int(np.count_nonzero(keep))
-                self.last_stamp = int(block.stamps[j])
                 self._diverged(self.last_stamp)
                 return
-            stamp = int(block.stamps[last])
-            self.last_stamp = stamp
-            if self._after_sample(stamp, est.samples):
+            if self._after_sample(self.last_stamp, est.samples):
                 self.ignored_after_finish += n_in - 1 - last
                 return
             first = last + 1
 
-    def _report_block(self, block: AlignedBlock, first: int, last: int, bad: NDArray[Any]) -> None:
+    def _report_block(self, block: AlignedBlock, first: int, last: int) -> None:
         """Gap and non-finite events of real samples ``first … last``, in sample order."""
-        miss = block.missing[first : last + 1]
-        flagged = np.flatnonzero((miss > 0) | bad[first : last + 1])
-        for j in (first + flagged).tolist():
-            stamp = int(block.stamps[j])
-            if block.missing[j]:
-                self.bad_input_events += 1
-                self.events.gap(stamp, int(block.missing[j]))
-            if bad[j]:
-                self.bad_input_events += 1
-                self.events.nonfinite(stamp, float(block.values[j, Y]),
-                                      float(block.values[j, self._r_col]))  # fmt: skip
+        vals = block.values[first : last + 1]
+        y, r = vals[:, Y], vals[:, self._r_col]
+        flagged = (block.missing[first : last + 1] > 0) | ~(np.isfinite(y) & np.isfinite(r))
+        for j in np.flatnonzero(flagged).tolist():
+            k = first + j
+            self._flag(int(block.stamps[k]), int(block.missing[k]), float(y[j]), float(r[j]))
 
 
 class TrajectoryRecorder(Events):
