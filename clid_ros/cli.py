@@ -67,6 +67,10 @@ def estimator_config(args: argparse.Namespace, defaults: dict[str, int] | None) 
     """Build the estimator configuration from flags, falling back to scenario defaults."""
     from . import settings as st
 
+    if getattr(args, "history", None) is not None:  # the validation window: not in the config
+        reason = st.spec_of(st.EstimatorSettings, "history")[1].check(args.history)
+        if reason is not None:
+            raise CliError(f"--history: {reason}")
     try:
         given = st.given_flags(st.EstimatorSettings, args)
         return st.estimator_config(st.from_args(st.EstimatorSettings, args), defaults, given)
@@ -173,10 +177,13 @@ def prepare_input(
     return src, rst, injection, defaults
 
 
-def warn_if_incomplete(meta: dict[str, Any], command: str, path: str, samples: int) -> None:
-    """A recovered (incomplete) recording gets a warning on stderr."""
+def warn_if_incomplete(
+    meta: dict[str, Any], command: str, path: str, samples: int, doing: str
+) -> None:
+    """A recovered (incomplete) recording gets a warning on stderr (``doing``: what the command
+    did with its samples, e.g. "identifying")."""
     if meta and not meta.get("recording_complete", True):
-        print(f"clid {command}: warning: {path}: {meta['read_report']}; used the {samples} "
+        print(f"clid {command}: warning: {path}: {meta['read_report']}; {doing} the {samples} "
               "recovered samples", file=sys.stderr)  # fmt: skip
 
 
@@ -186,16 +193,14 @@ def cmd_identify(args: argparse.Namespace) -> int:
     src, rst, injection, defaults = prepare_input(args)
     if args.sweep:
         data, meta = src.load()
-        warn_if_incomplete(meta, "identify", args.file, len(data))
+        warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
         return _sweep(args, data, rst, injection, defaults)
     cfg = estimator_config(args, defaults)
-    if args.history < 10:
-        raise CliError(f"--history must be >= 10, got {args.history}")
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
                           two_pass=args.two_pass, history=args.history)  # fmt: skip
     _, _, res = run_identification(src, req)
     meta = src.meta()
-    warn_if_incomplete(meta, "identify", args.file, res["samples"])
+    warn_if_incomplete(meta, "identify", args.file, res["samples"], "identifying")
     res["source"] = str(args.file)
     if meta:
         res["recording"] = {k: v for k, v in meta.items() if k != "model"}
@@ -300,6 +305,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.command:
         parser.print_help(sys.stderr)
         return EXIT_ERROR
+    import numpy as np
+
+    # IEEE arithmetic stays as it is (an overflow gives inf, checked where it matters: the
+    # divergence stop, the validation); numpy's RuntimeWarnings would only break the one-line
+    # error a command promises (the interpreted kernel works on numpy scalars)
+    np.seterr(over="ignore", invalid="ignore", divide="ignore", under="ignore")
     try:
         return handlers[args.command](args)
     except (ClidError, OSError) as exc:

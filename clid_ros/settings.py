@@ -37,6 +37,7 @@ from .core.errors import ParameterError
 from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule
 from .core.excitation import HARMONIC_GRIDS
 from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
+from .runtime.sched import MAX_PRIORITY
 
 TYPES = ("bool", "int", "float", "str", "float[]", "str[]")
 MODES = ("lockstep", "realtime")
@@ -201,12 +202,6 @@ class PlantSettings(LoopSettings):
         range=(0.0, 60.0))  # fmt: skip
 
 
-PID_KEYS = ("kp", "ki", "kd", "tf", "u_min", "u_max")
-DMC_FLOAT_KEYS = ("gamma", "lam", "u_min", "u_max")
-DMC_INT_KEYS = ("p", "m")
-RST_KEYS = ("R", "S", "T")
-
-
 def _unset(name: str, type_: str, what: str) -> Any:
     return setting(name, type_, None, what)
 
@@ -294,9 +289,6 @@ class ExcitationSettings(LoopSettings):
         return {"excitation": over} if over else {}
 
 
-_IDL = ("identify", "launch", "report")
-
-
 @dataclass
 class EstimatorSettings:
     algorithm: str = setting("algorithm", "str", "afcloe", f"estimator: {' | '.join(ALGORITHMS)}",
@@ -306,39 +298,39 @@ class EstimatorSettings:
     scenario: str = setting("scenario", "str", "", "scenario giving default orders ('' = none)",
                             choices=("", *SCENARIOS))  # fmt: skip
     na: int = setting("na", "int", -1, "order of A (-1 = scenario's)", range=(-1, 100),
-                      flag="--na", commands=_IDL, unset=-1,
+                      flag="--na", commands=COMMANDS, unset=-1,
                       help="order of A (default: the scenario's)")  # fmt: skip
     nb: int = setting("nb", "int", -1, "order of B (-1 = scenario's)", range=(-1, 100),
-                      flag="--nb", commands=_IDL, unset=-1,
+                      flag="--nb", commands=COMMANDS, unset=-1,
                       help="order of B (default: the scenario's)")  # fmt: skip
     d: int = setting("d", "int", -1, "pure delay in samples (-1 = scenario's)", range=(-1, 1000),
-                     flag="--d", commands=_IDL, unset=-1,
+                     flag="--d", commands=COMMANDS, unset=-1,
                      help="pure delay in samples (default: the scenario's)")  # fmt: skip
     nc: int = setting("nc", "int", -1, "order of C for xcloe (-1 = scenario's / na)",
-                      range=(-1, 100), flag="--nc", commands=_IDL, unset=-1,
+                      range=(-1, 100), flag="--nc", commands=COMMANDS, unset=-1,
                       help="order of C for xcloe (default: the scenario's, or na)")  # fmt: skip
     fin: float = setting("fin", "float", 1000.0, "initial adaptation gain F0 = fin*I",
-                         range=(1e-9, 1e12), flag="--fin", commands=_IDL,
+                         range=(1e-9, 1e12), flag="--fin", commands=COMMANDS,
                          help="F0 = fin*I (default 1000)")  # fmt: skip
     lam1: float = setting("lam1", "float", 1.0, "forgetting factor lambda1 (runtime)",
-                          range=(1e-6, 1.0), runtime=True, flag="--lam1", commands=_IDL,
+                          range=(1e-6, 1.0), runtime=True, flag="--lam1", commands=COMMANDS,
                           help="forgetting factor lambda1(0), (0,1] (default 1: decreasing "
                           "gain)")  # fmt: skip
     lam0: float = setting("lam0", "float", 1.0, "variable-forgetting lambda0 (runtime)",
-                          range=(1e-6, 1.0), runtime=True, flag="--lam0", commands=_IDL,
+                          range=(1e-6, 1.0), runtime=True, flag="--lam0", commands=COMMANDS,
                           help="variable-forgetting lambda0, (0,1] (default 1: fixed "
                           "lambda1)")  # fmt: skip
     trace_target: float = setting("trace_target", "float", 0.0,
                                   "constant-trace target (0 = off)", range=(0.0, 1e15),
-                                  flag="--trace", commands=_IDL, unset=0.0,
+                                  flag="--trace", commands=COMMANDS, unset=0.0,
                                   help="constant-trace target for F (default: off)")  # fmt: skip
     trace_max: float = setting("trace_max", "float", 0.0, "trace ceiling (0 = trace F0)",
-                               range=(0.0, 1e15), flag="--trace-max", commands=_IDL, unset=0.0,
+                               range=(0.0, 1e15), flag="--trace-max", commands=COMMANDS, unset=0.0,
                                help="ceiling on trace F against wind-up "
                                "(default trace F0)")  # fmt: skip
     filter_after: int = setting(
         "filter_after", "int", -1, "fcloe/afcloe updates before filtering (-1 = default)",
-        range=(-1, 2**31 - 1), flag="--filter-after", commands=_IDL, unset=-1,
+        range=(-1, 2**31 - 1), flag="--filter-after", commands=COMMANDS, unset=-1,
         help="F-CLOE/AF-CLOE: updates before the filter S/P is adopted (default 256 for "
         "fcloe, 50 for afcloe)")  # fmt: skip
     injection: str = setting("injection", "str", "",
@@ -437,7 +429,7 @@ NODE_SETTINGS: dict[str, type] = {
 REALTIME_PRIORITY = Setting(
     "realtime_priority", "int", 0,
     "0 = default scheduling; 1..98 = SCHED_FIFO at this priority for every thread of the node "
-    "(needs CAP_SYS_NICE or an rtprio limit)", range=(0, 98))  # fmt: skip
+    "(needs CAP_SYS_NICE or an rtprio limit)", range=(0, MAX_PRIORITY))  # fmt: skip
 
 
 # -- who subscribes what: wait_for_subscribers --------------------------------------------------

@@ -335,13 +335,21 @@ def test_settings_are_checked() -> None:
             settings(**bad)
 
 
-def test_divergence_stops_both_ways_at_the_same_sample() -> None:
+@pytest.mark.parametrize(
+    ("cuts", "kw"),
+    [([50, 121, 200], {}), ([122], {}), ([], {"validate_every": 61}), ([], {"samples": 61}),
+     ([122], {"validate_every": 61, "samples": 61})],
+)  # fmt: skip
+def test_divergence_stops_both_ways_at_the_same_sample(cuts: list[int], kw: Any) -> None:
     """A y of 1e200 blows θ̂ past the limit: the identifier stops at that sample, live and
-    offline, and says so; later samples are not fed until reset."""
+    offline (also when it is the last of a batch or of a cadence segment), and says so; later
+    samples are not fed until reset."""
     messages = [m for k in range(120) for m in (y_msg(k, 1e200 if k == 60 else None), u_msg(k))]
-    a, la = per_message(messages)
-    b, lb = batched(messages, [50, 121, 200])
+    messages += [y_msg(120, math.nan), u_msg(120)]  # a NaN after it: never fed, never reported
+    a, la = per_message(messages, **kw)
+    b, lb = batched(messages, cuts, **kw)
     assert_same((a, la), (b, lb))
+    assert ("nonfinite", 120 * T) not in lb.events and b.bad_input_events == 0
     assert ("diverged", 60 * T) in la.events and a.samples == 61
     assert a.error is not None and "diverged at stamp 60000000 ns" in a.error
     a.add(*y_msg(120))

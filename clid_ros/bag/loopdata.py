@@ -238,9 +238,13 @@ class LoopRecording:
         self.check(ident.aligner.counters.samples)
 
     def load(self) -> tuple[LoopData, dict[str, Any]]:
-        """The whole loop as arrays (reports, sweeps) and the metadata."""
-        data, _, meta = load_recording(self.path, self.progress)
-        return data, meta
+        """The whole loop as arrays (reports, sweeps) and the metadata: one pass, paired by the
+        estimator's aligner."""
+        aligner = self.aligner()
+        blocks = [aligner.add_batch(b) for b in self.batches()]
+        self.check(aligner.counters.samples)
+        data = loop_data(blocks, self.sample_time, self.injection == "actuator")
+        return data, self.meta(aligner.counters.as_dict())
 
     def aligner(self) -> SampleAligner:
         return SampleAligner(KINDS, round(self.sample_time * 1e9))
@@ -310,12 +314,10 @@ def loop_data(blocks: list[AlignedBlock], sample_time: float, actuator: bool) ->
     from ..core.closedloop import LoopData
 
     block = AlignedBlock.concat(blocks)
+    pos, cols = block.expanded()
     miss = block.missing
     n = len(block)
-    pos = np.arange(n) + np.cumsum(miss)
-    total = n + int(miss.sum())
-    cols = np.full((total, len(CHANNELS)), math.nan)
-    cols[pos] = block.values
+    total = cols.shape[0]
     t = np.full(total, math.nan)
     stamps = block.stamps / 1e9
     t[pos] = stamps
@@ -340,11 +342,8 @@ def load_recording(
     ``metadata["recording_complete"]`` / ``metadata["read_report"]`` say so.
     """
     rec = LoopRecording(Path(path), progress=progress)
-    aligner = rec.aligner()
-    blocks = [aligner.add_batch(b) for b in rec.batches()]
-    rec.check(aligner.counters.samples)
-    data = loop_data(blocks, rec.sample_time, rec.injection == "actuator")
-    return data, rec.rst, rec.meta(aligner.counters.as_dict())
+    data, meta = rec.load()
+    return data, rec.rst, meta
 
 
 def scan_recording(

@@ -23,7 +23,11 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.duration import Duration
-from rclpy.exceptions import InvalidParameterValueException, ParameterNotDeclaredException
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterNotDeclaredException,
+)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -53,8 +57,6 @@ from ..wire import (  # noqa: F401 - the topic names every node module uses as c
     TOPIC_X,
     TOPIC_Y,
 )
-
-MODES = ("lockstep", "realtime")
 
 _POLICIES: tuple[tuple[str, Any], ...] = (
     ("history", HistoryPolicy),
@@ -312,7 +314,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         try:
             node = factory()
             reason = apply_realtime_priority(node)
-        except (ClidError, ParameterNotDeclaredException, InvalidParameterValueException) as exc:
+        except (ClidError, ParameterNotDeclaredException, InvalidParameterValueException,
+                InvalidParameterTypeException) as exc:  # fmt: skip
             print(f"[FATAL] {factory.__name__}: {exc}", file=sys.stderr)
             return 2
         if reason is not None:

@@ -243,7 +243,9 @@ class EstimatorNode(Node):
     def start(self, rst: RST, injection: str, sample_time: float) -> None:
         self.injection = injection
         kinds = ("y", "u") if self.settings.y_source == "plant" else ("u",)
+        previous = self.ident
         try:
+            self.config = self._config()  # with the forgetting factors as they are now
             settings = OnlineSettings(
                 config=self.config, controller=rst.for_injection(injection), injection=injection,
                 sample_time=sample_time, kinds=kinds, samples=self.settings.samples,
@@ -253,6 +255,9 @@ class EstimatorNode(Node):
         except ClidError as exc:
             self.fail(f"cannot build the estimator: {exc}")
             return
+        if previous is not None:  # the node's lifetime counts go on across a restart
+            self.ident.resets = previous.resets
+            self.ident.bad_input_events = previous.bad_input_events
         names = list(self.ident.estimator.parameter_names())
         self._enc_model = JointStateEncoder(names, with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))

@@ -328,7 +328,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
     algorithms = parse_algorithms(args.algorithm)
     src, rst, injection, defaults = prepare_input(args)
     data, meta = src.load()
-    warn_if_incomplete(meta, "report", args.file, len(data))
+    warn_if_incomplete(meta, "report", args.file, len(data), "reporting on")
     configs = [
         estimator_config(argparse.Namespace(**{**vars(args), "algorithm": a}), defaults)
         for a in algorithms
