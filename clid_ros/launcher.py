@@ -136,7 +136,7 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         st.validate(s)
     plan = LaunchPlan()
     names = [*loop, "wait_for_subscribers"]
-    plan.nodes["plant"] = node_params(nodes["plant"], names)
+    plan.nodes["plant"] = node_params(nodes["plant"], [*names, "wait_for_status_subscribers"])
     if args.realtime:
         plan.nodes["plant"]["realtime_start_delay"] = REALTIME_START_DELAY
     plan.nodes["controller"] = node_params(nodes["controller"], names)

@@ -196,6 +196,10 @@ class LoopSettings:
 @dataclass
 class PlantSettings(LoopSettings):
     wait_for_subscribers: int = _wait("clid/y", "the first sample")
+    wait_for_status_subscribers: int = setting(
+        "wait_for_status_subscribers", "int", 1,
+        "realtime: subscribers of clid/status/plant (the excitation on the plant's grid) to wait "
+        "for before the first sample", range=(0, 64))  # fmt: skip
     realtime_start_delay: float = setting(
         "realtime_start_delay", "float", 0.0,
         "realtime: seconds between 'everything matched' and the first sample",
@@ -211,6 +215,10 @@ class ControllerSettings(LoopSettings):
     """The controller type and its settings override the scenario's when set."""
 
     wait_for_subscribers: int = _wait("clid/u", "the first answer")
+    wait_for_excitation: bool = setting(
+        "wait_for_excitation", "bool", True,
+        "realtime: announce readiness (the description the plant waits for) only once "
+        "clid/excitation has a publisher")  # fmt: skip
     type: str = setting("type", "str", "", "controller type: pid | dmc | rst ('' = the "
                         "scenario's)", choices=("", "pid", "dmc", "rst"))  # fmt: skip
     pid_kp: float | None = _unset("pid.kp", "float", "PID kp (unset = scenario's)")
@@ -469,8 +477,9 @@ WAITS_ON = {"plant": wire.TOPIC_Y, "controller": wire.TOPIC_U, "excitation": wir
 
 def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
     """The nodes' settings with ``wait_for_subscribers`` = the number of the other nodes that
-    subscribe the topic the node publishes (nodes keyed by name; ``estimator_x`` is an
-    estimator, ``recorder_x`` a recorder)."""
+    subscribe the topic the node publishes, and the plant's ``wait_for_status_subscribers``
+    likewise for its status (nodes keyed by name; ``estimator_x`` is an estimator,
+    ``recorder_x`` a recorder)."""
     subs = {name: subscribed_topics(_kind(name), s) for name, s in nodes.items()}
     out = dict(nodes)
     for name, s in nodes.items():
@@ -478,6 +487,10 @@ def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
         if topic is not None:
             n = sum(wire.absolute(topic) in t for other, t in subs.items() if other != name)
             out[name] = replace(s, wait_for_subscribers=n)  # type: ignore[type-var]
+        if _kind(name) == "plant":
+            status = wire.absolute(wire.status_topic("plant"))
+            n = sum(status in t for other, t in subs.items() if other != name)
+            out[name] = replace(out[name], wait_for_status_subscribers=n)  # type: ignore[type-var]
     return out
 
 

@@ -14,6 +14,7 @@ plant:
     sample_time: 0.0
     mode: lockstep
     wait_for_subscribers: 2
+    wait_for_status_subscribers: 1
     realtime_start_delay: 0.0
 controller:
   ros__parameters:
@@ -24,6 +25,7 @@ controller:
     sample_time: 0.0
     mode: lockstep
     wait_for_subscribers: 2
+    wait_for_excitation: true
     type: rst
     rst.R: [0.8659, -1.2763, 0.5204]
     rst.S: [1.0, -0.6283, -0.3717]

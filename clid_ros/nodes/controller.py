@@ -61,7 +61,8 @@ class ControllerNode(Node):
         self.pub_u = self.create_publisher(JointState, c.TOPIC_U, c.LOOP_QOS)
         self.pub_desc = self.create_publisher(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
         self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
-        self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS, raw=True)
+        self.sub_x = self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS,
+                                              raw=True)  # fmt: skip
         self.create_timer(0.01, self.flush)
         self.get_logger().info(
             f"controller {s.controller.description()['type']} for {s.name}, "
@@ -106,6 +107,9 @@ class ControllerNode(Node):
         if not self.matched:
             if self.pub_u.get_subscription_count() < self.wait_for:
                 return
+            if (self.mode == "realtime" and self.settings.wait_for_excitation
+                    and self.sub_x.get_publisher_count() < 1):  # fmt: skip
+                return  # real time: an answer without its excitation sample is a wrong one
             self.matched = True
             # the description doubles as "ready": published once every consumer of clid/u is
             # matched (a real-time plant waits for it before its first sample)

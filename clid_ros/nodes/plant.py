@@ -91,7 +91,8 @@ class PlantNode(Node):
             )
 
     def finish(self) -> None:
-        self.get_logger().info(f"plant: {self.k} samples done")
+        self.get_logger().info(f"plant: {self.k} samples done ({self.late_u} late answers, "
+                               f"{self.loop.nonfinite_u} non-finite u)")  # fmt: skip
         self.publish_status(final=True)
         self.done = True
 
@@ -115,6 +116,10 @@ class PlantNode(Node):
             return
         if self.sub_u.get_publisher_count() < 1:
             return
+        if (self.mode == "realtime"
+                and self.pub_status.get_subscription_count()
+                < self.settings.wait_for_status_subscribers):  # fmt: skip
+            return  # the excitation must learn t0 before the first instant
         self.started = True
         self.start_timer.cancel()
         if self.mode == "realtime":
