@@ -11,6 +11,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterator, MutableMapping
 from contextlib import contextmanager
 from typing import Any
+from unittest import mock
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -42,15 +43,8 @@ def isolate_ros(env: MutableMapping[str, str] | None = None) -> dict[str, str]:
 def isolated_ros() -> Iterator[dict[str, str]]:
     """:func:`isolate_ros` on ``os.environ`` for the block; afterwards the variables it set are
     as the caller had them (unset ones unset again)."""
-    saved = {k: os.environ.get(k) for k in ISOLATION_KEYS}
-    try:
+    with mock.patch.dict(os.environ):  # restored as it was, whatever the block set
         yield isolate_ros()
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 class Probe:

@@ -52,21 +52,14 @@ class BackgroundValidator:
 
     def __init__(self) -> None:
         import multiprocessing
+        from unittest import mock
 
-        saved = {k: os.environ.get(k) for k in WORKER_ENV}
-        os.environ.update(WORKER_ENV)  # inherited by the worker spawned just below
-        try:
+        with mock.patch.dict(os.environ, WORKER_ENV):  # inherited by the worker spawned here
             ctx = multiprocessing.get_context("spawn")
             self.cpus = worker_cpus()
             self.pool = ProcessPoolExecutor(max_workers=1, initializer=idle_every_thread,
                                             initargs=(self.cpus,), mp_context=ctx)  # fmt: skip
             self.pool.submit(int).result(timeout=120)  # the worker is up (imports done)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
         self.pending: tuple[Any, Future[ValidationResult]] | None = None
         self.skipped = 0
 
