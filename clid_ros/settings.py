@@ -34,7 +34,7 @@ from typing import Any, TypeVar
 
 from . import wire
 from .core.errors import ParameterError
-from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule
+from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule, default_schedule
 from .core.excitation import HARMONIC_GRIDS
 from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
 from .runtime.sched import MAX_PRIORITY
@@ -320,14 +320,17 @@ class EstimatorSettings:
     fin: float = setting("fin", "float", 1000.0, "initial adaptation gain F0 = fin*I",
                          range=(1e-9, 1e12), flag="--fin", commands=COMMANDS,
                          help="F0 = fin*I (default 1000)")  # fmt: skip
-    lam1: float = setting("lam1", "float", 1.0, "forgetting factor lambda1 (runtime)",
-                          range=(1e-6, 1.0), runtime=True, flag="--lam1", commands=COMMANDS,
-                          help="forgetting factor lambda1(0), (0,1] (default 1: decreasing "
-                          "gain)")  # fmt: skip
-    lam0: float = setting("lam0", "float", 1.0, "variable-forgetting lambda0 (runtime)",
-                          range=(1e-6, 1.0), runtime=True, flag="--lam0", commands=COMMANDS,
-                          help="variable-forgetting lambda0, (0,1] (default 1: fixed "
-                          "lambda1)")  # fmt: skip
+    #: 0 = not given: the algorithm's default (clid_ros.core.estimators.DEFAULT_SCHEDULES)
+    lam1: float = setting("lam1", "float", 0.0, "forgetting factor lambda1 (0 = the "
+                          "algorithm's default; runtime)", range=(0.0, 1.0), runtime=True,
+                          flag="--lam1", commands=COMMANDS, unset=0.0,
+                          help="forgetting factor lambda1(0), (0,1] (default: the algorithm's, "
+                          "0.99 for xcloe, 1 = decreasing gain for the others)")  # fmt: skip
+    lam0: float = setting("lam0", "float", 0.0, "variable-forgetting lambda0 (0 = the "
+                          "algorithm's default; runtime)", range=(0.0, 1.0), runtime=True,
+                          flag="--lam0", commands=COMMANDS, unset=0.0,
+                          help="variable-forgetting lambda0, (0,1] (default: the algorithm's, "
+                          "0.999 for xcloe, 1 for the others)")  # fmt: skip
     trace_target: float = setting("trace_target", "float", 0.0,
                                   "constant-trace target (0 = off)", range=(0.0, 1e15),
                                   flag="--trace", commands=COMMANDS, unset=0.0,
@@ -391,10 +394,11 @@ class EstimatorSettings:
         "held up by it)")  # fmt: skip
 
     def schedule(self) -> GainSchedule:
-        """The adaptation gain schedule (raises ParameterError for a bad lam1/lam0)."""
-        return GainSchedule(lam1=self.lam1, lam0=self.lam0,
-                            trace_target=self.trace_target or None,
-                            trace_max=self.trace_max or None)  # fmt: skip
+        """The adaptation gain schedule, ``lam1``/``lam0`` at 0 from the algorithm's default
+        (raises ParameterError for a bad lam1/lam0)."""
+        return default_schedule(self.algorithm, lam1=self.lam1 or None, lam0=self.lam0 or None,
+                                trace_target=self.trace_target or None,
+                                trace_max=self.trace_max or None)  # fmt: skip
 
 
 @dataclass
@@ -663,12 +667,14 @@ def estimator_config(s: EstimatorSettings, default_orders: Mapping[str, int] | N
     nc = s.nc if s.nc >= 0 or "nc" in explicit else dflt.get("nc")
     floor = s.trace_target if "trace_target" in explicit else s.trace_target or None
     ceiling = s.trace_max if "trace_max" in explicit else s.trace_max or None
+    lam1 = s.lam1 if "lam1" in explicit else s.lam1 or None  # None: the algorithm's default
+    lam0 = s.lam0 if "lam0" in explicit else s.lam0 or None
     keep = "filter_after" in explicit
     try:
         return EstimatorConfig(
             algorithm=s.algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"], nc=nc,
-            fin=s.fin, schedule=GainSchedule(lam1=s.lam1, lam0=s.lam0, trace_target=floor,
-                                             trace_max=ceiling),
+            fin=s.fin, schedule=default_schedule(s.algorithm, lam1=lam1, lam0=lam0,
+                                                 trace_target=floor, trace_max=ceiling),
             filter_after=None if s.filter_after < 0 and not keep else s.filter_after,
         )  # fmt: skip
     except ParameterError as exc:

@@ -58,8 +58,8 @@ estimator:
     d: 0
     nc: 2
     fin: 1000.0
-    lam1: 1.0
-    lam0: 1.0
+    lam1: 0.0
+    lam0: 0.0
     trace_target: 0.0
     trace_max: 0.0
     filter_after: -1

@@ -14,6 +14,10 @@ Gain schedules (CLID ``lam1``/``lam0``, 001_d05c7d16d2c69aac.txt "CLID Toolbox")
 * constant trace: any of the above, with ``F`` rescaled so that ``trace F`` never drops below
   ``trace_target`` (Landau, Lozano & M'Saad, "Adaptive Control", 1997, §3.2.3).
 
+Each algorithm has its default schedule (:data:`DEFAULT_SCHEDULES`, :func:`default_schedule`):
+an :class:`EstimatorConfig` given no schedule, and the settings of ``clid`` and the estimator
+node given no ``lam1``/``lam0``, get it.
+
 ``F0 = fin·I`` (CLID's help scales by ``nA+nB``: pass ``fin = 1000·(nA+nB)`` to reproduce it).
 ``trace F`` is capped at ``trace_max`` (default ``trace F0``) so that forgetting without
 excitation cannot wind the covariance up.
@@ -28,7 +32,7 @@ does not disturb it. X-CLOE takes ``ε_CL(t) = 0`` where ``y(t)`` is missing.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -122,6 +126,68 @@ class GainSchedule:
         return base + (" + constant trace" if self.trace_target is not None else "")
 
 
+#: Default ``(lam1(0), lam0)`` of each algorithm: the schedule with the best accuracy on the
+#: SIMUBF table (``benchmarks/simubf_table.py``, ``benchmarks/schedule_search.py``). Candidates:
+#: CLID's three schedules (001_d05c7d16d2c69aac.txt, "CLID Toolbox": decreasing gain, the CLID
+#: default; fixed forgetting 0.95 < lam1 < 1; variable forgetting 0.95 < lam1, lam0 < 1), here
+#: decreasing gain, fixed forgetting 0.998/0.999, variable forgetting lam1(0) = 0.95…0.995 ×
+#: lam0 = 0.98…0.999. Measure: rmse of a1, a2, b1, b2 against the nominal model over noise seeds,
+#: divided by the rmse of the batch closed-loop output-error optimum on the same data
+#: (``clid_ros.core.batch.fit_cloe_batch``); the worst of the four ratios ranks the schedules.
+#:
+#: * X-CLOE: variable forgetting 0.99/0.999. Its convergence condition ``1/C − λ2/2`` strictly
+#:   positive real (001_d05c7d16d2c69aac.txt, "X-CLOE Properties") fails for SIMUBF's
+#:   ``C = 1 + 1.6q⁻¹ + 0.9q⁻²`` (min Re 1/C(e^jω) = −3.0): with a decreasing gain the early,
+#:   wrong noise-model estimates are never forgotten: worst ratio 1.67 on the table's 50 seeds
+#:   (N = 1024), 1.46 on 200 seeds, 1.25 at N = 256 and 1.79 at N = 8192 (50 seeds each). With
+#:   0.99/0.999: 0.89, 0.97, 0.89 and 1.05 (below 1: X-CLOE models the noise, the output-error
+#:   optimum does not). Faster forgetting measures better at N = 1024 (0.98/0.995: 0.81 on the
+#:   table) but worse on longer records (1.26 at N = 8192); slower forgetting the other way
+#:   (0.995/0.999: 1.06 at N = 256, 1.08 at N = 8192); CLID's usual 0.95/0.995 measures 1.00 on
+#:   the table and 1.41 at N = 8192 (20 seeds).
+#: * CLOE, F-CLOE, AF-CLOE: decreasing gain (worst ratio 1.10, 1.05, 1.09 on the table's
+#:   50 seeds; on seeds 50…199: 1.06, 1.02, 1.26, the last from AF-CLOE's b2 whatever the
+#:   schedule). No variable forgetting measures better by more than the seed-to-seed noise
+#:   (0.03) on both seed sets; fixed forgetting 0.999 measures alike at N = 1024 but does not
+#:   converge (worst ratio 2.3 at N = 8192).
+#: * RLS: decreasing gain. Open-loop least squares is biased on closed-loop data (worst ratio
+#:   3.94; 3.93 at best with any schedule): it is the table's negative reference.
+DEFAULT_SCHEDULES: dict[str, tuple[float, float]] = {
+    "rls": (1.0, 1.0),
+    "cloe": (1.0, 1.0),
+    "fcloe": (1.0, 1.0),
+    "afcloe": (1.0, 1.0),
+    "xcloe": (0.99, 0.999),
+}
+
+
+def default_schedule(
+    algorithm: str,
+    *,
+    lam1: float | None = None,
+    lam0: float | None = None,
+    trace_target: float | None = None,
+    trace_max: float | None = None,
+) -> GainSchedule:
+    """The gain schedule of ``algorithm`` with ``lam1``/``lam0`` not given (None) taken from
+    :data:`DEFAULT_SCHEDULES`, each on its own (``lam1 = 0.98`` alone for X-CLOE: variable
+    forgetting 0.98/0.999)."""
+    if algorithm not in DEFAULT_SCHEDULES:
+        raise ParameterError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+    d1, d0 = DEFAULT_SCHEDULES[algorithm]
+    return GainSchedule(
+        lam1=d1 if lam1 is None else lam1,
+        lam0=d0 if lam0 is None else lam0,
+        trace_target=trace_target,
+        trace_max=trace_max,
+    )
+
+
+#: :class:`EstimatorConfig`'s ``schedule`` when none is given (compared by identity): replaced
+#: by the algorithm's :func:`default_schedule`. ``GainSchedule()`` itself is decreasing gain.
+ALGORITHM_DEFAULT = GainSchedule()
+
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Structure and settings of one recursive estimator.
@@ -134,6 +200,7 @@ class EstimatorConfig:
     runs as CLOE for ``filter_after`` updates, then filters by the latest stable ``P̂(t)``.
     ``divergence_limit``: an estimate with an entry above it in magnitude (or not finite)
     stops the estimator until :meth:`Estimator.reset` (see :attr:`Estimator.diverged`).
+    ``schedule``: the gain schedule; not given, the algorithm's (:data:`DEFAULT_SCHEDULES`).
     """
 
     algorithm: str
@@ -142,7 +209,7 @@ class EstimatorConfig:
     d: int = 0
     nc: int | None = None
     fin: float = 1000.0
-    schedule: GainSchedule = field(default_factory=GainSchedule)
+    schedule: GainSchedule = ALGORITHM_DEFAULT
     filter_after: int | None = None
     filter_model: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     divergence_limit: float = 1e8
@@ -152,6 +219,8 @@ class EstimatorConfig:
             raise ParameterError(
                 f"algorithm must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}"
             )
+        if self.schedule is ALGORITHM_DEFAULT:
+            object.__setattr__(self, "schedule", default_schedule(self.algorithm))
         _check_int("na", self.na, 0)
         _check_int("nb", self.nb, 1)
         _check_int("d", self.d, 0)

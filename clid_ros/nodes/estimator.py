@@ -186,9 +186,10 @@ class EstimatorNode(Node):
         s = self.settings
         for name in names:
             if name in ("lam1", "lam0"):
+                value = getattr(s.schedule(), name)  # 0: the algorithm's default
                 if self.ident is not None:
-                    self.ident.estimator.set_forgetting(**{name: float(getattr(s, name))})
-                self.get_logger().info(f"{name} set to {getattr(s, name)}")
+                    self.ident.estimator.set_forgetting(**{name: value})
+                self.get_logger().info(f"{name} set to {value}")
             elif name == "validate_every" and self.ident is not None:
                 self.ident.validate_every = s.validate_every
 
