@@ -32,6 +32,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from scipy.signal import lfilter
 
 from clid_ros.core import accel
+from clid_ros.core.batch import fit_cloe_batch
 from clid_ros.core.closedloop import LoopData, simulate
 from clid_ros.core.errors import DataError, ModelError, ParameterError
 from clid_ros.core.estimators import (
@@ -385,7 +386,7 @@ def test_kernel_equals_reference_other_structures(
     traj = Estimator(cfg, setup.predictor_controller).run(data.y, data.r)
     ref_theta, _ = reference_closed_loop(
         alg, data.y, data.r, data.u, na, nb, d, setup.predictor_controller,
-        filter_after=cfg.filter_after_eff,
+        filter_after=cfg.filter_after_eff, lam1=cfg.schedule.lam1, lam0=cfg.schedule.lam0,
     )  # fmt: skip
     assert_allclose(traj.theta, ref_theta, atol=1e-8, rtol=0, err_msg=f"{alg} {structure}")
 
@@ -403,8 +404,9 @@ def test_kernel_equals_reference_actuator_injection(alg: str) -> None:
     est = Estimator(cfg, ctrl)
     traj = est.run(data.y, ru)
     ref_theta, _ = reference_closed_loop(
-        alg, data.y, ru, data.u, 2, 2, 0, ctrl, filter_after=cfg.filter_after_eff
-    )
+        alg, data.y, ru, data.u, 2, 2, 0, ctrl, filter_after=cfg.filter_after_eff,
+        lam1=cfg.schedule.lam1, lam0=cfg.schedule.lam0,
+    )  # fmt: skip
     assert_allclose(traj.theta, ref_theta, atol=1e-8, rtol=0, err_msg=f"{alg}, actuator")
     assert_allclose(est.theta[:4], THETA_TRUE, atol=0.1, err_msg="actuator injection estimate")
 
@@ -586,6 +588,23 @@ def test_xcloe_close_and_rls_biased_on_simubf(mc_simubf: list[tuple[RST, LoopDat
     # direct open-loop RLS on closed-loop data is biased (table: a1 = -1.3991)
     rls = mc_mean(mc_simubf, "rls")
     assert abs(rls[0] + 1.5) >= 0.08, f"open-loop RLS should be biased, mean a1 = {rls[0]}"
+
+
+@needs_numba
+def test_default_schedules_within_1_2_of_batch_cloe_on_simubf(
+    mc_simubf: list[tuple[RST, LoopData]],
+) -> None:
+    """Each CLOE-family algorithm with its default schedule (no schedule given) estimates a1, a2,
+    b1, b2 with an rmse over the seeds at most 1.2 times that of the batch closed-loop
+    output-error optimum on the same data (issue 11 item 4; measured ratios ≤ 1.06 here, X-CLOE
+    with a decreasing gain: 1.8)."""
+    batch = [fit_cloe_batch(d.y, d.r, ctrl, 2, 2, 0, theta0=THETA_TRUE)[0] for ctrl, d in mc_simubf]
+    ref = np.sqrt(np.mean((np.array(batch) - THETA_TRUE) ** 2, axis=0))
+    for alg in ("cloe", "fcloe", "afcloe", "xcloe"):
+        th = [identify(EstimatorConfig(alg, 2, 2, 0), ctrl, d.y, d.r, d.u, two_pass=alg == "fcloe")
+              [0].theta[:4] for ctrl, d in mc_simubf]  # fmt: skip
+        ratio = np.sqrt(np.mean((np.array(th) - THETA_TRUE) ** 2, axis=0)) / ref
+        assert np.all(ratio <= 1.2), f"{alg}: rmse / batch CL-OE rmse = {np.round(ratio, 2)}"
 
 
 @needs_numba
@@ -825,9 +844,10 @@ def test_nonfinite_y_skips_update_and_is_counted(alg: str, simubf3: tuple[Setup,
     assert est.counters()["skipped_nonfinite_y"] == n_skip
     assert est.counters()["updates"] == data.y.size - 1 - n_skip
     assert np.all(np.isfinite(traj.theta))
+    cfg = est.config
     ref_theta, _ = reference_closed_loop(
-        alg, y, data.r, data.u, 2, 2, 0, ctrl, filter_after=EstimatorConfig(alg, 2, 2, 0)
-        .filter_after_eff,
+        alg, y, data.r, data.u, 2, 2, 0, ctrl, filter_after=cfg.filter_after_eff,
+        lam1=cfg.schedule.lam1, lam0=cfg.schedule.lam0,
     )  # fmt: skip
     assert_allclose(traj.theta, ref_theta, atol=1e-8, rtol=0, err_msg=f"{alg}: skipping rule")
 

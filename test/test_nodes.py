@@ -316,8 +316,10 @@ def test_estimator_parameters_validated_at_start_and_runtime(tmp_path: Path) -> 
         with probe() as pr:
             res = _set_param(pr, "estimator", "lam1", 1.5)
             assert not res.successful and "lam1" in res.reason
-            res = _set_param(pr, "estimator", "lam0", 0.0)
+            res = _set_param(pr, "estimator", "lam0", -0.1)
             assert not res.successful
+            res = _set_param(pr, "estimator", "lam0", 0.0)  # 0: the algorithm's default
+            assert res.successful, res.reason
             res = _set_param(pr, "estimator", "lam1", 0.98)
             assert res.successful, res.reason
             res = _set_param(pr, "estimator", "fin", 10.0)  # read-only

@@ -15,7 +15,7 @@ import yaml
 from clid_ros import settings as st
 from clid_ros.bag.writer import DEFAULT_FLUSH_PERIOD
 from clid_ros.cli import build_parser, estimator_config
-from clid_ros.core.estimators import EstimatorConfig, GainSchedule
+from clid_ros.core.estimators import DEFAULT_SCHEDULES, EstimatorConfig, GainSchedule
 from clid_ros.core.scenarios import SCENARIOS, build
 from clid_ros.runtime import sched
 
@@ -86,7 +86,7 @@ def parse(*argv: str):  # type: ignore[no-untyped-def]
 
 def test_estimator_flags_keep_their_names_and_defaults() -> None:
     documented = {"algorithm": "afcloe", "na": None, "nb": None, "d": None, "nc": None,
-                  "fin": 1000.0, "lam1": 1.0, "lam0": 1.0, "trace": None, "trace_max": None,
+                  "fin": 1000.0, "lam1": None, "lam0": None, "trace": None, "trace_max": None,
                   "filter_after": None, "two_pass": False}  # fmt: skip
     for argv in (["identify", "f.csv"], ["launch"]):
         args = vars(parse(*argv))
@@ -121,6 +121,35 @@ def test_flags_give_the_estimator_configuration() -> None:
         estimator_config(parse("identify", "f.csv", "--lam1", "1.5"), {"na": 1, "nb": 1, "d": 0})
     with pytest.raises(CliError, match=r"^--fin: fin must be > 0"):
         estimator_config(parse("identify", "f.csv", "--fin", "-1"), {"na": 1, "nb": 1, "d": 0})
+
+
+def test_default_gain_schedule_depends_on_the_algorithm() -> None:
+    """lam1/lam0 not given (flag absent, parameter at 0): the algorithm's default schedule, the
+    same for clid (flags), the estimator node (parameters) and the core (no schedule given);
+    a given lam1 or lam0 wins, the other one stays the algorithm's."""
+    orders = {"na": 2, "nb": 2, "d": 0}
+    for alg, (lam1, lam0) in DEFAULT_SCHEDULES.items():
+        expected = GainSchedule(lam1=lam1, lam0=lam0)
+        cli = estimator_config(parse("identify", "f.csv", "--algorithm", alg), orders).schedule
+        node = st.estimator_config(st.from_params(st.EstimatorSettings, {"algorithm": alg}),
+                                   orders).schedule  # fmt: skip
+        core = EstimatorConfig(alg, 2, 2, 0).schedule
+        assert cli == node == core == expected == st.EstimatorSettings(algorithm=alg).schedule()
+    assert DEFAULT_SCHEDULES["xcloe"] == (0.99, 0.999)
+    assert set(DEFAULT_SCHEDULES.values()) - {(0.99, 0.999)} == {(1.0, 1.0)}
+    x = ("identify", "f.csv", "--algorithm", "xcloe")
+    assert estimator_config(parse(*x, "--lam1", "0.95"), orders).schedule == GainSchedule(
+        lam1=0.95, lam0=0.999
+    )
+    assert estimator_config(parse(*x, "--lam1", "1", "--lam0", "1"), orders).schedule == (
+        GainSchedule()
+    )
+    given = st.from_params(st.EstimatorSettings, {"algorithm": "xcloe", "lam0": 1.0})
+    assert st.estimator_config(given, orders).schedule == GainSchedule(lam1=0.99, lam0=1.0)
+    assert EstimatorConfig("xcloe", 2, 2, 0, schedule=GainSchedule()).schedule.kind == (
+        "decreasing gain"
+    )
+    assert EstimatorConfig("xcloe", 2, 2, 0).schedule.kind == "variable forgetting"
 
 
 def test_readme_lists_every_node_parameter() -> None:
