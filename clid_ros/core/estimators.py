@@ -142,14 +142,15 @@ class GainSchedule:
 #:   (N = 1024), 1.46 on 200 seeds, 1.25 at N = 256 and 1.79 at N = 8192 (50 seeds each). With
 #:   0.99/0.999: 0.89, 0.97, 0.89 and 1.05 (below 1: X-CLOE models the noise, the output-error
 #:   optimum does not). Faster forgetting measures better at N = 1024 (0.98/0.995: 0.81 on the
-#:   table) but worse on longer records (1.26 at N = 8192); slower forgetting the other way
-#:   (0.995/0.999: 1.06 at N = 256, 1.08 at N = 8192); CLID's usual 0.95/0.995 measures 1.00 on
-#:   the table and 1.41 at N = 8192 (20 seeds).
+#:   table) but worse on longer records (1.26 at N = 8192); slower forgetting measures worse on
+#:   short ones (0.995/0.999: 1.06 at N = 256) and no better on long ones (1.08 at N = 8192);
+#:   CLID's usual 0.95/0.995 measures 1.00 on the table and 1.41 at N = 8192 (20 seeds).
+#:   0.99/0.999 has the lowest worst ratio over N = 256, 1024 and 8192.
 #: * CLOE, F-CLOE, AF-CLOE: decreasing gain (worst ratio 1.10, 1.05, 1.09 on the table's
-#:   50 seeds; on seeds 50…199: 1.06, 1.02, 1.26, the last from AF-CLOE's b2 whatever the
-#:   schedule). No variable forgetting measures better by more than the seed-to-seed noise
+#:   50 seeds; on seeds 50…199: 1.06, 1.02, 1.26, the last AF-CLOE's b2, 1.24 at best
+#:   with any schedule). No variable forgetting measures better by more than the seed-to-seed noise
 #:   (0.03) on both seed sets; fixed forgetting 0.999 measures alike at N = 1024 but does not
-#:   converge (worst ratio 2.3 at N = 8192).
+#:   converge (worst ratio 2.3–2.8 at N = 8192, 20 seeds).
 #: * RLS: decreasing gain. Open-loop least squares is biased on closed-loop data (worst ratio
 #:   3.94; 3.93 at best with any schedule): it is the table's negative reference.
 DEFAULT_SCHEDULES: dict[str, tuple[float, float]] = {
