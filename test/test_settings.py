@@ -15,7 +15,7 @@ import yaml
 from clid_ros import settings as st
 from clid_ros.bag.writer import DEFAULT_FLUSH_PERIOD
 from clid_ros.cli import build_parser, estimator_config
-from clid_ros.core.estimators import DEFAULT_SCHEDULES, EstimatorConfig, GainSchedule
+from clid_ros.core.estimators import EstimatorConfig, GainSchedule
 from clid_ros.core.scenarios import SCENARIOS, build
 from clid_ros.runtime import sched
 
@@ -127,6 +127,8 @@ def test_default_gain_schedule_depends_on_the_algorithm() -> None:
     """lam1/lam0 not given (flag absent, parameter at 0): the algorithm's default schedule, the
     same for clid (flags), the estimator node (parameters) and the core (no schedule given);
     a given lam1 or lam0 wins, the other one stays the algorithm's."""
+    from clid_ros.core.estimators import DEFAULT_SCHEDULES
+
     orders = {"na": 2, "nb": 2, "d": 0}
     for alg, (lam1, lam0) in DEFAULT_SCHEDULES.items():
         expected = GainSchedule(lam1=lam1, lam0=lam0)
@@ -150,6 +152,22 @@ def test_default_gain_schedule_depends_on_the_algorithm() -> None:
         "decreasing gain"
     )
     assert EstimatorConfig("xcloe", 2, 2, 0).schedule.kind == "variable forgetting"
+
+
+def test_launch_passes_the_given_schedule_or_the_unset_value() -> None:
+    """``clid launch`` hands the estimator node ``lam1``/``lam0`` = 0 when not given (the node
+    resolves the algorithm's default like ``clid identify``), the flag's value when given."""
+    from clid_ros.launcher import make_plan
+
+    plan = make_plan(parse("launch", "--scenario", "simubf", "--algorithm", "xcloe"))
+    est = plan.nodes["estimator"]
+    assert (est["lam1"], est["lam0"]) == (0.0, 0.0)
+    node = st.estimator_config(st.from_params(st.EstimatorSettings, est), None)
+    assert node.schedule == GainSchedule(lam1=0.99, lam0=0.999)
+    plan = make_plan(parse("launch", "--scenario", "simubf", "--algorithm", "xcloe",
+                           "--lam1", "0.97", "--lam0", "1"))  # fmt: skip
+    est = plan.nodes["estimator"]
+    assert (est["lam1"], est["lam0"]) == (0.97, 1.0)
 
 
 def test_readme_lists_every_node_parameter() -> None:
