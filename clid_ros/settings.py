@@ -34,7 +34,13 @@ from typing import Any, TypeVar
 
 from . import wire
 from .core.errors import ParameterError
-from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule, default_schedule
+from .core.estimators import (
+    ALGORITHMS,
+    DEFAULT_SCHEDULES,
+    EstimatorConfig,
+    GainSchedule,
+    default_schedule,
+)
 from .core.excitation import HARMONIC_GRIDS
 from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
 from .runtime.sched import MAX_PRIORITY
@@ -297,6 +303,15 @@ class ExcitationSettings(LoopSettings):
         return {"excitation": over} if over else {}
 
 
+def _schedule_defaults(index: int) -> str:
+    """``xcloe 0.99, the others 1``: lam1 (``index`` 0) or lam0 (1) of
+    :data:`clid_ros.core.estimators.DEFAULT_SCHEDULES`, for the flags' help."""
+    vals = {alg: sch[index] for alg, sch in DEFAULT_SCHEDULES.items()}
+    common = max(set(vals.values()), key=list(vals.values()).count)
+    own = [f"{alg} {v:g}" for alg, v in vals.items() if v != common]
+    return ", ".join([*own, f"the others {common:g}"])
+
+
 @dataclass
 class EstimatorSettings:
     algorithm: str = setting("algorithm", "str", "afcloe", f"estimator: {' | '.join(ALGORITHMS)}",
@@ -324,13 +339,13 @@ class EstimatorSettings:
     lam1: float = setting("lam1", "float", 0.0, "forgetting factor lambda1 (0 = the "
                           "algorithm's default; runtime)", range=(0.0, 1.0), runtime=True,
                           flag="--lam1", commands=COMMANDS, unset=0.0,
-                          help="forgetting factor lambda1(0), (0,1] (default: the algorithm's, "
-                          "0.99 for xcloe, 1 = decreasing gain for the others)")  # fmt: skip
+                          help="forgetting factor lambda1(0), (0,1]; 1 = decreasing gain "
+                          f"(default: the algorithm's, {_schedule_defaults(0)})")  # fmt: skip
     lam0: float = setting("lam0", "float", 0.0, "variable-forgetting lambda0 (0 = the "
                           "algorithm's default; runtime)", range=(0.0, 1.0), runtime=True,
                           flag="--lam0", commands=COMMANDS, unset=0.0,
-                          help="variable-forgetting lambda0, (0,1] (default: the algorithm's, "
-                          "0.999 for xcloe, 1 for the others)")  # fmt: skip
+                          help="variable-forgetting lambda0, (0,1]; 1 = fixed lambda1 "
+                          f"(default: the algorithm's, {_schedule_defaults(1)})")  # fmt: skip
     trace_target: float = setting("trace_target", "float", 0.0,
                                   "constant-trace target (0 = off)", range=(0.0, 1e15),
                                   flag="--trace", commands=COMMANDS, unset=0.0,
