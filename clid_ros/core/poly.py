@@ -88,11 +88,26 @@ def delay_numerator(b: ArrayLike, d: int) -> FloatArray:
 
 
 def roots(p: ArrayLike) -> NDArray[np.complex128]:
-    """z-plane roots of ``p(z⁻¹)`` (zeros at the origin included, as ``numpy.roots`` of ``p``)."""
-    arr = trim(p)
+    """z-plane roots of ``p(z⁻¹)`` (zeros at the origin included, as ``numpy.roots`` of ``p``).
+
+    Raises ``ModelError`` (one line, naming the coefficients) for a polynomial with a non-finite
+    coefficient or one whose companion matrix overflows (a leading coefficient negligible
+    against the others), instead of LAPACK's ``LinAlgError``.
+    """
+    arr = np.asarray(p, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"roots: coefficients must be finite, got {arr[:8].tolist()}")
+    arr = trim(arr)
     if arr.size <= 1:
         return np.zeros(0, dtype=complex)
     # roots at z=0 come from trailing zeros that trim() removed; P(z^-1) has none by construction
+    lead = np.flatnonzero(arr)  # numpy.roots drops leading zeros (a numerator's delay)
+    core = arr[lead[0] :]
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        companion_row = core[1:] / core[0]
+    if not np.all(np.isfinite(companion_row)):
+        c0 = float(core[0])
+        raise ModelError(f"roots: leading coefficient {c0!r} negligible against the others")
     return np.roots(arr).astype(complex)
 
 

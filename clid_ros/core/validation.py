@@ -18,6 +18,19 @@ One call, :func:`validate`, returns every statistic with a pass/fail verdict per
 
 The thresholds of tests 3–5 are not in the seed; they are :class:`Thresholds` with documented
 defaults (the seed's good model has ν-gap 0.0105).
+
+*Bounded cost.* Tests 1, 2 and 5 (RN, loss, fit) are O(N) passes over all the data given
+(offline: the identifier's last ``history`` samples; live: the kept history of the periodic
+request). The identified closed loop of tests 3–4 (up to ``max_cl_order`` output-error fits,
+each tens of Levenberg–Marquardt iterations over its samples) runs on the last
+``oe_window`` samples only (:data:`OE_WINDOW`), so a validation costs a bounded amount whatever
+the history; live and offline share this one bound.
+
+*Scale safety.* RN, loss and fit are computed on data divided by powers of two
+(:func:`~clid_ros.core.batch.pow2_scale`), so values near the overflow scale neither overflow a
+square nor pass a test by overflow; a statistic that cannot be computed (non-finite prediction,
+``ŷ ≡ 0``) is NaN and its test fails. Data or a model that cannot be validated at all raise
+``DataError`` with one line.
 """
 
 from __future__ import annotations
@@ -31,8 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
 
-from .batch import closed_loop_output, fit_oe
-from .errors import DataError
+from .batch import closed_loop_output, fit_oe, pow2_scale
+from .errors import ClidError, DataError
 from .poly import (
     RST,
     FloatArray,
@@ -48,6 +61,10 @@ from .poly import (
 # |RN(i)| <= 2.17/sqrt(N), practical value 0.15
 RN_FACTOR = 2.17
 RN_PRACTICAL = 0.15
+
+#: samples (the last ones) on which the identified closed loop's output-error fits run; see
+#: README, "Reading the validation verdicts" for the measurement behind the value
+OE_WINDOW = 20_000
 
 
 @dataclass(frozen=True)
@@ -154,6 +171,10 @@ def verdict_rows(v: Mapping[str, Any]) -> list[VerdictRow]:
     return rows
 
 
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
 @dataclass
 class ValidationResult:
     """Everything :func:`validate` computes (JSON-able through :meth:`as_dict`)."""
@@ -179,21 +200,23 @@ class ValidationResult:
         return all(v == "pass" for v in self.verdicts.values())
 
     def as_dict(self) -> dict[str, Any]:
+        """The JSON form; a statistic that is not finite is ``None`` (``null``), never NaN."""
+
         def cplx(z: np.ndarray) -> list[list[float]]:
             return [[float(np.real(p)), float(np.imag(p))] for p in z]
 
         return {
             "samples": self.samples,
-            "rn": [float(x) for x in self.rn],
+            "rn": [_finite_or_none(x) for x in self.rn],
             "rn_threshold": self.rn_threshold,
             "rn_practical_threshold": RN_PRACTICAL,
-            "rn_max": self.rn_max,
-            "loss": self.loss,
-            "nu_gap": self.nu_gap,
+            "rn_max": _finite_or_none(self.rn_max),
+            "loss": _finite_or_none(self.loss),
+            "nu_gap": _finite_or_none(self.nu_gap),
             "poles_computed": cplx(self.poles_computed),
             "poles_identified": cplx(self.poles_identified),
-            "pole_distance": self.pole_distance,
-            "fit_percent": self.fit_percent,
+            "pole_distance": _finite_or_none(self.pole_distance),
+            "fit_percent": _finite_or_none(self.fit_percent),
             "verdicts": dict(self.verdicts),
             "thresholds": {
                 "nu_gap": self.thresholds.nu_gap,
@@ -280,12 +303,30 @@ def uncorrelation_test(eps: ArrayLike, yhat: ArrayLike, imax: int) -> FloatArray
     e = np.asarray(eps, dtype=float)
     yh = np.asarray(yhat, dtype=float)
     N = e.size
+    if not (np.all(np.isfinite(e)) and np.all(np.isfinite(yh))) or N == 0:
+        return np.full(imax + 1, math.nan)  # not computable: the test fails
+    # RN is invariant to scaling ε and ŷ: divide each by a power of two near its largest
+    # magnitude (exact) so that no square overflows (data near 1e308: no pass by overflow)
+    se, sy = pow2_scale(e), pow2_scale(yh)
+    e = e / se
+    e_raw2 = float(np.mean(e**2))
     e = e - e.mean()
+    yh = yh / sy
     out = np.zeros(imax + 1)
     e2 = float(np.mean(e**2))
     y2 = float(np.mean(yh**2))
-    # a residual at rounding level (noise-free data, exact model) is uncorrelated by definition
-    if e2 <= 1e-24 * max(y2, 1e-300) or y2 == 0.0:
+    if y2 == 0.0:
+        return np.full(imax + 1, math.nan)  # ŷ ≡ 0: RN is not defined
+    if e_raw2 == 0.0:
+        return out  # ε ≡ 0: an exact model
+    if e2 <= 1e-20 * e_raw2:
+        # ε is a constant offset ≥ 1e10 times its own variation: centring left rounding only
+        return np.full(imax + 1, math.nan)
+    # a residual at rounding level (noise-free data, exact model) is uncorrelated by definition:
+    # mean ε² ≤ 1e-24 mean ŷ² in the original units
+    if e2 == 0.0 or (
+        math.log(e2) + 2 * math.log(se) <= math.log(1e-24) + math.log(y2) + 2 * math.log(sy)
+    ):
         return out
     denom = math.sqrt(y2 * e2)
     for i in range(imax + 1):
@@ -307,12 +348,16 @@ def nu_gap(G1: TransferFunction, G2: TransferFunction, n_freq: int = 4096) -> fl
 
     ``δ_ν = max_ω |G1 − G2| / (√(1+|G1|²) √(1+|G2|²))`` when the winding condition
     ``wno(1 + G2* G1) + η(G1) − η(G2) − η0(G2) = 0`` holds (η: poles outside, η0: poles on the unit
-    circle), else 1 (Vinnicombe, IEEE TAC 38(9), 1993).
+    circle), else 1 (Vinnicombe, IEEE TAC 38(9), 1993). A frequency response that is not finite
+    on the grid (a coefficient overflow, a pole on it) gives 1, the largest distance.
     """
     w = np.linspace(0.0, 2 * math.pi, n_freq, endpoint=False) + math.pi / n_freq
-    g1 = G1.freqresp(w)
-    g2 = G2.freqresp(w)
-    f = 1.0 + np.conj(g2) * g1
+    with np.errstate(all="ignore"):
+        g1 = G1.freqresp(w)
+        g2 = G2.freqresp(w)
+        f = 1.0 + np.conj(g2) * g1
+    if not (np.all(np.isfinite(g1)) and np.all(np.isfinite(g2)) and np.all(np.isfinite(f))):
+        return 1.0
     if np.min(np.abs(f)) < 1e-12:
         return 1.0
     p1 = np.abs(G1.poles())
@@ -343,8 +388,10 @@ def pole_distance(
 
     Poles closer to the origin decay within a few samples, carry little of the output's energy and
     are poorly determined by the r → y fit, so they are left out of the distance (they are still
-    reported and plotted). ``inf`` if there is nothing to compare.
+    reported and plotted). ``inf`` if there is nothing to compare or a pole is not finite.
     """
+    if not (np.all(np.isfinite(computed)) and np.all(np.isfinite(identified))):
+        return math.inf
     dom = computed[np.abs(computed) >= min_magnitude]
     if dom.size == 0:
         dom = computed[np.argsort(-np.abs(computed))[:1]]
@@ -353,6 +400,37 @@ def pole_distance(
     cost = np.abs(dom[:, None] - identified[None, :])
     rows, cols = linear_sum_assignment(cost)
     return float(np.max(cost[rows, cols]))
+
+
+def _norm(x: FloatArray) -> float:
+    """``‖x‖`` without overflow of the squares (``inf`` only if the norm itself overflows)."""
+    s = pow2_scale(x)
+    with np.errstate(over="ignore"):
+        return float(np.linalg.norm(x / s)) * s
+
+
+def _centred_norm(x: FloatArray) -> float:
+    """``‖x − x̄‖``, scale-safe (:func:`_norm`); ``nan`` for non-finite ``x``."""
+    if not np.all(np.isfinite(x)):
+        return math.nan
+    s = pow2_scale(x)
+    xs = x / s
+    with np.errstate(over="ignore"):
+        return float(np.linalg.norm(xs - xs.mean())) * s
+
+
+def _mean_square(x: FloatArray) -> float:
+    """``1/N Σ x²``, scale-safe (``inf`` only if the value exceeds the float range)."""
+    if not np.all(np.isfinite(x)):
+        return math.nan
+    s = pow2_scale(x)
+    with np.errstate(over="ignore"):
+        return float(np.mean((x / s) ** 2)) * s * s
+
+
+def _ratio(a: float, b: float) -> float:
+    with np.errstate(all="ignore"):
+        return float(np.float64(a) / np.float64(b))
 
 
 def validate(
@@ -366,17 +444,37 @@ def validate(
     nb: int,
     d: int,
     thresholds: Thresholds | None = None,
+    oe_window: int = OE_WINDOW,
 ) -> ValidationResult:
     """All closed-loop validation statistics of model ``(A, B)`` under ``ctrl`` on data ``y, r``.
 
     ``ctrl`` is the controller as the predictor sees it (``T = S`` for actuator injection);
-    ``r`` is the excitation entering through ``T``.
+    ``r`` is the excitation entering through ``T``. RN, loss and fit use every sample given; the
+    identified closed loop (pole closeness, ν-gap) is fitted on the last ``oe_window`` samples
+    (:data:`OE_WINDOW`), which bounds the cost of a validation.
+
+    Raises
+    ------
+    DataError
+        One line: ``y``/``r`` not 1-D of equal length or not numbers, no finite excitation, fewer
+        than 10 finite samples or not more than the largest RN lag ``max(na, nb + d)``, orders or
+        ``oe_window`` out of range, or a model (``A``, ``B``, ``P = AS + BR``) that is not finite.
     """
     th = thresholds or Thresholds()
-    yy = np.asarray(y, dtype=float)
-    rr = np.asarray(r, dtype=float)
+    for name, val, low in (("na", na, 0), ("nb", nb, 0), ("d", d, 0), ("oe_window", oe_window, 10)):
+        if isinstance(val, bool) or not isinstance(val, int | np.integer) or val < low:
+            raise DataError(f"validation: {name} must be an integer >= {low}, got {val!r}")
+    try:
+        yy = np.asarray(y, dtype=float)
+        rr = np.asarray(r, dtype=float)
+        A_ = np.asarray(A, dtype=float)
+        B_ = np.asarray(B, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DataError(f"validation: y, r, A and B must be arrays of numbers ({exc})") from exc
     if yy.shape != rr.shape or yy.ndim != 1:
         raise DataError(f"y and r must be 1-D of equal length, got {yy.shape} and {rr.shape}")
+    if not (np.all(np.isfinite(A_)) and np.all(np.isfinite(B_))):
+        raise DataError("validation: the model has non-finite coefficients (diverged estimate)")
     ok = np.isfinite(yy) & np.isfinite(rr)
     if not np.any(np.isfinite(rr)):
         raise DataError("validation needs a finite excitation r")
@@ -385,39 +483,59 @@ def validate(
     N = int(np.sum(ok))
     if N < 10:
         raise DataError(f"validation needs at least 10 finite samples, got {N}")
-    A_ = np.asarray(A, dtype=float)
-    B_ = np.asarray(B, dtype=float)
-    yhat = closed_loop_output(A_, B_, ctrl, rr)
-    eps = np.where(ok, yy - yhat, 0.0)
+    imax = max(na, nb + d)
+    if imax >= N:
+        raise DataError(
+            f"validation: not enough data: {N} finite samples for RN lags up to "
+            f"max(na, nb + d) = {imax}"
+        )
+    P = char_poly(A_, B_, ctrl)
+    if not np.all(np.isfinite(P)):
+        raise DataError("validation: the closed-loop polynomial A S + B R overflows")
+    with np.errstate(all="ignore"):  # an unstable model's prediction may overflow: tests fail
+        yhat = closed_loop_output(A_, B_, ctrl, rr)
+        eps = np.where(ok, yy - yhat, 0.0)
     eps_v = eps[ok]
     yhat_v = yhat[ok]
-    imax = max(na, nb + d)
     rn = uncorrelation_test(eps_v, yhat_v, imax)
     rn_threshold = RN_FACTOR / math.sqrt(N)
     rn_max = float(np.max(np.abs(rn[1:]))) if imax >= 1 else 0.0
-    loss = float(np.mean(eps_v**2))
+    loss = _mean_square(eps_v)
     yv = yy[ok]
-    spread = float(np.linalg.norm(yv - yv.mean()))
-    fit = 100.0 * (1.0 - float(np.linalg.norm(eps_v)) / spread) if spread > 0 else -math.inf
+    spread = _centred_norm(yv)
+    if not math.isfinite(spread) or not np.all(np.isfinite(eps_v)):
+        fit = math.nan
+    else:
+        fit = 100.0 * (1.0 - _ratio(_norm(eps_v), spread)) if spread > 0 else -math.inf
 
-    P = char_poly(A_, B_, ctrl)
     computed = TransferFunction(pmul(B_, ctrl.T), P)
-    poles_c = roots(P)
+    try:
+        poles_c = roots(P)
+    except ClidError as exc:
+        raise DataError(f"validation: {exc}") from exc
     # identified closed loop r -> y: output-error fits of increasing order (capped: a DMC makes
     # deg P large), the order chosen by BIC = N log(loss) + k log(N)
     ident: TransferFunction | None = None
-    y_fill = np.where(ok, yy, yhat)  # missing y: the model's own prediction (no information)
+    # the fits run on the last oe_window samples (bounded cost); missing y: the model's own
+    # prediction (no information)
+    win = slice(max(0, yy.size - oe_window), yy.size)
+    y_fill = np.where(ok[win], yy[win], yhat[win])
+    r_win = rr[win]
+    n_win = int(np.sum(ok[win]))
     best = math.inf
     for n_cl in range(1, min(degree(P), th.max_cl_order) + 1):
         try:
-            cand = fit_oe(rr, y_fill, n_cl, n_cl, nk=d + 1)
-        except (DataError, np.linalg.LinAlgError, ValueError):
+            cand = fit_oe(r_win, y_fill, n_cl, n_cl, nk=d + 1)
+        except (ClidError, np.linalg.LinAlgError, ValueError):
             continue
-        if not (cand.loss > 0 and is_schur_stable(cand.tf.den)):
+        if not (0 < cand.loss < math.inf and is_schur_stable(cand.tf.den)):
             continue  # the true loop is stable: an unstable fit is an over-fit of the noise
-        if n_cl > 1 and _near_cancellation(cand.tf, th.cancellation_distance):
-            continue  # a pole-zero pair that (nearly) cancels: the data do not support the order
-        bic = N * math.log(cand.loss) + 2 * n_cl * math.log(N)
+        try:
+            if n_cl > 1 and _near_cancellation(cand.tf, th.cancellation_distance):
+                continue  # a pole-zero pair that (nearly) cancels: the data do not support it
+        except ClidError:
+            continue
+        bic = n_win * math.log(cand.loss) + 2 * n_cl * math.log(n_win)
         if bic < best:
             best, ident = bic, cand.tf
     if ident is not None:
