@@ -18,6 +18,7 @@ often each verdict passes over SEEDS noise seeds (N = 1024) with both codes, and
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import subprocess
@@ -31,10 +32,12 @@ TESTS = ("uncorrelation", "uncorrelation_practical", "pole_closeness", "nu_gap",
 
 
 def child_speed(samples: int, repeat: int) -> dict[str, object]:
-    from estimator_speed import simubf_data
-
+    import clid_ros
     from clid_ros.core.scenarios import build
     from clid_ros.core.validation import validate
+
+    # imported after clid_ros: estimator_speed puts its own checkout first on sys.path
+    simubf_data = importlib.import_module("estimator_speed").simubf_data
 
     truth = build("simubf").truth
     y, r, _u, ctrl = simubf_data(samples)
@@ -43,12 +46,14 @@ def child_speed(samples: int, repeat: int) -> dict[str, object]:
         t0 = time.perf_counter()
         v = validate(truth.A, truth.B, ctrl, y, r, na=2, nb=2, d=0)
         best = min(best, time.perf_counter() - t0)
-    return {"seconds": best, "verdicts": v.verdicts, "nu_gap": v.nu_gap}
+    code = str(Path(clid_ros.__file__).resolve().parents[1])
+    return {"seconds": best, "verdicts": v.verdicts, "nu_gap": v.nu_gap, "code": code}
 
 
 def child_verdicts(seeds: int) -> dict[str, object]:
     from simubf_table import ORDER, XCLOE_VF
 
+    import clid_ros
     from clid_ros.core.closedloop import simulate
     from clid_ros.core.estimators import EstimatorConfig, GainSchedule, identify
     from clid_ros.core.scenarios import build
@@ -67,7 +72,7 @@ def child_verdicts(seeds: int) -> dict[str, object]:
             est, _ = identify(cfg, ctrl, data.y, r, data.u, two_pass=alg == "fcloe")
             m = est.model()
             out[key].append(validate(m.A, m.B, ctrl, data.y, r, na=2, nb=2, d=0).verdicts)
-    return {"verdicts": out}
+    return {"verdicts": out, "code": str(Path(clid_ros.__file__).resolve().parents[1])}
 
 
 def run_child(code: Path, args: list[str]) -> dict:  # type: ignore[type-arg]
@@ -76,7 +81,10 @@ def run_child(code: Path, args: list[str]) -> dict:  # type: ignore[type-arg]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"child failed ({code}): {done.stderr.strip().splitlines()[-1:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    res = json.loads(done.stdout.strip().splitlines()[-1])
+    if Path(res["code"]) != code.resolve():
+        raise SystemExit(f"the child ran the code in {res['code']}, not {code}")
+    return res
 
 
 def main() -> None:

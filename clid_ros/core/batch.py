@@ -65,13 +65,13 @@ def _arx_init(u: FloatArray, y: FloatArray, nb: int, nf: int, nk: int) -> FloatA
     return np.concatenate([theta[nf:], _stabilise(f)[1:]])
 
 
-def _shifted(x: FloatArray, lags: range) -> FloatArray:
-    """Columns ``q⁻ᵏ x`` (zero before the first sample), ``k`` in ``lags``: an ``N × len(lags)``
-    array."""
-    out = np.zeros((x.size, len(lags)))
+def _shifted_into(out: FloatArray, x: FloatArray, lags: range, sign: float = 1.0) -> None:
+    """Fill column ``j`` of ``out`` with ``sign · q⁻ᵏ x`` (zero before the first sample) for the
+    ``j``-th ``k`` in ``lags``."""
+    n = x.size
     for j, k in enumerate(lags):
-        out[k:, j] = x[: x.size - k]
-    return out
+        out[:k, j] = 0.0
+        np.multiply(x[: n - k], sign, out=out[k:, j])
 
 
 def _check_signal(x: FloatArray, name: str) -> None:
@@ -114,7 +114,10 @@ def oe_jacobian(u: ArrayLike, yhat: ArrayLike, den: ArrayLike, nb: int, nk: int)
     nf = F.size - 1
     uf = np.asarray(lfilter([1.0], F, np.asarray(u, dtype=float)), dtype=float)
     yf = np.asarray(lfilter([1.0], F, np.asarray(yhat, dtype=float)), dtype=float)
-    return np.hstack([_shifted(uf, range(nk, nk + nb)), -_shifted(yf, range(1, nf + 1))])
+    J = np.empty((uf.size, nb + nf))
+    _shifted_into(J[:, :nb], uf, range(nk, nk + nb))
+    _shifted_into(J[:, nb:], yf, range(1, nf + 1), -1.0)
+    return J
 
 
 def fit_oe(u: ArrayLike, y: ArrayLike, nb: int, nf: int, nk: int = 1) -> OEFit:
@@ -146,17 +149,26 @@ def fit_oe(u: ArrayLike, y: ArrayLike, nb: int, nf: int, nk: int = 1) -> OEFit:
         den = np.concatenate([[1.0], theta[nb:]])
         return num, den
 
-    def resid(theta: FloatArray) -> FloatArray:
+    last: dict[str, FloatArray] = {}  # ŷ of the last residual: LM asks for J at that point
+
+    def predict(theta: FloatArray) -> FloatArray:
+        if "theta" in last and np.array_equal(last["theta"], theta):
+            return last["yhat"]
         num, den = model(theta)
-        out = lfilter(num, den, uu)
-        res = yy - out
+        out = np.asarray(lfilter(num, den, uu), dtype=float)
+        last["theta"], last["yhat"] = theta.copy(), out
+        return out
+
+    def resid(theta: FloatArray) -> FloatArray:
+        res = yy - predict(theta)
         if not np.all(np.isfinite(res)):
             return np.full_like(yy, 1e6)
         return np.asarray(res, dtype=float)
 
     def jac(theta: FloatArray) -> FloatArray:
-        num, den = model(theta)
-        J = -oe_jacobian(uu, lfilter(num, den, uu), den, nb, nk)
+        _, den = model(theta)
+        J = oe_jacobian(uu, predict(theta), den, nb, nk)
+        np.negative(J, out=J)  # the residual y − ŷ
         return J if np.all(np.isfinite(J)) else np.zeros_like(J)
 
     theta0 = _arx_init(uu, yy, nb, nf, nk)
@@ -194,7 +206,10 @@ def cloe_jacobian(
     yh = np.asarray(yhat, dtype=float)
     sy = np.asarray(lfilter(ctrl.S, P, yh), dtype=float)
     su = np.asarray(lfilter([1.0], P, lfilter(ctrl.T, [1.0], rr) - lfilter(ctrl.R, [1.0], yh)))
-    return np.hstack([-_shifted(sy, range(1, na + 1)), _shifted(su, range(d + 1, d + nb + 1))])
+    J = np.empty((rr.size, na + nb))
+    _shifted_into(J[:, :na], sy, range(1, na + 1), -1.0)
+    _shifted_into(J[:, na:], su, range(d + 1, d + nb + 1))
+    return J
 
 
 def fit_cloe_batch(
@@ -229,7 +244,8 @@ def fit_cloe_batch(
     def jac(theta: FloatArray) -> FloatArray:
         A, B = model(theta)
         yh = closed_loop_output(A, B, ctrl, rr)
-        J = -cloe_jacobian(A, B, ctrl, rr, yh, na, nb, d)
+        J = cloe_jacobian(A, B, ctrl, rr, yh, na, nb, d)
+        np.negative(J, out=J)  # the residual y − ŷ
         return J if np.all(np.isfinite(J)) else np.zeros_like(J)
 
     th0 = np.asarray(theta0, dtype=float)
