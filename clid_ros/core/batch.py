@@ -42,7 +42,8 @@ def _stabilise(f: FloatArray) -> FloatArray:
     mags = np.abs(rts)
     if np.all(mags < 1.0):
         return f
-    rts = np.where(mags >= 1.0, 0.98 / np.conj(rts), rts)
+    with np.errstate(divide="ignore", invalid="ignore"):  # the unused branch at z = 0
+        rts = np.where(mags >= 1.0, 0.98 / np.conj(rts), rts)
     return np.real(np.poly(rts))
 
 
@@ -176,10 +177,11 @@ def fit_oe(u: ArrayLike, y: ArrayLike, nb: int, nf: int, nk: int = 1) -> OEFit:
         resid, theta0, jac=jac, method="lm", x_scale="jac", max_nfev=200 * (nb + nf + 1)
     )
     num, den = model(sol.x)
-    num = num * (sy / su)
+    with np.errstate(over="ignore", invalid="ignore"):  # checked below
+        num = num * (sy / su)
+        loss = float(np.mean(sol.fun**2)) * sy * sy  # inf when it exceeds the float range
     if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
         raise DataError("the output-error fit overflows at the scale of the data")
-    loss = float(np.mean(sol.fun**2)) * sy * sy  # inf when the true loss exceeds the float range
     return OEFit(TransferFunction(num, den), loss, bool(sol.success))
 
 
