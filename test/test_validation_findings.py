@@ -1,6 +1,7 @@
 """Regression tests of the validation findings of issue 11's reliability campaign.
 
-Each failed on the code before the issue (commit ebf44ee) and passes now:
+Each failed on the code before the issue (commit ebf44ee) and passes now (the CLI guard of the
+1e308/inf file excepted, see its docstring):
 
 * ``fit_oe`` on ``y`` = 1e308 next to ``inf`` never returned (``lstsq`` of the ARX start,
   LAPACK ``DLASCL parameter number 4``);
@@ -147,3 +148,51 @@ def test_data_times_1e150_give_the_statistics_of_the_unscaled_data(
     assert_allclose(big.loss, ref.loss * 1e300, rtol=1e-9)
     assert_allclose(big.nu_gap, ref.nu_gap, rtol=1e-6, atol=1e-9)
     assert big.verdicts == ref.verdicts
+
+
+@pytest.fixture(scope="module")
+def simubf_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    csv = tmp_path_factory.mktemp("cli") / "x.csv"
+    subprocess.run([sys.executable, "-m", "clid_ros.cli", "simulate", "--scenario", "simubf",
+                    "--out", str(csv)], env=dict(os.environ, PYTHONPATH=str(REPO)), check=True,
+                   capture_output=True, timeout=120)  # fmt: skip
+    return csv
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        pytest.param({89: "1e308", 90: "inf"}, id="1e308-then-inf"),
+        pytest.param("na2000", id="na-2000-on-1024-samples"),
+    ],
+)
+def test_clid_identify_ends_with_one_line_in_finite_time(
+    tmp_path: Path, simubf_csv: Path, edit: dict[int, str] | str
+) -> None:
+    """The CLI repros of issue 11 (``clid simulate``, then the awk edit of the ``y`` column, or
+    ``--na 2000``): exit status 2 with one ``clid identify: error: …`` line, never a traceback
+    or a hang. ``--na 2000`` printed a ``ValueError`` traceback before; the 1e308/inf file
+    already ended at the estimator's divergence check before this issue's validation work (a
+    guard here: the hang itself is pinned by the ``fit_oe`` test above)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    cli = [sys.executable, "-m", "clid_ros.cli"]
+    csv = simubf_csv
+    extra: list[str] = []
+    if isinstance(edit, dict):
+        lines = csv.read_text().splitlines()
+        for row, value in edit.items():  # awk's NR counts the header as row 1
+            cells = lines[row].split(",")
+            cells[3] = value
+            lines[row] = ",".join(cells)
+        csv = tmp_path / "h.csv"
+        csv.write_text("\n".join(lines) + "\n")
+    else:
+        extra = ["--na", "2000"]
+    try:
+        out = subprocess.run([*cli, "identify", str(csv), "--scenario", "simubf", *extra],
+                             env=env, capture_output=True, text=True, timeout=120)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        pytest.fail("clid identify hangs")
+    err = out.stderr.strip().splitlines()
+    assert out.returncode == 2, out.stderr
+    assert len(err) == 1 and err[0].startswith("clid identify: error: "), out.stderr
