@@ -11,6 +11,7 @@ import copy
 import json
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -142,6 +143,44 @@ def decode_sample(data: bytes) -> tuple[int, dict[str, float]]:
     """``(stamp_ns, {name: value})`` of a serialised JointState (raw subscription), by the one
     decoder of :mod:`clid_ros.wire`."""
     return _DECODER.channels(data)
+
+
+class LogLimiter:
+    """Log once per kind, then a rate: the first event of a kind is logged at once, later ones
+    at most once per ``period`` seconds, with the number of events of that kind since the last
+    line (a flood of 33,000 duplicates is a handful of lines; the counters on ``/diagnostics``
+    keep the exact totals). :meth:`flush` (the diagnostics timer) logs what a period that has
+    ended left unsaid, so a burst's count is reported even if no later event comes."""
+
+    def __init__(self, emit: Callable[[str], None], period: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
+        self.emit = emit
+        self.period = period
+        self.clock = clock
+        #: kind -> [time of its last line, events not logged since, text of the last one]
+        self._kinds: dict[str, list[Any]] = {}
+
+    def __call__(self, kind: str, text: str) -> None:
+        now = self.clock()
+        st = self._kinds.get(kind)
+        if st is None:
+            self._kinds[kind] = [now, 0, text]
+            self.emit(text)
+            return
+        st[1] += 1
+        st[2] = text
+        if now - st[0] >= self.period:
+            self._say(st, now)
+
+    def _say(self, st: list[Any], now: float) -> None:
+        self.emit(f"{st[2]} [{st[1]} like it in the last {now - st[0]:.1f} s]")
+        st[0], st[1] = now, 0
+
+    def flush(self) -> None:
+        now = self.clock()
+        for st in self._kinds.values():
+            if st[1] and now - st[0] >= self.period:
+                self._say(st, now)
 
 
 def json_msg(obj: Any) -> String:

@@ -20,7 +20,6 @@ controller), and after ``samples`` samples the final result (``clid/estimator/re
 
 from __future__ import annotations
 
-import json
 import time
 from typing import Any
 
@@ -32,7 +31,8 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from .. import wire
-from ..core.errors import ClidError
+from ..core.description import parse_description
+from ..core.errors import ClidError, DataError
 from ..core.estimators import Estimator, EstimatorConfig
 from ..core.identification import result_dict
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
@@ -48,6 +48,8 @@ OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 LATENCY_KEEP = 200_000
+#: s between two log lines of the same kind of event (the first one is logged at once)
+LOG_PERIOD = 5.0
 
 
 class _NodeEvents(Events):
@@ -57,21 +59,16 @@ class _NodeEvents(Events):
         self.node = node
 
     def rejected(self, what: str, kind: str, stamp_ns: int | None, total: int) -> None:
-        self.node.get_logger().warning(
-            f"{what.replace('_', ' ')} sample on {kind} at stamp {stamp_ns} ns: ignored "
-            f"(total {total})"
-        )
+        self.node.warn(f"{what}:{kind}", f"{what.replace('_', ' ')} sample on {kind} at stamp "
+                       f"{stamp_ns} ns: ignored (total {total})")  # fmt: skip
 
     def gap(self, stamp_ns: int, missing: int) -> None:
-        self.node.get_logger().warning(
-            f"gap of {missing} sample(s) before stamp {stamp_ns} ns: fed as missing samples"
-        )
+        self.node.warn("gap", f"gap of {missing} sample(s) before stamp {stamp_ns} ns: fed as "
+                       "missing samples")  # fmt: skip
 
     def nonfinite(self, stamp_ns: int, y: float, r: float) -> None:
-        self.node.get_logger().warning(
-            f"non-finite sample at stamp {stamp_ns} ns (y={y}, r={r}): "
-            "skipped by the estimator (counted)"
-        )
+        self.node.warn("nonfinite", f"non-finite sample at stamp {stamp_ns} ns (y={y}, r={r}): "
+                       "skipped by the estimator (counted)")  # fmt: skip
 
     def estimate(self, stamp_ns: int, yhat: float, eps0: float, samples: int) -> None:
         self.node.on_estimate(stamp_ns, yhat, eps0, samples)
@@ -108,6 +105,13 @@ class EstimatorNode(Node):
         self._enc_theta = Float64MultiArrayEncoder("theta:", 0)
         self.n_latency = 0
         self.events = _NodeEvents(self)
+        #: every event the node logs as a warning goes through this: once per kind, then a rate
+        self.warn = c.LogLimiter(self.get_logger().warning, period=LOG_PERIOD)
+        #: serialised messages on clid/y, clid/u that are not a JointState (dropped), and
+        #: controller descriptions refused by parse_description (ignored)
+        self.bad_messages = 0
+        self.bad_descriptions = 0
+        self.description_error: str | None = None
 
         # the first log call (rclpy sets up its /rosout path then: ~60 ms measured) and the
         # kernel's loading (or compiling) happen now, before any subscription exists
@@ -210,15 +214,21 @@ class EstimatorNode(Node):
         self.start(rst, self.settings.injection or "setpoint", self.settings.sample_time)
 
     def on_description(self, msg: String) -> None:
+        """A description is checked as a whole (:func:`parse_description`); a bad one is
+        logged (ERROR), counted (``bad_descriptions``) and ignored: the estimator goes on with
+        the last good one (or keeps waiting for one)."""
         try:
-            desc = json.loads(msg.data)
-            rst_d = desc["rst"]
-            rst = RST.of(rst_d["R"], rst_d["S"], rst_d["T"])
-            inj = desc.get("injection", "setpoint")
-            ts = float(desc["sample_time"])
-        except (ValueError, KeyError, TypeError, ClidError) as exc:
-            self.fail(f"controller description unusable ({type(exc).__name__}: {exc})")
+            parsed = parse_description(msg.data)
+        except DataError as exc:
+            self.bad_descriptions += 1
+            self.description_error = str(exc)
+            keep = "the last good one kept" if self.ctrl_desc is not None else "still waiting"
+            self.get_logger().error(f"{exc}: ignored ({keep}; {self.bad_descriptions} refused)")
+            self.publish_diagnostics()
             return
+        desc, inj, ts = parsed.raw, parsed.injection, parsed.sample_time
+        assert parsed.rst is not None and ts is not None  # required by parse_description
+        rst = parsed.rst
         own = self.settings
         if own.injection and own.injection != inj:
             self.fail(f"inconsistent settings: estimator injection '{own.injection}' but the "
@@ -228,7 +238,7 @@ class EstimatorNode(Node):
             self.fail(f"inconsistent settings: estimator sample_time {own.sample_time} s but the "
                       f"controller runs at {ts} s")  # fmt: skip
             return
-        if not desc.get("linear", True):
+        if not parsed.linear:
             self.get_logger().warning(
                 "the controller is constrained/saturating: its RST is only the unconstrained "
                 "equivalent, estimates are biased whenever the constraints are active"
@@ -286,11 +296,23 @@ class EstimatorNode(Node):
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
         self._t_recv = time.time_ns()
-        self.add("y", *c.decode_sample(data))
+        self.on_sample("y", data)
 
     def on_u(self, data: bytes) -> None:
         self._t_recv = time.time_ns()
-        self.add("u", *c.decode_sample(data))
+        self.on_sample("u", data)
+
+    def on_sample(self, kind: str, data: bytes) -> None:
+        """Decode and add one serialised sample; bytes that are no JointState are counted
+        (``bad_messages``), logged once per topic then at a rate, and dropped."""
+        try:
+            stamp, vals = c.decode_sample(data)
+        except wire.WireError as exc:
+            self.bad_messages += 1
+            self.warn(f"bad_message:{kind}", f"bad message on {kind} ({len(data)} bytes): {exc}: "
+                      f"dropped (total {self.bad_messages})")  # fmt: skip
+            return
+        self.add(kind, stamp, vals)
 
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
         ident = self.ident
@@ -411,6 +433,9 @@ class EstimatorNode(Node):
         if self.error is not None:
             return ERROR, self.error
         if ident is None:
+            if self.description_error is not None:
+                return WARN, ("waiting for the controller description (last one refused: "
+                              f"{self.description_error})")  # fmt: skip
             return WARN, "waiting for the controller description"
         val = ident.last_validation
         if val is not None and not val.passed:
@@ -418,6 +443,9 @@ class EstimatorNode(Node):
             return WARN, f"validation fails: {', '.join(failed)}"
         if ident.bad_input_events:
             return WARN, f"{ident.bad_input_events} bad input event(s): see counters"
+        if self.bad_messages or self.bad_descriptions:
+            return WARN, (f"{self.bad_messages} bad message(s), {self.bad_descriptions} refused "
+                          "controller description(s): see counters")  # fmt: skip
         if val is None:
             return OK, f"estimating ({ident.samples} samples, not validated yet)"
         return OK, "all validation tests pass"
@@ -442,6 +470,8 @@ class EstimatorNode(Node):
                 kv += [(f"verdict_{k}", s) for k, s in v.verdicts.items()]
         else:
             kv += [("resets", 0), ("bad_input_events", 0)]
+        kv += [("bad_messages", self.bad_messages), ("bad_descriptions", self.bad_descriptions)]
+        self.warn.flush()
         st.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
                      for k, x in kv]  # fmt: skip
         arr = DiagnosticArray()
