@@ -5,7 +5,9 @@ What ``ros2 launch`` would do, without the launch package (not installable here)
 estimator's final result (``clid/estimator/result``), prints it (table, or ``--json`` in the shape
 of ``clid identify --json``) and stops every child with SIGINT (then SIGTERM, then SIGKILL after
 timeouts). Ctrl-C stops the children the same way. Exit status: 0 on success, 1 if the run did not
-complete (a node failed, or ``--timeout``), 130 on Ctrl-C.
+complete (a node failed, the estimator reported an error on its status — a divergence, an
+inconsistent controller: the run stops at once with that reason — or ``--timeout``), 130 on
+Ctrl-C.
 """
 
 from __future__ import annotations
@@ -289,6 +291,9 @@ def run_plan(
             if bad is not None:
                 error = (f"node '{bad.name}' exited with status {bad.proc.returncode}; "
                          f"last lines of {bad.log_path}:\n{bad.tail()}")  # fmt: skip
+                break
+            if watcher.status.get("error"):  # diverged, inconsistent controller: stopped
+                error = f"the estimator stopped: {watcher.status['error']}"
                 break
             if time.monotonic() - t0 > timeout:
                 error = f"timed out after {timeout:.0f} s (logs in {log_dir})"

@@ -206,6 +206,12 @@ class PlantSettings(LoopSettings):
         range=(0.0, 60.0))  # fmt: skip
 
 
+#: the range of the loop's signal levels a user may set at runtime (the controller's setpoint,
+#: the excitation's amplitude): wide for any physical unit, far from where the estimator's
+#: squares overflow (``setpoint = 1e308`` was accepted and made it diverge)
+RUNTIME_SIGNAL_RANGE = (-1e6, 1e6)
+
+
 def _unset(name: str, type_: str, what: str) -> Any:
     return setting(name, type_, None, what)
 
@@ -239,7 +245,7 @@ class ControllerSettings(LoopSettings):
     #: declared with the scenario's setpoint as its value when not given
     setpoint: float | None = setting("setpoint", "float", None, "reference value around which "
                                      "the excitation is applied (runtime)",
-                                     runtime=True)  # fmt: skip
+                                     range=RUNTIME_SIGNAL_RANGE, runtime=True)  # fmt: skip
 
     def controller_overrides(self) -> dict[str, Any]:
         """The scenario overrides of the set controller parameters (``{}`` if none)."""
@@ -273,7 +279,8 @@ class ExcitationSettings(LoopSettings):
                              "('' = the scenario's)", choices=("", *HARMONIC_GRIDS))  # fmt: skip
     #: declared with the scenario's amplitude as its value when not given
     amplitude: float | None = setting("amplitude", "float", None, "peak amplitude (runtime)",
-                                      range=(1e-12, 1e12), runtime=True)  # fmt: skip
+                                      range=(1e-12, RUNTIME_SIGNAL_RANGE[1]),
+                                      runtime=True)  # fmt: skip
     enabled: bool = setting("enabled", "bool", True, "excitation on/off (runtime)", runtime=True)
     lookahead: int = setting("lookahead", "int", 2048,
                              "lockstep: samples published ahead of the plant",

@@ -292,6 +292,7 @@ class EstimatorNode(Node):
             self.ident.halt(reason)
         self.get_logger().error(reason)
         self.publish_diagnostics()
+        self.publish_status()  # clid launch stops the run on it
 
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
