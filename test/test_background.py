@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -109,3 +110,67 @@ def test_core_does_no_os_scheduling() -> None:
     assert proc.returncode == 0, proc.stderr
     for f in core.glob("*.py"):
         assert "os.sched_" not in f.read_text(encoding="utf-8"), f.name
+
+
+def _children(pid: int) -> dict[int, str]:
+    """``{pid: command line}`` of the live (not zombie) children of process ``pid``."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "
+        if fields[0] != "Z" and int(fields[1]) == pid:
+            out[int(d.name)] = cmd
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+def test_sigkilled_estimator_leaves_no_child_behind(tmp_path: Path) -> None:
+    """SIGKILL of an estimator that validates in the background (as in a --realtime run): its
+    validation worker and multiprocessing's resource tracker end too (they stayed for minutes:
+    issue 11). Polls up to 30 s for them to go."""
+    import signal
+
+    from .rosutil import isolated_ros
+
+    with isolated_ros() as env, open(tmp_path / "estimator.log", "wb") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "clid_ros.nodes.run", "estimator", "--ros-args",
+             "-p", "scenario:=simubf", "-p", "validate_in_background:=true"],
+            stdout=log, stderr=subprocess.STDOUT, env=env,
+        )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        kids: dict[int, str] = {}
+        # the node starts its worker in its constructor (and waits for it to be up)
+        while time.monotonic() < deadline and proc.poll() is None:
+            kids = _children(proc.pid)
+            if any("spawn_main" in cmd for cmd in kids.values()):
+                break
+            time.sleep(0.1)
+        assert any("spawn_main" in cmd for cmd in kids.values()), (
+            kids, (tmp_path / "estimator.log").read_text())  # fmt: skip
+        kids = _children(proc.pid)  # the worker and the resource tracker
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(_alive(p) for p in kids):
+        time.sleep(0.1)
+    left = {p: cmd for p, cmd in kids.items() if _alive(p)}
+    for p in left:  # do not leave them to the next test
+        with contextlib.suppress(OSError):
+            os.kill(p, signal.SIGKILL)
+    assert not left, f"still alive 30 s after the node's SIGKILL: {left}"

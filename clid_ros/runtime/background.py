@@ -11,12 +11,24 @@ The worker yields to everything else: every one of its threads (the BLAS library
 runs under Linux ``SCHED_IDLE`` — it gets a core only when nothing else wants it; no privileges
 needed; ``nice 19`` where the policy is missing — on one CPU only (:func:`worker_cpus`), and
 BLAS is held to one thread.
+
+The worker dies with its node (:func:`die_with_parent`): a SIGKILLed estimator used to leave its
+worker (≈100 MB) and multiprocessing's resource tracker alive for minutes. The worker asks the
+kernel for SIGKILL when its parent dies (Linux ``prctl(PR_SET_PDEATHSIG)``) and also watches
+``os.getppid()`` from a thread (other systems, and the window before the ``prctl``). The resource
+tracker is started by the spawn itself (``popen_spawn_posix`` asks for its fd before launching
+any spawned child, and the pool's queues register their semaphores with it); it exits on its
+own once every process holding its pipe — the node and the worker — has gone, so the worker
+dying with the node is what ends it too (tested).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import os
+import signal
+import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Any
@@ -43,6 +55,39 @@ def worker_cpus() -> set[int] | None:
     return {max(allowed)} if len(allowed) > 1 else None
 
 
+#: ``prctl`` option: the signal this process gets when its parent dies (linux/prctl.h)
+PR_SET_PDEATHSIG = 1
+#: s between two looks at the parent's pid by the watchdog thread
+WATCHDOG_PERIOD = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(WATCHDOG_PERIOD)
+    os._exit(0)
+
+
+def die_with_parent(parent: int) -> None:
+    """Make this process end when process ``parent`` (the one that started it) ends: SIGKILL
+    from the kernel on Linux (``prctl(PR_SET_PDEATHSIG, SIGKILL)``, which needs no CPU time of
+    ours: the worker may sit under SCHED_IDLE), plus a daemon thread that exits once
+    ``os.getppid()`` is no longer ``parent`` (the parent died before the ``prctl``, or no
+    ``prctl``)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(0)
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True,
+                     name="parent-watchdog").start()  # fmt: skip
+
+
+def _start_worker(cpus: set[int] | None, parent: int) -> None:
+    """The worker's initializer: die with the node, then yield the CPU to everything else."""
+    die_with_parent(parent)
+    idle_every_thread(cpus)
+
+
 def _job(args: tuple[Any, ...], kw: dict[str, Any]) -> ValidationResult:
     return validate(*args, **kw)
 
@@ -57,8 +102,9 @@ class BackgroundValidator:
         with mock.patch.dict(os.environ, WORKER_ENV):  # inherited by the worker spawned here
             ctx = multiprocessing.get_context("spawn")
             self.cpus = worker_cpus()
-            self.pool = ProcessPoolExecutor(max_workers=1, initializer=idle_every_thread,
-                                            initargs=(self.cpus,), mp_context=ctx)  # fmt: skip
+            self.pool = ProcessPoolExecutor(max_workers=1, initializer=_start_worker,
+                                            initargs=(self.cpus, os.getpid()),
+                                            mp_context=ctx)  # fmt: skip
             self.pool.submit(int).result(timeout=120)  # the worker is up (imports done)
         self.pending: tuple[Any, Future[ValidationResult]] | None = None
         self.skipped = 0
