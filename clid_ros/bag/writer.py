@@ -4,11 +4,19 @@ Messages go into chunks that are closed and flushed to the file at least every
 ``flush_period`` seconds of log time (and by the recorder's timer while no message comes), so a
 SIGKILL loses at most that much data; :meth:`BagWriter.close` (SIGINT / SIGTERM) writes the
 summary section and the ``rosbag2`` metadata record, leaving a complete, indexed file.
+
+A write that fails (disk full: ``ENOSPC``; any ``OSError``) raises :class:`BagError` with one
+line naming the file and the errno; the writer is then failed: later calls raise the same error,
+:meth:`BagWriter.close` only releases the file (what was flushed before stays readable, as after
+a crash).
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -73,6 +81,21 @@ class BagWriter:
         self._unflushed = 0
         self._sequence = 0
         self._closed = False
+        #: the one-line reason of the first failed write (the writer is unusable after it)
+        self.failed: str | None = None
+
+    @contextlib.contextmanager
+    def _io(self, what: str) -> Iterator[None]:
+        """File operations: an ``OSError`` becomes a one-line :class:`BagError` (file, errno)."""
+        if self.failed is not None:
+            raise BagError(self.failed)
+        try:
+            yield
+        except OSError as exc:
+            code = errno.errorcode.get(exc.errno or 0, "?")
+            self.failed = (f"{self.path}: {what} failed: {code} (errno {exc.errno}): "
+                           f"{exc.strerror or exc}")  # fmt: skip
+            raise BagError(self.failed) from exc
 
     def __enter__(self) -> BagWriter:
         return self
@@ -87,6 +110,10 @@ class BagWriter:
         """Register a channel (and its schema once per type); returns the channel id."""
         if name in self._topics:
             return self._topics[name].channel_id
+        with self._io("writing the channel of " + name):
+            return self._add_topic(name, type_name, qos_profiles)
+
+    def _add_topic(self, name: str, type_name: str, qos_profiles: list[dict[str, Any]]) -> int:
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
                 name=type_name, encoding="ros2msg", data=schema_text(type_name).encode()
@@ -105,8 +132,10 @@ class BagWriter:
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int) -> None:
         """One serialised (CDR) message; times are integer nanoseconds."""
         t = self._topics[topic]
-        self._writer.add_message(channel_id=t.channel_id, log_time=log_time, data=data,
-                                 publish_time=publish_time, sequence=self._sequence)  # fmt: skip
+        with self._io("write"):
+            self._writer.add_message(channel_id=t.channel_id, log_time=log_time, data=data,
+                                     publish_time=publish_time,
+                                     sequence=self._sequence)  # fmt: skip
         self._sequence += 1
         t.count += 1
         self._unflushed += 1
@@ -122,9 +151,10 @@ class BagWriter:
         """Close the open chunk and push it to the file (and to the disk with ``fsync``)."""
         if self._closed or not self._unflushed:
             return
-        self._writer.flush()
-        if self.fsync:
-            os.fsync(self._fh.fileno())
+        with self._io("flush"):
+            self._writer.flush()
+            if self.fsync:
+                os.fsync(self._fh.fileno())
         self._unflushed = 0
         self._last_flush = self._last if now is None else now
 
@@ -160,10 +190,21 @@ class BagWriter:
         """Write the rosbag2 metadata and the summary section; the file is complete after this."""
         if self._closed:
             return
-        self._writer.add_metadata("rosbag2", {"serialized_metadata": self.rosbag2_metadata()})
-        self._writer.finish()
-        self._fh.flush()
-        if self.fsync:
-            os.fsync(self._fh.fileno())
-        self._fh.close()
-        self._closed = True
+        if self.failed is not None:  # only release the file: nothing more can be written
+            self._closed = True
+            with contextlib.suppress(OSError):
+                self._fh.close()
+            return
+        try:
+            with self._io("close"):
+                self._writer.add_metadata(
+                    "rosbag2", {"serialized_metadata": self.rosbag2_metadata()}
+                )
+                self._writer.finish()
+                self._fh.flush()
+                if self.fsync:
+                    os.fsync(self._fh.fileno())
+        finally:
+            self._closed = True
+            with contextlib.suppress(OSError):
+                self._fh.close()

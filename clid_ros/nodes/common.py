@@ -367,6 +367,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         pass
     finally:
         if node is not None:
-            node.destroy_node()
+            node.destroy_node()  # may fail the node (a recorder's last write): exit_code again
+            code = code or int(getattr(node, "exit_code", 0))
         rclpy.try_shutdown()
     return code

@@ -9,6 +9,9 @@ publishers found in the graph) goes into the channel metadata.
 Crash safety: chunks are flushed to the file at least every ``flush_period`` seconds (0.5 s by
 default), also when no message arrives, so a SIGKILL loses at most the last second; SIGINT / SIGTERM
 close the file with its summary section and the ``rosbag2`` metadata record.
+
+A write that fails (disk full) ends the node: one ERROR line naming the file and the errno,
+the file released (what was flushed stays readable), exit status 1 — ``clid launch`` reports it.
 """
 
 from __future__ import annotations
@@ -56,6 +59,8 @@ class RecorderNode(Node):
                                 flush_period=flush, fsync=rs.fsync)  # fmt: skip
         self.received: dict[str, int] = {t: 0 for t in wanted}
         self.closed = False
+        self.error: str | None = None
+        self.exit_code = 0
         for topic in wanted:
             spec = CLID_TOPICS[topic]
             self.create_subscription(TYPE_CLASSES[spec.type_name], topic,
@@ -69,32 +74,61 @@ class RecorderNode(Node):
 
     def _callback(self, topic: str, type_name: str) -> Any:
         def cb(data: bytes) -> None:
+            if self.error is not None:
+                return
             now = self.get_clock().now().nanoseconds
-            if topic not in self.writer.counts:
-                infos = self.get_publishers_info_by_topic(topic)
-                self.writer.add_topic(
-                    topic, type_name, [profile_dict(c.qos_data(i.qos_profile)) for i in infos]
-                )
-            stamp = wire.header_stamp_ns(data) if type_name in wire.STAMPED_TYPES else None
-            self.writer.write(topic, bytes(data), now, stamp if stamp is not None else now)
             self.received[topic] += 1
+            try:
+                if topic not in self.writer.counts:
+                    infos = self.get_publishers_info_by_topic(topic)
+                    self.writer.add_topic(
+                        topic, type_name, [profile_dict(c.qos_data(i.qos_profile)) for i in infos]
+                    )
+                stamp = wire.header_stamp_ns(data) if type_name in wire.STAMPED_TYPES else None
+                self.writer.write(topic, bytes(data), now, stamp if stamp is not None else now)
+            except BagError as exc:
+                self.fail(exc)
 
         return cb
 
     def periodic_flush(self) -> None:
-        self.writer.flush(self.get_clock().now().nanoseconds)
+        if self.error is not None:
+            return
+        try:
+            self.writer.flush(self.get_clock().now().nanoseconds)
+        except BagError as exc:
+            self.fail(exc)
+
+    def fail(self, exc: BagError) -> None:
+        """A write failed: say it once, release the file, stop the node with status 1."""
+        self.error = str(exc)
+        self.get_logger().error(f"{exc}: recording stopped")
+        self.close()
+        self.exit_code = 1
+        self.done = True
 
     def publish_status(self) -> None:
         self.pub_status.publish(c.json_msg({
-            "node": "recorder", "state": "closed" if self.closed else "recording",
+            "node": "recorder",
+            "state": "failed" if self.error else "closed" if self.closed else "recording",
+            "error": self.error,
             "received": self.received, "written": self.writer.counts,
             "path": str(self.writer.path),
         }))  # fmt: skip
 
     def close(self) -> None:
-        if not self.closed:
+        if self.closed:
+            return
+        self.closed = True
+        try:
             self.writer.close()
-            self.closed = True
+        except BagError as exc:
+            if self.error is None:
+                self.error = str(exc)
+                self.exit_code = 1
+                self.get_logger().error(f"{exc}: the file has no summary section")
+            return
+        if self.error is None:
             self.get_logger().info(f"closed {self.writer.path}: {self.writer.counts}")
 
     def destroy_node(self) -> None:
