@@ -184,9 +184,11 @@ class _Cursor:
 
 
 def _parse_joint_state(
-    buf: bytes,
+    buf: bytes, *, velocity: bool = True
 ) -> tuple[int, list[str], tuple[float, ...], tuple[float, ...]]:
-    """Field by field: ``(stamp_ns, name, position, velocity)`` (effort is not read)."""
+    """Field by field: ``(stamp_ns, name, position, velocity)`` (effort is not read; nor is
+    velocity unless ``velocity``: what :meth:`JointStateDecoder.decode` reads, so that its
+    fast path and this one accept the same bytes)."""
     try:
         c = _Cursor(buf)
         sec, nsec = _TIME.unpack_from(buf, c.pos)
@@ -194,10 +196,10 @@ def _parse_joint_state(
         c.string()  # frame_id
         names = [c.string() for _ in range(c.u32())]
         position = c.f64_seq()
-        velocity = c.f64_seq()
+        vel = c.f64_seq() if velocity else ()
     except (struct.error, UnicodeDecodeError, ValueError, WireError) as exc:
         raise WireError(f"corrupt JointState message ({exc})") from exc
-    return _stamp(sec, nsec), names, position, velocity
+    return _stamp(sec, nsec), names, position, vel
 
 
 def _positions_layout(buf: bytes) -> tuple[tuple[tuple[int, bytes], ...], int, int] | None:
@@ -261,7 +263,7 @@ class JointStateDecoder:
             for key, off, names, vals in self._layouts:
                 if len(buf) >= off + vals.size and all(buf.startswith(b, o) for o, b in key):
                     return _stamp(*_TIME.unpack_from(buf, 4)), names, vals.unpack_from(buf, off)
-        stamp, names_l, pos, _ = _parse_joint_state(buf)
+        stamp, names_l, pos, _ = _parse_joint_state(buf, velocity=False)
         names = tuple(names_l)
         if len(self._layouts) < self.MAX_LAYOUTS:
             layout = _positions_layout(buf)
