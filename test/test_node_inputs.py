@@ -187,3 +187,33 @@ def test_a_flood_of_duplicates_logs_once_then_a_rate(tmp_path: Path) -> None:
     assert code == 0, text
     lines = [ln for ln in text.splitlines() if "duplicates sample on y" in ln]
     assert 1 <= len(lines) <= 10, len(lines)
+
+
+def test_controller_and_plant_drop_bad_bytes_too(tmp_path: Path) -> None:
+    """The same policy in the other nodes that decode loop samples: the controller (clid/y,
+    clid/excitation) and the plant (clid/u) log the bad message and run on."""
+    procs = {n: start_node(n, "scenario:=simubf", log=tmp_path / f"{n}.log")
+             for n in ("controller", "plant")}  # fmt: skip
+    try:
+        with probe() as pr:
+            pubs = {t: pr.publisher(JointState, t, c.LOOP_QOS)
+                    for t in (c.TOPIC_Y, c.TOPIC_X, c.TOPIC_U)}  # fmt: skip
+            pr.wait_for(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()),
+                        30, "the controller and the plant")  # fmt: skip
+            for pub in pubs.values():
+                for raw in bad_joint_states():
+                    pub.publish(raw)
+
+            def logged() -> bool:
+                text = {n: (tmp_path / f"{n}.log").read_text() for n in procs}
+                return ("bad message on y" in text["controller"]
+                        and "bad message on excitation" in text["controller"]
+                        and "bad message on u" in text["plant"])  # fmt: skip
+
+            pr.wait_for(logged, 30, "the bad messages logged")
+            assert all(p.poll() is None for p in procs.values())
+    finally:
+        codes = {n: stop(p) for n, p in procs.items()}
+    for n, code in codes.items():
+        text = (tmp_path / f"{n}.log").read_text()
+        assert code == 0 and "Traceback" not in text, text

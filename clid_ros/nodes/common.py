@@ -183,6 +183,28 @@ class LogLimiter:
                 self._say(st, now)
 
 
+class LoopDecoder:
+    """A node's decoder of loop samples (raw subscriptions): bytes that are no JointState are
+    counted (:attr:`bad`), logged through ``warn`` (a :class:`LogLimiter`: once per topic, then
+    at a rate) and dropped — never fatal (issue 11: a malformed message used to end the node
+    with a traceback)."""
+
+    def __init__(self, warn: LogLimiter) -> None:
+        self.decoder = wire.JointStateDecoder()
+        self.warn = warn
+        self.bad = 0
+
+    def channels(self, topic: str, data: bytes) -> tuple[int, dict[str, float]] | None:
+        """``(stamp_ns, {name: value})``, or None for bytes that are no JointState."""
+        try:
+            return self.decoder.channels(data)
+        except wire.WireError as exc:
+            self.bad += 1
+            self.warn(f"bad_message:{topic}", f"bad message on {topic} ({len(data)} bytes): "
+                      f"{exc}: dropped (total {self.bad})")  # fmt: skip
+            return None
+
+
 def json_msg(obj: Any) -> String:
     m = String()
     m.data = json.dumps(obj)

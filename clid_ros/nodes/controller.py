@@ -48,7 +48,8 @@ class ControllerNode(Node):
         self.setpoint = float(cs.setpoint)
         c.watch_settings(self, cs, self._apply_settings)
         self.loop = ControllerStep(s.controller, s.injection, self.setpoint)
-        self.decoder = wire.JointStateDecoder()
+        #: bytes on clid/y, clid/excitation that are no JointState: counted, logged, dropped
+        self.decoder = c.LoopDecoder(c.LogLimiter(self.get_logger().warning))
         self.encoder = wire.JointStateEncoder(wire.U_CHANNELS)
         self.ts_ns = c.seconds_to_ns(s.sample_time)
         self.pending_y: dict[int, float] = {}
@@ -87,12 +88,18 @@ class ControllerNode(Node):
 
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
-        stamp, vals = self.decoder.channels(data)
+        got = self.decoder.channels("y", data)
+        if got is None:
+            return
+        stamp, vals = got
         self.pending_y[stamp] = vals.get("y", math.nan)
         self.flush()
 
     def on_x(self, data: bytes) -> None:
-        stamp, vals = self.decoder.channels(data)
+        got = self.decoder.channels("excitation", data)
+        if got is None:
+            return
+        stamp, vals = got
         x = vals.get("x", math.nan)
         if self.mode == "realtime":
             if self.x_ahead and stamp <= self.x_ahead[-1][0]:

@@ -107,9 +107,9 @@ class EstimatorNode(Node):
         self.events = _NodeEvents(self)
         #: every event the node logs as a warning goes through this: once per kind, then a rate
         self.warn = c.LogLimiter(self.get_logger().warning, period=LOG_PERIOD)
-        #: serialised messages on clid/y, clid/u that are not a JointState (dropped), and
+        #: the samples' decoder: it counts (and drops) the messages that are no JointState
+        self.decoder = c.LoopDecoder(self.warn)
         #: controller descriptions refused by parse_description (ignored)
-        self.bad_messages = 0
         self.bad_descriptions = 0
         self.description_error: str | None = None
 
@@ -306,14 +306,9 @@ class EstimatorNode(Node):
     def on_sample(self, kind: str, data: bytes) -> None:
         """Decode and add one serialised sample; bytes that are no JointState are counted
         (``bad_messages``), logged once per topic then at a rate, and dropped."""
-        try:
-            stamp, vals = c.decode_sample(data)
-        except wire.WireError as exc:
-            self.bad_messages += 1
-            self.warn(f"bad_message:{kind}", f"bad message on {kind} ({len(data)} bytes): {exc}: "
-                      f"dropped (total {self.bad_messages})")  # fmt: skip
-            return
-        self.add(kind, stamp, vals)
+        got = self.decoder.channels(kind, data)
+        if got is not None:
+            self.add(kind, *got)
 
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
         ident = self.ident
@@ -428,6 +423,11 @@ class EstimatorNode(Node):
         self.publish_status()
         self.get_logger().info(f"final estimate after {ident.samples} samples: "
                                f"theta = {res['theta']}")  # fmt: skip
+
+    @property
+    def bad_messages(self) -> int:
+        """Messages on clid/y, clid/u that were no JointState (dropped)."""
+        return self.decoder.bad
 
     def level(self) -> tuple[bytes, str]:
         ident = self.ident

@@ -55,7 +55,8 @@ class PlantNode(Node):
         self.k = 0
         self.started = False
         self.loop = PlantStep(self.setup.plant)
-        self.decoder = wire.JointStateDecoder()
+        #: bytes on clid/u that are no JointState: counted (status bad_messages), dropped
+        self.decoder = c.LoopDecoder(c.LogLimiter(self.get_logger().warning))
         self.encoder = wire.JointStateEncoder(wire.Y_CHANNELS)
         self.late_u = 0
         self.unexpected_u = 0
@@ -101,7 +102,7 @@ class PlantNode(Node):
         self.pub_status.publish(c.json_msg({
             "node": "plant", "state": state, "sample": self.k, "samples": self.samples,
             "bad_u": self.loop.nonfinite_u, "late_u": self.late_u,
-            "unexpected_u": self.unexpected_u,
+            "unexpected_u": self.unexpected_u, "bad_messages": self.decoder.bad,
             "t0_ns": self.t0_ns if self.rt_started else None,
         }))  # fmt: skip
 
@@ -134,7 +135,10 @@ class PlantNode(Node):
         self.publish_y(0)
 
     def on_u(self, data: bytes) -> None:
-        stamp, vals = self.decoder.channels(data)
+        got = self.decoder.channels("u", data)
+        if got is None:
+            return
+        stamp, vals = got
         u = vals.get("u", math.nan)
         if self.mode == "realtime":
             with self._lock:
