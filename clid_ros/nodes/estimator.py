@@ -349,7 +349,7 @@ class EstimatorNode(Node):
         try:
             val = request.run()
         except ClidError as exc:
-            self.get_logger().warning(f"validation not possible yet: {exc}")
+            self.warn("validation", f"validation not possible yet: {exc}")
             return
         self.publish_validation(val, request.stamp_ns)
 
@@ -361,7 +361,7 @@ class EstimatorNode(Node):
             return
         stamp, val, error = done
         if error is not None:
-            self.get_logger().warning(f"validation not possible yet: {error}")
+            self.warn("validation", f"validation not possible yet: {error}")
             return
         assert val is not None
         self.publish_validation(val, stamp)
