@@ -11,7 +11,7 @@ import math
 from typing import Any
 
 import pytest
-from hypothesis import assume, given
+from hypothesis import given
 from hypothesis import strategies as st
 
 from clid_ros import wire
@@ -141,7 +141,7 @@ def test_nesting_is_bounded_before_parsing(depth: int, pair: str) -> None:
 @pytest.mark.property
 @given(st.text(alphabet='[]{}"\\ a', max_size=60))
 def test_brackets_in_strings_do_not_count(text: str) -> None:
-    assume('"' not in text and "\\" not in text)
+    """Brackets, quotes and backslashes inside a string (json.dumps escapes the last two)."""
     assert nesting_depth(json.dumps({"s": text}).encode()) == 1
 
 
