@@ -46,7 +46,7 @@ def test_chunk_walk_yields_what_the_mcap_library_reads(path: Path) -> None:
     assert rep.complete and rep.messages == len(ours)
 
 
-def test_a_damaged_chunk_is_reported_not_decoded(tmp_path: Path) -> None:
+def test_a_damaged_chunk_is_reported_and_skipped_not_decoded(tmp_path: Path) -> None:
     path = tmp_path / "plain.mcap"
     enc = JointStateEncoder(["y"])
     with BagWriter(path, compression="none", chunk_size=4096) as w:
@@ -62,10 +62,15 @@ def test_a_damaged_chunk_is_reported_not_decoded(tmp_path: Path) -> None:
     bad.write_bytes(bytes(blob))
     rep = ReadReport(path=bad, size=0)
     got = list(iter_raw(bad, report=rep))
-    assert not rep.complete and "damaged" in (rep.error or "")
-    assert 0 < len(got) < 1000  # the chunks before the damaged one, nothing after
+    assert not rep.complete and rep.error is None
+    assert len(rep.damage) == 1 and "unreadable (its data are damaged" in rep.damage[0]
+    assert "CRC mismatch" in rep.damage[0]
     values = [JointStateDecoder().decode(m[4])[2][0] for m in got]
-    assert values == [float(k) for k in range(len(got))]  # and nothing corrupt among them
+    # the damaged chunk is skipped, the chunks before and after it are read, nothing corrupt
+    assert 0 < len(got) < 2000 and 1000.0 not in values
+    lost = sorted(set(range(2000)) - {int(v) for v in values})
+    assert lost == list(range(lost[0], lost[-1] + 1)) and lost[0] <= 1000 <= lost[-1]
+    assert values == [float(k) for k in range(2000) if k not in lost]
 
 
 # -- pairing: numpy for the regular case, the aligner for everything, same result ---------------

@@ -56,6 +56,8 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
         "profile": report.profile,
         "complete": report.complete,
         "status": report.describe(),
+        "damage": list(report.damage) or None,
+        "chunks": report.chunks,
         "messages": report.messages,
         "duration_s": (last - first) / 1e9 if first is not None and last is not None else 0.0,
         "start_ns": first,

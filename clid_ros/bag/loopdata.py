@@ -60,6 +60,9 @@ def _check_type(topic: str, type_name: str, expected: str) -> None:
 
 def _check_topics(path: Path, report: ReadReport) -> None:
     missing = [t for t in (Y, U) if t not in report.topics]
+    if missing and (report.damage or report.error):
+        raise BagError(f"{path}: the recording is {report.describe()}; no "
+                       f"{' and no '.join(missing)} topic could be read")  # fmt: skip
     if missing:
         raise BagError(f"{path}: the recording has no {' and no '.join(missing)} topic "
                        f"(topics: {', '.join(sorted(report.topics)) or 'none'})")  # fmt: skip
@@ -118,6 +121,10 @@ def read_head(path: Path) -> RecordingHead:
             raise BagError(f"{path}: controller description has a bad sample_time") from exc
     else:
         _check_topics(path, report)  # the whole file was read: say what is missing first
+        if report.damage:
+            raise BagError(f"{path}: the recording is {report.describe()}; its controller "
+                           "description was not read (a damaged recording is not identified "
+                           "without it)")  # fmt: skip
         y_stamps = np.unique(np.asarray(stamps, dtype=np.int64))
         if y_stamps.size < 2:
             raise BagError(f"{path}: cannot infer the sample time (no controller description)")
@@ -296,6 +303,7 @@ class LoopRecording:
             "controller_description": desc,
             "recording_complete": rep.complete,
             "read_report": rep.describe(),
+            "damage": list(rep.damage) or None,
             "alignment": alignment,
             "topics": {k: {"type": v[0], "messages": v[1]} for k, v in rep.topics.items()},
         }

@@ -30,8 +30,10 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Header, Metadata, Schema
 
 from .errors import BagError
+from .integrity import ChunkSeen, check_chunks, read_summary
 
 MAGIC = b"\x89MCAP0\r\n"
+_KNOWN_OPCODES = frozenset(int(op) for op in Opcode)
 
 
 @dataclass(frozen=True)
@@ -55,8 +57,16 @@ class ReadReport:
     profile: str = ""
     topics: dict[str, list[Any]] = field(default_factory=dict)  # name -> [type, count]
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    #: what the cross-checks of :mod:`.integrity` found (empty: none)
+    damage: list[str] = field(default_factory=list)
+    chunks: int = 0  # chunks read
 
     def describe(self) -> str:
+        if self.damage:
+            where = (f"; reading stopped: {self.error}" if self.error and not self.data_complete
+                     else "")  # fmt: skip
+            return (f"damaged: {'; '.join(self.damage)}{where}; {self.messages} messages "
+                    "read")  # fmt: skip
         if self.complete:
             return f"complete ({self.messages} messages)"
         if self.data_complete:
@@ -121,7 +131,7 @@ def _chunk_data(body: bytes) -> bytes:
     """The decompressed records of a chunk record, CRC-checked."""
     _, _, usize, crc, clen = _CHUNK_HEAD.unpack_from(body, 0)
     pos = _CHUNK_HEAD.size
-    compression = body[pos : pos + clen].decode()
+    compression = body[pos : pos + clen].decode(errors="replace")
     pos += clen
     (dlen,) = _U64.unpack_from(body, pos)
     pos += 8
@@ -137,7 +147,7 @@ def _chunk_data(body: bytes) -> bytes:
 
         data = lz4.frame.decompress(data)
     elif compression:
-        raise BagError(f"unsupported chunk compression {compression!r}")
+        raise ValueError(f"unsupported chunk compression {compression!r}")
     if len(data) != usize:
         raise ValueError(f"chunk decompresses to {len(data)} bytes, expected {usize}")
     if crc and zlib.crc32(data) != crc:
@@ -160,7 +170,10 @@ def iter_raw(
     filling ``report`` as it goes (what :func:`read_bag` yields, without the objects).
 
     Schemas must be ``ros2msg`` and messages ``cdr`` (the ``ros2`` profile); anything else
-    raises :class:`BagError` naming the channel.
+    raises :class:`BagError` naming the channel. The summary section, when the file has a
+    readable one, is read first (its channels serve messages whose chunk of channel records was
+    lost) and cross-checked against what the pass read (:mod:`.integrity`):
+    ``report.damage`` lists what is missing, unindexed or out of order.
     """
     p = check_mcap(path)
     size = p.stat().st_size
@@ -169,6 +182,10 @@ def iter_raw(
     schemas: dict[int, Schema] = {}
     #: channel id -> (topic, schema name, wanted, the report's [type, count] entry)
     channels: dict[int, tuple[str, str, bool, list[Any]]] = {}
+    counts: dict[int, int] = {}
+    seen: list[ChunkSeen] = []
+    #: byte offset -> why a record of the data section was skipped
+    skipped: dict[int, str] = {}
     footer = False
     pos = len(MAGIC)
     n = 0
@@ -187,24 +204,46 @@ def iter_raw(
             )
         entry = rep.topics.setdefault(ch.topic, [sch.name, 0])
         channels[ch.id] = (ch.topic, sch.name, topics is None or ch.topic in topics, entry)
+        counts.setdefault(ch.id, 0)
 
-    def message(body: bytes, start: int, end: int) -> RawMessage | None:
-        cid, _, log_time, publish_time = _MSG_HEAD.unpack_from(body, start)
+    def message(body: bytes, start: int, end: int, chunk: ChunkSeen | None) -> RawMessage | None:
+        cid, seq, log_time, publish_time = _MSG_HEAD.unpack_from(body, start)
         ch = channels.get(cid)
         if ch is None:
             raise BagError(f"{p}: message on unknown channel {cid}")
         rep.messages += 1
         ch[3][1] += 1
+        counts[cid] += 1
+        if chunk is not None:
+            _sequence(chunk, cid, seq)
         if not ch[2]:
             return None
         return (ch[0], ch[1], log_time, publish_time, body[start + _MSG_HEAD.size : end])
 
     with open(p, "rb") as fh:
+        summary, problem = read_summary(fh, size)
+        if summary is not None:
+            schemas.update(summary.schemas)
+            for sch_ch in summary.channels.values():
+                add_channel(sch_ch)
+        fh.seek(0)
         try:
             for op, body in _records(fh, size):
+                at = pos
                 pos += 9 + len(body)
                 if op == Opcode.CHUNK:
-                    data = _chunk_data(body)
+                    try:
+                        data = _chunk_data(body)
+                    except BagError:
+                        raise
+                    except Exception as exc:  # CRC, size, zstd / lz4 errors
+                        skipped[at] = f"its data are damaged ({_reason(exc)})"
+                        data = b""
+                    else:
+                        start_t, end_t, usize, _, clen = _CHUNK_HEAD.unpack_from(body, 0)
+                        csize = len(body) - _CHUNK_HEAD.size - clen - 8
+                        chunk = ChunkSeen(at, start_t, end_t, usize, csize)
+                        seen.append(chunk)
                     i, end = 0, len(data)
                     while i < end:
                         cop, length = _OPLEN.unpack_from(data, i)
@@ -213,7 +252,7 @@ def iter_raw(
                         if j > end:
                             raise ValueError("a record overruns its chunk")
                         if cop == Opcode.MESSAGE:
-                            m = message(data, i, j)
+                            m = message(data, i, j, chunk)
                             if m is not None:
                                 yield m
                         elif cop == Opcode.SCHEMA:
@@ -223,7 +262,7 @@ def iter_raw(
                             add_channel(Channel.read(_stream(data[i:j])))
                         i = j
                 elif op == Opcode.MESSAGE:
-                    m = message(body, 0, len(body))
+                    m = message(body, 0, len(body), None)
                     if m is not None:
                         yield m
                 elif op == Opcode.SCHEMA:
@@ -240,6 +279,8 @@ def iter_raw(
                     rep.data_complete = True
                 elif op == Opcode.FOOTER:
                     footer = True
+                elif op not in _KNOWN_OPCODES and not rep.data_complete:
+                    skipped[at] = f"a record of {len(body)} bytes with unknown opcode {op:#04x}"
                 rep.bytes_read = pos
                 n += 1
                 if progress is not None and n % 64 == 0:
@@ -251,11 +292,39 @@ def iter_raw(
             rep.error = f"file ends or is damaged at byte {pos} ({type(exc).__name__})"
         except Exception as exc:  # decompression errors of a cut chunk (zstd, lz4)
             rep.error = f"file ends or is damaged at byte {pos} ({type(exc).__name__}: {exc})"
-        rep.complete = rep.data_complete and footer and rep.error is None
         if not rep.data_complete and rep.error is None:
             rep.error = "no data-end record (the writer did not finish)"
+        topic_of = {cid: ch[0] for cid, ch in channels.items()}
+        rep.damage = check_chunks(seen, summary, topic_of, counts, skipped,
+                                  whole=rep.data_complete)  # fmt: skip
+        if problem and rep.data_complete:
+            rep.damage.append(problem)
+        rep.chunks = len(seen)
+        rep.complete = rep.data_complete and footer and rep.error is None and not rep.damage
         if progress is not None:
             progress(size, size)
+
+
+def _reason(exc: Exception) -> str:
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _sequence(chunk: ChunkSeen, cid: int, seq: int) -> None:
+    """Follow the message numbering within a chunk (globally and per channel)."""
+    if chunk.messages == 0:
+        chunk.first_seq = seq
+    elif seq != chunk.last_seq + 1:
+        chunk.runs_global = False
+    chunk.last_seq = seq
+    chunk.messages += 1
+    cs = chunk.channel_seq.get(cid)
+    if cs is None:
+        chunk.channel_seq[cid] = [seq, seq]
+    else:
+        if seq != cs[1] + 1:
+            chunk.runs_channel = False
+        cs[1] = seq
 
 
 def read_bag(
