@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
 from ..core.poly import RST
@@ -36,7 +37,8 @@ from ..wire import (
     decode_string,
 )
 from .errors import BagError
-from .reader import ReadReport, check_mcap, iter_raw
+from .fastcdr import ChannelColumns, decode_chunk
+from .reader import ChunkMessages, RawMessage, ReadReport, check_mcap, iter_chunks, iter_raw
 
 if TYPE_CHECKING:  # the loop simulation (and scipy) only where arrays are wanted
     from ..core.closedloop import LoopData
@@ -257,28 +259,77 @@ class LoopRecording:
         return SampleAligner(KINDS, round(self.sample_time * 1e9))
 
     def batches(self) -> Iterator[MessageBatch]:
-        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``)."""
+        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``), in batches of
+        :attr:`batch_messages`; a chunk's JointState messages decoded at once
+        (:func:`~clid_ros.bag.fastcdr.decode_chunk`)."""
         self.report = ReadReport(path=self.path, size=0)
         self.live_result = None
         decoder = JointStateDecoder()
-        build = _BatchBuilder()
-        for topic, type_name, _, _, data in iter_raw(self.path, topics={Y, U, RESULT},
-                                                      progress=self.progress,
-                                                      report=self.report):  # fmt: skip
+        columns = ChannelColumns()
+        pending: list[tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]] = []
+        size = 0
+        for item in iter_chunks(self.path, topics={Y, U, RESULT}, progress=self.progress,
+                                report=self.report):  # fmt: skip
+            if isinstance(item, ChunkMessages):
+                part = self._loop_part(item, decoder, columns)
+            else:
+                part = self._loop_part_raw(item, decoder, columns)
+            if part is None:
+                continue
+            pending.append(part)
+            size += part[0].size
+            while size >= self.batch_messages:
+                kinds, stamps, values = (np.concatenate(x) for x in zip(*pending, strict=True))
+                n = self.batch_messages
+                yield MessageBatch(kinds=kinds[:n], stamps=stamps[:n], values=values[:n])
+                pending = [(kinds[n:], stamps[n:], values[n:])] if kinds.size > n else []
+                size -= n
+        if size:
+            kinds, stamps, values = (np.concatenate(x) for x in zip(*pending, strict=True))
+            yield MessageBatch(kinds=kinds, stamps=stamps, values=values)
+
+    def _result(self, data: bytes) -> None:
+        try:
+            live = json.loads(decode_string(data))
+        except (ValueError, WireError):
+            live = None
+        self.live_result = live if isinstance(live, dict) else None
+
+    def _loop_part(
+        self, cm: ChunkMessages, decoder: JointStateDecoder, columns: ChannelColumns
+    ) -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]] | None:
+        """(kinds, stamps, values) of a chunk's loop messages; its result messages read."""
+        kind = np.full(len(cm), 255, dtype=np.uint8)
+        for cid, (topic, type_name) in cm.topics.items():
             if topic == RESULT:
-                try:
-                    live = json.loads(decode_string(data))
-                except (ValueError, WireError):
-                    live = None
-                self.live_result = live if isinstance(live, dict) else None
+                for i in np.flatnonzero(cm.channel == cid).tolist():
+                    self._result(cm.data[cm.start[i] : cm.end[i]])
                 continue
             if type_name != JOINT_STATE:
                 _check_type(topic, type_name, JOINT_STATE)
-            build.add(0 if topic == Y else 1, *decoder.decode(data))
-            if len(build) >= self.batch_messages:
-                yield build.take()
-        if len(build):
-            yield build.take()
+            kind[cm.channel == cid] = 0 if topic == Y else 1
+        rows = np.flatnonzero(kind != 255)
+        if rows.size == 0:
+            return None
+        if rows.size < kind.size:
+            kind = kind[rows]
+        stamps, values = decode_chunk(cm.data, cm.start[rows], cm.end[rows], decoder, columns)
+        return kind, stamps, values
+
+    def _loop_part_raw(
+        self, m: RawMessage, decoder: JointStateDecoder, columns: ChannelColumns
+    ) -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]] | None:
+        """The same for a message outside chunks."""
+        topic, type_name, _, _, data = m
+        if topic == RESULT:
+            self._result(data)
+            return None
+        if type_name != JOINT_STATE:
+            _check_type(topic, type_name, JOINT_STATE)
+        stamps, values = decode_chunk(data, np.zeros(1, dtype=np.int64),
+                                      np.full(1, len(data), dtype=np.int64), decoder,
+                                      columns)  # fmt: skip
+        return np.full(1, 0 if topic == Y else 1, dtype=np.uint8), stamps, values
 
     def check(self, samples: int) -> None:
         """After the pass: the one-line errors of a recording without a usable loop."""

@@ -24,10 +24,12 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Header, Metadata, Schema
+from numpy.typing import NDArray
 
 from .errors import BagError
 from .integrity import ChunkSeen, check_chunks, read_summary
@@ -105,6 +107,34 @@ _U64 = struct.Struct("<Q")
 #: (topic, schema name, log_time, publish_time, serialised message)
 RawMessage = tuple[str, str, int, int, bytes]
 
+#: a message record's head after its opcode: length, channel id, sequence, log and publish time
+_HEAD_DTYPE = np.dtype([("len", "<u8"), ("cid", "<u2"), ("seq", "<u4"), ("log", "<u8"),
+                        ("pub", "<u8")])  # fmt: skip
+
+
+@dataclass
+class ChunkMessages:
+    """The wanted messages of one chunk, in file order, as arrays over its decompressed bytes:
+    message ``i`` is ``data[start[i]:end[i]]`` on channel ``channel[i]``."""
+
+    data: bytes
+    channel: NDArray[np.uint16]
+    log_time: NDArray[np.uint64]
+    publish_time: NDArray[np.uint64]
+    start: NDArray[np.int64]
+    end: NDArray[np.int64]
+    #: channel id -> (topic, schema name)
+    topics: dict[int, tuple[str, str]]
+
+    def __len__(self) -> int:
+        return int(self.start.size)
+
+    def raw(self) -> Iterator[RawMessage]:
+        ch, lt, pt = self.channel.tolist(), self.log_time.tolist(), self.publish_time.tolist()
+        for k, (a, b) in enumerate(zip(self.start.tolist(), self.end.tolist(), strict=True)):
+            topic, type_name = self.topics[ch[k]]
+            yield (topic, type_name, lt[k], pt[k], self.data[a:b])
+
 
 def _records(fh: Any, size_limit: int) -> Iterator[tuple[int, bytes]]:
     """``(opcode, body)`` of each top-level record, up to and including the footer."""
@@ -167,7 +197,25 @@ def iter_raw(
     report: ReadReport | None = None,
 ) -> Iterator[RawMessage]:
     """All messages in file order (optionally only ``topics``) as :data:`RawMessage` tuples,
-    filling ``report`` as it goes (what :func:`read_bag` yields, without the objects).
+    filling ``report`` as it goes (what :func:`read_bag` yields, without the objects); see
+    :func:`iter_chunks`."""
+    for item in iter_chunks(path, topics=topics, progress=progress, report=report):
+        if isinstance(item, ChunkMessages):
+            yield from item.raw()
+        else:
+            yield item
+
+
+def iter_chunks(
+    path: str | Path,
+    *,
+    topics: set[str] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    report: ReadReport | None = None,
+) -> Iterator[ChunkMessages | RawMessage]:
+    """All messages in file order (optionally only ``topics``), a chunk's at once as
+    :class:`ChunkMessages` (a message outside chunks as a :data:`RawMessage`), filling
+    ``report`` as it goes.
 
     Schemas must be ``ros2msg`` and messages ``cdr`` (the ``ros2`` profile); anything else
     raises :class:`BagError` naming the channel. The summary section, when the file has a
@@ -206,19 +254,51 @@ def iter_raw(
         channels[ch.id] = (ch.topic, sch.name, topics is None or ch.topic in topics, entry)
         counts.setdefault(ch.id, 0)
 
-    def message(body: bytes, start: int, end: int, chunk: ChunkSeen | None) -> RawMessage | None:
-        cid, seq, log_time, publish_time = _MSG_HEAD.unpack_from(body, start)
+    def message(body: bytes) -> RawMessage | None:
+        """A message record outside chunks."""
+        cid, _, log_time, publish_time = _MSG_HEAD.unpack_from(body, 0)
         ch = channels.get(cid)
         if ch is None:
             raise BagError(f"{p}: message on unknown channel {cid}")
         rep.messages += 1
         ch[3][1] += 1
         counts[cid] += 1
-        if chunk is not None:
-            _sequence(chunk, cid, seq)
         if not ch[2]:
             return None
-        return (ch[0], ch[1], log_time, publish_time, body[start + _MSG_HEAD.size : end])
+        return (ch[0], ch[1], log_time, publish_time, body[_MSG_HEAD.size :])
+
+    def chunk_messages(
+        data: bytes, starts: list[int], chunk: ChunkSeen | None
+    ) -> ChunkMessages | None:
+        """The message records at ``starts`` of a chunk: counted, their numbering followed,
+        the wanted ones returned (None if none)."""
+        if not starts:
+            return None
+        s = np.asarray(starts, dtype=np.int64)
+        arr = np.frombuffer(data, dtype=np.uint8)
+        head = arr[s[:, None] + np.arange(1, 1 + _HEAD_DTYPE.itemsize)]
+        rec = np.frombuffer(head.tobytes(), dtype=_HEAD_DTYPE)
+        cid = rec["cid"]
+        ids, n_of = np.unique(cid, return_counts=True)
+        for c, k in zip(ids.tolist(), n_of.tolist(), strict=True):
+            ch = channels.get(c)
+            if ch is None:
+                raise BagError(f"{p}: message on unknown channel {c}")
+            ch[3][1] += k
+            counts[c] += k
+        rep.messages += int(s.size)
+        if chunk is not None:
+            _sequences(chunk, cid, rec["seq"].astype(np.int64), ids)
+        wanted = [c for c in ids.tolist() if channels[c][2]]
+        if not wanted:
+            return None
+        keep = slice(None) if len(wanted) == ids.size else np.isin(cid, wanted)
+        return ChunkMessages(
+            data=data, channel=cid[keep], log_time=rec["log"][keep],
+            publish_time=rec["pub"][keep], start=(s + 9 + _MSG_HEAD.size)[keep],
+            end=(s + 9 + rec["len"].astype(np.int64))[keep],
+            topics={c: (channels[c][0], channels[c][1]) for c in wanted},
+        )  # fmt: skip
 
     with open(p, "rb") as fh:
         summary, problem = read_summary(fh, size)
@@ -239,30 +319,24 @@ def iter_raw(
                     except Exception as exc:  # CRC, size, zstd / lz4 errors
                         skipped[at] = f"its data are damaged ({_reason(exc)})"
                         data = b""
-                    else:
+                    if data:
                         start_t, end_t, usize, _, clen = _CHUNK_HEAD.unpack_from(body, 0)
                         csize = len(body) - _CHUNK_HEAD.size - clen - 8
                         chunk = ChunkSeen(at, start_t, end_t, usize, csize)
                         seen.append(chunk)
-                    i, end = 0, len(data)
-                    while i < end:
-                        cop, length = _OPLEN.unpack_from(data, i)
-                        i += 9
-                        j = i + length
-                        if j > end:
-                            raise ValueError("a record overruns its chunk")
-                        if cop == Opcode.MESSAGE:
-                            m = message(data, i, j, chunk)
-                            if m is not None:
-                                yield m
-                        elif cop == Opcode.SCHEMA:
-                            sch = Schema.read(_stream(data[i:j]))
-                            schemas[sch.id] = sch
-                        elif cop == Opcode.CHANNEL:
-                            add_channel(Channel.read(_stream(data[i:j])))
-                        i = j
+                        starts: list[int] = []
+                        overrun: ValueError | None = None
+                        try:
+                            _walk_chunk(data, starts, schemas, add_channel)
+                        except ValueError as exc:  # the messages before the bad record count
+                            overrun = exc
+                        cm = chunk_messages(data, starts, chunk)
+                        if cm is not None:
+                            yield cm
+                        if overrun is not None:
+                            raise overrun
                 elif op == Opcode.MESSAGE:
-                    m = message(body, 0, len(body), None)
+                    m = message(body)
                     if m is not None:
                         yield m
                 elif op == Opcode.SCHEMA:
@@ -310,21 +384,46 @@ def _reason(exc: Exception) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def _sequence(chunk: ChunkSeen, cid: int, seq: int) -> None:
+def _walk_chunk(
+    data: bytes,
+    starts: list[int],
+    schemas: dict[int, Schema],
+    add_channel: Callable[[Channel], None],
+) -> None:
+    """The records of a decompressed chunk: schemas and channels registered, the offsets of the
+    message records appended to ``starts``."""
+    i, end = 0, len(data)
+    unpack = _OPLEN.unpack_from
+    append = starts.append
+    while i < end:
+        cop, length = unpack(data, i)
+        j = i + 9 + length
+        if j > end:
+            raise ValueError("a record overruns its chunk")
+        if cop == Opcode.MESSAGE:
+            if length < _MSG_HEAD.size:
+                raise ValueError("a message record shorter than its header")
+            append(i)
+        elif cop == Opcode.SCHEMA:
+            sch = Schema.read(_stream(data[i + 9 : j]))
+            schemas[sch.id] = sch
+        elif cop == Opcode.CHANNEL:
+            add_channel(Channel.read(_stream(data[i + 9 : j])))
+        i = j
+
+
+def _sequences(
+    chunk: ChunkSeen, cid: NDArray[np.uint16], seq: NDArray[np.int64], ids: NDArray[np.uint16]
+) -> None:
     """Follow the message numbering within a chunk (globally and per channel)."""
-    if chunk.messages == 0:
-        chunk.first_seq = seq
-    elif seq != chunk.last_seq + 1:
-        chunk.runs_global = False
-    chunk.last_seq = seq
-    chunk.messages += 1
-    cs = chunk.channel_seq.get(cid)
-    if cs is None:
-        chunk.channel_seq[cid] = [seq, seq]
-    else:
-        if seq != cs[1] + 1:
+    chunk.messages = int(seq.size)
+    chunk.first_seq, chunk.last_seq = int(seq[0]), int(seq[-1])
+    chunk.runs_global = bool((np.diff(seq) == 1).all())
+    for c in ids.tolist():
+        sq = seq[cid == c] if ids.size > 1 else seq
+        chunk.channel_seq[c] = [int(sq[0]), int(sq[-1])]
+        if not (np.diff(sq) == 1).all():
             chunk.runs_channel = False
-        cs[1] = seq
 
 
 def read_bag(
