@@ -5,15 +5,18 @@ node's SampleAligner (the layout-keyed decoder against rclpy's deserialiser: tes
 from __future__ import annotations
 
 import math
+import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from clid_ros.bag.loopdata import KINDS, LoopRecording, load_recording
-from clid_ros.bag.reader import ReadReport, iter_raw
+from clid_ros.bag.reader import ReadReport, _walk_chunk, iter_raw
 from clid_ros.bag.writer import BagWriter
 from clid_ros.core.alignment import CHANNELS
 from clid_ros.wire import JointStateDecoder, JointStateEncoder
@@ -215,3 +218,43 @@ def test_pairing_when_names_and_values_differ_in_length(tmp_path: Path) -> None:
 def test_shipped_bags_pair_the_same_both_ways(path: Path) -> None:
     counters = assert_same(path)
     assert counters["lost"] == 0 and counters["gap_samples"] == 0
+
+
+# -- the chunk walk: offsets predicted from a repeating pattern, checked, = the plain walk -------
+
+
+@st.composite
+def chunk_records(draw: st.DrawFn) -> bytes:
+    """Message records whose lengths follow a pattern for a while, other records between them,
+    and sometimes a broken tail (a length overrunning the chunk, a short message)."""
+    out = bytearray()
+    for _ in range(draw(st.integers(0, 6))):
+        pattern = draw(st.lists(st.integers(22, 60), min_size=1, max_size=5))
+        for k in range(draw(st.integers(0, 40))):
+            body = draw(st.binary(min_size=pattern[k % len(pattern)],
+                                  max_size=pattern[k % len(pattern)]))  # fmt: skip
+            if draw(st.integers(0, 30)) == 0:
+                body = body[: draw(st.integers(0, len(body)))]
+            out += struct.pack("<BQ", 0x05, len(body)) + body
+        if draw(st.booleans()):
+            other = draw(st.binary(max_size=30))
+            out += struct.pack("<BQ", draw(st.sampled_from([0x07, 0x80, 0x05])), len(other))
+            out += other
+    if draw(st.integers(0, 4)) == 0:
+        out += struct.pack("<BQ", 0x05, draw(st.integers(0, 2**40)))
+    return bytes(out)
+
+
+def walk(data: bytes, speculate: bool) -> tuple[list[int], str | None]:
+    starts: list[int] = []
+    try:
+        _walk_chunk(data, starts, {}, lambda ch: None, speculate=speculate)
+    except ValueError as exc:
+        return starts, str(exc)
+    return starts, None
+
+
+@pytest.mark.property
+@given(data=chunk_records())
+def test_the_predicted_chunk_walk_is_the_plain_walk(data: bytes) -> None:
+    assert walk(data, speculate=True) == walk(data, speculate=False)

@@ -47,6 +47,20 @@ class ChannelColumns:
         return cols
 
 
+def _rows(arr: NDArray[np.uint8], start: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
+    """``arr[start[i] : start[i] + width]`` as the rows of a matrix: a strided view when the
+    rows are equally spaced (a recording's loop messages are), else gathered."""
+    n = int(start.size)
+    if n == 1:
+        return arr[int(start[0]) : int(start[0]) + width][None, :]
+    step = int(start[1] - start[0])
+    if step > 0 and int(start[-1]) + width <= arr.size and (np.diff(start) == step).all():
+        base = arr[int(start[0]) :]
+        return np.lib.stride_tricks.as_strided(base, shape=(n, width), strides=(step, 1),
+                                               writeable=False)  # fmt: skip
+    return arr[start[:, None] + np.arange(width)]
+
+
 def decode_chunk(
     buf: bytes,
     start: NDArray[np.int64],
@@ -65,40 +79,39 @@ def decode_chunk(
     arr = np.frombuffer(buf, dtype=np.uint8)
     length = end - start
     todo = np.ones(n, dtype=bool)
-    width = 0
-    mat: NDArray[np.uint8] | None = None
-    cdr = np.zeros(n, dtype=bool)
     rounds = 0
     while True:
         layouts = decoder._layouts
-        need = max((off + st.size for _, off, _, st in layouts), default=0)
-        if need > width:  # the bytes every layout looks at, one row per message
-            width = need
-            idx = np.minimum(start[:, None] + np.arange(width), max(arr.size - 1, 0))
-            mat = arr[idx]
-            cdr = (mat[:, :4] == _CDR_LE).all(axis=1) if width >= 4 else np.zeros(n, bool)
-        for key, off, names, st in layouts:
-            if not todo.any():
-                break
-            assert mat is not None
-            ok = todo & cdr & (length >= off + st.size)
-            for o, b in key:
-                if not ok.any():
-                    break
-                ok &= (mat[:, o : o + len(b)] == np.frombuffer(b, dtype=np.uint8)).all(axis=1)
-            rows = np.flatnonzero(ok)
-            if rows.size == 0:
+        pending = np.flatnonzero(todo)
+        sizes = np.unique(length[pending])
+        for size in sizes.tolist():  # a layout's messages share their length, usually
+            group = pending if sizes.size == 1 else pending[length[pending] == size]
+            fits = [lay for lay in layouts if lay[1] + lay[3].size <= size]
+            if size < 4 or not fits:
                 continue
-            todo[rows] = False
-            sub = mat[rows]
-            sec = np.ascontiguousarray(sub[:, 4:8]).view("<i4")[:, 0].astype(np.int64)
-            nsec = np.ascontiguousarray(sub[:, 8:12]).view("<u4")[:, 0].astype(np.int64)
-            stamps[rows] = sec * 1_000_000_000 + nsec
-            k = st.size // 8
-            if k:
-                vals = np.ascontiguousarray(sub[:, off : off + 8 * k]).view("<f8")
-                for col, p in columns(names, k):
-                    values[rows, col] = vals[:, p]
+            sub = _rows(arr, start[group], max(off + st.size for _, off, _, st in fits))
+            free = (sub[:, :4] == _CDR_LE).all(axis=1)
+            for key, off, names, st in fits:  # the decoder's order: the first match wins
+                ok = free.copy()
+                for o, b in key:
+                    if not ok.any():
+                        break
+                    ok &= (sub[:, o : o + len(b)] == np.frombuffer(b, dtype=np.uint8)).all(axis=1)
+                hit = np.flatnonzero(ok)
+                if hit.size == 0:
+                    continue
+                free[hit] = False
+                rows = group[hit]
+                todo[rows] = False
+                part = sub[hit]
+                sec = np.ascontiguousarray(part[:, 4:8]).view("<i4")[:, 0].astype(np.int64)
+                nsec = np.ascontiguousarray(part[:, 8:12]).view("<u4")[:, 0].astype(np.int64)
+                stamps[rows] = sec * 1_000_000_000 + nsec
+                k = st.size // 8
+                if k:
+                    vals = np.ascontiguousarray(part[:, off : off + 8 * k]).view("<f8")
+                    for col, p in columns(names, k):
+                        values[rows, col] = vals[:, p]
         left = np.flatnonzero(todo)
         if left.size == 0:
             return stamps, values

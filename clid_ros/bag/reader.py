@@ -389,12 +389,24 @@ def _walk_chunk(
     starts: list[int],
     schemas: dict[int, Schema],
     add_channel: Callable[[Channel], None],
+    *,
+    speculate: bool = True,
 ) -> None:
     """The records of a decompressed chunk: schemas and channels registered, the offsets of the
-    message records appended to ``starts``."""
+    message records appended to ``starts``.
+
+    Record by record; after :data:`SPECULATE_AFTER` message records in a row whose lengths
+    repeat with a period of at most 4 (a recording's loop topics take turns), the offsets of the
+    rest of the chunk are predicted from that pattern and checked at once (opcode and length
+    field at each predicted offset, numpy): the checked prefix is exactly what the record walk
+    would find (each checked record ends where the next predicted one starts), and the walk goes
+    on from the first offset that does not check. ``speculate=False``: the plain walk (the
+    reference of ``test/test_fast_reading.py``)."""
     i, end = 0, len(data)
     unpack = _OPLEN.unpack_from
     append = starts.append
+    run: list[int] = []  # lengths of the message records walked in a row
+    arr: NDArray[np.uint8] | None = None
     while i < end:
         cop, length = unpack(data, i)
         j = i + 9 + length
@@ -404,12 +416,56 @@ def _walk_chunk(
             if length < _MSG_HEAD.size:
                 raise ValueError("a message record shorter than its header")
             append(i)
-        elif cop == Opcode.SCHEMA:
-            sch = Schema.read(_stream(data[i + 9 : j]))
-            schemas[sch.id] = sch
-        elif cop == Opcode.CHANNEL:
-            add_channel(Channel.read(_stream(data[i + 9 : j])))
+            run.append(length)
+            if speculate and len(run) >= SPECULATE_AFTER:
+                if arr is None:
+                    arr = np.frombuffer(data, dtype=np.uint8)
+                j = _predicted(arr, j, run, starts)
+                run = []
+        else:
+            run = []
+            if cop == Opcode.SCHEMA:
+                sch = Schema.read(_stream(data[i + 9 : j]))
+                schemas[sch.id] = sch
+            elif cop == Opcode.CHANNEL:
+                add_channel(Channel.read(_stream(data[i + 9 : j])))
         i = j
+
+
+#: message records walked one by one before their pattern is tried on the rest of the chunk
+SPECULATE_AFTER = 8
+
+
+def _predicted(arr: NDArray[np.uint8], i: int, run: list[int], starts: list[int]) -> int:
+    """Message records from offset ``i`` on whose lengths continue the periodic pattern of
+    ``run``, checked: their offsets appended to ``starts``; returns where the walk goes on."""
+    end = arr.size
+    for p in range(1, 5):
+        tail = run[-SPECULATE_AFTER:]
+        if all(tail[k] == tail[k - p] for k in range(p, len(tail))):
+            break
+    else:
+        return i
+    pattern = np.asarray(run[-p:], dtype=np.int64)
+    cycle = int(pattern.sum()) + 9 * p
+    m = (end - i) // cycle + 1
+    within = np.concatenate(([0], np.cumsum(pattern + 9)[:-1]))
+    offs = ((i + cycle * np.arange(m))[:, None] + within).ravel()
+    lens = np.tile(pattern, m)
+    fits = offs + 9 + lens <= end
+    offs, lens = offs[fits], lens[fits]
+    if offs.size == 0:
+        return i
+    field = arr[offs[:, None] + np.arange(9)]
+    ok = (field[:, 0] == Opcode.MESSAGE) & (
+        np.ascontiguousarray(field[:, 1:9]).view("<u8")[:, 0] == lens.astype(np.uint64)
+    )
+    bad = np.flatnonzero(~ok)
+    good = int(bad[0]) if bad.size else int(offs.size)
+    if good == 0:
+        return i
+    starts.extend(offs[:good].tolist())
+    return int(offs[good - 1] + 9 + lens[good - 1])
 
 
 def _sequences(
