@@ -40,16 +40,20 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
     from pathlib import Path
 
     from .loopdata import scan_recording
-    from .reader import ReadReport, check_mcap, read_bag
+    from .reader import ChunkMessages, ReadReport, check_mcap, iter_chunks
 
     p = check_mcap(path)
     size = p.stat().st_size
     report = ReadReport(path=p, size=size)
     first = last = None
     bar = ProgressBar.for_file("reading", size, progress)
-    for m in read_bag(p, progress=bar, report=report):
-        first = m.log_time if first is None else min(first, m.log_time)
-        last = m.log_time if last is None else max(last, m.log_time)
+    for item in iter_chunks(p, progress=bar, report=report):
+        if isinstance(item, ChunkMessages):
+            lo, hi = int(item.log_time.min()), int(item.log_time.max())
+        else:
+            lo = hi = item[2]
+        first = lo if first is None else min(first, lo)
+        last = hi if last is None else max(last, hi)
     out: dict[str, Any] = {
         "path": str(Path(path)),
         "size_bytes": size,

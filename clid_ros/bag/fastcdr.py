@@ -48,17 +48,25 @@ class ChannelColumns:
 
 
 def _rows(arr: NDArray[np.uint8], start: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
-    """``arr[start[i] : start[i] + width]`` as the rows of a matrix: a strided view when the
-    rows are equally spaced (a recording's loop messages are), else gathered."""
+    """``arr[start[i] : start[i] + width]`` as the rows of a matrix: strided views over the runs
+    of equally spaced rows (a recording's loop messages within a chunk), joined."""
     n = int(start.size)
     if n == 1:
         return arr[int(start[0]) : int(start[0]) + width][None, :]
-    step = int(start[1] - start[0])
-    if step > 0 and int(start[-1]) + width <= arr.size and (np.diff(start) == step).all():
-        base = arr[int(start[0]) :]
-        return np.lib.stride_tricks.as_strided(base, shape=(n, width), strides=(step, 1),
-                                               writeable=False)  # fmt: skip
-    return arr[start[:, None] + np.arange(width)]
+    step = np.diff(start)
+    cut = np.flatnonzero(step[1:] != step[:-1]) + 1  # a run of equal steps ends at each cut
+    if cut.size > max(16, n // 64):  # irregular: gather
+        return arr[start[:, None] + np.arange(width)]
+    parts = []
+    for a, b in zip([0, *(cut + 1).tolist()], [*(cut + 1).tolist(), n], strict=True):
+        s0 = int(start[a])
+        if b - a == 1 or s0 + width > arr.size or int(start[b - 1]) + width > arr.size:
+            parts.append(arr[start[a:b, None] + np.arange(width)])
+            continue
+        parts.append(np.lib.stride_tricks.as_strided(arr[s0:], shape=(b - a, width),
+                                                     strides=(int(step[a]), 1),
+                                                     writeable=False))  # fmt: skip
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
 
 def decode_chunk(

@@ -53,6 +53,8 @@ KINDS = ("y", "u")
 INFER_STAMPS = 10001
 #: loop messages per batch
 BATCH_MESSAGES = 65536
+#: loop messages of consecutive chunks decoded in one call (amortises numpy's per-call cost)
+DECODE_MESSAGES = 16384
 
 
 def _check_type(topic: str, type_name: str, expected: str) -> None:
@@ -260,33 +262,62 @@ class LoopRecording:
 
     def batches(self) -> Iterator[MessageBatch]:
         """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``), in batches of
-        :attr:`batch_messages`; a chunk's JointState messages decoded at once
-        (:func:`~clid_ros.bag.fastcdr.decode_chunk`)."""
+        :attr:`batch_messages`; the JointState messages of consecutive chunks decoded at once
+        (:func:`~clid_ros.bag.fastcdr.decode_chunk`, at least :data:`DECODE_MESSAGES` a call)."""
         self.report = ReadReport(path=self.path, size=0)
         self.live_result = None
         decoder = JointStateDecoder()
         columns = ChannelColumns()
         pending: list[tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]] = []
         size = 0
-        for item in iter_chunks(self.path, topics={Y, U, RESULT}, progress=self.progress,
-                                report=self.report):  # fmt: skip
-            if isinstance(item, ChunkMessages):
-                part = self._loop_part(item, decoder, columns)
-            else:
-                part = self._loop_part_raw(item, decoder, columns)
-            if part is None:
-                continue
-            pending.append(part)
-            size += part[0].size
-            while size >= self.batch_messages:
+        #: loop messages of chunks not decoded yet: (chunk bytes, starts, ends, kinds)
+        chunks: list[tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]]] = []
+        held = 0
+
+        def decode() -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]:
+            nonlocal held
+            base = np.cumsum([0] + [len(c[0]) for c in chunks[:-1]])
+            data = b"".join(c[0] for c in chunks) if len(chunks) > 1 else chunks[0][0]
+            start = np.concatenate([c[1] + o for c, o in zip(chunks, base.tolist(), strict=True)])
+            end = np.concatenate([c[2] + o for c, o in zip(chunks, base.tolist(), strict=True)])
+            kinds = np.concatenate([c[3] for c in chunks])
+            chunks.clear()
+            held = 0
+            stamps, values = decode_chunk(data, start, end, decoder, columns)
+            return kinds, stamps, values
+
+        def flushed(final: bool) -> Iterator[MessageBatch]:
+            nonlocal pending, size
+            while size >= self.batch_messages or (final and size):
                 kinds, stamps, values = (np.concatenate(x) for x in zip(*pending, strict=True))
-                n = self.batch_messages
+                n = min(self.batch_messages, size)
                 yield MessageBatch(kinds=kinds[:n], stamps=stamps[:n], values=values[:n])
                 pending = [(kinds[n:], stamps[n:], values[n:])] if kinds.size > n else []
                 size -= n
-        if size:
-            kinds, stamps, values = (np.concatenate(x) for x in zip(*pending, strict=True))
-            yield MessageBatch(kinds=kinds, stamps=stamps, values=values)
+
+        for item in iter_chunks(self.path, topics={Y, U, RESULT}, progress=self.progress,
+                                report=self.report):  # fmt: skip
+            part = None
+            if isinstance(item, ChunkMessages):
+                loop = self._loop_rows(item)
+                if loop is not None:
+                    chunks.append(loop)
+                    held += loop[1].size
+                if held >= DECODE_MESSAGES:
+                    part = decode()
+            else:
+                if chunks:  # keep the file order
+                    pending.append(decode())
+                    size += pending[-1][0].size
+                part = self._loop_part_raw(item, decoder, columns)
+            if part is not None:
+                pending.append(part)
+                size += part[0].size
+                yield from flushed(False)
+        if chunks:
+            pending.append(decode())
+            size += pending[-1][0].size
+        yield from flushed(True)
 
     def _result(self, data: bytes) -> None:
         try:
@@ -295,10 +326,11 @@ class LoopRecording:
             live = None
         self.live_result = live if isinstance(live, dict) else None
 
-    def _loop_part(
-        self, cm: ChunkMessages, decoder: JointStateDecoder, columns: ChannelColumns
-    ) -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]] | None:
-        """(kinds, stamps, values) of a chunk's loop messages; its result messages read."""
+    def _loop_rows(
+        self, cm: ChunkMessages
+    ) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]] | None:
+        """(chunk bytes, starts, ends, kinds) of a chunk's loop messages; its result messages
+        read."""
         kind = np.full(len(cm), 255, dtype=np.uint8)
         for cid, (topic, type_name) in cm.topics.items():
             if topic == RESULT:
@@ -311,10 +343,9 @@ class LoopRecording:
         rows = np.flatnonzero(kind != 255)
         if rows.size == 0:
             return None
-        if rows.size < kind.size:
-            kind = kind[rows]
-        stamps, values = decode_chunk(cm.data, cm.start[rows], cm.end[rows], decoder, columns)
-        return kind, stamps, values
+        if rows.size == kind.size:
+            return cm.data, cm.start, cm.end, kind
+        return cm.data, cm.start[rows], cm.end[rows], kind[rows]
 
     def _loop_part_raw(
         self, m: RawMessage, decoder: JointStateDecoder, columns: ChannelColumns
