@@ -118,27 +118,44 @@ def read_summary(fh: Any, size: int) -> tuple[Summary | None, str | None]:
         return None, None  # no footer: a cut file (the pass says so)
     if summary_start == 0:
         return None, None
-    lo = max(MAGIC_LEN, foot_pos - SUMMARY_SEARCH_BYTES)
-    fh.seek(lo)
-    window = fh.read(foot_pos - lo)
-    candidates = [summary_start] if lo <= summary_start < foot_pos else []
-    k = len(window)
-    while len(candidates) < 8:  # the data-end record before the summary, last first
-        k = window.rfind(_DATA_END, 0, k)
-        if k < 0:
-            break
-        candidates.append(lo + k + 13)
+    tried: set[int] = set()
     problem = "the summary section cannot be read"
-    for start in dict.fromkeys(candidates):
-        body = window[start - lo :]
+
+    def attempt(start: int, body: bytes) -> Summary | None:
+        nonlocal problem
+        tried.add(start)
         if crc and zlib.crc32(tail[:-4], zlib.crc32(body)) != crc:
             problem = "the summary section fails its CRC"
-            continue
+            return None
         try:
-            return _parse_summary(body, start, summary_start), None
+            return _parse_summary(body, start, summary_start)
         except Exception:  # any malformed record: try the next candidate
-            continue
-    return None, problem
+            return None
+
+    if MAGIC_LEN <= summary_start < foot_pos and foot_pos - summary_start <= SUMMARY_SEARCH_BYTES:
+        fh.seek(summary_start)
+        found = attempt(summary_start, fh.read(foot_pos - summary_start))
+        if found is not None:
+            return found, None
+    span = 1 << 20
+    while True:  # bytes dropped before the summary: the data-end record before it, last first
+        lo = max(MAGIC_LEN, foot_pos - span)
+        fh.seek(lo)
+        window = fh.read(foot_pos - lo)
+        k, looked = len(window), 0
+        while looked < 8:
+            k = window.rfind(_DATA_END, 0, k)
+            if k < 0:
+                break
+            start = lo + k + 13
+            if start not in tried:
+                looked += 1
+                found = attempt(start, window[k + 13 :])
+                if found is not None:
+                    return found, None
+        if lo == MAGIC_LEN or span >= SUMMARY_SEARCH_BYTES:
+            return None, problem
+        span *= 8
 
 
 def _span(start: int, end: int) -> str:
