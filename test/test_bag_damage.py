@@ -141,3 +141,11 @@ def test_report_on_a_damaged_first_chunk_says_damaged_not_no_topic(
     assert "controller description was not read" in err
     with pytest.raises(Exception, match="damaged: chunk 1 of"):
         load_recording(bad)
+
+
+def test_a_cut_file_that_lost_its_channel_records_says_damaged(sound: Path, tmp_path: Path) -> None:
+    bad = cut(drop_chunk(sound, tmp_path / "first.mcap", 0), tmp_path / "first_cut.mcap", 0.75)
+    code, _, err = run("report", str(bad), "--out", str(tmp_path / "rep"))
+    assert code != 0 and err.count("\n") == 1
+    assert err.startswith(f"clid report: error: {bad}: the recording is damaged: a message on "
+                          "channel 2 (chunk ending at byte ")  # fmt: skip

@@ -259,7 +259,7 @@ def iter_chunks(
         cid, _, log_time, publish_time = _MSG_HEAD.unpack_from(body, 0)
         ch = channels.get(cid)
         if ch is None:
-            raise BagError(f"{p}: message on unknown channel {cid}")
+            raise BagError(_unknown_channel(p, cid, pos))
         rep.messages += 1
         ch[3][1] += 1
         counts[cid] += 1
@@ -283,7 +283,7 @@ def iter_chunks(
         for c, k in zip(ids.tolist(), n_of.tolist(), strict=True):
             ch = channels.get(c)
             if ch is None:
-                raise BagError(f"{p}: message on unknown channel {c}")
+                raise BagError(_unknown_channel(p, c, pos))
             ch[3][1] += k
             counts[c] += k
         rep.messages += int(s.size)
@@ -377,6 +377,12 @@ def iter_chunks(
         rep.complete = rep.data_complete and footer and rep.error is None and not rep.damage
         if progress is not None:
             progress(size, size)
+
+
+def _unknown_channel(path: Path, cid: int, at: int) -> str:
+    return (f"{path}: the recording is damaged: a message on channel {cid} (chunk ending at byte "
+            f"{at}) that no channel record defines (the record that defines it is missing or "
+            "damaged, and the file has no readable summary)")  # fmt: skip
 
 
 def _reason(exc: Exception) -> str:
