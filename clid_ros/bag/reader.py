@@ -65,8 +65,8 @@ class ReadReport:
 
     def describe(self) -> str:
         if self.damage:
-            where = (f"; reading stopped: {self.error}" if self.error and not self.data_complete
-                     else "")  # fmt: skip
+            where = (("; reading stopped: " if not self.data_complete else "; summary: ")
+                     + self.error if self.error else "")  # fmt: skip
             return (f"damaged: {'; '.join(self.damage)}{where}; {self.messages} messages "
                     "read")  # fmt: skip
         if self.complete:
