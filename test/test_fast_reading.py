@@ -5,15 +5,18 @@ node's SampleAligner (the layout-keyed decoder against rclpy's deserialiser: tes
 from __future__ import annotations
 
 import math
+import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from clid_ros.bag.loopdata import KINDS, LoopRecording, load_recording
-from clid_ros.bag.reader import ReadReport, iter_raw
+from clid_ros.bag.reader import ReadReport, _walk_chunk, iter_raw
 from clid_ros.bag.writer import BagWriter
 from clid_ros.core.alignment import CHANNELS
 from clid_ros.wire import JointStateDecoder, JointStateEncoder
@@ -46,7 +49,7 @@ def test_chunk_walk_yields_what_the_mcap_library_reads(path: Path) -> None:
     assert rep.complete and rep.messages == len(ours)
 
 
-def test_a_damaged_chunk_is_reported_not_decoded(tmp_path: Path) -> None:
+def test_a_damaged_chunk_is_reported_and_skipped_not_decoded(tmp_path: Path) -> None:
     path = tmp_path / "plain.mcap"
     enc = JointStateEncoder(["y"])
     with BagWriter(path, compression="none", chunk_size=4096) as w:
@@ -62,10 +65,15 @@ def test_a_damaged_chunk_is_reported_not_decoded(tmp_path: Path) -> None:
     bad.write_bytes(bytes(blob))
     rep = ReadReport(path=bad, size=0)
     got = list(iter_raw(bad, report=rep))
-    assert not rep.complete and "damaged" in (rep.error or "")
-    assert 0 < len(got) < 1000  # the chunks before the damaged one, nothing after
+    assert not rep.complete and rep.error is None
+    assert len(rep.damage) == 1 and "unreadable (its data are damaged" in rep.damage[0]
+    assert "CRC mismatch" in rep.damage[0]
     values = [JointStateDecoder().decode(m[4])[2][0] for m in got]
-    assert values == [float(k) for k in range(len(got))]  # and nothing corrupt among them
+    # the damaged chunk is skipped, the chunks before and after it are read, nothing corrupt
+    assert 0 < len(got) < 2000 and 1000.0 not in values
+    lost = sorted(set(range(2000)) - {int(v) for v in values})
+    assert lost == list(range(lost[0], lost[-1] + 1)) and lost[0] <= 1000 <= lost[-1]
+    assert values == [float(k) for k in range(2000) if k not in lost]
 
 
 # -- pairing: numpy for the regular case, the aligner for everything, same result ---------------
@@ -210,3 +218,43 @@ def test_pairing_when_names_and_values_differ_in_length(tmp_path: Path) -> None:
 def test_shipped_bags_pair_the_same_both_ways(path: Path) -> None:
     counters = assert_same(path)
     assert counters["lost"] == 0 and counters["gap_samples"] == 0
+
+
+# -- the chunk walk: offsets predicted from a repeating pattern, checked, = the plain walk -------
+
+
+@st.composite
+def chunk_records(draw: st.DrawFn) -> bytes:
+    """Message records whose lengths follow a pattern for a while, other records between them,
+    and sometimes a broken tail (a length overrunning the chunk, a short message)."""
+    out = bytearray()
+    for _ in range(draw(st.integers(0, 6))):
+        pattern = draw(st.lists(st.integers(22, 60), min_size=1, max_size=5))
+        for k in range(draw(st.integers(0, 40))):
+            body = draw(st.binary(min_size=pattern[k % len(pattern)],
+                                  max_size=pattern[k % len(pattern)]))  # fmt: skip
+            if draw(st.integers(0, 30)) == 0:
+                body = body[: draw(st.integers(0, len(body)))]
+            out += struct.pack("<BQ", 0x05, len(body)) + body
+        if draw(st.booleans()):
+            other = draw(st.binary(max_size=30))
+            out += struct.pack("<BQ", draw(st.sampled_from([0x07, 0x80, 0x05])), len(other))
+            out += other
+    if draw(st.integers(0, 4)) == 0:
+        out += struct.pack("<BQ", 0x05, draw(st.integers(0, 2**40)))
+    return bytes(out)
+
+
+def walk(data: bytes, speculate: bool) -> tuple[list[int], str | None]:
+    starts: list[int] = []
+    try:
+        _walk_chunk(data, starts, {}, lambda ch: None, speculate=speculate)
+    except ValueError as exc:
+        return starts, str(exc)
+    return starts, None
+
+
+@pytest.mark.property
+@given(data=chunk_records())
+def test_the_predicted_chunk_walk_is_the_plain_walk(data: bytes) -> None:
+    assert walk(data, speculate=True) == walk(data, speculate=False)

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
 from ..core.poly import RST
@@ -36,7 +37,8 @@ from ..wire import (
     decode_string,
 )
 from .errors import BagError
-from .reader import ReadReport, check_mcap, iter_raw
+from .fastcdr import ChannelColumns, decode_chunk
+from .reader import ChunkMessages, RawMessage, ReadReport, check_mcap, iter_chunks, iter_raw
 
 if TYPE_CHECKING:  # the loop simulation (and scipy) only where arrays are wanted
     from ..core.closedloop import LoopData
@@ -51,6 +53,8 @@ KINDS = ("y", "u")
 INFER_STAMPS = 10001
 #: loop messages per batch
 BATCH_MESSAGES = 65536
+#: loop messages of consecutive chunks decoded in one call (amortises numpy's per-call cost)
+DECODE_MESSAGES = 16384
 
 
 def _check_type(topic: str, type_name: str, expected: str) -> None:
@@ -60,6 +64,9 @@ def _check_type(topic: str, type_name: str, expected: str) -> None:
 
 def _check_topics(path: Path, report: ReadReport) -> None:
     missing = [t for t in (Y, U) if t not in report.topics]
+    if missing and (report.damage or report.error):
+        raise BagError(f"{path}: the recording is {report.describe()}; no "
+                       f"{' and no '.join(missing)} topic could be read")  # fmt: skip
     if missing:
         raise BagError(f"{path}: the recording has no {' and no '.join(missing)} topic "
                        f"(topics: {', '.join(sorted(report.topics)) or 'none'})")  # fmt: skip
@@ -118,6 +125,10 @@ def read_head(path: Path) -> RecordingHead:
             raise BagError(f"{path}: controller description has a bad sample_time") from exc
     else:
         _check_topics(path, report)  # the whole file was read: say what is missing first
+        if report.damage:
+            raise BagError(f"{path}: the recording is {report.describe()}; its controller "
+                           "description was not read (a damaged recording is not identified "
+                           "without it)")  # fmt: skip
         y_stamps = np.unique(np.asarray(stamps, dtype=np.int64))
         if y_stamps.size < 2:
             raise BagError(f"{path}: cannot infer the sample time (no controller description)")
@@ -250,28 +261,106 @@ class LoopRecording:
         return SampleAligner(KINDS, round(self.sample_time * 1e9))
 
     def batches(self) -> Iterator[MessageBatch]:
-        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``)."""
+        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``), in batches of
+        :attr:`batch_messages`; the JointState messages of consecutive chunks decoded at once
+        (:func:`~clid_ros.bag.fastcdr.decode_chunk`, at least :data:`DECODE_MESSAGES` a call)."""
         self.report = ReadReport(path=self.path, size=0)
         self.live_result = None
         decoder = JointStateDecoder()
-        build = _BatchBuilder()
-        for topic, type_name, _, _, data in iter_raw(self.path, topics={Y, U, RESULT},
-                                                      progress=self.progress,
-                                                      report=self.report):  # fmt: skip
+        columns = ChannelColumns()
+        pending: list[tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]] = []
+        size = 0
+        #: loop messages of chunks not decoded yet: (chunk bytes, starts, ends, kinds)
+        chunks: list[tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]]] = []
+        held = 0
+
+        def decode() -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]:
+            nonlocal held
+            base = np.cumsum([0] + [len(c[0]) for c in chunks[:-1]])
+            data = b"".join(c[0] for c in chunks) if len(chunks) > 1 else chunks[0][0]
+            start = np.concatenate([c[1] + o for c, o in zip(chunks, base.tolist(), strict=True)])
+            end = np.concatenate([c[2] + o for c, o in zip(chunks, base.tolist(), strict=True)])
+            kinds = np.concatenate([c[3] for c in chunks])
+            chunks.clear()
+            held = 0
+            stamps, values = decode_chunk(data, start, end, decoder, columns)
+            return kinds, stamps, values
+
+        def flushed(final: bool) -> Iterator[MessageBatch]:
+            nonlocal pending, size
+            while size >= self.batch_messages or (final and size):
+                kinds, stamps, values = (np.concatenate(x) for x in zip(*pending, strict=True))
+                n = min(self.batch_messages, size)
+                yield MessageBatch(kinds=kinds[:n], stamps=stamps[:n], values=values[:n])
+                pending = [(kinds[n:], stamps[n:], values[n:])] if kinds.size > n else []
+                size -= n
+
+        for item in iter_chunks(self.path, topics={Y, U, RESULT}, progress=self.progress,
+                                report=self.report):  # fmt: skip
+            part = None
+            if isinstance(item, ChunkMessages):
+                loop = self._loop_rows(item)
+                if loop is not None:
+                    chunks.append(loop)
+                    held += loop[1].size
+                if held >= DECODE_MESSAGES:
+                    part = decode()
+            else:
+                if chunks:  # keep the file order
+                    pending.append(decode())
+                    size += pending[-1][0].size
+                part = self._loop_part_raw(item, decoder, columns)
+            if part is not None:
+                pending.append(part)
+                size += part[0].size
+                yield from flushed(False)
+        if chunks:
+            pending.append(decode())
+            size += pending[-1][0].size
+        yield from flushed(True)
+
+    def _result(self, data: bytes) -> None:
+        try:
+            live = json.loads(decode_string(data))
+        except (ValueError, WireError):
+            live = None
+        self.live_result = live if isinstance(live, dict) else None
+
+    def _loop_rows(
+        self, cm: ChunkMessages
+    ) -> tuple[bytes, NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]] | None:
+        """(chunk bytes, starts, ends, kinds) of a chunk's loop messages; its result messages
+        read."""
+        kind = np.full(len(cm), 255, dtype=np.uint8)
+        for cid, (topic, type_name) in cm.topics.items():
             if topic == RESULT:
-                try:
-                    live = json.loads(decode_string(data))
-                except (ValueError, WireError):
-                    live = None
-                self.live_result = live if isinstance(live, dict) else None
+                for i in np.flatnonzero(cm.channel == cid).tolist():
+                    self._result(cm.data[cm.start[i] : cm.end[i]])
                 continue
             if type_name != JOINT_STATE:
                 _check_type(topic, type_name, JOINT_STATE)
-            build.add(0 if topic == Y else 1, *decoder.decode(data))
-            if len(build) >= self.batch_messages:
-                yield build.take()
-        if len(build):
-            yield build.take()
+            kind[cm.channel == cid] = 0 if topic == Y else 1
+        rows = np.flatnonzero(kind != 255)
+        if rows.size == 0:
+            return None
+        if rows.size == kind.size:
+            return cm.data, cm.start, cm.end, kind
+        return cm.data, cm.start[rows], cm.end[rows], kind[rows]
+
+    def _loop_part_raw(
+        self, m: RawMessage, decoder: JointStateDecoder, columns: ChannelColumns
+    ) -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]] | None:
+        """The same for a message outside chunks."""
+        topic, type_name, _, _, data = m
+        if topic == RESULT:
+            self._result(data)
+            return None
+        if type_name != JOINT_STATE:
+            _check_type(topic, type_name, JOINT_STATE)
+        stamps, values = decode_chunk(data, np.zeros(1, dtype=np.int64),
+                                      np.full(1, len(data), dtype=np.int64), decoder,
+                                      columns)  # fmt: skip
+        return np.full(1, 0 if topic == Y else 1, dtype=np.uint8), stamps, values
 
     def check(self, samples: int) -> None:
         """After the pass: the one-line errors of a recording without a usable loop."""
@@ -296,6 +385,7 @@ class LoopRecording:
             "controller_description": desc,
             "recording_complete": rep.complete,
             "read_report": rep.describe(),
+            "damage": list(rep.damage) or None,
             "alignment": alignment,
             "topics": {k: {"type": v[0], "messages": v[1]} for k, v in rep.topics.items()},
         }
