@@ -257,6 +257,14 @@ class JointStateDecoder:
             tuple[tuple[tuple[int, bytes], ...], int, tuple[str, ...], struct.Struct]
         ] = []
 
+    @property
+    def layouts(
+        self,
+    ) -> tuple[tuple[tuple[tuple[int, bytes], ...], int, tuple[str, ...], struct.Struct], ...]:
+        """The layouts learned so far, read only: ``(key ranges, positions offset, names,
+        struct of the positions)`` each (``bag/fastcdr.py`` decodes whole chunks with them)."""
+        return tuple(self._layouts)
+
     def decode(self, buf: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...]]:
         """``(stamp_ns, names, positions)``."""
         if buf.startswith(_CDR_LE):

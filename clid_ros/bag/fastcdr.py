@@ -89,7 +89,7 @@ def decode_chunk(
     todo = np.ones(n, dtype=bool)
     rounds = 0
     while True:
-        layouts = decoder._layouts
+        layouts = decoder.layouts
         pending = np.flatnonzero(todo)
         sizes = np.unique(length[pending])
         for size in sizes.tolist():  # a layout's messages share their length, usually

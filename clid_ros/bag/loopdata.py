@@ -23,6 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
+from ..core.description import parse_description
+from ..core.errors import DataError
 from ..core.poly import RST
 from ..wire import (
     JOINT_STATE,
@@ -107,22 +109,18 @@ def read_head(path: Path) -> RecordingHead:
         if topic == DESCRIPTION:
             _check_type(topic, type_name, STRING)
             try:
-                desc = json.loads(decode_string(data))
-            except (ValueError, WireError) as exc:
-                raise BagError(f"{path}: unreadable controller description ({exc})") from exc
-            if not isinstance(desc, dict):
-                raise BagError(f"{path}: the controller description is not a JSON object")
+                parsed = parse_description(decode_string(data), require=())
+            except (DataError, WireError) as exc:
+                raise BagError(f"{path}: {exc}") from exc
+            desc = parsed.raw
             break
         if type_name == JOINT_STATE and len(stamps) < INFER_STAMPS:
             try:
                 stamps.append(decoder.decode(data)[0])
             except WireError:
                 continue
-    if desc is not None and "sample_time" in desc:
-        try:
-            ts = float(desc["sample_time"])
-        except (TypeError, ValueError) as exc:
-            raise BagError(f"{path}: controller description has a bad sample_time") from exc
+    if desc is not None and desc.get("sample_time") is not None:
+        ts = float(desc["sample_time"])  # checked by parse_description
     else:
         _check_topics(path, report)  # the whole file was read: say what is missing first
         if report.damage:
