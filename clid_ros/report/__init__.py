@@ -11,7 +11,10 @@ first line (stdout and the page's heading) says in words whether validation pass
 Computation (:mod:`.data`) is apart from drawing (:mod:`.figures`) and from the page
 (:mod:`.html`). Every number is that of ``clid identify --json`` with the same settings: each
 algorithm goes through :func:`clid_ros.core.identification.run_identification`, and its
-trajectory recorded on the way (:class:`clid_ros.core.online.TrajectoryRecorder`).
+trajectory θ̂(t) recorded on the way, min/max decimated as it comes
+(:class:`.data.ThetaRecorder`: a bounded number of points held, whatever the length of the
+record). Every figure plots at most ``data.MAX_PLOT_POINTS`` points per time axis; records up to
+that length are plotted whole.
 """
 
 from __future__ import annotations
@@ -91,10 +94,9 @@ def _sample_time(data: LoopData, given: float | None) -> float:
 def run_algorithm(
     data: LoopData, controller: RST, config: EstimatorConfig, settings: ReportSettings
 ) -> AlgorithmRun:
-    """One algorithm as ``clid identify`` runs it, plus its per-sample trajectory."""
+    """One algorithm as ``clid identify`` runs it, plus its trajectory θ̂(t) (decimated)."""
     from ..core.identification import IdentifyRequest, run_identification
-    from ..core.online import TrajectoryRecorder
-    from .data import AlgorithmRun
+    from .data import AlgorithmRun, ThetaRecorder
 
     req = IdentifyRequest(
         config=config,
@@ -103,9 +105,9 @@ def run_algorithm(
         two_pass=settings.two_pass,
         **({} if settings.history is None else {"history": settings.history}),
     )
-    recorder = TrajectoryRecorder()
+    recorder = ThetaRecorder()
     est, val, res = run_identification(data, req, events=recorder, record_theta=True)
-    traj = recorder.trajectory()
+    traj, index = recorder.result()
     return AlgorithmRun(
         config=config,
         estimator=est,
@@ -113,6 +115,7 @@ def run_algorithm(
         result=res,
         trajectory=traj,
         std=est.std_devs(),
+        theta_index=index,
     )
 
 

@@ -22,11 +22,17 @@ here and the artists there against each other.
   (000_fd42851cc57276d6.txt, "Model Step Response Comparison").
 * :class:`ComparisonTable` — the algorithms on the same data
   (001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models").
+
+Long records are decimated for plotting (:func:`plot_indices`): at most :data:`MAX_PLOT_POINTS`
+points per figure's time axis, keeping in each bucket of samples the ones where each plotted
+series is smallest and largest (min/max decimation: every peak and the envelope of the full trace
+stay); records of up to :data:`MAX_PLOT_POINTS` samples are plotted whole.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +41,7 @@ from numpy.typing import NDArray
 
 from ..core.closedloop import LoopData
 from ..core.estimators import Estimator, EstimatorConfig, PlantModel, Trajectory
+from ..core.online import Events
 from ..core.plants import step_response
 from ..core.poly import RST, char_poly, roots, sensitivities
 from ..core.validation import RN_PRACTICAL, ValidationResult
@@ -61,7 +68,8 @@ TEST_ORDER = ("uncorrelation", "uncorrelation_practical", "pole_closeness", "nu_
 @dataclass
 class AlgorithmRun:
     """One algorithm on the report's data: what ``clid identify --json`` prints, plus the
-    estimator, its validation and its per-sample trajectory (``estimators.identify``)."""
+    estimator, its validation and its trajectory θ̂(t) (``estimators.identify``; decimated
+    when ``theta_index`` is set, ``trajectory.consumed`` then counts every sample)."""
 
     config: EstimatorConfig
     estimator: Estimator
@@ -69,6 +77,9 @@ class AlgorithmRun:
     result: dict[str, Any]
     trajectory: Trajectory
     std: FloatArray
+    #: samples of ``trajectory.theta`` when the report kept a decimated trajectory
+    #: (:class:`MinMaxDecimator`); None: every sample
+    theta_index: NDArray[np.int_] | None = None
 
     @property
     def algorithm(self) -> str:
@@ -102,6 +113,121 @@ def headline(verdicts: dict[str, str]) -> str:
     return f"Validation passed: all {len(verdicts)} tests"
 
 
+# -- decimation for plotting ---------------------------------------------------------------------
+
+#: points per plotted time axis at most (more samples: min/max decimation)
+MAX_PLOT_POINTS = 20_000
+
+
+def bucket_width(n: int, series: int, max_points: int = MAX_PLOT_POINTS) -> int:
+    """Samples per decimation bucket for ``n`` samples of ``series`` plotted series: 1 (every
+    sample) up to ``max_points`` samples, else the smallest power of two that leaves at most
+    ``max_points`` points (the first sample of a bucket, and two per series). Powers of two
+    nest, so a streaming decimation (:class:`MinMaxDecimator`) reaches the same buckets."""
+    if n <= max_points:
+        return 1
+    buckets = max(1, max_points // (2 * max(1, series) + 1))
+    w = 1
+    while -(-n // w) > buckets:
+        w *= 2
+    return w
+
+
+def minmax_keep(index: NDArray[np.int_], values: FloatArray, width: int) -> NDArray[np.int_]:
+    """Positions (into ``index``, sorted) of the rows to keep: in each bucket
+    ``index // width`` the row where each column of ``values`` (rows × series) is smallest and
+    the one where it is largest (NaN ignored; a bucket of NaN keeps its first row)."""
+    if width <= 1 or index.size == 0:
+        return np.arange(index.size)
+    bucket = index // width
+    starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])
+    keep = [starts]
+    for col in np.atleast_2d(values.T):
+        for v in (col, -col):
+            filled = np.where(np.isnan(v), np.inf, v)
+            order = np.lexsort((filled, bucket))  # by bucket, then by value: first is the min
+            first = np.flatnonzero(np.r_[True, bucket[order][1:] != bucket[order][:-1]])
+            keep.append(order[first])
+    return np.unique(np.concatenate(keep))
+
+
+def plot_indices(series: Sequence[Any], max_points: int = MAX_PLOT_POINTS) -> NDArray[np.int_]:
+    """Indices of the samples to plot of equally long ``series`` (min/max decimation,
+    :func:`bucket_width`; all of them for short records)."""
+    n = len(series[0])
+    width = bucket_width(n, len(series), max_points)
+    if width == 1:
+        return np.arange(n)
+    cols = np.column_stack([np.asarray(s, dtype=float) for s in series])
+    return minmax_keep(np.arange(n), cols, width)
+
+
+class MinMaxDecimator:
+    """:func:`plot_indices` over rows that arrive in blocks, in bounded memory: rows are kept
+    with their index; whenever more than twice ``max_points`` are held they are decimated at
+    the current bucket width, then at doubled widths while still too many (a width doubles only
+    when it holds more than ``max_points``, so it never passes :func:`bucket_width` of the
+    record; the buckets nest, so :meth:`result` equals :func:`plot_indices` of all the rows)."""
+
+    def __init__(self, series: int, max_points: int = MAX_PLOT_POINTS) -> None:
+        self.series, self.max_points = series, max_points
+        self.n = 0
+        self.width = 1
+        self._index = np.zeros(0, dtype=np.int_)
+        self._rows = np.zeros((0, series))
+
+    def add(self, rows: FloatArray) -> None:
+        rows = np.asarray(rows, dtype=float).reshape(-1, self.series)
+        self._index = np.concatenate([self._index, np.arange(self.n, self.n + len(rows))])
+        self._rows = np.concatenate([self._rows, rows])
+        self.n += len(rows)
+        if len(self._index) > 2 * self.max_points and self.width > 1:
+            self._reduce(self.width)  # the new rows first, at the width reached
+        while len(self._index) > 2 * self.max_points:  # then wider buckets: still ≤ the final
+            self.width *= 2
+            self._reduce(self.width)
+
+    def _reduce(self, width: int) -> None:
+        keep = minmax_keep(self._index, self._rows, width)
+        self._index, self._rows = self._index[keep], self._rows[keep]
+
+    def result(self) -> tuple[NDArray[np.int_], FloatArray]:
+        """The kept ``(indices, rows)``."""
+        width = bucket_width(self.n, self.series, self.max_points)
+        if width > 1:
+            self._reduce(width)
+        return self._index, self._rows
+
+
+class ThetaRecorder(Events):
+    """θ̂ after each sample of the blocks an identifier reports (``record_theta``), min/max
+    decimated as they come (:class:`MinMaxDecimator`): bounded memory for any record."""
+
+    def __init__(self) -> None:
+        self.decimator: MinMaxDecimator | None = None
+
+    def block(
+        self,
+        stamps: NDArray[np.int64],
+        yhat: FloatArray,
+        eps0: FloatArray,
+        theta: FloatArray | None,
+    ) -> None:
+        if theta is None or len(theta) == 0:
+            return
+        if self.decimator is None:
+            self.decimator = MinMaxDecimator(theta.shape[1])
+        self.decimator.add(theta)
+
+    def result(self) -> tuple[Trajectory, NDArray[np.int_]]:
+        """``(Trajectory of the kept rows, counting every sample in consumed; their sample
+        indices)``."""
+        if self.decimator is None:
+            return Trajectory(np.zeros((0, 0)), np.zeros(0), np.zeros(0), 0), np.zeros(0, int)
+        index, rows = self.decimator.result()
+        return Trajectory(rows, np.zeros(0), np.zeros(0), self.decimator.n), index
+
+
 # -- truth --------------------------------------------------------------------------------------
 
 
@@ -127,26 +253,37 @@ def true_theta(truth: PlantModel | None, config: EstimatorConfig) -> dict[str, f
 @dataclass(frozen=True)
 class ParameterTrajectories:
     algorithm: str
-    t: FloatArray  # (N,) sample times [s]
+    t: FloatArray  # (M,) sample times [s] of the plotted samples (M = N up to MAX_PLOT_POINTS)
     names: tuple[str, ...]
-    theta: FloatArray  # (N, n): θ̂ after each sample (estimators.identify's Trajectory.theta)
+    theta: FloatArray  # (M, n): θ̂ after each plotted sample (min/max decimated beyond)
     final: FloatArray  # θ̂(N)
     std: FloatArray  # √(σ̂² diag F) at the end
     truth: dict[str, float]  # true values of the parameters that have one
+    samples: int  # N, the samples the trajectory covers
 
 
 def parameter_trajectories(
     data: LoopData, run: AlgorithmRun, truth: PlantModel | None
 ) -> ParameterTrajectories:
+    """θ̂(t) to plot: the run's trajectory (already decimated when ``run.theta_index`` is set),
+    min/max decimated to :data:`MAX_PLOT_POINTS` points."""
     theta = np.asarray(run.trajectory.theta, dtype=float)
+    if run.theta_index is None:
+        samples = len(theta)
+        index = minmax_keep(np.arange(samples), theta, bucket_width(samples, theta.shape[1]))
+        theta = theta[index]
+    else:
+        index, samples = run.theta_index, run.trajectory.consumed
+    t = np.asarray(data.t, dtype=float)
     return ParameterTrajectories(
         algorithm=run.algorithm,
-        t=np.asarray(data.t, dtype=float),
+        t=t[index],
         names=tuple(run.names),
         theta=theta,
         final=np.asarray(run.result["theta"], dtype=float),
         std=np.asarray(run.std, dtype=float),
         truth=true_theta(truth, run.config),
+        samples=samples,
     )
 
 
@@ -156,14 +293,15 @@ def parameter_trajectories(
 @dataclass(frozen=True)
 class LoopSignals:
     injection: str
-    t: FloatArray
+    t: FloatArray  # (M,) times of the plotted samples (every sample up to MAX_PLOT_POINTS)
     excitation: FloatArray  # x(t): added to the setpoint, or to the controller output
     setpoint: FloatArray  # the setpoint level (constant here)
     reference: FloatArray  # r(t) = setpoint (+ x for setpoint injection)
     u: FloatArray
     y: FloatArray
-    yhat: FloatArray  # closed-loop simulation of the primary model under the controller
+    yhat: FloatArray  # closed-loop simulation of the primary model (NaN before its window)
     setpoint_known: bool
+    samples: int  # N, the samples of the record
 
 
 def loop_signals(
@@ -171,7 +309,8 @@ def loop_signals(
 ) -> LoopSignals:
     """ITCLI's signal plots (000_fd42851cc57276d6.txt, "ITCLI"): x, setpoint, r, u, y and ŷ.
     ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so
-    (``setpoint_known``)."""
+    (``setpoint_known``). ŷ is the validation's simulation, over its window: the last
+    ``len(yhat)`` samples (``--history``). Min/max decimated to :data:`MAX_PLOT_POINTS`."""
     sp = 0.0 if setpoint is None else float(setpoint)
     r = np.asarray(data.r, dtype=float)
     x = (
@@ -179,16 +318,23 @@ def loop_signals(
         if injection == "actuator" and data.ru is not None
         else r - sp
     )
+    n = len(r)
+    sim = np.asarray(run.validation.yhat, dtype=float)[-n:] if n else np.zeros(0)
+    yhat = np.concatenate([np.full(n - sim.size, np.nan), sim]) if sim.size < n else sim
+    u = np.asarray(data.u, dtype=float)
+    y = np.asarray(data.y, dtype=float)
+    keep = plot_indices([x, r, u, y, yhat]) if n else np.zeros(0, dtype=np.int_)
     return LoopSignals(
         injection=injection,
-        t=np.asarray(data.t, dtype=float),
-        excitation=x,
-        setpoint=np.full(r.shape, sp),
-        reference=r,
-        u=np.asarray(data.u, dtype=float),
-        y=np.asarray(data.y, dtype=float),
-        yhat=np.asarray(run.validation.yhat, dtype=float),
+        t=np.asarray(data.t, dtype=float)[keep],
+        excitation=x[keep],
+        setpoint=np.full(keep.size, sp),
+        reference=r[keep],
+        u=u[keep],
+        y=y[keep],
+        yhat=yhat[keep],
         setpoint_known=setpoint is not None,
+        samples=n,
     )
 
 
