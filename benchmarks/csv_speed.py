@@ -2,7 +2,8 @@
 
 Writes SIMUBF closed-loop CSV files as ``clid simulate`` does (header ``t,r,u,y``, ``repr(float)``
 cells, CRLF; batch-simulated, the 1,000,000-sample block repeated for longer files: constant
-memory), then, in a child process per measurement (exactly as a user runs it, peak resident
+memory; in a child process, so that this one stays small: a child's peak RSS counts from its
+parent's), then, in a child process per measurement (exactly as a user runs it, peak resident
 memory from ``wait4``):
 
 - ``read``: the file's blocks read by ``clid_ros.io.csvio.CsvLoopFile`` and nothing else
@@ -97,7 +98,11 @@ def main() -> None:
     ap.add_argument("--base-max", type=int, default=5_000_000,
                     help="run the baseline only on files up to this many rows")  # fmt: skip
     ap.add_argument("--keep", type=Path, default=None, help="directory for the CSV files (reused)")
+    ap.add_argument("--write", nargs=2, metavar=("N", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.write:
+        write_csv_file(Path(args.write[1]), int(args.write[0]))
+        return
     root = args.keep or Path(tempfile.mkdtemp())
     root.mkdir(parents=True, exist_ok=True)
     codes = [("this", ROOT)] + ([("base", args.code.resolve())] if args.code else [])
@@ -107,7 +112,8 @@ def main() -> None:
         path = root / f"simubf_{n}.csv"
         if not path.exists():
             t0 = time.perf_counter()
-            write_csv_file(path, n)
+            # in a child: the parent stays small (a child's peak RSS starts from its parent's)
+            subprocess.run([sys.executable, __file__, "--write", str(n), str(path)], check=True)
             print(f"  wrote {path.name}: {path.stat().st_size / 1e6:,.0f} MB in "
                   f"{time.perf_counter() - t0:.0f} s", flush=True)  # fmt: skip
         for name, code in codes:
