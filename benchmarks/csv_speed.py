@@ -9,7 +9,10 @@ memory from ``wait4``):
 - ``read``: the file's blocks read by ``clid_ros.io.csvio.CsvLoopFile`` and nothing else
   (rows/s, peak RSS);
 - ``identify``: ``clid identify FILE.csv --scenario simubf --json --compact`` (samples/s including
-  reading, estimation and validation; peak RSS).
+  start-up, reading, estimation and validation; peak RSS).
+
+Times of the ``--samples`` files are the fastest of ``--repeat`` runs (a shared machine's load
+only ever adds time); the ``--memory`` files are run once.
 
 Each is run for this checkout and, with ``--code DIR``, for another one (e.g. the code before the
 fast reader, ``/work/wt/base``) in the same run, and the ratios are printed.
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -75,17 +79,21 @@ def child(argv: list[str], code: Path) -> tuple[float, float, str]:
     return usage.ru_maxrss / 1024, wall, out.decode()
 
 
-def measure(path: Path, code: Path, identify: bool) -> dict[str, float]:
+def measure(path: Path, code: Path, repeat: int) -> dict[str, float]:
+    """Reading alone and ``clid identify``, each the fastest of ``repeat`` runs (peak RSS: the
+    largest)."""
     res: dict[str, float] = {}
-    rss, _, out = child(["-c", READ_ONLY, str(path)], code)
-    r = json.loads(out)
-    res.update(rows=r["rows"], read_s=r["read_s"], read_rss=rss)
-    if identify:
+    for _ in range(repeat):
+        rss, _, out = child(["-c", READ_ONLY, str(path)], code)
+        r = json.loads(out)
+        res.update(rows=r["rows"], read_s=min(r["read_s"], res.get("read_s", math.inf)),
+                   read_rss=max(rss, res.get("read_rss", 0.0)))  # fmt: skip
         rss, wall, out = child(["-m", "clid_ros.cli", "identify", str(path), "--scenario",
                                 "simubf", "--json", "--compact"], code)  # fmt: skip
         samples = json.loads(out)["samples"]
         assert samples == r["rows"], (samples, r["rows"])
-        res.update(identify_s=wall, identify_rss=rss)
+        res.update(identify_s=min(wall, res.get("identify_s", math.inf)),
+                   identify_rss=max(rss, res.get("identify_rss", 0.0)))  # fmt: skip
     return res
 
 
@@ -97,6 +105,12 @@ def main() -> None:
     ap.add_argument("--code", type=Path, default=None, help="the other checkout (baseline)")
     ap.add_argument("--base-max", type=int, default=5_000_000,
                     help="run the baseline only on files up to this many rows")  # fmt: skip
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="runs per measurement of the --samples files (the fastest is shown)",
+    )
     ap.add_argument("--keep", type=Path, default=None, help="directory for the CSV files (reused)")
     ap.add_argument("--write", nargs=2, metavar=("N", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -119,7 +133,7 @@ def main() -> None:
         for name, code in codes:
             if name == "base" and n > args.base_max:
                 continue
-            m = measure(path, code, identify=True)
+            m = measure(path, code, args.repeat if n in args.samples else 1)
             rows.append((n, name, m))
             print(f"  {name:>4} {n:>11,}: read {m['read_s']:6.2f} s ({n / m['read_s']:>10,.0f} "
                   f"rows/s, {m['read_rss']:6,.0f} MB)  identify {m['identify_s']:6.1f} s "
