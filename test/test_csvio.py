@@ -271,7 +271,7 @@ def loop_files(draw: st.DrawFn) -> bytes:
 
 
 @pytest.mark.property
-@settings(max_examples=30, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(content=loop_files(), algorithm=st.sampled_from(["rls", "cloe", "afcloe", "xcloe"]))
 def test_identify_generated_csv_is_a_result_or_one_line_error(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], content: bytes, algorithm: str

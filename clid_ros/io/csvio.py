@@ -275,7 +275,7 @@ class CsvLoopFile:
         try:
             with warnings.catch_warnings():  # "input contained no data": only blank lines
                 warnings.simplefilter("error")
-                arr = np.loadtxt(io.StringIO(chunk.decode("ascii")), delimiter=",",
+                arr = np.loadtxt(chunk.decode("ascii").splitlines(), delimiter=",",
                                  comments=None, quotechar=None, dtype=np.float64, ndmin=2,
                                  usecols=None if every else cols)  # fmt: skip
         except (ValueError, UserWarning):
