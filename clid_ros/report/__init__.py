@@ -91,6 +91,32 @@ def _sample_time(data: LoopData, given: float | None) -> float:
     return float(np.median(dt)) if dt.size and np.median(dt) > 0 else 1.0
 
 
+#: rows fed to the identifier at a time (as a CSV file is read): the estimator's per-block work
+#: arrays stay bounded instead of growing with the record
+FEED_ROWS = 65536
+
+
+@dataclass
+class LoopBlocks:
+    """:class:`LoopData` in memory as a loop source fed block by block (the samples
+    :class:`~clid_ros.core.identification.ArraySource` feeds at once, in the same order)."""
+
+    data: LoopData
+    block_rows: int = FEED_ROWS
+    kinds: tuple[str, ...] = ("y", "u")
+    sample_time: float = 1.0  # consecutive samples: the period plays no part
+
+    def feed(self, ident: Any) -> None:
+        from ..core.closedloop import LoopData
+        from ..core.identification import feed_loop_data
+
+        d = self.data
+        for i in range(0, len(d), self.block_rows):
+            j = i + self.block_rows
+            feed_loop_data(ident, LoopData(t=d.t[i:j], r=d.r[i:j], u=d.u[i:j], y=d.y[i:j],
+                                           ru=None if d.ru is None else d.ru[i:j]))  # fmt: skip
+
+
 def run_algorithm(
     data: LoopData, controller: RST, config: EstimatorConfig, settings: ReportSettings
 ) -> AlgorithmRun:
@@ -106,7 +132,7 @@ def run_algorithm(
         **({} if settings.history is None else {"history": settings.history}),
     )
     recorder = ThetaRecorder()
-    est, val, res = run_identification(data, req, events=recorder, record_theta=True)
+    est, val, res = run_identification(LoopBlocks(data), req, events=recorder, record_theta=True)
     traj, index = recorder.result()
     return AlgorithmRun(
         config=config,
