@@ -153,13 +153,25 @@ def minmax_keep(index: NDArray[np.int_], values: FloatArray, width: int) -> NDAr
 
 def plot_indices(series: Sequence[Any], max_points: int = MAX_PLOT_POINTS) -> NDArray[np.int_]:
     """Indices of the samples to plot of equally long ``series`` (min/max decimation,
-    :func:`bucket_width`; all of them for short records)."""
+    :func:`bucket_width`; all of them for short records): the rows :func:`minmax_keep` keeps
+    of the whole record, computed one series at a time on its buckets as rows of a matrix
+    (no sort, one padded copy of a series at a time)."""
     n = len(series[0])
     width = bucket_width(n, len(series), max_points)
     if width == 1:
         return np.arange(n)
-    cols = np.column_stack([np.asarray(s, dtype=float) for s in series])
-    return minmax_keep(np.arange(n), cols, width)
+    buckets = -(-n // width)
+    base = np.arange(buckets) * width
+    keep = [base]
+    for s in series:
+        col = np.asarray(s, dtype=float)
+        for sign in (1.0, -1.0):
+            filled = np.full(buckets * width, np.inf)
+            filled[:n] = sign * col
+            filled[:n][np.isnan(col)] = np.inf
+            keep.append(base + np.argmin(filled.reshape(buckets, width), axis=1))
+    idx = np.unique(np.concatenate(keep))
+    return idx[idx < n]
 
 
 class MinMaxDecimator:
