@@ -14,7 +14,7 @@ from clid_ros.cli import build_parser
 from clid_ros.cli import main as clid_main
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.scenarios import build
-from clid_ros.io.csvio import write_csv
+from clid_ros.io.csvio import CsvSource, write_csv
 from clid_ros.report import report_from_args
 from clid_ros.report.data import (
     MAX_PLOT_POINTS,
@@ -102,9 +102,14 @@ def test_report_longer_than_the_validation_window(
     assert (out / "signals.png").stat().st_size > 0
 
 
-def test_long_report_plots_bounded_points(tmp_path: Path) -> None:
-    """A 60,000-sample record: every plotted time series has at most MAX_PLOT_POINTS points,
-    and the extremes of y and of each θ̂ of the record are among them."""
+def test_long_report_plots_bounded_points(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A 60,000-sample CSV record, never loaded whole: every plotted time series has at most
+    MAX_PLOT_POINTS points, and the extremes of y are among them."""
+
+    def no_load(self: CsvSource) -> None:
+        raise AssertionError("the report loaded the whole CSV file")
+
+    monkeypatch.setattr(CsvSource, "load", no_load)
     n = 60_000
     data = simulate(build("simubf", seed=3, samples=n))
     p = tmp_path / "long.csv"

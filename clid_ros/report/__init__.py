@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the cli imports this module on every `clid` call: keep it light
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterator
 
     from matplotlib.figure import Figure
 
@@ -81,16 +81,6 @@ class ReportSettings:
     history: int | None = None  # samples the validation uses (the last ones; None: default)
 
 
-def _sample_time(data: LoopData, given: float | None) -> float:
-    import numpy as np
-
-    if given is not None and given > 0:
-        return float(given)
-    t = np.asarray(data.t, dtype=float)
-    dt = np.diff(t[np.isfinite(t)])
-    return float(np.median(dt)) if dt.size and np.median(dt) > 0 else 1.0
-
-
 #: rows fed to the identifier at a time (as a CSV file is read): the estimator's per-block work
 #: arrays stay bounded instead of growing with the record
 FEED_ROWS = 65536
@@ -98,27 +88,60 @@ FEED_ROWS = 65536
 
 @dataclass
 class LoopBlocks:
-    """:class:`LoopData` in memory as a loop source fed block by block (the samples
-    :class:`~clid_ros.core.identification.ArraySource` feeds at once, in the same order)."""
+    """:class:`LoopData` in memory as a record: fed to an identifier block by block (the
+    samples :class:`~clid_ros.core.identification.ArraySource` feeds at once, in the same
+    order), and read block by block (:meth:`blocks`) for the figures."""
 
     data: LoopData
     block_rows: int = FEED_ROWS
     kinds: tuple[str, ...] = ("y", "u")
     sample_time: float = 1.0  # consecutive samples: the period plays no part
 
-    def feed(self, ident: Any) -> None:
+    @property
+    def rows(self) -> int:
+        return len(self.data)
+
+    def blocks(self) -> Iterator[LoopData]:
         from ..core.closedloop import LoopData
-        from ..core.identification import feed_loop_data
 
         d = self.data
         for i in range(0, len(d), self.block_rows):
             j = i + self.block_rows
-            feed_loop_data(ident, LoopData(t=d.t[i:j], r=d.r[i:j], u=d.u[i:j], y=d.y[i:j],
-                                           ru=None if d.ru is None else d.ru[i:j]))  # fmt: skip
+            yield LoopData(t=d.t[i:j], r=d.r[i:j], u=d.u[i:j], y=d.y[i:j],
+                           ru=None if d.ru is None else d.ru[i:j])  # fmt: skip
+
+    def feed(self, ident: Any) -> None:
+        from ..core.identification import feed_loop_data
+
+        for block in self.blocks():
+            feed_loop_data(ident, block)
+
+
+@dataclass
+class CsvRecord:
+    """A CSV file as a record, never held whole: each identification pass and the figures'
+    pass read it block by block (:class:`~clid_ros.io.csvio.CsvSource`)."""
+
+    source: Any  # CsvSource
+    kinds: tuple[str, ...] = ("y", "u")
+    sample_time: float = 1.0
+
+    @property
+    def rows(self) -> int:
+        return int(self.source.file.rows)  # of the last pass
+
+    def blocks(self) -> Iterator[LoopData]:
+        return iter(self.source.file.blocks())
+
+    def feed(self, ident: Any) -> None:
+        self.source.feed(ident)
 
 
 def run_algorithm(
-    data: LoopData, controller: RST, config: EstimatorConfig, settings: ReportSettings
+    data: LoopData | LoopBlocks | CsvRecord,
+    controller: RST,
+    config: EstimatorConfig,
+    settings: ReportSettings,
 ) -> AlgorithmRun:
     """One algorithm as ``clid identify`` runs it, plus its trajectory θ̂(t) (decimated)."""
     from ..core.identification import IdentifyRequest, run_identification
@@ -132,7 +155,8 @@ def run_algorithm(
         **({} if settings.history is None else {"history": settings.history}),
     )
     recorder = ThetaRecorder()
-    est, val, res = run_identification(LoopBlocks(data), req, events=recorder, record_theta=True)
+    record = data if isinstance(data, (LoopBlocks, CsvRecord)) else LoopBlocks(data)
+    est, val, res = run_identification(record, req, events=recorder, record_theta=True)
     traj, index = recorder.result()
     return AlgorithmRun(
         config=config,
@@ -206,7 +230,7 @@ def _summary(
 
 
 def make_report(
-    data: LoopData,
+    data: LoopData | LoopBlocks | CsvRecord,
     controller: RST,
     meta: dict[str, Any] | None,
     truth: PlantModel | None,
@@ -236,16 +260,22 @@ def make_report(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out: {out} exists and is not a directory")
-    runs = [run_algorithm(data, controller, cfg, settings) for cfg in algorithms]
+    record = data if isinstance(data, (LoopBlocks, CsvRecord)) else LoopBlocks(data)
+    runs = [run_algorithm(record, controller, cfg, settings) for cfg in algorithms]
     for run in runs:  # the result dicts exactly as `clid identify --json` prints them
         run.result["source"] = settings.source
         if meta:
             run.result["recording"] = {k: v for k, v in meta.items() if k != "model"}
     primary = runs[0]
-    ts = _sample_time(data, settings.sample_time)
+    sampled = d.RecordPass(record.rows, primary.validation.yhat, settings.injection,
+                           settings.setpoint, d.theta_points(primary)[0])  # fmt: skip
+    for block in record.blocks():
+        sampled.add(block)
+    given = settings.sample_time
+    ts = float(given) if given is not None and given > 0 else sampled.sample_time()
     objs: dict[str, Any] = {
-        "parameters": d.parameter_trajectories(data, primary, truth),
-        "signals": d.loop_signals(data, primary, settings.injection, settings.setpoint),
+        "parameters": d.parameter_trajectories(sampled.theta_t, primary, truth),
+        "signals": sampled.signals(),
         "uncorrelation": d.uncorrelation(primary),
         "poles": d.pole_map(runs, controller, truth),
         "sensitivity": d.sensitivity_curves(runs, controller, truth),
@@ -356,8 +386,15 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         raise CliError(f"--out: {out} exists and is not a directory")
     algorithms = parse_algorithms(args.algorithm)
     src, rst, injection, defaults = prepare_input(args)
-    data, meta = src.load()
-    warn_if_incomplete(meta, "report", args.file, len(data), "reporting on")
+    from ..io.csvio import CsvSource
+
+    record: LoopData | CsvRecord
+    if isinstance(src, CsvSource):  # read block by block on each pass: never held whole
+        record, meta = CsvRecord(src), {}
+    else:  # a recording: paired once, in memory
+        data, meta = src.load()
+        warn_if_incomplete(meta, "report", args.file, len(data), "reporting on")
+        record = data
     configs = [
         estimator_config(argparse.Namespace(**{**vars(args), "algorithm": a}), defaults)
         for a in algorithms
@@ -376,7 +413,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         setpoint=setpoint,
         history=args.history,
     )
-    return make_report(data, rst, meta, truth, configs, out, settings)
+    return make_report(record, rst, meta, truth, configs, out, settings)
 
 
 def format_summary(rep: dict[str, Any]) -> str:

@@ -181,15 +181,17 @@ class MinMaxDecimator:
     when it holds more than ``max_points``, so it never passes :func:`bucket_width` of the
     record; the buckets nest, so :meth:`result` equals :func:`plot_indices` of all the rows)."""
 
-    def __init__(self, series: int, max_points: int = MAX_PLOT_POINTS) -> None:
-        self.series, self.max_points = series, max_points
+    def __init__(self, series: int, max_points: int = MAX_PLOT_POINTS, carry: int = 0) -> None:
+        self.series, self.max_points, self.carry = series, max_points, carry
         self.n = 0
         self.width = 1
         self._index = np.zeros(0, dtype=np.int_)
-        self._rows = np.zeros((0, series))
+        self._rows = np.zeros((0, series + carry))
 
     def add(self, rows: FloatArray) -> None:
-        rows = np.asarray(rows, dtype=float).reshape(-1, self.series)
+        """Rows of ``series`` values (which decide what is kept) and ``carry`` more (kept
+        with them, e.g. the time)."""
+        rows = np.asarray(rows, dtype=float).reshape(-1, self.series + self.carry)
         self._index = np.concatenate([self._index, np.arange(self.n, self.n + len(rows))])
         self._rows = np.concatenate([self._rows, rows])
         self.n += len(rows)
@@ -200,7 +202,7 @@ class MinMaxDecimator:
             self._reduce(self.width)
 
     def _reduce(self, width: int) -> None:
-        keep = minmax_keep(self._index, self._rows, width)
+        keep = minmax_keep(self._index, self._rows[:, : self.series], width)
         self._index, self._rows = self._index[keep], self._rows[keep]
 
     def result(self) -> tuple[NDArray[np.int_], FloatArray]:
@@ -274,22 +276,24 @@ class ParameterTrajectories:
     samples: int  # N, the samples the trajectory covers
 
 
-def parameter_trajectories(
-    data: LoopData, run: AlgorithmRun, truth: PlantModel | None
-) -> ParameterTrajectories:
-    """θ̂(t) to plot: the run's trajectory (already decimated when ``run.theta_index`` is set),
-    min/max decimated to :data:`MAX_PLOT_POINTS` points."""
+def theta_points(run: AlgorithmRun) -> tuple[NDArray[np.int_], FloatArray, int]:
+    """The samples of θ̂(t) to plot: ``(indices, θ̂ rows, samples of the record)``, min/max
+    decimated to :data:`MAX_PLOT_POINTS` (already done when ``run.theta_index`` is set)."""
     theta = np.asarray(run.trajectory.theta, dtype=float)
-    if run.theta_index is None:
-        samples = len(theta)
-        index = minmax_keep(np.arange(samples), theta, bucket_width(samples, theta.shape[1]))
-        theta = theta[index]
-    else:
-        index, samples = run.theta_index, run.trajectory.consumed
-    t = np.asarray(data.t, dtype=float)
+    if run.theta_index is not None:
+        return run.theta_index, theta, run.trajectory.consumed
+    index = minmax_keep(np.arange(len(theta)), theta, bucket_width(len(theta), theta.shape[1]))
+    return index, theta[index], len(theta)
+
+
+def parameter_trajectories(
+    t: FloatArray, run: AlgorithmRun, truth: PlantModel | None
+) -> ParameterTrajectories:
+    """θ̂(t) to plot (:func:`theta_points`); ``t``: the times of those samples."""
+    _, theta, samples = theta_points(run)
     return ParameterTrajectories(
         algorithm=run.algorithm,
-        t=t[index],
+        t=np.asarray(t, dtype=float),
         names=tuple(run.names),
         theta=theta,
         final=np.asarray(run.result["theta"], dtype=float),
@@ -316,38 +320,80 @@ class LoopSignals:
     samples: int  # N, the samples of the record
 
 
-def loop_signals(
-    data: LoopData, run: AlgorithmRun, injection: str, setpoint: float | None
-) -> LoopSignals:
-    """ITCLI's signal plots (000_fd42851cc57276d6.txt, "ITCLI"): x, setpoint, r, u, y and ŷ.
-    ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so
-    (``setpoint_known``). ŷ is the validation's simulation, over its window: the last
-    ``len(yhat)`` samples (``--history``). Min/max decimated to :data:`MAX_PLOT_POINTS`."""
-    sp = 0.0 if setpoint is None else float(setpoint)
-    r = np.asarray(data.r, dtype=float)
-    x = (
-        np.asarray(data.ru, dtype=float)
-        if injection == "actuator" and data.ru is not None
-        else r - sp
-    )
-    n = len(r)
-    sim = np.asarray(run.validation.yhat, dtype=float)[-n:] if n else np.zeros(0)
-    yhat = np.concatenate([np.full(n - sim.size, np.nan), sim]) if sim.size < n else sim
-    u = np.asarray(data.u, dtype=float)
-    y = np.asarray(data.y, dtype=float)
-    keep = plot_indices([x, r, u, y, yhat]) if n else np.zeros(0, dtype=np.int_)
-    return LoopSignals(
-        injection=injection,
-        t=np.asarray(data.t, dtype=float)[keep],
-        excitation=x[keep],
-        setpoint=np.full(keep.size, sp),
-        reference=r[keep],
-        u=u[keep],
-        y=y[keep],
-        yhat=yhat[keep],
-        setpoint_known=setpoint is not None,
-        samples=n,
-    )
+class RecordPass:
+    """What the figures need of the record, from one pass over its blocks in bounded memory:
+    the loop signals min/max decimated (:class:`MinMaxDecimator`; ITCLI's signal plots,
+    000_fd42851cc57276d6.txt, "ITCLI": x, setpoint, r, u, y and ŷ), the times of the plotted
+    θ̂ samples (``theta_index``), and the sample times' median step (over the first
+    :data:`SAMPLE_TIME_ROWS` finite times).
+
+    ``samples`` is the record's length and ``yhat`` the validation's closed-loop simulation of
+    the primary model over its window, the last ``len(yhat)`` samples (``--history``); ŷ is NaN
+    before it. ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so."""
+
+    def __init__(
+        self,
+        samples: int,
+        yhat: FloatArray,
+        injection: str,
+        setpoint: float | None,
+        theta_index: NDArray[np.int_],
+    ) -> None:
+        self.samples, self.injection, self.setpoint = samples, injection, setpoint
+        self.sim = np.asarray(yhat, dtype=float)[-samples:] if samples else np.zeros(0)
+        self.theta_index = np.asarray(theta_index, dtype=np.int_)
+        self.decimator = MinMaxDecimator(5, carry=1)  # x, r, u, y, ŷ; t carried
+        self.theta_t = np.full(self.theta_index.size, np.nan)
+        self._times: list[FloatArray] = []
+        self._timed = 0
+        self.n = 0
+
+    def add(self, block: LoopData) -> None:
+        sp = 0.0 if self.setpoint is None else float(self.setpoint)
+        t = np.asarray(block.t, dtype=float)
+        r = np.asarray(block.r, dtype=float)
+        ru = block.ru if self.injection == "actuator" else None
+        x = r - sp if ru is None else np.asarray(ru, dtype=float)
+        lo, hi = self.n, self.n + len(t)
+        first = self.samples - self.sim.size  # the window's first sample
+        yhat = np.full(len(t), np.nan)
+        a, b = max(lo, first), min(hi, self.samples)
+        if b > a:
+            yhat[a - lo : b - lo] = self.sim[a - first : b - first]
+        self.decimator.add(np.column_stack([x, r, block.u, block.y, yhat, t]))
+        i, j = np.searchsorted(self.theta_index, [lo, hi])
+        self.theta_t[i:j] = t[self.theta_index[i:j] - lo]
+        if self._timed < SAMPLE_TIME_ROWS:
+            finite = t[np.isfinite(t)][: SAMPLE_TIME_ROWS - self._timed]
+            self._times.append(finite)
+            self._timed += finite.size
+        self.n = hi
+
+    def sample_time(self) -> float:
+        """The median step of the finite times (1.0 when there is none, or not positive)."""
+        t = np.concatenate(self._times) if self._times else np.zeros(0)
+        dt = np.diff(t)
+        return float(np.median(dt)) if dt.size and np.median(dt) > 0 else 1.0
+
+    def signals(self) -> LoopSignals:
+        index, rows = self.decimator.result()
+        x, r, u, y, yhat, t = rows.T
+        return LoopSignals(
+            injection=self.injection,
+            t=t.copy(),
+            excitation=x.copy(),
+            setpoint=np.full(index.size, 0.0 if self.setpoint is None else float(self.setpoint)),
+            reference=r.copy(),
+            u=u.copy(),
+            y=y.copy(),
+            yhat=yhat.copy(),
+            setpoint_known=self.setpoint is not None,
+            samples=self.n,
+        )
+
+
+#: sample times that give the median step (bounded; the whole of any record up to that length)
+SAMPLE_TIME_ROWS = 1 << 20
 
 
 # -- 3. uncorrelation test ----------------------------------------------------------------------
