@@ -26,10 +26,10 @@ the values are the same bits. Any other chunk, or one ``loadtxt`` refuses, goes 
 the first bad cell; a chunk with a quote hands the rest of the file to it (a quoted cell may
 span lines). ``test/test_csvio.py`` pins both paths to each other on generated files.
 
-Why numpy: a 1,000,000-row file (55 MB) reads in ≈0.7 s (≈1.5 M rows/s, against ≈4.3 s for the
-Python line parser), well inside the 300k samples/s end-to-end target of ``clid identify``
-(``benchmarks/csv_speed.py``); pandas or pyarrow would read faster still but would add a large
-runtime dependency for a stage that is no longer the bottleneck.
+Why numpy: a 1,000,000-row file (55 MB) reads in 0.88 s (1.1 M rows/s, 3.3× the Python line
+parser; ``benchmarks/csv_speed.py``), so reading is no longer what bounds ``clid identify``
+(≈8 s of its 9.3 s on that file are start-up and the validation); pandas or pyarrow would read
+faster still but would add a large runtime dependency for a stage that is not the bottleneck.
 """
 
 from __future__ import annotations
