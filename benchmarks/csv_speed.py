@@ -9,7 +9,9 @@ memory from ``wait4``):
 - ``read``: the file's blocks read by ``clid_ros.io.csvio.CsvLoopFile`` and nothing else
   (rows/s, peak RSS);
 - ``identify``: ``clid identify FILE.csv --scenario simubf --json --compact`` (samples/s including
-  start-up, reading, estimation and validation; peak RSS).
+  start-up, reading, estimation and validation; peak RSS);
+- with ``--report``: ``clid report FILE.csv --scenario simubf --out DIR`` (wall, peak RSS, or the
+  last line of its error).
 
 Times of the ``--samples`` files are the fastest of ``--repeat`` runs (a shared machine's load
 only ever adds time); the ``--memory`` files are run once.
@@ -32,6 +34,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -62,9 +65,10 @@ def write_csv_file(path: Path, samples: int, block: int = 1_000_000) -> None:
                              for i in range(n)))  # fmt: skip
 
 
-def child(argv: list[str], code: Path) -> tuple[float, float, str]:
+def child(argv: list[str], code: Path, check: bool = True) -> tuple[float, float, str]:
     """``(peak RSS [MB], wall [s], stdout)`` of ``python argv`` importing clid_ros from
-    ``code`` (its own peak: ``wait4``'s rusage of that child)."""
+    ``code`` (its own peak: ``wait4``'s rusage of that child); without ``check`` a failure
+    gives ``stdout`` ``"failed: <last line of stderr>"``."""
     env = dict(os.environ, PYTHONPATH=str(code))
     with tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
@@ -75,7 +79,10 @@ def child(argv: list[str], code: Path) -> tuple[float, float, str]:
         wall = time.perf_counter() - t0
         if os.waitstatus_to_exitcode(status) != 0:
             err.seek(0)
-            raise SystemExit(f"{argv} in {code} failed: {err.read().decode(errors='replace')}")
+            text = err.read().decode(errors="replace")
+            if check:
+                raise SystemExit(f"{argv} in {code} failed: {text}")
+            out = b"failed: " + (text.strip().splitlines() or [""])[-1].encode()
     return usage.ru_maxrss / 1024, wall, out.decode()
 
 
@@ -97,6 +104,14 @@ def measure(path: Path, code: Path, repeat: int) -> dict[str, float]:
     return res
 
 
+def report(path: Path, code: Path, out: Path) -> dict[str, Any]:
+    """``clid report FILE.csv --scenario simubf`` (peak RSS, wall; or how it failed)."""
+    rss, wall, text = child(["-m", "clid_ros.cli", "report", str(path), "--scenario", "simubf",
+                             "--out", str(out)], code, check=False)  # fmt: skip
+    failed = text.startswith("failed: ")
+    return {"report_s": wall, "report_rss": rss, "report_failed": text[:160] if failed else ""}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, nargs="+", default=[1_000_000])
@@ -112,6 +127,7 @@ def main() -> None:
         help="runs per measurement of the --samples files (the fastest is shown)",
     )
     ap.add_argument("--keep", type=Path, default=None, help="directory for the CSV files (reused)")
+    ap.add_argument("--report", action="store_true", help="also time `clid report` of each file")
     ap.add_argument("--write", nargs=2, metavar=("N", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.write:
@@ -133,7 +149,9 @@ def main() -> None:
         for name, code in codes:
             if name == "base" and n > args.base_max:
                 continue
-            m = measure(path, code, args.repeat if n in args.samples else 1)
+            m: dict[str, Any] = measure(path, code, args.repeat if n in args.samples else 1)
+            if args.report:
+                m.update(report(path, code, root / f"report_{name}_{n}"))
             rows.append((n, name, m))
             print(f"  {name:>4} {n:>11,}: read {m['read_s']:6.2f} s ({n / m['read_s']:>10,.0f} "
                   f"rows/s, {m['read_rss']:6,.0f} MB)  identify {m['identify_s']:6.1f} s "
@@ -145,6 +163,11 @@ def main() -> None:
         print(f"{n:>11,} {name:>5} {m['read_s']:>8.2f} {n / m['read_s']:>11,.0f} "
               f"{m['read_rss']:>6,.0f} MB {m['identify_s']:>8.1f} {n / m['identify_s']:>10,.0f} "
               f"{m['identify_rss']:>6,.0f} MB")  # fmt: skip
+    if args.report:
+        print(f"\n{'samples':>11} {'code':>5} {'report s':>9} {'peak RSS':>9}")
+        for n, name, m in rows:
+            res = m["report_failed"] or ""
+            print(f"{n:>11,} {name:>5} {m['report_s']:>9.1f} {m['report_rss']:>6,.0f} MB  {res}")
     by = {(n, name): m for n, name, m in rows}
     for n in sorted({n for n, _, _ in rows}):
         if (n, "base") in by:
