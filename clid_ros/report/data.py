@@ -22,11 +22,17 @@ here and the artists there against each other.
   (000_fd42851cc57276d6.txt, "Model Step Response Comparison").
 * :class:`ComparisonTable` — the algorithms on the same data
   (001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models").
+
+Long records are decimated for plotting (:func:`plot_indices`): at most :data:`MAX_PLOT_POINTS`
+points per figure's time axis, keeping in each bucket of samples the ones where each plotted
+series is smallest and largest (min/max decimation: every peak and the envelope of the full trace
+stay); records of up to :data:`MAX_PLOT_POINTS` samples are plotted whole.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +41,7 @@ from numpy.typing import NDArray
 
 from ..core.closedloop import LoopData
 from ..core.estimators import Estimator, EstimatorConfig, PlantModel, Trajectory
+from ..core.online import Events
 from ..core.plants import step_response
 from ..core.poly import RST, char_poly, roots, sensitivities
 from ..core.validation import RN_PRACTICAL, ValidationResult
@@ -61,7 +68,8 @@ TEST_ORDER = ("uncorrelation", "uncorrelation_practical", "pole_closeness", "nu_
 @dataclass
 class AlgorithmRun:
     """One algorithm on the report's data: what ``clid identify --json`` prints, plus the
-    estimator, its validation and its per-sample trajectory (``estimators.identify``)."""
+    estimator, its validation and its trajectory θ̂(t) (``estimators.identify``; decimated
+    when ``theta_index`` is set, ``trajectory.consumed`` then counts every sample)."""
 
     config: EstimatorConfig
     estimator: Estimator
@@ -69,6 +77,9 @@ class AlgorithmRun:
     result: dict[str, Any]
     trajectory: Trajectory
     std: FloatArray
+    #: samples of ``trajectory.theta`` when the report kept a decimated trajectory
+    #: (:class:`MinMaxDecimator`); None: every sample
+    theta_index: NDArray[np.int_] | None = None
 
     @property
     def algorithm(self) -> str:
@@ -102,6 +113,135 @@ def headline(verdicts: dict[str, str]) -> str:
     return f"Validation passed: all {len(verdicts)} tests"
 
 
+# -- decimation for plotting ---------------------------------------------------------------------
+
+#: points per plotted time axis at most (more samples: min/max decimation)
+MAX_PLOT_POINTS = 20_000
+
+
+def bucket_width(n: int, series: int, max_points: int = MAX_PLOT_POINTS) -> int:
+    """Samples per decimation bucket for ``n`` samples of ``series`` plotted series: 1 (every
+    sample) up to ``max_points`` samples, else the smallest power of two that leaves at most
+    ``max_points`` points (the first sample of a bucket, and two per series). Powers of two
+    nest, so a streaming decimation (:class:`MinMaxDecimator`) reaches the same buckets."""
+    if n <= max_points:
+        return 1
+    buckets = max(1, max_points // (2 * max(1, series) + 1))
+    w = 1
+    while -(-n // w) > buckets:
+        w *= 2
+    return w
+
+
+def minmax_keep(index: NDArray[np.int_], values: FloatArray, width: int) -> NDArray[np.int_]:
+    """Positions (into ``index``, sorted) of the rows to keep: in each bucket
+    ``index // width`` the row where each column of ``values`` (rows × series) is smallest and
+    the one where it is largest (NaN ignored; a bucket of NaN keeps its first row)."""
+    if width <= 1 or index.size == 0:
+        return np.arange(index.size)
+    bucket = index // width
+    starts = np.flatnonzero(np.r_[True, bucket[1:] != bucket[:-1]])
+    keep = [starts]
+    for col in np.atleast_2d(values.T):
+        for v in (col, -col):
+            filled = np.where(np.isnan(v), np.inf, v)
+            order = np.lexsort((filled, bucket))  # by bucket, then by value: first is the min
+            first = np.flatnonzero(np.r_[True, bucket[order][1:] != bucket[order][:-1]])
+            keep.append(order[first])
+    return np.unique(np.concatenate(keep))
+
+
+def plot_indices(series: Sequence[Any], max_points: int = MAX_PLOT_POINTS) -> NDArray[np.int_]:
+    """Indices of the samples to plot of equally long ``series`` (min/max decimation,
+    :func:`bucket_width`; all of them for short records): the rows :func:`minmax_keep` keeps
+    of the whole record, computed one series at a time on its buckets as rows of a matrix
+    (no sort, one padded copy of a series at a time)."""
+    n = len(series[0])
+    width = bucket_width(n, len(series), max_points)
+    if width == 1:
+        return np.arange(n)
+    buckets = -(-n // width)
+    base = np.arange(buckets) * width
+    keep = [base]
+    for s in series:
+        col = np.asarray(s, dtype=float)
+        for sign in (1.0, -1.0):
+            filled = np.full(buckets * width, np.inf)
+            filled[:n] = sign * col
+            filled[:n][np.isnan(col)] = np.inf
+            keep.append(base + np.argmin(filled.reshape(buckets, width), axis=1))
+    idx = np.unique(np.concatenate(keep))
+    return idx[idx < n]
+
+
+class MinMaxDecimator:
+    """:func:`plot_indices` over rows that arrive in blocks, in bounded memory: rows are kept
+    with their index; whenever more than twice ``max_points`` are held they are decimated at
+    the current bucket width, then at doubled widths while still too many (a width doubles only
+    when it holds more than ``max_points``, so it never passes :func:`bucket_width` of the
+    record; the buckets nest, so :meth:`result` equals :func:`plot_indices` of all the rows)."""
+
+    def __init__(self, series: int, max_points: int = MAX_PLOT_POINTS, carry: int = 0) -> None:
+        self.series, self.max_points, self.carry = series, max_points, carry
+        self.n = 0
+        self.width = 1
+        self._index = np.zeros(0, dtype=np.int_)
+        self._rows = np.zeros((0, series + carry))
+
+    def add(self, rows: FloatArray) -> None:
+        """Rows of ``series`` values (which decide what is kept) and ``carry`` more (kept
+        with them, e.g. the time)."""
+        rows = np.asarray(rows, dtype=float).reshape(-1, self.series + self.carry)
+        self._index = np.concatenate([self._index, np.arange(self.n, self.n + len(rows))])
+        self._rows = np.concatenate([self._rows, rows])
+        self.n += len(rows)
+        if len(self._index) > 2 * self.max_points and self.width > 1:
+            self._reduce(self.width)  # the new rows first, at the width reached
+        while len(self._index) > 2 * self.max_points:  # then wider buckets: still ≤ the final
+            self.width *= 2
+            self._reduce(self.width)
+
+    def _reduce(self, width: int) -> None:
+        keep = minmax_keep(self._index, self._rows[:, : self.series], width)
+        self._index, self._rows = self._index[keep], self._rows[keep]
+
+    def result(self) -> tuple[NDArray[np.int_], FloatArray]:
+        """The kept ``(indices, rows)``."""
+        width = bucket_width(self.n, self.series, self.max_points)
+        if width > 1:
+            self._reduce(width)
+        return self._index, self._rows
+
+
+class ThetaRecorder(Events):
+    """θ̂ after each sample of the blocks an identifier reports (``record_theta``), min/max
+    decimated as they come (:class:`MinMaxDecimator`): bounded memory for any record."""
+
+    def __init__(self) -> None:
+        self.decimator: MinMaxDecimator | None = None
+
+    def block(
+        self,
+        stamps: NDArray[np.int64],
+        yhat: FloatArray,
+        eps0: FloatArray,
+        theta: FloatArray | None,
+    ) -> None:
+        if theta is None or len(theta) == 0:
+            return
+        if self.decimator is None:
+            self.decimator = MinMaxDecimator(theta.shape[1])
+        self.decimator.add(theta)
+
+    def result(self) -> tuple[Trajectory, NDArray[np.int_]]:
+        """``(Trajectory of the kept rows, counting every sample in consumed; their sample
+        indices)``."""
+        if self.decimator is None:
+            return Trajectory(np.zeros((0, 0)), np.zeros(0), np.zeros(0), 0), np.zeros(0, int)
+        index, rows = self.decimator.result()
+        return Trajectory(rows, np.zeros(0), np.zeros(0), self.decimator.n), index
+
+
 # -- truth --------------------------------------------------------------------------------------
 
 
@@ -127,26 +267,39 @@ def true_theta(truth: PlantModel | None, config: EstimatorConfig) -> dict[str, f
 @dataclass(frozen=True)
 class ParameterTrajectories:
     algorithm: str
-    t: FloatArray  # (N,) sample times [s]
+    t: FloatArray  # (M,) sample times [s] of the plotted samples (M = N up to MAX_PLOT_POINTS)
     names: tuple[str, ...]
-    theta: FloatArray  # (N, n): θ̂ after each sample (estimators.identify's Trajectory.theta)
+    theta: FloatArray  # (M, n): θ̂ after each plotted sample (min/max decimated beyond)
     final: FloatArray  # θ̂(N)
     std: FloatArray  # √(σ̂² diag F) at the end
     truth: dict[str, float]  # true values of the parameters that have one
+    samples: int  # N, the samples the trajectory covers
+
+
+def theta_points(run: AlgorithmRun) -> tuple[NDArray[np.int_], FloatArray, int]:
+    """The samples of θ̂(t) to plot: ``(indices, θ̂ rows, samples of the record)``, min/max
+    decimated to :data:`MAX_PLOT_POINTS` (already done when ``run.theta_index`` is set)."""
+    theta = np.asarray(run.trajectory.theta, dtype=float)
+    if run.theta_index is not None:
+        return run.theta_index, theta, run.trajectory.consumed
+    index = minmax_keep(np.arange(len(theta)), theta, bucket_width(len(theta), theta.shape[1]))
+    return index, theta[index], len(theta)
 
 
 def parameter_trajectories(
-    data: LoopData, run: AlgorithmRun, truth: PlantModel | None
+    t: FloatArray, run: AlgorithmRun, truth: PlantModel | None
 ) -> ParameterTrajectories:
-    theta = np.asarray(run.trajectory.theta, dtype=float)
+    """θ̂(t) to plot (:func:`theta_points`); ``t``: the times of those samples."""
+    _, theta, samples = theta_points(run)
     return ParameterTrajectories(
         algorithm=run.algorithm,
-        t=np.asarray(data.t, dtype=float),
+        t=np.asarray(t, dtype=float),
         names=tuple(run.names),
         theta=theta,
         final=np.asarray(run.result["theta"], dtype=float),
         std=np.asarray(run.std, dtype=float),
         truth=true_theta(truth, run.config),
+        samples=samples,
     )
 
 
@@ -156,40 +309,91 @@ def parameter_trajectories(
 @dataclass(frozen=True)
 class LoopSignals:
     injection: str
-    t: FloatArray
+    t: FloatArray  # (M,) times of the plotted samples (every sample up to MAX_PLOT_POINTS)
     excitation: FloatArray  # x(t): added to the setpoint, or to the controller output
     setpoint: FloatArray  # the setpoint level (constant here)
     reference: FloatArray  # r(t) = setpoint (+ x for setpoint injection)
     u: FloatArray
     y: FloatArray
-    yhat: FloatArray  # closed-loop simulation of the primary model under the controller
+    yhat: FloatArray  # closed-loop simulation of the primary model (NaN before its window)
     setpoint_known: bool
+    samples: int  # N, the samples of the record
 
 
-def loop_signals(
-    data: LoopData, run: AlgorithmRun, injection: str, setpoint: float | None
-) -> LoopSignals:
-    """ITCLI's signal plots (000_fd42851cc57276d6.txt, "ITCLI"): x, setpoint, r, u, y and ŷ.
-    ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so
-    (``setpoint_known``)."""
-    sp = 0.0 if setpoint is None else float(setpoint)
-    r = np.asarray(data.r, dtype=float)
-    x = (
-        np.asarray(data.ru, dtype=float)
-        if injection == "actuator" and data.ru is not None
-        else r - sp
-    )
-    return LoopSignals(
-        injection=injection,
-        t=np.asarray(data.t, dtype=float),
-        excitation=x,
-        setpoint=np.full(r.shape, sp),
-        reference=r,
-        u=np.asarray(data.u, dtype=float),
-        y=np.asarray(data.y, dtype=float),
-        yhat=np.asarray(run.validation.yhat, dtype=float),
-        setpoint_known=setpoint is not None,
-    )
+class RecordPass:
+    """What the figures need of the record, from one pass over its blocks in bounded memory:
+    the loop signals min/max decimated (:class:`MinMaxDecimator`; ITCLI's signal plots,
+    000_fd42851cc57276d6.txt, "ITCLI": x, setpoint, r, u, y and ŷ), the times of the plotted
+    θ̂ samples (``theta_index``), and the sample times' median step (over the first
+    :data:`SAMPLE_TIME_ROWS` finite times).
+
+    ``samples`` is the record's length and ``yhat`` the validation's closed-loop simulation of
+    the primary model over its window, the last ``len(yhat)`` samples (``--history``); ŷ is NaN
+    before it. ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so."""
+
+    def __init__(
+        self,
+        samples: int,
+        yhat: FloatArray,
+        injection: str,
+        setpoint: float | None,
+        theta_index: NDArray[np.int_],
+    ) -> None:
+        self.samples, self.injection, self.setpoint = samples, injection, setpoint
+        self.sim = np.asarray(yhat, dtype=float)[-samples:] if samples else np.zeros(0)
+        self.theta_index = np.asarray(theta_index, dtype=np.int_)
+        self.decimator = MinMaxDecimator(5, carry=1)  # x, r, u, y, ŷ; t carried
+        self.theta_t = np.full(self.theta_index.size, np.nan)
+        self._times: list[FloatArray] = []
+        self._timed = 0
+        self.n = 0
+
+    def add(self, block: LoopData) -> None:
+        sp = 0.0 if self.setpoint is None else float(self.setpoint)
+        t = np.asarray(block.t, dtype=float)
+        r = np.asarray(block.r, dtype=float)
+        ru = block.ru if self.injection == "actuator" else None
+        x = r - sp if ru is None else np.asarray(ru, dtype=float)
+        lo, hi = self.n, self.n + len(t)
+        first = self.samples - self.sim.size  # the window's first sample
+        yhat = np.full(len(t), np.nan)
+        a, b = max(lo, first), min(hi, self.samples)
+        if b > a:
+            yhat[a - lo : b - lo] = self.sim[a - first : b - first]
+        self.decimator.add(np.column_stack([x, r, block.u, block.y, yhat, t]))
+        i, j = np.searchsorted(self.theta_index, [lo, hi])
+        self.theta_t[i:j] = t[self.theta_index[i:j] - lo]
+        if self._timed < SAMPLE_TIME_ROWS:
+            finite = t[np.isfinite(t)][: SAMPLE_TIME_ROWS - self._timed]
+            self._times.append(finite)
+            self._timed += finite.size
+        self.n = hi
+
+    def sample_time(self) -> float:
+        """The median step of the finite times (1.0 when there is none, or not positive)."""
+        t = np.concatenate(self._times) if self._times else np.zeros(0)
+        dt = np.diff(t)
+        return float(np.median(dt)) if dt.size and np.median(dt) > 0 else 1.0
+
+    def signals(self) -> LoopSignals:
+        index, rows = self.decimator.result()
+        x, r, u, y, yhat, t = rows.T
+        return LoopSignals(
+            injection=self.injection,
+            t=t.copy(),
+            excitation=x.copy(),
+            setpoint=np.full(index.size, 0.0 if self.setpoint is None else float(self.setpoint)),
+            reference=r.copy(),
+            u=u.copy(),
+            y=y.copy(),
+            yhat=yhat.copy(),
+            setpoint_known=self.setpoint is not None,
+            samples=self.n,
+        )
+
+
+#: sample times that give the median step (bounded; the whole of any record up to that length)
+SAMPLE_TIME_ROWS = 1 << 20
 
 
 # -- 3. uncorrelation test ----------------------------------------------------------------------
