@@ -2,7 +2,8 @@
 
 Subcommands: ``simulate``, ``identify`` (this module); the ROS-facing ones (``launch``, ``replay``,
 ``info``, ``report``, ``monitor``) are added by their own modules (:data:`EXTENSION_MODULES`).
-Errors print one line ``clid <command>: error: …`` on stderr and exit with status 2.
+Errors print one line ``clid <command>: error: …`` on stderr and exit with status 2 — usage
+errors too (:class:`OneLineParser`).
 """
 
 from __future__ import annotations
@@ -13,17 +14,39 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from .core.errors import ClidError, ParameterError
 from .core.estimators import EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
+#: coefficients of a controller polynomial given by flags (the estimator's work per sample grows
+#: with the controller's degree: 5,000 coefficients took > 200 s on 1,024 samples)
+MAX_CONTROLLER_COEFFICIENTS = 256
 
 
 class CliError(ClidError):
     """A bad command-line argument (message names it)."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line, ``clid <command>: error: … (see
+    clid <command> --help)``, exit status 2 (argparse prints the whole usage otherwise)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer >= 1."""
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if val < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {val}")
+    return val
 
 
 def parse_poly(text: str, name: str) -> list[float]:
@@ -34,6 +57,9 @@ def parse_poly(text: str, name: str) -> list[float]:
         raise CliError(f"{name}: expected comma-separated numbers, got {text!r}") from None
     if not vals or not all(math.isfinite(v) for v in vals):
         raise CliError(f"{name}: expected finite comma-separated numbers, got {text!r}")
+    if len(vals) > MAX_CONTROLLER_COEFFICIENTS:
+        raise CliError(f"{name}: at most {MAX_CONTROLLER_COEFFICIENTS} coefficients, got "
+                       f"{len(vals)} (the estimator's work grows with them)")  # fmt: skip
     return vals
 
 
@@ -67,10 +93,7 @@ def estimator_config(args: argparse.Namespace, defaults: dict[str, int] | None) 
     """Build the estimator configuration from flags, falling back to scenario defaults."""
     from . import settings as st
 
-    if getattr(args, "history", None) is not None:  # the validation window: not in the config
-        reason = st.spec_of(st.EstimatorSettings, "history")[1].check(args.history)
-        if reason is not None:
-            raise CliError(f"--history: {reason}")
+    check_flag_ranges(args)
     try:
         given = st.given_flags(st.EstimatorSettings, args)
         return st.estimator_config(st.from_args(st.EstimatorSettings, args), defaults, given)
@@ -83,6 +106,21 @@ def estimator_config(args: argparse.Namespace, defaults: dict[str, int] | None) 
         raise CliError(f"{flag}: {exc}") from exc
     except ParameterError as exc:
         raise CliError(f"--{str(exc).split(' ', 1)[0].replace('_', '-')}: {exc}") from exc
+
+
+def check_flag_ranges(args: argparse.Namespace) -> None:
+    """Every estimator flag given, against its setting's type and range (the node's parameter
+    has the same, see :mod:`clid_ros.settings`): ``--na 100000000000`` or ``--lam1 1e-300`` are
+    one-line errors before anything is allocated or run. A flag at its "not given" value (``-1``
+    for the orders) is left to the core, which names what it needs."""
+    from . import settings as st
+
+    for _, s in st.specs(st.EstimatorSettings):
+        if s.flag is None or getattr(args, s.dest, None) is None:
+            continue
+        reason = s.check(getattr(args, s.dest))
+        if reason is not None:
+            raise CliError(f"{s.flag}: {reason}")
 
 
 def resolve_controller(
@@ -188,7 +226,13 @@ def warn_if_incomplete(
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
-    from .core.identification import IdentifyRequest, format_table, run_identification
+    from .core.identification import (
+        DivergedError,
+        IdentifyRequest,
+        excitation_warning,
+        format_table,
+        run_identification,
+    )
 
     src, rst, injection, defaults = prepare_input(args)
     if args.sweep:
@@ -197,14 +241,24 @@ def cmd_identify(args: argparse.Namespace) -> int:
         return _sweep(args, data, rst, injection, defaults)
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
-                          two_pass=args.two_pass, history=args.history)  # fmt: skip
-    _, _, res = run_identification(src, req)
+                          two_pass=args.two_pass, history=args.history,
+                          max_gap=args.max_gap_samples)  # fmt: skip
+    try:
+        _, _, res = run_identification(src, req)
+    except DivergedError as exc:
+        if args.json:  # the diverged state, as the live node reports it
+            print(json.dumps({**exc.result, "source": str(args.file)},
+                             indent=None if args.compact else 2))  # fmt: skip
+        raise
     meta = src.meta()
     warn_if_incomplete(meta, "identify", args.file, res["samples"], "identifying")
     res["source"] = str(args.file)
     if meta:
         res["recording"] = {k: v for k, v in meta.items() if k != "model"}
     if args.json:
+        warning = excitation_warning(res)
+        if warning:
+            print(f"clid identify: warning: {warning}", file=sys.stderr)
         print(json.dumps(res, indent=None if args.compact else 2))
     else:
         print(format_table(res))
@@ -252,7 +306,7 @@ EXTENSION_MODULES = (
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     from .core.scenarios import scenario_names
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="clid", description="Closed-loop system identification (CLOE family) for ROS 2"
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -278,7 +332,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     )
     p.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         default=None,
         help="processes for --sweep (default: the number of cores)",
     )

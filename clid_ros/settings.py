@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from . import wire
+from .core.alignment import DEFAULT_MAX_GAP
 from .core.errors import ParameterError
 from .core.estimators import ALGORITHMS, EstimatorConfig, GainSchedule
 from .core.excitation import HARMONIC_GRIDS
@@ -382,6 +383,14 @@ class EstimatorSettings:
                            range=(10, 100_000_000), flag="--history", commands=COMMANDS,
                            help="validate on the last N samples (default 200000; offline as "
                            "live)")  # fmt: skip
+    max_gap_samples: int = setting(
+        "max_gap_samples", "int", DEFAULT_MAX_GAP,
+        "longest gap (missing sample instants) fed as missing samples; a longer one, or a "
+        "sample stamped that far behind the last, restarts the time base (fed as this many "
+        "missing samples, counted as alignment time_base_restarts)",
+        range=(1, 10_000_000), flag="--max-gap-samples", commands=("identify",),
+        help=f"a gap longer than N sample instants restarts the time base instead of being "
+        f"fed sample by sample (default {DEFAULT_MAX_GAP})")  # fmt: skip
     diagnostics_period: float = setting("diagnostics_period", "float", 1.0,
                                         "seconds between diagnostics",
                                         range=(0.01, 3600.0))  # fmt: skip

@@ -71,5 +71,6 @@ estimator:
     publish_every: 1
     validate_every: 500
     history: 200000
+    max_gap_samples: 10000
     diagnostics_period: 1.0
     validate_in_background: false

@@ -282,12 +282,14 @@ def test_final_validation_is_validate_on_the_history() -> None:
     assert ident.last_validation is val
 
 
-def test_reset_starts_over_and_keeps_the_alignment() -> None:
+def test_reset_starts_over_and_clears_the_alignment() -> None:
     ident, _ = per_message(regular(100))
+    ident.add(*y_msg(500, 0.0))  # pending when the reset comes: dropped by it (counted as lost)
     ident.reset()
     assert ident.samples == 0 and ident.history.count == 0 and ident.resets == 1
-    ident.add(*y_msg(50))  # stale: the alignment went on
-    assert ident.alignment()["out_of_order"] == 1
+    assert ident.aligner.pending == 0 and ident.alignment()["lost"] == 1
+    ident.add(*y_msg(50))  # older than before the reset: the time base was forgotten
+    assert ident.alignment()["out_of_order"] == 0
     for m in regular(100, start=100):
         ident.add(*m)
     fresh, _ = per_message(regular(100, start=100))

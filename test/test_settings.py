@@ -119,7 +119,7 @@ def test_flags_give_the_estimator_configuration() -> None:
         estimator_config(parse("identify", "f.csv"), None)
     with pytest.raises(CliError, match=r"^--lam1: lam1 must be in"):
         estimator_config(parse("identify", "f.csv", "--lam1", "1.5"), {"na": 1, "nb": 1, "d": 0})
-    with pytest.raises(CliError, match=r"^--fin: fin must be > 0"):
+    with pytest.raises(CliError, match=r"^--fin: fin must be in \[1e-09, "):
         estimator_config(parse("identify", "f.csv", "--fin", "-1"), {"na": 1, "nb": 1, "d": 0})
 
 

@@ -8,10 +8,20 @@ in stamp order, and never pairs values of different instants. It detects and cou
 * **duplicates** — a second message of the same kind with an already-seen stamp (ignored);
 * **out-of-order** — a message older than the last emitted sample (dropped);
 * **lost** — an incomplete sample overtaken by a complete later one (its partial data dropped);
-* **overflow** — the oldest incomplete sample dropped when more than ``max_pending`` wait;
+* **overflow** — when more than ``max_pending`` incomplete samples wait, the one farthest from
+  the message that came in is dropped (so a table filled by messages that never complete, e.g.
+  stamped far ahead, cannot starve the stream: each new message keeps its own neighbourhood);
 * **gaps** — missing sample instants between consecutive emitted samples, from the sample period:
   ``round((s_k − s_{k−1}) / Ts) − 1`` (the estimator feeds that many missing samples, so its time
-  base stays right).
+  base stays right);
+* **time base restarts** — a gap of more than ``max_gap`` instants, or a sample completed more
+  than ``max_gap`` periods *behind* the last one, restarts the time base: the sample is emitted
+  with ``max_gap`` missing instants before it (the estimator's predictor holds the excitation that
+  long, which is where an endless gap leads it too) and the stamps go on from it. A single bad
+  stamp (a pair stamped 10⁶ s ahead, a first pair at −2³¹ s) therefore costs two restarts and at
+  most ``2 max_gap`` missing samples, never a feed of 10¹¹ instants; messages between the time
+  bases (far behind, incomplete) are dropped as lost. The work per message is bounded by
+  ``max_gap`` plus a bisection in the pending table.
 
 Per-publisher delivery is in order (reliable QoS), and in the closed loop ``u(k+1)`` cannot exist
 before ``y(k)`` and ``u(k)`` were sent, so "a later sample is complete while an earlier one is not"
@@ -33,13 +43,14 @@ sequences).
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, insort
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ParameterError
+from .errors import DataError, ParameterError
 
 #: the columns of an aligned sample
 CHANNELS: tuple[str, ...] = ("y", "u", "r", "x")
@@ -49,6 +60,12 @@ Y, U, R, X = range(4)
 DEFAULT_SOURCES: dict[str, tuple[str, ...]] = {"y": ("y",), "u": ("u", "r", "x")}
 #: the controller's message alone: it carries the measurement it answered too
 ALONE_SOURCES: dict[str, tuple[str, ...]] = {"u": ("y", "u", "r", "x")}
+#: the longest gap (missing sample instants) fed as such; a longer one restarts the time base
+DEFAULT_MAX_GAP = 10_000
+#: incomplete samples kept waiting for their other message(s)
+DEFAULT_MAX_PENDING = 10_000
+#: stamps the numpy path takes (their differences fit in int64)
+_STAMP_LIMIT = 2**62
 
 
 @dataclass(frozen=True)
@@ -132,6 +149,7 @@ class AlignerCounters:
     lost: int = 0
     gap_samples: int = 0
     overflow: int = 0
+    time_base_restarts: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -139,11 +157,14 @@ class AlignerCounters:
 
 @dataclass
 class SampleAligner:
-    """Pairs messages of the ``kinds`` (e.g. ``("y", "u")``) that carry the same stamp."""
+    """Pairs messages of the ``kinds`` (e.g. ``("y", "u")``) that carry the same stamp; at most
+    ``max_pending`` incomplete samples wait, a gap longer than ``max_gap`` instants restarts the
+    time base (see the module docstring)."""
 
     kinds: tuple[str, ...]
     sample_period_ns: int
-    max_pending: int = 10000
+    max_pending: int = DEFAULT_MAX_PENDING
+    max_gap: int = DEFAULT_MAX_GAP
     counters: AlignerCounters = field(default_factory=AlignerCounters)
 
     def __post_init__(self) -> None:
@@ -151,6 +172,10 @@ class SampleAligner:
             raise ParameterError("kinds must name at least one message kind")
         if self.sample_period_ns <= 0:
             raise ParameterError(f"sample period must be > 0 ns, got {self.sample_period_ns}")
+        for name in ("max_pending", "max_gap"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int) or val < 1:
+                raise ParameterError(f"{name} must be an integer >= 1, got {val!r}")
         src = ALONE_SOURCES if self.kinds == ("u",) else DEFAULT_SOURCES
         unknown = [k for k in self.kinds if k not in src]
         if unknown:
@@ -164,6 +189,8 @@ class SampleAligner:
         self._index = {k: i for i, k in enumerate(self.kinds)}
         #: stamp -> {kind index: the message's own channels (in ``_names`` order)}
         self._pending: dict[int, dict[int, tuple[float, ...]]] = {}
+        #: the pending stamps, ascending
+        self._order: list[int] = []
         self._last_emitted: int | None = None
         #: messages that were not fed, one per message and reason (a message that completes a
         #: sample and makes several older ones lost counts once)
@@ -182,9 +209,20 @@ class SampleAligner:
         return len(self._pending)
 
     def reset(self) -> None:
+        """As new: nothing pending, no time base, counters at zero."""
         self._pending.clear()
+        self._order.clear()
         self._last_emitted = None
         self.counters = AlignerCounters()
+
+    def clear(self) -> None:
+        """Drop what is pending (counted as lost) and forget the time base: the next complete
+        sample is a first one. The counters go on (an estimator reset calls this; what it drops
+        is not a bad input, so :attr:`rejections` does not grow)."""
+        self.counters.lost += len(self._order)
+        self._pending.clear()
+        self._order.clear()
+        self._last_emitted = None
 
     def kind_index(self, kind: str) -> int:
         try:
@@ -199,49 +237,82 @@ class SampleAligner:
         """Register one message (``{channel: value}``; the channels its kind does not give are
         ignored, a missing one is NaN); returns the samples that became complete, in order."""
         ki = self.kind_index(kind)
+        stamp = int(stamp_ns)
+        if not -(2**63) <= stamp < 2**63:
+            raise DataError(f"stamp {stamp} ns is outside the int64 range")
         part = tuple([values.get(name, math.nan) for name in self._names[ki]])
-        return self._add(ki, int(stamp_ns), part)
+        return self._add(ki, stamp, part)
 
     def _add(self, ki: int, stamp_ns: int, part: tuple[float, ...]) -> list[AlignedSample]:
-        if self._last_emitted is not None and stamp_ns <= self._last_emitted:
-            if stamp_ns == self._last_emitted:
+        last = self._last_emitted
+        behind = last is not None and stamp_ns <= last
+        if behind and not self._far_behind(stamp_ns):
+            if stamp_ns == last:
                 self.counters.duplicates += 1
             else:
                 self.counters.out_of_order += 1
             self.rejections += 1
             return []
-        slot = self._pending.setdefault(stamp_ns, {})
-        if ki in slot:
+        pending = self._pending
+        slot = pending.get(stamp_ns)
+        if slot is None:
+            slot = pending[stamp_ns] = {}
+            insort(self._order, stamp_ns)
+        elif ki in slot:
             self.counters.duplicates += 1
             self.rejections += 1
             return []
         slot[ki] = part
-        if len(self._pending) > self.max_pending:
-            oldest = min(self._pending)
-            del self._pending[oldest]
-            self.counters.overflow += 1
-            self.rejections += 1
+        if len(pending) > self.max_pending:
+            self._evict_farthest(stamp_ns)
         if len(slot) < len(self.kinds):
             return []
-        # stamp complete: everything older still pending was lost
-        if len(self._pending) > 1:
-            older = sorted(s for s in self._pending if s < stamp_ns)
-            for old in older:
-                del self._pending[old]
-            self.counters.lost += len(older)
-            self.rejections += bool(older)
-        del self._pending[stamp_ns]
+        # stamp complete: everything older still pending was lost (and, for a sample far behind
+        # the time base, everything newer too: it belongs to the time base left behind)
+        order = self._order
+        i = bisect_left(order, stamp_ns)
+        dropped = order[:i] + order[i + 1 :] if behind else order[:i]
+        for old in dropped:
+            del pending[old]
+        if behind:
+            order.clear()
+        else:
+            del order[: i + 1]
+        del pending[stamp_ns]
+        self.counters.lost += len(dropped)
+        self.rejections += bool(dropped)
         merged = [math.nan] * len(CHANNELS)
         for i, j, col in self._merge:
             merged[col] = slot[i][j]
         missing = 0
-        if self._last_emitted is not None:
-            steps = round((stamp_ns - self._last_emitted) / self.sample_period_ns)
+        if last is not None:
+            steps = round((stamp_ns - last) / self.sample_period_ns)
             missing = max(0, steps - 1)
+            if behind or missing > self.max_gap:
+                missing = self.max_gap
+                self.counters.time_base_restarts += 1
         self.counters.gap_samples += missing
         self.counters.samples += 1
         self._last_emitted = stamp_ns
         return [AlignedSample(stamp_ns=stamp_ns, values=tuple(merged), missing_before=missing)]
+
+    def _far_behind(self, stamp_ns: int) -> bool:
+        """More than ``max_gap`` sample periods behind the last emitted sample."""
+        assert self._last_emitted is not None
+        return round((self._last_emitted - stamp_ns) / self.sample_period_ns) > self.max_gap
+
+    def _evict_farthest(self, stamp_ns: int) -> None:
+        """Overflow: drop the pending sample farthest from ``stamp_ns`` (the oldest on a tie)."""
+        order = self._order
+        oldest, newest = order[0], order[-1]
+        if newest - stamp_ns > stamp_ns - oldest:
+            order.pop()
+            del self._pending[newest]
+        else:
+            del order[0]
+            del self._pending[oldest]
+        self.counters.overflow += 1
+        self.rejections += 1
 
     # -- many messages ----------------------------------------------------------------------------
     def add_batch(self, batch: MessageBatch) -> AlignedBlock:
@@ -283,6 +354,11 @@ class SampleAligner:
         k = batch.kinds
         st = batch.stamps
         last = self._last_emitted
+        lo, hi = int(st.min()), int(st.max())
+        if pend_stamps:
+            lo, hi = min(lo, pend_stamps[0]), max(hi, pend_stamps[-1])
+        if hi >= _STAMP_LIMIT or lo <= -_STAMP_LIMIT:  # differences could overflow int64
+            return None
         if nk == 1:
             if pend_stamps:
                 return None
@@ -315,6 +391,7 @@ class SampleAligner:
             own = rows[i][n:][:, self._cols[i]].tolist()
             for s, part in zip(seqs[i][n:].tolist(), own, strict=True):
                 self._pending[s] = {i: tuple(part)}
+        self._order = sorted(self._pending)
         return self._emit(seqs[0][:n], [rows[0][:n], rows[1][:n]], last)
 
     def _emit(
@@ -334,6 +411,9 @@ class SampleAligner:
             missing = np.maximum(0, steps - 1)
             if last is None:
                 missing[0] = 0
+            restart = missing > self.max_gap
+            missing[restart] = self.max_gap
+            self.counters.time_base_restarts += int(np.count_nonzero(restart))
             self._last_emitted = int(stamps[-1])
         self.counters.samples += n
         self.counters.gap_samples += int(missing.sum())

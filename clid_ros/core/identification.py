@@ -15,10 +15,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .alignment import DEFAULT_MAX_GAP
 from .closedloop import LoopData
 from .errors import DataError
 from .estimators import Estimator, EstimatorConfig, with_first_pass_filter
 from .online import DEFAULT_HISTORY, Events, OnlineIdentifier, OnlineSettings
+from .persistence import excitation_order
 from .poly import RST
 from .validation import Thresholds, ValidationResult, verdict_rows
 
@@ -30,6 +32,33 @@ class IdentifyRequest:
     injection: str
     two_pass: bool = False
     history: int = DEFAULT_HISTORY  # samples kept for the validation (the last ones)
+    max_gap: int = DEFAULT_MAX_GAP  # a longer gap restarts the time base
+
+
+class DivergedError(DataError):
+    """The estimate diverged (offline as live: the identification stops); ``result`` is what
+    ``clid identify --json`` prints with the error (``diverged: true``, θ̂ and counters)."""
+
+    def __init__(self, message: str, result: dict[str, Any]) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+def minimum_samples(config: EstimatorConfig, n_theta: int) -> int:
+    """Samples an identification of ``n_theta`` parameters needs: 10 per parameter, and twice
+    the longest lag of the validation's correlations (``max(na, nb + d) + 1``), at least 10."""
+    c = config
+    return max(10, 10 * n_theta, 2 * (max(c.na, c.nb + c.d) + 1))
+
+
+def excitation_check(ident: OnlineIdentifier) -> dict[str, Any]:
+    """Whether the excitation of the kept history is persistently exciting of order
+    ``na + nb`` (:func:`~clid_ros.core.persistence.excitation_order`)."""
+    cfg = ident.settings.config
+    needed = cfg.na + cfg.nb
+    _, r = ident.history.snapshot()
+    order = excitation_order(r, needed)
+    return {"order": order, "needed": needed, "persistently_exciting": order >= needed}
 
 
 class LoopSource(Protocol):
@@ -97,6 +126,7 @@ def result_dict(
         out["nc"] = c.nc_eff
         out["C"] = m.C.tolist() if m.C is not None else None
     out["samples"] = est.samples
+    out["diverged"] = est.diverged
     out["theta"] = est.theta.tolist()
     out["parameter_names"] = est.parameter_names()
     out["injection"] = injection
@@ -153,7 +183,7 @@ def run_identification(
         settings = OnlineSettings(
             config=config, controller=req.controller, injection=req.injection,
             sample_time=source.sample_time, kinds=source.kinds, history=history,
-            thresholds=thresholds, record_theta=record,
+            thresholds=thresholds, record_theta=record, max_gap=req.max_gap,
         )  # fmt: skip
         ident = OnlineIdentifier(settings, ev)
         source.feed(ident)
@@ -163,14 +193,31 @@ def run_identification(
         first = run(cfg.with_(algorithm="cloe"), None, False, 10).estimator  # nothing validated
         cfg = with_first_pass_filter(cfg, first)
     ident = run(cfg, events, record_theta, req.history)
+    est = ident.estimator
     if ident.error is not None:
-        raise DataError(f"{ident.error}: the estimate is unusable (try other settings)")
-    if ident.samples < 10:
-        raise DataError(f"need at least 10 samples, got {ident.samples}")
+        msg = f"{ident.error}: the estimate is unusable (try other settings)"
+        partial = {"error": msg, "diverged": est.diverged, "samples": est.samples,
+                   "theta": [_clean(x) for x in est.theta.tolist()],
+                   "counters": est.counters(), "alignment": ident.alignment()}  # fmt: skip
+        raise DivergedError(msg, partial)
+    need = minimum_samples(cfg, est.n_theta)
+    if ident.samples < need:
+        raise DataError(f"need at least {need} samples for na={cfg.na}, nb={cfg.nb}, "
+                        f"d={cfg.d} (10 per parameter, twice the longest lag), got "
+                        f"{ident.samples}")  # fmt: skip
+    cnt = est.counters()
+    if cnt["updates"] == 0:
+        raise DataError(
+            f"no usable sample: {ident.samples} samples, no parameter update "
+            f"({cnt['skipped_nonfinite_y']} skipped for a non-finite y or regressor entry"
+            f"{', e.g. u for rls' if cfg.algorithm == 'rls' else ''}, "
+            f"{ident.aligner.counters.gap_samples} missing)"
+        )
     val = ident.validate_final()
-    res = result_dict(ident.estimator, val, injection=req.injection)
+    res = result_dict(est, val, injection=req.injection)
     res["two_pass"] = bool(req.two_pass and req.config.algorithm == "fcloe")
-    return ident.estimator, val, res
+    res["excitation"] = excitation_check(ident)
+    return est, val, res
 
 
 def format_table(res: dict[str, Any]) -> str:
@@ -202,7 +249,21 @@ def format_table(res: dict[str, Any]) -> str:
     skipped = cnt.get("skipped_nonfinite_y", 0) + cnt.get("held_nonfinite_r", 0)
     if skipped:
         lines.append(
-            f"note: {cnt.get('skipped_nonfinite_y', 0)} non-finite y samples skipped, "
-            f"{cnt.get('held_nonfinite_r', 0)} non-finite excitation samples held"
+            f"note: {cnt.get('skipped_nonfinite_y', 0)} samples skipped (non-finite y or "
+            f"regressor entry), {cnt.get('held_nonfinite_r', 0)} non-finite excitation "
+            "samples held"
         )
+    warning = excitation_warning(res)
+    if warning:
+        lines.append(f"WARNING: {warning}")
     return "\n".join(lines)
+
+
+def excitation_warning(res: dict[str, Any]) -> str | None:
+    """The warning of a result whose excitation is not persistently exciting, or None."""
+    exc = res.get("excitation")
+    if not exc or exc["persistently_exciting"]:
+        return None
+    return (f"the excitation is not persistently exciting of order na + nb = {exc['needed']} "
+            f"(order {exc['order']}): the parameters are not identifiable from these "
+            "data")  # fmt: skip

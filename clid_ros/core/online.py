@@ -7,7 +7,11 @@ sample and in this order:
 1. **alignment** of the loop messages by stamp (:class:`~clid_ros.core.alignment.SampleAligner`:
    duplicates, stale and lost messages are counted and never fed);
 2. **gaps**: ``g`` missing sample instants are fed as ``g`` samples with ``y = r = u = NaN``, so
-   the predictor's time base stays right (the estimator skips their update and holds ``r``);
+   the predictor's time base stays right (the estimator skips their update and holds ``r``); a
+   gap of more than ``max_gap`` instants, or a sample far behind the last one, **restarts the
+   time base** instead: it is fed as ``max_gap`` missing samples, counted
+   (``time_base_restarts``) and reported (:meth:`Events.time_base_restarted`), so no stamp
+   sequence makes the work grow beyond ``max_gap`` per message;
 3. the **NaN policy**: a non-finite ``y`` skips its parameter update, a non-finite excitation is
    held at its previous value (both in the estimator kernel; counted there, and reported here);
 4. the **estimate** (:class:`~clid_ros.core.estimators.Estimator`, Landau,
@@ -43,7 +47,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import AlignedBlock, MessageBatch, R, SampleAligner, U, X, Y
+from .alignment import DEFAULT_MAX_GAP, AlignedBlock, MessageBatch, R, SampleAligner, U, X, Y
 from .errors import DataError, ParameterError
 from .estimators import Estimator, EstimatorConfig, Trajectory
 from .poly import RST
@@ -64,7 +68,8 @@ class OnlineSettings:
     "u")``: the plant's output and the controller's answer; ``("u",)``: the answer alone, which
     carries the measurement too); ``samples`` the number of samples after which the identifier
     finishes (0 = never); ``validate_every`` the period of the periodic validation (0 = none);
-    ``history`` the samples kept for validation.
+    ``history`` the samples kept for validation; ``max_gap`` the longest gap (missing instants)
+    fed as such, a longer one restarts the time base.
     """
 
     config: EstimatorConfig
@@ -77,13 +82,15 @@ class OnlineSettings:
     history: int = DEFAULT_HISTORY
     thresholds: Thresholds | None = None
     record_theta: bool = False
+    max_gap: int = DEFAULT_MAX_GAP
 
     def __post_init__(self) -> None:
         if self.injection not in ("setpoint", "actuator"):
             raise ParameterError(f"injection must be setpoint or actuator, got {self.injection!r}")
         if not (math.isfinite(self.sample_time) and self.sample_time > 0):
             raise ParameterError(f"sample_time must be a finite number > 0, got {self.sample_time}")
-        for name, low in (("samples", 0), ("validate_every", 0), ("history", 10)):
+        for name, low in (("samples", 0), ("validate_every", 0), ("history", 10),
+                          ("max_gap", 1)):  # fmt: skip
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < low:
                 raise ParameterError(f"{name} must be an integer >= {low}, got {val!r}")
@@ -127,6 +134,11 @@ class Events:
     def gap(self, stamp_ns: int, missing: int) -> None:
         """``missing`` sample instants before ``stamp_ns``: fed as missing samples."""
 
+    def time_base_restarted(self, stamp_ns: int | None, total: int) -> None:
+        """A gap longer than ``max_gap`` (or a sample far behind the last one) restarted the time
+        base at ``stamp_ns`` (None when a batch was paired at once): fed as ``max_gap`` missing
+        samples; ``total`` restarts so far."""
+
     def nonfinite(self, stamp_ns: int, y: float, r: float) -> None:
         """A sample with a non-finite ``y`` (update skipped) or ``r`` (held)."""
 
@@ -156,21 +168,41 @@ class Events:
 @dataclass
 class History:
     """The last ``capacity`` samples of ``y`` and ``r`` (a ring buffer: no allocation per
-    sample, one copy per snapshot)."""
+    sample, one copy per snapshot). The buffers grow geometrically up to ``capacity`` as samples
+    come (a large ``capacity`` costs memory only once that many samples were kept)."""
 
     capacity: int
     y: NDArray[np.float64] = field(init=False, repr=False)
     r: NDArray[np.float64] = field(init=False, repr=False)
     count: int = 0
 
+    #: the buffers' first size
+    INITIAL = 4096
+
     def __post_init__(self) -> None:
-        self.y = np.zeros(self.capacity)
-        self.r = np.zeros(self.capacity)
+        size = min(self.capacity, self.INITIAL)
+        self.y = np.zeros(size)
+        self.r = np.zeros(size)
 
     def clear(self) -> None:
         self.count = 0
 
+    def _reserve(self, n: int) -> None:
+        """Room for ``n`` more samples before the buffers wrap (while they are not full size:
+        until then the samples are ``[0, count)``)."""
+        size = self.y.size
+        need = min(self.capacity, self.count + n)
+        if size >= need:
+            return
+        new = min(self.capacity, max(2 * size, need))
+        for name in ("y", "r"):
+            buf = np.zeros(new)
+            buf[: self.count] = getattr(self, name)[: self.count]
+            setattr(self, name, buf)
+
     def append(self, y: float, r: float) -> None:
+        if self.count < self.capacity:
+            self._reserve(1)
         i = self.count % self.capacity
         self.y[i] = y
         self.r[i] = r
@@ -179,6 +211,8 @@ class History:
     def extend(self, y: NDArray[np.float64], r: NDArray[np.float64]) -> None:
         n = y.size
         cap = self.capacity
+        if self.count < cap:
+            self._reserve(n)
         if n >= cap:
             self.y[:] = y[n - cap :]
             self.r[:] = r[n - cap :]
@@ -211,7 +245,8 @@ class OnlineIdentifier:
         self.settings = settings
         self.events = events if events is not None else Events()
         self.estimator = Estimator(settings.config, settings.controller)
-        self.aligner = SampleAligner(settings.kinds, round(settings.sample_time * 1e9))
+        self.aligner = SampleAligner(settings.kinds, round(settings.sample_time * 1e9),
+                                     max_gap=settings.max_gap)  # fmt: skip
         self.validate_every = settings.validate_every
         self.history = History(settings.history)
         self._r_col = X if settings.injection == "actuator" else R
@@ -224,6 +259,7 @@ class OnlineIdentifier:
         self.last_stamp = 0
         self._rejections_seen = 0
         self._rejected = (0, 0, 0, 0)  # the aligner's duplicates, out_of_order, lost, overflow
+        self._restarts_seen = 0
 
     # -- state -----------------------------------------------------------------------------------
     @property
@@ -232,8 +268,11 @@ class OnlineIdentifier:
         return self.estimator.samples
 
     def reset(self) -> None:
-        """Back to the initial estimate with an empty history; the alignment goes on (a stale
-        message stays stale)."""
+        """Back to the initial estimate with an empty history; the aligner drops what is pending
+        (counted as lost) and forgets its time base (the next sample is a first one); the
+        counters go on."""
+        self.aligner.clear()
+        self._report_rejections("reset", None)
         self.estimator.reset()
         self.history.clear()
         self.last_validation = None
@@ -284,6 +323,7 @@ class OnlineIdentifier:
         done = self.aligner.add(kind, stamp_ns, values)
         if self.aligner.rejections != seen:
             self._report_rejections(kind, stamp_ns)
+        self._report_restarts(stamp_ns)
         for s in done:
             self._feed_one(s.stamp_ns, s.values, s.missing_before)
 
@@ -299,6 +339,14 @@ class OnlineIdentifier:
             if total > before:
                 self.events.rejected(what, kind, stamp, total)
         self._rejected = now
+
+    def _report_restarts(self, stamp: int | None) -> None:
+        """Time base restarts since the last report: a bad input event each, one event."""
+        total = self.aligner.counters.time_base_restarts
+        if total != self._restarts_seen:
+            self.bad_input_events += total - self._restarts_seen
+            self._restarts_seen = total
+            self.events.time_base_restarted(stamp, total)
 
     def _flag(self, stamp: int, missing: int, y: float, r: float) -> None:
         """A gap before the sample, a non-finite y or r in it: bad input events, reported."""
@@ -357,6 +405,7 @@ class OnlineIdentifier:
         block = self.aligner.add_batch(batch)
         if self.aligner.rejections != seen:
             self._report_rejections("batch", None)
+        self._report_restarts(None)
         self.feed_block(block)
 
     def add_samples(
