@@ -441,3 +441,62 @@ def test_a_growing_history_keeps_the_last_samples(ops: list[Any], capacity: int)
         y, r = h.snapshot()
         assert y.tolist() == ref[-capacity:] and r.tolist() == [-x for x in ref[-capacity:]]
     assert h.y.size <= capacity
+
+
+class Exciting(Events):
+    def __init__(self) -> None:
+        self.reports: list[tuple[int, int, int]] = []
+
+    def not_exciting(self, stamp_ns: int, order: int, needed: int) -> None:
+        self.reports.append((stamp_ns, order, needed))
+
+
+def test_the_live_identifier_reports_a_constant_setpoint_once() -> None:
+    """The node's part: at the periodic validations, one ``not_exciting`` event (then quiet)."""
+    log = Exciting()
+    ident = identifier(log, validate_every=50)
+    for k in range(200):
+        ident.add(*y_msg(k))
+        ident.add("u", k * T, {"u": float(DATA.u[k]), "r": 1.0, "x": 0.0})
+    assert log.reports == [(49 * T, 0, 4)]
+    assert ident.excitation == {"order": 0, "needed": 4, "persistently_exciting": False}
+    log2 = Exciting()
+    ok = identifier(log2, validate_every=50)
+    for k in range(200):
+        for m in pair(k):
+            ok.add(*m)
+    assert log2.reports == [] and ok.excitation is not None
+    assert ok.excitation["persistently_exciting"]
+
+
+def test_identify_of_a_recording_with_a_1e9_s_stamp_jump(tmp_path: Path) -> None:
+    """The reported case end to end: ``clid identify`` of a recording whose stamps jump by 1e9 s
+    at T = 1 ms (a 36 TiB ``np.full`` before): one restart, counted in the JSON."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from clid_ros.bag.writer import BagWriter
+    from clid_ros.wire import JointStateEncoder
+
+    path = tmp_path / "jump.mcap"
+    js = "sensor_msgs/msg/JointState"
+    enc_y, enc_u = JointStateEncoder(["y"]), JointStateEncoder(["u", "u_c", "r", "x", "y"])
+    desc = {"sample_time": 0.001, "injection": "setpoint", "scenario": "simubf",
+            "rst": CTRL.as_dict()}  # fmt: skip
+    with BagWriter(path) as w:
+        w.add_topic("/clid/controller/description", "std_msgs/msg/String", [])
+        w.add_topic("/clid/y", js, [])
+        w.add_topic("/clid/u", js, [])
+        text = bytes(serialize_message(String(data=json.dumps(desc))))
+        w.write("/clid/controller/description", text, 0, 0)
+        for k in range(len(DATA)):
+            stamp = k * T + (10**18 if k >= 150 else 0)  # + 1e9 s from sample 150 on
+            y, u, r = float(DATA.y[k]), float(DATA.u[k]), float(DATA.r[k])
+            w.write("/clid/y", enc_y.encode(stamp, [y]), 2 * k + 1, stamp)
+            w.write("/clid/u", enc_u.encode(stamp, [u, u, r, 0.0, y]), 2 * k + 2, stamp)
+    rc, out, err = run_cli("identify", str(path), "--json", "--max-gap-samples", "500")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["recording"]["alignment"]["time_base_restarts"] == 1
+    assert res["recording"]["alignment"]["gap_samples"] == 500
+    assert res["samples"] == len(DATA) + 500

@@ -254,10 +254,14 @@ class SampleAligner:
             self.rejections += 1
             return []
         pending = self._pending
+        order = self._order
         slot = pending.get(stamp_ns)
         if slot is None:
             slot = pending[stamp_ns] = {}
-            insort(self._order, stamp_ns)
+            if not order or stamp_ns > order[-1]:
+                order.append(stamp_ns)
+            else:
+                insort(order, stamp_ns)
         elif ki in slot:
             self.counters.duplicates += 1
             self.rejections += 1
@@ -269,18 +273,20 @@ class SampleAligner:
             return []
         # stamp complete: everything older still pending was lost (and, for a sample far behind
         # the time base, everything newer too: it belongs to the time base left behind)
-        order = self._order
-        i = bisect_left(order, stamp_ns)
-        dropped = order[:i] + order[i + 1 :] if behind else order[:i]
-        for old in dropped:
-            del pending[old]
-        if behind:
+        del pending[stamp_ns]
+        if len(order) == 1:  # the usual case: nothing else waits
             order.clear()
         else:
-            del order[: i + 1]
-        del pending[stamp_ns]
-        self.counters.lost += len(dropped)
-        self.rejections += bool(dropped)
+            i = bisect_left(order, stamp_ns)
+            dropped = order[:i] + order[i + 1 :] if behind else order[:i]
+            for old in dropped:
+                del pending[old]
+            if behind:
+                order.clear()
+            else:
+                del order[: i + 1]
+            self.counters.lost += len(dropped)
+            self.rejections += bool(dropped)
         merged = [math.nan] * len(CHANNELS)
         for i, j, col in self._merge:
             merged[col] = slot[i][j]

@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 from .alignment import DEFAULT_MAX_GAP, AlignedBlock, MessageBatch, R, SampleAligner, U, X, Y
 from .errors import DataError, ParameterError
 from .estimators import Estimator, EstimatorConfig, Trajectory
+from .persistence import excitation_order
 from .poly import RST
 from .validation import Thresholds, ValidationResult, validate
 
@@ -158,6 +159,11 @@ class Events:
     def validation_due(self, request: ValidationRequest) -> None:
         """The periodic validation is due (``validate_every``)."""
 
+    def not_exciting(self, stamp_ns: int, order: int, needed: int) -> None:
+        """At a periodic validation, the excitation of the history is (newly) not persistently
+        exciting of the ``needed`` order ``na + nb`` (only of ``order``): reported once, again
+        only after it was persistently exciting in between."""
+
     def diverged(self, stamp_ns: int, reason: str) -> None:
         """The estimate diverged at ``stamp_ns``; the identifier is stopped until reset."""
 
@@ -260,6 +266,8 @@ class OnlineIdentifier:
         self._rejections_seen = 0
         self._rejected = (0, 0, 0, 0)  # the aligner's duplicates, out_of_order, lost, overflow
         self._restarts_seen = 0
+        #: the last persistent-excitation check (at the periodic validations), None before one
+        self.excitation: dict[str, Any] | None = None
 
     # -- state -----------------------------------------------------------------------------------
     @property
@@ -275,6 +283,7 @@ class OnlineIdentifier:
         self._report_rejections("reset", None)
         self.estimator.reset()
         self.history.clear()
+        self.excitation = None
         self.last_validation = None
         self.error = None
         self.finished = False
@@ -389,8 +398,23 @@ class OnlineIdentifier:
             self.events.finished(stamp)
             return True
         if self.validate_every and n % self.validate_every == 0:
-            self.events.validation_due(self.validation_request(stamp))
+            request = self.validation_request(stamp)
+            self._check_excitation(stamp, request.r)
+            self.events.validation_due(request)
         return False
+
+    def _check_excitation(self, stamp: int, r: NDArray[np.float64]) -> None:
+        """Persistent excitation of order ``na + nb`` of the kept excitation
+        (:func:`~clid_ros.core.persistence.excitation_order`, bounded window): kept in
+        :attr:`excitation`, reported when it turns false."""
+        cfg = self.settings.config
+        needed = cfg.na + cfg.nb
+        order = excitation_order(r, needed)
+        ok = order >= needed
+        was = self.excitation
+        self.excitation = {"order": order, "needed": needed, "persistently_exciting": ok}
+        if not ok and (was is None or was["persistently_exciting"]):
+            self.events.not_exciting(stamp, order, needed)
 
     def _diverged(self, stamp: int) -> None:
         th = self.estimator.theta.tolist()
