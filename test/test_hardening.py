@@ -111,30 +111,30 @@ def test_one_pair_stamped_far_ahead_costs_two_restarts_and_the_stream_goes_on(pa
     msgs = [m for k in range(100) for m in pair(k)]
     msgs[100:102] = pair(50, 50 * T + 1000 * 10**9)  # sample 50 stamped 1000 s ahead
     log = Restarts()
-    ident = identifier(log, max_gap=20)
+    ident = identifier(log)
     if path == "add":
         for m in msgs:
             ident.add(*m)
     else:
         ident.add_batch(batch_of(msgs))
     cnt = ident.alignment()
-    assert cnt["time_base_restarts"] == 2  # ahead, and back
     assert cnt["samples"] == 100  # the stream went on after the bad pair
-    assert ident.samples == 100 + 2 * 20
+    assert cnt["time_base_restarts"] == 2  # ahead, and back
+    assert ident.samples == 100 + 2 * DEFAULT_MAX_GAP
     assert [t for _, t in log.restarts][-1] == 2
     assert ident.bad_input_events >= 2
 
 
 def test_a_first_pair_at_minus_2_31_s_restarts_once() -> None:
     """Found: a first pair stamped sec = −2³¹ made the estimator feed 10¹¹ gap samples."""
-    ident = identifier(max_gap=30)
+    ident = identifier()
     for m in pair(0, -(2**31) * 10**9):
         ident.add(*m)
     for k in range(1, 60):
         for m in pair(k):
             ident.add(*m)
+    assert ident.samples == 60 + DEFAULT_MAX_GAP
     assert ident.alignment()["time_base_restarts"] == 1
-    assert ident.samples == 60 + 30
 
 
 def test_a_stamp_far_behind_restarts_only_once_complete() -> None:
