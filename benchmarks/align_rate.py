@@ -52,6 +52,8 @@ for k in range(n):
     ident.add("y", stamp, ys[k % 1024])
     ident.add("u", stamp, us[k % 1024])
 wall = time.perf_counter() - t0
+import clid_ros
+assert clid_ros.__file__.startswith(sys.argv[2]), clid_ros.__file__
 print(json.dumps({"wall": wall, "rate": 2 * n / wall, "samples_fed": ident.samples,
                   "paired": ident.alignment()["samples"]}))
 """
@@ -59,9 +61,12 @@ print(json.dumps({"wall": wall, "rate": 2 * n / wall, "samples_fed": ident.sampl
 
 def run(code: Path, case: str) -> dict[str, float]:
     env = dict(os.environ, PYTHONPATH=str(code))
-    out = subprocess.run([sys.executable, "-c", CHILD, case], env=env, check=True,
-                         capture_output=True, text=True, timeout=3600).stdout  # fmt: skip
-    return json.loads(out.strip().splitlines()[-1])
+    # cwd: "-c" puts the working directory first on sys.path (it must not be a checkout)
+    cmd = [sys.executable, "-c", CHILD, case, str(code)]
+    out = subprocess.run(cmd, env=env, check=True, cwd="/", capture_output=True, text=True,
+                         timeout=3600).stdout  # fmt: skip
+    res: dict[str, float] = json.loads(out.strip().splitlines()[-1])
+    return res
 
 
 def main() -> int:
