@@ -59,9 +59,9 @@ def identifier(events: Events | None = None, **kw: Any) -> OnlineIdentifier:
     return OnlineIdentifier(OnlineSettings(**base), events)
 
 
-def batch_of(messages: list[Message]) -> MessageBatch:
+def batch_of(messages: list[Message], kinds: tuple[str, ...] = ("y", "u")) -> MessageBatch:
     return MessageBatch(
-        kinds=np.array([("y", "u").index(k) for k, _, _ in messages], dtype=np.uint8),
+        kinds=np.array([kinds.index(k) for k, _, _ in messages], dtype=np.uint8),
         stamps=np.array([s for _, s, _ in messages], dtype=np.int64),
         values=np.array([[v.get(c, math.nan) for c in CHANNELS] for _, _, v in messages],
                         dtype=float).reshape(-1, len(CHANNELS)),
@@ -385,23 +385,33 @@ def _message(kind: str, k: int, v: float, names: str) -> Message:
                                      lambda mn: [mn[0]] * mn[1])),  # a flood of one message
                        max_size=60),
        max_gap=st.integers(1, 50),
-       algorithm=st.sampled_from(["cloe", "afcloe", "rls"]))  # fmt: skip
+       algorithm=st.sampled_from(["cloe", "afcloe", "rls"]),
+       kinds=st.sampled_from([("y", "u"), ("u",)]))  # fmt: skip
 def test_any_message_stream_is_counted_and_bounded(stream: list[list[Any]], max_gap: int,
-                                                   algorithm: str) -> None:  # fmt: skip
+                                                   algorithm: str,
+                                                   kinds: tuple[str, ...]) -> None:  # fmt: skip
+    """Per message (the node) and per batch (a recording) alike: every message accounted for,
+    at most ``max_gap`` missing samples fed per sample, the counters consistent. With
+    ``kinds = ("u",)`` (``clid launch``: y from the controller's answer) every message is a
+    sample."""
     msgs = [_message(*m) for part in stream for m in part]
-    a = identifier(config=EstimatorConfig(algorithm, 2, 2, 0), max_gap=max_gap)
+    if kinds == ("u",):
+        msgs = [("u", stamp, {**vals, "y": vals.get("y", vals.get("u", math.nan))})
+                for _, stamp, vals in msgs]  # fmt: skip
+    cfg = EstimatorConfig(algorithm, 2, 2, 0)
+    a = identifier(config=cfg, max_gap=max_gap, kinds=kinds)
     for m in msgs:
         a.add(*m)
-    b = identifier(config=EstimatorConfig(algorithm, 2, 2, 0), max_gap=max_gap)
+    b = identifier(config=cfg, max_gap=max_gap, kinds=kinds)
     if msgs:
-        b.add_batch(batch_of(msgs))
+        b.add_batch(batch_of(msgs, kinds))
     cnt = a.alignment()
     assert cnt == b.alignment()
     assert a.counters() == b.counters()
     assert np.array_equal(a.estimator.theta, b.estimator.theta, equal_nan=True)
     # every message is accounted for: paired, rejected, dropped or still waiting
-    accounted = (2 * cnt["samples"] + cnt["duplicates"] + cnt["out_of_order"] + cnt["lost"]
-                 + cnt["overflow"] + a.aligner.pending)  # fmt: skip
+    accounted = (len(kinds) * cnt["samples"] + cnt["duplicates"] + cnt["out_of_order"]
+                 + cnt["lost"] + cnt["overflow"] + a.aligner.pending)  # fmt: skip
     assert accounted == len(msgs)
     # bounded work: at most max_gap missing samples fed per sample, whatever the stamps
     assert cnt["gap_samples"] <= cnt["samples"] * max_gap

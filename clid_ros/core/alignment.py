@@ -6,7 +6,8 @@ controller stamps its answer with the stamp of the measurement it answered), emi
 in stamp order, and never pairs values of different instants. It detects and counts
 
 * **duplicates** — a second message of the same kind with an already-seen stamp (ignored);
-* **out-of-order** — a message older than the last emitted sample (dropped);
+* **out-of-order** — a message older than the last emitted sample, by at most ``max_gap``
+  periods (dropped; farther behind, see *time base restarts*);
 * **lost** — an incomplete sample overtaken by a complete later one (its partial data dropped);
 * **overflow** — when more than ``max_pending`` incomplete samples wait, the one farthest from
   the message that came in is dropped (so a table filled by messages that never complete, e.g.
