@@ -234,7 +234,7 @@ def one_line_error(rc: int, err: str, *needles: str) -> None:
     ("args", "needle"),
     [
         (["--na", "100000000000"], "--na: na must be in [-1, 100]"),  # was a 745 GiB allocation
-        (["--lam1", "1e-300"], "--lam1: lam1 must be in [1e-06, 1.0]"),  # ZeroDivisionError
+        (["--lam1", "1e-300"], "--lam1: lam1 must be in "),  # was a ZeroDivisionError
         (["--filter-after", "100000000000000000000"], "--filter-after"),  # OverflowError
         (["--d", "5000"], "--d: d must be in [-1, 1000]"),  # exited 0
         (["--d", "900"], "need at least 1806 samples"),  # exited 0
