@@ -510,3 +510,24 @@ def test_identify_of_a_recording_with_a_1e9_s_stamp_jump(tmp_path: Path) -> None
     assert res["recording"]["alignment"]["time_base_restarts"] == 1
     assert res["recording"]["alignment"]["gap_samples"] == 500
     assert res["samples"] == len(DATA) + 500
+
+
+@pytest.mark.parametrize("path", ["add", "add_samples"])
+def test_a_kernel_arithmetic_failure_stops_as_a_divergence(path: str) -> None:
+    """``lam1 = 1e-300`` made the kernel raise ``ZeroDivisionError`` (a traceback offline, the
+    node's end live); whatever lets such a value through, the identifier stops as diverged."""
+    from clid_ros.core.estimators import GainSchedule
+
+    cfg = EstimatorConfig("afcloe", 2, 2, 0, schedule=GainSchedule(lam1=1e-300))
+    ident = identifier(config=cfg)
+    n = len(DATA)
+    if path == "add":
+        for k in range(n):
+            for m in pair(k):
+                ident.add(*m)
+    else:
+        ident.add_samples(np.arange(n) * T, DATA.y, DATA.u, DATA.r)
+    assert ident.error is not None and "ZeroDivisionError" in ident.error
+    assert ident.samples < n  # stopped
+    ident.reset()
+    assert ident.error is None

@@ -58,6 +58,8 @@ from .validation import Thresholds, ValidationResult, validate
 DEFAULT_HISTORY = 200_000
 
 _REJECTIONS = ("duplicates", "out_of_order", "lost", "overflow")
+#: what the estimator kernel may raise on extreme numbers: the identifier stops as diverged
+ARITHMETIC_FAILURES = (ZeroDivisionError, OverflowError, FloatingPointError)
 
 
 @dataclass(frozen=True)
@@ -376,11 +378,15 @@ class OnlineIdentifier:
         y = vals[Y]
         r = vals[self._r_col]
         self._flag(stamp, missing, y, r)
-        if missing:  # the missing instants, as one block
-            gap = np.full(missing, math.nan)
-            est.run(gap, gap, gap, record=False)
-            self.history.extend(gap, gap)
-        yhat = est.update(y, r, vals[U])
+        try:
+            if missing:  # the missing instants, as one block
+                gap = np.full(missing, math.nan)
+                est.run(gap, gap, gap, record=False)
+                self.history.extend(gap, gap)
+            yhat = est.update(y, r, vals[U])
+        except ARITHMETIC_FAILURES as exc:
+            self._arithmetic_failed(stamp, exc)
+            return
         self.history.append(y, r)
         self.last_stamp = stamp
         if est.diverged:
@@ -415,6 +421,13 @@ class OnlineIdentifier:
         self.excitation = {"order": order, "needed": needed, "persistently_exciting": ok}
         if not ok and (was is None or was["persistently_exciting"]):
             self.events.not_exciting(stamp, order, needed)
+
+    def _arithmetic_failed(self, stamp: int, exc: ArithmeticError) -> None:
+        """The kernel's arithmetic failed (numba raises ``ZeroDivisionError`` on a float
+        division by zero, e.g. with a forgetting factor of 1e-300): stopped as a divergence."""
+        self.error = (f"estimator arithmetic failed near stamp {stamp} ns "
+                      f"({type(exc).__name__}: {exc}): diverged")  # fmt: skip
+        self.events.diverged(stamp, self.error)
 
     def _diverged(self, stamp: int) -> None:
         th = self.estimator.theta.tolist()
@@ -488,7 +501,11 @@ class OnlineIdentifier:
         for last in cuts:
             lo = int(pos[first] - miss[first])
             hi = int(pos[last]) + 1
-            traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], record=s.record_theta)
+            try:
+                traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], record=s.record_theta)
+            except ARITHMETIC_FAILURES as exc:
+                self._arithmetic_failed(int(block.stamps[first]), exc)
+                return
             fed = traj.consumed
             self.history.extend(y[lo : lo + fed], r[lo : lo + fed])
             local = pos[first : last + 1] - lo
