@@ -92,12 +92,23 @@ class Setting:
             vals = [value] if self.type == "float" else list(value)
             if not all(math.isfinite(v) for v in vals):
                 return f"{self.name} must be finite, got {value!r}"
+        if self.unset is not None and value == self.unset:
+            return None  # "not given": the meaning the setting documents (e.g. the default)
         if self.range is not None and not self.range[0] <= value <= self.range[1]:
             lo, hi = self.range
-            return f"{self.name} must be in [{lo}, {hi}], got {value!r}"
+            also = "" if self.unset is None else f" (or {self.unset!r}: not given)"
+            return f"{self.name} must be in [{lo}, {hi}]{also}, got {value!r}"
         if self.choices is not None and value not in self.choices:
             return f"{self.name} must be {choice_text(self.choices)}, got {value!r}"
         return None
+
+    @property
+    def ros_range(self) -> tuple[float, float] | None:
+        """The range the ROS parameter descriptor states: ``range`` widened to take the
+        ``unset`` value (rclpy has no "this value or that range"; :meth:`check` is exact)."""
+        if self.range is None or not isinstance(self.unset, (int, float)):
+            return self.range
+        return (min(self.range[0], self.unset), max(self.range[1], self.unset))
 
     @property
     def dest(self) -> str:
@@ -345,12 +356,12 @@ class EstimatorSettings:
                          help="F0 = fin*I (default 1000)")  # fmt: skip
     #: 0 = not given: the algorithm's default (clid_ros.core.estimators.DEFAULT_SCHEDULES)
     lam1: float = setting("lam1", "float", 0.0, "forgetting factor lambda1 (0 = the "
-                          "algorithm's default; runtime)", range=(0.0, 1.0), runtime=True,
+                          "algorithm's default; runtime)", range=(1e-6, 1.0), runtime=True,
                           flag="--lam1", commands=COMMANDS, unset=0.0,
                           help="forgetting factor lambda1(0), (0,1]; 1 = decreasing gain "
                           f"(default: the algorithm's, {_schedule_defaults(0)})")  # fmt: skip
     lam0: float = setting("lam0", "float", 0.0, "variable-forgetting lambda0 (0 = the "
-                          "algorithm's default; runtime)", range=(0.0, 1.0), runtime=True,
+                          "algorithm's default; runtime)", range=(1e-6, 1.0), runtime=True,
                           flag="--lam0", commands=COMMANDS, unset=0.0,
                           help="variable-forgetting lambda0, (0,1]; 1 = fixed lambda1 "
                           f"(default: the algorithm's, {_schedule_defaults(1)})")  # fmt: skip

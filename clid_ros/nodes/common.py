@@ -229,14 +229,13 @@ def descriptor(s: Setting) -> ParameterDescriptor:
     setting that is not ``runtime``), choices as ``additional_constraints``."""
     desc = ParameterDescriptor(description=s.description, read_only=not s.runtime,
                                type=_PARAM_TYPES[s.type].value)  # fmt: skip
-    if s.range is not None and s.type == "float":
+    rng = s.ros_range
+    if rng is not None and s.type == "float":
         desc.floating_point_range = [
-            FloatingPointRange(from_value=float(s.range[0]), to_value=float(s.range[1]))
+            FloatingPointRange(from_value=float(rng[0]), to_value=float(rng[1]))
         ]
-    if s.range is not None and s.type == "int":
-        desc.integer_range = [
-            IntegerRange(from_value=int(s.range[0]), to_value=int(s.range[1]), step=1)
-        ]
+    if rng is not None and s.type == "int":
+        desc.integer_range = [IntegerRange(from_value=int(rng[0]), to_value=int(rng[1]), step=1)]
     if s.choices is not None:
         desc.additional_constraints = f"{s.name} must be {settings.choice_text(s.choices)}"
     return desc

@@ -66,6 +66,16 @@ class _NodeEvents(Events):
         self.node.warn("gap", f"gap of {missing} sample(s) before stamp {stamp_ns} ns: fed as "
                        "missing samples")  # fmt: skip
 
+    def time_base_restarted(self, stamp_ns: int | None, total: int) -> None:
+        where = "" if stamp_ns is None else f" at stamp {stamp_ns} ns"
+        self.node.warn("time_base", f"gap longer than max_gap_samples{where}: time base "
+                       f"restarted (total {total})")  # fmt: skip
+
+    def not_exciting(self, stamp_ns: int, order: int, needed: int) -> None:
+        self.node.warn("not_exciting", f"the excitation is not persistently exciting of order "
+                       f"{needed} (only {order}) at stamp {stamp_ns} ns: the estimate is not "
+                       "identifiable from these data")  # fmt: skip
+
     def nonfinite(self, stamp_ns: int, y: float, r: float) -> None:
         self.node.warn("nonfinite", f"non-finite sample at stamp {stamp_ns} ns (y={y}, r={r}): "
                        "skipped by the estimator (counted)")  # fmt: skip
@@ -261,6 +271,7 @@ class EstimatorNode(Node):
                 config=self.config, controller=rst.for_injection(injection), injection=injection,
                 sample_time=sample_time, kinds=kinds, samples=self.settings.samples,
                 validate_every=self.settings.validate_every, history=self.settings.history,
+                max_gap=self.settings.max_gap_samples,
             )  # fmt: skip
             self.ident = OnlineIdentifier(settings, self.events)
         except ClidError as exc:
