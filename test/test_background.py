@@ -69,7 +69,7 @@ def test_background_equals_in_process_and_skips_while_busy() -> None:
             assert got == (expected or os.sched_getaffinity(0)), (t, got)
     finally:
         gone = bv.close()
-    assert gone and not procs[0].is_alive()  # close() waits for the worker to exit
+    assert gone and not _alive(procs[0].pid)  # close() waits for the worker to exit
 
 
 def test_discard_drops_the_running_job() -> None:

@@ -469,7 +469,7 @@ def test_declared_parameters_and_subscriptions_are_the_settings(tmp_path: Path) 
                     assert (d.type, d.read_only) == (types[s.type], not s.runtime), s.name
                     rng = d.floating_point_range or d.integer_range
                     got = (rng[0].from_value, rng[0].to_value) if rng else None
-                    assert got == (s.range if s.type in ("int", "float") else None), s.name
+                    assert got == (s.ros_range if s.type in ("int", "float") else None), s.name
                 subs = {sub.topic_name for sub in node.subscriptions}
                 assert subs == st.subscribed_topics(name, node.settings), name
             finally:

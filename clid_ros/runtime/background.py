@@ -88,6 +88,34 @@ def _start_worker(cpus: set[int] | None, parent: int) -> None:
     idle_every_thread(cpus)
 
 
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` still runs: not reaped and not a zombie. (``Process.is_alive``
+    cannot tell: the pool's manager thread may reap the worker first, and then ``is_alive`` of
+    the other thread's handle says True for ever.)"""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii", errors="replace") as fh:
+            stat = fh.read()
+    except OSError:
+        try:
+            os.kill(pid, 0)  # no /proc: only whether the pid exists
+        except ProcessLookupError:
+            return False
+        except OSError:
+            return True
+        return True
+    return stat[stat.rindex(")") + 2] != "Z"
+
+
+def _wait_exited(pids: list[int], timeout: float) -> bool:
+    """Wait up to ``timeout`` s until none of ``pids`` runs; whether none does."""
+    deadline = time.monotonic() + timeout
+    while any(_running(pid) for pid in pids):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
 def _job(args: tuple[Any, ...], kw: dict[str, Any]) -> ValidationResult:
     return validate(*args, **kw)
 
@@ -156,14 +184,10 @@ class BackgroundValidator:
                 unidle(proc.pid, allowed)
             with contextlib.suppress(OSError, ValueError):
                 proc.terminate()
-        half = time.monotonic() + timeout / 2
-        for proc in procs:
-            proc.join(max(0.0, half - time.monotonic()))
-        for proc in procs:
-            if proc.is_alive():
+        pids = [proc.pid for proc in procs if proc.pid is not None]
+        if not _wait_exited(pids, timeout / 2):
+            for proc in procs:
                 with contextlib.suppress(OSError, ValueError):
                     proc.kill()
-        end = time.monotonic() + timeout / 2
-        for proc in procs:
-            proc.join(max(0.0, end - time.monotonic()))
-        return not any(proc.is_alive() for proc in procs)
+            _wait_exited(pids, timeout / 2)
+        return not any(_running(pid) for pid in pids)
