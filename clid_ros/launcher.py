@@ -52,6 +52,8 @@ def _param(name: str, value: Any) -> list[str]:
         text = "true" if value else "false"
     elif isinstance(value, float):
         text = repr(value)
+    elif isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value) and value:
+        text = "[" + ",".join("'" + v.replace("'", "''") + "'" for v in value) + "]"  # YAML
     elif isinstance(value, (list, tuple)):
         text = "[" + ",".join(repr(float(v)) for v in value) + "]"
     else:
@@ -102,6 +104,7 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     """Node parameters for a ``clid launch`` run (shared by recording and tests), from the
     nodes' settings objects; ``wait_for_subscribers`` counts who subscribes what."""
     from . import settings as st
+    from . import wire
 
     over = {"sample_time": args.sample_time} if getattr(args, "sample_time", None) else None
     loop: dict[str, Any] = {
@@ -132,7 +135,12 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         "estimator": est,
     }  # fmt: skip
     if recorder:
-        nodes["recorder"] = st.RecorderSettings(path=str(Path(args.record).resolve()))
+        # both ends of every estimator output matched before the loop starts: the estimator
+        # waits for its writers' subscribers, the recorder for its readers' publishers
+        nodes["recorder"] = st.RecorderSettings(
+            path=str(Path(args.record).resolve()),
+            wait_for_publishers=[wire.absolute(t) for t in st.ESTIMATOR_OUTPUTS],
+        )
     nodes = st.with_wait_counts(nodes)
     for s in nodes.values():
         st.validate(s)
@@ -149,10 +157,10 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         est_names.append("validate_in_background")
     est_names += [n for n, v in (("trace_target", est.trace_target), ("trace_max", est.trace_max),
                                  ("filter_after", est.filter_after >= 0)) if v]  # fmt: skip
-    est_names.append("y_source")
+    est_names += ["y_source", "wait_for_subscribers"]
     if est.history != st.EstimatorSettings.history:
         est_names.append("history")
-    plan.nodes["estimator"] = node_params(est, est_names)
+    plan.nodes["estimator"] = node_params(nodes["estimator"], est_names)
     prio = getattr(args, "rt_priority", 0) or 0
     if prio:
         # the loop's four processes; the recorder stays under the default policy (it writes
@@ -160,7 +168,7 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         for name in NODE_NAMES:
             plan.nodes[name]["realtime_priority"] = int(prio)
     if recorder:
-        plan.nodes["recorder"] = node_params(nodes["recorder"], ["path"])
+        plan.nodes["recorder"] = node_params(nodes["recorder"], ["path", "wait_for_publishers"])
     if getattr(args, "params_file", None):
         for name in plan.nodes:
             plan.ros_args[name] = ["--params-file", str(args.params_file)]

@@ -414,6 +414,11 @@ class EstimatorSettings:
                                   commands=("launch",),
                                   help="live validation every n samples (0 = only at the "
                                   "end)")  # fmt: skip
+    wait_for_subscribers: int = setting(
+        "wait_for_subscribers", "int", 0, "subscribers (recorders) of each of the estimator's "
+        "outputs (model, theta, prediction, validation) to wait for before subscribing clid/u: "
+        "the loop waits for that subscription, so a recorder records every estimate",
+        range=(0, 64))  # fmt: skip
     history: int = setting("history", "int", 200_000,
                            "samples kept for validation (the last ones)",
                            range=(10, 100_000_000), flag="--history", commands=COMMANDS,
@@ -457,6 +462,10 @@ class RecorderSettings:
                                   "this much, plus scheduling delay)",
                                   range=(0.01, 3600.0))  # fmt: skip
     fsync: bool = setting("fsync", "bool", False, "fsync after every flush")
+    wait_for_publishers: list[str] | None = _unset(
+        "wait_for_publishers", "str[]", "topics whose publishers the recorder must see before "
+        "it subscribes clid/y and clid/u (the loop waits for those subscriptions; clid launch "
+        "names the estimator's outputs: every estimate recorded)")  # fmt: skip
 
 
 @dataclass
@@ -519,6 +528,10 @@ def subscribed_topics(node: str, s: object) -> set[str]:
 #: the topic each waiting node publishes and counts the subscribers of
 WAITS_ON = {"plant": wire.TOPIC_Y, "controller": wire.TOPIC_U, "excitation": wire.TOPIC_X,
             "player": wire.TOPIC_U}  # fmt: skip
+#: the estimator's per-sample and validation outputs: it waits for the subscribers every one of
+#: them has (a recorder) before it subscribes clid/u (``nodes/estimator.py``)
+ESTIMATOR_OUTPUTS = (wire.TOPIC_MODEL, wire.TOPIC_THETA, wire.TOPIC_PREDICTION,
+                     wire.TOPIC_VALIDATION)  # fmt: skip
 
 
 def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
@@ -532,6 +545,10 @@ def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
         topic = WAITS_ON.get(_kind(name))
         if topic is not None:
             n = sum(wire.absolute(topic) in t for other, t in subs.items() if other != name)
+            out[name] = replace(s, wait_for_subscribers=n)  # type: ignore[type-var]
+        if _kind(name) == "estimator":
+            n = min(sum(wire.absolute(t) in topics for other, topics in subs.items()
+                        if other != name) for t in ESTIMATOR_OUTPUTS)  # fmt: skip
             out[name] = replace(s, wait_for_subscribers=n)  # type: ignore[type-var]
         if _kind(name) == "plant":
             status = wire.absolute(wire.status_topic("plant"))

@@ -71,6 +71,7 @@ estimator:
     samples: 420
     publish_every: 1
     validate_every: 500
+    wait_for_subscribers: 0
     history: 200000
     max_gap_samples: 10000
     diagnostics_period: 1.0

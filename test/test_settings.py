@@ -64,6 +64,26 @@ def test_wait_counts_follow_the_subscriptions() -> None:
     got = st.with_wait_counts(nodes)
     assert [got[n].wait_for_subscribers for n in ("plant", "controller", "excitation")] == [  # type: ignore[attr-defined]
         2, 3, 2]  # fmt: skip
+    # the estimator waits for the recorder on its outputs (none without a recorder)
+    assert got["estimator"].wait_for_subscribers == 1  # type: ignore[attr-defined]
+    del nodes["recorder"]
+    assert st.with_wait_counts(nodes)["estimator"].wait_for_subscribers == 0  # type: ignore[attr-defined]
+
+
+def test_a_recording_launch_matches_both_ends_of_the_estimator_outputs() -> None:
+    """``clid launch --record``: the estimator waits for the recorder's subscriptions, the
+    recorder for the estimator's publishers, before either lets the loop start (a recorder
+    matched after the loop's 0.3 s had recorded no estimate in 2 of 10 runs)."""
+    from clid_ros.cli import build_parser
+    from clid_ros.launcher import make_plan
+
+    args = build_parser()[0].parse_args(["launch", "--scenario", "simubf", "--record", "x.mcap"])
+    plan = make_plan(args, recorder=True)
+    assert plan.nodes["estimator"]["wait_for_subscribers"] == 1
+    assert set(plan.nodes["recorder"]["wait_for_publishers"]) == {
+        "/" + t.lstrip("/") for t in st.ESTIMATOR_OUTPUTS}  # fmt: skip
+    cmd = plan.command("recorder")
+    assert any(a.startswith("wait_for_publishers:=['/clid/estimator/model',") for a in cmd)
 
 
 def test_settings_defaults_are_valid_and_agree_with_the_code() -> None:

@@ -164,7 +164,27 @@ class EstimatorNode(Node):
                     "validating in the node (the estimate waits for each validation)"
                 )
         # the loop's subscriptions last: once they are matched the loop may start, and nothing
-        # slow (type support loading, first log) may be left to do
+        # slow (type support loading, first log) may be left to do; with a recorder, only once
+        # it is matched to every output (a lock-step loop publishes 1024 estimates in 0.3 s:
+        # a recorder matched later recorded none of them)
+        self._outputs = (self.pub_model, self.pub_theta, self.pub_pred, self.pub_val)
+        self._wait_timer = None
+        if self._outputs_matched():
+            self._subscribe_loop()
+        else:
+            self._wait_timer = self.create_timer(0.01, self._subscribe_when_matched)
+
+    def _outputs_matched(self) -> bool:
+        n = self.settings.wait_for_subscribers
+        return all(p.get_subscription_count() >= n for p in self._outputs)
+
+    def _subscribe_when_matched(self) -> None:
+        if self._wait_timer is not None and self._outputs_matched():
+            self.destroy_timer(self._wait_timer)
+            self._wait_timer = None
+            self._subscribe_loop()
+
+    def _subscribe_loop(self) -> None:
         if self.settings.y_source == "plant":
             self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
         self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS, raw=True)

@@ -61,16 +61,37 @@ class RecorderNode(Node):
         self.closed = False
         self.error: str | None = None
         self.exit_code = 0
+        self.subs: dict[str, Any] = {}
+        gates = {wire.absolute(wire.TOPIC_Y), wire.absolute(wire.TOPIC_U)}
+        self.awaited = [t for t in rs.wait_for_publishers or [] if t in wanted]
         for topic in wanted:
-            spec = CLID_TOPICS[topic]
-            self.create_subscription(TYPE_CLASSES[spec.type_name], topic,
-                                     self._callback(topic, spec.type_name),
-                                     c.qos_profile(spec.qos), raw=True)  # fmt: skip
+            if not (self.awaited and topic in gates):
+                self._subscribe(topic)
+        self._wait_timer = None
+        if self.awaited:  # the loop's topics once every awaited topic has its publisher
+            self._wait_timer = self.create_timer(0.01, self._subscribe_loop_when_matched)
+        self._wanted = wanted
         self.pub_status = self.create_publisher(String, wire.status_topic("recorder"),
                                                 c.LATCHED_QOS)  # fmt: skip
         self.create_timer(flush, self.periodic_flush)
         self.create_timer(0.5, self.publish_status)
         self.get_logger().info(f"recording {len(wanted)} topics to {path}")
+
+    def _subscribe(self, topic: str) -> None:
+        spec = CLID_TOPICS[topic]
+        self.subs[topic] = self.create_subscription(
+            TYPE_CLASSES[spec.type_name], topic, self._callback(topic, spec.type_name),
+            c.qos_profile(spec.qos), raw=True)  # fmt: skip
+
+    def _subscribe_loop_when_matched(self) -> None:
+        if self._wait_timer is None:
+            return
+        if all(self.subs[t].get_publisher_count() >= 1 for t in self.awaited):
+            self.destroy_timer(self._wait_timer)
+            self._wait_timer = None
+            for topic in self._wanted:
+                if topic not in self.subs:
+                    self._subscribe(topic)
 
     def _callback(self, topic: str, type_name: str) -> Any:
         def cb(data: bytes) -> None:
