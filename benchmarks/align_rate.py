@@ -2,7 +2,7 @@
 bad stamp costs.
 
 Runs, in child processes importing clid_ros from this checkout and from ``--against DIR`` (e.g.
-the code before issue 11, /work/wt/base), the same three streams through
+the code before issue 11, DIR), the same three streams through
 ``OnlineIdentifier.add`` (y and u messages, T = 1 ms, AF-CLOE 2/2):
 
 * ``regular``: 20,000 samples, nothing wrong (the rate must not drop);
@@ -13,7 +13,7 @@ the code before issue 11, /work/wt/base), the same three streams through
 
 Prints each figure for both checkouts and their ratio.
 
-    python benchmarks/align_rate.py --against /work/wt/base
+    python benchmarks/align_rate.py --against DIR
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ stop moving and prints what was sent, what the estimator received (its ``samples
 
     python benchmarks/burst_loss.py [--pairs 50000] [--code DIR]
 
-``--code DIR`` runs the same measurement with the clid_ros of DIR (e.g. /work/wt/base).
+``--code DIR`` runs the same measurement with the clid_ros of DIR (e.g. DIR).
 Set ``ROS_DOMAIN_ID`` / ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` to keep it to yourself.
 """
 

@@ -17,10 +17,10 @@ Times of the ``--samples`` files are the fastest of ``--repeat`` runs (a shared 
 only ever adds time); the ``--memory`` files are run once.
 
 Each is run for this checkout and, with ``--code DIR``, for another one (e.g. the code before the
-fast reader, ``/work/wt/base``) in the same run, and the ratios are printed.
+fast reader, ``DIR``) in the same run, and the ratios are printed.
 
     nice -n 10 python benchmarks/csv_speed.py [--samples 1000000] [--memory 5000000 10000000]
-        [--code /work/wt/base] [--keep DIR]
+        [--code DIR] [--keep DIR]
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ Writes (or reuses, ``--keep``) the synthetic SIMUBF recording of ``identify_memo
   (chunk walk, CDR decoding, pairing: the recording layer's part of ``clid identify``);
 * ``clid identify FILE.mcap --json`` end to end (reading, estimation, validation, start-up).
 
-    python benchmarks/recording_read.py --samples 3000000 --against /work/wt/base
+    python benchmarks/recording_read.py --samples 3000000 --against DIR
 """
 
 from __future__ import annotations
@@ -53,7 +53,11 @@ def child(code: str, argv: list[str]) -> tuple[float, float, str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=3_000_000)
-    ap.add_argument("--against", default="/work/wt/base", help="the other checkout")
+    ap.add_argument(
+        "--against",
+        required=True,
+        help="the other checkout (e.g. a clone at the commit before a change)",
+    )
     ap.add_argument("--keep", default=None, help="directory for the recording (reused)")
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()

@@ -15,7 +15,7 @@ The rows without a schedule in their name use each algorithm's default gain sche
 
     python benchmarks/simubf_table.py                 # N = 1024, 50 seeds
     python benchmarks/simubf_table.py --samples 8192  # the CLOE-family errors shrink
-    PYTHONPATH=/work/wt/base python benchmarks/simubf_table.py   # the base code's defaults
+    PYTHONPATH=DIR python benchmarks/simubf_table.py   # the base code's defaults
 """
 
 from __future__ import annotations

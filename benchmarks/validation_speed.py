@@ -11,8 +11,8 @@ grows with N beyond the O(N) statistics.
 often each verdict passes over SEEDS noise seeds (N = 1024) with both codes, and how many
 (seed, algorithm) validations differ in any verdict.
 
-    python benchmarks/validation_speed.py --against /work/wt/base [--samples 20000 200000 1000000]
-    python benchmarks/validation_speed.py --against /work/wt/base --verdicts 50
+    python benchmarks/validation_speed.py --against DIR [--samples 20000 200000 1000000]
+    python benchmarks/validation_speed.py --against DIR --verdicts 50
 """
 
 from __future__ import annotations
