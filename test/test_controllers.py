@@ -550,3 +550,16 @@ def test_core_controllers_do_not_import_rclpy() -> None:
         " else 0)"
     )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def test_a_controller_whose_roots_overflow_is_a_parameter_error() -> None:
+    """``S = [1e-300, 1.8e8]`` (found by the long run of the node-parameter property): its root
+    overflows; was a LinAlgError traceback from numpy.roots, now a one-line ParameterError."""
+    import pytest as _pytest
+
+    from clid_ros.core.controllers import RSTController
+    from clid_ros.core.errors import ParameterError
+    from clid_ros.core.poly import RST
+
+    with _pytest.raises(ParameterError, match="controller S"):
+        RSTController(RST.of([1.0], [1e-300, 179769314.0], [1.0]))

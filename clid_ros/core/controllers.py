@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import lsq_linear
 
 from .errors import DataError, ModelError, ParameterError
-from .poly import RST, FloatArray, as_poly, padd, pmul, step_response, trim
+from .poly import RST, FloatArray, as_poly, padd, pmul, roots, step_response, trim
 
 __all__ = [
     "DMC",
@@ -211,7 +211,10 @@ def check_controller(rst: RST, *, allow_unstable: bool = False, tol: float = 1e-
         s = trim(_deflate_unit_root(s))
     if s.size <= 1:
         return
-    mags = np.abs(np.roots(s))
+    try:
+        mags = np.abs(roots(s))
+    except ModelError as exc:  # e.g. S = [1e-300, 1.8e8]: its root overflows
+        raise ParameterError(f"controller S = {s[:8].tolist()}: {exc}") from exc
     worst = float(np.max(mags))
     if worst > 1.0 + tol:
         raise ParameterError(

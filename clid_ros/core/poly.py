@@ -108,7 +108,10 @@ def roots(p: ArrayLike) -> NDArray[np.complex128]:
     if not np.all(np.isfinite(companion_row)):
         c0 = float(core[0])
         raise ModelError(f"roots: leading coefficient {c0!r} negligible against the others")
-    return np.roots(arr).astype(complex)
+    try:
+        return np.roots(arr).astype(complex)
+    except np.linalg.LinAlgError as exc:  # an eigenvalue problem that overflowed all the same
+        raise ModelError(f"roots: no roots computable for {arr[:8].tolist()} ({exc})") from exc
 
 
 #: reflection coefficients with |k| >= 1 - SCHUR_MARGIN count as unstable: a root on the unit
