@@ -16,14 +16,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
+from .core.description import MAX_COEFFICIENTS
 from .core.errors import ClidError, ParameterError
 from .core.estimators import EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
-#: coefficients of a controller polynomial given by flags (the estimator's work per sample grows
-#: with the controller's degree: 5,000 coefficients took > 200 s on 1,024 samples)
-MAX_CONTROLLER_COEFFICIENTS = 256
+#: coefficients of a controller polynomial given by flags: the description's bound
+MAX_CONTROLLER_COEFFICIENTS = MAX_COEFFICIENTS
 
 
 class CliError(ClidError):

@@ -36,7 +36,10 @@ MAX_BYTES = 1_000_000
 MAX_DEPTH = 32
 MIN_SAMPLE_TIME = 1e-6  #: s (1 MHz: faster than any loop the node suite can run)
 MAX_SAMPLE_TIME = 1e6  #: s (the ``sample_time`` parameter's upper bound)
-MAX_COEFFICIENTS = 1000
+#: coefficients of a controller polynomial, from a description or from ``clid``'s ``--R/--S/--T``
+#: (the estimator's work per sample grows with the controller's degree: 5,000 coefficients took
+#: > 200 s on 1,024 samples; the longest shipped polynomial, fopdt_mpc's S, has 61)
+MAX_COEFFICIENTS = 256
 INJECTIONS = ("setpoint", "actuator")
 #: a JSON string (escapes included): left out when the nesting depth is counted
 _JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
