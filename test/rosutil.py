@@ -95,9 +95,7 @@ class Probe:
         cli = self.node.create_client(srv_type, name)
         if not cli.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f"service {name} not available")
-        fut = cli.call_async(request)
-        self.wait_for(fut.done, timeout, f"the answer of {name}")
-        return fut.result()
+        return call_until_answered(cli, request, timeout, name)
 
     def close(self) -> None:
         self._stop.set()
@@ -114,3 +112,26 @@ def probe(name: str = "test_probe") -> Iterator[Probe]:
         yield p
     finally:
         p.close()
+
+
+#: s to wait for a service's answer before the request is sent again
+RESEND_AFTER = 2.0
+
+
+def call_until_answered(cli: Any, request: Any, timeout: float, what: str) -> Any:
+    """The answer to ``request``, sent again every :data:`RESEND_AFTER` s until ``timeout``:
+    ``wait_for_service`` is true once the server's request reader is matched, but its response
+    writer may not yet know the client's reader, and that first answer is then lost (seen: a
+    SetParameters answer missing for 10 s in 1 of 3 suite runs). Only for requests that may be
+    repeated (SetParameters, Trigger of an idempotent service)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        fut = cli.call_async(request)
+        resend = min(deadline, time.monotonic() + RESEND_AFTER)
+        while time.monotonic() < resend and not fut.done():
+            time.sleep(0.01)
+        if fut.done():
+            return fut.result()
+        cli.remove_pending_request(fut)
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for the answer of {what}")

@@ -27,7 +27,7 @@ from rclpy.exceptions import (
 from clid_ros import settings as cs
 from clid_ros.core.errors import ClidError
 
-from .rosutil import Probe, isolate_ros
+from .rosutil import Probe, call_until_answered, isolate_ros
 from .test_nodes import start_node, stop
 
 pytestmark = pytest.mark.ros
@@ -156,10 +156,8 @@ def test_runtime_values_refused_with_a_reason_or_accepted_in_range(
     value = data.draw(VALUES, label="value")
     req = SetParameters.Request()
     req.parameters = [ParameterMsg(name=name, value=value_msg(value))]
-    pr: Probe = running["probe"]
-    fut = running["clients"][node].call_async(req)
-    pr.wait_for(fut.done, 30, f"{node}/set_parameters")
-    res = fut.result().results[0]
+    res = call_until_answered(running["clients"][node], req, 30, f"{node}/set_parameters")
+    res = res.results[0]
     assert running["procs"][node].poll() is None, f"{node} died on {name} = {value!r}"
     if res.successful:
         _, spec = cs.spec_of(cls, name)
