@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, settings
+
+from clid_ros.core.closedloop import LoopData, simulate
+from clid_ros.core.poly import RST
+from clid_ros.core.scenarios import build
 
 # CI: a bounded number of examples per property, no per-example deadline (a loaded 2-core
 # machine makes timings meaningless); `HYPOTHESIS_PROFILE=long` (scripts/fuzz.sh) runs many more
@@ -18,3 +23,15 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+@pytest.fixture(scope="module")
+def simubf() -> LoopData:
+    """The SIMUBF loop, seed 0, 1024 samples (validation tests)."""
+    return simulate(build("simubf", seed=0, samples=1024))
+
+
+@pytest.fixture(scope="module")
+def simubf_ctrl() -> RST:
+    """SIMUBF's controller as the predictor sees it."""
+    return build("simubf", seed=0, samples=1024).predictor_controller

@@ -31,26 +31,15 @@ from numpy.testing import assert_allclose
 
 import clid_ros
 from clid_ros.core.batch import closed_loop_output
-from clid_ros.core.closedloop import LoopData, simulate
+from clid_ros.core.closedloop import LoopData
 from clid_ros.core.errors import DataError, ModelError
 from clid_ros.core.poly import RST, roots
-from clid_ros.core.scenarios import build
 from clid_ros.core.validation import validate
 
 #: the checkout whose clid_ros is under test (the subprocess imports the same one)
 REPO = Path(clid_ros.__file__).resolve().parents[1]
 TRUE_A = np.array([1.0, -1.5, 0.7])
 TRUE_B = np.array([0.0, 1.0, 0.5])
-
-
-@pytest.fixture(scope="module")
-def simubf() -> LoopData:
-    return simulate(build("simubf", seed=0, samples=1024))
-
-
-@pytest.fixture(scope="module")
-def simubf_ctrl() -> RST:
-    return build("simubf", seed=0, samples=1024).predictor_controller
 
 
 def test_fit_oe_with_1e308_next_to_inf_ends_with_a_data_error() -> None:

@@ -38,16 +38,6 @@ TRUE_A = np.array([1.0, -1.5, 0.7])
 TRUE_B = np.array([0.0, 1.0, 0.5])
 
 
-@pytest.fixture(scope="module")
-def simubf() -> LoopData:
-    return simulate(build("simubf", seed=0, samples=1024))
-
-
-@pytest.fixture(scope="module")
-def simubf_ctrl() -> RST:
-    return build("simubf", seed=0, samples=1024).predictor_controller
-
-
 def _random_stable(rng: np.random.Generator, n: int) -> np.ndarray:
     """Monic polynomial of degree n with roots of modulus < 0.9 (conjugate pairs, real)."""
     rts: list[complex] = []
