@@ -37,8 +37,8 @@ from . import kernels
 
 @dataclass(frozen=True)
 class Kernel:
-    """Entry points of one backend: ``run_block(h, y, r, u, theta_out, yhat_out, eps0_out,
-    record) -> consumed``, ``run_one(h, y, r, u) -> ŷ``, where ``h = bind(state)``."""
+    """Entry points of one backend: ``run_block(h, y, r, u, ua, theta_out, yhat_out, eps0_out,
+    record) -> consumed``, ``run_one(h, y, r, u, ua) -> ŷ``, where ``h = bind(state)``."""
 
     run_block: Callable[..., int]
     run_one: Callable[..., float]

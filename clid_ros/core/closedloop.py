@@ -16,6 +16,13 @@ the same order, so ``clid simulate`` and a lock-step ``clid launch`` produce bit
 signals. Bad samples (README, "Bad input"): a non-finite excitation counts as 0, a non-finite
 measurement makes the controller hold its previous output, a non-finite plant input makes the
 plant hold its previous input.
+
+**The applied input is data.** In real time a controller answer can miss its period; the plant
+then holds the input it applied before, so the loop that ran is not the control law. The plant
+says what it applied: with each ``y(t)`` it gives ``u_applied(t)``, the input applied over the
+period that ended at ``t``, and ``held(t)`` (1 when that was a held input instead of the answer
+to ``y(t − T)``). ``hold_fraction`` makes the plant hold a random fraction of the answers as if
+they were late: a real-time loop's defect, reproducible in lock-step.
 """
 
 from __future__ import annotations
@@ -28,21 +35,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .controllers import Controller
-from .errors import DataError
+from .errors import DataError, ParameterError
 from .plants import DiscretePlant
 from .scenarios import Setup
+
+#: the columns a :class:`LoopData` may lack (``t, r, u, y`` it always has), in file order
+OPTIONAL_COLUMNS = ("ru", "u_applied", "held")
 
 
 @dataclass
 class LoopData:
-    """Sampled closed-loop signals: ``t`` [s], reference ``r``, plant input ``u``, output ``y``,
-    and for actuator injection the excitation ``ru`` added to the controller output."""
+    """Sampled closed-loop signals: ``t`` [s], reference ``r``, plant input ``u`` (the
+    controller's answer to ``y(t)``, the excitation included at the actuator), output ``y``,
+    for actuator injection the excitation ``ru`` added to the controller output, and where the
+    plant said so ``u_applied`` (the input it applied over the period that ended at ``t``:
+    ``u(t − T)``, or an earlier input it held) with ``held`` (1 where it held one)."""
 
     t: NDArray[np.float64]
     r: NDArray[np.float64]
     u: NDArray[np.float64]
     y: NDArray[np.float64]
     ru: NDArray[np.float64] | None = None
+    u_applied: NDArray[np.float64] | None = None
+    held: NDArray[np.float64] | None = None
 
     @property
     def injection(self) -> str:
@@ -67,19 +82,24 @@ class LoopData:
             raise DataError("no loop data")
         if len(parts) == 1:
             return parts[0]
-        ru = (
-            None
-            if parts[0].ru is None
-            else np.concatenate([p.ru for p in parts if p.ru is not None])
-        )
+
+        def joined(name: str) -> NDArray[np.float64] | None:
+            if getattr(parts[0], name) is None:
+                return None
+            return np.concatenate([getattr(p, name) for p in parts
+                                   if getattr(p, name) is not None])  # fmt: skip
+
         return cls(t=np.concatenate([p.t for p in parts]), r=np.concatenate([p.r for p in parts]),
                    u=np.concatenate([p.u for p in parts]), y=np.concatenate([p.y for p in parts]),
-                   ru=ru)  # fmt: skip
+                   ru=joined("ru"), u_applied=joined("u_applied"),
+                   held=joined("held"))  # fmt: skip
 
     def columns(self) -> dict[str, NDArray[np.float64]]:
         cols = {"t": self.t, "r": self.r, "u": self.u, "y": self.y}
-        if self.ru is not None:
-            cols["ru"] = self.ru
+        for name in OPTIONAL_COLUMNS:
+            val = getattr(self, name)
+            if val is not None:
+                cols[name] = val
         return cols
 
 
@@ -131,58 +151,89 @@ class PlantStep:
     """The plant half of a loop sample: measure ``y(t)``, then advance with ``u(t)``.
 
     A non-finite ``u`` holds the previous input (0 before the first), counted in
-    ``nonfinite_u``; ``u_last`` is the input applied last.
+    ``nonfinite_u``; ``late=True`` (the answer did not come in its period) holds it too; with
+    ``hold_fraction`` > 0 a random fraction of the answers is held as if late (seeded by
+    ``seed``). ``u_last`` is the input applied last, ``held`` whether that advance held an earlier
+    input instead of its answer; ``held_answers`` counts those, ``longest_held_run`` the longest
+    run of consecutive ones.
     """
 
-    __slots__ = ("nonfinite_u", "plant", "u_last")
+    __slots__ = ("_rng", "held", "held_answers", "held_run", "hold_fraction",
+                 "longest_held_run", "nonfinite_u", "plant", "u_last")  # fmt: skip
 
-    def __init__(self, plant: DiscretePlant) -> None:
+    def __init__(self, plant: DiscretePlant, *, hold_fraction: float = 0.0, seed: int = 0) -> None:
+        if not (isinstance(hold_fraction, (int, float)) and 0.0 <= hold_fraction < 1.0):
+            raise ParameterError(f"hold_fraction must be a number in [0, 1), got {hold_fraction!r}")
         self.plant = plant
         self.u_last = 0.0
         self.nonfinite_u = 0
+        self.hold_fraction = float(hold_fraction)
+        # its own stream (the noise of the plant is not disturbed by the holds)
+        self._rng = np.random.default_rng([int(seed), 0x401D]) if hold_fraction else None
+        self.held = False
+        self.held_answers = 0
+        self.held_run = 0
+        self.longest_held_run = 0
 
     def output(self) -> float:
         return self.plant.output()
 
-    def advance(self, u: float) -> bool:
-        """Apply ``u`` and advance one sample; True when ``u`` was non-finite and the previous
-        input was held instead."""
-        held = not math.isfinite(u)
-        if held:
+    def advance(self, u: float, *, late: bool = False) -> bool:
+        """Apply ``u`` and advance one sample (``late``: no answer came in time, hold the previous
+        input); True when ``u`` was non-finite and the previous input was held instead."""
+        nonfinite = not late and not math.isfinite(u)
+        hold = late or nonfinite
+        if not hold and self._rng is not None:
+            hold = bool(self._rng.random() < self.hold_fraction)
+        if nonfinite:
             self.nonfinite_u += 1
+        if hold:
             u = self.u_last
+            if not nonfinite:
+                self.held_answers += 1
+            self.held_run += 1
+            self.longest_held_run = max(self.longest_held_run, self.held_run)
+        else:
+            self.held_run = 0
+        self.held = hold
         self.plant.advance(u)
         self.u_last = u
-        return held
+        return nonfinite
 
 
 class LoopStepper:
     """The sample loop of :func:`simulate`, exposed one sample at a time."""
 
-    def __init__(self, setup: Setup) -> None:
+    def __init__(self, setup: Setup, *, hold_fraction: float = 0.0, seed: int = 0) -> None:
         self.setup = setup
         self.control = ControllerStep(setup.controller, setup.injection, setup.setpoint)
-        self.plant = PlantStep(setup.plant)
+        self.plant = PlantStep(setup.plant, hold_fraction=hold_fraction, seed=seed)
 
     @property
     def actuator(self) -> bool:
         return self.control.actuator
 
-    def step(self) -> tuple[float, float, float, float]:
-        """Advance one sample; returns ``(r(t), u(t), y(t), x(t))``."""
-        y = self.plant.output()
+    def step(self) -> tuple[float, float, float, float, float, float]:
+        """Advance one sample; returns ``(r(t), u(t), y(t), x(t), u_applied(t), held(t))``."""
+        p = self.plant
+        applied, held = p.u_last, float(p.held)  # over the period that ends now
+        y = p.output()
         a = self.control.answer(y, self.setup.excitation.next())
-        self.plant.advance(a.u)
-        return a.r, a.u, a.y, a.x
+        p.advance(a.u)
+        return a.r, a.u, a.y, a.x, applied, held
 
 
-def simulate(setup: Setup) -> LoopData:
-    """Run ``setup.samples`` samples of the closed loop from rest."""
+def simulate(setup: Setup, *, hold_fraction: float = 0.0, seed: int = 0) -> LoopData:
+    """Run ``setup.samples`` samples of the closed loop from rest; with ``hold_fraction`` the
+    plant holds that fraction of the answers at random (seeded by ``seed``) and the data carry
+    ``u_applied`` and ``held``."""
     n = setup.samples
-    stepper = LoopStepper(setup)
-    out = np.zeros((n, 4))
+    stepper = LoopStepper(setup, hold_fraction=hold_fraction, seed=seed)
+    out = np.zeros((n, 6))
     for k in range(n):
         out[k] = stepper.step()
     t = np.arange(n, dtype=float) * float(setup.sample_time)
     ru = out[:, 3].copy() if stepper.actuator else None
-    return LoopData(t=t, r=out[:, 0].copy(), u=out[:, 1].copy(), y=out[:, 2].copy(), ru=ru)
+    applied = (out[:, 4].copy(), out[:, 5].copy()) if hold_fraction else (None, None)
+    return LoopData(t=t, r=out[:, 0].copy(), u=out[:, 1].copy(), y=out[:, 2].copy(), ru=ru,
+                    u_applied=applied[0], held=applied[1])  # fmt: skip

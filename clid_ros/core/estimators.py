@@ -418,14 +418,19 @@ class Estimator:
         return c.na + c.nb + self.nh
 
     # -- per sample ---------------------------------------------------------------------------
-    def update(self, y: float, r: float, u: float = math.nan) -> float:
-        """Consume one sample ``(y(t), r(t), u(t))``; returns the a posteriori prediction ŷ(t).
+    def update(self, y: float, r: float, u: float = math.nan, ua: float = math.nan) -> float:
+        """Consume one sample ``(y(t), r(t), u(t), u_a(t-1))``; returns the a posteriori
+        prediction ŷ(t).
 
         ``r`` is the excitation as it enters the controller's ``T`` (setpoint injection) or the
-        plant input (actuator injection, with ``T = S``); ``u`` (the measured plant input) is
-        only used by RLS. On a diverged estimator: returns NaN and consumes nothing.
+        plant input (actuator injection, with ``T = S``); ``u`` is the controller's answer (the
+        plant input by the law: RLS's regressor, and the reference of ``δ``); ``ua`` the input
+        the plant applied over the period that ended at ``t`` (where it is not ``u(t-1)``, a
+        late answer held the previous input: ``δ(t-1) = ua - u(t-1)`` enters the closed-loop
+        predictor; NaN = unknown, taken as ``u(t-1)``). On a diverged estimator: returns NaN and
+        consumes nothing.
         """
-        return float(self._run_one(self._handle, float(y), float(r), float(u)))
+        return float(self._run_one(self._handle, float(y), float(r), float(u), float(ua)))
 
     @property
     def last_eps0(self) -> float:
@@ -447,9 +452,16 @@ class Estimator:
 
     # -- batch ----------------------------------------------------------------------------------
     def run(
-        self, y: ArrayLike, r: ArrayLike, u: ArrayLike | None = None, *, record: bool = True
+        self,
+        y: ArrayLike,
+        r: ArrayLike,
+        u: ArrayLike | None = None,
+        ua: ArrayLike | None = None,
+        *,
+        record: bool = True,
     ) -> Trajectory:
-        """Consume whole arrays (continuing from the current state); same numbers as update().
+        """Consume whole arrays (continuing from the current state); same numbers as update()
+        (``ua[k]``: the input applied over the period ending at sample k, see :meth:`update`).
 
         Stops after the sample on which the estimate diverged (``Trajectory.consumed``).
         """
@@ -465,11 +477,17 @@ class Estimator:
             uu = np.ascontiguousarray(u, dtype=float)
             if uu.shape != yy.shape:
                 raise DataError(f"u must have the length of y ({yy.size}), got {uu.shape}")
+        if ua is None:
+            aa = np.full(yy.shape, math.nan)
+        else:
+            aa = np.ascontiguousarray(ua, dtype=float)
+            if aa.shape != yy.shape:
+                raise DataError(f"ua must have the length of y ({yy.size}), got {aa.shape}")
         n = self.n_theta
         theta = np.zeros((yy.size if record else 0, n)) if record else np.zeros((1, n))
         yhat = np.zeros(yy.size)
         eps = np.zeros(yy.size)
-        consumed = int(self._run_block(self._handle, yy, rr, uu, theta, yhat, eps, record))
+        consumed = int(self._run_block(self._handle, yy, rr, uu, aa, theta, yhat, eps, record))
         if consumed < yy.size:
             yhat[consumed:] = math.nan
             eps[consumed:] = math.nan
@@ -559,6 +577,7 @@ def identify(
     y: ArrayLike,
     r: ArrayLike,
     u: ArrayLike | None = None,
+    ua: ArrayLike | None = None,
     *,
     two_pass: bool = False,
     pure: bool | None = None,
@@ -570,8 +589,8 @@ def identify(
     """
     if two_pass and config.algorithm == "fcloe" and config.filter_model is None:
         first = Estimator(config.with_(algorithm="cloe"), controller, pure=pure)
-        first.run(y, r, u, record=False)
+        first.run(y, r, u, ua, record=False)
         config = with_first_pass_filter(config, first)
     est = Estimator(config, controller, pure=pure)
-    traj = est.run(y, r, u)
+    traj = est.run(y, r, u, ua)
     return est, traj

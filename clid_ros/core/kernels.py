@@ -14,13 +14,21 @@ Algorithms", "X-CLOE – the algorithm"; RLS is the open-loop type estimator of 
 in closed loop – direct approach"):
 
 1. a non-finite ``r(t)`` is replaced by the previous excitation (counted);
-2. :func:`adapt_parameters` — the PAA on the new ``y(t)`` with the previous ``φ``, ``Φ``; then
+2. the previous sample's regressor is completed, now that the input the plant applied over the
+   period that just ended, ``u_a(t-1)``, is known (it comes with ``y(t)``): the predicted plant
+   input ``û_a(t-1) = û(t-1) + δ(t-1)``, ``δ = u_a - u`` the deviation of the applied input
+   from the controller's answer (a late answer held the previous input; 0 when unknown) — a
+   known signal at the actuator, entering like an actuator excitation (``T = S`` path);
+   :func:`regressor` — ``φ(t-1)``, for X-CLOE :func:`xcloe_error` (``ε_CLf(t-1)``); the
+   observation vector ``Φ(t-1) = φ(t-1)``, or ``(S/P̂) φ(t-1)`` for F-CLOE / AF-CLOE once a
+   Schur-stable ``P̂`` is adopted (:func:`observation`);
+3. :func:`adapt_parameters` — the PAA on the new ``y(t)`` with ``φ(t-1)``, ``Φ(t-1)``; then
    :func:`bound_trace`, the λ1 schedule and the a posteriori prediction ``ŷ(t) = θ̂ᵀ(t) φ(t-1)``;
-3. :func:`closed_loop_predictor` — ``S û(t) = -R ŷ(t) + T r(t)``;
-4. :func:`regressor` — ``φ(t)``, and for X-CLOE :func:`xcloe_error` (``ε_CLf(t)``);
-5. the observation vector ``Φ(t) = φ(t)``, or ``(S/P̂) φ(t)`` for F-CLOE / AF-CLOE once a
-   Schur-stable ``P̂`` is adopted (:func:`char_poly_from_theta`, :func:`schur_stable`,
-   :func:`filtered_observation`).
+4. :func:`closed_loop_predictor` — ``S û(t) = -R ŷ(t) + T r(t)`` (the control law on the
+   prediction, with the law's own past outputs, as the controller computes it).
+
+Step 2 at sample t does what the end of sample t-1 did before the applied input was data: with
+``δ = 0`` the numbers are the same to the bit.
 
 The stages take the arrays they work on as arguments, not the state: numba passes a NamedTuple
 by value, field by field, so a stage taking the ~50-field state would copy it on every call.
@@ -106,9 +114,11 @@ class KernelState(NamedTuple):
     yhat_h: Floats  # ŷ
     uhat_h: Floats  # û
     r_h: Floats  # r
+    ua_h: Floats  # û_a = û + δ: the plant input the predictor applies (the regressor's input)
     ym_h: Floats  # measured y (RLS)
     um_h: Floats  # measured u (RLS)
     epsf_h: Floats  # X-CLOE ε_CLf
+    prev: Floats  # y(t-1), u(t-1), ε_CL(t-1) of the sample whose φ is completed at t
     # regressor and observation vector, with their histories for the filter S/P̂
     phi: Floats
     Phi: Floats
@@ -121,7 +131,7 @@ class KernelState(NamedTuple):
     f: Floats  # UD update
     v: Floats
     b: Floats
-    io: Floats  # run_one: y, r, u in; ŷ, ε⁰ out
+    io: Floats  # run_one: y, r, u, u_a in; ŷ, ε⁰ out
     theta_row: Floats  # run_one: (1, n), the theta_out it does not record into
 
 
@@ -171,13 +181,14 @@ def new_state(
         t=count(), updates=count(), skipped_y=count(), held_r=count(), filter_adopted=count(),
         filter_rejected=count(), trace_clipped=count(), diverged=count(),
         yhat_h=np.zeros(max(na, nr + 1)), uhat_h=np.zeros(max(d + nb, ns, 1)),
-        r_h=np.zeros(nt + 1), ym_h=np.zeros(max(na, 1)), um_h=np.zeros(max(d + nb, 1)),
-        epsf_h=np.zeros(max(nh, ns, 1)),
+        r_h=np.zeros(nt + 1), ua_h=np.zeros(max(d + nb, 1)), ym_h=np.zeros(max(na, 1)),
+        um_h=np.zeros(max(d + nb, 1)),
+        epsf_h=np.zeros(max(nh, ns, 1)), prev=np.zeros(3),
         phi=np.zeros(n), Phi=np.zeros(n),
         phi_h=np.zeros((ns + 1 if filtered else 0, n)),
         Phi_h=np.zeros((npf if filtered else 0, n)),
         Pf=np.zeros(npf + 1), Ptmp=np.zeros(npf + 1), work=np.zeros(npf + 1),
-        f=np.zeros(n), v=np.zeros(n), b=np.zeros(n), io=np.zeros(5), theta_row=np.zeros((1, n)),
+        f=np.zeros(n), v=np.zeros(n), b=np.zeros(n), io=np.zeros(6), theta_row=np.zeros((1, n)),
     )  # fmt: skip
 
 
@@ -429,7 +440,7 @@ def regressor(
     y: float,
     u: float,
     yhat_h: Floats,
-    uhat_h: Floats,
+    ua_h: Floats,
     ym_h: Floats,
     um_h: Floats,
     phi: Floats,
@@ -437,9 +448,11 @@ def regressor(
     """The plant part of the regressor ``φ(t)`` (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE
     Algorithms").
 
-    CLOE family: ``φ(t) = [-ŷ(t) … -ŷ(t-nA+1), û(t-d) … û(t-d-nB+1)]``; RLS (open-loop type on
-    closed-loop data, "Identification in closed loop – direct approach"): the measured y and u
-    instead (their histories are kept for every algorithm).
+    CLOE family: ``φ(t) = [-ŷ(t) … -ŷ(t-nA+1), û_a(t-d) … û_a(t-d-nB+1)]`` with
+    ``û_a = û + δ`` the predicted plant input plus the known deviation of the applied input
+    from the control law (0 in a loop that applied every answer); RLS (open-loop type on
+    closed-loop data, "Identification in closed loop – direct approach"): the measured y and the
+    applied u instead (their histories are kept for every algorithm).
     """
     shift_in(ym_h, y)
     shift_in(um_h, u)
@@ -452,7 +465,7 @@ def regressor(
         for i in range(na):
             phi[i] = -yhat_h[i]
         for i in range(nb):
-            phi[na + i] = uhat_h[d + i]
+            phi[na + i] = ua_h[d + i]
 
 
 def xcloe_error(eps: float, S: Floats, epsf_h: Floats, phi: Floats, first: int, nh: int) -> None:
@@ -485,17 +498,76 @@ def filtered_observation(
     shift_rows(Phi_h, Phi)
 
 
+def observation(
+    alg: int,
+    na: int,
+    nb: int,
+    d: int,
+    filter_after: int,
+    filter_given: int,
+    R: Floats,
+    S: Floats,
+    theta: Floats,
+    updates: int,
+    Pf: Floats,
+    Ptmp: Floats,
+    work: Floats,
+    filter_adopted: Ints,
+    filter_rejected: Ints,
+    phi: Floats,
+    phi_h: Floats,
+    Phi_h: Floats,
+    Phi: Floats,
+) -> None:
+    """F-CLOE / AF-CLOE's observation vector: ``Φ = φ``, or ``(S/P̂) φ`` once a Schur-stable
+    ``P̂`` is adopted (Landau, 001_d05c7d16d2c69aac.txt, "The CLOE Algorithms").
+
+    AF-CLOE: after ``filter_after`` updates, ``P̂(t) = Â(t) S + q⁻ᵈ B̂(t) R`` of the current
+    estimate, adopted only if Schur-stable (an unstable P̂ makes S/P̂ explode), else the old
+    filter is kept (counted). F-CLOE: the given model's P̂ (``filter_given``), else the first
+    stable estimate after ``filter_after`` updates, then frozen."""
+    n = phi.shape[0]
+    if alg == ALG_AFCLOE and updates >= filter_after:
+        char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
+        if schur_stable(Ptmp, work):
+            for i in range(Pf.shape[0]):
+                Pf[i] = Ptmp[i]
+            filter_adopted[0] = 1
+        elif filter_adopted[0] == 1:
+            filter_rejected[0] += 1
+    elif filter_adopted[0] == 0:
+        if filter_given == 1:
+            filter_adopted[0] = 1
+        elif updates >= filter_after:
+            char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
+            if schur_stable(Ptmp, work):
+                for i in range(Pf.shape[0]):
+                    Pf[i] = Ptmp[i]
+                filter_adopted[0] = 1
+    shift_rows(phi_h, phi)
+    if filter_adopted[0] == 1:
+        filtered_observation(S, Pf, phi, phi_h, Phi_h, Phi)
+    else:
+        for j in range(n):
+            Phi[j] = phi[j]
+        shift_rows(Phi_h, Phi)
+
+
 def consume(
     st: KernelState,
     y_in: Floats,
     r_in: Floats,
     u_in: Floats,
+    ua_in: Floats,
     theta_out: Floats,
     yhat_out: Floats,
     eps0_out: Floats,
     record_theta: bool,
 ) -> int:
-    """Consume ``y_in[k], r_in[k], u_in[k]`` in order; returns the number of samples consumed.
+    """Consume ``y_in[k], r_in[k], u_in[k], ua_in[k]`` in order; returns the number of samples
+    consumed. ``u_in`` is the controller's answer ``u(t)`` (the plant input by the control law),
+    ``ua_in`` the input the plant actually applied over the period that ended at ``t``,
+    ``u_a(t-1)`` (NaN: unknown, taken as ``u(t-1)``).
 
     Per consumed sample k: ``yhat_out[k] = ŷ(t)`` (a posteriori prediction ``θ̂ᵀ(t) φ(t-1)``,
     0 at t = 0), ``eps0_out[k] = ε⁰(t)`` (a priori error, NaN where no update happened) and,
@@ -539,9 +611,11 @@ def consume(
     yhat_h = st.yhat_h
     uhat_h = st.uhat_h
     r_h = st.r_h
+    ua_h = st.ua_h
     ym_h = st.ym_h
     um_h = st.um_h
     epsf_h = st.epsf_h
+    prev = st.prev
     phi = st.phi
     Phi = st.Phi
     phi_h = st.phi_h
@@ -566,6 +640,28 @@ def consume(
         last_r[0] = r
         y_ok = math.isfinite(y)
 
+        if t[0] > 0:
+            # 0. complete φ(t-1), Φ(t-1): the input the plant applied over the period that
+            # ended now, u_a(t-1), is known only with sample t; δ(t-1) = u_a(t-1) - u(t-1) is a
+            # known signal at the actuator (0 where either is unknown)
+            u_prev = prev[1]
+            ua = ua_in[k]
+            du = 0.0
+            if math.isfinite(ua) and math.isfinite(u_prev):
+                du = ua - u_prev
+            shift_in(ua_h, uhat_h[0] + du)
+            um = ua if math.isfinite(ua) else u_prev
+            regressor(alg, na, nb, d, prev[0], um, yhat_h, ua_h, ym_h, um_h, phi)
+            if alg == ALG_XCLOE:
+                xcloe_error(prev[2], S, epsf_h, phi, na + nb, nh)
+            if filtered:
+                observation(alg, na, nb, d, filter_after, filter_given, R, S, theta, updates[0],
+                            Pf, Ptmp, work, filter_adopted, filter_rejected, phi, phi_h, Phi_h,
+                            Phi)  # fmt: skip
+            else:
+                for j in range(n):
+                    Phi[j] = phi[j]
+
         # 1. parameter adaptation on y(t), a posteriori prediction ŷ(t) = θ̂ᵀ(t) φ(t-1)
         eps0 = math.nan
         outcome = SKIPPED
@@ -584,46 +680,12 @@ def consume(
                 updates[0] += 1
             for i in range(n):
                 yhat += theta[i] * phi[i]
-        eps = y - yhat if y_ok else 0.0  # ε_CL(t), X-CLOE's noise-model input
 
-        # 2. closed-loop predictor, 3. regressor φ(t)
+        # 2. closed-loop predictor û(t); y(t), u(t), ε_CL(t) kept for completing φ(t)
         closed_loop_predictor(yhat, r, R, S, T, yhat_h, r_h, uhat_h)
-        regressor(alg, na, nb, d, y, u_in[k], yhat_h, uhat_h, ym_h, um_h, phi)
-        if alg == ALG_XCLOE:
-            xcloe_error(eps, S, epsf_h, phi, na + nb, nh)
-
-        # 4. observation vector Φ(t): φ(t), or (S/P̂) φ(t) once a stable P̂ is adopted
-        if filtered:
-            if alg == ALG_AFCLOE and updates[0] >= filter_after:
-                # AF-CLOE: P̂(t) = Â(t) S + q⁻ᵈ B̂(t) R of the current estimate, adopted only if
-                # Schur-stable (an unstable P̂ makes S/P̂ explode); else the old filter is kept
-                char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
-                if schur_stable(Ptmp, work):
-                    for i in range(Pf.shape[0]):
-                        Pf[i] = Ptmp[i]
-                    filter_adopted[0] = 1
-                elif filter_adopted[0] == 1:
-                    filter_rejected[0] += 1
-            elif filter_adopted[0] == 0:
-                # F-CLOE: the given model's P̂, else the first stable estimate, then frozen
-                if filter_given == 1:
-                    filter_adopted[0] = 1
-                elif updates[0] >= filter_after:
-                    char_poly_from_theta(theta, na, nb, d, R, S, Ptmp)
-                    if schur_stable(Ptmp, work):
-                        for i in range(Pf.shape[0]):
-                            Pf[i] = Ptmp[i]
-                        filter_adopted[0] = 1
-            shift_rows(phi_h, phi)
-            if filter_adopted[0] == 1:
-                filtered_observation(S, Pf, phi, phi_h, Phi_h, Phi)
-            else:
-                for j in range(n):
-                    Phi[j] = phi[j]
-                shift_rows(Phi_h, Phi)
-        else:
-            for j in range(n):
-                Phi[j] = phi[j]
+        prev[0] = y
+        prev[1] = u_in[k]
+        prev[2] = y - yhat if y_ok else 0.0  # ε_CL(t), X-CLOE's noise-model input
 
         t[0] += 1
         last_eps0[0] = eps0
@@ -661,27 +723,30 @@ def run_block(
     y_in: Floats,
     r_in: Floats,
     u_in: Floats,
+    ua_in: Floats,
     theta_out: Floats,
     yhat_out: Floats,
     eps0_out: Floats,
     record_theta: bool,
 ) -> int:
     """:func:`consume` on ``box.state`` (batch estimation)."""
-    return consume(box.state, y_in, r_in, u_in, theta_out, yhat_out, eps0_out, record_theta)
+    return consume(box.state, y_in, r_in, u_in, ua_in, theta_out, yhat_out, eps0_out, record_theta)
 
 
-def run_one(box: StateBox, y: float, r: float, u: float) -> float:
+def run_one(box: StateBox, y: float, r: float, u: float, ua: float) -> float:
     """One sample through :func:`consume` (per-sample estimation): ``ŷ(t)``, or NaN (nothing
-    consumed) once diverged. ``st.io`` is its scratch (y, r, u in; ŷ, ε⁰ out)."""
+    consumed) once diverged. ``st.io`` is its scratch (y, r, u, u_a in; ŷ, ε⁰ out)."""
     st = box.state
     io = st.io
     io[0] = y
     io[1] = r
     io[2] = u
-    if consume(st, io[0:1], io[1:2], io[2:3], st.theta_row, io[3:4], io[4:5], False) == 0:
+    io[3] = ua
+    if consume(st, io[0:1], io[1:2], io[2:3], io[3:4], st.theta_row, io[4:5], io[5:6],
+               False) == 0:  # fmt: skip
         st.eps0[0] = math.nan
         return math.nan
-    return io[3]
+    return io[4]
 
 
 #: everything the entry points call: accel registers each with numba's ``register_jitable``
@@ -699,5 +764,6 @@ JITABLE = (
     regressor,
     xcloe_error,
     filtered_observation,
+    observation,
     consume,
 )
