@@ -222,6 +222,10 @@ class PlantSettings(LoopSettings):
         "realtime_start_delay", "float", 0.0,
         "realtime: seconds between 'everything matched' and the first sample",
         range=(0.0, 60.0))  # fmt: skip
+    hold_fraction: float = setting(
+        "hold_fraction", "float", 0.0,
+        "fraction of the controller's answers the plant holds at random, as if late (a test "
+        "of the real-time defect, seeded by seed; 0 = none)", range=(0.0, 0.99))  # fmt: skip
 
 
 #: the range of the loop's signal levels a user may set at runtime (the controller's setpoint,

@@ -49,10 +49,14 @@ def absolute(topic: str) -> str:
 
 
 # -- channel names ------------------------------------------------------------------------------
-Y_CHANNELS = ("y",)
-#: plant input, controller output, reference, excitation, and the measurement answered (so an
-#: estimator can take y from here and spare itself a subscription)
-U_CHANNELS = ("u", "u_c", "r", "x", "y")
+#: plant output ``y(t)``, the input the plant applied over the period that ended at ``t``
+#: (``u(t − T)``, the answer to the previous measurement, or an earlier input it held because
+#: that answer was late), and ``held`` (1.0 when it held one, else 0.0)
+Y_CHANNELS = ("y", "u_applied", "held")
+#: plant input, controller output, reference, excitation, and the measurement answered with
+#: what came with it (so an estimator can take all of it from here and spare itself a
+#: subscription)
+U_CHANNELS = ("u", "u_c", "r", "x", "y", "u_applied", "held")
 X_CHANNELS = ("x",)
 PREDICTION_CHANNELS = ("yhat", "eps0")  #: a-posteriori prediction, a-priori error
 

@@ -397,8 +397,9 @@ class LoopRecording:
 
 
 def loop_data(blocks: list[AlignedBlock], sample_time: float, actuator: bool) -> LoopData:
-    """Aligned samples as :class:`LoopData` rows ``t, r, u, y[, ru]``: a gap of g instants
-    becomes g rows of NaN at the instants of the grid."""
+    """Aligned samples as :class:`LoopData` rows ``t, r, u, y[, ru][, u_applied, held]`` (the
+    last two where the plant said what it applied): a gap of g instants becomes g rows of NaN at
+    the instants of the grid."""
     from ..core.closedloop import LoopData
 
     block = AlignedBlock.concat(blocks)
@@ -415,8 +416,10 @@ def loop_data(blocks: list[AlignedBlock], sample_time: float, actuator: bool) ->
         owner = np.repeat(np.arange(n), miss)  # the sample each inserted row precedes
         within = np.arange(total - n) - np.repeat(np.cumsum(miss) - miss, miss)
         t[gap] = stamps[owner] - (np.repeat(miss, miss) - within) * sample_time
-    y, u, r, x = (cols[:, CHANNELS.index(c)].copy() for c in ("y", "u", "r", "x"))
-    return LoopData(t=t, r=r, u=u, y=y, ru=x if actuator else None)
+    y, u, r, x, ua, held = (cols[:, CHANNELS.index(c)].copy() for c in CHANNELS)
+    said = bool(np.isfinite(ua).any())
+    return LoopData(t=t, r=r, u=u, y=y, ru=x if actuator else None,
+                    u_applied=ua if said else None, held=held if said else None)  # fmt: skip
 
 
 def load_recording(

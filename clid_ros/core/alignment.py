@@ -28,10 +28,13 @@ Per-publisher delivery is in order (reliable QoS), and in the closed loop ``u(k+
 before ``y(k)`` and ``u(k)`` were sent, so "a later sample is complete while an earlier one is not"
 means the earlier one's missing part was lost.
 
-A sample is a row over :data:`CHANNELS` (``y, u, r, x``); each message kind contributes its own
-channels (:data:`DEFAULT_SOURCES`): the plant's ``clid/y`` message gives ``y``, the controller's
-``clid/u`` message ``u, r, x`` — and ``y`` too when it is paired alone (``kinds = ("u",)``: the
-estimator taking ``y`` from the controller's answer). A channel a message lacks is NaN.
+A sample is a row over :data:`CHANNELS` (``y, u, r, x, u_applied, held``); each message kind
+contributes its own channels (:data:`DEFAULT_SOURCES`): the plant's ``clid/y`` message gives
+``y`` and the input it applied over the period that ended at the stamp (``u_applied``,
+``held``), the controller's ``clid/u`` message ``u, r, x`` — and the plant's channels too when it
+is paired alone (``kinds = ("u",)``: the estimator taking them from the controller's answer,
+which carries what came with the measurement it answered). A channel a message lacks is NaN
+(a recording made before the plant said what it applied: ``u_applied`` unknown).
 
 Two ways in, one contract: :meth:`SampleAligner.add` takes one message (the live node);
 :meth:`SampleAligner.add_batch` takes many (a recording, chunk by chunk) and pairs them with numpy
@@ -54,13 +57,14 @@ from numpy.typing import NDArray
 from .errors import DataError, ParameterError
 
 #: the columns of an aligned sample
-CHANNELS: tuple[str, ...] = ("y", "u", "r", "x")
-Y, U, R, X = range(4)
+CHANNELS: tuple[str, ...] = ("y", "u", "r", "x", "u_applied", "held")
+Y, U, R, X, UA, HELD = range(6)
 
 #: which channels each message kind contributes
-DEFAULT_SOURCES: dict[str, tuple[str, ...]] = {"y": ("y",), "u": ("u", "r", "x")}
+DEFAULT_SOURCES: dict[str, tuple[str, ...]] = {"y": ("y", "u_applied", "held"),
+                                               "u": ("u", "r", "x")}  # fmt: skip
 #: the controller's message alone: it carries the measurement it answered too
-ALONE_SOURCES: dict[str, tuple[str, ...]] = {"u": ("y", "u", "r", "x")}
+ALONE_SOURCES: dict[str, tuple[str, ...]] = {"u": CHANNELS}
 #: the longest gap (missing sample instants) fed as such; a longer one restarts the time base
 DEFAULT_MAX_GAP = 10_000
 #: incomplete samples kept waiting for their other message(s)

@@ -1,8 +1,9 @@
 """``controller`` node: the scenario's PID / DMC / RST controller.
 
 Subscribes ``clid/y`` and ``clid/excitation``; publishes ``clid/u`` (JointState
-``["u", "u_c", "r", "x", "y"]``: plant input, controller output, reference, excitation and the
-measurement answered) stamped with the stamp of the measurement it answers, and its own
+``["u", "u_c", "r", "x", "y", "u_applied", "held"]``: plant input, controller output, reference,
+excitation, the measurement answered and the plant's applied input and hold flag that came with
+it) stamped with the stamp of the measurement it answers, and its own
 description (JSON: type, settings, exact or equivalent RST, injection, sample time) latched on
 ``clid/controller/description``.
 
@@ -52,7 +53,8 @@ class ControllerNode(Node):
         self.decoder = c.LoopDecoder(c.LogLimiter(self.get_logger().warning))
         self.encoder = wire.JointStateEncoder(wire.U_CHANNELS)
         self.ts_ns = c.seconds_to_ns(s.sample_time)
-        self.pending_y: dict[int, float] = {}
+        #: stamp -> (y, u_applied, held) of the plant's message
+        self.pending_y: dict[int, tuple[float, float, float]] = {}
         self.pending_x: dict[int, float] = {}
         self.x_latest = 0.0
         self.x_ahead: deque[tuple[int, float]] = deque()  # realtime: (stamp, x) in stamp order
@@ -92,7 +94,8 @@ class ControllerNode(Node):
         if got is None:
             return
         stamp, vals = got
-        self.pending_y[stamp] = vals.get("y", math.nan)
+        self.pending_y[stamp] = (vals.get("y", math.nan), vals.get("u_applied", math.nan),
+                                 vals.get("held", math.nan))  # fmt: skip
         self.flush()
 
     def on_x(self, data: bytes) -> None:
@@ -144,15 +147,16 @@ class ControllerNode(Node):
             self.x_latest = ahead.popleft()[1]
         return self.x_latest
 
-    def answer(self, stamp: int, y: float, x: float) -> None:
+    def answer(self, stamp: int, plant: tuple[float, float, float], x: float) -> None:
         """The core's controller step (:class:`clid_ros.core.closedloop.ControllerStep`, as
-        ``clid simulate`` runs it) on one measurement, published on clid/u."""
-        a = self.loop.answer(y, x)
+        ``clid simulate`` runs it) on one measurement (``plant``: y, u_applied, held), published
+        on clid/u."""
+        a = self.loop.answer(plant[0], x)
         if self.loop.held:
             self.get_logger().warning(
                 f"non-finite measurement y at stamp {stamp} ns: holding the previous output"
             )
-        self.pub_u.publish(self.encoder.encode(stamp, a))
+        self.pub_u.publish(self.encoder.encode(stamp, (*a, plant[1], plant[2])))
         self.answered += 1
 
 

@@ -1,6 +1,8 @@
 """``plant`` node: the scenario's simulated plant, one sample per controller answer.
 
-Publishes ``clid/y`` (JointState ``["y"]``, stamp = sample time) and subscribes ``clid/u``.
+Publishes ``clid/y`` (JointState ``["y", "u_applied", "held"]``, stamp = sample time: the
+output, the input applied over the period that ended at the stamp, and 1.0 when that was an
+earlier input held because the answer was late) and subscribes ``clid/u``.
 
 * **lockstep** (default): publishes ``y(0)`` once ``wait_for_subscribers`` subscribers are matched,
   then ``y(k+1)`` as soon as the controller's ``u(k)`` (same stamp as ``y(k)``) arrives; stamps are
@@ -54,13 +56,13 @@ class PlantNode(Node):
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
         self.k = 0
         self.started = False
-        self.loop = PlantStep(self.setup.plant)
+        self.loop = PlantStep(self.setup.plant, hold_fraction=s.hold_fraction, seed=s.seed)
         #: bytes on clid/u that are no JointState: counted (status bad_messages), dropped
         self.decoder = c.LoopDecoder(c.LogLimiter(self.get_logger().warning))
         self.encoder = wire.JointStateEncoder(wire.Y_CHANNELS)
         self.late_u = 0
         self.unexpected_u = 0
-        self._u_pending: float | None = None
+        self._u_pending: tuple[int, float] | None = None  # realtime: (stamp, u) of the latest
         self._lock = threading.Lock()
         self.rt_started = False
         self.t0_ns = 0
@@ -80,12 +82,13 @@ class PlantNode(Node):
 
     # -- helpers ----------------------------------------------------------------------------------
     def publish_y(self, stamp_ns: int) -> None:
-        self.pub_y.publish(self.encoder.encode(stamp_ns, (self.loop.output(),)))
+        p = self.loop
+        self.pub_y.publish(self.encoder.encode(stamp_ns, (p.output(), p.u_last, float(p.held))))
 
-    def advance(self, u: float) -> None:
-        """The core's plant step (:class:`clid_ros.core.closedloop.PlantStep`: a non-finite u
-        holds the previous input)."""
-        if self.loop.advance(u):
+    def advance(self, u: float, late: bool = False) -> None:
+        """The core's plant step (:class:`clid_ros.core.closedloop.PlantStep`: a non-finite u,
+        or a late answer, holds the previous input)."""
+        if self.loop.advance(u, late=late):
             held = self.loop.u_last
             self.get_logger().warning(
                 f"non-finite plant input u = {u} at sample {self.k}: holding u = {held}"
@@ -93,7 +96,9 @@ class PlantNode(Node):
 
     def finish(self) -> None:
         self.get_logger().info(f"plant: {self.k} samples done ({self.late_u} late answers, "
-                               f"{self.loop.nonfinite_u} non-finite u)")  # fmt: skip
+                               f"{self.loop.held_answers} held, longest run "
+                               f"{self.loop.longest_held_run}, {self.loop.nonfinite_u} "
+                               "non-finite u)")  # fmt: skip
         self.publish_status(final=True)
         self.done = True
 
@@ -102,6 +107,7 @@ class PlantNode(Node):
         self.pub_status.publish(c.json_msg({
             "node": "plant", "state": state, "sample": self.k, "samples": self.samples,
             "bad_u": self.loop.nonfinite_u, "late_u": self.late_u,
+            "held_u": self.loop.held_answers, "longest_held_run": self.loop.longest_held_run,
             "unexpected_u": self.unexpected_u, "bad_messages": self.decoder.bad,
             "t0_ns": self.t0_ns if self.rt_started else None,
         }))  # fmt: skip
@@ -142,7 +148,7 @@ class PlantNode(Node):
         u = vals.get("u", math.nan)
         if self.mode == "realtime":
             with self._lock:
-                self._u_pending = u
+                self._u_pending = (stamp, u)
             return
         if not self.started or stamp != self.k * self.ts_ns:
             self.unexpected_u += 1
@@ -189,11 +195,12 @@ class PlantNode(Node):
     def rt_sample(self) -> None:
         """One real-time sample (called with ``self._lock`` held)."""
         if self.k > 0:
-            if self._u_pending is None:
-                self.late_u += 1
-                self.advance(self.loop.u_last)
+            pending = self._u_pending
+            if pending is None or pending[0] != self.t0_ns + (self.k - 1) * self.ts_ns:
+                self.late_u += 1  # no answer to y(k-1) yet (a late older one is dropped)
+                self.advance(math.nan, late=True)
             else:
-                self.advance(self._u_pending)
+                self.advance(pending[1])
             self._u_pending = None
         self.publish_y(self.t0_ns + self.k * self.ts_ns)
         self.k += 1
