@@ -41,7 +41,8 @@ def test_simulate_is_the_loop_of_the_equations(scenario: str, injection: str) ->
 
 
 def test_answer_fields_are_the_u_channels() -> None:
-    assert Answer._fields == wire.U_CHANNELS
+    # the answer, then what came with the measurement it answered
+    assert Answer._fields + wire.Y_CHANNELS[1:] == wire.U_CHANNELS
 
 
 def test_nonfinite_measurement_holds_the_previous_output() -> None:

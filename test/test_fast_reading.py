@@ -141,7 +141,7 @@ def assert_same(path: Path) -> dict[str, int]:
     assert meta["alignment"] == counters
     ts = meta["sample_time"]
     want: list[tuple[float, ...]] = []
-    for stamp, missing, (y, u, r, _x) in rows:
+    for stamp, missing, (y, u, r, _x, *_) in rows:
         nan = math.nan
         want += [(stamp / 1e9 - g * ts, nan, nan, nan) for g in range(missing, 0, -1)]
         want.append((stamp / 1e9, y, r, u))

@@ -130,8 +130,8 @@ def assert_same(a: tuple[OnlineIdentifier, Log], b: tuple[OnlineIdentifier, Log]
     assert la.stamps == lb.stamps
     assert np.array_equal(la.yhat, lb.yhat, equal_nan=True)
     assert np.array_equal(la.eps0, lb.eps0, equal_nan=True)
-    ya, ra = ia.history.snapshot()
-    yb, rb = ib.history.snapshot()
+    ya, ra, *_ = ia.history.snapshot()
+    yb, rb, *_ = ib.history.snapshot()
     assert np.array_equal(ya, yb, equal_nan=True) and np.array_equal(ra, rb, equal_nan=True)
 
 
@@ -225,7 +225,7 @@ def test_a_regular_recording_is_paired_the_numpy_way_across_batches() -> None:
 
 def test_the_plant_y_is_the_measurement_of_record() -> None:
     ident, _ = per_message(regular(50))
-    y, _ = ident.history.snapshot()
+    y, *_ = ident.history.snapshot()
     assert np.array_equal(y, DATA.y[:50])  # not the -99 the controller's message carries
     alone = OnlineIdentifier(settings(kinds=("u",)))
     for k in range(50):
@@ -261,7 +261,7 @@ def test_gaps_nan_and_cadence_against_the_bare_estimator() -> None:
     assert ident.ignored_after_finish == 200 - 180  # every later sample, none of them fed
     assert ("gap", 23 * T, 3) in log.events and ("nonfinite", 50 * T) in log.events
     assert ident.bad_input_events == 3  # two gaps and one NaN
-    y, r = ident.history.snapshot()  # the last 64 samples fed, gaps as NaN
+    y, r, *_ = ident.history.snapshot()  # the last 64 samples fed, gaps as NaN
     assert np.array_equal(y, ys[-64:], equal_nan=True) and np.array_equal(
         r, rs[-64:], equal_nan=True
     )
@@ -318,14 +318,14 @@ def test_history_keeps_the_last_samples(ops: list[Any], capacity: int) -> None:
     for op in ops:
         if isinstance(op, list):
             arr = np.asarray(op, dtype=float)
-            h.extend(arr, -arr)
+            h.extend(arr, -arr, 2 * arr, 3 * arr)
             ref += op
         else:
-            h.append(op, -op)
+            h.append(op, -op, 2 * op, 3 * op)
             ref.append(op)
-        y, r = h.snapshot()
+        y, r, u, ua = h.snapshot()
         assert y.tolist() == ref[-capacity:] if ref else y.size == 0
-        assert np.array_equal(r, -y)
+        assert np.array_equal(r, -y) and np.array_equal(u, 2 * y) and np.array_equal(ua, 3 * y)
 
 
 def test_settings_are_checked() -> None:

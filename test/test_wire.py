@@ -147,7 +147,7 @@ def test_layout_keyed_decoder_equals_rclpy_on_every_message() -> None:
 
 
 def test_decoders_refuse_bytes_that_are_not_the_message() -> None:
-    good = wire.JointStateEncoder(list(wire.U_CHANNELS)).encode(7, [1.0] * 5)
+    good = wire.JointStateEncoder(list(wire.U_CHANNELS)).encode(7, [1.0] * len(wire.U_CHANNELS))
     dec = wire.JointStateDecoder()
     for bad in (b"", b"\x01\x00\x00\x00" + good[4:], good[:40], good[:-12]):
         with pytest.raises(wire.WireError, match=r"JointState|CDR"):

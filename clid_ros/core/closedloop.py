@@ -103,6 +103,21 @@ class LoopData:
         return cols
 
 
+def input_deviation(u: NDArray[np.float64], u_applied: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``δ(t) = u_applied(t + T) − u(t)`` per row: how far the input the plant applied over
+    ``[t, t + T)`` was from the controller's answer ``u(t)`` (a late answer held an earlier
+    input); 0 where either is unknown, and on the last row (its applied input comes with the
+    next sample). The estimator kernel forms the same difference one sample at a time
+    (:func:`clid_ros.core.kernels.consume`, step 2; a test pins the two)."""
+    uu = np.asarray(u, dtype=float)
+    d = np.zeros(uu.size)
+    if uu.size > 1:
+        with np.errstate(invalid="ignore"):
+            d[:-1] = np.asarray(u_applied, dtype=float)[1:] - uu[:-1]
+        d[~np.isfinite(d)] = 0.0
+    return d
+
+
 class Answer(NamedTuple):
     """The controller's answer to the measurement ``y(t)``, in the order of the ``clid/u``
     channels: plant input, controller output, reference, excitation, the measurement."""

@@ -56,7 +56,7 @@ def excitation_check(ident: OnlineIdentifier) -> dict[str, Any]:
     ``na + nb`` (:func:`~clid_ros.core.persistence.excitation_order`)."""
     cfg = ident.settings.config
     needed = cfg.na + cfg.nb
-    _, r = ident.history.snapshot()
+    _, r, *_ = ident.history.snapshot()
     order = excitation_order(r, needed)
     return {"order": order, "needed": needed, "persistently_exciting": order >= needed}
 
@@ -83,7 +83,7 @@ def _stamps(t: np.ndarray) -> np.ndarray:
 def feed_loop_data(ident: OnlineIdentifier, data: LoopData) -> None:
     """Samples in memory (consecutive rows, as ``clid simulate`` writes them)."""
     x = data.excitation("actuator") if ident.settings.injection == "actuator" else None
-    ident.add_samples(_stamps(data.t), data.y, data.u, data.r, x)
+    ident.add_samples(_stamps(data.t), data.y, data.u, data.r, x, data.u_applied, data.held)
 
 
 @dataclass
@@ -217,7 +217,24 @@ def run_identification(
     res = result_dict(est, val, injection=req.injection)
     res["two_pass"] = bool(req.two_pass and req.config.algorithm == "fcloe")
     res["excitation"] = excitation_check(ident)
+    res["late_answers"] = ident.late.as_dict()
     return est, val, res
+
+
+#: above this fraction of held controller answers, a result or a live estimator warns
+LATE_WARN_FRACTION = 0.01
+
+
+def late_answer_warning(late: dict[str, Any] | None) -> str | None:
+    """The warning for ``late_answers`` (:meth:`~clid_ros.core.online.LateAnswers.as_dict`)
+    above :data:`LATE_WARN_FRACTION`, or None: it names the cause, and says the estimate took
+    the held inputs into account."""
+    if not late or late.get("fraction") is None or late["fraction"] <= LATE_WARN_FRACTION:
+        return None
+    return (f"{late['count']} of {late['samples']} controller answers were late "
+            f"({100 * late['fraction']:.1f} %, longest run {late['longest_run']}): the plant "
+            "held its previous input; the estimate accounts for the inputs it applied, but the "
+            "loop is not running at its rate (CPU load? see README, 'Real time')")  # fmt: skip
 
 
 def format_table(res: dict[str, Any]) -> str:
@@ -253,9 +270,9 @@ def format_table(res: dict[str, Any]) -> str:
             f"regressor entry), {cnt.get('held_nonfinite_r', 0)} non-finite excitation "
             "samples held"
         )
-    warning = excitation_warning(res)
-    if warning:
-        lines.append(f"WARNING: {warning}")
+    for warning in (excitation_warning(res), late_answer_warning(res.get("late_answers"))):
+        if warning:
+            lines.append(f"WARNING: {warning}")
     return "\n".join(lines)
 
 

@@ -41,13 +41,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import DEFAULT_MAX_GAP, AlignedBlock, MessageBatch, R, SampleAligner, U, X, Y
+from .alignment import (
+    CHANNELS,
+    DEFAULT_MAX_GAP,
+    HELD,
+    UA,
+    AlignedBlock,
+    MessageBatch,
+    R,
+    SampleAligner,
+    U,
+    X,
+    Y,
+)  # fmt: skip
+from .closedloop import input_deviation
 from .errors import DataError, ParameterError
 from .estimators import Estimator, EstimatorConfig, Trajectory
 from .persistence import excitation_order
@@ -113,12 +126,17 @@ class ValidationRequest:
     r: NDArray[np.float64]
     orders: dict[str, int]
     thresholds: Thresholds | None = None
+    #: the deviation δ of the applied plant input from the controller's answers (None: the
+    #: plant applied every answer, or did not say)
+    du: NDArray[np.float64] | None = None
 
     def arguments(self) -> tuple[tuple[Any, ...], dict[str, Any]]:
         """``(args, kwargs)`` of :func:`~clid_ros.core.validation.validate`."""
         kw: dict[str, Any] = dict(self.orders)
         if self.thresholds is not None:
             kw["thresholds"] = self.thresholds
+        if self.du is not None:
+            kw["du"] = self.du
         return (self.A, self.B, self.controller, self.y, self.r), kw
 
     def run(self) -> ValidationResult:
@@ -175,22 +193,21 @@ class Events:
 
 @dataclass
 class History:
-    """The last ``capacity`` samples of ``y`` and ``r`` (a ring buffer: no allocation per
-    sample, one copy per snapshot). The buffers grow geometrically up to ``capacity`` as samples
-    come (a large ``capacity`` costs memory only once that many samples were kept)."""
+    """The last ``capacity`` samples of ``y``, ``r``, the controller's answer ``u`` and the
+    applied input ``u_applied`` (a ring buffer: no allocation per sample, one copy per
+    snapshot). The buffers grow geometrically up to ``capacity`` as samples come (a large
+    ``capacity`` costs memory only once that many samples were kept)."""
 
     capacity: int
-    y: NDArray[np.float64] = field(init=False, repr=False)
-    r: NDArray[np.float64] = field(init=False, repr=False)
     count: int = 0
-
+    #: one buffer per kept signal
+    NAMES = ("y", "r", "u", "u_applied")
     #: the buffers' first size
     INITIAL = 4096
 
     def __post_init__(self) -> None:
         size = min(self.capacity, self.INITIAL)
-        self.y = np.zeros(size)
-        self.r = np.zeros(size)
+        self.bufs = [np.zeros(size) for _ in self.NAMES]
 
     def clear(self) -> None:
         self.count = 0
@@ -198,51 +215,105 @@ class History:
     def _reserve(self, n: int) -> None:
         """Room for ``n`` more samples before the buffers wrap (while they are not full size:
         until then the samples are ``[0, count)``)."""
-        size = self.y.size
+        size = self.bufs[0].size
         need = min(self.capacity, self.count + n)
         if size >= need:
             return
         new = min(self.capacity, max(2 * size, need))
-        for name in ("y", "r"):
+        for i, old in enumerate(self.bufs):
             buf = np.zeros(new)
-            buf[: self.count] = getattr(self, name)[: self.count]
-            setattr(self, name, buf)
+            buf[: self.count] = old[: self.count]
+            self.bufs[i] = buf
 
-    def append(self, y: float, r: float) -> None:
+    def append(self, *values: float) -> None:
+        """One sample: ``y, r, u, u_applied``."""
         if self.count < self.capacity:
             self._reserve(1)
         i = self.count % self.capacity
-        self.y[i] = y
-        self.r[i] = r
+        for buf, v in zip(self.bufs, values, strict=True):
+            buf[i] = v
         self.count += 1
 
-    def extend(self, y: NDArray[np.float64], r: NDArray[np.float64]) -> None:
-        n = y.size
+    def extend(self, *columns: NDArray[np.float64]) -> None:
+        """Samples: ``y, r, u, u_applied`` arrays of one length."""
+        n = columns[0].size
         cap = self.capacity
         if self.count < cap:
             self._reserve(n)
         if n >= cap:
-            self.y[:] = y[n - cap :]
-            self.r[:] = r[n - cap :]
+            for buf, col in zip(self.bufs, columns, strict=True):
+                buf[:] = col[n - cap :]
             self.count += n
             self.count -= self.count % cap  # the buffer now starts at index 0
             return
         i = self.count % cap
         first = min(n, cap - i)
-        self.y[i : i + first] = y[:first]
-        self.r[i : i + first] = r[:first]
-        if first < n:
-            self.y[: n - first] = y[first:]
-            self.r[: n - first] = r[first:]
+        for buf, col in zip(self.bufs, columns, strict=True):
+            buf[i : i + first] = col[:first]
+            if first < n:
+                buf[: n - first] = col[first:]
         self.count += n
 
-    def snapshot(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Copies of the kept ``y`` and ``r``, oldest first."""
+    def snapshot(self) -> tuple[NDArray[np.float64], ...]:
+        """Copies of the kept ``y, r, u, u_applied``, oldest first."""
         cap = self.capacity
         if self.count <= cap:
-            return self.y[: self.count].copy(), self.r[: self.count].copy()
+            return tuple(b[: self.count].copy() for b in self.bufs)
         i = self.count % cap
-        return np.concatenate([self.y[i:], self.y[:i]]), np.concatenate([self.r[i:], self.r[:i]])
+        return tuple(np.concatenate([b[i:], b[:i]]) for b in self.bufs)
+
+
+@dataclass
+class LateAnswers:
+    """The plant's ``held`` flags of the samples fed: how many controller answers missed their
+    period (the plant held an earlier input), of how many samples the plant said so for, and
+    the longest run of consecutive ones (NaN flags, a plant that did not say, are not
+    counted)."""
+
+    count: int = 0
+    samples: int = 0
+    longest_run: int = 0
+    run: int = 0
+
+    def add_one(self, held: float) -> None:
+        if not math.isfinite(held):
+            self.run = 0
+            return
+        self.samples += 1
+        if held == 1.0:
+            self.count += 1
+            self.run += 1
+            self.longest_run = max(self.longest_run, self.run)
+        else:
+            self.run = 0
+
+    def add(self, held: NDArray[np.float64]) -> None:
+        """Many flags, in order (the same counts as :meth:`add_one` one by one)."""
+        if held.size == 0:
+            return
+        self.samples += int(np.count_nonzero(np.isfinite(held)))
+        h = held == 1.0
+        if not h.any():
+            self.run = 0
+            return
+        self.count += int(np.count_nonzero(h))
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], h.astype(np.int8), [0]))))
+        starts, ends = edges[::2], edges[1::2]
+        lengths = ends - starts
+        if starts[0] == 0:
+            lengths[0] += self.run
+        self.longest_run = max(self.longest_run, int(lengths.max()))
+        self.run = int(lengths[-1]) if ends[-1] == h.size else 0
+
+    @property
+    def fraction(self) -> float | None:
+        return self.count / self.samples if self.samples else None
+
+    def as_dict(self) -> dict[str, Any]:
+        """``{"count", "fraction", "longest_run", "samples"}`` (fraction None when the plant
+        said nothing)."""
+        return {"count": self.count, "fraction": self.fraction,
+                "longest_run": self.longest_run, "samples": self.samples}  # fmt: skip
 
 
 class OnlineIdentifier:
@@ -257,6 +328,8 @@ class OnlineIdentifier:
                                      max_gap=settings.max_gap)  # fmt: skip
         self.validate_every = settings.validate_every
         self.history = History(settings.history)
+        #: the controller answers the plant held (it says so with each sample)
+        self.late = LateAnswers()
         self._r_col = X if settings.injection == "actuator" else R
         self.last_validation: ValidationResult | None = None
         self.error: str | None = None
@@ -304,11 +377,13 @@ class OnlineIdentifier:
         """The current model and a copy of the history, ready to validate."""
         cfg = self.settings.config
         m = self.estimator.model()
-        y, r = self.history.snapshot()
+        y, r, u, ua = self.history.snapshot()
+        du = input_deviation(u, ua)
         return ValidationRequest(
             stamp_ns=self.last_stamp if stamp_ns is None else stamp_ns,
             samples=self.samples, A=m.A, B=m.B, controller=self.estimator.controller, y=y, r=r,
             orders={"na": cfg.na, "nb": cfg.nb, "d": cfg.d}, thresholds=self.settings.thresholds,
+            du=du if du.any() else None,
         )  # fmt: skip
 
     def validate_final(self) -> ValidationResult:
@@ -378,16 +453,17 @@ class OnlineIdentifier:
         y = vals[Y]
         r = vals[self._r_col]
         self._flag(stamp, missing, y, r)
+        self.late.add_one(vals[HELD])
         try:
             if missing:  # the missing instants, as one block
                 gap = np.full(missing, math.nan)
-                est.run(gap, gap, gap, record=False)
-                self.history.extend(gap, gap)
-            yhat = est.update(y, r, vals[U])
+                est.run(gap, gap, gap, gap, record=False)
+                self.history.extend(gap, gap, gap, gap)
+            yhat = est.update(y, r, vals[U], vals[UA])
         except ARITHMETIC_FAILURES as exc:
             self._arithmetic_failed(stamp, exc)
             return
-        self.history.append(y, r)
+        self.history.append(y, r, vals[U], vals[UA])
         self.last_stamp = stamp
         if est.diverged:
             self._diverged(stamp)
@@ -452,19 +528,25 @@ class OnlineIdentifier:
         u: NDArray[np.float64],
         r: NDArray[np.float64],
         x: NDArray[np.float64] | None = None,
+        u_applied: NDArray[np.float64] | None = None,
+        held: NDArray[np.float64] | None = None,
     ) -> None:
-        """Samples already paired (consecutive instants: no alignment, no gaps)."""
-        cols = [np.asarray(a, dtype=float) for a in (stamps, y, u, r, *(() if x is None else (x,)))]
+        """Samples already paired (consecutive instants: no alignment, no gaps); ``u_applied``
+        and ``held`` as the plant gives them (:class:`~clid_ros.core.closedloop.LoopData`)."""
+        given = {X: x, UA: u_applied, HELD: held}
+        cols = [np.asarray(a, dtype=float) for a in (stamps, y, u, r)]
+        cols += [np.asarray(a, dtype=float) for a in given.values() if a is not None]
         n = cols[1].size
         if any(c.ndim != 1 or c.size != n for c in cols):
-            raise DataError(f"stamps, y, u, r (and x) must be 1-D of one length, got shapes "
-                            f"{[c.shape for c in cols]}")  # fmt: skip
-        values = np.full((n, 4), math.nan)
+            raise DataError(f"stamps, y, u, r (and x, u_applied, held) must be 1-D of one "
+                            f"length, got shapes {[c.shape for c in cols]}")  # fmt: skip
+        values = np.full((n, len(CHANNELS)), math.nan)
         values[:, Y] = y
         values[:, U] = u
         values[:, R] = r
-        if x is not None:
-            values[:, X] = x
+        for col, val in given.items():
+            if val is not None:
+                values[:, col] = val
         stamps = np.asarray(stamps, dtype=np.int64)
         self.feed_block(AlignedBlock(stamps, np.zeros(n, dtype=np.int64), values))
 
@@ -485,6 +567,7 @@ class OnlineIdentifier:
         y = np.ascontiguousarray(rows[:, Y])
         r = np.ascontiguousarray(rows[:, self._r_col])
         u = np.ascontiguousarray(rows[:, U])
+        ua = np.ascontiguousarray(rows[:, UA])
         miss = block.missing
         n_after = est.samples + pos + 1  # samples fed after each real sample
         end = n_in - 1
@@ -502,12 +585,12 @@ class OnlineIdentifier:
             lo = int(pos[first] - miss[first])
             hi = int(pos[last]) + 1
             try:
-                traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], record=s.record_theta)
+                traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], ua[lo:hi], record=s.record_theta)
             except ARITHMETIC_FAILURES as exc:
                 self._arithmetic_failed(int(block.stamps[first]), exc)
                 return
             fed = traj.consumed
-            self.history.extend(y[lo : lo + fed], r[lo : lo + fed])
+            self.history.extend(*(c[lo : lo + fed] for c in (y, r, u, ua)))
             local = pos[first : last + 1] - lo
             diverged = est.diverged  # on the last row fed: a real sample (gap rows skip)
             j = first + int(np.count_nonzero(local < fed)) - 1  # the last real sample fed
@@ -529,6 +612,7 @@ class OnlineIdentifier:
     def _report_block(self, block: AlignedBlock, first: int, last: int) -> None:
         """Gap and non-finite events of real samples ``first … last``, in sample order."""
         vals = block.values[first : last + 1]
+        self.late.add(vals[:, HELD])
         y, r = vals[:, Y], vals[:, self._r_col]
         flagged = (block.missing[first : last + 1] > 0) | ~(np.isfinite(y) & np.isfinite(r))
         for j in np.flatnonzero(flagged).tolist():

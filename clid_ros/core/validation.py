@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import linear_sum_assignment
+from scipy.signal import lfilter
 
 from .batch import closed_loop_output, fit_oe, pow2_scale
 from .errors import ClidError, DataError
@@ -445,11 +446,16 @@ def validate(
     d: int,
     thresholds: Thresholds | None = None,
     oe_window: int = OE_WINDOW,
+    du: ArrayLike | None = None,
 ) -> ValidationResult:
     """All closed-loop validation statistics of model ``(A, B)`` under ``ctrl`` on data ``y, r``.
 
     ``ctrl`` is the controller as the predictor sees it (``T = S`` for actuator injection);
-    ``r`` is the excitation entering through ``T``. RN, loss and fit use every sample given; the
+    ``r`` is the excitation entering through ``T``; ``du`` the deviation δ of the input the
+    plant applied from the controller's answers (a late answer held an earlier input:
+    :func:`~clid_ros.core.closedloop.input_deviation`), a known signal at the actuator: the
+    prediction is ``ŷ = (B T / P) r + (B S / P) δ``, and the identified closed loop ``r → y`` is
+    fitted on ``y − (B S / P) δ``. RN, loss and fit use every sample given; the
     identified closed loop (pole closeness, ν-gap) is fitted on the last ``oe_window`` samples
     (:data:`OE_WINDOW`), which bounds the cost of a validation.
 
@@ -492,8 +498,16 @@ def validate(
     P = char_poly(A_, B_, ctrl)
     if not np.all(np.isfinite(P)):
         raise DataError("validation: the closed-loop polynomial A S + B R overflows")
+    dd = None
+    if du is not None:
+        dd = np.asarray(du, dtype=float)
+        if dd.shape != yy.shape or not np.all(np.isfinite(dd)):
+            raise DataError(f"validation: du must be finite and of the shape of y {yy.shape}")
     with np.errstate(all="ignore"):  # an unstable model's prediction may overflow: tests fail
         yhat = closed_loop_output(A_, B_, ctrl, rr)
+        y_del = None if dd is None else np.asarray(lfilter(pmul(B_, ctrl.S), P, dd), dtype=float)
+        if y_del is not None:
+            yhat = yhat + y_del
         eps = np.where(ok, yy - yhat, 0.0)
     eps_v = eps[ok]
     yhat_v = yhat[ok]
@@ -520,6 +534,8 @@ def validate(
     # prediction (no information)
     win = slice(max(0, yy.size - oe_window), yy.size)
     y_fill = np.where(ok[win], yy[win], yhat[win])
+    if y_del is not None:
+        y_fill = y_fill - y_del[win]  # the part of y the excitation r explains
     r_win = rr[win]
     n_win = int(np.sum(ok[win]))
     best = math.inf

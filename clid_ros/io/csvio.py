@@ -1,4 +1,6 @@
-"""Closed-loop data as CSV: a header row ``t,r,u,y`` (plus ``ru`` for actuator excitation).
+"""Closed-loop data as CSV: a header row ``t,r,u,y`` (plus ``ru`` for actuator excitation, and
+``u_applied``, ``held`` where the plant said what input it applied: see
+:class:`~clid_ros.core.closedloop.LoopData`).
 
 Values are written with Python's shortest round-trip representation (``repr(float)``), so a
 written file reads back bit for bit. Reading names the file, line and column of every problem;
@@ -8,8 +10,8 @@ cells are errors.
 What a file may hold (one contract, two paths):
 
 - the header is the first CSV row (a UTF-8 byte-order mark before it is ignored); it names at
-  least ``t``, ``r``, ``u``, ``y`` (``ru`` optional), in any order, no name twice; other columns
-  are allowed and not read;
+  least ``t``, ``r``, ``u``, ``y`` (``ru``, ``u_applied``, ``held`` optional), in any order, no
+  name twice; other columns are allowed and not read;
 - every data row has as many cells as the header; a cell is ``float(cell.strip())`` (so ``nan``,
   ``inf``, ``1e308``, surrounding blanks are fine; a quoted cell is its text without the quotes);
   empty rows and rows of blank cells are skipped (their lines still count);
@@ -45,11 +47,11 @@ from typing import IO, Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..core.closedloop import LoopData
+from ..core.closedloop import OPTIONAL_COLUMNS, LoopData
 from ..core.errors import DataError
 
 REQUIRED = ("t", "r", "u", "y")
-OPTIONAL = ("ru",)
+OPTIONAL = OPTIONAL_COLUMNS
 
 #: bytes read per chunk (whole lines are parsed; the rest waits for the next chunk)
 CHUNK_BYTES = 1 << 22
@@ -349,7 +351,8 @@ class CsvLoopFile:
             k = int(back[0]) + 1
             before = float(t[k - 1])
         else:
-            return LoopData(t=t, r=cols["r"], u=cols["u"], y=cols["y"], ru=cols.get("ru"))
+            return LoopData(t=t, r=cols["r"], u=cols["u"], y=cols["y"], ru=cols.get("ru"),
+                            u_applied=cols.get("u_applied"), held=cols.get("held"))  # fmt: skip
         raise DataError(
             f"{p} line {lines[k]}: time stamps must increase (t = {float(t[k])!r} after {before!r})"
         )
