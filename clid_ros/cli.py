@@ -160,6 +160,23 @@ def resolve_controller(
     return rst.for_injection(injection), defaults
 
 
+def hold_fraction(text: str) -> float:
+    """``--hold-fraction``: a number in [0, 0.99] (argparse type: a one-line usage error)."""
+    try:
+        val = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0.0 <= val <= 0.99:
+        raise argparse.ArgumentTypeError(f"must be in [0, 0.99], got {text}")
+    return val
+
+
+def add_hold_fraction_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--hold-fraction", type=hold_fraction, default=0.0, metavar="F",
+                   help="the plant holds this fraction of the controller's answers at random, "
+                   "as if late (the real-time defect, reproducible; default 0)")  # fmt: skip
+
+
 # -- simulate ------------------------------------------------------------------------------------
 
 
@@ -171,7 +188,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.samples is not None and args.samples < 10:
         raise CliError(f"--samples must be >= 10, got {args.samples}")
     setup = build(args.scenario, injection=args.injection, seed=args.seed, samples=args.samples)
-    data = simulate(setup)
+    data = simulate(setup, hold_fraction=args.hold_fraction, seed=args.seed)
     write_csv(args.out, data)
     print(
         f"wrote {len(data)} samples of scenario {setup.name} ({setup.injection} injection, "
@@ -318,6 +335,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     p.add_argument("--samples", type=int, default=None, help="number of samples")
     p.add_argument("--injection", choices=["setpoint", "actuator"], default=None)
     p.add_argument("--out", required=True, help="output CSV file")
+    add_hold_fraction_arg(p)
     handlers["simulate"] = cmd_simulate
 
     p = sub.add_parser("identify", help="identify a plant model from recorded closed-loop data")

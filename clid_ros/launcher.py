@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .cli import CliError, Command, add_model_args, estimator_config
+from .cli import CliError, Command, add_hold_fraction_arg, add_model_args, estimator_config
 
 NODE_NAMES = ("plant", "controller", "excitation", "estimator")
 #: seconds between "every loop node matched" and the first real-time sample
@@ -129,7 +129,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         # let discovery settle before the first real-time sample: a reader still being matched
         # can hold up a Fast DDS publisher for a few hundred ms (measured: 1 run in 8 without)
         "plant": st.PlantSettings(**loop, realtime_start_delay=REALTIME_START_DELAY
-                                  if args.realtime else 0.0),
+                                  if args.realtime else 0.0,
+                                  hold_fraction=float(getattr(args, "hold_fraction", 0.0))),
         "controller": st.ControllerSettings(**loop),
         "excitation": st.ExcitationSettings(**loop),
         "estimator": est,
@@ -427,6 +428,7 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--realtime", action="store_true",
                    help="run on timers at the sample period instead of lock-step")  # fmt: skip
+    add_hold_fraction_arg(p)
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="with --realtime: the loop's nodes under SCHED_FIFO at priority N "
                    "(1..98; needs CAP_SYS_NICE or an rtprio limit; default 0 = off)")  # fmt: skip

@@ -86,12 +86,15 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
             "linear": desc.get("linear"),
         },
         "alignment": meta["alignment"],
+        "late_answers": meta["late_answers"],
         "live_result": meta.get("live_result"),
     }
     return out
 
 
 def format_info(d: dict[str, Any]) -> str:
+    from ..core.identification import late_answer_warning
+
     lines = [f"file:      {d['path']} ({d['size_bytes']:,} bytes, profile {d['profile'] or '?'})",
              f"status:    {d['status']}",
              f"duration:  {d['duration_s']:.3f} s, {d['messages']} messages"]  # fmt: skip
@@ -109,6 +112,16 @@ def format_info(d: dict[str, Any]) -> str:
         al = loop["alignment"]
         if any(al[k] for k in ("duplicates", "out_of_order", "lost", "gap_samples")):
             lines.append(f"alignment: {al}")
+        late = loop["late_answers"]
+        if late["fraction"] is None:
+            lines.append("late answers: not recorded (the plant did not send u_applied/held)")
+        else:
+            lines.append(f"late answers: {late['count']} of {late['samples']} "
+                         f"({100 * late['fraction']:.2f} %), longest run "
+                         f"{late['longest_run']}")  # fmt: skip
+        warning = late_answer_warning(late)
+        if warning:
+            lines.append(f"WARNING: {warning}")
         if loop.get("live_result"):
             lr = loop["live_result"]
             lines.append(f"live estimate ({lr['algorithm']}, {lr['samples']} samples): "

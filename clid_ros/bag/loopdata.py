@@ -441,11 +441,19 @@ def scan_recording(
     path: str | Path, progress: Callable[[int, int], None] | None = None
 ) -> tuple[int, dict[str, Any]]:
     """``(rows, metadata)`` of a recording's loop without keeping it: ``rows`` is what
-    :func:`load_recording` would give (paired samples plus gap rows)."""
+    :func:`load_recording` would give (paired samples plus gap rows); ``metadata["late_answers"]``
+    counts the samples at which the plant held its input (its ``held`` flags, as the estimator
+    counts them)."""
+    from ..core.alignment import HELD
+    from ..core.online import LateAnswers
+
     rec = LoopRecording(Path(path), progress=progress)
     aligner = rec.aligner()
+    late = LateAnswers()
     for batch in rec.batches():
-        aligner.add_batch(batch)
+        late.add(aligner.add_batch(batch).values[:, HELD])
     cnt = aligner.counters
     rec.check(cnt.samples)
-    return cnt.samples + cnt.gap_samples, rec.meta(cnt.as_dict())
+    meta = rec.meta(cnt.as_dict())
+    meta["late_answers"] = late.as_dict()
+    return cnt.samples + cnt.gap_samples, meta

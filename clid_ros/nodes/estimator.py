@@ -13,9 +13,11 @@ The controller (R, S, T) comes from the controller's latched description on
 Publishes the estimate (``clid/estimator/model``, ``clid/estimator/theta``), the closed-loop
 prediction, the validation statistics every ``validate_every`` samples
 (``clid/estimator/validation`` and ``/diagnostics``: OK when every validation test passes, WARN
-when one fails or bad samples were seen, ERROR on divergence, a missing or inconsistent
-controller), and after ``samples`` samples the final result (``clid/estimator/result``, the JSON of
-``clid identify --json``).
+when one fails, when more than 1 % of the controller's answers were late (the plant held its
+input: counted from the ``held`` flag the plant sends with each sample; the estimate takes the
+applied input into account), or bad samples were seen, ERROR on divergence, a missing or
+inconsistent controller), and after ``samples`` samples the final result
+(``clid/estimator/result``, the JSON of ``clid identify --json``).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from .. import wire
 from ..core.description import parse_description
 from ..core.errors import ClidError, DataError
 from ..core.estimators import Estimator, EstimatorConfig
-from ..core.identification import result_dict
+from ..core.identification import late_answer_warning, result_dict
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
@@ -431,6 +433,7 @@ class EstimatorNode(Node):
         extra = {
             "latency": self.latency_stats(),
             "alignment": ident.alignment(),
+            "late_answers": ident.late.as_dict(),
             "resets": ident.resets,
             "controller_description": self.ctrl_desc,
             "live": True,
@@ -474,6 +477,9 @@ class EstimatorNode(Node):
         if val is not None and not val.passed:
             failed = [k for k, v in val.verdicts.items() if v != "pass"]
             return WARN, f"validation fails: {', '.join(failed)}"
+        late = late_answer_warning(ident.late.as_dict())
+        if late is not None:
+            return WARN, late
         if ident.bad_input_events:
             return WARN, f"{ident.bad_input_events} bad input event(s): see counters"
         if self.bad_messages or self.bad_descriptions:
@@ -495,6 +501,9 @@ class EstimatorNode(Node):
             kv += list(zip(est.parameter_names(), est.theta.tolist(), strict=True))
             kv += [(f"alignment_{k}", v) for k, v in ident.alignment().items()]
             kv += [("resets", ident.resets), ("bad_input_events", ident.bad_input_events)]
+            late = ident.late
+            kv += [("late_answers", late.count), ("late_answers_fraction", late.fraction or 0.0),
+                   ("late_answers_longest_run", late.longest_run)]  # fmt: skip
             v = ident.last_validation
             if v is not None:
                 kv += [("rn_max", v.rn_max), ("rn_threshold", v.rn_threshold), ("loss", v.loss),
