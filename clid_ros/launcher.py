@@ -129,8 +129,7 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         # let discovery settle before the first real-time sample: a reader still being matched
         # can hold up a Fast DDS publisher for a few hundred ms (measured: 1 run in 8 without)
         "plant": st.PlantSettings(**loop, realtime_start_delay=REALTIME_START_DELAY
-                                  if args.realtime else 0.0,
-                                  hold_fraction=float(getattr(args, "hold_fraction", 0.0))),
+                                  if args.realtime else 0.0),
         "controller": st.ControllerSettings(**loop),
         "excitation": st.ExcitationSettings(**loop),
         "estimator": est,
@@ -150,6 +149,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     plan.nodes["plant"] = node_params(nodes["plant"], [*names, "wait_for_status_subscribers"])
     if args.realtime:
         plan.nodes["plant"]["realtime_start_delay"] = REALTIME_START_DELAY
+    if getattr(args, "hold_fraction", 0.0):
+        plan.nodes["plant"]["hold_fraction"] = float(args.hold_fraction)
     plan.nodes["controller"] = node_params(nodes["controller"], names)
     plan.nodes["excitation"] = node_params(nodes["excitation"], names)
     est_names = ["algorithm", "scenario", "na", "nb", "d", "nc", "fin", "lam1", "lam0",
