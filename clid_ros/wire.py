@@ -50,8 +50,9 @@ def absolute(topic: str) -> str:
 
 # -- channel names ------------------------------------------------------------------------------
 #: plant output ``y(t)``, the input the plant applied over the period that ended at ``t``
-#: (``u(t − T)``, the answer to the previous measurement, or an earlier input it held because
-#: that answer was late), and ``held`` (1.0 when it held one, else 0.0)
+#: (``u(t − T)``, the answer to the previous measurement, or — that answer being late — an
+#: older answer that came late or the previous input held), and ``held`` (1.0 when it was one
+#: of those, else 0.0)
 Y_CHANNELS = ("y", "u_applied", "held")
 #: plant input, controller output, reference, excitation, and the measurement answered with
 #: what came with it (so an estimator can take all of it from here and spare itself a

@@ -166,11 +166,11 @@ class PlantStep:
     """The plant half of a loop sample: measure ``y(t)``, then advance with ``u(t)``.
 
     A non-finite ``u`` holds the previous input (0 before the first), counted in
-    ``nonfinite_u``; ``late=True`` (the answer did not come in its period) holds it too; with
-    ``hold_fraction`` > 0 a random fraction of the answers is held as if late (seeded by
-    ``seed``). ``u_last`` is the input applied last, ``held`` whether that advance held an earlier
-    input instead of its answer; ``held_answers`` counts those, ``longest_held_run`` the longest
-    run of consecutive ones.
+    ``nonfinite_u``; ``late=True`` (the answer did not come in its period) applies an older
+    answer or holds the previous input; with ``hold_fraction`` > 0 a random fraction of the
+    answers is held as if late (seeded by ``seed``). ``u_last`` is the input applied last,
+    ``held`` whether that advance applied an earlier input instead of its answer;
+    ``held_answers`` counts those, ``longest_held_run`` the longest run of consecutive ones.
     """
 
     __slots__ = ("_rng", "held", "held_answers", "held_run", "hold_fraction",
@@ -194,8 +194,14 @@ class PlantStep:
         return self.plant.output()
 
     def advance(self, u: float, *, late: bool = False) -> bool:
-        """Apply ``u`` and advance one sample (``late``: no answer came in time, hold the previous
-        input); True when ``u`` was non-finite and the previous input was held instead."""
+        """Apply ``u`` and advance one sample; True when ``u`` was non-finite and the previous
+        input was held instead.
+
+        ``late``: ``u`` is not the answer to the last measurement, which did not come in time —
+        an older answer that came late (applied, as a zero-order-hold actuator applies the
+        latest command it has), or NaN when none came (the previous input is held); either way
+        :attr:`held` is set and counted.
+        """
         nonfinite = not late and not math.isfinite(u)
         hold = late or nonfinite
         if not hold and self._rng is not None:
@@ -203,7 +209,8 @@ class PlantStep:
         if nonfinite:
             self.nonfinite_u += 1
         if hold:
-            u = self.u_last
+            if not (late and math.isfinite(u)):
+                u = self.u_last
             if not nonfinite:
                 self.held_answers += 1
             self.held_run += 1

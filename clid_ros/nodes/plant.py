@@ -196,9 +196,12 @@ class PlantNode(Node):
         """One real-time sample (called with ``self._lock`` held)."""
         if self.k > 0:
             pending = self._u_pending
-            if pending is None or pending[0] != self.t0_ns + (self.k - 1) * self.ts_ns:
-                self.late_u += 1  # no answer to y(k-1) yet (a late older one is dropped)
+            if pending is None:  # no answer since the last instant: hold the previous input
+                self.late_u += 1
                 self.advance(math.nan, late=True)
+            elif pending[0] != self.t0_ns + (self.k - 1) * self.ts_ns:
+                self.late_u += 1  # an older answer that came late: applied now (ZOH)
+                self.advance(pending[1], late=True)
             else:
                 self.advance(pending[1])
             self._u_pending = None
