@@ -18,14 +18,17 @@ from typing import Any
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from numpy.testing import assert_allclose
 
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.estimators import EstimatorConfig
 from clid_ros.core.identification import IdentifyRequest, run_identification
 from clid_ros.core.scenarios import build
+from clid_ros.launcher import make_plan
 
 from .rosutil import isolate_ros
+from .test_nodes import launch_args, run_until_results
 
 pytestmark = pytest.mark.ros
 
@@ -78,3 +81,31 @@ def test_realtime_held_answers_keep_the_lock_step_accuracy(tmp_path: Path) -> No
     offline = clid("identify", str(bag), "--algorithm", "xcloe", "--json")
     assert_allclose(offline["theta"], live["theta"], rtol=0, atol=1e-9)
     assert offline["late_answers"] == late
+
+
+def test_diagnostics_warn_about_late_answers(tmp_path: Path) -> None:
+    """/diagnostics of a run with 10 % held answers: WARN naming the cause, and the counts."""
+    from clid_ros.nodes import common as c
+
+    plan = make_plan(launch_args("--scenario", "simubf", "--seed", "2", "--hold-fraction", "0.1",
+                                 "--validate-every", "256"))  # fmt: skip
+
+    def warned(pr: Any) -> bool:
+        return any(s.level == DiagnosticStatus.WARN and "late" in s.message
+                   for arr in pr.got(c.TOPIC_DIAGNOSTICS) for s in arr.status)  # fmt: skip
+
+    results, extra = run_until_results(
+        plan,
+        [c.TOPIC_RESULT],
+        tmp_path,
+        until=warned,
+        extra_subs=[(DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)],
+    )
+    late = results[c.TOPIC_RESULT]["late_answers"]
+    assert late["fraction"] > 0.05 and results[c.TOPIC_RESULT]["passed"]
+    status = [s for arr in extra[c.TOPIC_DIAGNOSTICS] for s in arr.status
+              if s.level == DiagnosticStatus.WARN and "late" in s.message][-1]  # fmt: skip
+    assert "controller answers were late" in status.message and "held" in status.message
+    kv = {k.key: k.value for k in status.values}
+    assert int(kv["late_answers"]) > 0 and 0.05 < float(kv["late_answers_fraction"]) < 0.2
+    assert int(kv["late_answers_longest_run"]) >= 1
