@@ -23,8 +23,8 @@ from numpy.testing import assert_array_equal
 from clid_ros.core.closedloop import LoopData, PlantStep, input_deviation, simulate
 from clid_ros.core.errors import DataError, ParameterError
 from clid_ros.core.estimators import Estimator, EstimatorConfig, identify
-from clid_ros.core.identification import IdentifyRequest, late_answer_warning, run_identification
-from clid_ros.core.online import LateAnswers
+from clid_ros.core.identification import IdentifyRequest, run_identification
+from clid_ros.core.late import LateAnswers, late_answer_warning
 from clid_ros.core.scenarios import build
 from clid_ros.core.validation import validate
 from clid_ros.io.csvio import read_csv, write_csv

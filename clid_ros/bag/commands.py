@@ -93,7 +93,7 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
 
 
 def format_info(d: dict[str, Any]) -> str:
-    from ..core.identification import late_answer_warning
+    from ..core.late import late_answer_warning
 
     lines = [f"file:      {d['path']} ({d['size_bytes']:,} bytes, profile {d['profile'] or '?'})",
              f"status:    {d['status']}",

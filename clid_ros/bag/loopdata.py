@@ -445,7 +445,7 @@ def scan_recording(
     counts the samples at which the plant held its input (its ``held`` flags, as the estimator
     counts them)."""
     from ..core.alignment import HELD
-    from ..core.online import LateAnswers
+    from ..core.late import LateAnswers
 
     rec = LoopRecording(Path(path), progress=progress)
     aligner = rec.aligner()

@@ -19,6 +19,7 @@ from .alignment import DEFAULT_MAX_GAP
 from .closedloop import LoopData
 from .errors import DataError
 from .estimators import Estimator, EstimatorConfig, with_first_pass_filter
+from .late import late_answer_warning
 from .online import DEFAULT_HISTORY, Events, OnlineIdentifier, OnlineSettings
 from .persistence import excitation_order
 from .poly import RST
@@ -219,22 +220,6 @@ def run_identification(
     res["excitation"] = excitation_check(ident)
     res["late_answers"] = ident.late.as_dict()
     return est, val, res
-
-
-#: above this fraction of held controller answers, a result or a live estimator warns
-LATE_WARN_FRACTION = 0.01
-
-
-def late_answer_warning(late: dict[str, Any] | None) -> str | None:
-    """The warning for ``late_answers`` (:meth:`~clid_ros.core.online.LateAnswers.as_dict`)
-    above :data:`LATE_WARN_FRACTION`, or None: it names the cause, and says the estimate took
-    the held inputs into account."""
-    if not late or late.get("fraction") is None or late["fraction"] <= LATE_WARN_FRACTION:
-        return None
-    return (f"{late['count']} of {late['samples']} controller answers were late "
-            f"({100 * late['fraction']:.1f} %, longest run {late['longest_run']}): the plant "
-            "held its previous input at those samples; the estimate accounts for the inputs it "
-            "applied (a loop that misses its period: see README, 'Real time')")  # fmt: skip
 
 
 def format_table(res: dict[str, Any]) -> str:

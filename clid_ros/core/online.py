@@ -63,6 +63,7 @@ from .alignment import (
 from .closedloop import input_deviation
 from .errors import DataError, ParameterError
 from .estimators import Estimator, EstimatorConfig, Trajectory
+from .late import LateAnswers
 from .persistence import excitation_order
 from .poly import RST
 from .validation import Thresholds, ValidationResult, validate
@@ -261,59 +262,6 @@ class History:
             return tuple(b[: self.count].copy() for b in self.bufs)
         i = self.count % cap
         return tuple(np.concatenate([b[i:], b[:i]]) for b in self.bufs)
-
-
-@dataclass
-class LateAnswers:
-    """The plant's ``held`` flags of the samples fed: how many controller answers missed their
-    period (the plant held an earlier input), of how many samples the plant said so for, and
-    the longest run of consecutive ones (NaN flags, a plant that did not say, are not
-    counted)."""
-
-    count: int = 0
-    samples: int = 0
-    longest_run: int = 0
-    run: int = 0
-
-    def add_one(self, held: float) -> None:
-        if not math.isfinite(held):
-            self.run = 0
-            return
-        self.samples += 1
-        if held == 1.0:
-            self.count += 1
-            self.run += 1
-            self.longest_run = max(self.longest_run, self.run)
-        else:
-            self.run = 0
-
-    def add(self, held: NDArray[np.float64]) -> None:
-        """Many flags, in order (the same counts as :meth:`add_one` one by one)."""
-        if held.size == 0:
-            return
-        self.samples += int(np.count_nonzero(np.isfinite(held)))
-        h = held == 1.0
-        if not h.any():
-            self.run = 0
-            return
-        self.count += int(np.count_nonzero(h))
-        edges = np.flatnonzero(np.diff(np.concatenate(([0], h.astype(np.int8), [0]))))
-        starts, ends = edges[::2], edges[1::2]
-        lengths = ends - starts
-        if starts[0] == 0:
-            lengths[0] += self.run
-        self.longest_run = max(self.longest_run, int(lengths.max()))
-        self.run = int(lengths[-1]) if ends[-1] == h.size else 0
-
-    @property
-    def fraction(self) -> float | None:
-        return self.count / self.samples if self.samples else None
-
-    def as_dict(self) -> dict[str, Any]:
-        """``{"count", "fraction", "longest_run", "samples"}`` (fraction None when the plant
-        said nothing)."""
-        return {"count": self.count, "fraction": self.fraction,
-                "longest_run": self.longest_run, "samples": self.samples}  # fmt: skip
 
 
 class OnlineIdentifier:

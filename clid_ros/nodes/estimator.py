@@ -36,7 +36,8 @@ from .. import wire
 from ..core.description import parse_description
 from ..core.errors import ClidError, DataError
 from ..core.estimators import Estimator, EstimatorConfig
-from ..core.identification import late_answer_warning, result_dict
+from ..core.identification import result_dict
+from ..core.late import late_answer_warning
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
