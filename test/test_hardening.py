@@ -443,14 +443,16 @@ def test_a_growing_history_keeps_the_last_samples(ops: list[Any], capacity: int)
     ref: list[float] = []
     for op in ops:
         if isinstance(op, list):
-            h.extend(np.array(op), -np.array(op))
+            arr = np.array(op, dtype=float)
+            h.extend(arr, -arr, 2 * arr, 3 * arr)  # y, r, u, u_applied
             ref += op
         else:
-            h.append(op, -op)
+            h.append(op, -op, 2 * op, 3 * op)
             ref.append(op)
-        y, r = h.snapshot()
+        y, r, u, ua = h.snapshot()
         assert y.tolist() == ref[-capacity:] and r.tolist() == [-x for x in ref[-capacity:]]
-    assert h.y.size <= capacity
+        assert np.array_equal(u, 2 * y) and np.array_equal(ua, 3 * y)
+    assert all(b.size <= capacity for b in h.bufs)
 
 
 class Exciting(Events):

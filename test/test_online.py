@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from clid_ros.core.alignment import CHANNELS, MessageBatch, SampleAligner
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.estimators import ALGORITHMS, Estimator, EstimatorConfig
-from clid_ros.core.online import Events, History, OnlineIdentifier, OnlineSettings
+from clid_ros.core.online import Events, OnlineIdentifier, OnlineSettings
 from clid_ros.core.scenarios import build
 from clid_ros.core.validation import validate
 
@@ -305,27 +305,6 @@ def test_samples_already_paired_equal_messages() -> None:
         b.add_samples(np.arange(lo, hi) * T, DATA.y[lo:hi], DATA.u[lo:hi], DATA.r[lo:hi])
     assert np.array_equal(a.estimator.theta, b.estimator.theta)
     assert la.events == log.events and la.stamps == log.stamps
-
-
-@pytest.mark.property
-@given(ops=st.lists(st.one_of(st.floats(allow_nan=False, width=32),
-                              st.lists(st.floats(allow_nan=False, width=32), max_size=40)),
-                    max_size=40),
-       capacity=st.integers(1, 16))  # fmt: skip
-def test_history_keeps_the_last_samples(ops: list[Any], capacity: int) -> None:
-    h = History(capacity)
-    ref: list[float] = []
-    for op in ops:
-        if isinstance(op, list):
-            arr = np.asarray(op, dtype=float)
-            h.extend(arr, -arr, 2 * arr, 3 * arr)
-            ref += op
-        else:
-            h.append(op, -op, 2 * op, 3 * op)
-            ref.append(op)
-        y, r, u, ua = h.snapshot()
-        assert y.tolist() == ref[-capacity:] if ref else y.size == 0
-        assert np.array_equal(r, -y) and np.array_equal(u, 2 * y) and np.array_equal(ua, 3 * y)
 
 
 def test_settings_are_checked() -> None:

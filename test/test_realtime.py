@@ -317,7 +317,11 @@ def test_realtime_validation_runs_in_the_background_during_the_run(tmp_path: Pat
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
         assert worker is not None, "no validation worker process beside the estimator"
-        time.sleep(1.0)
+        # the kernel kills the worker when its parent exits (PR_SET_PDEATHSIG): gone once init
+        # has reaped it, which under load takes a moment
+        gone = time.monotonic() + 15
+        while Path(f"/proc/{worker}").exists() and time.monotonic() < gone:
+            time.sleep(0.05)
         assert not Path(f"/proc/{worker}").exists(), "the validation worker outlived its node"
         pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 10, "the result")
         vals = pr.got(c.TOPIC_VALIDATION)
