@@ -38,6 +38,15 @@ def _ros_isolation() -> Iterator[None]:
         yield
 
 
+def alive(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state not in ("Z", "X")
+
+
 def drop_sys_nice() -> None:
     """preexec_fn: the child (and what it execs) loses CAP_SYS_NICE; an unprivileged user has
     no capability to lose and is refused by RLIMIT_RTPRIO = 0 instead."""
@@ -317,12 +326,12 @@ def test_realtime_validation_runs_in_the_background_during_the_run(tmp_path: Pat
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
         assert worker is not None, "no validation worker process beside the estimator"
-        # the kernel kills the worker when its parent exits (PR_SET_PDEATHSIG): gone once init
-        # has reaped it, which under load takes a moment
+        # the kernel kills the worker when its parent exits (PR_SET_PDEATHSIG): under load that
+        # takes a moment; a zombie (killed, not yet reaped by init) is gone too
         gone = time.monotonic() + 15
-        while Path(f"/proc/{worker}").exists() and time.monotonic() < gone:
+        while alive(worker) and time.monotonic() < gone:
             time.sleep(0.05)
-        assert not Path(f"/proc/{worker}").exists(), "the validation worker outlived its node"
+        assert not alive(worker), "the validation worker outlived its node"
         pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 10, "the result")
         vals = pr.got(c.TOPIC_VALIDATION)
     res = json.loads(out)
