@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -171,29 +172,101 @@ def test_identify_recording_equals_live_and_simulation(
     assert res["algorithm"] == "xcloe" and "C" in res
 
 
+def start_estimator(log: Path) -> subprocess.Popen[bytes]:
+    """The live estimator of the replay tests (CLOE, 1024 samples, no periodic validation)."""
+    with log.open("wb") as fh:
+        return subprocess.Popen(
+            [sys.executable, "-m", "clid_ros.nodes.run", "estimator", "--ros-args", "-p",
+             "scenario:=simubf", "-p", "algorithm:=cloe", "-p", "samples:=1024",
+             "-p", "validate_every:=0"],
+            stdout=fh, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+
+
+def stop_estimator(est: subprocess.Popen[bytes]) -> None:
+    est.send_signal(signal.SIGCONT)  # (a no-op unless a test stalled it)
+    est.send_signal(signal.SIGINT)
+    est.wait(timeout=20)
+
+
+def live_result(pr: Any, log: Path, replay_stderr: str) -> dict[str, Any]:
+    """The estimator's result. ``clid replay`` returns once every subscriber acknowledged every
+    message, so the estimator holds all of them: the bound only keeps a failure from hanging."""
+    try:
+        pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 60, "the live estimator's result")
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}\n-- replay:\n{replay_stderr}\n-- estimator:\n"
+                             f"{log.read_text()}") from None  # fmt: skip
+    return pr.json_results(c.TOPIC_RESULT)[-1]
+
+
 def test_replay_into_live_estimator_equals_file(
     recorded: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
     bag, _ = recorded
     ref = json.loads(clid("identify", str(bag), "--algorithm", "cloe", "--json").stdout)
-    log = (tmp_path / "est.log").open("wb")
-    est = subprocess.Popen(
-        [sys.executable, "-m", "clid_ros.nodes.run", "estimator", "--ros-args", "-p",
-         "scenario:=simubf", "-p", "algorithm:=cloe", "-p", "samples:=1024",
-         "-p", "validate_every:=0"],
-        stdout=log, stderr=subprocess.STDOUT,
-    )  # fmt: skip
+    log = tmp_path / "est.log"
+    est = start_estimator(log)
     try:
         with probe() as pr:
             pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
             rep = clid("replay", str(bag), "--rate", "0")
             assert "replay complete: 3073 messages" in rep.stderr
-            pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 60, "the live estimator's result")
-            live = pr.json_results(c.TOPIC_RESULT)[-1]
+            live = live_result(pr, log, rep.stderr)
     finally:
-        est.send_signal(signal.SIGINT)
-        est.wait(timeout=20)
+        stop_estimator(est)
     assert live["samples"] == 1024
+    assert live["alignment"]["lost"] == 0 and live["alignment"]["gap_samples"] == 0
+    assert_allclose(live["theta"], ref["theta"], rtol=0, atol=1e-12)
+
+
+def test_replay_completes_only_once_a_stalled_subscriber_has_everything(
+    recorded: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    """A subscriber stalled during a ``--rate 0`` flood (SIGSTOP at the first sample out: the
+    CPU-starved estimator of a loaded machine, made certain) misses most of the flood; it gets
+    the rest from the DDS repair, which needs the player alive. The player waits for every
+    subscriber's acknowledgement and says so (the "waiting for the subscribers" line, at 5 s):
+    only then is the estimator resumed, and it reaches the file's estimate. (The player of
+    738edca gave up after 5 s per topic and exited with "replay complete": the estimator stayed
+    short of its 1024 samples, "no live result within 60 s".)"""
+    bag, _ = recorded
+    ref = json.loads(clid("identify", str(bag), "--algorithm", "cloe", "--json").stdout)
+    log = tmp_path / "est.log"
+    est = start_estimator(log)
+    stalled: list[bool] = []
+
+    def stall(_msg: Any) -> None:  # (the probe's thread: at once, not at the next poll)
+        if not stalled:
+            est.send_signal(signal.SIGSTOP)
+            stalled.append(True)
+
+    lines: list[str] = []
+    try:
+        with probe() as pr:
+            pr.node.create_subscription(JointState, c.TOPIC_Y, stall, c.LOOP_QOS, raw=True)
+            pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+            rep = subprocess.Popen([sys.executable, "-m", "clid_ros.cli", "replay", str(bag),
+                                    "--rate", "0"], stderr=subprocess.PIPE, text=True)  # fmt: skip
+            assert rep.stderr is not None
+            reader = threading.Thread(target=lambda: lines.extend(rep.stderr or ()), daemon=True)
+            reader.start()
+            try:
+                pr.wait_for(lambda: rep.poll() is not None
+                            or any("waiting for the subscribers" in x for x in lines),
+                            120, "the player to wait for the stalled estimator")  # fmt: skip
+            finally:
+                est.send_signal(signal.SIGCONT)
+            rep.wait(timeout=180)
+            reader.join(timeout=10)
+            err = "".join(lines)
+            assert stalled and rep.returncode == 0, err
+            assert "replay complete: 3073 messages" in err
+            live = live_result(pr, log, err)
+    finally:
+        stop_estimator(est)
+    assert live["samples"] == 1024
+    assert live["alignment"]["lost"] == 0 and live["alignment"]["gap_samples"] == 0
     assert_allclose(live["theta"], ref["theta"], rtol=0, atol=1e-12)
 
 
