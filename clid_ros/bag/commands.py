@@ -163,6 +163,9 @@ def register(sub: Any, handlers: dict[str, Any]) -> None:
                    help="topics to replay (default: /clid/y /clid/u /clid/excitation and the "
                         "controller description)")  # fmt: skip
     p.add_argument(
-        "--wait-for", type=int, default=1, help="subscribers of /clid/y to wait for (default 1)"
+        "--wait-for",
+        type=int,
+        default=1,
+        help="subscribers of /clid/u to wait for before the first message (default 1; 0 = none)",
     )
     handlers["replay"] = cmd_replay
