@@ -486,3 +486,20 @@ def test_launch_report_equals_live_result(tmp_path: Path) -> None:
     assert page.first_visible() == expected_headline(live)
     rep = json.loads((out / "report.json").read_text())
     assert rep["results"][0]["samples"] == live["samples"] == 300
+
+
+def test_held_answers_are_reported(tmp_path: Path) -> None:
+    """A CSV with 10 % held answers (``clid simulate --hold-fraction``): the page warns and its
+    counters table has the identify JSON's late_answers."""
+    csv = tmp_path / "held.csv"
+    ok(subprocess.run(cmd("simulate", "--scenario", "simubf", "--seed", "4", "--hold-fraction",
+                          "0.1", "--out", str(csv)), capture_output=True, text=True))  # fmt: skip
+    rep, ident = run_all([cmd("report", str(csv), "--scenario", "simubf", "--out",
+                              str(tmp_path / "r")),
+                          cmd("identify", str(csv), "--scenario", "simubf", "--json")])  # fmt: skip
+    late = json.loads(ok(ident).stdout)["late_answers"]
+    ok(rep)
+    html = (tmp_path / "r" / "index.html").read_text(encoding="utf-8")
+    assert f"Warning: {late['count']} of {late['samples']} controller answers were late" in html
+    for key in ("count", "longest_run", "samples"):
+        assert f'data-key="late_answers_{key}" data-value="{late[key]}"' in html

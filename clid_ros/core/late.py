@@ -82,4 +82,4 @@ def late_answer_warning(late: dict[str, Any] | None) -> str | None:
     return (f"{late['count']} of {late['samples']} controller answers were late "
             f"({100 * late['fraction']:.1f} %, longest run {late['longest_run']}): the plant "
             "held its previous input at those samples; the estimate accounts for the inputs it "
-            "applied (a loop that misses its period: see README, 'Real time')")  # fmt: skip
+            "applied (a loop that misses its period: see README, 'Late answers')")  # fmt: skip

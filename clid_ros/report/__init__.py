@@ -179,6 +179,7 @@ def _summary(
 ) -> list[str]:
     from html import escape
 
+    from ..core.late import late_answer_warning
     from .data import method_label
 
     p = runs[0]
@@ -206,6 +207,9 @@ def _summary(
             "The true plant is unknown: figures compare with the closed loop "
             "identified from [r, y] and with the second algorithm, if any."
         )
+    late_warning = late_answer_warning(res.get("late_answers"))
+    if late_warning is not None:
+        lines.append(f"Warning: {escape(late_warning)}.")
     if len(runs) > 1:
         others = ", ".join(r.algorithm for r in runs[1:])
         lines.append(f"Also identified on the same data, for comparison: {others}.")

@@ -146,6 +146,7 @@ def _comparison_table(table: d.ComparisonTable) -> str:
 def _counters_table(res: dict[str, Any], alignment: dict[str, Any] | None) -> str:
     items = list(res.get("counters", {}).items())
     items += [(f"alignment_{k}", v) for k, v in (alignment or {}).items()]
+    items += [(f"late_answers_{k}", v) for k, v in (res.get("late_answers") or {}).items()]
     rows = ['<table id="counters">', "<tr><th>counter</th><th>value</th></tr>"]
     for k, v in items:
         rows.append(
