@@ -27,6 +27,7 @@ setup(
             "clid = clid_ros.cli:main",
             "plant = clid_ros.nodes.run:plant",
             "controller = clid_ros.nodes.run:controller",
+            "loop = clid_ros.nodes.run:loop",
             "excitation = clid_ros.nodes.run:excitation",
             "estimator = clid_ros.nodes.run:estimator",
             "recorder = clid_ros.nodes.run:recorder",

@@ -141,15 +141,24 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
             path=str(Path(args.record).resolve()),
             wait_for_publishers=[wire.absolute(t) for t in st.ESTIMATOR_OUTPUTS],
         )
+    single = getattr(args, "loop_process", "split") == "single"
+    if single:  # plant and controller stepped in one process (nodes/loop.py)
+        del nodes["plant"], nodes["controller"]
+        nodes = {"loop": st.LoopNodeSettings(**loop), **nodes}
     nodes = st.with_wait_counts(nodes)
     for s in nodes.values():
         st.validate(s)
     plan = LaunchPlan()
     names = [*loop, "wait_for_subscribers"]
-    plan.nodes["plant"] = node_params(nodes["plant"], [*names, "wait_for_status_subscribers"])
+    plant = "loop" if single else "plant"
+    plan.nodes[plant] = node_params(
+        nodes[plant],
+        [*names, "wait_for_status_subscribers"] + (["wait_for_u_subscribers"] if single else []),
+    )
     if args.realtime:
-        plan.nodes["plant"]["realtime_start_delay"] = REALTIME_START_DELAY
-    plan.nodes["controller"] = node_params(nodes["controller"], names)
+        plan.nodes[plant]["realtime_start_delay"] = REALTIME_START_DELAY
+    if not single:
+        plan.nodes["controller"] = node_params(nodes["controller"], names)
     plan.nodes["excitation"] = node_params(nodes["excitation"], names)
     est_names = ["algorithm", "scenario", "na", "nb", "d", "nc", "fin", "lam1", "lam0",
                  "samples", "validate_every", "publish_every"]  # fmt: skip
@@ -165,8 +174,9 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
     if prio:
         # the loop's four processes; the recorder stays under the default policy (it writes
         # files and has a deep queue)
-        for name in NODE_NAMES:
-            plan.nodes[name]["realtime_priority"] = int(prio)
+        for name in (*NODE_NAMES, "loop"):
+            if name in plan.nodes:
+                plan.nodes[name]["realtime_priority"] = int(prio)
     if recorder:
         plan.nodes["recorder"] = node_params(nodes["recorder"], ["path", "wait_for_publishers"])
     if getattr(args, "params_file", None):
@@ -427,6 +437,10 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--realtime", action="store_true",
                    help="run on timers at the sample period instead of lock-step")  # fmt: skip
+    p.add_argument("--loop-process", choices=["split", "single"], default="split",
+                   help="split: plant and controller as two processes (default); single: "
+                   "both stepped in one process, the `loop` node, as a robot's ros2_control "
+                   "loop (excitation, estimator, recorder stay separate)")  # fmt: skip
     p.add_argument("--rt-priority", type=int, default=0, metavar="N",
                    help="with --realtime: the loop's nodes under SCHED_FIFO at priority N "
                    "(1..98; needs CAP_SYS_NICE or an rtprio limit; default 0 = off)")  # fmt: skip

@@ -211,21 +211,33 @@ class LoopSettings:
                      overrides=over or None)  # fmt: skip
 
 
-@dataclass
-class PlantSettings(LoopSettings):
-    wait_for_subscribers: int = _wait("clid/y", "the first sample")
-    wait_for_status_subscribers: int = setting(
+def _status_wait() -> Any:
+    return setting(
         "wait_for_status_subscribers", "int", 1,
         "realtime: subscribers of clid/status/plant (the excitation on the plant's grid) to wait "
         "for before the first sample", range=(0, 64))  # fmt: skip
-    realtime_start_delay: float = setting(
+
+
+def _start_delay() -> Any:
+    return setting(
         "realtime_start_delay", "float", 0.0,
         "realtime: seconds between 'everything matched' and the first sample",
         range=(0.0, 60.0))  # fmt: skip
-    hold_fraction: float = setting(
+
+
+def _hold_fraction() -> Any:
+    return setting(
         "hold_fraction", "float", 0.0,
         "fraction of the controller's answers the plant holds at random, as if late (a test "
         "of the real-time defect, seeded by seed; 0 = none)", range=(0.0, 0.99))  # fmt: skip
+
+
+@dataclass
+class PlantSettings(LoopSettings):
+    wait_for_subscribers: int = _wait("clid/y", "the first sample")
+    wait_for_status_subscribers: int = _status_wait()
+    realtime_start_delay: float = _start_delay()
+    hold_fraction: float = _hold_fraction()
 
 
 #: the range of the loop's signal levels a user may set at runtime (the controller's setpoint,
@@ -280,6 +292,21 @@ class ControllerSettings(LoopSettings):
         if self.type:
             ctrl["kind"] = self.type
         return {"controller": ctrl} if ctrl else {}
+
+
+@dataclass
+class LoopNodeSettings(ControllerSettings):
+    """The ``loop`` node (plant and controller stepped in one process): the controller's
+    settings, ``wait_for_subscribers`` counting the subscribers of ``clid/y`` (as the plant's)
+    and ``wait_for_u_subscribers`` those of ``clid/u``, and the plant's own."""
+
+    wait_for_subscribers: int = _wait("clid/y", "the first sample")
+    wait_for_u_subscribers: int = setting(
+        "wait_for_u_subscribers", "int", 1,
+        "subscribers of clid/u to wait for before the first sample", range=(0, 64))  # fmt: skip
+    wait_for_status_subscribers: int = _status_wait()
+    realtime_start_delay: float = _start_delay()
+    hold_fraction: float = _hold_fraction()
 
 
 @dataclass
@@ -487,6 +514,7 @@ class PlayerSettings:
 NODE_SETTINGS: dict[str, type] = {
     "plant": PlantSettings,
     "controller": ControllerSettings,
+    "loop": LoopNodeSettings,
     "excitation": ExcitationSettings,
     "estimator": EstimatorSettings,
     "recorder": RecorderSettings,
@@ -510,6 +538,8 @@ def subscribed_topics(node: str, s: object) -> set[str]:
         return {a(wire.TOPIC_U), a(wire.TOPIC_CONTROLLER)}
     if node == "controller":
         return {a(wire.TOPIC_Y), a(wire.TOPIC_X)}
+    if node == "loop":
+        return {a(wire.TOPIC_X)}
     if node == "excitation":
         assert isinstance(s, ExcitationSettings)
         if s.mode == "lockstep" or s.realtime_anchor == "plant":
@@ -531,7 +561,7 @@ def subscribed_topics(node: str, s: object) -> set[str]:
 
 #: the topic each waiting node publishes and counts the subscribers of
 WAITS_ON = {"plant": wire.TOPIC_Y, "controller": wire.TOPIC_U, "excitation": wire.TOPIC_X,
-            "player": wire.TOPIC_U}  # fmt: skip
+            "player": wire.TOPIC_U, "loop": wire.TOPIC_Y}  # fmt: skip
 #: the estimator's per-sample and validation outputs: it waits for the subscribers every one of
 #: them has (a recorder) before it subscribes clid/u (``nodes/estimator.py``)
 ESTIMATOR_OUTPUTS = (wire.TOPIC_MODEL, wire.TOPIC_THETA, wire.TOPIC_PREDICTION,
@@ -540,9 +570,10 @@ ESTIMATOR_OUTPUTS = (wire.TOPIC_MODEL, wire.TOPIC_THETA, wire.TOPIC_PREDICTION,
 
 def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
     """The nodes' settings with ``wait_for_subscribers`` = the number of the other nodes that
-    subscribe the topic the node publishes, and the plant's ``wait_for_status_subscribers``
-    likewise for its status (nodes keyed by name; ``estimator_x`` is an estimator,
-    ``recorder_x`` a recorder)."""
+    subscribe the topic the node publishes, and the plant's (or loop node's)
+    ``wait_for_status_subscribers`` likewise for its status, the loop node's
+    ``wait_for_u_subscribers`` for ``clid/u`` (nodes keyed by name; ``estimator_x`` is an
+    estimator, ``recorder_x`` a recorder)."""
     subs = {name: subscribed_topics(_kind(name), s) for name, s in nodes.items()}
     out = dict(nodes)
     for name, s in nodes.items():
@@ -554,10 +585,13 @@ def with_wait_counts(nodes: Mapping[str, object]) -> dict[str, object]:
             n = min(sum(wire.absolute(t) in topics for other, topics in subs.items()
                         if other != name) for t in ESTIMATOR_OUTPUTS)  # fmt: skip
             out[name] = replace(s, wait_for_subscribers=n)  # type: ignore[type-var]
-        if _kind(name) == "plant":
+        if _kind(name) in ("plant", "loop"):
             status = wire.absolute(wire.status_topic("plant"))
             n = sum(status in t for other, t in subs.items() if other != name)
             out[name] = replace(out[name], wait_for_status_subscribers=n)  # type: ignore[type-var]
+        if _kind(name) == "loop":
+            n = sum(wire.absolute(wire.TOPIC_U) in t for other, t in subs.items() if other != name)
+            out[name] = replace(out[name], wait_for_u_subscribers=n)  # type: ignore[type-var]
     return out
 
 

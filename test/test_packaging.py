@@ -18,7 +18,7 @@ from .rosutil import isolate_ros
 from .test_nodes import run_until_results
 
 REPO = Path(__file__).resolve().parent.parent
-NODES = ("plant", "controller", "excitation", "estimator")
+NODES = ("plant", "controller", "loop", "excitation", "estimator")
 IGNORE = shutil.ignore_patterns(
     ".venv",
     ".git",

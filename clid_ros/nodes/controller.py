@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any
+from typing import Any, TypeVar
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -27,8 +27,78 @@ from std_msgs.msg import String
 from .. import wire
 from ..core.closedloop import ControllerStep
 from ..core.errors import ClidError
+from ..core.scenarios import Setup
 from ..settings import ControllerSettings, spec_of
 from . import common as c
+
+CS = TypeVar("CS", bound=ControllerSettings)
+
+
+def declare_controller(node: Node, cls: type[CS]) -> tuple[CS, Setup]:
+    """Declare a controller's settings (``cls``: :class:`ControllerSettings` or a subclass),
+    the setpoint with the scenario's as its default, and build the scenario with the
+    controller's overrides (shared by the ``controller`` and ``loop`` nodes)."""
+    cs = c.declare_settings(node, cls, skip=("setpoint",))
+    try:
+        setup = cs.build_setup(cs.controller_overrides() or None)
+    except ClidError as exc:
+        node.get_logger().fatal(f"invalid controller settings: {exc}")
+        raise
+    cs.setpoint = c.declare_setting(node, spec_of(cs, "setpoint")[1], float(setup.setpoint))
+    return cs, setup
+
+
+def controller_description(setup: Setup, setpoint: float) -> dict[str, Any]:
+    """The latched ``clid/controller/description``: type, settings, exact or equivalent RST,
+    injection, sample time, scenario, setpoint, model orders."""
+    d = setup.controller.description()
+    d.update({
+        "injection": setup.injection,
+        "sample_time": setup.sample_time,
+        "scenario": setup.name,
+        "setpoint": setpoint,
+        "model": setup.model,
+    })  # fmt: skip
+    return d
+
+
+class ExcitationInput:
+    """The excitation samples a controller answers with. Lock-step: ``x(k)`` by its stamp
+    (:meth:`take`, the answer waits for it). Real time: a zero-order hold of the samples
+    (:meth:`at`: the sample of the latest stamp ``≤ t``, or the last one used, 0 before the
+    first), the excitation node publishing ahead."""
+
+    def __init__(self, realtime: bool) -> None:
+        self.realtime = realtime
+        self.pending: dict[int, float] = {}
+        self.latest = 0.0
+        self.ahead: deque[tuple[int, float]] = deque()  # realtime: (stamp, x) in stamp order
+
+    def add(self, stamp: int, x: float) -> None:
+        if self.realtime:
+            if self.ahead and stamp <= self.ahead[-1][0]:
+                self.ahead.clear()  # the excitation restarted: its new grid from here on
+            self.ahead.append((stamp, x))
+        else:
+            self.pending[stamp] = x
+
+    def take(self, stamp: int) -> float | None:
+        """Lock-step: ``x(stamp)`` (removed), or None if it has not come yet."""
+        return self.pending.pop(stamp, None)
+
+    def at(self, stamp: int) -> float:
+        """Real time: the excitation in effect at ``stamp`` (zero-order hold of its samples)."""
+        ahead = self.ahead
+        while ahead and ahead[0][0] <= stamp:
+            self.latest = ahead.popleft()[1]
+        return self.latest
+
+    def drop_before(self, stamp: int) -> None:
+        """Lock-step: forget samples older than ``stamp`` once there are many (they can never
+        be used)."""
+        if len(self.pending) > 100_000:
+            for s in [s for s in self.pending if s < stamp]:
+                del self.pending[s]
 
 
 class ControllerNode(Node):
@@ -36,17 +106,11 @@ class ControllerNode(Node):
         super().__init__("controller", **kwargs)
         self.done = False
         # the setpoint's default is the scenario's: declared once the scenario is built
-        cs = self.settings = c.declare_settings(self, ControllerSettings, skip=("setpoint",))
+        cs, s = declare_controller(self, ControllerSettings)
+        self.settings, self.setup = cs, s
         self.mode = cs.mode
         self.wait_for = cs.wait_for_subscribers
-        try:
-            self.setup = cs.build_setup(cs.controller_overrides() or None)
-        except ClidError as exc:
-            self.get_logger().fatal(f"invalid controller settings: {exc}")
-            raise
-        s = self.setup
-        cs.setpoint = c.declare_setting(self, spec_of(cs, "setpoint")[1], float(s.setpoint))
-        self.setpoint = float(cs.setpoint)
+        self.setpoint = float(cs.setpoint)  # type: ignore[arg-type]
         c.watch_settings(self, cs, self._apply_settings)
         self.loop = ControllerStep(s.controller, s.injection, self.setpoint)
         #: bytes on clid/y, clid/excitation that are no JointState: counted, logged, dropped
@@ -55,9 +119,7 @@ class ControllerNode(Node):
         self.ts_ns = c.seconds_to_ns(s.sample_time)
         #: stamp -> (y, u_applied, held) of the plant's message
         self.pending_y: dict[int, tuple[float, float, float]] = {}
-        self.pending_x: dict[int, float] = {}
-        self.x_latest = 0.0
-        self.x_ahead: deque[tuple[int, float]] = deque()  # realtime: (stamp, x) in stamp order
+        self.x = ExcitationInput(self.mode == "realtime")
         self.matched = False
         self.last_answered = -1
         self.answered = 0
@@ -78,15 +140,7 @@ class ControllerNode(Node):
             self.get_logger().info(f"setpoint changed to {self.setpoint}")
 
     def publish_description(self) -> None:
-        d = self.setup.controller.description()
-        d.update({
-            "injection": self.setup.injection,
-            "sample_time": self.setup.sample_time,
-            "scenario": self.setup.name,
-            "setpoint": self.setpoint,
-            "model": self.setup.model,
-        })  # fmt: skip
-        self.pub_desc.publish(c.json_msg(d))
+        self.pub_desc.publish(c.json_msg(controller_description(self.setup, self.setpoint)))
 
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
@@ -103,14 +157,9 @@ class ControllerNode(Node):
         if got is None:
             return
         stamp, vals = got
-        x = vals.get("x", math.nan)
-        if self.mode == "realtime":
-            if self.x_ahead and stamp <= self.x_ahead[-1][0]:
-                self.x_ahead.clear()  # the excitation restarted: its new grid from here on
-            self.x_ahead.append((stamp, x))
-            return
-        self.pending_x[stamp] = x
-        self.flush()
+        self.x.add(stamp, vals.get("x", math.nan))
+        if self.mode == "lockstep":
+            self.flush()
 
     def flush(self) -> None:
         """Answer every measurement whose excitation sample is there (in stamp order)."""
@@ -128,24 +177,15 @@ class ControllerNode(Node):
             return
         for stamp in sorted(self.pending_y):
             if self.mode == "lockstep":
-                if stamp not in self.pending_x:
+                x = self.x.take(stamp)
+                if x is None:
                     return
-                x = self.pending_x.pop(stamp)
             else:
-                x = self.x_at(stamp)
+                x = self.x.at(stamp)
             self.answer(stamp, self.pending_y.pop(stamp), x)
             self.last_answered = stamp
         # excitation samples older than the last answered measurement can never be used
-        if len(self.pending_x) > 100_000:
-            for s in [s for s in self.pending_x if s < self.last_answered]:
-                del self.pending_x[s]
-
-    def x_at(self, stamp: int) -> float:
-        """Real time: the excitation in effect at ``stamp`` (zero-order hold of its samples)."""
-        ahead = self.x_ahead
-        while ahead and ahead[0][0] <= stamp:
-            self.x_latest = ahead.popleft()[1]
-        return self.x_latest
+        self.x.drop_before(self.last_answered)
 
     def answer(self, stamp: int, plant: tuple[float, float, float], x: float) -> None:
         """The core's controller step (:class:`clid_ros.core.closedloop.ControllerStep`, as

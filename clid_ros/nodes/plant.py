@@ -22,6 +22,7 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -36,22 +37,50 @@ from . import common as c
 
 #: lockstep: the plant also publishes its status every this many samples
 STATUS_EVERY = 256
+#: real time: the answer latencies kept for the final status (the last this many samples)
+LATENCY_KEEP = 1 << 16
+
+
+class LatencyRing:
+    """The last :data:`LATENCY_KEEP` delays [ns] of one hop; :meth:`stats` gives p50 / p99 /
+    max in µs and the count (computed once, for the final status: a percentile over 65,536
+    values holds the interpreter ~1 ms, too long beside a 1 kHz sampler thread)."""
+
+    def __init__(self) -> None:
+        self.values = np.zeros(LATENCY_KEEP, dtype=np.int64)
+        self.n = 0
+
+    def add(self, ns: int) -> None:
+        self.values[self.n % LATENCY_KEEP] = ns
+        self.n += 1
+
+    def stats(self) -> dict[str, float] | None:
+        if self.n == 0:
+            return None
+        v = self.values[: min(self.n, LATENCY_KEEP)] / 1e3
+        return {"p50_us": float(np.percentile(v, 50)), "p99_us": float(np.percentile(v, 99)),
+                "max_us": float(v.max()), "n": int(v.size)}  # fmt: skip
 
 
 class PlantNode(Node):
+    """The plant; :class:`clid_ros.nodes.loop.LoopNode` extends it with the controller in the
+    same process (the hooks ``_declare``, ``_connect_inputs``, ``_inputs_ready``,
+    ``_start_lockstep``, ``rt_sample``)."""
+
+    NODE_NAME = "plant"
+    #: the process ends once the last sample is done (the loop node stays: it publishes clid/u
+    #: and the latched description, which a subscriber may not have received yet)
+    EXIT_WHEN_FINISHED = True
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("plant", **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.done = False
+        self.finished = False
         self.exit_code = 0
-        s = self.settings = c.declare_settings(self, PlantSettings)
+        s = self.settings = self._declare()
         self.mode: str = s.mode
         self.wait_for = s.wait_for_subscribers
         self.start_delay = s.realtime_start_delay
-        try:
-            self.setup: Setup = s.build_setup()
-        except ClidError as exc:
-            self.get_logger().fatal(f"cannot build the plant: {exc}")
-            raise
         self.samples = self.setup.samples if s.samples == 0 else s.samples
         self.ts_ns = c.seconds_to_ns(self.setup.sample_time)
         self.k = 0
@@ -66,12 +95,12 @@ class PlantNode(Node):
         self._lock = threading.Lock()
         self.rt_started = False
         self.t0_ns = 0
+        #: real time: sample instant -> y published, and -> the answer to it at the plant [ns]
+        self.sample_delay = LatencyRing()
+        self.answer_delay = LatencyRing()
         self.pub_y = self.create_publisher(JointState, c.TOPIC_Y, c.LOOP_QOS)
         self.pub_status = self.create_publisher(String, wire.status_topic("plant"), c.LATCHED_QOS)
-        self.controller_ready = self.mode == "lockstep"
-        self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description, c.LATCHED_QOS)
-        self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS,
-                                              raw=True)  # fmt: skip
+        self._connect_inputs()
         # both clocks wait for the consumers first (nothing is published into the void)
         self.start_timer = self.create_timer(0.01, self.try_start)
         self.create_timer(0.5, self.publish_status)
@@ -79,6 +108,31 @@ class PlantNode(Node):
             f"plant {self.setup.name}: {self.mode}, T = {self.setup.sample_time} s, "
             f"{self.samples if self.samples > 0 else 'unlimited'} samples, seed {s.seed}"
         )
+
+    # -- the hooks of the loop node -------------------------------------------------------------
+    def _declare(self) -> PlantSettings:
+        """Declare the settings and build ``self.setup``."""
+        s = c.declare_settings(self, PlantSettings)
+        try:
+            self.setup: Setup = s.build_setup()
+        except ClidError as exc:
+            self.get_logger().fatal(f"cannot build the plant: {exc}")
+            raise
+        return s
+
+    def _connect_inputs(self) -> None:
+        """Subscribe the controller's answers and its description (its "ready")."""
+        self.controller_ready = self.mode == "lockstep"
+        self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description, c.LATCHED_QOS)
+        self.sub_u = self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS,
+                                              raw=True)  # fmt: skip
+
+    def _inputs_ready(self) -> bool:
+        """The controller is there: its description (real time) and its answers' publisher."""
+        return self.controller_ready and self.sub_u.get_publisher_count() >= 1
+
+    def _start_lockstep(self) -> None:
+        self.publish_y(0)
 
     # -- helpers ----------------------------------------------------------------------------------
     def publish_y(self, stamp_ns: int) -> None:
@@ -99,29 +153,36 @@ class PlantNode(Node):
                                f"{self.loop.held_answers} held, longest run "
                                f"{self.loop.longest_held_run}, {self.loop.nonfinite_u} "
                                "non-finite u)")  # fmt: skip
+        self.finished = True
         self.publish_status(final=True)
-        self.done = True
+        self.done = self.EXIT_WHEN_FINISHED
 
     def publish_status(self, final: bool = False) -> None:
+        final = final or self.finished
         state = "complete" if final else ("running" if self.started else "waiting")
-        self.pub_status.publish(c.json_msg({
+        status = {
             "node": "plant", "state": state, "sample": self.k, "samples": self.samples,
             "bad_u": self.loop.nonfinite_u, "late_u": self.late_u,
             "held_u": self.loop.held_answers, "longest_held_run": self.loop.longest_held_run,
             "unexpected_u": self.unexpected_u, "bad_messages": self.decoder.bad,
             "t0_ns": self.t0_ns if self.rt_started else None,
-        }))  # fmt: skip
+            "loop_process": "single" if self.NODE_NAME == "loop" else "split",
+        }  # fmt: skip
+        if final and self.mode == "realtime":
+            # per hop [µs]: the instant to y published (the sampler's wake-up), the instant to
+            # the answer to y at the plant (split: its arrival; single: computed)
+            status["latency"] = {"sample": self.sample_delay.stats(),
+                                 "answer": self.answer_delay.stats()}  # fmt: skip
+        self.pub_status.publish(c.json_msg(status))
 
     # -- lock-step ------------------------------------------------------------------------------
     def on_description(self, msg: String) -> None:
         self.controller_ready = True
 
     def try_start(self) -> None:
-        if self.started or not self.controller_ready:
+        if self.started or not self._inputs_ready():
             return
         if self.pub_y.get_subscription_count() < self.wait_for:
-            return
-        if self.sub_u.get_publisher_count() < 1:
             return
         if (self.mode == "realtime"
                 and self.pub_status.get_subscription_count()
@@ -138,7 +199,7 @@ class PlantNode(Node):
             self._sampler = threading.Thread(target=self._sample_loop, daemon=True)
             self._sampler.start()
             return
-        self.publish_y(0)
+        self._start_lockstep()
 
     def on_u(self, data: bytes) -> None:
         got = self.decoder.channels("u", data)
@@ -147,6 +208,7 @@ class PlantNode(Node):
         stamp, vals = got
         u = vals.get("u", math.nan)
         if self.mode == "realtime":
+            self.answer_delay.add(time.time_ns() - stamp)
             with self._lock:
                 self._u_pending = (stamp, u)
             return
@@ -171,13 +233,13 @@ class PlantNode(Node):
         instant has passed is taken at once (never skipped: the plant is a discrete-time
         system and every k must happen)."""
         sched.set_timer_slack(1000)  # wake within ~10 µs of the instant, not ~60
-        while not self.done:
+        while not self.done and not self.finished:
             due = self.t0_ns + self.k * self.ts_ns
             wait = (due - time.time_ns()) / 1e9
             if wait > 0:
                 time.sleep(wait)
             with self._lock:
-                if self.done:
+                if self.done or self.finished:
                     return
                 if 0 < self.samples <= self.k:
                     self.finish()
@@ -202,7 +264,9 @@ class PlantNode(Node):
             else:
                 self.advance(pending[1])
             self._u_pending = None
-        self.publish_y(self.t0_ns + self.k * self.ts_ns)
+        stamp = self.t0_ns + self.k * self.ts_ns
+        self.publish_y(stamp)
+        self.sample_delay.add(time.time_ns() - stamp)
         self.k += 1
 
 

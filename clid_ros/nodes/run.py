@@ -12,7 +12,7 @@ import signal
 import sys
 from types import FrameType
 
-NODES = ("plant", "controller", "excitation", "estimator", "recorder", "player")
+NODES = ("plant", "controller", "loop", "excitation", "estimator", "recorder", "player")
 
 
 def _quiet_exit(signum: int, frame: FrameType | None) -> None:
@@ -34,6 +34,10 @@ def plant() -> int:
 
 def controller() -> int:
     return run("controller")
+
+
+def loop() -> int:
+    return run("loop")
 
 
 def excitation() -> int:
