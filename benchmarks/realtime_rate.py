@@ -196,8 +196,10 @@ def find_max_rate(code: Path, args: argparse.Namespace, priority: int, lp: str) 
             lo, good = mid, mid
         else:
             hi = mid
-    print(f"== {code.name} {lp}, priority {priority}: highest rate with 0 late answers in "
-          f"{args.seconds:g} s: " + (f"{good:.0f} Hz" if good else f"below {args.min_rate:g} Hz"))
+    print(
+        f"== {code.name} {lp}, priority {priority}: highest rate with 0 late answers in "
+        f"{args.seconds:g} s: " + (f"{good:.0f} Hz" if good else f"below {args.min_rate:g} Hz")
+    )
 
 
 def main() -> None:
@@ -214,8 +216,12 @@ def main() -> None:
     ap.add_argument("--loop-process", default="split,single",
                     help="comma-separated: split (plant and controller processes), single (the "
                     "loop node) (default: both)")  # fmt: skip
-    ap.add_argument("--against", default=None, metavar="DIR",
-                    help="also measure the code in DIR (e.g. /work/wt/pre16), print ratios")
+    ap.add_argument(
+        "--against",
+        default=None,
+        metavar="DIR",
+        help="also measure the code in DIR (e.g. /work/wt/pre16), print ratios",
+    )
     ap.add_argument("--find-max-rate", action="store_true",
                     help="bisect the highest rate with no late answer instead")  # fmt: skip
     ap.add_argument("--min-rate", type=float, default=100.0)
@@ -238,10 +244,12 @@ def main() -> None:
     from clid_ros.runtime.sched import fifo_permitted
 
     fifo = fifo_permitted()
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; real time "
-          f"at {args.rate:g} Hz for {args.seconds:g} s, estimator {args.algorithm}, validation "
-          f"every {args.validate_every or 'end only'}; SCHED_FIFO "
-          f"{'permitted' if fifo else 'NOT permitted here (the FIFO runs fall back to default)'}")
+    print(
+        f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}; real time "
+        f"at {args.rate:g} Hz for {args.seconds:g} s, estimator {args.algorithm}, validation "
+        f"every {args.validate_every or 'end only'}; SCHED_FIFO "
+        f"{'permitted' if fifo else 'NOT permitted here (the FIFO runs fall back to default)'}"
+    )
     if args.find_max_rate:
         for code in codes:
             for lp in processes:
@@ -261,8 +269,10 @@ def main() -> None:
                 policy = f"SCHED_FIFO {prio}" if prio else "default scheduling"
                 report(f"{code}: {lp}, {policy}", run, bool(prio) and not fifo)
                 sys.stdout.flush()
-    print("== summary: late answers (fraction, longest run), latency instant -> estimate p50 / "
-          "p99 / max, CPU total")
+    print(
+        "== summary: late answers (fraction, longest run), latency instant -> estimate p50 / "
+        "p99 / max, CPU total"
+    )
     for (code, lp, prio), run in runs.items():
         f = figures(run)
         print(f"{code.name:>6} {lp:<6} prio {prio:>2}: late {f['late']} "
