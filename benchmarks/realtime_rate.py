@@ -25,7 +25,7 @@ the chosen code first on ``PYTHONPATH`` (the node processes inherit it).
 
     python benchmarks/realtime_rate.py [--rate 1000] [--seconds 20] [--validate-every 500]
         [--loop-process split,single] [--rt-priority 0,20] [--against DIR]
-        [--find-max-rate [--min-rate 100] [--max-rate 4000]]
+        [--find-max-rate [--min-rate 100] [--max-rate 4000]] [--repeat N]
 """
 
 from __future__ import annotations
@@ -33,6 +33,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -69,7 +71,8 @@ def run_once(rate: float, seconds: float, algorithm: str, validate_every: int, p
     if loop_process != "split":
         argv += ["--loop-process", loop_process]
     plan = make_plan(parser.parse_args(argv))
-    launcher = Launcher(plan, log_dir=Path(tempfile.mkdtemp(prefix="clid_rt_")), progress=False)
+    log_dir = Path(tempfile.mkdtemp(prefix="clid_rt_"))
+    launcher = Launcher(plan, log_dir=log_dir, progress=False)
     watcher = ResultWatcher()
     plant_status: dict[str, Any] = {}
     watcher.node.create_subscription(
@@ -98,7 +101,32 @@ def run_once(rate: float, seconds: float, algorithm: str, validate_every: int, p
         raise SystemExit(f"the run ({loop_process}, priority {priority}) did not complete")
     wall = t1 - t0
     cpu = {name: 100 * (cpu1[name] - cpu0[name]) / wall for name in cpu0}
+    if plant_status.get("state") != "complete":
+        # the plant process ends after its last sample: its final status may not have been
+        # delivered; its log's last line has the final counts
+        log = log_dir / ("loop.log" if loop_process == "single" else "plant.log")
+        plant_status.update(final_counts(log))
     return {"result": watcher.result, "plant": plant_status, "cpu": cpu, "samples": samples}
+
+
+FINAL_LINE = re.compile(r"(\d+) samples done \((\d+) late answers(?:, (\d+) held, longest run "
+                        r"(\d+))?")  # fmt: skip
+
+
+def final_counts(log: Path) -> dict[str, int]:
+    """``late_u`` (and ``held_u``, ``longest_held_run`` where logged) of the plant's last line
+    (``plant: N samples done (L late answers, H held, longest run R, …)``)."""
+    try:
+        found = FINAL_LINE.findall(log.read_text(errors="replace"))
+    except OSError:
+        return {}
+    if not found:
+        return {}
+    _, late, held, run = found[-1]
+    out = {"late_u": int(late)}
+    if held:
+        out.update(held_u=int(held), longest_held_run=int(run))
+    return out
 
 
 def measure(code: Path, args: argparse.Namespace, rate: float, priority: int,
@@ -226,6 +254,13 @@ def main() -> None:
                     help="bisect the highest rate with no late answer instead")  # fmt: skip
     ap.add_argument("--min-rate", type=float, default=100.0)
     ap.add_argument("--max-rate", type=float, default=4000.0)
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="measure every combination this many times, alternating the code "
+        "(the machine may be shared): each run listed, ratios of the medians",
+    )
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker:
@@ -259,38 +294,49 @@ def main() -> None:
                     print(f"== {code}: {lp}, priority {prio}", flush=True)
                     find_max_rate(code, args, prio, lp)
         return
-    runs: dict[tuple[Path, str, int], dict[str, Any]] = {}
-    for prio in priorities:
-        for lp in processes:
-            for code in codes:
-                if lp == "single" and not has_loop_node(code):
-                    continue
-                run = runs[code, lp, prio] = measure(code, args, args.rate, prio, lp)
-                policy = f"SCHED_FIFO {prio}" if prio else "default scheduling"
-                report(f"{code}: {lp}, {policy}", run, bool(prio) and not fifo)
-                sys.stdout.flush()
-    print(
-        "== summary: late answers (fraction, longest run), latency instant -> estimate p50 / "
-        "p99 / max, CPU total"
-    )
-    for (code, lp, prio), run in runs.items():
-        f = figures(run)
-        print(f"{code.name:>6} {lp:<6} prio {prio:>2}: late {f['late']} "
-              f"({100 * (f['late_fraction'] or 0):.2f} %, run {f['longest_held_run']}), "
-              f"p50 {f['p50_us']:.0f} / p99 {f['p99_us']:.0f} / max {f['max_us']:.0f} us, "
-              f"CPU {f['cpu_total']:.0f} %")  # fmt: skip
-    base = {(lp, prio): run for (code, lp, prio), run in runs.items() if code != HERE}
+    runs: dict[tuple[Path, str, int], list[dict[str, Any]]] = {}
+    for rep in range(args.repeat):
+        for prio in priorities:
+            for lp in processes:
+                for code in codes if rep % 2 == 0 else codes[::-1]:
+                    if lp == "single" and not has_loop_node(code):
+                        continue
+                    run = measure(code, args, args.rate, prio, lp)
+                    runs.setdefault((code, lp, prio), []).append(run)
+                    policy = f"SCHED_FIFO {prio}" if prio else "default scheduling"
+                    report(f"{code}: {lp}, {policy} (load average {os.getloadavg()[0]:.2f})",
+                           run, bool(prio) and not fifo)  # fmt: skip
+                    sys.stdout.flush()
+    print("== summary: late answers (fraction, longest run), latency instant -> estimate p50 / "
+          "p99 / max, CPU total")  # fmt: skip
+    for (code, lp, prio), rs in runs.items():
+        for run in rs:
+            f = figures(run)
+            print(f"{code.name:>6} {lp:<6} prio {prio:>2}: late {f['late']} "
+                  f"({100 * (f['late_fraction'] or 0):.2f} %, run {f['longest_held_run']}), "
+                  f"p50 {f['p50_us']:.0f} / p99 {f['p99_us']:.0f} / max {f['max_us']:.0f} us, "
+                  f"CPU {f['cpu_total']:.0f} %")  # fmt: skip
+    base = {(lp, prio): rs for (code, lp, prio), rs in runs.items() if code != HERE}
     if base:
-        print(f"== ratios this code / {codes[1]} split (same priority)")
-    for (code, lp, prio), run in runs.items():
+        print(f"== ratios this code / {codes[1]} split (same priority; medians of the runs)")
+    for (code, lp, prio), rs in runs.items():
         ref = base.get(("split", prio))
         if code != HERE or ref is None:
             continue
-        f, g = figures(run), figures(ref)
+        f, g = median_figures(rs), median_figures(ref)
         print(f"{lp:<6} prio {prio:>2}: late {ratio(f['late'], g['late'])}, "
               f"p50 {ratio(f['p50_us'], g['p50_us'])}, p99 {ratio(f['p99_us'], g['p99_us'])}, "
               f"max {ratio(f['max_us'], g['max_us'])}, CPU "
               f"{ratio(f['cpu_total'], g['cpu_total'])}")  # fmt: skip
+
+
+def median_figures(runs: list[dict[str, Any]]) -> dict[str, float | None]:
+    each = [figures(r) for r in runs]
+    out: dict[str, float | None] = {}
+    for key in each[0]:
+        vals = [v for f in each if (v := f[key]) is not None]
+        out[key] = statistics.median(vals) if vals else None
+    return out
 
 
 if __name__ == "__main__":
