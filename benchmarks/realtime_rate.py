@@ -6,8 +6,10 @@ for ``--seconds`` (default 20) on the SIMUBF loop, once per combination of ``--l
 node) and ``--rt-priority`` (0 = default scheduling, N = the loop's nodes under SCHED_FIFO at
 N, see ``clid_ros/runtime/sched.py``), and prints for each:
 
-* the plant's **late answers** (a controller answer that missed its period: the plant held the
-  previous input) — count, fraction, longest run of consecutive ones;
+* the plant's **late answers** (a controller answer not there when the plant took the next
+  sample: the plant held the previous input) — count, fraction, longest run of consecutive
+  ones; for the loop node (where the answer is computed in the sampling thread, never late by
+  that rule) also its **overruns**: answers computed after the next sampling instant;
 * **latency per hop** from the sample instant (the plant's clock at sampling): to ``y``
   published and to the controller's answer at the plant (the plant's final status; ``n/a`` for
   code without it), to the sample at the estimator and to the estimate published (the
@@ -162,7 +164,7 @@ def figures(run: dict[str, Any]) -> dict[str, float | None]:
         "late": late, "late_fraction": None if late is None else late / run["samples"],
         "longest_held_run": plant.get("longest_held_run"),
         "p50_us": lat.get("p50_us"), "p99_us": lat.get("p99_us"), "max_us": lat.get("max_us"),
-        "answer_p99_us": answer.get("p99_us"),
+        "answer_p99_us": answer.get("p99_us"), "overruns": plant.get("overruns"),
         "cpu_total": sum(run["cpu"].values()),
     }  # fmt: skip
 
@@ -186,6 +188,11 @@ def report(label: str, run: dict[str, Any], fifo_refused: bool) -> None:
     print(f"late answers: {f['late']} of {run['samples']} ({100 * (f['late_fraction'] or 0):.2f} "
           f"%), held {held if held is not None else 'n/a'}, longest run "
           f"{f['longest_held_run'] if f['longest_held_run'] is not None else 'n/a'}")  # fmt: skip
+    if f["overruns"] is not None:
+        print(
+            f"overruns (answer computed after the next instant; the loop node applies it "
+            f"anyway): {f['overruns']} ({100 * f['overruns'] / run['samples']:.2f} %)"
+        )
     hops = plant.get("latency") or {}
     print(f"instant -> y published:        {_us(hops.get('sample'))}")
     print(f"instant -> answer at the plant: {_us(hops.get('answer'))}")
@@ -315,7 +322,8 @@ def main() -> None:
             print(f"{code.name:>6} {lp:<6} prio {prio:>2}: late {f['late']} "
                   f"({100 * (f['late_fraction'] or 0):.2f} %, run {f['longest_held_run']}), "
                   f"p50 {f['p50_us']:.0f} / p99 {f['p99_us']:.0f} / max {f['max_us']:.0f} us, "
-                  f"CPU {f['cpu_total']:.0f} %")  # fmt: skip
+                  f"CPU {f['cpu_total']:.0f} %"
+                  + ("" if f["overruns"] is None else f", overruns {f['overruns']}"))  # fmt: skip
     base = {(lp, prio): rs for (code, lp, prio), rs in runs.items() if code != HERE}
     if base:
         print(f"== ratios this code / {codes[1]} split (same priority; medians of the runs)")

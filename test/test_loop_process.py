@@ -3,14 +3,16 @@ process, over real DDS between real processes, publishing what the two nodes pub
 
 * lock-step: the signals on ``clid/y`` and ``clid/u`` are those of ``clid simulate`` bit for bit
   (with the plant holding a random 10 % of the answers too: ``u_applied`` and ``held`` as well);
-* real time: a run completes, no answer late at 10 Hz, so its estimate is the offline one, and
-  ``clid identify`` of its recording gives the live estimate;
+* real time: a run completes with no answer late (each is computed in the sampling thread), so
+  at 10 Hz its estimate is the offline one, and ``clid identify`` of its recording gives the
+  live estimate;
 * the launch plan: the loop node's wait counts are the subscriptions of the others.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -135,7 +137,8 @@ def test_realtime_loop_node_completes_and_its_recording_identifies_as_live(
     ref = offline_theta("fopdt_mpc", "setpoint", 0, res["algorithm"], samples=40)
     assert_allclose(res["theta"], ref, rtol=0, atol=1e-12)
     log = (tmp_path / "logs" / "loop.log").read_text()
-    assert "40 samples done (0 late answers, 0 held" in log, log
+    # the answer is computed before the next sample: never late, never held (overruns counted)
+    assert re.search(r"40 samples done \(0 late answers, 0 held, .*, \d+ overruns\)", log), log
     ident = subprocess.run([*run, "identify", str(bag), "--json"], capture_output=True,
                            text=True, timeout=120)  # fmt: skip
     assert ident.returncode == 0, ident.stderr

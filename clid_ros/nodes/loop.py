@@ -16,9 +16,14 @@ only ``clid/excitation``. ``clid launch --loop-process single`` starts it instea
   ``y(k)``, the controller answers, both are published and the plant advances: the order of
   :class:`clid_ros.core.closedloop.LoopStepper`, so the signals of ``clid simulate`` bit for bit.
 * **realtime**: the plant's sampler thread, at each instant ``t_k = t0 + k·T``: applies the
-  answer to ``y(k−1)`` — held and counted late (``late_u``) if it was computed after ``t_k``
-  (the loop overran its period) —, measures ``y(k)``, answers it with the excitation in effect at
-  ``t_k`` (the latest stamp ``≤ t_k``; the excitation node publishes ahead) and publishes both.
+  answer to ``y(k−1)``, measures ``y(k)``, answers it with the excitation in effect at ``t_k``
+  (the latest stamp ``≤ t_k``; the excitation node publishes ahead) and publishes both. The
+  plant node holds an answer that has not arrived when it takes the next sample (``late_u``);
+  here the answer is computed before the next sample is taken, so none is late by that rule —
+  the loop's own lateness is counted instead: ``overruns``, the samples whose answer was
+  computed after the next instant ``t_{k+1}`` (the period was missed; a real actuator would have
+  kept the previous command that much longer, the simulated plant does not see wall time), in
+  the status and the final log line, with the instant → answer latency.
 
 After the last sample the node stays up (as the controller node does; the plant node ends):
 its writers of ``clid/u`` and of the latched description must outlive their delivery.
@@ -28,6 +33,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -58,8 +64,10 @@ class LoopNode(PlantNode):
         self.x = ExcitationInput(self.mode == "realtime")
         self.u_encoder = wire.JointStateEncoder(wire.U_CHANNELS)
         self.described = False
-        #: real time: the answer to the last measurement, None when it came after its period
-        self._u_next: float | None = None
+        #: real time: the answer to the last measurement
+        self._u_next = math.nan
+        #: real time: answers computed after the next sampling instant (the loop overran)
+        self.overruns = 0
         self.pub_u = self.create_publisher(JointState, c.TOPIC_U, c.LOOP_QOS)
         self.pub_desc = self.create_publisher(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
         self.sub_x = self.create_subscription(JointState, c.TOPIC_X, self.on_x, c.LOOP_QOS,
@@ -85,6 +93,9 @@ class LoopNode(PlantNode):
 
     def _start_lockstep(self) -> None:
         self.pump()
+
+    def _status_extra(self) -> dict[str, Any]:
+        return {"overruns": self.overruns}
 
     def _apply_settings(self, names: list[str]) -> None:
         if "setpoint" in names:
@@ -142,18 +153,20 @@ class LoopNode(PlantNode):
         """One real-time sample (called with ``self._lock`` held, by the sampler thread)."""
         stamp = self.t0_ns + self.k * self.ts_ns
         if self.k > 0:
-            if self._u_next is None:
-                self.late_u += 1  # the answer to y(k-1) was computed after this instant
-                self.advance(math.nan, late=True)
-            else:
-                self.advance(self._u_next)
+            self.advance(self._u_next)  # computed in this thread before this sample: never late
         u_vals, y_vals = self.answer(self.x.at(stamp))
         done = time.time_ns()
-        self._u_next = u_vals[0] if done <= stamp + self.ts_ns else None
+        self._u_next = u_vals[0]
+        if done > stamp + self.ts_ns:
+            self.overruns += 1
         self.answer_delay.add(done - stamp)
         self.publish(stamp, u_vals, y_vals)
         self.sample_delay.add(time.time_ns() - stamp)
         self.k += 1
+        if 0 < self.samples <= self.k:
+            # at once, not one period later: the final status and log line come before the
+            # estimator's result (the node stays up, so nothing it published is cut off)
+            self.finish()
 
 
 def main(args: list[str] | None = None) -> int:

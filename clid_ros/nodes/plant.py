@@ -134,6 +134,10 @@ class PlantNode(Node):
     def _start_lockstep(self) -> None:
         self.publish_y(0)
 
+    def _status_extra(self) -> dict[str, Any]:
+        """More fields of the status (and the final log line)."""
+        return {}
+
     # -- helpers ----------------------------------------------------------------------------------
     def publish_y(self, stamp_ns: int) -> None:
         p = self.loop
@@ -149,10 +153,11 @@ class PlantNode(Node):
             )
 
     def finish(self) -> None:
+        extra = "".join(f", {v} {k}" for k, v in self._status_extra().items())
         self.get_logger().info(f"plant: {self.k} samples done ({self.late_u} late answers, "
                                f"{self.loop.held_answers} held, longest run "
                                f"{self.loop.longest_held_run}, {self.loop.nonfinite_u} "
-                               "non-finite u)")  # fmt: skip
+                               f"non-finite u{extra})")  # fmt: skip
         self.finished = True
         self.publish_status(final=True)
         self.done = self.EXIT_WHEN_FINISHED
@@ -167,6 +172,7 @@ class PlantNode(Node):
             "unexpected_u": self.unexpected_u, "bad_messages": self.decoder.bad,
             "t0_ns": self.t0_ns if self.rt_started else None,
             "loop_process": "single" if self.NODE_NAME == "loop" else "split",
+            **self._status_extra(),
         }  # fmt: skip
         if final and self.mode == "realtime":
             # per hop [µs]: the instant to y published (the sampler's wake-up), the instant to
