@@ -218,21 +218,25 @@ def has_loop_node(code: Path) -> bool:
 
 
 def find_max_rate(code: Path, args: argparse.Namespace, priority: int, lp: str) -> None:
-    """Bisect (on a log scale, to 5 %) the highest rate with no late answer."""
+    """Bisect (on a log scale, to 5 %) the highest rate with no late answer (and, for the loop
+    node, whose answers are never late, no overrun either: no answer computed after the next
+    sampling instant)."""
     lo, hi = args.min_rate, args.max_rate
     good: float | None = None
     while hi / lo > 1.05:
         mid = round((lo * hi) ** 0.5)
         f = figures(measure(code, args, mid, priority, lp))
-        ok = f["late"] == 0
-        print(f"   {mid:6.0f} Hz: {f['late']} late answers, p99 {f['p99_us']:.0f} us "
+        ok = f["late"] == 0 and not f["overruns"]
+        over = "" if f["overruns"] is None else f", {f['overruns']} overruns"
+        print(f"   {mid:6.0f} Hz: {f['late']} late answers{over}, p99 {f['p99_us']:.0f} us "
               f"-> {'ok' if ok else 'late'}", flush=True)  # fmt: skip
         if ok:
             lo, good = mid, mid
         else:
             hi = mid
+    what = "late answers" + (" or overruns" if lp == "single" else "")
     print(
-        f"== {code.name} {lp}, priority {priority}: highest rate with 0 late answers in "
+        f"== {code.name} {lp}, priority {priority}: highest rate with 0 {what} in "
         f"{args.seconds:g} s: " + (f"{good:.0f} Hz" if good else f"below {args.min_rate:g} Hz")
     )
 
