@@ -16,6 +16,7 @@ plant:
     wait_for_subscribers: 2
     wait_for_status_subscribers: 1
     realtime_start_delay: 0.0
+    hold_fraction: 0.0
 controller:
   ros__parameters:
     scenario: fopdt_mpc
