@@ -351,6 +351,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
     import tempfile
 
     from .core.identification import format_table
+    from .core.late import LATE_WARN_FRACTION
 
     if args.samples is not None and args.samples < 10:
         raise CliError(f"--samples must be >= 10, got {args.samples}")
@@ -387,6 +388,12 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if args.record:
         result["recording"] = str(Path(args.record).resolve())
         print(f"recorded to {args.record}", file=sys.stderr)
+    late = (result.get("late_answers") or {}).get("fraction")
+    if late is not None and late > LATE_WARN_FRACTION and args.loop_process == "split":
+        print(f"clid launch: {100 * late:.1f} % of the controller's answers were late; "
+              "--loop-process single steps the plant and the controller in one process "
+              "(none late, the loop is the control law at every sample)",
+              file=sys.stderr)  # fmt: skip
     if args.json:
         print(json.dumps(result, indent=None if args.compact else 2))
     else:
