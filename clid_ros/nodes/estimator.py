@@ -127,7 +127,8 @@ class EstimatorNode(Node):
         self.description_error: str | None = None
 
         # the first log call (rclpy sets up its /rosout path then: ~60 ms measured) and the
-        # kernel's loading (or compiling) happen now, before any subscription exists
+        # kernel's loading (or compiling: both entry points) happen now, before any subscription
+        # exists
         cfg = self.config
         self.get_logger().info(
             f"estimator {cfg.algorithm} na={cfg.na} nb={cfg.nb} d={cfg.d}; controller from "
@@ -137,8 +138,10 @@ class EstimatorNode(Node):
                 else "parameters"
             )
         )
-        Estimator(self.config, RST.of([0.0], [1.0], [0.0])).run(np.zeros(3), np.zeros(3),
-                                                                 np.zeros(3))  # fmt: skip
+        warm = Estimator(self.config, RST.of([0.0], [1.0], [0.0]))
+        warm.run(np.zeros(3), np.zeros(3), np.zeros(3))
+        warm.update(0.0, 0.0, 0.0, 0.0)  # the per-sample entry point loads apart (≈10 ms)
+        warm.std_devs()
         self.pub_model = self.create_publisher(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS)
         self.pub_theta = self.create_publisher(Float64MultiArray, c.TOPIC_THETA, c.OUTPUT_QOS)
         self.pub_pred = self.create_publisher(JointState, c.TOPIC_PREDICTION, c.OUTPUT_QOS)
