@@ -1,7 +1,8 @@
 """``clid``: offline and orchestration commands of clid_ros (see README, "Command line").
 
-Subcommands: ``simulate``, ``identify`` (this module); the ROS-facing ones (``launch``, ``replay``,
-``info``, ``report``, ``monitor``) are added by their own modules (:data:`EXTENSION_MODULES`).
+Subcommands: ``simulate``, ``identify``, ``rst`` (this module); the ROS-facing ones (``launch``,
+``replay``, ``info``, ``report``, ``monitor``) are added by their own modules
+(:data:`EXTENSION_MODULES`).
 Errors print one line ``clid <command>: error: …`` on stderr and exit with status 2 — usage
 errors too (:class:`OneLineParser`).
 """
@@ -307,6 +308,56 @@ def _sweep(
     return 0
 
 
+# -- rst -----------------------------------------------------------------------------------------
+
+PID_KEYS = ("kp", "ki", "kd", "tf", "ti", "td")
+
+
+def pid_gains(text: str) -> dict[str, float]:
+    """``--pid kp=2,ki=1,kd=0.1[,tf=0.01]`` → gains (argparse type: a one-line usage error).
+
+    Which keys a form takes is the core's check (:data:`clid_ros.core.pidforms.FORM_GAINS`)."""
+    gains: dict[str, float] = {}
+    for item in text.replace(" ", "").split(","):
+        key, sep, value = item.partition("=")
+        if not sep or key not in PID_KEYS:
+            raise argparse.ArgumentTypeError(
+                f"expected KEY=NUMBER items with KEY in {', '.join(PID_KEYS)}, got {item!r}"
+            )
+        if key in gains:
+            raise argparse.ArgumentTypeError(f"{key} given twice")
+        try:
+            gains[key] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{key}: not a number: {value!r}") from None
+    return gains
+
+
+def rst_flags(rst: RST) -> str:
+    """``--R=… --S=… --T=…`` as ``clid identify`` parses them (:func:`parse_poly`); ``repr``
+    floats round-trip exactly, and ``--R=`` keeps a leading minus sign from reading as a flag."""
+    return " ".join(
+        f"--{name}=" + ",".join(repr(float(c)) for c in getattr(rst, name)) for name in "RST"
+    )
+
+
+def cmd_rst(args: argparse.Namespace) -> int:
+    from .core.pidforms import PidForm
+
+    try:
+        pid = PidForm.of(args.form, sample_time=args.sample_time,
+                         derivative_on=args.derivative_on, **args.pid)  # fmt: skip
+    except ParameterError as exc:
+        first = str(exc).split(" ", 1)[0]
+        flag = {"form": "--form", "sample_time": "--sample-time"}.get(first, "--pid")
+        raise CliError(f"{flag}: {exc}") from exc
+    if args.json:
+        print(json.dumps(pid.as_dict()))
+    else:
+        print(rst_flags(pid.to_rst()))
+    return 0
+
+
 # -- entry point ---------------------------------------------------------------------------------
 
 Command = Callable[[argparse.Namespace], int]
@@ -357,6 +408,19 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--compact", action="store_true", help="JSON on one line")
     handlers["identify"] = cmd_identify
+
+    p = sub.add_parser("rst", help="the exact RST of a PID given by its gains and form")
+    p.add_argument("--pid", required=True, type=pid_gains, metavar="KEY=V,…",
+                   help="gains: kp,ki,kd[,tf] (form ideal: kp,ti,td[,tf])")  # fmt: skip
+    p.add_argument("--form", required=True,
+                   choices=["control_toolbox", "control_toolbox_legacy", "parallel_tustin",
+                            "ideal"])  # fmt: skip
+    p.add_argument("--sample-time", required=True, type=float, metavar="DT",
+                   help="sample time [s]")  # fmt: skip
+    p.add_argument("--derivative-on", choices=["error", "measurement"], default="error",
+                   help="the D term acts on e = r - y or on -y (default error)")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    handlers["rst"] = cmd_rst
 
     for extension in _extensions():
         extension(sub, handlers)
