@@ -16,8 +16,9 @@ form has one, as a freshly reset controller does).
 Forms (``FORMS``):
 
 * ``control_toolbox`` — ``control_toolbox::Pid::compute_command`` of ros-controls/control_toolbox,
-  file ``control_toolbox/src/pid.cpp`` (the PID of ros2_controllers' ``pid_controller``), as on
-  its master branch and on the jazzy branch with ``antiwindup_strategy`` ``none``,
+  file ``control_toolbox/src/pid.cpp`` (the PID of ros2_controllers' ``pid_controller``; read at
+  master e274281 and jazzy 05de3c6), as on its master branch and on the jazzy branch with
+  ``antiwindup_strategy`` ``none``,
   ``conditional_integration`` or ``back_calculation``: the derivative error is
   ``d_error_ = (error − p_error_last_)/dt_s`` with ``p_error_last_`` the previous error (0 after
   ``reset()``); the command is ``cmd_unsat_ = p_term + i_term_ + d_term`` with
