@@ -295,3 +295,25 @@ def test_cli_rst_process() -> None:
     np.testing.assert_allclose([float(c) for c in flags["--R"].split(",")], r_closed, rtol=1e-14)
     assert [float(c) for c in flags["--S"].split(",")] == [1.0, -1.0]
     assert flags["--T"] == flags["--R"]
+
+
+@pytest.mark.property
+@given(
+    kp=st.floats(min_value=-50.0, max_value=50.0).filter(lambda v: abs(v) > 1e-3),
+    ti=st.one_of(st.just(math.inf), st.floats(min_value=1e-2, max_value=100.0)),
+    td=st.one_of(st.just(0.0), st.floats(min_value=1e-4, max_value=1.0)),
+    tf=st.one_of(st.just(0.0), st.floats(min_value=1e-4, max_value=1.0)),
+    dt=st.floats(min_value=1e-3, max_value=0.5),
+    derivative_on=st.sampled_from(["error", "measurement"]),
+    seed=st.integers(0, 2**16),
+)
+def test_property_ideal_is_parallel_tustin_of_its_gains(
+    kp: float, ti: float, td: float, tf: float, dt: float, derivative_on: str, seed: int
+) -> None:
+    r, y = signals(seed, 120)
+    rst = pid_rst("ideal", sample_time=dt, derivative_on=derivative_on, kp=kp, ti=ti, td=td,
+                  tf=tf)  # fmt: skip
+    ki = 0.0 if math.isinf(ti) else kp / ti
+    u_ref = reference_pid("parallel_tustin", r, y, kp=kp, ki=ki, kd=kp * td, tf=tf, dt=dt,
+                          derivative_on=derivative_on)  # fmt: skip
+    assert_same(rst_run(rst, r, y), u_ref)
