@@ -43,6 +43,8 @@ from .core.estimators import (
     default_schedule,
 )
 from .core.excitation import HARMONIC_GRIDS
+from .core.pidforms import DERIVATIVE_ON as PID_DERIVATIVE_ON
+from .core.pidforms import FORMS as PID_FORMS
 from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
 from .runtime.sched import MAX_PRIORITY
 
@@ -424,6 +426,21 @@ class EstimatorSettings:
     rst_T: list[float] | None = _unset(
         "rst.T", "float[]", "controller T when controller_source = parameters"
     )
+    controller_type: str = setting(
+        "controller_type", "str", "rst", "controller_source = parameters: rst (rst.R/S/T) or "
+        "pid (pid.* gains in the form pid.form, turned into R, S, T at sample_time)",
+        choices=("rst", "pid"))  # fmt: skip
+    pid_kp: float | None = _unset("pid.kp", "float", "PID kp (controller_type = pid)")
+    pid_ki: float | None = _unset("pid.ki", "float", "PID ki (parallel forms)")
+    pid_kd: float | None = _unset("pid.kd", "float", "PID kd (parallel forms)")
+    pid_tf: float | None = _unset("pid.tf", "float", "PID derivative filter time constant [s]")
+    pid_ti: float | None = _unset("pid.ti", "float", "PID integral time [s] (form ideal)")
+    pid_td: float | None = _unset("pid.td", "float", "PID derivative time [s] (form ideal)")
+    pid_form: str = setting("pid.form", "str", "control_toolbox",
+                            "PID form: " + " | ".join(PID_FORMS), choices=PID_FORMS)  # fmt: skip
+    pid_derivative_on: str = setting("pid.derivative_on", "str", "error",
+                                     "PID derivative on: error | measurement",
+                                     choices=PID_DERIVATIVE_ON)  # fmt: skip
     y_source: str = setting("y_source", "str", "plant",
                             "where y comes from: plant (clid/y, paired by stamp) | controller "
                             "(the 'y' channel of clid/u: one subscription less)",

@@ -66,6 +66,9 @@ estimator:
     filter_after: -1
     injection: ''
     controller_source: topic
+    controller_type: rst
+    pid.form: control_toolbox
+    pid.derivative_on: error
     y_source: plant
     sample_time: 0.0
     samples: 1024

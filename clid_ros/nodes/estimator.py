@@ -39,6 +39,7 @@ from ..core.estimators import Estimator, EstimatorConfig
 from ..core.identification import result_dict
 from ..core.late import late_answer_warning
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
+from ..core.pidforms import pid_rst
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult, validation_channels
@@ -235,19 +236,32 @@ class EstimatorNode(Node):
 
     # -- controller ---------------------------------------------------------------------------
     def _controller_from_params(self) -> None:
+        """``controller_source: parameters``: the RST from ``rst.*``, or (``controller_type:
+        pid``) from the PID's ``pid.*`` gains in ``pid.form`` (:mod:`clid_ros.core.pidforms`,
+        at ``sample_time``)."""
         s = self.settings
-        R, S, T = s.rst_R, s.rst_S, s.rst_T
-        if R is None or S is None:
-            self.fail("controller_source is 'parameters' but rst.R / rst.S are not set")
-            return
         if not self.settings.sample_time:
             self.fail("controller_source is 'parameters': set sample_time too")
             return
-        try:
-            rst = RST.of(list(R), list(S), None if T is None else list(T))
-        except ClidError as exc:
-            self.fail(f"invalid controller parameters: {exc}")
-            return
+        if s.controller_type == "pid":
+            gains = {name: v for name in ("kp", "ki", "kd", "tf", "ti", "td")
+                     if (v := getattr(s, f"pid_{name}")) is not None}  # fmt: skip
+            try:
+                rst = pid_rst(s.pid_form, sample_time=s.sample_time,
+                              derivative_on=s.pid_derivative_on, **gains)  # fmt: skip
+            except ClidError as exc:
+                self.fail(f"invalid PID parameters: {exc}")
+                return
+        else:
+            R, S, T = s.rst_R, s.rst_S, s.rst_T
+            if R is None or S is None:
+                self.fail("controller_source is 'parameters' but rst.R / rst.S are not set")
+                return
+            try:
+                rst = RST.of(list(R), list(S), None if T is None else list(T))
+            except ClidError as exc:
+                self.fail(f"invalid controller parameters: {exc}")
+                return
         self.start(rst, self.settings.injection or "setpoint", self.settings.sample_time)
 
     def on_description(self, msg: String) -> None:
