@@ -193,6 +193,12 @@ class PlantStep:
     def output(self) -> float:
         return self.plant.output()
 
+    def measure(self) -> tuple[float, float, float]:
+        """What the plant says at a sample instant, the values of ``clid/y``
+        (:data:`clid_ros.wire.Y_CHANNELS`): ``y(t)``, the input applied over the period that
+        ended at ``t``, and 1.0 when that was an earlier input (held), else 0.0."""
+        return self.plant.output(), self.u_last, float(self.held)
+
     def advance(self, u: float, *, late: bool = False) -> bool:
         """Apply ``u`` and advance one sample; True when ``u`` was non-finite and the previous
         input was held instead.
@@ -237,11 +243,9 @@ class LoopStepper:
 
     def step(self) -> tuple[float, float, float, float, float, float]:
         """Advance one sample; returns ``(r(t), u(t), y(t), x(t), u_applied(t), held(t))``."""
-        p = self.plant
-        applied, held = p.u_last, float(p.held)  # over the period that ends now
-        y = p.output()
+        y, applied, held = self.plant.measure()
         a = self.control.answer(y, self.setup.excitation.next())
-        p.advance(a.u)
+        self.plant.advance(a.u)
         return a.r, a.u, a.y, a.x, applied, held
 
 

@@ -81,6 +81,8 @@ FORM_GAINS = {
     "parallel_tustin": ("kp", "ki", "kd", "tf"),
     "ideal": ("kp", "ti", "td", "tf"),
 }
+#: every gain some form takes (a node's ``pid.*`` parameters)
+GAINS = tuple(dict.fromkeys(g for gains in FORM_GAINS.values() for g in gains))
 
 _DELTA = np.array([1.0, -1.0])
 _ONE = np.array([1.0])

@@ -39,6 +39,7 @@ from ..core.estimators import Estimator, EstimatorConfig
 from ..core.identification import result_dict
 from ..core.late import late_answer_warning
 from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
+from ..core.pidforms import GAINS as PID_GAINS
 from ..core.pidforms import pid_rst
 from ..core.poly import RST
 from ..core.scenarios import scenario_spec
@@ -244,7 +245,7 @@ class EstimatorNode(Node):
             self.fail("controller_source is 'parameters': set sample_time too")
             return
         if s.controller_type == "pid":
-            gains = {name: v for name in ("kp", "ki", "kd", "tf", "ti", "td")
+            gains = {name: v for name in PID_GAINS
                      if (v := getattr(s, f"pid_{name}")) is not None}  # fmt: skip
             try:
                 rst = pid_rst(s.pid_form, sample_time=s.sample_time,

@@ -106,9 +106,8 @@ class LoopNode(PlantNode):
     def answer(self, x: float) -> tuple[tuple[float, ...], tuple[float, float, float]]:
         """Measure ``y`` and answer it (:class:`ControllerStep`): the ``clid/u`` values and the
         ``clid/y`` values (``y``, the input applied over the period that ended now, held)."""
-        p = self.loop
-        applied, held = p.u_last, float(p.held)
-        a = self.control.answer(p.output(), x)
+        y, applied, held = self.loop.measure()
+        a = self.control.answer(y, x)
         if self.control.held:
             self.get_logger().warning(
                 f"non-finite measurement y at sample {self.k}: holding the previous output"

@@ -140,8 +140,7 @@ class PlantNode(Node):
 
     # -- helpers ----------------------------------------------------------------------------------
     def publish_y(self, stamp_ns: int) -> None:
-        p = self.loop
-        self.pub_y.publish(self.encoder.encode(stamp_ns, (p.output(), p.u_last, float(p.held))))
+        self.pub_y.publish(self.encoder.encode(stamp_ns, self.loop.measure()))
 
     def advance(self, u: float, late: bool = False) -> None:
         """The core's plant step (:class:`clid_ros.core.closedloop.PlantStep`: a non-finite u,
