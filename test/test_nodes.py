@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from clid_ros import wire
 from clid_ros.cli import build_parser
 from clid_ros.core.closedloop import simulate
 from clid_ros.core.estimators import Estimator, EstimatorConfig, identify
@@ -485,6 +486,9 @@ def test_params_file_alone_runs_every_scenario(tmp_path: Path, scenario: str) ->
     procs = {}
     with probe() as pr:
         pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+        status_topics = [wire.status_topic(n) for n in ("plant", "estimator")]
+        for topic in status_topics:
+            pr.subscribe(String, topic, c.LATCHED_QOS)
         try:
             for node in ("plant", "controller", "excitation", "estimator"):
                 fh = open(tmp_path / f"{node}.log", "wb")  # noqa: SIM115 - the child owns it
@@ -500,7 +504,14 @@ def test_params_file_alone_runs_every_scenario(tmp_path: Path, scenario: str) ->
                         raise AssertionError(f"{node} exited with {proc.returncode}:\n{log}")
                 return bool(pr.got(c.TOPIC_RESULT))
 
-            pr.wait_for(done, 120, f"the estimator's result of {scenario}")
+            try:
+                pr.wait_for(done, 120, f"the estimator's result of {scenario}")
+            except AssertionError as exc:  # say where the loop stopped: every node's log
+                logs = "".join(f"\n--- {n}.log ---\n" + (tmp_path / f"{n}.log").read_text()[-3000:]
+                               for n in procs)  # fmt: skip
+                logs += "".join(f"\n--- last {t} ---\n{pr.got(t)[-1].data if pr.got(t) else None}"
+                                for t in status_topics)  # fmt: skip
+                raise AssertionError(f"{exc}{logs}") from None
             res = pr.json_results(c.TOPIC_RESULT)[-1]
         finally:
             for proc in procs.values():
