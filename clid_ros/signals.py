@@ -137,7 +137,7 @@ def message_class(type_name: str, what: str = "message type") -> type:
         raise SignalError(f"{what}: message type {type_name} is not installed") from None
     if not hasattr(cls, "SLOT_TYPES"):
         raise SignalError(f"{what}: {type_name} is not a ROS message type")
-    return cls  # type: ignore[no-any-return]
+    return cls
 
 
 def _type_name(namespaced: Any) -> str:
@@ -293,6 +293,7 @@ class BoundSignal:
         from rosidl_parser import definition as d
 
         t = _slot(type(holder), step.field)
+        assert t is not None  # bind() checked the path
         vt = t.value_type
         if isinstance(vt, d.NamespacedType):
             return message_class(_type_name(vt))
@@ -312,8 +313,8 @@ def bind(spec: SignalSpec | str, type_name: str | None = None, what: str = "sign
         spec = parse_spec(spec, what)
     tname = spec.type_name or type_name
     if tname is None:
-        raise SignalError(f"{what} {spec.text!r}: the message type is unknown "
-                          "(no publisher advertises it yet; give TOPIC:PATH@pkg/msg/Type)")  # fmt: skip
+        raise SignalError(f"{what} {spec.text!r}: the message type is unknown (no publisher "
+                          "advertises it yet; give TOPIC:PATH@pkg/msg/Type)")  # fmt: skip
     cls = message_class(tname, f"{what} {spec.text!r}")
 
     def bad(reason: str) -> SignalError:
