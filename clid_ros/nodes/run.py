@@ -13,6 +13,10 @@ import sys
 from types import FrameType
 
 NODES = ("plant", "controller", "loop", "excitation", "estimator", "recorder", "player")
+#: the example robot (issue 12), a loop that is not clid's: name -> module of clid_ros.examples
+EXAMPLE_MODULES = {"example_joints": "joints", "example_pid": "pid_controller",
+                   "example_base": "mobile_base"}  # fmt: skip
+EXAMPLES = tuple(EXAMPLE_MODULES)
 
 
 def _quiet_exit(signum: int, frame: FrameType | None) -> None:
@@ -20,11 +24,15 @@ def _quiet_exit(signum: int, frame: FrameType | None) -> None:
 
 
 def run(name: str) -> int:
-    if name not in NODES:
-        print(f"unknown node {name!r}; expected one of {', '.join(NODES)}", file=sys.stderr)
+    if name not in NODES and name not in EXAMPLES:
+        print(f"unknown node {name!r}; expected one of {', '.join(NODES + EXAMPLES)}",
+              file=sys.stderr)  # fmt: skip
         return 2
     signal.signal(signal.SIGINT, _quiet_exit)
-    module = importlib.import_module(f"clid_ros.nodes.{name}")
+    if name in EXAMPLES:
+        module = importlib.import_module(f"clid_ros.examples.{EXAMPLE_MODULES[name]}")
+    else:
+        module = importlib.import_module(f"clid_ros.nodes.{name}")
     return int(module.main())
 
 
@@ -54,6 +62,18 @@ def recorder() -> int:
 
 def player() -> int:
     return run("player")
+
+
+def example_joints() -> int:
+    return run("example_joints")
+
+
+def example_pid() -> int:
+    return run("example_pid")
+
+
+def example_base() -> int:
+    return run("example_base")
 
 
 if __name__ == "__main__":
