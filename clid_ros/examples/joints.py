@@ -62,13 +62,19 @@ class JointsNode(Node):
         rate = d(self, "rate", 100.0, "sample rate [Hz]; T = round(1e9/rate) ns")
         self.noise = float(d(self, "noise", 0.01, "std of the velocity measurement noise"))
         seed = d(self, "seed", 0, "seed of the measurement noise")
-        command_topic = d(self, "command_topic", "/effort_controller/commands",
-                          "effort commands in (std_msgs/Float64MultiArray, one per joint)")
+        command_topic = d(
+            self,
+            "command_topic",
+            "/effort_controller/commands",
+            "effort commands in (std_msgs/Float64MultiArray, one per joint)",
+        )
         state_topic = d(self, "state_topic", "/joint_states", "sensor_msgs/JointState out")
         self.names = nu.check_names("joints", names)
         if len(inertia) != len(self.names) or len(damping) != len(self.names):
-            raise ParameterError(f"inertia and damping must have one value per joint "
-                                 f"({len(self.names)}), got {len(inertia)} and {len(damping)}")
+            raise ParameterError(
+                f"inertia and damping must have one value per joint "
+                f"({len(self.names)}), got {len(inertia)} and {len(damping)}"
+            )
         if not (np.isfinite(self.noise) and self.noise >= 0.0):
             raise ParameterError(f"noise must be finite and >= 0, got {self.noise!r}")
         if seed < 0:

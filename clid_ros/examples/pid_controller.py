@@ -102,8 +102,12 @@ class PidNode(Node):
                                      f"({', '.join(TWIST_AXES)})")  # fmt: skip
         state_topic = d(self, "state_topic", state_topic, "measured state in")
         command_topic = d(self, "command_topic", command_topic, "command out")
-        reference_topic = d(self, "reference_topic", reference_topic,
-                            "reference in (std_msgs/Float64MultiArray, one value per dof)")
+        reference_topic = d(
+            self,
+            "reference_topic",
+            reference_topic,
+            "reference in (std_msgs/Float64MultiArray, one value per dof)",
+        )
         rate = d(self, "rate", rate, "nominal rate [Hz]: dt = 1/rate for the first state")
         nu.check_rate(rate)
         self.first_dt = 1.0 / rate
@@ -135,8 +139,10 @@ class PidNode(Node):
         gains = ", ".join(
             f"{n} p={p.kp} i={p.ki} d={p.kd}" for n, p in zip(self.dofs, self.pids, strict=True)
         )
-        self.get_logger().info(f"PID ({self.interface}) of {self.dofs}: {state_topic} → "
-                               f"{command_topic}, reference {reference_topic}; gains {gains}")  # fmt: skip
+        self.get_logger().info(
+            f"PID ({self.interface}) of {self.dofs}: {state_topic} → {command_topic}, "
+            f"reference {reference_topic}; gains {gains}"
+        )
 
     # -- parameters -----------------------------------------------------------------------------
     def check_gains(self) -> None:
