@@ -136,12 +136,12 @@ class PidNode(Node):
         self.create_subscription(Float64MultiArray, reference_topic, self.on_reference, nu.QOS)
         self.status = nu.Status(self, self.status_fields)
         self.create_timer(5.0, self.warn.flush)
-        gains = ", ".join(
+        gain_text = ", ".join(
             f"{n} p={p.kp} i={p.ki} d={p.kd}" for n, p in zip(self.dofs, self.pids, strict=True)
         )
         self.get_logger().info(
             f"PID ({self.interface}) of {self.dofs}: {state_topic} → {command_topic}, "
-            f"reference {reference_topic}; gains {gains}"
+            f"reference {reference_topic}; gains {gain_text}"
         )
 
     # -- parameters -----------------------------------------------------------------------------
