@@ -112,6 +112,31 @@ def test_pid_is_control_toolbox_difference_equation(seed: int) -> None:
     assert float(np.max(np.abs(u - ref))) <= 1e-12 * scale
 
 
+@pytest.mark.parametrize(
+    ("dof", "model", "index", "dt", "roots"),
+    [
+        ("shoulder", JointModel([0.5], [1.0], 0.01), 0, 0.01, [0.97993258, 0.92106078]),
+        ("elbow", JointModel([0.2], [0.5], 0.01), 0, 0.01, [0.97489436, 0.90165520]),
+        ("linear_x", BaseModel(0.3, 0.2, 1.0, 0.9, 0.02), 0, 0.02, [0.94350192, 0.86301904]),
+        ("angular_z", BaseModel(0.3, 0.2, 1.0, 0.9, 0.02), 1, 0.02, [0.89167886, 0.84186591]),
+    ],
+)
+def test_default_gains_closed_loop_roots(dof: str, model: Any, index: int, dt: float,
+                                         roots: list[float]) -> None:  # fmt: skip
+    """The roots example_pid's docstring and the README state for its default gains: A S + B R
+    of the exact model and control_toolbox's RST (pidforms), all inside the unit circle."""
+    from clid_ros.examples.pid_controller import DEFAULT_GAINS
+
+    kp, ki, kd = DEFAULT_GAINS[dof]
+    rst = pid_rst("control_toolbox", kp=kp, ki=ki, kd=kd, sample_time=dt)
+    a, b0 = float(model.a[index]), float(model.b0[index])
+    AS, BR = np.convolve([1.0, -a], rst.S), np.convolve([0.0, b0], rst.R)  # in powers of q⁻¹
+    n = max(AS.size, BR.size)
+    char = np.trim_zeros(np.pad(AS, (0, n - AS.size)) + np.pad(BR, (0, n - BR.size)), "b")
+    got = np.sort_complex(np.roots(char))[::-1]  # z^deg char(z⁻¹): the same coefficients
+    assert_allclose(got, roots, atol=5e-9)
+
+
 # -- over DDS -----------------------------------------------------------------------------------
 
 

@@ -28,17 +28,18 @@ The interface chooses the defaults of the topics, ``dof_names`` and ``rate``; a 
 sets wins. Gains ``gains.<dof>.p``, ``gains.<dof>.i``, ``gains.<dof>.d`` (runtime-changeable; a
 change keeps the integral, as ``control_toolbox``'s ``set_gains`` does). Defaults
 (:data:`DEFAULT_GAINS`, ``p = 1, i = d = 0`` for other names) checked on the exact discrete
-models of :mod:`clid_ros.examples.models` (closed loop ``A S + B R`` with ``S = 1 − q⁻¹``,
-``R = kp (1 − q⁻¹) + ki dt q⁻¹ + (kd/dt)(1 − q⁻¹)²``, ``A = 1 − a q⁻¹``, ``B = b0 q⁻¹``): its roots
+models of :mod:`clid_ros.examples.models`: the closed-loop polynomial ``A S + B R`` with
+``A = 1 − a q⁻¹``, ``B = b0 q⁻¹``, ``S = 1 − q⁻¹``,
+``R = kp (1 − q⁻¹) + ki dt q⁻¹ + (kd/dt)(1 − q⁻¹)²`` (d = 0: degree 2) has the roots
 
-* shoulder ``p = 4, i = 8`` at 100 Hz: ``0.97993258, 0.92106078`` (and 0), real, stable;
-* elbow ``p = 2, i = 5`` at 100 Hz: ``0.97489436, 0.90165520`` (and 0);
-* linear_x ``p = 2, i = 6`` at 50 Hz: ``0.94350192, 0.86301904`` (and 0);
-* angular_z ``p = 2, i = 10`` at 50 Hz: ``0.89167886, 0.84186591`` (and 0).
+* shoulder ``p = 4, i = 8`` at 100 Hz: ``0.97993258, 0.92106078`` (time constants 0.49, 0.12 s);
+* elbow ``p = 2, i = 5`` at 100 Hz: ``0.97489436, 0.90165520`` (0.39, 0.097 s);
+* linear_x ``p = 2, i = 6`` at 50 Hz: ``0.94350192, 0.86301904`` (0.34, 0.14 s);
+* angular_z ``p = 2, i = 10`` at 50 Hz: ``0.89167886, 0.84186591`` (0.17, 0.12 s);
 
-Each slow root nearly cancels the PI zero ``1 − ki dt/kp`` of ``R`` (0.98, 0.975, 0.94, 0.90),
-so a reference step is followed without oscillation and within 0.2 % overshoot; the fast root
-sets the speed (time constants 0.12, 0.10, 0.14, 0.12 s).
+all real and inside the unit circle. Each slow root nearly cancels the zero ``1 − ki dt/kp`` of
+``R`` (0.98, 0.975, 0.94, 0.90), so a reference step is followed without oscillation (overshoot
+below 0.2 %) at the speed of the fast root.
 
 Bad input is counted on ``~/status`` (std_msgs/String JSON, every second), logged once then at
 a rate, and never fatal: a reference of the wrong length or with a non-finite value
