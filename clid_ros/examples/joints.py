@@ -87,7 +87,7 @@ class JointsNode(Node):
         self.bad_commands = 0
         self.warn = c.LogLimiter(self.get_logger().warning)
         self.pub = self.create_publisher(JointState, state_topic, nu.QOS)
-        self.create_subscription(Float64MultiArray, command_topic, self.on_command, nu.QOS)
+        self.create_subscription(Float64MultiArray, command_topic, self.on_command, nu.SUB_QOS)
         self.status = nu.Status(self, self.status_fields)
         self.create_timer(5.0, self.warn.flush)
         self.sampler = Sampler(period_ns, self.on_instant)

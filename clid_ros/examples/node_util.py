@@ -15,8 +15,13 @@ from ..core.errors import ParameterError
 from ..nodes import common as c
 from .models import FloatArray
 
-#: reliable, volatile, depth 10: rclpy's default profile (ros2_control's topics use it too)
+#: publishers: reliable, volatile, depth 10 (rclpy's default profile; ros2_control's too)
 QOS = 10
+#: subscriptions: the same with a deeper reader history, so that a node stalled for up to 100
+#: samples on a loaded machine takes every message late rather than losing some (with depth 10
+#: the PID lost states, seen 1 run in 3 at load 5 on 2 cores); depth is no QoS-compatibility
+#: criterion, any publisher of the same reliability and durability matches
+SUB_QOS = 100
 
 
 def declare(node: Node, name: str, default: Any, description: str, *,

@@ -45,7 +45,8 @@ Bad input is counted on ``~/status`` (std_msgs/String JSON, every second), logge
 a rate, and never fatal: a reference of the wrong length or with a non-finite value
 (``bad_references``: ignored, the previous one stays); a state message without one of the dofs,
 with a non-finite value, or whose stamp is not after the previous one (``bad_states``: no
-command for it, the robot holds the previous one).
+command for it, the robot holds the previous one). A state more than 1.5 nominal periods after
+the previous one (states missed) is answered with that ``dt`` and counted (``gaps``).
 """
 
 from __future__ import annotations
@@ -127,14 +128,15 @@ class PidNode(Node):
         self.states = 0
         self.bad_states = 0
         self.bad_references = 0
+        self.gaps = 0
         self.warn = c.LogLimiter(self.get_logger().warning)
         if self.interface == "joint":
             self.pub = self.create_publisher(Float64MultiArray, command_topic, nu.QOS)
-            self.create_subscription(JointState, state_topic, self.on_joint_state, nu.QOS)
+            self.create_subscription(JointState, state_topic, self.on_joint_state, nu.SUB_QOS)
         else:
             self.pub = self.create_publisher(Twist, command_topic, nu.QOS)
-            self.create_subscription(Odometry, state_topic, self.on_odometry, nu.QOS)
-        self.create_subscription(Float64MultiArray, reference_topic, self.on_reference, nu.QOS)
+            self.create_subscription(Odometry, state_topic, self.on_odometry, nu.SUB_QOS)
+        self.create_subscription(Float64MultiArray, reference_topic, self.on_reference, nu.SUB_QOS)
         self.status = nu.Status(self, self.status_fields)
         self.create_timer(5.0, self.warn.flush)
         gain_text = ", ".join(
@@ -211,6 +213,8 @@ class PidNode(Node):
         else:
             self.bad_state(f"stamp {stamp_ns} ns not after the previous {self.prev_stamp} ns")
             return
+        if dt > 1.5 * self.first_dt:
+            self.gaps += 1  # states missed (the PID integrates over the whole dt)
         self.prev_stamp = stamp_ns
         self.states += 1
         u = [p.compute(r - v, dt) for p, r, v in zip(self.pids, self.reference, y, strict=True)]
@@ -225,13 +229,15 @@ class PidNode(Node):
 
     def status_fields(self) -> dict[str, object]:
         return {
-            "node": NODE_NAME, "states": self.states, "bad_states": self.bad_states,
+            "node": NODE_NAME, "states": self.states, "gaps": self.gaps,
+            "bad_states": self.bad_states,
             "bad_references": self.bad_references, "reference": self.reference,
         }  # fmt: skip
 
     def destroy_node(self) -> None:
         f = self.status_fields()
-        self.get_logger().info(f"{f['states']} states answered, {f['bad_states']} bad states, "
+        self.get_logger().info(f"{f['states']} states answered, {f['gaps']} gaps, "
+                               f"{f['bad_states']} bad states, "
                                f"{f['bad_references']} bad references")  # fmt: skip
         self.status.publish()
         super().destroy_node()
