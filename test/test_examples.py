@@ -314,17 +314,22 @@ def test_twist_loop_over_dds_converges(ros_env: None, tmp_path: Path) -> None:
 @pytest.mark.ros
 def test_bad_commands_and_references_are_counted_never_fatal(ros_env: None,
                                                              tmp_path: Path) -> None:  # fmt: skip
-    """Wrong length and NaN commands (simulator) and references (PID), a state without a dof
-    (PID): counted on ~/status, ignored; a valid command afterwards is applied; clean exit."""
+    """Wrong length and NaN commands (simulator) and references (PID); states without a dof,
+    with a stamp not after the previous one, with a NaN (PID): counted on ~/status, ignored;
+    the PID takes each dof's velocity by joint name; a valid command afterwards is applied;
+    clean exit."""
     logs = [tmp_path / "joints.log", tmp_path / "pid.log"]
     with probe() as pr:
         pr.subscribe(JointState, "/joint_states", QOS)
+        pr.subscribe(Float64MultiArray, "/other_commands", QOS)
         pr.subscribe(String, "/example_joints/status", c.LATCHED_QOS)
         pr.subscribe(String, "/example_pid/status", c.LATCHED_QOS)
-        # the PID listens to its own state topic here (no loop: the simulator gets only ours)
+        # the PID on its own topics here (no loop: the simulator gets only our commands)
         procs = [start_node("example_joints", log=logs[0]),
                  start_node("example_pid", "state_topic:=/other_states",
                             "command_topic:=/other_commands", log=logs[1])]  # fmt: skip
+        pid_status = lambda: status_of(pr, "/example_pid/status")  # noqa: E731
+        answers = lambda: [list(m.data) for m in pr.got("/other_commands")]  # noqa: E731
         try:
             cmd_pub = pr.publisher(Float64MultiArray, "/effort_controller/commands", QOS)
             ref_pub = pr.publisher(Float64MultiArray, "/pid_controller/reference", QOS)
@@ -335,13 +340,23 @@ def test_bad_commands_and_references_are_counted_never_fatal(ros_env: None,
             for data in ([1.0], [math.nan, 0.0], [1.0, 2.0, 3.0]):
                 cmd_pub.publish(Float64MultiArray(data=data))
                 ref_pub.publish(Float64MultiArray(data=data))
-            missing = JointState(name=["shoulder"], velocity=[0.0])
-            st_pub.publish(missing)
+
+            def state(sec: int, names: list[str], velocity: list[float]) -> JointState:
+                m = JointState(name=names, velocity=velocity)
+                m.header.stamp.sec = sec
+                return m
+
+            st_pub.publish(state(0, ["shoulder"], [0.0]))  # no elbow
+            st_pub.publish(state(1, ["elbow", "shoulder"], [0.3, 0.1]))  # by name
+            st_pub.publish(state(1, ["shoulder", "elbow"], [0.0, 0.0]))  # stamp not after
+            st_pub.publish(state(2, ["shoulder", "elbow"], [math.nan, 0.0]))
+            st_pub.publish(state(3, ["shoulder", "elbow"], [0.0, 0.0]))  # 2 s later: a gap
             wait(pr, lambda: status_of(pr, "/example_joints/status").get("bad_commands") == 3,
                  5.0, "3 bad commands counted", logs)  # fmt: skip
-            wait(pr, lambda: status_of(pr, "/example_pid/status").get("bad_references") == 3
-                 and status_of(pr, "/example_pid/status").get("bad_states") == 1,
-                 5.0, "3 bad references and 1 bad state counted", logs)  # fmt: skip
+            wait(pr, lambda: pid_status().get("bad_references") == 3
+                 and pid_status().get("bad_states") == 3 and pid_status().get("gaps") == 1,
+                 5.0, "3 bad references, 3 bad states, 1 gap counted", logs)  # fmt: skip
+            wait(pr, lambda: len(answers()) >= 2, 5.0, "the PID's answers", logs)
             cmd_pub.publish(Float64MultiArray(data=[0.25, -0.5]))
             wait(pr, lambda: any(list(m.effort) == [0.25, -0.5]
                                  for m in pr.got("/joint_states")),
@@ -350,7 +365,10 @@ def test_bad_commands_and_references_are_counted_never_fatal(ros_env: None,
             codes = [stop(p) for p in procs]
     assert codes == [0, 0], log_tails(logs)
     assert "bad effort command (1 values, expected 2)" in logs[0].read_text()
-    assert status_of(pr, "/example_pid/status")["reference"] == [0.0, 0.0]
+    assert pid_status()["reference"] == [0.0, 0.0]
+    # r = 0, default gains shoulder (4, 8, 0), elbow (2, 5, 0); the first state: dt = 1/rate:
+    # u = −kp v; the next valid one: u = I = ki·0.01·(−v) of the first (its dt enters I later)
+    assert_allclose(answers(), [[-0.4, -0.6], [-8 * 0.01 * 0.1, -5 * 0.01 * 0.3]], rtol=1e-15)
 
 
 @pytest.mark.parametrize(
