@@ -16,6 +16,9 @@ import pytest
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from numpy.testing import assert_allclose
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.qos import QoSProfile
 from scipy.signal import cont2discrete
 from sensor_msgs.msg import JointState
@@ -147,6 +150,13 @@ def test_default_gains_closed_loop_roots(dof: str, model: Any, index: int, dt: f
 @pytest.fixture(scope="module")
 def ros_env() -> None:
     isolate_ros()
+
+
+def set_param(pr: Probe, node: str, name: str, value: float) -> Any:
+    req = SetParameters.Request()
+    req.parameters = [ParameterMsg(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=value))]  # fmt: skip
+    return pr.call(SetParameters, f"/{node}/set_parameters", req).results[0]
 
 
 def log_tails(logs: list[Path]) -> str:
@@ -357,6 +367,13 @@ def test_bad_commands_and_references_are_counted_never_fatal(ros_env: None,
                  and pid_status().get("bad_states") == 3 and pid_status().get("gaps") == 1,
                  5.0, "3 bad references, 3 bad states, 1 gap counted", logs)  # fmt: skip
             wait(pr, lambda: len(answers()) >= 2, 5.0, "the PID's answers", logs)
+            # runtime gains: a finite one is taken at the next state (the integral kept), NaN
+            # is refused with the reason
+            nan_gain = set_param(pr, "example_pid", "gains.elbow.i", math.nan)
+            assert not nan_gain.successful and "gains.elbow.i must be" in nan_gain.reason
+            assert set_param(pr, "example_pid", "gains.shoulder.p", 10.0).successful
+            st_pub.publish(state(4, ["shoulder", "elbow"], [0.1, 0.0]))
+            wait(pr, lambda: len(answers()) >= 3, 5.0, "the answer with the new gain", logs)
             cmd_pub.publish(Float64MultiArray(data=[0.25, -0.5]))
             wait(pr, lambda: any(list(m.effort) == [0.25, -0.5]
                                  for m in pr.got("/joint_states")),
@@ -368,7 +385,10 @@ def test_bad_commands_and_references_are_counted_never_fatal(ros_env: None,
     assert pid_status()["reference"] == [0.0, 0.0]
     # r = 0, default gains shoulder (4, 8, 0), elbow (2, 5, 0); the first state: dt = 1/rate:
     # u = −kp v; the next valid one: u = I = ki·0.01·(−v) of the first (its dt enters I later)
-    assert_allclose(answers(), [[-0.4, -0.6], [-8 * 0.01 * 0.1, -5 * 0.01 * 0.3]], rtol=1e-15)
+    # then kp = 10: u = 10·(−0.1) + I (I unchanged by the zero error of the previous state)
+    i_prev = [-8 * 0.01 * 0.1, -5 * 0.01 * 0.3]
+    assert_allclose(answers(), [[-0.4, -0.6], i_prev, [-1.0 + i_prev[0], i_prev[1]]],
+                    rtol=1e-15)  # fmt: skip
 
 
 @pytest.mark.parametrize(
