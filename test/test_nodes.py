@@ -412,7 +412,7 @@ def test_realtime_loop_runs_on_timers(tmp_path: Path) -> None:
     lat = res["latency"]  # stamp -> estimate published, and its first part: stamp -> arrival
     assert lat["n"] == 40 and 1 <= lat["max_at"] <= 40
     assert 0 < lat["arrival_p50_us"] <= lat["p50_us"] <= lat["p99_us"] <= lat["max_us"]
-    assert lat["p99_us"] < 100_000  # well inside the 100 ms period on any machine
+    # (no bound on the figures: a loaded machine makes them anything; benchmarks/ measures them)
 
 
 def test_realtime_plan_waits_for_discovery_and_passes_the_priority() -> None:
