@@ -19,6 +19,7 @@ from .test_nodes import run_until_results
 
 REPO = Path(__file__).resolve().parent.parent
 NODES = ("plant", "controller", "loop", "excitation", "estimator")
+EXAMPLES = ("example_joints", "example_pid", "example_base")
 IGNORE = shutil.ignore_patterns(
     ".venv",
     ".git",
@@ -53,7 +54,7 @@ def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_install_tree_layout(colcon_install: Path) -> None:
     lib = colcon_install / "lib" / "clid_ros"
-    for exe in (*NODES, "clid"):
+    for exe in (*NODES, *EXAMPLES, "clid"):
         assert (lib / exe).is_file() and os.access(lib / exe, os.X_OK), exe
     marker = colcon_install / "share" / "ament_index" / "resource_index" / "packages" / "clid_ros"
     assert marker.is_file()
