@@ -42,7 +42,7 @@ from .core.estimators import (
     GainSchedule,
     default_schedule,
 )
-from .core.excitation import HARMONIC_GRIDS
+from .core.excitation import HARMONIC_GRIDS, Excitation, make_excitation
 from .core.pidforms import DERIVATIVE_ON as PID_DERIVATIVE_ON
 from .core.pidforms import FORMS as PID_FORMS
 from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
@@ -313,8 +313,18 @@ class LoopNodeSettings(ControllerSettings):
 
 @dataclass
 class ExcitationSettings(LoopSettings):
-    """The excitation kind and its settings override the scenario's when set."""
+    """The excitation kind and its settings override the scenario's when set.
 
+    Without a scenario (``scenario`` '' with an ``output_signal``: an excitation for a loop that
+    is not a clid scenario) the parameters alone configure it (:meth:`build_excitation`):
+    ``sample_time`` > 0 is required, ``kind`` '' is prbs, ``registers`` 7, ``divider`` 1,
+    ``amplitude`` 1 (:data:`NO_SCENARIO_DEFAULTS`), ``samples`` 0 or -1 = unlimited."""
+
+    #: '' = not given: simubf for clid/excitation (today's default), none with output_signal
+    scenario: str = setting("scenario", "str", "",
+                            f"benchmark scenario ({', '.join(SCENARIOS)}; '' = simubf, or none "
+                            "with output_signal: configured by the parameters alone)",
+                            choices=("", *SCENARIOS))  # fmt: skip
     wait_for_subscribers: int = _wait("clid/excitation", "x(0)")
     kind: str = setting("kind", "str", "", "prbs | multisine ('' = the scenario's)",
                         choices=("", "prbs", "multisine"))  # fmt: skip
@@ -345,6 +355,62 @@ class ExcitationSettings(LoopSettings):
         "realtime: grid origin, 'plant' (its first sampling instant, from clid/status/plant) "
         "or 'own' (when matched)", choices=("plant", "own"))  # fmt: skip
 
+    output_signal: str = setting(
+        "output_signal", "str", "",
+        "signal spec TOPIC:PATH[@pkg/msg/Type] the excitation writes to ('' = clid/excitation "
+        "only); with input_signal a relay, else it publishes the whole message itself")  # fmt: skip
+    input_signal: str = setting(
+        "input_signal", "str", "",
+        "signal spec TOPIC:PATH it relays from (same PATH as output_signal): every message is "
+        "republished on the output topic with the excitation sample added to PATH "
+        "('' = no relay)")  # fmt: skip
+    setpoint: float = setting("setpoint", "float", 0.0,
+                              "own publishing (output_signal without input_signal): the value "
+                              "the excitation is added to (runtime)",
+                              range=RUNTIME_SIGNAL_RANGE, runtime=True)  # fmt: skip
+    setpoint_message: str = setting(
+        "setpoint_message", "str", "",
+        "own publishing: the other fields of the published message as YAML or JSON, e.g. "
+        "'{data: [0.0, 0.0]}' ('' = the type's defaults)")  # fmt: skip
+
+    @property
+    def scenario_name(self) -> str | None:
+        """The scenario the excitation is built from, or None (configured by parameters)."""
+        if self.scenario:
+            return self.scenario
+        return None if self.output_signal else "simubf"
+
+    def build_setup(self, overrides: Mapping[str, Any] | None = None) -> Setup:
+        """The scenario resolved (scenario '' = simubf; :meth:`build_excitation` is what the
+        node uses, which also builds without a scenario)."""
+        named = replace(self, scenario=self.scenario_name or "simubf")
+        return LoopSettings.build_setup(named, overrides)
+
+    def build_excitation(self) -> tuple[Excitation, float, int]:
+        """``(excitation, sample_time, samples)``; ``samples`` <= 0: unlimited. From the
+        scenario (with the overrides, as :meth:`build_setup`) or, without one, from the
+        parameters alone (:data:`NO_SCENARIO_DEFAULTS` for those not given)."""
+        if self.scenario_name is not None:
+            setup = self.build_setup(self.excitation_overrides() or None)
+            samples = setup.samples if self.samples == 0 else self.samples
+            return setup.excitation, setup.sample_time, samples
+        if not self.sample_time > 0:
+            raise SettingError(spec_of(self, "sample_time")[1],
+                               "sample_time must be > 0 without a scenario (the excitation is "
+                               "configured by its parameters alone)")  # fmt: skip
+        kind = self.kind or NO_SCENARIO_DEFAULTS["kind"]
+        kw: dict[str, Any] = {k: getattr(self, k) for k in ("registers", "divider", "period",
+                                                             "k_max")
+                              if getattr(self, k) is not None}  # fmt: skip
+        if kind == "prbs":
+            kw.setdefault("registers", NO_SCENARIO_DEFAULTS["registers"])
+            kw.setdefault("divider", NO_SCENARIO_DEFAULTS["divider"])
+        if self.harmonics:
+            kw["harmonics"] = self.harmonics
+        kw["amplitude"] = (NO_SCENARIO_DEFAULTS["amplitude"] if self.amplitude is None
+                           else self.amplitude)  # fmt: skip
+        return make_excitation(kind, **kw), float(self.sample_time), self.samples
+
     def excitation_overrides(self) -> dict[str, Any]:
         over = {k: getattr(self, k) for k in ("registers", "divider", "period", "k_max")
                 if getattr(self, k) is not None}  # fmt: skip
@@ -353,6 +419,11 @@ class ExcitationSettings(LoopSettings):
         if self.kind:
             over["kind"] = self.kind
         return {"excitation": over} if over else {}
+
+
+#: the excitation's settings without a scenario (``ExcitationSettings.build_excitation``)
+NO_SCENARIO_DEFAULTS: dict[str, Any] = {"kind": "prbs", "registers": 7, "divider": 1,
+                                        "amplitude": 1.0}  # fmt: skip
 
 
 def _schedule_defaults(index: int) -> str:

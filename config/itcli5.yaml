@@ -47,6 +47,10 @@ excitation:
     lookahead: 2048
     realtime_lookahead: 0.05
     realtime_anchor: plant
+    output_signal: ''
+    input_signal: ''
+    setpoint: 0.0
+    setpoint_message: ''
 estimator:
   ros__parameters:
     algorithm: afcloe
