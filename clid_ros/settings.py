@@ -24,6 +24,7 @@ No ROS import: the CLI and the file generator work without rclpy.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import re
 import sys
@@ -630,9 +631,15 @@ def subscribed_topics(node: str, s: object) -> set[str]:
         return {a(wire.TOPIC_X)}
     if node == "excitation":
         assert isinstance(s, ExcitationSettings)
+        out: set[str] = set()
         if s.mode == "lockstep" or s.realtime_anchor == "plant":
-            return {a(wire.status_topic("plant"))}
-        return set()
+            out.add(a(wire.status_topic("plant")))
+        if s.input_signal and s.output_signal:  # the relay's input (once its type is known)
+            from .signals import SignalError, parse_spec
+
+            with contextlib.suppress(SignalError):  # refused by the node at start
+                out.add(a(parse_spec(s.input_signal, "input_signal").topic))
+        return out
     if node == "estimator":
         assert isinstance(s, EstimatorSettings)
         out = {a(wire.TOPIC_U)}

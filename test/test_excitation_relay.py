@@ -306,6 +306,62 @@ def test_own_publisher_into_a_stamped_type(started: Any, node_log: Path) -> None
         assert len(set(stamps) & set(x_by_stamp)) >= 30
 
 
+@pytest.mark.ros
+def test_relay_passes_through_after_its_samples(started: Any, node_log: Path) -> None:
+    """``samples`` 40 at 50 ms: the messages within the first 2 s of the grid get the
+    excitation, every later one passes through unchanged."""
+    proc = started("input_signal:=/in_s:data[0]", "output_signal:=/out_s:data[0]",
+                   *REALTIME_OWN, "sample_time:=0.05", "samples:=40",
+                   "amplitude:=0.5")  # fmt: skip
+    with probe() as pr:
+        out = Timed(pr, Float64MultiArray, "/out_s")
+        xs = Timed(pr, JointState, c.TOPIC_X)
+        pub = pr.publisher(Float64MultiArray, "/in_s", 1000)
+        sent: list[Float64MultiArray] = []
+
+        def unchanged_run() -> bool:  # publishes one more message at each look
+            _running(proc, node_log)
+            if pub.get_subscription_count() >= 1:
+                sent.append(_fma(0.25, len(sent)))
+                pub.publish(sent[-1])
+            got = [m for _, m in out.got()]
+            return len(got) >= 20 and all(list(m.data) == [0.25, m.data[1]] for m in got[-20:])
+
+        pr.wait_for(unchanged_run, 30, "20 messages passed through unchanged")
+        got = [m.data[0] - 0.25 for _, m in out.got()]
+        changed = [i for i, d in enumerate(got) if d != 0.0]
+        assert changed == list(range(len(changed))), "an excited message after one passed through"
+        assert changed and set(got[: len(changed)]) <= {0.5, -0.5}
+        assert 1 <= len(xs.got()) <= 40
+
+
+@pytest.mark.ros
+def test_relay_subscriptions_are_the_settings() -> None:
+    """A relay with a forced type subscribes its input at once: what
+    settings.subscribed_topics says (what the generated wait counts use)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from clid_ros import settings as cs
+    from clid_ros.nodes.excitation import ExcitationNode
+
+    params = {"input_signal": "/in_q:data[0]@std_msgs/msg/Float64MultiArray",
+              "output_signal": "/out_q:data[0]", "mode": "realtime", "realtime_anchor": "own",
+              "sample_time": 0.01}  # fmt: skip
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        overrides = [Parameter(k, value=v) for k, v in params.items()]
+        node = ExcitationNode(context=ctx, parameter_overrides=overrides)
+        try:
+            subs = {sub.topic_name for sub in node.subscriptions}
+            assert subs == cs.subscribed_topics("excitation", node.settings) == {"/in_q"}
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
 # -- refusals -----------------------------------------------------------------------------------
 
 BAD = [
@@ -326,6 +382,17 @@ BAD = [
         "setpoint_message: not YAML or JSON",
     ),
     (("output_signal:=/x:data", "mode:=lockstep"), "needs mode realtime"),
+    (
+        (
+            "input_signal:=/a:data[0]@std_msgs/msg/Float64MultiArray",
+            "output_signal:=/b:data[0]@std_msgs/msg/Float32MultiArray",
+        ),
+        "the forced types differ",
+    ),
+    (
+        ("input_signal:=/a:data[0]", "output_signal:=/b:data[0]", "setpoint_message:='{data: []}'"),
+        "setpoint_message is for own publishing",
+    ),
 ]
 
 
