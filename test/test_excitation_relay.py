@@ -273,6 +273,7 @@ def test_own_publisher_is_setpoint_plus_the_core_prbs(started: Any, node_log: Pa
         n = len(out.got())
         pr.wait_for(lambda: len(out.got()) >= n + 20, 10, "messages after the setpoint change")
         assert {m.data[1] for _, m in out.got()[-10:]} <= {-0.75, -1.25}
+    assert "setpoint set to -1.0 from sample" in node_log.read_text()
 
 
 @pytest.mark.ros
@@ -382,6 +383,7 @@ BAD = [
         "setpoint_message: not YAML or JSON",
     ),
     (("output_signal:=/x:data", "mode:=lockstep"), "needs mode realtime"),
+    (("input_signal:=/a:data[0]",), "input_signal needs output_signal"),
     (
         (
             "input_signal:=/a:data[0]@std_msgs/msg/Float64MultiArray",

@@ -83,6 +83,17 @@ class UserSignals:
     """``output_signal`` / ``input_signal`` / ``setpoint_message`` checked at start (their text,
     the mode, the two paths): the relay or own-publishing plan, bound once the type is known."""
 
+    @classmethod
+    def of(cls, es: ExcitationSettings) -> UserSignals | None:
+        """The plan of ``es``, or None (``output_signal`` '': clid/excitation only)."""
+        if es.output_signal:
+            return cls(es)
+        for name in ("input_signal", "setpoint_message"):
+            if getattr(es, name).strip():
+                raise ParameterError(f"{name} needs output_signal (the signal spec the "
+                                     "excitation writes to)")  # fmt: skip
+        return None
+
     def __init__(self, es: ExcitationSettings) -> None:
         self.out: SignalSpec = parse_spec(es.output_signal, "output_signal")
         self.inp: SignalSpec | None = None
@@ -145,7 +156,7 @@ class ExcitationNode(Node):
         self.wait_for = es.wait_for_subscribers
         try:
             self.exc, self.sample_time, samples = es.build_excitation()
-            self.user = UserSignals(es) if es.output_signal else None
+            self.user = UserSignals.of(es)
         except ClidError as exc:
             self.get_logger().fatal(f"invalid excitation settings: {exc}")
             raise
@@ -289,8 +300,9 @@ class ExcitationNode(Node):
                 self.exc.amplitude = float(self.settings.amplitude)  # type: ignore[arg-type]
             elif name == "enabled":
                 self.exc.enabled = bool(self.settings.enabled)
-            elif name == "setpoint" and self.template is None:
-                continue  # used by own publishing only
+            elif name == "setpoint":
+                if self.template is None:
+                    continue  # used by own publishing only
             else:
                 continue
             self.get_logger().info(f"{name} set to {getattr(self.settings, name)} from sample "
