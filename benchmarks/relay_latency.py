@@ -7,7 +7,8 @@ PRBS at ``--sample-time``), and ``/bench/direct``, the baseline: one DDS hop, no
 participant (another context in this process, its own spin thread) takes both and stamps their
 arrival (``time.monotonic_ns``). Prints p50/p99/max of publish → arrival for each path, the
 relay's added p50/p99 (relay − direct) and the ratio relay / direct, plus the relay process's
-CPU. Run in its own ROS domain with loopback discovery (``ROS_DOMAIN_ID`` if set).
+CPU (idle for 2 s, then while relaying: the difference per message). Run in its own ROS domain
+with loopback discovery (``ROS_DOMAIN_ID`` if set).
 
     nice -n 10 .venv/bin/python benchmarks/relay_latency.py [--rate 200] [--seconds 10]
 """
@@ -83,6 +84,9 @@ def main() -> int:
             return -1 in arrivals["/bench/out"] and direct.get_subscription_count() >= 1
 
         sender.wait_for(ready, 30, "the relay and the direct path")
+        idle0, t_idle = cpu_seconds(proc.pid), time.monotonic()
+        time.sleep(2.0)  # the relay's CPU with no input (its executor and DDS threads)
+        idle = (cpu_seconds(proc.pid) - idle0) / (time.monotonic() - t_idle)
         n = int(args.rate * args.seconds)
         sent: list[int] = []
         cpu0 = cpu_seconds(proc.pid)
@@ -122,7 +126,9 @@ def main() -> int:
     print(f"  added by the relay: p50 {pct(r, 0.5) - pct(d, 0.5):.0f} us, p99 "
           f"{pct(r, 0.99) - pct(d, 0.99):.0f} us; ratio relay/direct p50 "
           f"{pct(r, 0.5) / pct(d, 0.5):.2f}, p99 {pct(r, 0.99) / pct(d, 0.99):.2f}")  # fmt: skip
-    print(f"  relay process CPU {100 * cpu / wall:.1f} % of a core")
+    busy = cpu / wall
+    print(f"  relay process CPU {100 * busy:.1f} % of a core ({100 * idle:.1f} % idle): "
+          f"{(busy - idle) / args.rate * 1e6:.0f} us of CPU per relayed message")  # fmt: skip
     return 0
 
 
