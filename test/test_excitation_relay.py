@@ -422,6 +422,27 @@ def test_no_scenario_needs_a_sample_time(tmp_path: Path) -> None:
 
 
 @pytest.mark.ros
+def test_a_forced_type_the_input_does_not_have_stops_the_relay(tmp_path: Path) -> None:
+    """output_signal forces Float32MultiArray, the input's publisher has Float64MultiArray: the
+    relay would never receive a message; it says so in one line, exit 2."""
+    log = tmp_path / "bad.log"
+    proc = start_node("excitation", "input_signal:=/in_f:data[0]",
+                      "output_signal:=/out_f:data[0]@std_msgs/msg/Float32MultiArray",
+                      *REALTIME_OWN, "sample_time:=0.01", log=log)  # fmt: skip
+    with probe() as pr:
+        pr.publisher(Float64MultiArray, "/in_f", 10)
+        pr.wait_for(lambda: proc.poll() is not None, 30, "the relay to stop")
+    assert proc.returncode == 2
+    text = log.read_text()
+    assert "Traceback" not in text
+    assert any(
+        "its publishers advertise std_msgs/msg/Float64MultiArray, not "
+        "std_msgs/msg/Float32MultiArray" in line
+        for line in text.splitlines()
+    ), text
+
+
+@pytest.mark.ros
 def test_a_path_the_graph_type_lacks_stops_the_relay(tmp_path: Path) -> None:
     """The type learnt from the input's publisher does not have the field: one line, exit 2."""
     log = tmp_path / "bad.log"

@@ -196,11 +196,14 @@ class ExcitationNode(Node):
                                        "instant")  # fmt: skip
             self.rt_lookahead_ns = 0
             self._type_logged = False
+            self._type_timer: Timer | None = None
             forced = self.user.forced_type
             if forced is not None:
                 self._connect_user(forced)  # a bad path: refused here, exit 2
+                if self.user.relay:  # the input's publishers must have that type
+                    self._type_timer = self.create_timer(TYPE_POLL, self._check_forced)
             else:
-                self._type_timer: Timer | None = self.create_timer(TYPE_POLL, self._poll_type)
+                self._type_timer = self.create_timer(TYPE_POLL, self._poll_type)
             if self.user.relay:
                 return
         self.start_timer = self.create_timer(0.01, self.try_start)
@@ -238,6 +241,22 @@ class ExcitationNode(Node):
             self._connect_user(types[0])
         except ClidError as exc:
             self._fail(str(exc))
+
+    def _check_forced(self) -> None:
+        """Relay with a forced type: the input's publishers advertise it (else nothing would
+        match the subscription, silently): a different type stops the node in one line."""
+        assert self.user is not None and self.user.inp is not None and self.out is not None
+        types = graph_type(self, self.user.inp.topic)
+        if not types:
+            return
+        if self._type_timer is not None:
+            self._type_timer.cancel()
+            self._type_timer = None
+        other = [t for t in types if t != self.out.type_name]
+        if other:
+            self._fail(f"input_signal {self.user.inp.text!r}: its publishers advertise "
+                       f"{', '.join(types)}, not {self.out.type_name}; the relay republishes "
+                       "the input's type")  # fmt: skip
 
     def _connect_user(self, type_name: str) -> None:
         """Bind the signal, create the output publisher and (relay) the input subscription;
