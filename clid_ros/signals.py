@@ -263,9 +263,9 @@ class BoundSignal:
     def ensure(self, msg: Any) -> Any:
         """Complete ``msg`` so that the path exists: sequences along it are extended with
         default elements up to the index, a missing ``[name]`` element is appended to ``name``
-        and to the array (and to the other arrays of the same length, which JointState keeps
-        parallel). Returns ``msg``. A fixed array or a bounded sequence that cannot hold the
-        index is a :class:`SignalError`."""
+        and to the array (and to the other non-empty arrays of the same length, which
+        JointState keeps parallel). Returns ``msg``. A fixed array or a bounded sequence that
+        cannot hold the index is a :class:`SignalError`."""
         obj = msg
         for step in self.steps:
             if step.kind == "field":
@@ -277,6 +277,7 @@ class BoundSignal:
             else:
                 names = list(obj.name)
                 if step.name not in names:
+                    self._extend_parallel(obj, step, len(names))
                     names.append(step.name)
                     obj.name = names
                 i = names.index(step.name)
@@ -288,6 +289,23 @@ class BoundSignal:
                 setattr(obj, step.field, seq)
             obj = getattr(obj, step.field)[i]
         return msg
+
+    def _extend_parallel(self, holder: Any, step: _Resolved, n: int) -> None:
+        """A name is appended: the other non-empty arrays of ``holder`` that are parallel to
+        ``name`` (``n`` values, as JointState's ``position``/``effort`` beside ``velocity``) get
+        one default element too (an empty array, "not given" in JointState, stays empty)."""
+        from rosidl_parser import definition as d
+
+        if n == 0:
+            return
+        for field in type(holder).get_fields_and_field_types():
+            t = _slot(type(holder), field)
+            if field in ("name", step.field) or not isinstance(t, d.AbstractSequence):
+                continue
+            seq = list(getattr(holder, field))
+            if len(seq) == n and isinstance(t.value_type, d.BasicType):
+                is_float = t.value_type.typename in ("float", "double", "long double")
+                setattr(holder, field, [*seq, 0.0 if is_float else 0])
 
     def _element_default(self, holder: Any, step: _Resolved) -> Any:
         from rosidl_parser import definition as d

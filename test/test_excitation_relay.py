@@ -528,3 +528,24 @@ def test_setpoint_message_examples() -> None:
     with pytest.raises(ParameterError, match="is uint32, in"):
         fill_message(Float64MultiArray(), {"layout": {"dim": [{"size": -1}]}}, "m")
     assert math.isinf(fill_message(Float64MultiArray(), {"data": [math.inf]}, "m").data[0])
+
+
+def test_ensure_keeps_jointstate_arrays_parallel() -> None:
+    """A setpoint_message naming other joints than the signal's: the joint appended to ``name``
+    gets an element in every non-empty array beside it (clid_ros.signals.BoundSignal.ensure's
+    docstring; before, only the signal's array grew: name 2, position 1, effort 1), an empty
+    one stays empty ("not given")."""
+    from clid_ros.signals import bind
+
+    sig = bind("/j:velocity[elbow]", "sensor_msgs/msg/JointState")
+    msg = fill_message(JointState(), parse_fields(
+        "{name: [shoulder], position: [1.5], velocity: [2.0]}", "m"), "m")  # fmt: skip
+    sig.ensure(msg)
+    assert list(msg.name) == ["shoulder", "elbow"]
+    assert (list(msg.position), list(msg.velocity), list(msg.effort)) == (
+        [1.5, 0.0],
+        [2.0, 0.0],
+        [],
+    )
+    sig.set(msg, 0.25)
+    assert sig.get(msg) == 0.25 and msg.velocity[0] == 2.0
