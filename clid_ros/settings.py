@@ -355,6 +355,14 @@ class ExcitationSettings(LoopSettings):
         return {"excitation": over} if over else {}
 
 
+#: the estimator's signal specs that read clid_ros's own topics (clid/y, clid/u: JointState,
+#: channel names in ``name``, values in ``position``) — with these the node takes its raw path
+DEFAULT_SIGNALS = {"y": f"{wire.TOPIC_Y}:position[y]", "u": f"{wire.TOPIC_U}:position[u]",
+                   "r": f"{wire.TOPIC_U}:position[r]"}  # fmt: skip
+#: the estimator's ``time_base`` choices
+TIME_BASES = ("auto", "stamped", "sampled")
+
+
 def _schedule_defaults(index: int) -> str:
     """``xcloe 0.99, the others 1``: lam1 (``index`` 0) or lam0 (1) of
     :data:`clid_ros.core.estimators.DEFAULT_SCHEDULES`, for the flags' help."""
@@ -445,6 +453,35 @@ class EstimatorSettings:
                             "where y comes from: plant (clid/y, paired by stamp) | controller "
                             "(the 'y' channel of clid/u: one subscription less)",
                             choices=("plant", "controller"))  # fmt: skip
+    y_signal: str = setting(
+        "y_signal", "str", DEFAULT_SIGNALS["y"],
+        "plant output: signal spec TOPIC:PATH[@pkg/msg/Type] (e.g. /joint_states:velocity[elbow]; "
+        "the default is clid/y)")  # fmt: skip
+    u_signal: str = setting(
+        "u_signal", "str", DEFAULT_SIGNALS["u"],
+        "plant input (the controller's answer): signal spec (e.g. "
+        "/effort_controller/commands:data[1]; the default is clid/u)")  # fmt: skip
+    r_signal: str = setting(
+        "r_signal", "str", DEFAULT_SIGNALS["r"],
+        "reference (setpoint injection) or excitation added at the actuator (actuator "
+        "injection): signal spec (the default is clid/u)")  # fmt: skip
+    time_base: str = setting(
+        "time_base", "str", "auto",
+        "how the signals are paired: stamped (by header stamp, as clid/y and clid/u) | sampled "
+        "(zero-order hold on a grid of sample_time, half a period after the y arrivals) | auto "
+        "(stamped when every signal's message has a header)",
+        choices=TIME_BASES)  # fmt: skip
+    stale_periods: int = setting(
+        "stale_periods", "int", 3,
+        "sampled time base: a signal with no new value for more than this many periods is "
+        "stale (counted in stale_y/u/r, WARN; the sample is not fed)",
+        range=(1, 1_000_000))  # fmt: skip
+    signal_reliability: str = setting(
+        "signal_reliability", "str", "best_effort",
+        "QoS reliability of the subscriptions to signal specs other than the defaults: "
+        "best_effort matches reliable and best-effort publishers (a reliable subscription "
+        "matches only reliable ones) | reliable",
+        choices=("best_effort", "reliable"))  # fmt: skip
     sample_time: float = setting("sample_time", "float", 0.0,
                                  "sample period [s] (0 = from the description)",
                                  range=(0.0, 1e6))  # fmt: skip
@@ -487,6 +524,15 @@ class EstimatorSettings:
         "validate_in_background", "bool", False,
         "run the periodic validation in a worker process (real time: the estimate is never "
         "held up by it)")  # fmt: skip
+
+    def signal_specs(self) -> dict[str, str]:
+        """``{"y": y_signal, "u": u_signal, "r": r_signal}``."""
+        return {"y": self.y_signal, "u": self.u_signal, "r": self.r_signal}
+
+    @property
+    def default_signals(self) -> bool:
+        """The signals are clid_ros's own topics, paired by stamp: the node's raw path."""
+        return self.signal_specs() == DEFAULT_SIGNALS and self.time_base != "sampled"
 
     def schedule(self) -> GainSchedule:
         """The adaptation gain schedule, ``lam1``/``lam0`` at 0 from the algorithm's default

@@ -67,6 +67,12 @@ estimator:
     pid.form: control_toolbox
     pid.derivative_on: error
     y_source: plant
+    y_signal: 'clid/y:position[y]'
+    u_signal: 'clid/u:position[u]'
+    r_signal: 'clid/u:position[r]'
+    time_base: auto
+    stale_periods: 3
+    signal_reliability: best_effort
     sample_time: 0.0
     samples: 630
     publish_every: 1

@@ -29,12 +29,14 @@ before ``y(k)`` and ``u(k)`` were sent, so "a later sample is complete while an 
 means the earlier one's missing part was lost.
 
 A sample is a row over :data:`CHANNELS` (``y, u, r, x, u_applied, held``); each message kind
-contributes its own channels (:data:`DEFAULT_SOURCES`): the plant's ``clid/y`` message gives
-``y`` and the input it applied over the period that ended at the stamp (``u_applied``,
-``held``), the controller's ``clid/u`` message ``u, r, x`` — and the plant's channels too when it
-is paired alone (``kinds = ("u",)``: the estimator taking them from the controller's answer,
-which carries what came with the measurement it answered). A channel a message lacks is NaN
-(a recording made before the plant said what it applied: ``u_applied`` unknown).
+contributes its own channels (:data:`DEFAULT_SOURCES`, or the aligner's ``sources``: e.g.
+``{"y": ("y",), "u": ("u",), "r": ("r",)}`` for three user topics): the plant's ``clid/y``
+message gives ``y`` and the input it applied over the period that ended at the stamp
+(``u_applied``, ``held``), the controller's ``clid/u`` message ``u, r, x`` — and the plant's
+channels too when it is paired alone (``kinds = ("u",)``: the estimator taking them from the
+controller's answer, which carries what came with the measurement it answered). A channel a
+message lacks is NaN (a recording made before the plant said what it applied: ``u_applied``
+unknown).
 
 Two ways in, one contract: :meth:`SampleAligner.add` takes one message (the live node);
 :meth:`SampleAligner.add_batch` takes many (a recording, chunk by chunk) and pairs them with numpy
@@ -71,6 +73,31 @@ DEFAULT_MAX_GAP = 10_000
 DEFAULT_MAX_PENDING = 10_000
 #: stamps the numpy path takes (their differences fit in int64)
 _STAMP_LIMIT = 2**62
+
+
+def check_sources(
+    kinds: tuple[str, ...], sources: Mapping[str, tuple[str, ...]] | None
+) -> Mapping[str, tuple[str, ...]]:
+    """The channels each of ``kinds`` gives: ``sources`` (checked: every kind has channels of
+    :data:`CHANNELS`, no channel comes from two kinds) or, when None, the default ones."""
+    if sources is None:
+        src: Mapping[str, tuple[str, ...]] = ALONE_SOURCES if kinds == ("u",) else DEFAULT_SOURCES
+    else:
+        src = sources
+        seen: set[str] = set()
+        for k in kinds:
+            chans = tuple(src.get(k, ()))
+            bad = [ch for ch in chans if ch not in CHANNELS]
+            if bad:
+                raise ParameterError(f"kind {k!r}: unknown channel(s) {bad}; expected {CHANNELS}")
+            twice = seen.intersection(chans)
+            if twice:
+                raise ParameterError(f"channel(s) {sorted(twice)} given by two message kinds")
+            seen.update(chans)
+    unknown = [k for k in kinds if not src.get(k)]
+    if unknown:
+        raise ParameterError(f"no channels known for message kind(s) {unknown}")
+    return src
 
 
 @dataclass(frozen=True)
@@ -171,6 +198,10 @@ class SampleAligner:
     max_pending: int = DEFAULT_MAX_PENDING
     max_gap: int = DEFAULT_MAX_GAP
     counters: AlignerCounters = field(default_factory=AlignerCounters)
+    #: which channels each kind gives (None: :data:`DEFAULT_SOURCES`, or
+    #: :data:`ALONE_SOURCES` for ``kinds = ("u",)``); e.g. ``{"y": ("y",), "ur": ("u", "r")}``
+    #: for signals read from the user's own topics (one kind per topic)
+    sources: Mapping[str, tuple[str, ...]] | None = None
 
     def __post_init__(self) -> None:
         if not self.kinds:
@@ -181,10 +212,7 @@ class SampleAligner:
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {val!r}")
-        src = ALONE_SOURCES if self.kinds == ("u",) else DEFAULT_SOURCES
-        unknown = [k for k in self.kinds if k not in src]
-        if unknown:
-            raise ParameterError(f"no channels known for message kind(s) {unknown}")
+        src = check_sources(self.kinds, self.sources)
         #: per kind index: its channel names, and their columns of CHANNELS
         self._names: list[tuple[str, ...]] = [src[k] for k in self.kinds]
         self._cols: list[list[int]] = [[CHANNELS.index(c) for c in n] for n in self._names]

@@ -83,10 +83,13 @@ class OnlineSettings:
     ``controller`` is the RST controller as the predictor sees it (``rst.for_injection``:
     ``T = S`` for actuator injection); ``kinds`` the message kinds paired by stamp (``("y",
     "u")``: the plant's output and the controller's answer; ``("u",)``: the answer alone, which
-    carries the measurement too); ``samples`` the number of samples after which the identifier
-    finishes (0 = never); ``validate_every`` the period of the periodic validation (0 = none);
-    ``history`` the samples kept for validation; ``max_gap`` the longest gap (missing instants)
-    fed as such, a longer one restarts the time base.
+    carries the measurement too), with ``sources`` the channels each kind gives when they are
+    not the default ones (``{"y": ("y",), "ur": ("u", "r")}``: signals read from the user's
+    topics, one kind per topic; ``{"s": ("y", "u", "r")}``: samples of
+    :class:`~clid_ros.core.sampling.ZohSampler`); ``samples`` the number of samples after which
+    the identifier finishes (0 = never); ``validate_every`` the period of the periodic
+    validation (0 = none); ``history`` the samples kept for validation; ``max_gap`` the longest
+    gap (missing instants) fed as such, a longer one restarts the time base.
     """
 
     config: EstimatorConfig
@@ -100,6 +103,8 @@ class OnlineSettings:
     thresholds: Thresholds | None = None
     record_theta: bool = False
     max_gap: int = DEFAULT_MAX_GAP
+    #: the channels each kind gives (None: the defaults of :class:`SampleAligner`)
+    sources: Mapping[str, tuple[str, ...]] | None = None
 
     def __post_init__(self) -> None:
         if self.injection not in ("setpoint", "actuator"):
@@ -273,7 +278,8 @@ class OnlineIdentifier:
         self.events = events if events is not None else Events()
         self.estimator = Estimator(settings.config, settings.controller)
         self.aligner = SampleAligner(settings.kinds, round(settings.sample_time * 1e9),
-                                     max_gap=settings.max_gap)  # fmt: skip
+                                     max_gap=settings.max_gap,
+                                     sources=settings.sources)  # fmt: skip
         self.validate_every = settings.validate_every
         self.history = History(settings.history)
         #: the controller answers the plant held (it says so with each sample)

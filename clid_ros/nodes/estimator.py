@@ -18,16 +18,30 @@ input: counted from the ``held`` flag the plant sends with each sample; the esti
 applied input into account), or bad samples were seen, ERROR on divergence, a missing or
 inconsistent controller), and after ``samples`` samples the final result
 (``clid/estimator/result``, the JSON of ``clid identify --json``).
+
+**Signals from any topic.** ``y_signal``, ``u_signal``, ``r_signal`` are signal specs
+(:mod:`clid_ros.signals`: ``TOPIC:PATH[@pkg/msg/Type]``). With the defaults (``clid/y``,
+``clid/u``) the node takes its raw path above, unchanged. Otherwise each spec's message type is
+forced (``@pkg/msg/Type``) or learnt from the graph (the topic's publishers, polled until one
+appears), the field path is checked against it (a bad one stops the node with a one-line FATAL,
+exit code 2), one typed subscription is made per distinct topic, and the values are paired by
+``time_base``: ``stamped`` (every message has a ``header``: by its stamp, through the same
+aligner) or ``sampled`` (:class:`~clid_ros.core.sampling.ZohSampler`: zero-order hold on the
+grid ``t0 + k·sample_time``, ``t0`` half a period after the first ``y`` arrival; a signal with
+no new value for more than ``stale_periods`` periods is counted in ``stale_y/u/r`` and its
+instants are not fed, WARN on /diagnostics).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -42,10 +56,12 @@ from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRe
 from ..core.pidforms import GAINS as PID_GAINS
 from ..core.pidforms import pid_rst
 from ..core.poly import RST
+from ..core.sampling import ZohSampler
 from ..core.scenarios import scenario_spec
 from ..core.validation import ValidationResult, validation_channels
 from ..runtime.background import BackgroundValidator
 from ..settings import EstimatorSettings, SettingError, estimator_config
+from ..signals import BoundSignal, SignalError, SignalSpec, bind, graph_type, parse_spec
 from ..wire import PREDICTION_CHANNELS, Float64MultiArrayEncoder, JointStateEncoder
 from . import common as c
 
@@ -55,6 +71,14 @@ ERROR = DiagnosticStatus.ERROR
 LATENCY_KEEP = 200_000
 #: s between two log lines of the same kind of event (the first one is logged at once)
 LOG_PERIOD = 5.0
+#: the signals, their parameters, and the channels each gives the identifier (r gives x too:
+#: the excitation for actuator injection, the reference for setpoint injection)
+SIGNALS = ("y", "u", "r")
+SIGNAL_CHANNELS = {"y": ("y",), "u": ("u",), "r": ("r", "x")}
+#: the sampled time base's one message kind (every signal, sampled at one grid instant)
+SAMPLED_KIND = "s"
+#: s between two looks at the graph for the type of a signal's topic
+TYPE_POLL = 0.1
 
 
 class _NodeEvents(Events):
@@ -99,10 +123,15 @@ class _NodeEvents(Events):
 
 
 class EstimatorNode(Node):
+    _type_timer: Any
+    _grid_timer: Any
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("estimator", **kwargs)
         self.done = False
+        self.exit_code = 0
         self._declare()
+        self._init_signals()
         self.ident: OnlineIdentifier | None = None
         self.ctrl_desc: dict[str, Any] | None = None
         self.injection: str | None = self.settings.injection or None
@@ -193,9 +222,228 @@ class EstimatorNode(Node):
             self._subscribe_loop()
 
     def _subscribe_loop(self) -> None:
+        if self.specs is not None:
+            self._resolve_signals()
+            if self.mode is None and not self.done:
+                self._type_timer = self.create_timer(TYPE_POLL, self._resolve_signals)
+            return
         if self.settings.y_source == "plant":
             self.create_subscription(JointState, c.TOPIC_Y, self.on_y, c.LOOP_QOS, raw=True)
         self.create_subscription(JointState, c.TOPIC_U, self.on_u, c.LOOP_QOS, raw=True)
+
+    # -- signals from any topic ---------------------------------------------------------------
+    def _init_signals(self) -> None:
+        """The specs of ``y_signal``, ``u_signal``, ``r_signal`` parsed (None: the defaults, the
+        raw path); the ones with a forced type bound now. A bad spec raises
+        :class:`~clid_ros.signals.SignalError` (the node stops: FATAL, exit code 2)."""
+        s = self.settings
+        #: the time base in use: "stamped" or "sampled" (None until the signals are resolved)
+        self.mode: str | None = "stamped" if s.default_signals else None
+        self.specs: dict[str, SignalSpec] | None = None
+        self.bound: dict[str, BoundSignal] = {}
+        #: per subscribed topic: its message kind and the signals its message gives
+        self.groups: dict[str, tuple[str, list[str]]] = {}
+        self.sampler: ZohSampler | None = None
+        self.bad_signal_messages = 0
+        self._read_ok: set[str] = set()  # the signals read from a message at least once
+        self._waiting_logged: set[str] = set()
+        self._type_timer = None
+        self._grid_timer = None
+        self._pending_start: tuple[RST, str, float] | None = None
+        self.grid_lag = np.zeros(LATENCY_KEEP, dtype=np.int64)
+        self.n_grid = 0
+        #: the longest age of a stale signal's held value seen [ns]
+        self.stale_age = dict.fromkeys(SIGNALS, 0)
+        if s.default_signals:
+            return
+        self.specs = {k: parse_spec(text, f"{k}_signal") for k, text in s.signal_specs().items()}
+        for k, spec in self.specs.items():
+            if spec.type_name is not None:
+                self.bound[k] = bind(spec, None, f"{k}_signal")
+        if s.time_base == "sampled" and not s.sample_time:
+            raise ClidError("time_base is 'sampled': set sample_time (> 0) too")
+        if s.time_base == "stamped":
+            for k, b in self.bound.items():
+                if not b.stamped:
+                    raise SignalError(self._unstamped(k, b))
+
+    @staticmethod
+    def _unstamped(k: str, b: BoundSignal) -> str:
+        return (f"{k}_signal {b.spec.text!r}: time_base is 'stamped' but {b.type_name} has no "
+                "std_msgs/Header header (use time_base auto or sampled)")  # fmt: skip
+
+    def fatal(self, reason: str) -> None:
+        """Stop the node with one line (as a bad setting at start): exit code 2."""
+        print(f"[FATAL] {type(self).__name__}: {reason}", file=sys.stderr, flush=True)
+        self.error = reason
+        self.exit_code = 2
+        self.done = True
+        self.publish_status()
+
+    def _resolve_signals(self) -> None:
+        """Learn the type of every signal not forced (the topic's publishers), bind it, then
+        decide the time base and subscribe (timer until every type is known)."""
+        assert self.specs is not None
+        if self.mode is not None or self.done:
+            return
+        for k, spec in self.specs.items():
+            if k in self.bound:
+                continue
+            types = graph_type(self, spec.topic)
+            if not types:
+                if spec.topic not in self._waiting_logged:
+                    self._waiting_logged.add(spec.topic)
+                    self.get_logger().info(
+                        f"waiting for a publisher of {self.resolve_topic_name(spec.topic)} to "
+                        "learn its type (or give TOPIC:PATH@pkg/msg/Type)"
+                    )
+                return
+            if len(types) > 1:
+                self.fatal(f"{k}_signal {spec.text!r}: the publishers of {spec.topic} advertise "
+                           f"several types {types}: force one with @pkg/msg/Type")  # fmt: skip
+                return
+            try:
+                self.bound[k] = bind(spec, types[0], f"{k}_signal")
+            except SignalError as exc:
+                self.fatal(str(exc))
+                return
+        if self._type_timer is not None:
+            self.destroy_timer(self._type_timer)
+            self._type_timer = None
+        try:
+            self._subscribe_signals()
+        except ClidError as exc:
+            self.fatal(str(exc))
+
+    def _subscribe_signals(self) -> None:
+        """The time base, one typed subscription per distinct topic, the sampling grid."""
+        s = self.settings
+        b = self.bound
+        stamped = all(b[k].stamped for k in SIGNALS)
+        if s.time_base == "stamped" and not stamped:
+            k = next(k for k in SIGNALS if not b[k].stamped)
+            raise SignalError(self._unstamped(k, b[k]))
+        mode = "stamped" if s.time_base == "stamped" or (s.time_base == "auto" and stamped) \
+            else "sampled"  # fmt: skip
+        if mode == "sampled" and not s.sample_time:
+            raise ClidError("the signals are sampled (a message without header, or time_base "
+                            "sampled): set sample_time (> 0) too")  # fmt: skip
+        by_topic: dict[str, list[str]] = {}
+        for k in SIGNALS:
+            by_topic.setdefault(self.resolve_topic_name(b[k].spec.topic), []).append(k)
+        for topic, ks in by_topic.items():
+            types = {b[k].type_name for k in ks}
+            if len(types) > 1:
+                raise SignalError(f"{', '.join(k + '_signal' for k in ks)} read {topic} as "
+                                  f"different types {sorted(types)}")  # fmt: skip
+            self.groups[topic] = ("".join(ks), ks)
+        if mode == "sampled":
+            self.sampler = ZohSampler(SIGNALS, round(s.sample_time * 1e9),
+                                      stale_periods=s.stale_periods)  # fmt: skip
+        self.mode = mode
+        qos = QoSProfile(
+            depth=c.LOOP_QOS.depth, history=HistoryPolicy.KEEP_LAST,
+            durability=DurabilityPolicy.VOLATILE,
+            reliability=ReliabilityPolicy.BEST_EFFORT if s.signal_reliability == "best_effort"
+            else ReliabilityPolicy.RELIABLE,
+        )  # fmt: skip
+        specs = ", ".join(f"{k}={b[k].spec.text} ({b[k].type_name})" for k in SIGNALS)
+        self.get_logger().info(f"signals {specs}: time base {mode}")
+        for topic, (_, ks) in self.groups.items():
+            cls = b[ks[0]].msg_class
+            self.create_subscription(cls, topic, self._signal_callback(topic), qos)
+        if self._pending_start is not None:
+            pending, self._pending_start = self._pending_start, None
+            self.start(*pending)
+
+    def _signal_callback(self, topic: str) -> Any:
+        def callback(msg: Any) -> None:
+            self.on_signal(topic, msg)
+
+        return callback
+
+    def _sources(self) -> tuple[tuple[str, ...], dict[str, tuple[str, ...]]]:
+        """The identifier's message kinds and the channels each gives (user signals)."""
+        if self.mode == "sampled":
+            chans = tuple(ch for k in SIGNALS for ch in SIGNAL_CHANNELS[k])
+            return (SAMPLED_KIND,), {SAMPLED_KIND: chans}
+        kinds = tuple(kind for kind, _ in self.groups.values())
+        return kinds, {kind: tuple(ch for k in ks for ch in SIGNAL_CHANNELS[k])
+                       for kind, ks in self.groups.values()}  # fmt: skip
+
+    def on_signal(self, topic: str, msg: Any) -> None:
+        """A message of a user topic: its signals read, then paired by stamp (stamped) or
+        handed to the sampler with the receipt time (sampled)."""
+        now = time.time_ns()
+        self._t_recv = now
+        kind, ks = self.groups[topic]
+        vals: dict[str, float] = {}
+        for k in ks:
+            b = self.bound[k]
+            try:
+                vals[k] = b.get(msg)
+            except SignalError as exc:
+                if k not in self._read_ok:  # the first message lacks it: the spec is wrong
+                    self.fatal(f"{k}_signal: {exc} (in the first message on {topic})")
+                    return
+                self.bad_signal_messages += 1
+                self.warn(f"bad_signal:{k}", f"{exc}: message on {topic} dropped (total "
+                          f"{self.bad_signal_messages})")  # fmt: skip
+                return
+            self._read_ok.add(k)
+        if self.sampler is not None:
+            first = self.sampler.t0 is None
+            for k, v in vals.items():
+                self.sampler.add(k, now, v)
+            if first and self.sampler.t0 is not None:  # the grid exists: its timer, in phase
+                self._grid_timer = self.create_timer(self.settings.sample_time, self.on_grid)
+            return
+        stamp = self.bound[ks[0]].stamp_ns(msg)
+        assert stamp is not None  # stamped time base: every type has a header
+        self.add(kind, stamp, {ch: v for k, v in vals.items() for ch in SIGNAL_CHANNELS[k]})
+
+    def on_grid(self) -> None:
+        """The sampling grid (timer at sample_time): the samples of every instant that has come,
+        fed with the instants as stamps (a stale one is not fed: a gap)."""
+        sampler = self.sampler
+        assert sampler is not None
+        now = time.time_ns()
+        for smp in sampler.sample_until(now):
+            self.grid_lag[self.n_grid % LATENCY_KEEP] = now - smp.stamp_ns
+            self.n_grid += 1
+            for k in smp.stale:
+                age = smp.age_ns[k]
+                self.stale_age[k] = max(self.stale_age[k], age or 0)
+            if smp.values is None:
+                continue
+            self._t_recv = now
+            self.add(
+                SAMPLED_KIND,
+                smp.stamp_ns,
+                {ch: v for k, v in smp.values.items() for ch in SIGNAL_CHANNELS[k]},
+            )
+
+    def signal_info(self) -> dict[str, Any]:
+        """The time base, the specs (and their types), the stale counters, the grid's lag."""
+        info: dict[str, Any] = {
+            "time_base": self.mode,
+            "signals": self.settings.signal_specs(),
+            "signal_types": {k: b.type_name for k, b in self.bound.items()},
+        }
+        info.update(self.stale_counts())
+        if self.sampler is not None:
+            info["sampler"] = self.sampler.counters()
+            n = min(self.n_grid, LATENCY_KEEP)
+            if n:
+                lag = self.grid_lag[:n] / 1e3
+                info["grid_lag_us"] = {"p50": float(np.percentile(lag, 50)),
+                                       "p99": float(np.percentile(lag, 99)),
+                                       "max": float(lag.max()), "n": n}  # fmt: skip
+        return info
+
+    def stale_counts(self) -> dict[str, int]:
+        sampler = self.sampler
+        return {f"stale_{k}": 0 if sampler is None else sampler.stale[k] for k in SIGNALS}
 
     # -- parameters ---------------------------------------------------------------------------
     def _declare(self) -> None:
@@ -303,8 +551,14 @@ class EstimatorNode(Node):
         self.start(rst, inj, ts)
 
     def start(self, rst: RST, injection: str, sample_time: float) -> None:
+        if self.mode is None:  # the signals' types are not known yet: once they are
+            self._pending_start = (rst, injection, sample_time)
+            return
         self.injection = injection
-        kinds = ("y", "u") if self.settings.y_source == "plant" else ("u",)
+        kinds: tuple[str, ...] = ("y", "u") if self.settings.y_source == "plant" else ("u",)
+        sources = None
+        if self.specs is not None:
+            kinds, sources = self._sources()
         previous = self.ident
         try:
             self.config = self._config()  # with the forgetting factors as they are now
@@ -312,7 +566,7 @@ class EstimatorNode(Node):
                 config=self.config, controller=rst.for_injection(injection), injection=injection,
                 sample_time=sample_time, kinds=kinds, samples=self.settings.samples,
                 validate_every=self.settings.validate_every, history=self.settings.history,
-                max_gap=self.settings.max_gap_samples,
+                max_gap=self.settings.max_gap_samples, sources=sources,
             )  # fmt: skip
             self.ident = OnlineIdentifier(settings, self.events)
         except ClidError as exc:
@@ -456,6 +710,7 @@ class EstimatorNode(Node):
             "resets": ident.resets,
             "controller_description": self.ctrl_desc,
             "live": True,
+            **self.signal_info(),
         }
         return result_dict(ident.estimator, ident.last_validation,
                            injection=self.injection or "setpoint", extra=extra)  # fmt: skip
@@ -480,14 +735,31 @@ class EstimatorNode(Node):
 
     @property
     def bad_messages(self) -> int:
-        """Messages on clid/y, clid/u that were no JointState (dropped)."""
-        return self.decoder.bad
+        """Messages on clid/y, clid/u that were no JointState, or messages of a user topic
+        that lacked a signal's element (dropped)."""
+        return self.decoder.bad + self.bad_signal_messages
+
+    def stale_warning(self) -> str | None:
+        """Which signals were stale (sampled time base), for how long at most."""
+        counts = self.stale_counts()
+        stale = [k for k in SIGNALS if counts[f"stale_{k}"]]
+        if not stale:
+            return None
+        ts = self.settings.sample_time
+        parts = [f"{k} ({counts['stale_' + k]} instants, no new value for up to "
+                 f"{self.stale_age[k] / 1e9:.3g} s)" for k in stale]  # fmt: skip
+        return (
+            f"stale signal(s): {', '.join(parts)}: not fed (more than "
+            f"{self.settings.stale_periods} periods of {ts} s without a new value)"
+        )
 
     def level(self) -> tuple[bytes, str]:
         ident = self.ident
         if self.error is not None:
             return ERROR, self.error
         if ident is None:
+            if self.mode is None:
+                return WARN, "waiting for a publisher of each signal's topic (its type)"
             if self.description_error is not None:
                 return WARN, ("waiting for the controller description (last one refused: "
                               f"{self.description_error})")  # fmt: skip
@@ -499,6 +771,9 @@ class EstimatorNode(Node):
         late = late_answer_warning(ident.late.as_dict())
         if late is not None:
             return WARN, late
+        stale = self.stale_warning()
+        if stale is not None:
+            return WARN, stale
         if ident.bad_input_events:
             return WARN, f"{ident.bad_input_events} bad input event(s): see counters"
         if self.bad_messages or self.bad_descriptions:
@@ -532,6 +807,8 @@ class EstimatorNode(Node):
         else:
             kv += [("resets", 0), ("bad_input_events", 0)]
         kv += [("bad_messages", self.bad_messages), ("bad_descriptions", self.bad_descriptions)]
+        kv += [("time_base", self.mode or "unknown"), *self.stale_counts().items()]
+        kv += [(f"{k}_signal", v) for k, v in self.settings.signal_specs().items()]
         self.warn.flush()
         st.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
                      for k, x in kv]  # fmt: skip
@@ -550,6 +827,8 @@ class EstimatorNode(Node):
             "node": "estimator",
             "state": "complete" if ident is not None and ident.finished else "running",
             "sample": n, "samples": self.settings.samples, "rate": rate, "error": self.error,
+            "time_base": self.mode, "signals": self.settings.signal_specs(),
+            **self.stale_counts(),
         }))  # fmt: skip
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:

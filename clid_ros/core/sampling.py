@@ -1,0 +1,181 @@
+"""Zero-order-hold sampling of signals that arrive unstamped, on a grid of the sample period.
+
+A signal read from a headerless message (``Float64MultiArray``, ``Twist``) has no sample stamp:
+it is stamped on receipt. Such signals cannot be paired by stamp
+(:class:`~clid_ros.core.alignment.SampleAligner`); :class:`ZohSampler` samples each of them on one
+grid instead, the way a digital controller sees its inputs: at the grid instant
+
+    t_k = t0 + k·T,   k = 0, 1, …,   t0 = (receipt time of the first ``y`` value) + T/2,
+
+the sample of signal ``s`` is the latest value of ``s`` received at or before ``t_k``
+(zero-order hold). The grid sits half a period after the ``y`` arrivals: when ``y(k)`` arrives
+at about ``kT`` and the controller's answer ``u(k)`` (and its reference ``r(k)``) right after
+it, both are in at ``kT + T/2``, and ``y(k+1)`` is not yet — so a loop whose messages are late by
+less than ``T/2`` is sampled exactly as its controller ran.
+
+**Stale signals.** A signal whose latest value at ``t_k`` is older than ``stale_periods``
+periods (``t_k − t_last > stale_periods·T``) is *stale* at ``t_k``: each such instant counts once
+in that signal's counter (:attr:`ZohSampler.stale`), and the sample is **not fed** (its
+:attr:`ZohSample.values` is None): the estimator sees a gap there (the aligner's missing
+samples, so the predictor's time base stays right) instead of a held value fed silently. Before
+every signal has its first value nothing is fed (counted in :attr:`ZohSampler.waiting`).
+
+Arrival times are the receiver's clock; per signal they are taken in the order given, a time
+earlier than the signal's previous one counts as that previous time (a clock step back).
+No ROS import: the estimator node drives it from a timer (``sample_until(now)``), a test from
+a list of arrivals.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+from .errors import ParameterError
+
+#: instants one :meth:`ZohSampler.sample_until` call produces at most; a longer stretch (the
+#: clock jumped ahead) is skipped, counted in :attr:`ZohSampler.skipped`
+DEFAULT_MAX_INSTANTS = 10_000
+
+
+@dataclass(frozen=True)
+class ZohSample:
+    """The samples at grid instant ``stamp_ns``: ``values`` (``{signal: value}``; None when
+    the sample is not fed: a stale signal, or one without a first value yet), ``stale`` the
+    signals stale at this instant, ``age_ns`` the age of each signal's held value (None before
+    its first value)."""
+
+    stamp_ns: int
+    values: dict[str, float] | None
+    stale: tuple[str, ...]
+    age_ns: dict[str, int | None]
+
+
+@dataclass
+class ZohSampler:
+    """Zero-order-hold samples of ``signals`` on the grid ``t0 + k·T`` (see the module
+    docstring); ``anchor`` is the signal whose first arrival fixes ``t0``."""
+
+    signals: tuple[str, ...]
+    sample_period_ns: int
+    stale_periods: int = 3
+    anchor: str = "y"
+    max_instants: int = DEFAULT_MAX_INSTANTS
+    #: stale instants per signal (each instant counts once per signal stale at it)
+    stale: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not self.signals or len(set(self.signals)) != len(self.signals):
+            raise ParameterError(f"signals must be distinct names, got {self.signals}")
+        if self.anchor not in self.signals:
+            raise ParameterError(f"anchor {self.anchor!r} is not one of {self.signals}")
+        if isinstance(self.sample_period_ns, bool) or int(self.sample_period_ns) <= 0:
+            raise ParameterError(f"sample period must be > 0 ns, got {self.sample_period_ns}")
+        for name in ("stale_periods", "max_instants"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int) or val < 1:
+                raise ParameterError(f"{name} must be an integer >= 1, got {val!r}")
+        self.stale = {s: 0 for s in self.signals}
+        #: per signal: its arrivals (time, value) not yet superseded at the last instant
+        self._arrivals: dict[str, deque[tuple[int, float]]] = {s: deque() for s in self.signals}
+        self._last_t: dict[str, int | None] = {s: None for s in self.signals}
+        self.t0: int | None = None
+        #: the next grid instant's index
+        self.k = 0
+        #: grid instants sampled, fed (every signal fresh), waiting (a signal had no value yet),
+        #: skipped (beyond ``max_instants`` in one call)
+        self.instants = 0
+        self.fed = 0
+        self.waiting = 0
+        self.skipped = 0
+        self.arrivals = 0
+        self.clock_steps_back = 0
+
+    @property
+    def period_ns(self) -> int:
+        return int(self.sample_period_ns)
+
+    @property
+    def next_instant_ns(self) -> int | None:
+        """The next grid instant (None before the first ``anchor`` value)."""
+        return None if self.t0 is None else self.t0 + self.k * self.period_ns
+
+    def add(self, signal: str, t_ns: int, value: float) -> None:
+        """One value of ``signal`` received at ``t_ns``."""
+        try:
+            q = self._arrivals[signal]
+        except KeyError:
+            raise ParameterError(f"unknown signal {signal!r}; expected one of "
+                                 f"{self.signals}") from None  # fmt: skip
+        t = int(t_ns)
+        last = self._last_t[signal]
+        if last is not None and t < last:
+            self.clock_steps_back += 1
+            t = last
+        self._last_t[signal] = t
+        self.arrivals += 1
+        q.append((t, float(value)))
+        if self.t0 is None and signal == self.anchor:
+            self.t0 = t + self.period_ns // 2
+
+    def sample(self) -> ZohSample:
+        """The samples at the next grid instant (the caller knows it has come: no arrival at
+        or before it is still to be added)."""
+        instant = self.next_instant_ns
+        if instant is None:
+            raise ParameterError(f"no grid yet: no {self.anchor!r} value arrived")
+        self.k += 1
+        self.instants += 1
+        limit = self.stale_periods * self.period_ns
+        values: dict[str, float] = {}
+        ages: dict[str, int | None] = {}
+        stale = []
+        complete = True
+        for s, q in self._arrivals.items():
+            while len(q) >= 2 and q[1][0] <= instant:
+                q.popleft()
+            if not q or q[0][0] > instant:
+                ages[s] = None
+                complete = False
+                continue
+            t, v = q[0]
+            ages[s] = instant - t
+            values[s] = v
+            if instant - t > limit:
+                stale.append(s)
+                self.stale[s] += 1
+        if not complete:
+            self.waiting += 1
+            return ZohSample(instant, None, tuple(stale), ages)
+        if stale:
+            return ZohSample(instant, None, tuple(stale), ages)
+        self.fed += 1
+        return ZohSample(instant, values, (), ages)
+
+    def sample_until(self, now_ns: int) -> list[ZohSample]:
+        """The samples of every grid instant at or before ``now_ns`` not sampled yet; more than
+        ``max_instants`` of them (the clock jumped ahead): the older ones are skipped
+        (counted), the grid goes on from the last ``max_instants``."""
+        if self.t0 is None or now_ns < self.t0 + self.k * self.period_ns:
+            return []
+        due = (int(now_ns) - self.t0) // self.period_ns + 1 - self.k
+        if due > self.max_instants:
+            skip = due - self.max_instants
+            self.k += skip
+            self.skipped += skip
+            instant = self.t0 + (self.k - 1) * self.period_ns
+            for q in self._arrivals.values():  # what the skipped instants held
+                while len(q) >= 2 and q[1][0] <= instant:
+                    q.popleft()
+        out = []
+        while self.t0 + self.k * self.period_ns <= now_ns:
+            out.append(self.sample())
+        return out
+
+    def counters(self) -> dict[str, int]:
+        """``stale_<signal>`` per signal, and the grid's counts."""
+        out = {f"stale_{s}": n for s, n in self.stale.items()}
+        out.update(instants=self.instants, fed=self.fed, waiting=self.waiting,
+                   skipped=self.skipped, arrivals=self.arrivals,
+                   clock_steps_back=self.clock_steps_back)  # fmt: skip
+        return out
