@@ -279,6 +279,7 @@ class BoundSignal:
                 if step.name not in names:
                     names.append(step.name)
                     obj.name = names
+                    self._extend_parallel(obj, step.field, len(names) - 1)
                 i = names.index(step.name)
             if i >= len(seq):
                 if step.bound is not None and i >= step.bound:
@@ -288,6 +289,29 @@ class BoundSignal:
                 setattr(obj, step.field, seq)
             obj = getattr(obj, step.field)[i]
         return msg
+
+    @staticmethod
+    def _extend_parallel(holder: Any, own: str, n_names: int) -> None:
+        """A name was appended to ``holder.name`` (it had ``n_names``): every other numeric
+        sequence of ``holder`` that had one value per name gets a default one for it (the
+        arrays JointState keeps parallel to ``name``; an empty array, "not given", stays
+        empty)."""
+        from rosidl_parser import definition as d
+
+        if n_names == 0:
+            return
+        cls = type(holder)
+        for field in cls.get_fields_and_field_types():
+            if field in (own, "name"):
+                continue
+            t = _slot(cls, field)
+            if not (isinstance(t, d.AbstractSequence) and isinstance(t.value_type, d.BasicType)
+                    and t.value_type.typename in NUMERIC_TYPES):  # fmt: skip
+                continue
+            seq = list(getattr(holder, field))
+            if len(seq) == n_names:
+                zero = 0.0 if t.value_type.typename in ("float", "double", "long double") else 0
+                setattr(holder, field, [*seq, zero])
 
     def _element_default(self, holder: Any, step: _Resolved) -> Any:
         from rosidl_parser import definition as d
