@@ -137,3 +137,93 @@ def test_bad_settings_refused(kw: dict[str, object], message: str) -> None:
 def test_unknown_signal_refused() -> None:
     with pytest.raises(ParameterError, match="unknown signal 'q'"):
         ZohSampler(SIGNALS, 10).add("q", 0, 1.0)
+
+
+# -- the identifier fed from user signals (aligner sources, sampled samples) --------------------
+
+
+def _loop(n: int = 300, seed: int = 3) -> tuple[object, object]:
+    from clid_ros.core.closedloop import simulate
+    from clid_ros.core.scenarios import build
+
+    setup = build("simubf", seed=seed, samples=n)
+    return setup, simulate(setup)
+
+
+@pytest.mark.property
+@given(order=st.lists(st.permutations([0, 1, 2]), min_size=300, max_size=300),
+       grouped=st.booleans())  # fmt: skip
+def test_three_topics_paired_by_stamp_equal_offline(order: list[list[int]], grouped: bool) -> None:
+    """y, u, r from three topics (kinds y/u/r) or two (y and ur: u and r in one message), each
+    instant's messages in a random order: the identifier's estimate equals identify() on the
+    loop's samples to 1e-12 (the pairing is exact)."""
+    import numpy as np
+
+    from clid_ros.core.estimators import EstimatorConfig, identify
+    from clid_ros.core.online import OnlineIdentifier, OnlineSettings
+
+    setup, data = _loop()
+    cfg = EstimatorConfig("cloe", 2, 2, 0)
+    if grouped:
+        kinds, sources = ("y", "ur"), {"y": ("y",), "ur": ("u", "r", "x")}
+    else:
+        kinds, sources = ("y", "u", "r"), {"y": ("y",), "u": ("u",), "r": ("r", "x")}
+    ident = OnlineIdentifier(OnlineSettings(config=cfg, controller=setup.predictor_controller,
+                                            kinds=kinds, sources=sources))  # fmt: skip
+    for k in range(len(data)):
+        vals = {"y": data.y[k], "u": data.u[k], "r": data.r[k], "x": data.r[k]}
+        for i in order[k]:
+            if i < len(kinds):
+                ident.add(kinds[i], k * 1_000_000_000, vals)
+    ref, _ = identify(cfg, setup.predictor_controller, data.y, data.r, data.u)
+    assert ident.samples == len(data)
+    assert np.abs(ident.estimator.theta - ref.theta).max() <= 1e-12
+
+
+def test_sampled_samples_fed_with_gaps_equal_offline_with_missing_samples() -> None:
+    """The loop's messages stamped on receipt (y at k·T + jitter < T/2, u and r right after),
+    u lost for 20 periods (18 instants with a u older than 3 periods): the sampler's samples
+    fed to the identifier equal identify() on the loop with the stale instants as missing
+    samples (NaN rows), to 1e-12."""
+    import math
+    import random
+
+    import numpy as np
+
+    from clid_ros.core.estimators import EstimatorConfig, identify
+    from clid_ros.core.online import OnlineIdentifier, OnlineSettings
+
+    setup, data = _loop()
+    cfg = EstimatorConfig("cloe", 2, 2, 0)
+    period = 10_000_000
+    ident = OnlineIdentifier(OnlineSettings(
+        config=cfg, controller=setup.predictor_controller, sample_time=period / 1e9,
+        kinds=("s",), sources={"s": ("y", "u", "r", "x")}))  # fmt: skip
+    z = ZohSampler(SIGNALS, period, stale_periods=3)
+    rnd = random.Random(5)
+    gap = range(100, 120)
+    fed_k = []
+
+    def feed(now: int) -> None:
+        for smp in z.sample_until(now):
+            if smp.values is not None:
+                v = smp.values
+                ident.add("s", smp.stamp_ns, {"y": v["y"], "u": v["u"], "r": v["r"], "x": v["r"]})
+                fed_k.append(round((smp.stamp_ns - z.t0) / period))  # type: ignore[operator]
+
+    for k in range(len(data)):
+        t = k * period + rnd.randrange(0, period // 3)
+        feed(t - 1)
+        z.add("y", t, data.y[k])
+        if k not in gap:
+            z.add("u", t + 1000, data.u[k])
+        z.add("r", t + 2000, data.r[k])
+    feed(len(data) * period)
+    y, r, u = data.y.copy(), data.r.copy(), data.u.copy()
+    missing = sorted(set(range(len(data))) - set(fed_k))
+    assert z.stale["u"] == len(missing) == 18 and missing == list(range(102, 120))
+    y[missing] = r[missing] = u[missing] = math.nan
+    ref, _ = identify(cfg, setup.predictor_controller, y, r, u)
+    assert ident.samples == len(data)
+    assert ident.alignment()["gap_samples"] == 18
+    assert np.abs(ident.estimator.theta - ref.theta).max() <= 1e-12
