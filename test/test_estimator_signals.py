@@ -22,6 +22,7 @@ RST by parameters and the signal specs, identifies it:
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import time
 from pathlib import Path
@@ -98,7 +99,7 @@ def array_msg(value: float) -> Float64MultiArray:
 
 
 def publish_loop(pr: Probe, pubs: dict[str, Any], data: LoopData, make: dict[str, Any],
-                 skip_u: range = range(0)) -> None:  # fmt: skip
+                 skip_u: range = range(0), nan_y: int = -1) -> None:  # fmt: skip
     """y(k), then at once u(k) and r(k), at k·T of the wall clock (real time)."""
     t_start = time.monotonic() + 0.1
     for k in range(len(data)):
@@ -106,14 +107,14 @@ def publish_loop(pr: Probe, pubs: dict[str, Any], data: LoopData, make: dict[str
         if wait > 0:
             time.sleep(wait)  # pacing the real-time publication, not ordering events
         ns = k * 10_000_000
-        pubs["y"].publish(make["y"](ns, data.y[k]))
+        pubs["y"].publish(make["y"](ns, math.nan if k == nan_y else data.y[k]))
         if k not in skip_u:
             pubs["u"].publish(make["u"](ns, data.u[k]))
         pubs["r"].publish(make["r"](ns, data.r[k]))
 
 
 def run_loop(tmp_path: Path, topics: dict[str, tuple[Any, str]], make: dict[str, Any],
-             specs: list[str], data: LoopData, skip_u: range = range(0),
+             specs: list[str], data: LoopData, skip_u: range = range(0), nan_y: int = -1,
              samples: int = M) -> tuple[dict[str, Any], list[DiagnosticArray]]:  # fmt: skip
     log = tmp_path / "estimator.log"
     proc = estimator(*specs, log=log, samples=samples)
@@ -130,7 +131,7 @@ def run_loop(tmp_path: Path, topics: dict[str, tuple[Any, str]], make: dict[str,
                 return all(p.get_subscription_count() >= 1 for p in pubs.values())
 
             pr.wait_for(subscribed, 60, "the estimator's subscriptions")
-            publish_loop(pr, pubs, data, make, skip_u)
+            publish_loop(pr, pubs, data, make, skip_u, nan_y)
             pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 30,
                         f"the result\n{log.read_text()}")  # fmt: skip
             res = json.loads(pr.got(c.TOPIC_RESULT)[-1].data)
@@ -195,11 +196,14 @@ def test_stamped_signals_pair_exactly(tmp_path: Path) -> None:
 
 def test_stale_u_counted_and_warned(tmp_path: Path) -> None:
     """u not published for 20 periods: 18 grid instants have a u older than 3 periods (± 2 for
-    the wall clock's jitter), counted in stale_u and not fed; WARN on /diagnostics names u."""
+    the wall clock's jitter), counted in stale_u and not fed; WARN on /diagnostics names u. A
+    NaN y in a message is counted as a non-finite sample (skipped_nonfinite_y)."""
     n = 300
     data, _ = loop_data(seed=4, samples=n)
     res, diags = run_loop(tmp_path, ROBOT_TOPICS, ROBOT_MAKE, ROBOT_SPECS, data,
-                          skip_u=range(100, 120), samples=n - 40)  # fmt: skip
+                          skip_u=range(100, 120), nan_y=200, samples=n - 40)  # fmt: skip
+    # the NaN y read from the user's message: counted by the estimator's NaN policy
+    assert res["counters"]["skipped_nonfinite_y"] >= 1
     # a stalled process makes every signal stale at once: stale_y = stale_r counts those
     assert res["stale_y"] == res["stale_r"], res
     assert 16 <= res["stale_u"] - res["stale_y"] <= 20, res
