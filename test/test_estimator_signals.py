@@ -11,9 +11,9 @@ RST by parameters and the signal specs, identifies it:
 * all signals stamped (three JointState topics): paired by stamp, θ̂ equal to the offline one
   to 1e-9;
 * headerless ``u`` and ``r``: sampled on the grid (zero-order hold half a period after the ``y``
-  arrivals); θ̂ within ``SAMPLED_TOL`` of the offline one (the sampled path is exact as long as
-  every message is in less than T/2 after its ``y``; a late one shifts one sample) and the
-  measured error is printed;
+  arrivals); θ̂ equal to the offline one to 1e-9 when every message was in less than T/2 after
+  its instant, else within ``PER_LATE_SAMPLE`` per sample taken off its instant (counted by the
+  sampler: ``repeated_*``); the measured error is printed;
 * a spec that is wrong stops the estimator with one line naming it (exit code 2), at start when
   the type is forced, on learning the type from the graph, or on the first message;
 * ``u`` stopped for 20 periods: counted in ``stale_u``, WARN on /diagnostics naming ``u``.
@@ -50,13 +50,13 @@ T = 0.01
 N = 600
 #: samples the estimator is asked for (the stream is a little longer: it finishes while fed)
 M = N - 40
-#: sampled vs offline, max |Δθ|: the samples are the loop's own unless a message came more than
-#: T/2 late (then one instant holds the previous value); one such sample moves this 560-sample
-#: CLOE estimate by at most 0.033 / 0.039 / 0.041 (seeds 21 / 4 / 7, computed offline), so this
-#: bound allows two of them
-SAMPLED_TOL = 0.08
-#: the same when a process stalled for more than stale_periods (stale instants were fed as
-#: gaps): a gap of 10 instants moves the estimate by at most 0.16 / 0.47 / 0.29 (offline)
+#: sampled vs offline, max |Δθ|, per sample taken off its instant (a value the sampler held
+#: twice, ``repeated_*``: it came more than T/2 late): one such sample moves this 560-sample
+#: CLOE estimate by at most 0.033 / 0.039 / 0.041 (seeds 21 / 4 / 7, computed offline); with
+#: none the sampled path is exact (1e-9)
+PER_LATE_SAMPLE = 0.05
+#: at most, whatever happened (a gap of 10 instants moves the estimate by at most 0.16 / 0.47 /
+#: 0.29, offline)
 STALLED_TOL = 0.5
 Y_TOPIC, U_TOPIC, R_TOPIC = (
     "/joint_states",
@@ -152,8 +152,9 @@ ROBOT_SPECS = [f"y_signal:={Y_TOPIC}:velocity[elbow]", f"u_signal:={U_TOPIC}:dat
 
 
 def test_sampled_signals_from_robot_topics(tmp_path: Path) -> None:
-    """JointState y, Float64MultiArray u and r (headerless): sampled time base, θ̂ within
-    SAMPLED_TOL of the offline identification of the same loop; no signal stale."""
+    """JointState y, Float64MultiArray u and r (headerless): sampled time base, θ̂ equal to the
+    offline identification of the same loop (1e-9) when no sample was taken off its instant,
+    else within PER_LATE_SAMPLE per such sample."""
     data, ref = loop_data(seed=21, samples=N)
     res, _ = run_loop(tmp_path, ROBOT_TOPICS, ROBOT_MAKE, ROBOT_SPECS, data)
     err = np.abs(np.asarray(res["theta"]) - ref).max()
@@ -165,11 +166,9 @@ def test_sampled_signals_from_robot_topics(tmp_path: Path) -> None:
                                    "u": "std_msgs/msg/Float64MultiArray",
                                    "r": "std_msgs/msg/Float64MultiArray"}  # fmt: skip
     assert res["samples"] == M
-    stale = res["stale_y"] + res["stale_u"] + res["stale_r"]
-    if stale == 0:  # at most a few messages later than T/2 (each costs <= 0.04, see SAMPLED_TOL)
-        assert err < SAMPLED_TOL, (res["theta"], ref.tolist())
-    else:  # the machine stalled a process for more than stale_periods: gaps were fed
-        assert err < STALLED_TOL, (res["theta"], ref.tolist(), res["sampler"])
+    late = sum(res["sampler"][f"repeated_{k}"] for k in "yur")
+    tol = 1e-9 if late == 0 else min(STALLED_TOL, PER_LATE_SAMPLE * late)
+    assert err <= tol, (res["theta"], ref.tolist(), res["sampler"])
 
 
 def test_stamped_signals_pair_exactly(tmp_path: Path) -> None:

@@ -14,17 +14,25 @@ T = 10
 
 
 def brute_force(arrivals: list[tuple[str, int, float]], instants: list[int], stale: int,
-                ) -> tuple[list[tuple[int, dict[str, float] | None]], dict[str, int]]:  # fmt: skip
+                ) -> tuple[list[tuple[int, dict[str, float] | None]], dict[str, int],
+                           dict[str, int]]:  # fmt: skip
     """Per instant, by a scan of every arrival: the latest value of each signal received at or
     before it (None when one has none yet or one is older than ``stale`` periods), and the
     stale counts."""
     out: list[tuple[int, dict[str, float] | None]] = []
     counts = {s: 0 for s in SIGNALS}
+    repeats = {s: 0 for s in SIGNALS}
+    before: dict[str, int] = {}  # the arrival held at the previous instant
     for t in instants:
         latest: dict[str, tuple[int, float]] = {}
-        for s, ta, v in arrivals:  # in arrival order: a later one at the same time wins
+        held: dict[str, int] = {}
+        for i, (s, ta, v) in enumerate(arrivals):  # in arrival order: a later one wins a tie
             if ta <= t:
                 latest[s] = (ta, v)
+                held[s] = i
+        for s, i in held.items():
+            repeats[s] += before.get(s) == i
+        before = held
         fresh = True
         for s in SIGNALS:
             if s in latest and t - latest[s][0] > stale * T:
@@ -34,7 +42,7 @@ def brute_force(arrivals: list[tuple[str, int, float]], instants: list[int], sta
             out.append((t, None))
         else:
             out.append((t, {s: latest[s][1] for s in SIGNALS}))
-    return out, counts
+    return out, counts, repeats
 
 
 arrival_lists = st.lists(
@@ -70,10 +78,11 @@ def test_samples_equal_a_brute_force_zero_order_hold(
         return
     t0 = ys[0] + T // 2
     instants = list(range(t0, end + 1, T))
-    ref, counts = brute_force(arrivals, instants, stale)
+    ref, counts, repeats = brute_force(arrivals, instants, stale)
     assert [g.stamp_ns for g in got] == instants
     assert [(g.stamp_ns, g.values) for g in got] == ref
     assert z.stale == counts
+    assert z.repeated == repeats
     assert z.fed == sum(v is not None for _, v in ref)
     assert z.instants == len(instants)
 
@@ -93,6 +102,7 @@ def test_stale_signal_counted_once_per_instant_and_not_fed() -> None:
     # u's last value before the stop came at 901: stale at instants 950 + 100 j once
     # 950 + 100 j − 901 > 300, i.e. j >= 3 (1250 … 2950, up to the arrival at 3001)
     assert z.stale == {"y": 0, "u": 18, "r": 0}
+    assert z.repeated == {"y": 0, "u": 20, "r": 0}  # u(9) held at 1050 … 2950
     assert [s.stamp_ns for s in fed if s.stale] == list(range(1250, 3000, 100))
     assert values[0] == {"y": 0.0, "u": 0.0, "r": 0.0}
     assert values[11] == {"y": 11.0, "u": 90.0, "r": -11.0}  # held, not yet stale

@@ -20,6 +20,11 @@ in that signal's counter (:attr:`ZohSampler.stale`), and the sample is **not fed
 samples, so the predictor's time base stays right) instead of a held value fed silently. Before
 every signal has its first value nothing is fed (counted in :attr:`ZohSampler.waiting`).
 
+**Repeated values.** An instant whose held value of a signal is the same arrival as at the
+previous instant counts in :attr:`ZohSampler.repeated` (a stale instant too): with one value
+per period, a repeat means that value came more than ``T/2`` late (or was lost) — the sample
+of another instant was taken; in a loop whose messages are in time the counters stay at 0.
+
 Arrival times are the receiver's clock; per signal they are taken in the order given, a time
 earlier than the signal's previous one counts as that previous time (a clock step back).
 No ROS import: the estimator node drives it from a timer (``sample_until(now)``), a test from
@@ -63,6 +68,8 @@ class ZohSampler:
     max_instants: int = DEFAULT_MAX_INSTANTS
     #: stale instants per signal (each instant counts once per signal stale at it)
     stale: dict[str, int] = field(default_factory=dict)
+    #: instants per signal whose held value is the one of the previous instant
+    repeated: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.signals or len(set(self.signals)) != len(self.signals):
@@ -76,8 +83,13 @@ class ZohSampler:
             if isinstance(val, bool) or not isinstance(val, int) or val < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {val!r}")
         self.stale = {s: 0 for s in self.signals}
-        #: per signal: its arrivals (time, value) not yet superseded at the last instant
-        self._arrivals: dict[str, deque[tuple[int, float]]] = {s: deque() for s in self.signals}
+        self.repeated = {s: 0 for s in self.signals}
+        #: per signal: its arrivals (time, value, number) not yet superseded at the last instant
+        self._arrivals: dict[str, deque[tuple[int, float, int]]] = {
+            s: deque() for s in self.signals
+        }
+        #: per signal: the number of the arrival held at the previous instant (-1: none)
+        self._held: dict[str, int] = {s: -1 for s in self.signals}
         self._last_t: dict[str, int | None] = {s: None for s in self.signals}
         self.t0: int | None = None
         #: the next grid instant's index
@@ -114,7 +126,7 @@ class ZohSampler:
             t = last
         self._last_t[signal] = t
         self.arrivals += 1
-        q.append((t, float(value)))
+        q.append((t, float(value), self.arrivals))
         if self.t0 is None and signal == self.anchor:
             self.t0 = t + self.period_ns // 2
 
@@ -138,7 +150,10 @@ class ZohSampler:
                 ages[s] = None
                 complete = False
                 continue
-            t, v = q[0]
+            t, v, number = q[0]
+            if number == self._held[s]:
+                self.repeated[s] += 1
+            self._held[s] = number
             ages[s] = instant - t
             values[s] = v
             if instant - t > limit:
@@ -175,6 +190,7 @@ class ZohSampler:
     def counters(self) -> dict[str, int]:
         """``stale_<signal>`` per signal, and the grid's counts."""
         out = {f"stale_{s}": n for s, n in self.stale.items()}
+        out.update({f"repeated_{s}": n for s, n in self.repeated.items()})
         out.update(instants=self.instants, fed=self.fed, waiting=self.waiting,
                    skipped=self.skipped, arrivals=self.arrivals,
                    clock_steps_back=self.clock_steps_back)  # fmt: skip
