@@ -110,12 +110,14 @@ def publish_loop(pr: Probe, pubs: dict[str, Any], data: LoopData, make: dict[str
         pubs["y"].publish(make["y"](ns, math.nan if k == nan_y else data.y[k]))
         if k not in skip_u:
             pubs["u"].publish(make["u"](ns, data.u[k]))
-        pubs["r"].publish(make["r"](ns, data.r[k]))
+        if "r" in pubs:  # else r comes with u
+            pubs["r"].publish(make["r"](ns, data.r[k]))
 
 
 def run_loop(tmp_path: Path, topics: dict[str, tuple[Any, str]], make: dict[str, Any],
              specs: list[str], data: LoopData, skip_u: range = range(0), nan_y: int = -1,
-             samples: int = M) -> tuple[dict[str, Any], list[DiagnosticArray]]:  # fmt: skip
+             samples: int = M, counts: list[int] | None = None,
+             ) -> tuple[dict[str, Any], list[DiagnosticArray]]:  # fmt: skip
     log = tmp_path / "estimator.log"
     proc = estimator(*specs, log=log, samples=samples)
     try:
@@ -135,6 +137,8 @@ def run_loop(tmp_path: Path, topics: dict[str, tuple[Any, str]], make: dict[str,
             pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 30,
                         f"the result\n{log.read_text()}")  # fmt: skip
             res = json.loads(pr.got(c.TOPIC_RESULT)[-1].data)
+            if counts is not None:  # the subscriptions matched on each topic (long since)
+                counts += [p.get_subscription_count() for p in pubs.values()]
             diags = pr.got(c.TOPIC_DIAGNOSTICS)
 
     finally:
@@ -191,6 +195,35 @@ def test_stamped_signals_pair_exactly(tmp_path: Path) -> None:
     assert res["time_base"] == "stamped"
     assert res["samples"] == M and res["alignment"]["lost"] == 0
     assert_allclose(res["theta"], ref, rtol=0, atol=1e-9)
+
+
+def test_u_and_r_from_one_message_one_subscription(tmp_path: Path) -> None:
+    """u and r in one JointState message (effort and position of the elbow): that topic is
+    subscribed once, the pair is one message kind, θ̂ equal to the offline one to 1e-9."""
+    n, m = 300, 260
+    setup = build("simubf", seed=8, samples=n)
+    data = simulate(setup)
+    ref, _ = identify(EstimatorConfig("cloe", 2, 2, 0), setup.predictor_controller,
+                      data.y[:m], data.r[:m], data.u[:m])  # fmt: skip
+
+    def command(ns: int, v: float) -> JointState:
+        msg = joint_msg(ns, "effort", v)
+        msg.position = [0.0, float(data.r[ns // 10_000_000])]
+        return msg
+
+    topics = {"y": (JointState, Y_TOPIC), "u": (JointState, "/elbow_command")}
+    make = {"y": lambda ns, v: joint_msg(ns, "velocity", v), "u": command}
+    specs = [
+        f"y_signal:={Y_TOPIC}:velocity[elbow]",
+        "u_signal:=/elbow_command:effort[elbow]",
+        "r_signal:=/elbow_command:position[elbow]",
+        "signal_reliability:=reliable",
+    ]
+    counts: list[int] = []
+    res, _ = run_loop(tmp_path, topics, make, specs, data, samples=m, counts=counts)
+    assert counts == [1, 1]  # subscriptions matched on /joint_states, /elbow_command
+    assert res["time_base"] == "stamped" and res["samples"] == m
+    assert_allclose(res["theta"], ref.theta, rtol=0, atol=1e-9)
 
 
 def test_stale_u_counted_and_warned(tmp_path: Path) -> None:
