@@ -331,3 +331,26 @@ def test_status_names_the_time_base_and_specs(tmp_path: Path) -> None:
     assert st["time_base"] == "stamped" and st["stale_u"] == 0
     assert st["signals"] == {"y": "clid/y:position[y]", "u": "clid/u:position[u]",
                              "r": "clid/u:position[r]"}  # fmt: skip
+
+
+def test_topic_with_two_advertised_types_refused(tmp_path: Path) -> None:
+    """Two publishers of one topic with different types (seen before the estimator starts):
+    one FATAL line naming both, exit 2."""
+    log = tmp_path / "estimator.log"
+    with probe() as pr, probe("other_probe") as other:  # one participant takes one type
+        pr.publisher(Float64MultiArray, "/mixed", BEST_EFFORT_SAFE)
+        other.publisher(JointState, "/mixed", BEST_EFFORT_SAFE)
+        pr.publisher(JointState, c.TOPIC_U, BEST_EFFORT_SAFE)  # y and r: the defaults
+        pr.publisher(JointState, c.TOPIC_Y, BEST_EFFORT_SAFE)
+        pr.wait_for(lambda: len(pr.node.get_publishers_info_by_topic("/mixed")) == 2, 30,
+                    "both publishers of /mixed")  # fmt: skip
+        proc = estimator("u_signal:=/mixed:data[0]", log=log)
+        try:
+            assert proc.wait(timeout=60) == 2, log.read_text()
+        finally:
+            stop(proc)
+    line = fatal_line(log)
+    assert (
+        "u_signal '/mixed:data[0]': the publishers of /mixed advertise several types "
+        "['sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray']"
+    ) in line, line

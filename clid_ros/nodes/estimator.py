@@ -224,7 +224,7 @@ class EstimatorNode(Node):
     def _subscribe_loop(self) -> None:
         if self.specs is not None:
             self._resolve_signals()
-            if self.mode is None and not self.done:
+            if self.mode is None and not self.done and self._type_timer is None:
                 self._type_timer = self.create_timer(TYPE_POLL, self._resolve_signals)
             return
         if self.settings.y_source == "plant":
@@ -247,6 +247,7 @@ class EstimatorNode(Node):
         self.bad_signal_messages = 0
         self._read_ok: set[str] = set()  # the signals read from a message at least once
         self._waiting_logged: set[str] = set()
+        self._graph_seen: dict[str, list[str]] = {}  # the types of the last look at the graph
         self._type_timer = None
         self._grid_timer = None
         self._pending_start: tuple[RST, str, float] | None = None
@@ -281,8 +282,9 @@ class EstimatorNode(Node):
         self.publish_status()
 
     def _resolve_signals(self) -> None:
-        """Learn the type of every signal not forced (the topic's publishers), bind it, then
-        decide the time base and subscribe (timer until every type is known)."""
+        """Learn the type of every signal not forced (the topic's publishers: the same on two
+        looks ``TYPE_POLL`` apart), bind it, then decide the time base and subscribe (timer
+        until every type is known)."""
         assert self.specs is not None
         if self.mode is not None or self.done:
             return
@@ -297,6 +299,9 @@ class EstimatorNode(Node):
                         f"waiting for a publisher of {self.resolve_topic_name(spec.topic)} to "
                         "learn its type (or give TOPIC:PATH@pkg/msg/Type)"
                     )
+                return
+            if self._graph_seen.get(k) != types:  # taken once two looks agree: the graph of a
+                self._graph_seen[k] = types  # node just started may still be filling in
                 return
             if len(types) > 1:
                 self.fatal(f"{k}_signal {spec.text!r}: the publishers of {spec.topic} advertise "
