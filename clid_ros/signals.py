@@ -277,9 +277,9 @@ class BoundSignal:
             else:
                 names = list(obj.name)
                 if step.name not in names:
-                    self._extend_parallel(obj, step, len(names))
                     names.append(step.name)
                     obj.name = names
+                    self._extend_parallel(obj, step.field, len(names) - 1)
                 i = names.index(step.name)
             if i >= len(seq):
                 if step.bound is not None and i >= step.bound:
@@ -290,22 +290,28 @@ class BoundSignal:
             obj = getattr(obj, step.field)[i]
         return msg
 
-    def _extend_parallel(self, holder: Any, step: _Resolved, n: int) -> None:
-        """A name is appended: the other non-empty arrays of ``holder`` that are parallel to
-        ``name`` (``n`` values, as JointState's ``position``/``effort`` beside ``velocity``) get
-        one default element too (an empty array, "not given" in JointState, stays empty)."""
+    @staticmethod
+    def _extend_parallel(holder: Any, own: str, n_names: int) -> None:
+        """A name was appended to ``holder.name`` (it had ``n_names``): every other numeric
+        sequence of ``holder`` that had one value per name gets a default one for it (the
+        arrays JointState keeps parallel to ``name``; an empty array, "not given", stays
+        empty)."""
         from rosidl_parser import definition as d
 
-        if n == 0:
+        if n_names == 0:
             return
-        for field in type(holder).get_fields_and_field_types():
-            t = _slot(type(holder), field)
-            if field in ("name", step.field) or not isinstance(t, d.AbstractSequence):
+        cls = type(holder)
+        for field in cls.get_fields_and_field_types():
+            if field in (own, "name"):
+                continue
+            t = _slot(cls, field)
+            if not (isinstance(t, d.AbstractSequence) and isinstance(t.value_type, d.BasicType)
+                    and t.value_type.typename in NUMERIC_TYPES):  # fmt: skip
                 continue
             seq = list(getattr(holder, field))
-            if len(seq) == n and isinstance(t.value_type, d.BasicType):
-                is_float = t.value_type.typename in ("float", "double", "long double")
-                setattr(holder, field, [*seq, 0.0 if is_float else 0])
+            if len(seq) == n_names:
+                zero = 0.0 if t.value_type.typename in ("float", "double", "long double") else 0
+                setattr(holder, field, [*seq, zero])
 
     def _element_default(self, holder: Any, step: _Resolved) -> Any:
         from rosidl_parser import definition as d
