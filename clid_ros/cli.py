@@ -260,7 +260,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
                           two_pass=args.two_pass, history=args.history,
-                          max_gap=args.max_gap_samples)  # fmt: skip
+                          max_gap=args.max_gap_samples,
+                          operating_point="none" if args.operating_point == "auto"
+                          else args.operating_point)  # fmt: skip
     try:
         _, _, res = run_identification(src, req)
     except DivergedError as exc:

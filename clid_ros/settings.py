@@ -546,6 +546,15 @@ class EstimatorSettings:
         "sampled time base: a signal with no new value for more than this many periods is "
         "stale (counted in stale_y/u/r, WARN; the sample is not fed)",
         range=(1, 1_000_000))  # fmt: skip
+    operating_point: str = setting(
+        "operating_point", "str", "auto",
+        "identify on deviations from where the loop was at the first sample (y - y0, u - u0, "
+        "r - y0): first | none | auto (first with signal specs other than the defaults, none "
+        "on clid_ros's own topics)", choices=("auto", "none", "first"),
+        flag="--operating-point", commands=("identify",),
+        help="first: identify on deviations from the first sample's y and u (a loop running at "
+        "an operating point; exact for a controller with integral action); none (the default "
+        "of auto offline): the values as recorded")  # fmt: skip
     signal_reliability: str = setting(
         "signal_reliability", "str", "best_effort",
         "QoS reliability of the subscriptions to signal specs other than the defaults: "

@@ -79,6 +79,7 @@ estimator:
     r_signal: 'clid/u:position[r]'
     time_base: auto
     stale_periods: 3
+    operating_point: auto
     signal_reliability: best_effort
     sample_time: 0.0
     samples: 1024

@@ -29,3 +29,23 @@ excitation:
     divider: 2
     amplitude: 0.3
     samples: -1
+# the estimator reads the yaw-rate loop from /odom, /cmd_vel and the reference (sampled at
+# 50 Hz: Twist and Float64MultiArray have no header); the PID by its gains
+estimator:
+  ros__parameters:
+    y_signal: /odom:twist.twist.angular.z
+    u_signal: /cmd_vel:angular.z
+    r_signal: /base_controller/reference:data[1]
+    sample_time: 0.02
+    controller_source: parameters
+    controller_type: pid
+    pid.form: control_toolbox
+    pid.kp: 2.0
+    pid.ki: 10.0
+    pid.kd: 0.0
+    algorithm: cloe
+    na: 1
+    nb: 1
+    d: 0
+    samples: 750
+    validate_every: 250

@@ -29,3 +29,23 @@ excitation:
     divider: 2
     amplitude: 0.2
     samples: -1
+# the estimator reads the elbow's loop from the robot's topics (sampled at 100 Hz: the command
+# and reference topics have no header) and knows the PID by its gains
+estimator:
+  ros__parameters:
+    y_signal: /joint_states:velocity[elbow]
+    u_signal: /effort_controller/commands:data[1]
+    r_signal: /pid_controller/reference:data[1]
+    sample_time: 0.01
+    controller_source: parameters
+    controller_type: pid
+    pid.form: control_toolbox
+    pid.kp: 2.0
+    pid.ki: 5.0
+    pid.kd: 0.0
+    algorithm: cloe
+    na: 1
+    nb: 1
+    d: 0
+    samples: 1500
+    validate_every: 500

@@ -14,11 +14,13 @@ T = 10
 
 
 def brute_force(arrivals: list[tuple[str, int, float]], instants: list[int], stale: int,
+                at_anchor: tuple[str, ...] = (),
                 ) -> tuple[list[tuple[int, dict[str, float] | None]], dict[str, int],
                            dict[str, int]]:  # fmt: skip
     """Per instant, by a scan of every arrival: the latest value of each signal received at or
-    before it (None when one has none yet or one is older than ``stale`` periods), and the
-    stale counts."""
+    before it — for a signal of ``at_anchor``, the latest received before the ``y`` held there —
+    (None when one has none yet or one is older than ``stale`` periods), and the stale
+    counts."""
     out: list[tuple[int, dict[str, float] | None]] = []
     counts = {s: 0 for s in SIGNALS}
     repeats = {s: 0 for s in SIGNALS}
@@ -27,9 +29,14 @@ def brute_force(arrivals: list[tuple[str, int, float]], instants: list[int], sta
         latest: dict[str, tuple[int, float]] = {}
         held: dict[str, int] = {}
         for i, (s, ta, v) in enumerate(arrivals):  # in arrival order: a later one wins a tie
-            if ta <= t:
+            if ta <= t and s not in at_anchor:
                 latest[s] = (ta, v)
                 held[s] = i
+        if "y" in held:
+            for i, (s, ta, v) in enumerate(arrivals[: held["y"]]):
+                if s in at_anchor:
+                    latest[s] = (ta, v)
+                    held[s] = i
         for s, i in held.items():
             repeats[s] += before.get(s) == i
         before = held
@@ -52,10 +59,12 @@ arrival_lists = st.lists(
 
 
 @pytest.mark.property
-@given(steps=arrival_lists, stale=st.integers(1, 4), polls=st.lists(st.booleans(), max_size=60))
+@given(steps=arrival_lists, stale=st.integers(1, 4), polls=st.lists(st.booleans(), max_size=60),
+       at_anchor=st.sampled_from([(), ("r",), ("u", "r")]))
 def test_samples_equal_a_brute_force_zero_order_hold(
-    steps: list[tuple[str, int, float]], stale: int, polls: list[bool]
-) -> None:
+    steps: list[tuple[str, int, float]], stale: int, polls: list[bool],
+    at_anchor: tuple[str, ...],
+) -> None:  # fmt: skip
     """Random arrivals (times nondecreasing overall, gaps of 0–40 ns at T = 10 ns), sampled at
     random points in between: every grid instant's samples and the stale counters equal the
     brute-force computation, the grid is ``t0 + k·T`` with ``t0`` = first y + T/2."""
@@ -64,7 +73,7 @@ def test_samples_equal_a_brute_force_zero_order_hold(
     for s, dt, v in steps:
         t += dt
         arrivals.append((s, t, v))
-    z = ZohSampler(SIGNALS, T, stale_periods=stale)
+    z = ZohSampler(SIGNALS, T, stale_periods=stale, at_anchor=at_anchor)
     got = []
     for i, (s, ta, v) in enumerate(arrivals):
         if i < len(polls) and polls[i]:
@@ -78,7 +87,7 @@ def test_samples_equal_a_brute_force_zero_order_hold(
         return
     t0 = ys[0] + T // 2
     instants = list(range(t0, end + 1, T))
-    ref, counts, repeats = brute_force(arrivals, instants, stale)
+    ref, counts, repeats = brute_force(arrivals, instants, stale, at_anchor)
     assert [g.stamp_ns for g in got] == instants
     assert [(g.stamp_ns, g.values) for g in got] == ref
     assert z.stale == counts

@@ -34,6 +34,7 @@ class IdentifyRequest:
     two_pass: bool = False
     history: int = DEFAULT_HISTORY  # samples kept for the validation (the last ones)
     max_gap: int = DEFAULT_MAX_GAP  # a longer gap restarts the time base
+    operating_point: str = "none"  # or "first": deviations (online.OperatingPoint)
 
 
 class DivergedError(DataError):
@@ -185,6 +186,7 @@ def run_identification(
             config=config, controller=req.controller, injection=req.injection,
             sample_time=source.sample_time, kinds=source.kinds, history=history,
             thresholds=thresholds, record_theta=record, max_gap=req.max_gap,
+            operating_point=req.operating_point,
         )  # fmt: skip
         ident = OnlineIdentifier(settings, ev)
         source.feed(ident)
@@ -219,6 +221,8 @@ def run_identification(
     res["two_pass"] = bool(req.two_pass and req.config.algorithm == "fcloe")
     res["excitation"] = excitation_check(ident)
     res["late_answers"] = ident.late.as_dict()
+    if ident.operating_point is not None:
+        res["operating_point"] = ident.operating_point.as_dict()
     return est, val, res
 
 

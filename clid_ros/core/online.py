@@ -76,6 +76,48 @@ _REJECTIONS = ("duplicates", "out_of_order", "lost", "overflow")
 ARITHMETIC_FAILURES = (ZeroDivisionError, OverflowError, FloatingPointError)
 
 
+OPERATING_POINTS = ("none", "first")
+
+
+@dataclass
+class OperatingPoint:
+    """Deviations from where the loop was when the identification started.
+
+    A real loop runs at an operating point (a joint at 0.5 rad/s, a heater at 60 °C), and the
+    CLOE predictor starts from rest at zero: fed absolute values, it first predicts a step from 0
+    to the operating point that the loop never made, and the estimate takes that transient for
+    dynamics (the example joint of the README, at rest at 0.5 rad/s: θ = [−0.9874, 0.0551] for
+    [−0.9753, 0.0494], 20 noisy runs of 1500 samples; from deviations [−0.9753, 0.0491]).
+    ``first`` subtracts, from every sample from the first one with a finite ``y`` on, the values
+    of that one:
+
+        y′ = y − y₀,  u′ = u − u₀ (and the applied input),  r′ = r − y₀ (setpoint injection;
+        with actuator injection the excitation r is left as it is)
+
+    For a controller with integral action and ``T(1) = R(1)`` (every PID with an integral term,
+    on the error or on the measurement) the deviations obey the loop's equations exactly: the
+    law ``S u = T r − R y`` with ``S(1) = 0`` loses the same constant ``R(1)·y₀`` on both sides
+    of ``r − y``, and the plant's rest input ``u₀`` never enters the closed-loop predictor. If
+    the loop was not at rest at ``y₀`` (noise, a transient) the difference is an initial
+    condition that decays with the closed loop, not a bias. The prediction the estimator
+    publishes has ``y₀`` added back (it is compared with the measured ``y``).
+    """
+
+    actuator: bool = False
+    values: tuple[float, float, float] | None = None  # (y0, u0, r0) once set
+
+    def take(self, y: float, u: float) -> None:
+        """The operating point from this sample if it has none yet and ``y`` is finite (``u₀ =
+        0`` when ``u`` is not: a recording without the controller's answer)."""
+        if self.values is None and math.isfinite(y):
+            self.values = (y, u if math.isfinite(u) else 0.0, 0.0 if self.actuator else y)
+
+    def as_dict(self) -> dict[str, float] | None:
+        if self.values is None:
+            return None
+        return dict(zip(("y", "u", "r"), self.values, strict=True))
+
+
 @dataclass(frozen=True)
 class OnlineSettings:
     """What an :class:`OnlineIdentifier` needs to know before the first sample.
@@ -105,8 +147,13 @@ class OnlineSettings:
     max_gap: int = DEFAULT_MAX_GAP
     #: the channels each kind gives (None: the defaults of :class:`SampleAligner`)
     sources: Mapping[str, tuple[str, ...]] | None = None
+    #: ``none`` or ``first``: identify on deviations from the first sample (:class:`OperatingPoint`)
+    operating_point: str = "none"
 
     def __post_init__(self) -> None:
+        if self.operating_point not in OPERATING_POINTS:
+            raise ParameterError(f"operating_point must be one of {', '.join(OPERATING_POINTS)}, "
+                                 f"got {self.operating_point!r}")  # fmt: skip
         if self.injection not in ("setpoint", "actuator"):
             raise ParameterError(f"injection must be setpoint or actuator, got {self.injection!r}")
         if not (math.isfinite(self.sample_time) and self.sample_time > 0):
@@ -285,6 +332,8 @@ class OnlineIdentifier:
         #: the controller answers the plant held (it says so with each sample)
         self.late = LateAnswers()
         self._r_col = X if settings.injection == "actuator" else R
+        self.operating_point = (OperatingPoint(settings.injection == "actuator")
+                                if settings.operating_point == "first" else None)  # fmt: skip
         self.last_validation: ValidationResult | None = None
         self.error: str | None = None
         self.finished = False
@@ -312,6 +361,8 @@ class OnlineIdentifier:
         self._report_rejections("reset", None)
         self.estimator.reset()
         self.history.clear()
+        if self.operating_point is not None:
+            self.operating_point.values = None
         self.excitation = None
         self.last_validation = None
         self.error = None
@@ -406,18 +457,26 @@ class OnlineIdentifier:
         est = self.estimator
         y = vals[Y]
         r = vals[self._r_col]
+        u, ua = vals[U], vals[UA]
         self._flag(stamp, missing, y, r)
         self.late.add_one(vals[HELD])
+        op = self.operating_point
+        y0 = 0.0
+        if op is not None:
+            op.take(y, u)
+            if op.values is not None:
+                y0, u0, r0 = op.values
+                y, u, r, ua = y - y0, u - u0, r - r0, ua - u0
         try:
             if missing:  # the missing instants, as one block
                 gap = np.full(missing, math.nan)
                 est.run(gap, gap, gap, gap, record=False)
                 self.history.extend(gap, gap, gap, gap)
-            yhat = est.update(y, r, vals[U], vals[UA])
+            yhat = est.update(y, r, u, ua) + y0
         except ARITHMETIC_FAILURES as exc:
             self._arithmetic_failed(stamp, exc)
             return
-        self.history.append(y, r, vals[U], vals[UA])
+        self.history.append(y, r, u, ua)
         self.last_stamp = stamp
         if est.diverged:
             self._diverged(stamp)
@@ -522,6 +581,22 @@ class OnlineIdentifier:
         r = np.ascontiguousarray(rows[:, self._r_col])
         u = np.ascontiguousarray(rows[:, U])
         ua = np.ascontiguousarray(rows[:, UA])
+        op = self.operating_point
+        y_back: NDArray[np.float64] | float = 0.0  # added back to the predictions, per row
+        if op is not None:
+            start = 0
+            if op.values is None:  # from the first finite y on, as sample by sample
+                ok = np.flatnonzero(np.isfinite(y))
+                start = int(ok[0]) if ok.size else y.size
+                if ok.size:
+                    op.take(float(y[start]), float(u[start]))
+            if op.values is not None:
+                y0, u0, r0 = op.values
+                y, u, r, ua = (c.copy() for c in (y, u, r, ua))
+                for col, off in ((y, y0), (u, u0), (r, r0), (ua, u0)):
+                    col[start:] -= off
+                y_back = np.zeros(y.size)
+                y_back[start:] = y0
         miss = block.missing
         n_after = est.samples + pos + 1  # samples fed after each real sample
         end = n_in - 1
@@ -550,8 +625,9 @@ class OnlineIdentifier:
             j = first + int(np.count_nonzero(local < fed)) - 1  # the last real sample fed
             self._report_block(block, first, j)
             keep = local < (fed - 1 if diverged else fed)  # a diverged sample has no estimate
+            back = y_back if isinstance(y_back, float) else y_back[lo + local[keep]]
             self.events.block(
-                block.stamps[first : last + 1][keep], traj.yhat[local[keep]],
+                block.stamps[first : last + 1][keep], traj.yhat[local[keep]] + back,
                 traj.eps0[local[keep]], traj.theta[local[keep]] if s.record_theta else None,
             )  # fmt: skip
             self.last_stamp = int(block.stamps[j])

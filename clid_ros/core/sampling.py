@@ -13,6 +13,16 @@ at about ``kT`` and the controller's answer ``u(k)`` (and its reference ``r(k)``
 it, both are in at ``kT + T/2``, and ``y(k+1)`` is not yet — so a loop whose messages are late by
 less than ``T/2`` is sampled exactly as its controller ran.
 
+**The reference as the controller saw it** (``at_anchor``, the estimator gives ``("r",)``):
+the controller computes ``u(k)`` when the measurement ``y(k)`` comes in, with the reference it
+holds at that moment, and a reference published on a grid of its own (the excitation node, a
+planner) may change between that moment and ``t_k``. So a signal of ``at_anchor`` is sampled
+not at ``t_k`` but as it was when the anchor's value held at ``t_k`` arrived: its latest value
+received *before* that ``y`` (in arrival order). Sampled at ``t_k`` instead, a reference whose
+grid is phased in the first half of the period would be taken one sample early at every
+instant — the example joint loop of the README gave θ = [−0.672, 0.0845] for [−0.9753,
+0.0494] that way.
+
 **Stale signals.** A signal whose latest value at ``t_k`` is older than ``stale_periods``
 periods (``t_k − t_last > stale_periods·T``) is *stale* at ``t_k``: each such instant counts once
 in that signal's counter (:attr:`ZohSampler.stale`), and the sample is **not fed** (its
@@ -65,6 +75,8 @@ class ZohSampler:
     sample_period_ns: int
     stale_periods: int = 3
     anchor: str = "y"
+    #: signals sampled at the arrival of the anchor value the instant holds (see above)
+    at_anchor: tuple[str, ...] = ()
     max_instants: int = DEFAULT_MAX_INSTANTS
     #: stale instants per signal (each instant counts once per signal stale at it)
     stale: dict[str, int] = field(default_factory=dict)
@@ -76,6 +88,9 @@ class ZohSampler:
             raise ParameterError(f"signals must be distinct names, got {self.signals}")
         if self.anchor not in self.signals:
             raise ParameterError(f"anchor {self.anchor!r} is not one of {self.signals}")
+        if self.anchor in self.at_anchor or not set(self.at_anchor) <= set(self.signals):
+            raise ParameterError(f"at_anchor {self.at_anchor} must be signals other than the "
+                                 f"anchor {self.anchor!r}")  # fmt: skip
         if isinstance(self.sample_period_ns, bool) or int(self.sample_period_ns) <= 0:
             raise ParameterError(f"sample period must be > 0 ns, got {self.sample_period_ns}")
         for name in ("stale_periods", "max_instants"):
@@ -143,9 +158,26 @@ class ZohSampler:
         ages: dict[str, int | None] = {}
         stale = []
         complete = True
+        # the anchor first: its held arrival is where the at_anchor signals are sampled
+        anchor_q = self._arrivals[self.anchor]
+        while len(anchor_q) >= 2 and anchor_q[1][0] <= instant:
+            anchor_q.popleft()
+        anchor_number = anchor_q[0][2] if anchor_q and anchor_q[0][0] <= instant else None
         for s, q in self._arrivals.items():
-            while len(q) >= 2 and q[1][0] <= instant:
-                q.popleft()
+            if s in self.at_anchor:
+                if anchor_number is None:
+                    ages[s] = None
+                    complete = False
+                    continue
+                while len(q) >= 2 and q[1][2] < anchor_number:
+                    q.popleft()
+                if not q or q[0][2] > anchor_number:
+                    ages[s] = None
+                    complete = False
+                    continue
+            else:
+                while len(q) >= 2 and q[1][0] <= instant:
+                    q.popleft()
             if not q or q[0][0] > instant:
                 ages[s] = None
                 complete = False
@@ -179,9 +211,10 @@ class ZohSampler:
             self.k += skip
             self.skipped += skip
             instant = self.t0 + (self.k - 1) * self.period_ns
-            for q in self._arrivals.values():  # what the skipped instants held
-                while len(q) >= 2 and q[1][0] <= instant:
-                    q.popleft()
+            for s, q in self._arrivals.items():  # what the skipped instants held
+                if s not in self.at_anchor:  # (those are popped at the next sample)
+                    while len(q) >= 2 and q[1][0] <= instant:
+                        q.popleft()
         out = []
         while self.t0 + self.k * self.period_ns <= now_ns:
             out.append(self.sample())

@@ -343,8 +343,10 @@ class EstimatorNode(Node):
                                   f"different types {sorted(types)}")  # fmt: skip
             self.groups[topic] = ("".join(ks), ks)
         if mode == "sampled":
+            # r as the controller saw it: when the measurement of the instant came in
             self.sampler = ZohSampler(SIGNALS, round(s.sample_time * 1e9),
-                                      stale_periods=s.stale_periods)  # fmt: skip
+                                      stale_periods=s.stale_periods,
+                                      at_anchor=("r",))  # fmt: skip
         self.mode = mode
         qos = QoSProfile(
             depth=c.LOOP_QOS.depth, history=HistoryPolicy.KEEP_LAST,
@@ -572,6 +574,7 @@ class EstimatorNode(Node):
                 sample_time=sample_time, kinds=kinds, samples=self.settings.samples,
                 validate_every=self.settings.validate_every, history=self.settings.history,
                 max_gap=self.settings.max_gap_samples, sources=sources,
+                operating_point=self._operating_point(),
             )  # fmt: skip
             self.ident = OnlineIdentifier(settings, self.events)
         except ClidError as exc:
@@ -591,6 +594,14 @@ class EstimatorNode(Node):
         pending, self.buffer = self.buffer, []
         for kind, stamp, vals in pending:  # samples that came before the description
             self.add(kind, stamp, vals)
+
+    def _operating_point(self) -> str:
+        """``auto``: deviations from the first sample on the user's topics (a loop that runs
+        at an operating point), the values as they are on clid_ros's own."""
+        op = self.settings.operating_point
+        if op == "auto":
+            return "none" if self.specs is None else "first"
+        return op
 
     def destroy_node(self) -> None:
         if self.validator is not None:
@@ -717,6 +728,8 @@ class EstimatorNode(Node):
             "live": True,
             **self.signal_info(),
         }
+        if ident.operating_point is not None:
+            extra["operating_point"] = ident.operating_point.as_dict()
         return result_dict(ident.estimator, ident.last_validation,
                            injection=self.injection or "setpoint", extra=extra)  # fmt: skip
 

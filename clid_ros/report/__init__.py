@@ -145,6 +145,7 @@ def run_algorithm(
 ) -> AlgorithmRun:
     """One algorithm as ``clid identify`` runs it, plus its trajectory θ̂(t) (decimated)."""
     from ..core.identification import IdentifyRequest, run_identification
+    from ..core.online import DEFAULT_HISTORY
     from .data import AlgorithmRun, ThetaRecorder
 
     req = IdentifyRequest(
@@ -152,7 +153,7 @@ def run_algorithm(
         controller=controller,
         injection=settings.injection,
         two_pass=settings.two_pass,
-        **({} if settings.history is None else {"history": settings.history}),
+        history=DEFAULT_HISTORY if settings.history is None else settings.history,
     )
     recorder = ThetaRecorder()
     record = data if isinstance(data, (LoopBlocks, CsvRecord)) else LoopBlocks(data)
