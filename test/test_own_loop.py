@@ -1,0 +1,86 @@
+"""The README's "Identify your own loop", over real DDS between real processes: a loop that is not
+made of clid nodes (clid_ros/examples), identified from its own topics.
+
+Each case starts the four processes of the walkthrough with the example's params file as a
+``ros2 run`` user does (``--params-file examples/<loop>.yaml``): the simulated robot, its PID
+(control_toolbox's equation, ros2_controllers style), the excitation publishing the PID's
+reference (setpoint + PRBS), and the estimator reading ``y``, ``u``, ``r`` by signal specs, with
+the PID given by its gains. The estimate is compared with the example's exact discretisation.
+
+Tolerance: 0.005 on each parameter. Offline, 30 noisy runs of the joint loop from rest spread
+by σ(a) ≈ 4e-4, σ(b0) ≈ 6e-4 (test/test_operating_point.py's loop); the live loop adds the
+answers a loaded machine delivers late (the simulator then holds the previous effort) and the
+samples the zero-order hold takes off their instant: 0.005 is about 8 σ of the offline spread.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from std_msgs.msg import String
+
+from clid_ros.nodes import common as c
+
+from .rosutil import probe
+from .test_nodes import stop
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+#: (params file, simulator node, the true (a1, b1) of the identified channel, its signals)
+LOOPS = {
+    "joint": ("joint_loop.yaml", "example_joints",
+              (-0.9753099120283326, 0.04938017594333477),
+              {"y": "/joint_states:velocity[elbow]", "u": "/effort_controller/commands:data[1]",
+               "r": "/pid_controller/reference:data[1]"}),
+    "base": ("base_loop.yaml", "example_base",
+             (-0.9048374180359595, 0.08564632376763644),
+             {"y": "/odom:twist.twist.angular.z", "u": "/cmd_vel:angular.z",
+              "r": "/base_controller/reference:data[1]"}),
+}  # fmt: skip
+TOLERANCE = 0.005
+
+
+@pytest.mark.parametrize("loop", sorted(LOOPS))
+def test_example_loop_identified_from_its_own_topics(tmp_path: Path, loop: str) -> None:
+    params, simulator, truth, signals = LOOPS[loop]
+    config = EXAMPLES / params
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    with probe() as pr:
+        pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+        try:
+            for node in (simulator, "example_pid", "excitation", "estimator"):
+                fh = open(tmp_path / f"{node}.log", "wb")  # noqa: SIM115 - the child owns it
+                cmd = [sys.executable, "-m", "clid_ros.nodes.run", node, "--ros-args",
+                       "--params-file", str(config)]  # fmt: skip
+                procs[node] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+                fh.close()
+
+            def done() -> bool:
+                for node, proc in procs.items():
+                    if proc.poll() is not None:
+                        log = (tmp_path / f"{node}.log").read_text()
+                        raise AssertionError(f"{node} exited with {proc.returncode}:\n{log}")
+                return bool(pr.got(c.TOPIC_RESULT))
+
+            try:
+                pr.wait_for(done, 120, f"the estimator's result on the {loop} loop")
+            except AssertionError as exc:
+                logs = "".join(f"\n--- {n}.log ---\n" + (tmp_path / f"{n}.log").read_text()[-2000:]
+                               for n in procs)  # fmt: skip
+                raise AssertionError(f"{exc}{logs}") from None
+            res = pr.json_results(c.TOPIC_RESULT)[-1]
+        finally:
+            for proc in procs.values():
+                if proc.poll() is None:
+                    stop(proc)
+    for node in procs:
+        assert "Traceback" not in (tmp_path / f"{node}.log").read_text(), node
+    assert res["time_base"] == "sampled" and res["signals"] == signals
+    assert res["operating_point"] is not None  # auto: deviations on the user's topics
+    theta = res["theta"]
+    err = [abs(t - e) for t, e in zip(theta, truth, strict=True)]
+    assert max(err) < TOLERANCE, (theta, truth, res["sampler"], res["late_answers"])
+    verdicts = res["validation"]["verdicts"]
+    assert verdicts["uncorrelation_practical"] == "pass" and verdicts["fit"] == "pass", verdicts
