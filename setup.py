@@ -14,6 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/examples", glob("examples/*.yaml")),
         (f"share/{PACKAGE}/bags", glob("bags/*")),
     ],
     install_requires=["setuptools"],

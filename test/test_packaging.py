@@ -61,6 +61,8 @@ def test_install_tree_layout(colcon_install: Path) -> None:
     assert (colcon_install / "share" / "clid_ros" / "package.xml").is_file()
     for name in ("simubf", "fopdt_mpc", "itcli5"):
         assert (colcon_install / "share" / "clid_ros" / "config" / f"{name}.yaml").is_file()
+    for name in ("joint_loop", "base_loop"):
+        assert (colcon_install / "share" / "clid_ros" / "examples" / f"{name}.yaml").is_file()
 
 
 def test_installed_nodes_run_the_suite(colcon_install: Path, tmp_path: Path) -> None:
