@@ -59,8 +59,12 @@ arrival_lists = st.lists(
 
 
 @pytest.mark.property
-@given(steps=arrival_lists, stale=st.integers(1, 4), polls=st.lists(st.booleans(), max_size=60),
-       at_anchor=st.sampled_from([(), ("r",), ("u", "r")]))
+@given(
+    steps=arrival_lists,
+    stale=st.integers(1, 4),
+    polls=st.lists(st.booleans(), max_size=60),
+    at_anchor=st.sampled_from([(), ("r",), ("u", "r")]),
+)
 def test_samples_equal_a_brute_force_zero_order_hold(
     steps: list[tuple[str, int, float]], stale: int, polls: list[bool],
     at_anchor: tuple[str, ...],
