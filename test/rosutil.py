@@ -5,11 +5,15 @@ from __future__ import annotations
 import json
 import os
 import random
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator, MutableMapping
+from collections.abc import Callable, Iterator, MutableMapping, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 from unittest import mock
 
@@ -135,3 +139,57 @@ def call_until_answered(cli: Any, request: Any, timeout: float, what: str) -> An
         cli.remove_pending_request(fut)
         if time.monotonic() >= deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for the answer of {what}")
+
+
+def run_params_file_until_result(
+    pr: Probe, tmp_path: Path, nodes: Sequence[str], config: Path, what: str, *,
+    exit_ok: bool = False, status_topics: Sequence[str] = (), timeout: float = 120.0,
+) -> tuple[dict[str, Any], dict[str, subprocess.Popen[bytes]]]:  # fmt: skip
+    """Start ``nodes`` as a ``ros2 run`` user does (each with only ``--params-file config``,
+    its output in ``tmp_path/<node>.log``) and wait for the estimator's latched result (``pr``
+    subscribes it here); a node that exits first (with status 0 too, unless ``exit_ok``) fails
+    the test with its log; on a timeout every node's log tail and the last message of each of
+    ``status_topics`` say where the loop stopped. The nodes are stopped before returning
+    (SIGINT). Returns the result and the processes (their logs are for the caller to check)."""
+    from std_msgs.msg import String
+
+    from clid_ros.nodes import common as c
+
+    pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
+    for topic in status_topics:
+        pr.subscribe(String, topic, c.LATCHED_QOS)
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for node in nodes:
+            fh = open(tmp_path / f"{node}.log", "wb")  # noqa: SIM115 - the child owns it
+            cmd = [sys.executable, "-m", "clid_ros.nodes.run", node, "--ros-args",
+                   "--params-file", str(config)]  # fmt: skip
+            procs[node] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+            fh.close()
+
+        def done() -> bool:
+            for node, proc in procs.items():
+                code = proc.poll()
+                if code is not None and not (exit_ok and code == 0):
+                    log = (tmp_path / f"{node}.log").read_text()
+                    raise AssertionError(f"{node} exited with {code}:\n{log}")
+            return bool(pr.got(c.TOPIC_RESULT))
+
+        try:
+            pr.wait_for(done, timeout, what)
+        except AssertionError as exc:  # say where the loop stopped
+            logs = "".join(f"\n--- {n}.log ---\n" + (tmp_path / f"{n}.log").read_text()[-3000:]
+                           for n in procs)  # fmt: skip
+            logs += "".join(f"\n--- last {t} ---\n{pr.got(t)[-1].data if pr.got(t) else None}"
+                            for t in status_topics)  # fmt: skip
+            raise AssertionError(f"{exc}{logs}") from None
+        return pr.json_results(c.TOPIC_RESULT)[-1], procs
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()

@@ -33,7 +33,7 @@ from clid_ros.core.scenarios import build
 from clid_ros.launcher import Launcher, LaunchPlan, make_plan
 from clid_ros.nodes import common as c
 
-from .rosutil import isolate_ros, probe
+from .rosutil import isolate_ros, probe, run_params_file_until_result
 
 pytestmark = pytest.mark.ros
 
@@ -483,40 +483,12 @@ def test_declared_parameters_and_subscriptions_are_the_settings(tmp_path: Path) 
 def test_params_file_alone_runs_every_scenario(tmp_path: Path, scenario: str) -> None:
     """As a ros2 run user starts them: each node with only --params-file config/<s>.yaml."""
     config = Path(__file__).resolve().parent.parent / "config" / f"{scenario}.yaml"
-    procs = {}
     with probe() as pr:
-        pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
-        status_topics = [wire.status_topic(n) for n in ("plant", "estimator")]
-        for topic in status_topics:
-            pr.subscribe(String, topic, c.LATCHED_QOS)
-        try:
-            for node in ("plant", "controller", "excitation", "estimator"):
-                fh = open(tmp_path / f"{node}.log", "wb")  # noqa: SIM115 - the child owns it
-                cmd = [sys.executable, "-m", "clid_ros.nodes.run", node, "--ros-args",
-                       "--params-file", str(config)]  # fmt: skip
-                procs[node] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
-                fh.close()
-
-            def done() -> bool:
-                for node, proc in procs.items():
-                    if proc.poll() not in (None, 0):
-                        log = (tmp_path / f"{node}.log").read_text()
-                        raise AssertionError(f"{node} exited with {proc.returncode}:\n{log}")
-                return bool(pr.got(c.TOPIC_RESULT))
-
-            try:
-                pr.wait_for(done, 120, f"the estimator's result of {scenario}")
-            except AssertionError as exc:  # say where the loop stopped: every node's log
-                logs = "".join(f"\n--- {n}.log ---\n" + (tmp_path / f"{n}.log").read_text()[-3000:]
-                               for n in procs)  # fmt: skip
-                logs += "".join(f"\n--- last {t} ---\n{pr.got(t)[-1].data if pr.got(t) else None}"
-                                for t in status_topics)  # fmt: skip
-                raise AssertionError(f"{exc}{logs}") from None
-            res = pr.json_results(c.TOPIC_RESULT)[-1]
-        finally:
-            for proc in procs.values():
-                if proc.poll() is None:
-                    stop(proc)
+        res, procs = run_params_file_until_result(
+            pr, tmp_path, ("plant", "controller", "excitation", "estimator"), config,
+            f"the estimator's result of {scenario}", exit_ok=True,
+            status_topics=[wire.status_topic(n) for n in ("plant", "estimator")],
+        )  # fmt: skip
     setup = build(scenario)
     assert res["samples"] == setup.samples
     ref = offline_theta(scenario, setup.injection, 0, "afcloe")

@@ -15,17 +15,11 @@ samples the zero-order hold takes off their instant: 0.005 is about 8 σ of the 
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from std_msgs.msg import String
 
-from clid_ros.nodes import common as c
-
-from .rosutil import probe
-from .test_nodes import stop
+from .rosutil import probe, run_params_file_until_result
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 #: (params file, simulator node, the true (a1, b1) of the identified channel, its signals)
@@ -45,36 +39,11 @@ TOLERANCE = 0.005
 @pytest.mark.parametrize("loop", sorted(LOOPS))
 def test_example_loop_identified_from_its_own_topics(tmp_path: Path, loop: str) -> None:
     params, simulator, truth, signals = LOOPS[loop]
-    config = EXAMPLES / params
-    procs: dict[str, subprocess.Popen[bytes]] = {}
     with probe() as pr:
-        pr.subscribe(String, c.TOPIC_RESULT, c.LATCHED_QOS)
-        try:
-            for node in (simulator, "example_pid", "excitation", "estimator"):
-                fh = open(tmp_path / f"{node}.log", "wb")  # noqa: SIM115 - the child owns it
-                cmd = [sys.executable, "-m", "clid_ros.nodes.run", node, "--ros-args",
-                       "--params-file", str(config)]  # fmt: skip
-                procs[node] = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
-                fh.close()
-
-            def done() -> bool:
-                for node, proc in procs.items():
-                    if proc.poll() is not None:
-                        log = (tmp_path / f"{node}.log").read_text()
-                        raise AssertionError(f"{node} exited with {proc.returncode}:\n{log}")
-                return bool(pr.got(c.TOPIC_RESULT))
-
-            try:
-                pr.wait_for(done, 120, f"the estimator's result on the {loop} loop")
-            except AssertionError as exc:
-                logs = "".join(f"\n--- {n}.log ---\n" + (tmp_path / f"{n}.log").read_text()[-2000:]
-                               for n in procs)  # fmt: skip
-                raise AssertionError(f"{exc}{logs}") from None
-            res = pr.json_results(c.TOPIC_RESULT)[-1]
-        finally:
-            for proc in procs.values():
-                if proc.poll() is None:
-                    stop(proc)
+        res, procs = run_params_file_until_result(
+            pr, tmp_path, (simulator, "example_pid", "excitation", "estimator"),
+            EXAMPLES / params, f"the estimator's result on the {loop} loop",
+        )  # fmt: skip
     for node in procs:
         assert "Traceback" not in (tmp_path / f"{node}.log").read_text(), node
     assert res["time_base"] == "sampled" and res["signals"] == signals

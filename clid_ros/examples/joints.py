@@ -39,7 +39,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -52,7 +51,7 @@ from .sampler import CommandHold, Sampler
 NODE_NAME = "example_joints"
 
 
-class JointsNode(Node):
+class JointsNode(nu.SimulatorNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         d = nu.declare
@@ -125,23 +124,6 @@ class JointsNode(Node):
         msg.velocity = v.tolist()
         msg.effort = tau.tolist()
         self.pub.publish(msg)
-
-    def status_fields(self) -> dict[str, object]:
-        return {
-            "node": NODE_NAME, "instants": self.sampler.k, "t0_ns": self.sampler.t0_ns,
-            "commands": self.hold.received, "late": self.hold.late,
-            "superseded": self.hold.superseded, "bad_commands": self.bad_commands,
-        }  # fmt: skip
-
-    def destroy_node(self) -> None:
-        self.sampler.stop()
-        f = self.status_fields()
-        self.get_logger().info(
-            f"{f['instants']} instants, {f['commands']} commands, {f['late']} late, "
-            f"{f['superseded']} superseded, {f['bad_commands']} bad"
-        )
-        self.status.publish()
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

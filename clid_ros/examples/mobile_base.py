@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 
 from ..core.errors import ParameterError
 from ..nodes import common as c
@@ -41,7 +40,7 @@ from .sampler import CommandHold, Sampler
 NODE_NAME = "example_base"
 
 
-class BaseNode(Node):
+class BaseNode(nu.SimulatorNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         d = nu.declare
@@ -106,23 +105,6 @@ class BaseNode(Node):
         msg.twist.twist.linear.x = float(twist[0])
         msg.twist.twist.angular.z = float(twist[1])
         self.pub.publish(msg)
-
-    def status_fields(self) -> dict[str, object]:
-        return {
-            "node": NODE_NAME, "instants": self.sampler.k, "t0_ns": self.sampler.t0_ns,
-            "commands": self.hold.received, "late": self.hold.late,
-            "superseded": self.hold.superseded, "bad_commands": self.bad_commands,
-        }  # fmt: skip
-
-    def destroy_node(self) -> None:
-        self.sampler.stop()
-        f = self.status_fields()
-        self.get_logger().info(
-            f"{f['instants']} instants, {f['commands']} commands, {f['late']} late, "
-            f"{f['superseded']} superseded, {f['bad_commands']} bad"
-        )
-        self.status.publish()
-        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

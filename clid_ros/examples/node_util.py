@@ -70,3 +70,31 @@ class Status:
 
     def publish(self) -> None:
         self.pub.publish(String(data=json.dumps(self.fields())))
+
+
+class SimulatorNode(Node):
+    """What the simulated robots (``example_joints``, ``example_base``) share: their counters on
+    ``~/status`` and the final line they log (their ``__init__`` sets ``sampler``,
+    ``hold``, ``bad_commands`` and ``status``)."""
+
+    sampler: Any
+    hold: Any
+    bad_commands: int
+    status: Status
+
+    def status_fields(self) -> dict[str, object]:
+        return {
+            "node": self.get_name(), "instants": self.sampler.k, "t0_ns": self.sampler.t0_ns,
+            "commands": self.hold.received, "late": self.hold.late,
+            "superseded": self.hold.superseded, "bad_commands": self.bad_commands,
+        }  # fmt: skip
+
+    def destroy_node(self) -> None:
+        self.sampler.stop()
+        f = self.status_fields()
+        self.get_logger().info(
+            f"{f['instants']} instants, {f['commands']} commands, {f['late']} late, "
+            f"{f['superseded']} superseded, {f['bad_commands']} bad"
+        )
+        self.status.publish()
+        super().destroy_node()
