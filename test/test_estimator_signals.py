@@ -80,7 +80,9 @@ def estimator(*extra: str, log: Path, samples: int = M) -> subprocess.Popen[byte
         "estimator", "controller_source:=parameters", f"rst.R:={SIMUBF['R']}",
         f"rst.S:={SIMUBF['S']}", f"rst.T:={SIMUBF['T']}", f"sample_time:={T}",
         "algorithm:=cloe", "na:=2", "nb:=2", "d:=0", "validate_every:=0",
-        f"samples:={samples}", "diagnostics_period:=0.2", *extra, log=log,
+        f"samples:={samples}", "diagnostics_period:=0.2",
+        # the simulated loop starts from rest at 0, and identify() takes the values as they are
+        "operating_point:=none", *extra, log=log,
     )  # fmt: skip
 
 
