@@ -22,7 +22,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import SetBool, Trigger
 
 from clid_ros import wire
@@ -117,7 +117,14 @@ def test_live_estimate_stream_and_diagnostics(tmp_path: Path) -> None:
     """An independent subscriber sees the estimate stream and the diagnostics of a live run."""
     n = 4096
     plan = make_plan(launch_args("--scenario", "simubf", "--samples", str(n)))
+    # the estimator waits for this probe on each of its outputs before the loop starts (as for
+    # a recorder): it then gets every estimate (matched a moment late it got 1870 of 4096, on
+    # a loaded machine)
+    plan.nodes["estimator"]["wait_for_subscribers"] = 1
     subs = [(JointState, c.TOPIC_MODEL, c.OUTPUT_QOS),
+            (Float64MultiArray, c.TOPIC_THETA, c.OUTPUT_QOS),
+            (JointState, c.TOPIC_PREDICTION, c.OUTPUT_QOS),
+            (JointState, c.TOPIC_VALIDATION, c.OUTPUT_QOS),
             (DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)]  # fmt: skip
 
     def last_estimate(pr: Any) -> bool:  # the result and the stream are not ordered
@@ -129,10 +136,7 @@ def test_live_estimate_stream_and_diagnostics(tmp_path: Path) -> None:
     model = extra[c.TOPIC_MODEL]
     assert list(model[-1].name) == ["a1", "a2", "b1", "b2"]
     stamps = [c.stamp_to_ns(m.header.stamp) // 1_000_000_000 for m in model]
-    # the probe may match the estimator's publisher a little after the loop started (volatile
-    # QoS, discovery takes a moment); from then on it gets every estimate, in order
-    assert len(model) >= n // 2, len(model)
-    assert stamps == list(range(stamps[0], n)), "estimates missing after the first received"
+    assert stamps == list(range(n)), "estimates missing"
     assert_allclose(model[-1].position, results[c.TOPIC_RESULT]["theta"], rtol=0, atol=1e-12)
     assert all(np.isfinite(model[-1].velocity)) and min(model[-1].velocity) > 0
     statuses = [s for arr in extra[c.TOPIC_DIAGNOSTICS] for s in arr.status
