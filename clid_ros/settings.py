@@ -541,6 +541,14 @@ class EstimatorSettings:
         "(zero-order hold on a grid of sample_time, half a period after the y arrivals) | auto "
         "(stamped when every signal's message has a header)",
         choices=TIME_BASES)  # fmt: skip
+    r_sample_point: str = setting(
+        "r_sample_point", "str", "auto",
+        "sampled time base: where r is sampled: measurement (as it was when the instant's y "
+        "came in: when the controller computed its answer, with the reference it held; for a "
+        "reference published on a grid of its own) | instant (at the grid instant, as y and u: "
+        "for a reference the controller publishes with or after its answer) | auto "
+        "(measurement when r has a topic of its own, instant when it comes with u or y)",
+        choices=("auto", "measurement", "instant"))  # fmt: skip
     stale_periods: int = setting(
         "stale_periods", "int", 3,
         "sampled time base: a signal with no new value for more than this many periods is "

@@ -79,6 +79,7 @@ estimator:
     u_signal: 'clid/u:position[u]'
     r_signal: 'clid/u:position[r]'
     time_base: auto
+    r_sample_point: auto
     stale_periods: 3
     operating_point: auto
     signal_reliability: best_effort

@@ -101,9 +101,14 @@ def array_msg(value: float) -> Float64MultiArray:
 
 
 def publish_loop(pr: Probe, pubs: dict[str, Any], data: LoopData, make: dict[str, Any],
-                 skip_u: range = range(0), nan_y: int = -1) -> None:  # fmt: skip
-    """y(k), then at once u(k) and r(k), at k·T of the wall clock (real time)."""
+                 skip_u: range = range(0), nan_y: int = -1,
+                 r_ahead: bool = False) -> None:  # fmt: skip
+    """y(k), then at once u(k) and r(k), at k·T of the wall clock (real time). ``r_ahead``: r on
+    a grid of its own instead, r(k+1) published T/4 after y(k) (a reference that changes
+    between the measurement the controller answered with r(k) and the sampler's instant)."""
     t_start = time.monotonic() + 0.1
+    if r_ahead:
+        pubs["r"].publish(make["r"](0, data.r[0]))
     for k in range(len(data)):
         wait = t_start + k * T - time.monotonic()
         if wait > 0:
@@ -112,13 +117,19 @@ def publish_loop(pr: Probe, pubs: dict[str, Any], data: LoopData, make: dict[str
         pubs["y"].publish(make["y"](ns, math.nan if k == nan_y else data.y[k]))
         if k not in skip_u:
             pubs["u"].publish(make["u"](ns, data.u[k]))
-        if "r" in pubs:  # else r comes with u
+        if r_ahead:
+            wait = t_start + (k + 0.25) * T - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            if k + 1 < len(data):
+                pubs["r"].publish(make["r"](ns, data.r[k + 1]))
+        elif "r" in pubs:  # else r comes with u
             pubs["r"].publish(make["r"](ns, data.r[k]))
 
 
 def run_loop(tmp_path: Path, topics: dict[str, tuple[Any, str]], make: dict[str, Any],
              specs: list[str], data: LoopData, skip_u: range = range(0), nan_y: int = -1,
-             samples: int = M, counts: list[int] | None = None,
+             samples: int = M, counts: list[int] | None = None, r_ahead: bool = False,
              ) -> tuple[dict[str, Any], list[DiagnosticArray]]:  # fmt: skip
     log = tmp_path / "estimator.log"
     proc = estimator(*specs, log=log, samples=samples)
@@ -135,7 +146,7 @@ def run_loop(tmp_path: Path, topics: dict[str, tuple[Any, str]], make: dict[str,
                 return all(p.get_subscription_count() >= 1 for p in pubs.values())
 
             pr.wait_for(subscribed, 60, "the estimator's subscriptions")
-            publish_loop(pr, pubs, data, make, skip_u, nan_y)
+            publish_loop(pr, pubs, data, make, skip_u, nan_y, r_ahead)
             pr.wait_for(lambda: bool(pr.got(c.TOPIC_RESULT)), 30,
                         f"the result\n{log.read_text()}")  # fmt: skip
             res = json.loads(pr.got(c.TOPIC_RESULT)[-1].data)
@@ -162,7 +173,10 @@ def test_sampled_signals_from_robot_topics(tmp_path: Path) -> None:
     offline identification of the same loop (1e-9) when no sample was taken off its instant,
     else within PER_LATE_SAMPLE per such sample."""
     data, ref = loop_data(seed=21, samples=N)
-    res, _ = run_loop(tmp_path, ROBOT_TOPICS, ROBOT_MAKE, ROBOT_SPECS, data)
+    # r published with the answer: it is the one the answer used, sampled at the instant
+    specs = [*ROBOT_SPECS, "r_sample_point:=instant"]
+    res, _ = run_loop(tmp_path, ROBOT_TOPICS, ROBOT_MAKE, specs, data)
+    assert res["r_sample_point"] == "instant"
     err = np.abs(np.asarray(res["theta"]) - ref).max()
     print(f"sampled vs offline (= stamped): max |dtheta| = {err:.3g}, theta = {res['theta']}, "
           f"offline = {ref.tolist()}, grid lag {res.get('grid_lag_us')}, "
@@ -172,6 +186,20 @@ def test_sampled_signals_from_robot_topics(tmp_path: Path) -> None:
                                    "u": "std_msgs/msg/Float64MultiArray",
                                    "r": "std_msgs/msg/Float64MultiArray"}  # fmt: skip
     assert res["samples"] == M
+    late = sum(res["sampler"][f"repeated_{k}"] for k in "yur")
+    tol = 1e-9 if late == 0 else min(STALLED_TOL, PER_LATE_SAMPLE * late)
+    assert err <= tol, (res["theta"], ref.tolist(), res["sampler"])
+
+
+def test_reference_on_its_own_grid_sampled_when_the_measurement_came_in(tmp_path: Path) -> None:
+    """r on a topic of its own, changing T/4 after each measurement (r(k+1) is out before the
+    instant of sample k): ``r_sample_point`` auto takes r as it was when y(k) came in, the r(k)
+    the controller used — the estimate is the offline one (1e-9 when no sample was taken off
+    its instant); at the instant it would be r(k+1) at every sample."""
+    data, ref = loop_data(seed=21, samples=N)
+    res, _ = run_loop(tmp_path, ROBOT_TOPICS, ROBOT_MAKE, ROBOT_SPECS, data, r_ahead=True)
+    assert res["r_sample_point"] == "measurement"
+    err = np.abs(np.asarray(res["theta"]) - ref).max()
     late = sum(res["sampler"][f"repeated_{k}"] for k in "yur")
     tol = 1e-9 if late == 0 else min(STALLED_TOL, PER_LATE_SAMPLE * late)
     assert err <= tol, (res["theta"], ref.tolist(), res["sampler"])

@@ -13,7 +13,8 @@ at about ``kT`` and the controller's answer ``u(k)`` (and its reference ``r(k)``
 it, both are in at ``kT + T/2``, and ``y(k+1)`` is not yet — so a loop whose messages are late by
 less than ``T/2`` is sampled exactly as its controller ran.
 
-**The reference as the controller saw it** (``at_anchor``, the estimator gives ``("r",)``):
+**The reference as the controller saw it** (``at_anchor``; the estimator gives ``("r",)`` for
+a reference on a topic of its own, its ``r_sample_point`` parameter):
 the controller computes ``u(k)`` when the measurement ``y(k)`` comes in, with the reference it
 holds at that moment, and a reference published on a grid of its own (the excitation node, a
 planner) may change between that moment and ``t_k``. So a signal of ``at_anchor`` is sampled

@@ -343,10 +343,9 @@ class EstimatorNode(Node):
                                   f"different types {sorted(types)}")  # fmt: skip
             self.groups[topic] = ("".join(ks), ks)
         if mode == "sampled":
-            # r as the controller saw it: when the measurement of the instant came in
             self.sampler = ZohSampler(SIGNALS, round(s.sample_time * 1e9),
                                       stale_periods=s.stale_periods,
-                                      at_anchor=("r",))  # fmt: skip
+                                      at_anchor=self._r_at_measurement())  # fmt: skip
         self.mode = mode
         qos = QoSProfile(
             depth=c.LOOP_QOS.depth, history=HistoryPolicy.KEEP_LAST,
@@ -362,6 +361,18 @@ class EstimatorNode(Node):
         if self._pending_start is not None:
             pending, self._pending_start = self._pending_start, None
             self.start(*pending)
+
+    def _r_at_measurement(self) -> tuple[str, ...]:
+        """``("r",)`` when r is sampled as it was when the instant's y came in (``r_sample_point``
+        ``measurement``, or ``auto`` with r on a topic of its own: a reference published on its
+        own grid, which the controller read when the measurement came in), else ``()`` (at the
+        instant: a reference that comes with the controller's answer, or with y, is the one
+        that answer used)."""
+        point = self.settings.r_sample_point
+        if point == "auto":
+            topic = {k: self.resolve_topic_name(self.bound[k].spec.topic) for k in SIGNALS}
+            point = "instant" if topic["r"] in (topic["u"], topic["y"]) else "measurement"
+        return ("r",) if point == "measurement" else ()
 
     def _signal_callback(self, topic: str) -> Any:
         def callback(msg: Any) -> None:
@@ -440,6 +451,7 @@ class EstimatorNode(Node):
         info.update(self.stale_counts())
         if self.sampler is not None:
             info["sampler"] = self.sampler.counters()
+            info["r_sample_point"] = "measurement" if self.sampler.at_anchor else "instant"
             n = min(self.n_grid, LATENCY_KEEP)
             if n:
                 lag = self.grid_lag[:n] / 1e3
