@@ -26,13 +26,17 @@ with the **offline** estimate: the lock-step ``clid launch`` of the same scenari
 and sample time (the data a real-time loop gives when no answer is late), once per rate.
 
 Printed per rate: mean and max |Δθ| (over the runs and the parameters) of stamped − offline,
-sampled − offline, sampled − stamped, the ratio sampled/stamped of the errors against offline;
-the sampler's counts (``repeated_y/u/r``: instants that held the previous instant's value, a
-message more than T/2 late; ``stale_y/u/r``) and the loop's late answers (the plant held its
-input: ``late_answers`` of the stamped result), summed over the runs.
+sampled − offline, sampled − stamped, the mean θ of each path, sampled − offline relative to
+|θ offline|, the ratio sampled/stamped of the errors against offline (when the stamped one is not
+exact: a late answer), the sampler's counts (``repeated_y/u/r``: instants that held the previous
+instant's value, a message more than T/2 late; ``stale_y/u/r``), the loop's late answers (the
+plant held its input: ``late_answers`` of the stamped result) and, ``--loop-process single``,
+the loop node's overruns (answers computed after the next instant, from its last log line),
+summed over the runs.
 
 The node processes run the clid_ros of ``PYTHONPATH`` when it is set (another checkout's code,
-e.g. a changed sampler: ``PYTHONPATH=DIR``), else this checkout's.
+e.g. a changed sampler: ``PYTHONPATH=DIR``, run from a directory outside any checkout, since
+``python -m`` puts the working directory first), else this checkout's.
 
     nice -n 10 python benchmarks/sampled_vs_stamped.py [--runs 5] [--rates 50,100,200]
         [--samples 2000] [--loop-process single|split] [--seed 0] [--algorithm afcloe]
@@ -44,6 +48,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import tempfile
 import time
@@ -57,6 +62,8 @@ sys.path.insert(0, str(HERE))
 
 NS = "/sampled"
 SIGNALS = {"y": "/clid/y:position[y]", "u": "/clid/u:position[u]", "r": "/clid/u:position[r]"}
+#: the loop node's last line: ``plant: N samples done (…, K overruns)``
+OVERRUNS = re.compile(r"samples done \(.*?(\d+) overruns\)")
 COUNTS = ("repeated_y", "repeated_u", "repeated_r", "stale_y", "stale_u", "stale_r")
 
 
@@ -158,6 +165,9 @@ def realtime_pair(args: argparse.Namespace, rate: float) -> tuple[dict[str, Any]
     if error:
         raise SystemExit(f"the real-time run at {rate:g} Hz failed: {error}")
     assert watcher.result is not None
+    found = OVERRUNS.findall((log_dir / "loop.log").read_text(errors="replace")) \
+        if (log_dir / "loop.log").is_file() else []  # fmt: skip
+    watcher.result["loop_overruns"] = int(found[-1]) if found else None
     return watcher.result, sampled
 
 
@@ -189,8 +199,13 @@ def report(rate: float, ref: dict[str, Any], runs: list[tuple[dict, dict]], S: i
     for name, i in (("stamped", 0), ("sampled", 1)):
         mean = np.mean([np.asarray(run[i]["theta"], float) for run in runs], axis=0)
         print(f"theta {name} (mean over runs): {np.round(mean, 4).tolist()}")
-    print(f"sampled/stamped error against offline (mean): "
-          f"{ratio(means['sampled - offline'], means['stamped - offline'])}")  # fmt: skip
+    scale = np.abs(np.asarray(ref["theta"], float))
+    rel = np.concatenate([dtheta(sa, ref) / scale for _, sa in runs])
+    print(f"sampled - offline relative to |theta offline|: mean {100 * rel.mean():.3f} %, max "
+          f"{100 * rel.max():.3f} %")  # fmt: skip
+    if means["stamped - offline"] > 0:  # (0: no answer was late, the stamped path is exact)
+        print(f"sampled/stamped error against offline (mean): "
+              f"{ratio(means['sampled - offline'], means['stamped - offline'])}")  # fmt: skip
     counts = {k: sum(int((sa.get("sampler") or {}).get(k, 0)) for _, sa in runs) for k in COUNTS}
     fed = [int((sa.get("sampler") or {}).get("fed", 0)) for _, sa in runs]
     print("sampler (sum over runs): " + ", ".join(f"{k} {v}" for k, v in counts.items())
@@ -198,6 +213,9 @@ def report(rate: float, ref: dict[str, Any], runs: list[tuple[dict, dict]], S: i
     late = [int((st.get("late_answers") or {}).get("count") or 0) for st, _ in runs]
     print(f"late answers (stamped result): {sum(late)} of {S * len(runs)} "
           f"({100 * sum(late) / (S * len(runs)):.2f} %), per run {late}")  # fmt: skip
+    over = [st.get("loop_overruns") for st, _ in runs]
+    if any(v is not None for v in over):
+        print(f"loop node overruns: per run {over}")
     sys.stdout.flush()
 
 
