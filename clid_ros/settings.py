@@ -355,6 +355,11 @@ class ExcitationSettings(LoopSettings):
         "realtime_anchor", "str", "plant",
         "realtime: grid origin, 'plant' (its first sampling instant, from clid/status/plant) "
         "or 'own' (when matched)", choices=("plant", "own"))  # fmt: skip
+    realtime_phase: float = setting(
+        "realtime_phase", "float", -1.0,
+        "realtime_anchor own, publishing the whole message: the instants at (n + phase)·T of "
+        "the system clock (0 <= phase < 1; -1, the default: from when the node is matched, "
+        "any phase)", range=(-1.0, 0.999999))  # fmt: skip
 
     output_signal: str = setting(
         "output_signal", "str", "",

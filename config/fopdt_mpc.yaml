@@ -51,6 +51,7 @@ excitation:
     lookahead: 2048
     realtime_lookahead: 0.05
     realtime_anchor: plant
+    realtime_phase: -1.0
     output_signal: ''
     input_signal: ''
     setpoint: 0.0

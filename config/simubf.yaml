@@ -50,6 +50,7 @@ excitation:
     lookahead: 2048
     realtime_lookahead: 0.05
     realtime_anchor: plant
+    realtime_phase: -1.0
     output_signal: ''
     input_signal: ''
     setpoint: 0.0

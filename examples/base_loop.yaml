@@ -23,6 +23,7 @@ excitation:
     setpoint: 0.0
     mode: realtime
     realtime_anchor: own
+    realtime_phase: 0.5
     sample_time: 0.02
     kind: prbs
     registers: 8

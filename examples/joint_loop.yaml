@@ -14,7 +14,8 @@ example_pid:
     gains.elbow.p: 2.0
     gains.elbow.i: 5.0
     gains.elbow.d: 0.0
-# the excitation publishes the PID's whole reference itself at 100 Hz: data[0] (shoulder) from
+# the excitation publishes the PID's whole reference itself at 100 Hz, half a period after the
+# robot's instants (realtime_phase: both on the system clock's grid): data[0] (shoulder) from
 # setpoint_message, data[1] (elbow) = setpoint + a PRBS of +-amplitude
 excitation:
   ros__parameters:
@@ -23,6 +24,7 @@ excitation:
     setpoint: 0.5
     mode: realtime
     realtime_anchor: own
+    realtime_phase: 0.5
     sample_time: 0.01
     kind: prbs
     registers: 8

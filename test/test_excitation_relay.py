@@ -281,7 +281,7 @@ def test_own_publisher_into_a_stamped_type(started: Any, node_log: Path) -> None
     """(d) sensor_msgs/JointState velocity[elbow]: header stamps on the grid (those of
     clid/excitation), the shoulder's velocity from setpoint_message, the elbow's setpoint + x."""
     proc = started("output_signal:=/joint_commands:velocity[elbow]", *REALTIME_OWN,
-                   "sample_time:=0.02", "setpoint:=1.0", "amplitude:=0.5",
+                   "sample_time:=0.02", "realtime_phase:=0.5", "setpoint:=1.0", "amplitude:=0.5",
                    "setpoint_message:='{name: [shoulder, elbow], velocity: [0.25, 0]}'",
                    )  # fmt: skip
     with probe() as pr:
@@ -298,6 +298,8 @@ def test_own_publisher_into_a_stamped_type(started: Any, node_log: Path) -> None
         msgs = [m for _, m in out.got()]
         stamps = [c.stamp_to_ns(m.header.stamp) for m in msgs]
         assert {b - a for a, b in itertools.pairwise(stamps)} == {20_000_000}
+        # realtime_phase 0.5: the instants half a period after those of the system clock's grid
+        assert {s % 20_000_000 for s in stamps} == {10_000_000}
         x_by_stamp = {c.stamp_to_ns(m.header.stamp): m.position[0] for _, m in xs.got()}
         for m, s in zip(msgs, stamps, strict=True):
             assert list(m.name) == ["shoulder", "elbow"] and m.velocity[0] == 0.25

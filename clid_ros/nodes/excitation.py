@@ -356,7 +356,7 @@ class ExcitationNode(Node):
         self.started = True
         if self.mode == "realtime":
             if self.rt_anchor == "own":
-                self.start_grid(self.get_clock().now().nanoseconds)
+                self.start_grid(self._own_t0(self.get_clock().now().nanoseconds))
             elif self.plant_t0_ns is not None:
                 self.start_grid(self.plant_t0_ns)
             else:
@@ -364,6 +364,19 @@ class ExcitationNode(Node):
                                        "(clid/status/plant)")  # fmt: skip
             return
         self.pump()
+
+    def _own_t0(self, now_ns: int) -> int:
+        """The own grid's origin: now, or (``realtime_phase`` ≥ 0) the next instant at
+        ``(n + phase)·T`` of the system clock. A reference published at nearly the instants the
+        robot samples its state reaches the controller and the estimator in either order, and
+        the estimator can no longer tell which one the controller used (``r_sample_point``
+        ``measurement``); with both on the system clock's grid (the example robot samples at
+        ``n·T``), a phase of 0.5 keeps them half a period apart."""
+        phase = float(self.settings.realtime_phase)
+        if phase < 0.0:
+            return now_ns
+        T = self.ts_ns
+        return (now_ns // T + 1) * T + round(phase * T)
 
     def start_grid(self, t0_ns: int) -> None:
         """Real time: samples at ``t0_ns + k·T`` from now on. With a look-ahead L the timer
