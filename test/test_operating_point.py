@@ -80,10 +80,10 @@ def test_deviations_identify_a_loop_at_its_operating_point() -> None:
     assert np.max(np.abs(biased - truth)) > 1e-2
 
 
-def test_noisy_deviations_within_the_spread_of_a_loop_from_rest() -> None:
+def test_noisy_deviations_are_unbiased() -> None:
     """With noise σ = 0.01 (the example joint's): 10 runs from the operating point are within
-    4 % of b0 and 0.3 % of a, as runs of a loop started from rest are (stated tolerance: about
-    5 σ of the from-rest spread, σ(a) ≈ 4e-4, σ(b0) ≈ 6e-4 over 30 seeds)."""
+    3e-3 of the truth (over 20 seeds the deviations give the mean [−0.9754, 0.0494], spread
+    σ = [1.3e-3, 5e-4]; the absolute values [−0.9874, 0.0551]: a bias of 8 σ on a, 12 σ on b0)."""
     for seed in range(10):
         y, u, r = joint_loop(noise=0.01, seed=seed)
         th = block_theta("first", y, u, r)

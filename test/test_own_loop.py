@@ -7,10 +7,11 @@ Each case starts the four processes of the walkthrough with the example's params
 reference (setpoint + PRBS), and the estimator reading ``y``, ``u``, ``r`` by signal specs, with
 the PID given by its gains. The estimate is compared with the example's exact discretisation.
 
-Tolerance: 0.005 on each parameter. Offline, 30 noisy runs of the joint loop from rest spread
-by σ(a) ≈ 4e-4, σ(b0) ≈ 6e-4 (test/test_operating_point.py's loop); the live loop adds the
-answers a loaded machine delivers late (the simulator then holds the previous effort) and the
-samples the zero-order hold takes off their instant: 0.005 is about 8 σ of the offline spread.
+Tolerance: 0.005 on each parameter. Offline, 20 noisy runs of the joint loop identified from
+its operating point spread by σ(a) ≈ 1.3e-3, σ(b0) ≈ 5e-4 (test/test_operating_point.py's
+loop); the live loop adds the answers a loaded machine delivers late (the simulator then holds
+the previous effort) and the samples the zero-order hold takes off their instant: 0.005 is
+about 4 σ of the offline spread of a.
 """
 
 from __future__ import annotations

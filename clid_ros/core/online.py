@@ -87,7 +87,8 @@ class OperatingPoint:
     CLOE predictor starts from rest at zero: fed absolute values, it first predicts a step from 0
     to the operating point that the loop never made, and the estimate takes that transient for
     dynamics (the example joint of the README, at rest at 0.5 rad/s: θ = [−0.9874, 0.0551] for
-    [−0.9753, 0.0494], 20 noisy runs of 1500 samples; from deviations [−0.9753, 0.0491]).
+    [−0.9753, 0.0494], mean of 20 noisy runs of 1500 samples; from deviations [−0.9754, 0.0494],
+    spread σ = [0.0013, 0.0005]).
     ``first`` subtracts, from every sample from the first one with a finite ``y`` on, the values
     of that one:
 
