@@ -107,7 +107,10 @@ def publish_loop(pr: Probe, pubs: dict[str, Any], data: LoopData, make: dict[str
     a grid of its own instead, r(k+1) published T/4 after y(k) (a reference that changes
     between the measurement the controller answered with r(k) and the sampler's instant)."""
     t_start = time.monotonic() + 0.1
-    if r_ahead:
+    if r_ahead:  # r(0) a quarter period before y(0), as every later r before its y
+        wait = t_start - 0.25 * T - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
         pubs["r"].publish(make["r"](0, data.r[0]))
     for k in range(len(data)):
         wait = t_start + k * T - time.monotonic()
@@ -200,7 +203,8 @@ def test_reference_on_its_own_grid_sampled_when_the_measurement_came_in(tmp_path
     res, _ = run_loop(tmp_path, ROBOT_TOPICS, ROBOT_MAKE, ROBOT_SPECS, data, r_ahead=True)
     assert res["r_sample_point"] == "measurement"
     err = np.abs(np.asarray(res["theta"]) - ref).max()
-    late = sum(res["sampler"][f"repeated_{k}"] for k in "yur")
+    # samples taken off their instant, and instants not fed (a stale signal: a gap)
+    late = sum(res["sampler"][f"{what}_{k}"] for k in "yur" for what in ("repeated", "stale"))
     tol = 1e-9 if late == 0 else min(STALLED_TOL, PER_LATE_SAMPLE * late)
     assert err <= tol, (res["theta"], ref.tolist(), res["sampler"])
 
