@@ -1,7 +1,7 @@
 """``clid``: offline and orchestration commands of clid_ros (see README, "Command line").
 
-Subcommands: ``simulate``, ``identify``, ``rst`` (this module); the ROS-facing ones (``launch``,
-``replay``, ``info``, ``report``, ``monitor``) are added by their own modules
+Subcommands: ``simulate``, ``identify``, ``rst``, ``design`` (this module); the ROS-facing ones
+(``launch``, ``replay``, ``info``, ``report``, ``monitor``) are added by their own modules
 (:data:`EXTENSION_MODULES`).
 Errors print one line ``clid <command>: error: …`` on stderr and exit with status 2 — usage
 errors too (:class:`OneLineParser`).
@@ -360,6 +360,81 @@ def cmd_rst(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- design --------------------------------------------------------------------------------------
+
+
+def aux_poles_arg(text: str) -> list[float]:
+    """``--aux-poles 0.3,0.2`` → floats (argparse type: a one-line usage error)."""
+    try:
+        return [float(x) for x in text.replace(" ", "").split(",") if x != ""]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from None
+
+
+def load_model(path: str) -> tuple[list[float], list[float], float | None]:
+    """``A``, ``B`` and the sample time (``sample_time`` or ``recording.sample_time``, else
+    None) of a ``clid identify --json`` result; one-line errors naming the file."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            model = json.load(fh)
+    except json.JSONDecodeError as exc:
+        raise CliError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    except UnicodeDecodeError:
+        raise CliError(f"{path}: not a JSON text file") from None
+    if not isinstance(model, dict):
+        raise CliError(f"{path}: expected a JSON object (a clid identify --json result)")
+    for key in ("A", "B"):
+        val = model.get(key)
+        if (
+            not isinstance(val, list)
+            or not val
+            or not all(isinstance(c, int | float) and not isinstance(c, bool) for c in val)
+        ):
+            raise CliError(f"{path}: {key!r} missing or not a list of numbers "
+                           "(expected a clid identify --json result)")  # fmt: skip
+    ts = model.get("sample_time")
+    rec = model.get("recording")
+    if ts is None and isinstance(rec, dict):
+        ts = rec.get("sample_time")
+    return model["A"], model["B"], float(ts) if isinstance(ts, int | float) else None
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    from .core.design import design_rst
+
+    if args.method != "rst":
+        raise CliError(f"--method {args.method}: not implemented yet (issue 13, later part)")
+    A, B, ts = load_model(args.model)
+    if args.sample_time is not None:
+        ts = args.sample_time
+    if ts is None:
+        raise CliError(f"{args.model} carries no sample time: give --sample-time TS")
+    try:
+        res = design_rst(A, B, bandwidth=args.bandwidth, damping=args.damping, sample_time=ts,
+                         aux_poles=args.aux_poles, integrator=not args.no_integrator,
+                         open_nyquist=args.open_nyquist,
+                         min_modulus_margin=args.min_modulus_margin)  # fmt: skip
+    except ClidError as exc:
+        first = str(exc).split(" ", 1)[0]
+        flag = {"bandwidth": "--bandwidth", "damping": "--damping", "sample_time": "--sample-time",
+                "min_modulus_margin": "--min-modulus-margin"}.get(first)  # fmt: skip
+        if flag is None and first.startswith("aux_poles"):
+            flag = "--aux-poles"
+        raise CliError(f"{flag}: {exc}" if flag else f"{args.model}: {exc}") from exc
+    if args.json:
+        print(json.dumps(res.as_dict()))
+        return 0
+    print(rst_flags(res.rst()))
+    print("closed-loop poles: " + ", ".join(f"{re:.6g}{im:+.6g}j" for re, im in res.poles))
+    dm = res.delay_margin_samples
+    print(f"modulus margin: {res.modulus_margin:.4g}")
+    print("delay margin: " + ("inf (|L| < 1 at every frequency)" if math.isinf(dm)
+                              else f"{res.delay_margin_s:.4g} s ({dm:.4g} samples)"))  # fmt: skip
+    return 0
+
+
 # -- entry point ---------------------------------------------------------------------------------
 
 Command = Callable[[argparse.Namespace], int]
@@ -423,6 +498,27 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
                    help="the D term acts on e = r - y or on -y (default error)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     handlers["rst"] = cmd_rst
+
+    p = sub.add_parser("design", help="an RST by pole placement on a clid identify --json model")
+    p.add_argument("model", metavar="MODEL.json", help="a clid identify --json result")
+    p.add_argument("--method", choices=["rst", "pid", "dmc"], default="rst",
+                   help="design method (only rst so far)")  # fmt: skip
+    p.add_argument("--bandwidth", required=True, type=float, metavar="W",
+                   help="natural frequency w0 of the dominant closed-loop pair, rad/s")  # fmt: skip
+    p.add_argument("--damping", type=float, default=0.9, metavar="Z",
+                   help="damping of the dominant pair (default 0.9)")  # fmt: skip
+    p.add_argument("--aux-poles", type=aux_poles_arg, default=[], metavar="Z1,Z2",
+                   help="auxiliary real closed-loop poles (z-plane, default none)")  # fmt: skip
+    p.add_argument("--sample-time", type=float, default=None, metavar="TS",
+                   help="sample time [s] (default: the model's, if it carries one)")  # fmt: skip
+    p.add_argument("--no-integrator", action="store_true",
+                   help="no fixed integrator 1 - q^-1 in S")  # fmt: skip
+    p.add_argument("--open-nyquist", action="store_true",
+                   help="fixed part 1 + q^-1 in R (loop opened at Nyquist)")  # fmt: skip
+    p.add_argument("--min-modulus-margin", type=float, default=0.5, metavar="M",
+                   help="refuse a design whose modulus margin is below M (default .5)")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    handlers["design"] = cmd_design
 
     for extension in _extensions():
         extension(sub, handlers)

@@ -1,0 +1,220 @@
+"""RST pole placement (clid_ros.core.design) and ``clid design``.
+
+References: the Bezout identity itself (P recomputed from R, S and the model, 1e-10), the r → y
+static gain, and margins recomputed here on a 20 000-point grid by direct polynomial evaluation
+(relative tolerance 1e-3: the grid's spacing π/20000 bounds the peak's and the crossovers' error
+far below that on these smooth responses)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
+
+from clid_ros.cli import main
+from clid_ros.core.design import design_rst, desired_poles
+from clid_ros.core.errors import ParameterError
+from clid_ros.core.poly import padd, pmul, trim
+from clid_ros.core.scenarios import SCENARIOS
+
+SIMUBF = SCENARIOS["simubf"]["plant"]
+A_SIMUBF, B_SIMUBF = SIMUBF["A"], SIMUBF["B"]
+
+
+def evalq(p, w):
+    """p(e^{-jw}) = Σ p_k e^{-jwk}, written out (independent of poly.TransferFunction)."""
+    k = np.arange(len(p))
+    return np.exp(-1j * np.outer(w, k)) @ np.asarray(p, dtype=float)
+
+
+def grid_margins(A, B, R, S, n=20000):
+    w = np.linspace(math.pi / n, math.pi, n)
+    a, b, r, s = (evalq(x, w) for x in (A, B, R, S))
+    syp = a * s / (a * s + b * r)
+    dm = 1.0 / np.max(np.abs(syp))
+    L = b * r / (a * s)
+    g = np.abs(L) - 1.0
+    delays = []
+    for k in np.flatnonzero(g[:-1] * g[1:] < 0):
+        f = g[k] / (g[k] - g[k + 1])
+        wc = w[k] + f * (w[k + 1] - w[k])
+        ph = np.angle(L[k]) + f * (np.angle(L[k + 1]) - np.angle(L[k]))
+        delays.append(((math.pi + ph) % (2 * math.pi)) / wc)
+    return dm, min(delays, default=math.inf)
+
+
+def check_placement(A, B, d):
+    P = padd(pmul(A, d.S), pmul(B, d.R))
+    spec = np.zeros(P.size)
+    spec[: len(d.P)] = d.P
+    assert np.max(np.abs(P - spec)) <= 1e-10
+    assert d.S[0] == pytest.approx(1.0, abs=1e-12)  # S' monic
+    # r -> y is B T / P: static gain 1
+    assert np.sum(B) * d.T[0] / np.sum(P) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_desired_pair_is_exp_of_continuous_poles():
+    w0, z, ts = 0.7, 0.6, 0.5
+    s = -z * w0 + 1j * w0 * math.sqrt(1 - z * z)
+    zz = np.exp(s * ts)
+    P = desired_poles(w0, z, ts)
+    assert P.tolist() == pytest.approx([1.0, -2 * zz.real, abs(zz) ** 2], abs=1e-14)
+
+
+@pytest.mark.parametrize("open_nyquist", [False, True])
+@pytest.mark.parametrize("aux", [(), (0.2,), (0.3, -0.1)])
+def test_simubf_placement_and_margins(aux, open_nyquist):
+    d = design_rst(A_SIMUBF, B_SIMUBF, bandwidth=0.5, damping=0.8, sample_time=1.0,
+                   aux_poles=aux, open_nyquist=open_nyquist, min_modulus_margin=0.0)  # fmt: skip
+    check_placement(A_SIMUBF, B_SIMUBF, d)
+    assert np.sum(d.S) == pytest.approx(0.0, abs=1e-12)  # the integrator
+    if open_nyquist:
+        assert np.polyval(d.R[::-1], -1.0) == pytest.approx(0.0, abs=1e-12)
+    dm, dtau = grid_margins(A_SIMUBF, B_SIMUBF, d.R, d.S)
+    assert d.modulus_margin == pytest.approx(dm, rel=1e-3)
+    assert d.delay_margin_samples == pytest.approx(dtau, rel=1e-3)
+    assert d.delay_margin_s == pytest.approx(d.delay_margin_samples * 1.0)
+
+
+def test_simubf_near_landau_controller():
+    """Landau's SIMUBF RST (seed 001, "File SIMUBF") is close to a pole placement on the same
+    plant: the design's R and S are within 0.1 of it at ω0 = 0.5, ζ = 0.8 (orientation check)."""
+    d = design_rst(A_SIMUBF, B_SIMUBF, bandwidth=0.5, damping=0.8, sample_time=1.0)
+    ref = SCENARIOS["simubf"]["controller"]
+    assert np.max(np.abs(np.array(d.R) - ref["R"])) < 0.1
+    assert np.max(np.abs(np.array(d.S) - ref["S"])) < 0.1
+
+
+roots_st = st.floats(-0.95, 0.95)
+
+
+@pytest.mark.property
+@given(
+    a_roots=st.lists(roots_st, min_size=1, max_size=3),
+    b_roots=st.lists(roots_st, min_size=0, max_size=2),
+    delay=st.integers(0, 2),
+    gain=st.floats(0.2, 3.0),
+    w0=st.floats(0.1, 1.5),
+    zeta=st.floats(0.3, 1.5),
+    integrator=st.booleans(),
+)
+def test_random_coprime_models(a_roots, b_roots, delay, gain, w0, zeta, integrator):
+    poles_s = a_roots + ([1.0] if integrator else [])
+    # coprime, well separated: every zero of B 0.2 away from every pole of A Hs
+    assume(all(abs(z - p) >= 0.2 for z in b_roots for p in poles_s))
+    A = pmul(*[[1.0, -p] for p in a_roots])
+    B = np.concatenate([np.zeros(delay + 1), gain * pmul(*[[1.0, -z] for z in b_roots])])
+    # the minimal-degree solution places deg(A Hs) + deg(B) - 1 poles: at least the pair
+    assume(len(trim(A)) - 1 + integrator + len(trim(B)) - 1 - 1 >= 2)
+    d = design_rst(A, B, bandwidth=w0, damping=zeta, sample_time=1.0, integrator=integrator,
+                   min_modulus_margin=0.0)  # fmt: skip
+    check_placement(A, B, d)
+
+
+def test_too_low_order_refused():
+    with pytest.raises(ParameterError, match="P has degree 2"):
+        design_rst([1.0], [0.0, 1.0], bandwidth=0.5, sample_time=1.0, integrator=False)
+
+
+def test_common_factor_refused():
+    A = pmul([1, -0.5], [1, -0.8])
+    B = np.concatenate([[0.0], pmul([1, 0.2], [1, -0.5])])
+    with pytest.raises(ParameterError, match="common factor"):
+        design_rst(A, B, bandwidth=0.5, sample_time=1.0)
+
+
+def test_fixed_part_sharing_a_factor_refused():
+    """Hr = 1 + q⁻¹ against a B with its zero at z = −1: B·Hr has a double root where A·Hs has
+    none, but a fixed part cancelling a plant factor is the same pole-zero cancellation when it
+    meets A: Hs = 1 − q⁻¹ on a plant whose B vanishes at z = 1."""
+    A = [1.0, -0.5]
+    with pytest.raises(ParameterError, match="common factor"):
+        design_rst(A, [0.0, 1.0, -1.0], bandwidth=0.3, sample_time=1.0)  # B(1) = 0 meets Hs
+
+
+def test_integrating_plant():
+    A = pmul([1, -1], [1, -0.5])
+    B = [0.0, 1.0, 0.3]
+    for integrator in (True, False):
+        d = design_rst(A, B, bandwidth=0.3, sample_time=1.0, integrator=integrator,
+                       min_modulus_margin=0)  # fmt: skip
+        check_placement(A, B, d)
+
+
+def test_low_modulus_margin_refused():
+    with pytest.raises(ParameterError, match=r"modulus margin dM = 0\.3"):
+        design_rst(A_SIMUBF, B_SIMUBF, bandwidth=1.2, damping=0.9, sample_time=1.0)
+
+
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"bandwidth": 0.0}, "bandwidth"),
+        ({"bandwidth": float("nan")}, "bandwidth"),
+        ({"bandwidth": 4.0}, "Nyquist"),
+        ({"damping": -1.0}, "damping"),
+        ({"aux_poles": (1.2,)}, "unit circle"),
+        ({"aux_poles": (0.1, 0.2, 0.3, 0.4)}, "degree"),
+    ],
+)
+def test_bad_specification(kw, match):
+    args = {"bandwidth": 0.5, "sample_time": 1.0, **kw}
+    with pytest.raises(ParameterError, match=match):
+        design_rst(A_SIMUBF, B_SIMUBF, **args)
+
+
+def test_cli_on_identified_model(tmp_path, capsys):
+    csv, model = tmp_path / "f.csv", tmp_path / "m.json"
+    assert main(["simulate", "--scenario", "simubf", "--out", str(csv)]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(csv), "--scenario", "simubf", "--json"]) == 0
+    model.write_text(capsys.readouterr().out)
+    m = json.loads(model.read_text())
+    rc = main(["design", str(model), "--method", "rst", "--bandwidth", "0.5", "--damping", "0.8",
+               "--sample-time", "1", "--json"])  # fmt: skip
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    ref = design_rst(m["A"], m["B"], bandwidth=0.5, damping=0.8, sample_time=1.0)
+    assert out == json.loads(json.dumps(ref.as_dict()))
+    check_placement(m["A"], m["B"], ref)
+    assert main(["design", str(model), "--bandwidth", "0.5", "--damping", "0.8",
+                 "--sample-time", "1"]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    assert text.startswith("--R=") and "modulus margin" in text and "delay margin" in text
+
+
+def _err(capsys, argv):
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # a usage error (argparse): one line, status 2 as well
+        rc = exc.code
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("clid design: error:"), err
+    return err
+
+
+def test_cli_errors(tmp_path, capsys):
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"A": A_SIMUBF, "B": B_SIMUBF, "d": 0}))
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    noB = tmp_path / "nob.json"
+    noB.write_text(json.dumps({"A": A_SIMUBF}))
+    ts = ["--sample-time", "1"]
+    assert "missing.json" in _err(capsys, ["design", str(tmp_path / "missing.json"),
+                                           "--bandwidth", "0.5", *ts])  # fmt: skip
+    assert "not JSON" in _err(capsys, ["design", str(bad), "--bandwidth", "0.5", *ts])
+    assert "'B' missing" in _err(capsys, ["design", str(noB), "--bandwidth", "0.5", *ts])
+    assert "--bandwidth" in _err(capsys, ["design", str(good), "--bandwidth", "-1", *ts])
+    assert "--bandwidth" in _err(capsys, ["design", str(good), "--bandwidth", "abc", *ts])
+    assert "no sample time" in _err(capsys, ["design", str(good), "--bandwidth", "0.5"])
+    assert "modulus margin" in _err(capsys, ["design", str(good), "--bandwidth", "1.2", *ts])
+    for method in ("pid", "dmc"):
+        assert "not implemented yet (issue 13, later part)" in _err(
+            capsys, ["design", str(good), "--method", method, "--bandwidth", "0.5", *ts]
+        )
