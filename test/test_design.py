@@ -15,7 +15,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
-from clid_ros.cli import main
+from clid_ros.cli import main, parse_poly
 from clid_ros.core.design import design_rst, desired_poles
 from clid_ros.core.errors import ParameterError
 from clid_ros.core.poly import padd, pmul, trim
@@ -52,7 +52,7 @@ def check_placement(A, B, d):
     spec = np.zeros(P.size)
     spec[: len(d.P)] = d.P
     assert np.max(np.abs(P - spec)) <= 1e-10
-    assert d.S[0] == pytest.approx(1.0, abs=1e-12)  # S' monic
+    assert d.S[0] == 1.0  # S' monic
     # r -> y is B T / P: static gain 1
     assert np.sum(B) * d.T[0] / np.sum(P) == pytest.approx(1.0, abs=1e-12)
 
@@ -185,6 +185,9 @@ def test_cli_on_identified_model(tmp_path, capsys):
                  "--sample-time", "1"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     assert text.startswith("--R=") and "modulus margin" in text and "delay margin" in text
+    flags = dict(f[2:].split("=", 1) for f in text.splitlines()[0].split())
+    for name in "RST":  # the printed flags round-trip exactly (clid identify --R=… --S=… --T=…)
+        assert parse_poly(flags[name], name) == out[name]
 
 
 def _err(capsys, argv):

@@ -289,6 +289,7 @@ def design_rst(
     hs = np.array(INTEGRATOR if integrator else (1.0,))
     hr = np.array(NYQUIST_OPENING if open_nyquist else (1.0,))
     s_prime, r_prime = solve_bezout(pmul(a, hs), pmul(b, hr), P)
+    s_prime[0] = 1.0  # exactly: P[0] = 1, (B Hr)[0] = 0; the solve gives it to rounding
     S = pmul(hs, s_prime)
     R = pmul(hr, r_prime)
     b1 = float(np.sum(b))
