@@ -109,6 +109,7 @@ def test_random_coprime_models(a_roots, b_roots, delay, gain, w0, zeta, integrat
     A = pmul(*[[1.0, -p] for p in a_roots])
     B = np.concatenate([np.zeros(delay + 1), gain * pmul(*[[1.0, -z] for z in b_roots])])
     # the minimal-degree solution places deg(A Hs) + deg(B) - 1 poles: at least the pair
+    assume(len(trim(A)) - 1 + integrator >= 1)  # deg(A Hs) = 0: R = 0, refused
     assume(len(trim(A)) - 1 + integrator + len(trim(B)) - 1 - 1 >= 2)
     d = design_rst(A, B, bandwidth=w0, damping=zeta, sample_time=1.0, integrator=integrator,
                    min_modulus_margin=0.0)  # fmt: skip
@@ -117,7 +118,9 @@ def test_random_coprime_models(a_roots, b_roots, delay, gain, w0, zeta, integrat
 
 def test_too_low_order_refused():
     with pytest.raises(ParameterError, match="P has degree 2"):
-        design_rst([1.0], [0.0, 1.0], bandwidth=0.5, sample_time=1.0, integrator=False)
+        design_rst([1.0, -0.5], [0.0, 1.0], bandwidth=0.5, sample_time=1.0, integrator=False)
+    with pytest.raises(ParameterError, match="R = 0"):
+        design_rst([1.0], [0.0, 0.0, 1.0], bandwidth=0.5, sample_time=1.0, integrator=False)
 
 
 def test_common_factor_refused():

@@ -110,6 +110,11 @@ def solve_bezout(AHs: ArrayLike, BHr: ArrayLike, P: ArrayLike) -> tuple[FloatArr
     n = na + nb
     if nb < 1 or not np.any(b):
         raise ParameterError("B is zero: no input reaches the output, nothing to design")
+    if na < 1:
+        raise ParameterError(
+            "A Hs has degree 0 (a model without poles and no integrator): the minimal-degree "
+            "solution is R = 0, no feedback (keep the integrator)"
+        )
     p = trim(np.asarray(P, dtype=float))
     if p.size > n:
         raise ParameterError(
