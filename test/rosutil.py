@@ -187,9 +187,14 @@ def run_params_file_until_result(
     finally:
         for proc in procs.values():
             if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait()
+                stop(proc)
+
+
+def stop(proc: subprocess.Popen[bytes]) -> int:
+    """Ctrl-C a node process (SIGINT), kill it if it has not exited 10 s later; its status."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()

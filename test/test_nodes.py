@@ -33,7 +33,7 @@ from clid_ros.core.scenarios import build
 from clid_ros.launcher import Launcher, LaunchPlan, make_plan
 from clid_ros.nodes import common as c
 
-from .rosutil import isolate_ros, probe, run_params_file_until_result
+from .rosutil import isolate_ros, probe, run_params_file_until_result, stop
 
 pytestmark = pytest.mark.ros
 
@@ -212,15 +212,6 @@ def start_node(module: str, *params: str, log: Path) -> subprocess.Popen[bytes]:
         cmd += ["-p", p]
     fh = open(log, "wb")  # noqa: SIM115 - the child owns it
     return subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
-
-
-def stop(proc: subprocess.Popen[bytes]) -> int:
-    proc.send_signal(signal.SIGINT)
-    try:
-        return proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait()
 
 
 def diag_values(arrs: list[DiagnosticArray]) -> tuple[int, str, dict[str, str]]:
