@@ -130,6 +130,8 @@ def result_dict(
     out["samples"] = est.samples
     out["diverged"] = est.diverged
     out["theta"] = est.theta.tolist()
+    #: √(σ̂² diag F) (:meth:`Estimator.std_devs`): the designer's model uncertainty (issue 13)
+    out["theta_std"] = [_clean(float(x)) for x in est.std_devs()]
     out["parameter_names"] = est.parameter_names()
     out["injection"] = injection
     out["controller"] = est.controller.as_dict()
