@@ -33,6 +33,7 @@ setup(
             "estimator = clid_ros.nodes.run:estimator",
             "recorder = clid_ros.nodes.run:recorder",
             "player = clid_ros.nodes.run:player",
+            "designer = clid_ros.nodes.run:designer",
             "example_joints = clid_ros.nodes.run:example_joints",
             "example_pid = clid_ros.nodes.run:example_pid",
             "example_base = clid_ros.nodes.run:example_base",

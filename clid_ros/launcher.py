@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import signal
 import subprocess
@@ -134,6 +135,9 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         "excitation": st.ExcitationSettings(**loop),
         "estimator": est,
     }  # fmt: skip
+    iterate = iteration_plan(args, setup) if getattr(args, "iterate", None) else None
+    if iterate is not None:
+        nodes["designer"] = iterate[0]
     if recorder:
         # both ends of every estimator output matched before the loop starts: the estimator
         # waits for its writers' subscribers, the recorder for its readers' publishers
@@ -181,10 +185,59 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
                 plan.nodes[name]["realtime_priority"] = int(prio)
     if recorder:
         plan.nodes["recorder"] = node_params(nodes["recorder"], ["path", "wait_for_publishers"])
+    if iterate is not None:
+        ds, params = iterate
+        plan.nodes["designer"] = node_params(ds, [
+            "scenario", "injection", "samples", "iterations", "initial_model_error",
+            "authority_from", "authority_to", "threshold", "rho", "min_modulus_margin",
+            "candidates"])  # fmt: skip
+        if over:
+            plan.nodes["designer"]["sample_time"] = float(args.sample_time)
+        # the loop runs until the designer is done; the controller starts with C_0
+        for name in ("plant", "controller", "excitation"):
+            plan.nodes[name]["samples"] = -1
+        plan.nodes["controller"].update(params)
     if getattr(args, "params_file", None):
         for name in plan.nodes:
             plan.ros_args[name] = ["--params-file", str(args.params_file)]
     return plan
+
+
+def parse_authority(text: str | None) -> tuple[float, float] | None:
+    """``--authority FROM:TO`` (None: the method's default)."""
+    if text is None:
+        return None
+    parts = text.split(":")
+    try:
+        lo, hi = (float(p) for p in parts)
+    except ValueError:
+        raise CliError(f"--authority must be FROM:TO (two numbers), got {text!r}") from None
+    return lo, hi
+
+
+def iteration_plan(args: argparse.Namespace, setup: Any) -> tuple[Any, dict[str, Any]]:
+    """``--iterate``: the designer's settings and the controller node's parameters of ``C_0``
+    (:func:`clid_ros.core.iteration.scenario_iteration`, the function the designer runs too)."""
+    from . import settings as st
+    from .core.errors import ClidError
+    from .core.iteration import controller_parameters, scenario_iteration
+
+    if getattr(args, "loop_process", "split") == "single":
+        raise CliError("--iterate needs the controller node (--loop-process split): the designer "
+                       "deploys each new law through its parameters")  # fmt: skip
+    auth = parse_authority(args.authority)
+    ds = st.DesignerSettings(
+        scenario=args.scenario, injection=setup.injection, samples=setup.samples,
+        iterations=int(args.iterate), initial_model_error=float(args.initial_model_error),
+        authority_from=auth[0] if auth else 0.0, authority_to=auth[1] if auth else 0.0)  # fmt: skip
+    try:
+        st.validate(ds)
+        _, c0, _ = scenario_iteration(setup, iterations=ds.iterations,
+                                      initial_model_error=ds.initial_model_error,
+                                      authority=ds.authority())  # fmt: skip
+    except ClidError as exc:
+        raise CliError(f"--iterate: {exc}") from exc
+    return ds, controller_parameters(c0)
 
 
 class Launcher:
@@ -252,7 +305,12 @@ class ResultWatcher:
         self.result: dict[str, Any] | None = None
         self.status: dict[str, Any] = {}
         self.recorder: dict[str, Any] = {}
+        #: the designer's last iteration record (``--iterate``) and how many came
+        self.designer: dict[str, Any] = {}
+        self.designer_messages = 0
         self.node.create_subscription(String, wire.TOPIC_RESULT, self._on_result, c.LATCHED_QOS)
+        self.node.create_subscription(String, wire.TOPIC_DESIGNER, self._on_designer,
+                                      c.LATCHED_QOS)  # fmt: skip
         self.node.create_subscription(String, wire.status_topic("estimator"), self._on_status,
                                       c.LATCHED_QOS)  # fmt: skip
         self.node.create_subscription(String, wire.status_topic("recorder"), self._on_recorder,
@@ -266,6 +324,16 @@ class ResultWatcher:
     def _on_result(self, msg: Any) -> None:
         self.result = json.loads(msg.data)
 
+    def _on_designer(self, msg: Any) -> None:
+        self.designer = json.loads(msg.data)
+        self.designer_messages += 1
+
+    def done(self, iterate: bool) -> bool:
+        """The run is complete: the estimator's result, or (``--iterate``) the designer done."""
+        if iterate:
+            return self.designer.get("state") == "done"
+        return self.result is not None
+
     def _on_status(self, msg: Any) -> None:
         self.status = json.loads(msg.data)
 
@@ -273,10 +341,13 @@ class ResultWatcher:
         self.recorder = json.loads(msg.data)
 
     def recorder_has(self, samples: int) -> bool:
-        """The recorder received every loop sample and the final result."""
-        from .wire import TOPIC_RESULT, TOPIC_Y, absolute
+        """The recorder received every loop sample and the final result (and every designer
+        record the launcher saw)."""
+        from .wire import TOPIC_DESIGNER, TOPIC_RESULT, TOPIC_Y, absolute
 
         got = self.recorder.get("received", {})
+        if got.get(absolute(TOPIC_DESIGNER), 0) < self.designer_messages:
+            return False
         return bool(got.get(absolute(TOPIC_RESULT))) and got.get(absolute(TOPIC_Y), 0) >= samples
 
     def _spin(self) -> None:
@@ -293,9 +364,11 @@ class ResultWatcher:
 
 def run_plan(
     plan: LaunchPlan, *, timeout: float, log_dir: Path, progress: bool = True,
-    total: int | None = None,
+    total: int | None = None, iterate: bool = False,
 ) -> tuple[int, dict[str, Any] | None, str]:  # fmt: skip
-    """Run a plan to completion. Returns ``(exit_code, result_or_None, error_text)``."""
+    """Run a plan to completion. Returns ``(exit_code, result_or_None, error_text)``; with
+    ``iterate`` the result is the designer's record (done), the estimator's last result under
+    ``"result"``."""
     launcher = Launcher(plan, log_dir=log_dir, progress=progress)
     watcher = ResultWatcher()
     code, error = 1, ""
@@ -304,8 +377,11 @@ def run_plan(
     try:
         launcher.start()
         while True:
-            if watcher.result is not None:
+            if watcher.done(iterate):
                 code = 0
+                break
+            if iterate and watcher.designer.get("error"):
+                error = f"the designer stopped: {watcher.designer['error']}"
                 break
             bad = launcher.failed_child()
             if bad is not None:
@@ -323,7 +399,10 @@ def run_plan(
                 n = watcher.status["sample"]
                 rate = watcher.status.get("rate") or 0.0
                 of = f"/{total}" if total else ""
-                print(f"\r  sample {n}{of}  {rate:,.0f} samples/s", end="", file=sys.stderr)
+                it = ""
+                if iterate and watcher.designer.get("iterations"):
+                    it = f"iteration {len(watcher.designer['iterations']) - 1}: "
+                print(f"\r  {it}sample {n}{of}  {rate:,.0f} samples/s", end="", file=sys.stderr)
                 last_print = now
             time.sleep(0.02)
     except KeyboardInterrupt:
@@ -344,6 +423,11 @@ def run_plan(
         launcher.stop(children=[ch for ch in launcher.children if ch.name != "recorder"])
         launcher.stop(children=rec)  # last: it takes in what the others sent until the end
         watcher.close()
+    if iterate:
+        out = dict(watcher.designer) if watcher.designer else None
+        if out is not None:
+            out["result"] = watcher.result
+        return code, out, error
     return code, watcher.result, error
 
 
@@ -367,6 +451,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
             report_dir.mkdir(parents=True, exist_ok=True)
             args.record = str(report_dir / "run.mcap")
     # -- end report ------------------------------------------------------------------------------
+    iterate = bool(getattr(args, "iterate", None))
+    if iterate:
+        return launch_iterations(args)
     plan = make_plan(args, recorder=bool(args.record))
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="clid_launch_"))
     total = plan.nodes["estimator"]["samples"]
@@ -410,6 +497,69 @@ def cmd_launch(args: argparse.Namespace) -> int:
         print(f"report written to {rep['index']} ({rep['headline']})", file=sys.stderr)
     # -- end report ------------------------------------------------------------------------------
     return 0
+
+
+def launch_iterations(args: argparse.Namespace) -> int:
+    """``clid launch --iterate K``: the loop, the estimator and the designer until the designer
+    is done; prints its record (``--json``: ``iterations`` …) with each controller checked on
+    the scenario's true plant (``true_plant``)."""
+    import tempfile
+
+    from .core.iteration import true_plant_check
+    from .core.scenarios import build
+
+    if args.iterate < 1:
+        raise CliError(f"--iterate must be >= 1, got {args.iterate}")
+    plan = make_plan(args, recorder=bool(args.record))
+    log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="clid_launch_"))
+    total = plan.nodes["estimator"]["samples"]
+    print(f"clid launch: scenario {args.scenario}, up to {args.iterate} redesign(s) of "
+          f"{total} samples each; node logs in {log_dir}", file=sys.stderr)  # fmt: skip
+    timeout = args.timeout or 120.0 + 0.05 * total * (args.iterate + 2)
+    code, doc, error = run_plan(plan, timeout=timeout, log_dir=log_dir, progress=not args.quiet,
+                                total=total, iterate=True)  # fmt: skip
+    if code != 0 or doc is None:
+        print(f"clid launch: error: {error}", file=sys.stderr)
+        return code if code else 1
+    setup = build(args.scenario, injection=args.injection or None)
+    for entry in doc["iterations"]:
+        entry["true_plant"] = true_plant_check(entry, setup.truth.A, setup.truth.B)
+    if args.record:
+        doc["recording"] = str(Path(args.record).resolve())
+        print(f"recorded to {args.record}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(doc, indent=None if args.compact else 2))
+    else:
+        print(format_iterations(doc))
+    if args.report:
+        from .report import report_for_launch
+
+        rep = report_for_launch(args, Path(args.record), Path(args.report))
+        print(f"report written to {rep['index']} ({rep['headline']})", file=sys.stderr)
+    return 0
+
+
+def format_iterations(doc: dict[str, Any]) -> str:
+    """The text form of ``clid launch --iterate``: one line per iteration."""
+    a = doc["authority"]
+    lines = [f"designer: {doc['method']}, authority {a['from']:g} -> {a['to']:g} ({a['meaning']}); "
+             f"{doc['reason']}",
+             f"{'it':>3} {'authority':>10} {'dM model':>9} {'dM true':>8} {'pole dist':>9} "
+             f"{'J meas':>10} {'J pred':>10} {'diff %':>7}  reason"]  # fmt: skip
+    rho = doc["rho"]
+    for e in doc["iterations"]:
+        meas, pred = e.get("measured"), (e.get("designed") or {}).get("predicted")
+        jm = meas["output_variance"] + rho * meas["input_variance"] if meas else math.nan
+        jp = pred["output_variance"] + rho * pred["input_variance"] if pred else math.nan
+        tp = e.get("true_plant") or {}
+        rel = e.get("relative_differential")
+        lines.append(
+            f"{e['index']:>3} {e['authority']:>10.4g} {e['designed']['modulus_margin']:>9.3f} "
+            f"{tp.get('modulus_margin', math.nan):>8.3f} {tp.get('dominant_distance', math.nan):>9.4f} "
+            f"{jm:>10.4g} {jp:>10.4g} {100 * rel if rel is not None else math.nan:>7.1f}  "
+            f"{e['reason']}"
+        )  # fmt: skip
+    return "\n".join(lines)
 
 
 def check_rt_priority(args: argparse.Namespace) -> None:
@@ -466,6 +616,15 @@ def add_launch_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--params-file", default=None,
                    help="ros__parameters YAML given to every node (flags still win)")  # fmt: skip
+    p.add_argument("--iterate", type=int, default=None, metavar="K",
+                   help="iterative identification and redesign (seed 002): the designer node "
+                        "deploys up to K new controllers, one per identification")  # fmt: skip
+    p.add_argument("--initial-model-error", type=float, default=0.5, metavar="E",
+                   help="--iterate: the initial controller is designed on the true plant with "
+                        "its gain and time constants off by E (default 0.5)")  # fmt: skip
+    p.add_argument("--authority", default=None, metavar="FROM:TO",
+                   help="--iterate: initial and target authority (rst: bandwidth rad/s; pid: "
+                        "IMC lambda s; dmc: Lambda; default: the method's)")  # fmt: skip
     p.add_argument("--timeout", type=float, default=None, help="give up after this many seconds")
     p.add_argument("--log-dir", default=None, help="where node logs go (default: a temp dir)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")

@@ -665,6 +665,59 @@ class PlayerSettings:
     wait_for_subscribers: int = _wait("/clid/u", "the first message")
 
 
+@dataclass
+class DesignerSettings:
+    """The ``designer`` node (issue 13): seed 002's iteration of identification and redesign
+    (:mod:`clid_ros.core.iteration`) on the running loop."""
+
+    scenario: str = setting("scenario", "str", "simubf",
+                            "scenario: its true plant (off by initial_model_error) is the a "
+                            "priori model, its controller kind the design method",
+                            choices=tuple(SCENARIOS))  # fmt: skip
+    injection: str = setting("injection", "str", "", "excitation injection point ('' = the "
+                             "scenario's)", choices=INJECTIONS)  # fmt: skip
+    samples: int = setting("samples", "int", 0, "samples of each identification (the "
+                           "estimator's samples; 0 = the scenario's)",
+                           range=(0, 2**31 - 1))  # fmt: skip
+    sample_time: float = setting("sample_time", "float", 0.0, "sample period [s] (0 = the "
+                                 "scenario's)", range=(0.0, 1e6))  # fmt: skip
+    iterations: int = setting("iterations", "int", 3, "redesigns at most (K)", range=(1, 100))
+    initial_model_error: float = setting(
+        "initial_model_error", "float", 0.5, "relative error E of the a priori model's gain and "
+        "time constants (seed 002: 0.5)", range=(-0.9, 10.0))  # fmt: skip
+    authority_from: float = setting("authority_from", "float", 0.0,
+                                    "authority of the initial controller (0 = the method's "
+                                    "default; rst: bandwidth rad/s, pid: IMC lambda s, dmc: "
+                                    "Lambda)", range=(0.0, 1e6))  # fmt: skip
+    authority_to: float = setting("authority_to", "float", 0.0,
+                                  "target authority (0 = the method's default)",
+                                  range=(0.0, 1e6))  # fmt: skip
+    threshold: float = setting("threshold", "float", 0.3,
+                               "largest relative performance differential |J_pred - J|/J "
+                               "accepted (predicted for a candidate, measured for a deployed "
+                               "controller)", range=(1e-6, 100.0))  # fmt: skip
+    rho: float = setting("rho", "float", 0.1, "J = var y + rho var u", range=(0.0, 1e6))
+    min_modulus_margin: float = setting("min_modulus_margin", "float", 0.5,
+                                        "smallest modulus margin of a design on its model",
+                                        range=(0.0, 1.0))  # fmt: skip
+    candidates: int = setting("candidates", "int", 6, "designs per redesign, from the "
+                              "authority in force to the target", range=(2, 50))  # fmt: skip
+    controller_node: str = setting("controller_node", "str", "controller",
+                                   "node whose parameters take the new law")  # fmt: skip
+    deploy_timeout: float = setting("deploy_timeout", "float", 10.0,
+                                    "seconds to wait for the controller's parameter service",
+                                    range=(0.1, 3600.0))  # fmt: skip
+
+    def authority(self) -> tuple[float, float] | None:
+        if not self.authority_from and not self.authority_to:
+            return None
+        from .core.iteration import DEFAULT_AUTHORITY
+
+        kind = build(self.scenario).spec["controller"]["kind"]
+        lo, hi = DEFAULT_AUTHORITY[kind]
+        return (self.authority_from or lo, self.authority_to or hi)
+
+
 #: every node's settings (``realtime_priority`` is declared for every node by run_node)
 NODE_SETTINGS: dict[str, type] = {
     "plant": PlantSettings,
@@ -674,6 +727,7 @@ NODE_SETTINGS: dict[str, type] = {
     "estimator": EstimatorSettings,
     "recorder": RecorderSettings,
     "player": PlayerSettings,
+    "designer": DesignerSettings,
 }
 #: declared by every node (``clid_ros.nodes.common.apply_realtime_priority``)
 REALTIME_PRIORITY = Setting(
@@ -714,6 +768,8 @@ def subscribed_topics(node: str, s: object) -> set[str]:
         if s.controller_source == "topic":
             out.add(a(wire.TOPIC_CONTROLLER))
         return out
+    if node == "designer":
+        return {a(wire.TOPIC_U), a(wire.TOPIC_CONTROLLER), a(wire.TOPIC_RESULT)}
     if node == "recorder":
         assert isinstance(s, RecorderSettings)
         return {a(t) for t in s.topics} if s.topics else {a(t.name) for t in wire.TOPICS}

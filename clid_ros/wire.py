@@ -34,6 +34,9 @@ TOPIC_THETA = ESTIMATOR_NS + "/theta"  #: Float64MultiArray, layout label "theta
 TOPIC_PREDICTION = ESTIMATOR_NS + "/prediction"  #: JointState :data:`PREDICTION_CHANNELS`
 TOPIC_VALIDATION = ESTIMATOR_NS + "/validation"  #: JointState of the numeric validation values
 TOPIC_RESULT = ESTIMATOR_NS + "/result"  #: String (JSON, as ``clid identify --json``), latched
+#: String (JSON: the designer's iterations, :meth:`clid_ros.core.iteration.Iteration.as_dict`),
+#: latched (issue 13)
+TOPIC_DESIGNER = "clid/designer/iteration"
 TOPIC_STATUS = "clid/status"  #: String (JSON) progress per node: ``clid/status/<node>``
 TOPIC_DIAGNOSTICS = "/diagnostics"
 
@@ -119,6 +122,7 @@ TOPICS = (
     TopicSpec(TOPIC_PREDICTION, JOINT_STATE, OUTPUT_QOS),
     TopicSpec(TOPIC_VALIDATION, JOINT_STATE, OUTPUT_QOS),
     TopicSpec(TOPIC_RESULT, STRING, LATCHED_QOS),
+    TopicSpec(TOPIC_DESIGNER, STRING, LATCHED_QOS),
     TopicSpec(TOPIC_DIAGNOSTICS, DIAGNOSTIC_ARRAY, DIAGNOSTICS_QOS),
 )
 #: message types whose first field is a ``std_msgs/Header`` (their stamp is the sample time)

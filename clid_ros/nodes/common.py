@@ -50,6 +50,7 @@ from ..wire import (  # noqa: F401 - the topic names every node module uses as c
     TOPIC_DIAGNOSTICS,
     TOPIC_MODEL,
     TOPIC_PREDICTION,
+    TOPIC_DESIGNER,
     TOPIC_RESULT,
     TOPIC_STATUS,
     TOPIC_THETA,

@@ -12,7 +12,8 @@ import signal
 import sys
 from types import FrameType
 
-NODES = ("plant", "controller", "loop", "excitation", "estimator", "recorder", "player")
+NODES = ("plant", "controller", "loop", "excitation", "estimator", "recorder", "player",
+         "designer")
 #: the example robot (issue 12), a loop that is not clid's: name -> module of clid_ros.examples
 EXAMPLE_MODULES = {"example_joints": "joints", "example_pid": "pid_controller",
                    "example_base": "mobile_base"}  # fmt: skip
@@ -62,6 +63,10 @@ def recorder() -> int:
 
 def player() -> int:
     return run("player")
+
+
+def designer() -> int:
+    return run("designer")
 
 
 def example_joints() -> int:

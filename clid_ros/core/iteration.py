@@ -1,0 +1,451 @@
+"""Iterative closed-loop identification and controller redesign (seed 002's algorithm).
+
+Whorton & Calise, 002_9320b30c42cb609b.txt, "4. Iterative control redesign": identify the plant
+in closed loop under a low-authority controller, design *a set* of controllers of increasing
+authority on the new model, evaluate the performance differential of each (eq. 1: the achieved
+performance is bounded by the nominal one plus ``‖J(P, C) − J(P̂, C)‖``), deploy the highest
+authority whose differential stays under a threshold, identify again; "repeat until desired
+performance is attained". The seed's J is the mean-square output and control response; here
+``J = var y + ρ var u`` (:mod:`clid_ros.core.performance`).
+
+One iteration ``i`` is one controller ``C_i`` in force on the loop:
+
+* ``C_0`` is designed on the *a priori* model: the true plant with its static gain and time
+  constants off by ``E`` (:func:`perturbed_model`; seed 002's examples start from "50 % error"),
+  at the lowest authority ``FROM``;
+* under ``C_i`` the estimator identifies ``P̂_i`` (its result JSON); the designer measures
+  ``var y``, ``var u`` over the same samples and compares them with what the design model
+  predicted for ``C_i`` under the excitation that was applied: the performance differential
+  ``|J(P̂_{i−1}, C_i) − J(P, C_i)|`` (``J(P, ·)`` measured on the real loop, the only way to
+  know it);
+* decisions, in this order: an identification that failed validation stops the iteration (the
+  controller in force stays); ``i ≥ 1`` with a relative differential above ``threshold`` goes back
+  to ``C_{i−1}`` and stops; ``i = K`` or ``C_i`` at the target authority ``TO`` stops; otherwise
+  candidates at authorities from ``C_i``'s to ``TO`` (geometric steps) are designed on ``P̂_i``,
+  and the highest whose margins hold on ``P̂_i`` and whose *predicted* differential — the spread
+  of ``J(P̃, C)`` over models ``P̃`` drawn from ``θ̂ ± σ̂`` (the estimator's ``theta_std``) —
+  stays under ``threshold`` is deployed as ``C_{i+1}``.
+
+Noise: the estimator's mean squared closed-loop error ``σ²_ε`` (``error_variance``) is the part
+of ``y`` the model does not explain; with ``ε = C S/P e`` (001_d05c7d16d2c69aac.txt, "CLOE
+analysis – Stochastic environment") the innovation variance is ``σ̂² = σ²_ε / ‖Ĉ S/P̂‖²₂`` under
+the controller it was measured with, and a new controller's predicted noise part is
+``σ̂² ‖Ĉ S'/P̂'‖²`` (``Ĉ = 1`` when the algorithm gives no noise model).
+
+No ROS import: the ``designer`` node (:mod:`clid_ros.nodes.designer`) feeds it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .design import AUTHORITY, Design, design
+from .errors import ClidError, ParameterError
+from .estimators import PlantModel
+from .performance import (
+    Performance,
+    measured_performance,
+    performance_differential,
+    predict_performance,
+)
+from .poly import RST, FloatArray, TransferFunction, char_poly, h2_norm_sq, pmul, roots
+
+METHODS = tuple(AUTHORITY)
+#: per controller kind of a scenario: the design method and its default FROM:TO authority
+DEFAULT_AUTHORITY: dict[str, tuple[float, float]] = {
+    "rst": (0.2, 0.5),  # bandwidth [rad/s]
+    "pid": (10.0, 3.5),  # IMC λ [s]
+    "dmc": (20.0, 1.0),  # move suppression Λ
+}
+#: models drawn from θ̂ ± σ̂ for a candidate's predicted performance differential
+UNCERTAINTY_DRAWS = 24
+
+
+def more_authority(method: str, a: float, b: float) -> bool:
+    """True if authority ``a`` is strictly more than ``b`` for ``method`` (bandwidth up, λ/Λ
+    down)."""
+    return a > b if method == "rst" else a < b
+
+
+def perturbed_model(A: ArrayLike, B: ArrayLike, error: float) -> tuple[FloatArray, FloatArray]:
+    """The plant ``B/A`` with its static gain and its time constants multiplied by ``1 + E``.
+
+    Each pole ``z = exp(s Ts)`` moves to ``exp(s Ts / (1 + E))`` (the continuous pole ``s``
+    divided by ``1 + E``: every time constant ``1/|s|`` times ``1 + E``, damping unchanged;
+    a pole on the negative real axis, which no continuous pole maps to, is kept). The numerator
+    keeps its shape (zeros and delay) and is scaled so that ``B'(1)/A'(1) = (1 + E) B(1)/A(1)``.
+    """
+    a = np.asarray(A, dtype=float)
+    b = np.asarray(B, dtype=float)
+    if not (isinstance(error, int | float) and math.isfinite(error) and error > -1.0):
+        raise ParameterError(f"initial model error must be a finite number > -1, got {error!r}")
+    z = roots(a).astype(complex)
+    keep = (np.abs(z.imag) < 1e-12) & (z.real <= 0.0)
+    z2 = np.where(keep, z, np.exp(np.log(np.where(keep, 1.0, z)) / (1.0 + error)))
+    a2 = np.real(np.poly(z2)) if z2.size else np.array([1.0])
+    b1, a1 = float(np.sum(b)), float(np.sum(a))
+    if abs(b1) < 1e-300 or abs(a1) < 1e-300:
+        raise ParameterError("the plant has no finite non-zero static gain: cannot perturb it")
+    gain = (1.0 + error) * b1 / a1
+    b2 = b / b1 * gain * float(np.sum(a2))
+    return a2, b2
+
+
+@dataclass(frozen=True)
+class IterationSettings:
+    """What the designer is told (the ``designer`` node's parameters)."""
+
+    method: str
+    authority_from: float
+    authority_to: float
+    iterations: int = 3
+    threshold: float = 0.3
+    rho: float = 0.1
+    min_modulus_margin: float = 0.5
+    candidates: int = 6
+    injection: str = "setpoint"
+    sample_time: float = 1.0
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ParameterError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        for name in ("authority_from", "authority_to"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} must be a finite number > 0, got {v!r}")
+        if more_authority(self.method, self.authority_from, self.authority_to) and (
+            self.authority_from != self.authority_to
+        ):
+            raise ParameterError(
+                f"authority {self.authority_from:g}:{self.authority_to:g} goes the wrong way for "
+                f"{self.method} ({AUTHORITY[self.method]}): FROM is the low authority"
+            )
+        if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 100):
+            raise ParameterError(f"iterations must be an integer in [1, 100], got {self.iterations!r}")
+        if not (math.isfinite(self.threshold) and self.threshold > 0):
+            raise ParameterError(f"threshold must be > 0, got {self.threshold!r}")
+        if not (math.isfinite(self.rho) and self.rho >= 0):
+            raise ParameterError(f"rho must be >= 0, got {self.rho!r}")
+        if not (isinstance(self.candidates, int) and 2 <= self.candidates <= 50):
+            raise ParameterError(f"candidates must be an integer in [2, 50], got {self.candidates!r}")
+
+    def authorities(self, current: float) -> list[float]:
+        """Candidate authorities from ``current`` to the target, geometric, increasing
+        authority."""
+        lo, hi = float(current), float(self.authority_to)
+        if lo == hi:
+            return [hi]
+        return [float(x) for x in np.geomspace(lo, hi, self.candidates)]
+
+    def design(self, A: ArrayLike, B: ArrayLike, authority: float) -> Design:
+        return design(self.method, A, B, sample_time=self.sample_time, authority=authority,
+                      min_modulus_margin=self.min_modulus_margin, detune=False,
+                      **dict(self.options))  # fmt: skip
+
+
+def controller_dict(d: Design) -> dict[str, Any]:
+    """An iteration's ``controller``: ``{"type", "settings", "R", "S", "T"}``."""
+    return {"type": d.controller["type"], "settings": d.controller["settings"],
+            "R": list(d.R), "S": list(d.S), "T": list(d.T)}  # fmt: skip
+
+
+def _rst(d: Design) -> RST:
+    return RST.of(d.R, d.S, d.T)
+
+
+def noise_gain(A: ArrayLike, B: ArrayLike, C: ArrayLike | None, rst: RST) -> float:
+    """``‖C S/P‖²₂`` with ``P = A S + B R`` (``C = 1`` when None): ε_CL per unit innovation."""
+    c = np.array([1.0]) if C is None else np.asarray(C, dtype=float)
+    P = char_poly(A, B, rst)
+    return float(h2_norm_sq(TransferFunction(pmul(c, rst.S), P)))
+
+
+def innovation_variance(result: Mapping[str, Any], rst: RST) -> float:
+    """``σ̂² = σ²_ε / ‖Ĉ S/P̂‖²`` from an identification result (0 if it gives none)."""
+    ev = result.get("error_variance")
+    if ev is None or not math.isfinite(float(ev)):
+        return 0.0
+    try:
+        g = noise_gain(result["A"], result["B"], result.get("C"), rst)
+    except ClidError:
+        return 0.0
+    return float(ev) / g if g > 0 and math.isfinite(g) else 0.0
+
+
+def dominant_distance(designed: Sequence[Sequence[float]], achieved: ArrayLike, n: int = 2) -> float:
+    """Distance of the ``n`` dominant designed poles to the achieved ones: the largest, over the
+    designed poles of largest modulus, of the distance to the nearest achieved pole."""
+    des = sorted((complex(p[0], p[1]) for p in designed), key=lambda z: -abs(z))[:n]
+    ach = np.asarray(achieved, dtype=complex)
+    return max(float(np.min(np.abs(ach - z))) for z in des)
+
+
+@dataclass
+class Segment:
+    """The samples one controller was in force for (what the designer measured)."""
+
+    y: FloatArray
+    u: FloatArray
+    x: FloatArray
+
+
+class Iteration:
+    """Seed 002's loop as a state machine: :meth:`evaluate` takes the identification made under
+    the controller in force and returns the next one to deploy (or None: done)."""
+
+    def __init__(self, settings: IterationSettings, initial: Design, initial_model: tuple[Any, Any],
+                 *, reason: str = "initial controller") -> None:  # fmt: skip
+        self.settings = settings
+        self.entries: list[dict[str, Any]] = []
+        self.designs: list[Design] = []
+        self.design_models: list[tuple[FloatArray, FloatArray, FloatArray | None, float]] = []
+        self.done = False
+        self.reason = ""
+        self._add(initial, (np.asarray(initial_model[0], float), np.asarray(initial_model[1], float),
+                            None, 0.0), reason)  # fmt: skip
+
+    @property
+    def current(self) -> Design:
+        return self.designs[-1]
+
+    def _add(self, d: Design, model: tuple[FloatArray, FloatArray, FloatArray | None, float],
+             reason: str, candidates: list[dict[str, Any]] | None = None) -> None:  # fmt: skip
+        self.designs.append(d)
+        self.design_models.append(model)
+        dd = d.as_dict()
+        self.entries.append({
+            "index": len(self.entries),
+            "controller": controller_dict(d),
+            "authority": d.authority,
+            "design_model": {"A": model[0].tolist(), "B": model[1].tolist()},
+            "designed": {
+                "poles": dd["poles"], "bandwidth": dd["bandwidth"],
+                "modulus_margin": dd["modulus_margin"], "delay_margin": dd["delay_margin_s"],
+                "authority": d.authority, "detuned": d.detuned, "predicted": None,
+            },
+            "switch_stamp": None,
+            "model": None, "validation": None, "passed": None,
+            "measured": None, "performance_differential": None, "relative_differential": None,
+            "deployed": True, "reason": reason, "candidates": candidates or [],
+        })  # fmt: skip
+
+    def predicted(self, k: int, excitation: ArrayLike) -> Performance:
+        """What iteration ``k``'s design model predicts for its controller under ``excitation``."""
+        A, B, C, s2 = self.design_models[k]
+        return predict_performance(A, B, _rst(self.designs[k]), injection=self.settings.injection,
+                                   excitation=excitation, noise_variance=s2, C=C)  # fmt: skip
+
+    def evaluate(self, result: Mapping[str, Any], seg: Segment,
+                 switch_stamp: int | None = None) -> Design | None:  # fmt: skip
+        """Take iteration ``i``'s identification (``result``: the estimator's result JSON) and the
+        samples it ran on; decide. Returns the controller to deploy next, or None (then
+        :attr:`done` and :attr:`reason` say why)."""
+        st = self.settings
+        i = len(self.entries) - 1
+        e = self.entries[i]
+        rst_i = _rst(self.designs[i])
+        model = {k: result.get(k) for k in ("algorithm", "na", "nb", "d", "A", "B", "C", "theta",
+                                             "theta_std", "error_variance")}  # fmt: skip
+        e["model"] = {k: v for k, v in model.items() if v is not None}
+        e["validation"] = result.get("validation")
+        e["passed"] = bool(result.get("passed", False))
+        e["switch_stamp"] = switch_stamp
+        s2 = innovation_variance(result, rst_i)
+        if i == 0:  # the a priori model has no noise estimate: the first identification's
+            A0, B0, _, _ = self.design_models[0]
+            self.design_models[0] = (A0, B0, None, s2)
+        pred = self.predicted(i, seg.x)
+        meas = measured_performance(seg.y, seg.u)
+        diff = performance_differential(pred, meas, st.rho)
+        j_meas = meas.cost(st.rho)
+        rel = diff / j_meas if j_meas > 0 else math.inf
+        e["designed"]["predicted"] = pred.as_dict()
+        e["measured"] = meas.as_dict()
+        e["performance_differential"] = diff
+        e["relative_differential"] = rel
+        if not e["passed"]:
+            return self._stop("the identification did not pass validation: the controller in "
+                              "force stays")  # fmt: skip
+        if i >= 1 and rel > st.threshold:
+            prev = self.designs[i - 1]
+            self._add(prev, self.design_models[i - 1],
+                      f"back to the previous controller: the measured performance departs from "
+                      f"the prediction by {100 * rel:.0f} % > {100 * st.threshold:.0f} %")  # fmt: skip
+            self.done = True
+            self.reason = self.entries[-1]["reason"]
+            return prev
+        if i >= st.iterations:
+            return self._stop(f"{st.iterations} iteration(s) done")
+        if i >= 1 and self.designs[i].authority == st.authority_to:
+            return self._stop(f"target authority {st.authority_to:g} reached")
+        A = np.asarray(result["A"], float)
+        B = np.asarray(result["B"], float)
+        C = None if result.get("C") is None else np.asarray(result["C"], float)
+        cands = self.candidates(result, A, B, C, s2, seg.x)
+        ok = [c for c in cands if c["accepted"]]
+        if not ok:
+            e["candidates"] = [{k: v for k, v in c.items() if k != "design"} for c in cands]
+            return self._stop("no candidate keeps its margins and its predicted performance "
+                              "differential under the threshold: the controller in force stays")
+        best = ok[-1]
+        self._add(best["design"], (A, B, C, s2),
+                  f"highest authority of {len(cands)} candidates whose predicted differential "
+                  f"({100 * best['predicted_differential']:.1f} %) and modulus margin "
+                  f"({best['modulus_margin']:.3f}) hold",
+                  [{k: v for k, v in c.items() if k != "design"} for c in cands])  # fmt: skip
+        return best["design"]
+
+    def _stop(self, reason: str) -> None:
+        self.done = True
+        self.reason = reason
+        self.entries[-1]["reason"] += f"; stopped: {reason}"
+        return None
+
+    def candidates(self, result: Mapping[str, Any], A: FloatArray, B: FloatArray,
+                   C: FloatArray | None, s2: float, x: ArrayLike) -> list[dict[str, Any]]:  # fmt: skip
+        """Designs on ``P̂`` at each candidate authority, with their robustness to ``θ̂ ± σ̂``."""
+        st = self.settings
+        models = uncertain_models(result, UNCERTAINTY_DRAWS)
+        out: list[dict[str, Any]] = []
+        for a in st.authorities(self.current.authority):
+            row: dict[str, Any] = {"authority": a, "accepted": False}
+            try:
+                d = st.design(A, B, a)
+            except ClidError as exc:
+                row["refused"] = str(exc)
+                out.append(row)
+                continue
+            rst = _rst(d)
+            nominal = predict_performance(A, B, rst, injection=st.injection, excitation=x,
+                                          noise_variance=s2, C=C).cost(st.rho)  # fmt: skip
+            worst = 0.0
+            for Am, Bm in models:
+                try:
+                    jm = predict_performance(Am, Bm, rst, injection=st.injection, excitation=x,
+                                             noise_variance=s2, C=C).cost(st.rho)  # fmt: skip
+                except ClidError:
+                    jm = math.inf
+                worst = max(worst, abs(jm - nominal) / nominal if nominal > 0 else math.inf)
+            row.update(design=d, modulus_margin=d.modulus_margin, predicted_cost=nominal,
+                       predicted_differential=worst, accepted=bool(worst <= st.threshold))
+            out.append(row)
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        st = self.settings
+        return {
+            "state": "done" if self.done else "running",
+            "reason": self.reason,
+            "method": st.method,
+            "authority": {"from": st.authority_from, "to": st.authority_to,
+                          "meaning": AUTHORITY[st.method]},
+            "threshold": st.threshold, "rho": st.rho, "max_iterations": st.iterations,
+            "iterations": self.entries,
+        }  # fmt: skip
+
+
+def uncertain_models(result: Mapping[str, Any], draws: int, seed: int = 0
+                     ) -> list[tuple[FloatArray, FloatArray]]:  # fmt: skip
+    """Plant models drawn from ``θ ~ N(θ̂, diag σ̂²)`` (the first ``na + nb`` parameters; none
+    when the result has no ``theta_std``). Seeded: the same result gives the same draws."""
+    std = result.get("theta_std")
+    theta = result.get("theta")
+    if not std or not theta:
+        return []
+    na, nb, d = int(result["na"]), int(result["nb"]), int(result["d"])
+    th = np.asarray(theta[: na + nb], dtype=float)
+    sd = np.asarray([0.0 if s is None else float(s) for s in std[: na + nb]])
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(draws):
+        m = PlantModel.from_theta(th + sd * rng.standard_normal(th.size), na, nb, d)
+        out.append((m.A, m.B))
+    return out
+
+
+def achieved_poles(A: ArrayLike, B: ArrayLike, controller: Mapping[str, Any]) -> FloatArray:
+    """Roots of ``A S + B R`` for an iteration's ``controller`` on a plant ``B/A``."""
+    return roots(char_poly(A, B, RST.of(controller["R"], controller["S"], controller.get("T"))))
+
+
+#: the controller node's parameters of each kind's settings (``type`` is set as well)
+NODE_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "rst": ("R", "S", "T"),
+    "pid": ("kp", "ki", "kd", "tf", "u_min", "u_max"),
+    "dmc": ("step_response", "p", "m", "gamma", "lam", "u_min", "u_max"),
+}
+
+
+def controller_parameters(d: Design) -> dict[str, Any]:
+    """The controller node's parameters that set ``d``'s law (one SetParameters call):
+    ``type`` and the ``rst.*`` / ``pid.*`` / ``dmc.*`` of its settings (unset limits left out)."""
+    kind = d.controller["type"]
+    settings = d.controller["settings"]
+    out: dict[str, Any] = {"type": kind}
+    for key in NODE_PARAMETERS[kind]:
+        v = settings.get(key)
+        if v is None:
+            continue
+        if isinstance(v, list | tuple | np.ndarray):
+            out[f"{kind}.{key}"] = [float(x) for x in v]
+        elif isinstance(v, bool):
+            out[f"{kind}.{key}"] = v
+        elif isinstance(v, int) and key in ("p", "m"):
+            out[f"{kind}.{key}"] = int(v)
+        else:
+            out[f"{kind}.{key}"] = float(v)
+    return out
+
+
+def scenario_iteration(setup: Any, *, iterations: int = 3, initial_model_error: float = 0.5,
+                       authority: tuple[float, float] | None = None, **kw: Any
+                       ) -> tuple[IterationSettings, Design, tuple[FloatArray, FloatArray]]:  # fmt: skip
+    """The iteration of a scenario (a :class:`clid_ros.core.scenarios.Setup`): the method of its
+    controller kind, its default authority range, and ``C_0`` designed at ``FROM`` on the true
+    plant off by ``initial_model_error`` (:func:`perturbed_model`). Returns
+    ``(settings, C_0, (A0, B0))``."""
+    kind = setup.spec["controller"]["kind"]
+    options: dict[str, Any] = {}
+    c = setup.spec["controller"]
+    if kind == "dmc":
+        options = {k: c[k] for k in ("p", "m", "gamma", "model_horizon") if k in c}
+    elif kind == "rst":
+        options = {"damping": 0.9}
+    lo, hi = authority if authority is not None else DEFAULT_AUTHORITY[kind]
+    st = IterationSettings(method=kind, authority_from=float(lo), authority_to=float(hi),
+                           iterations=iterations, injection=setup.injection,
+                           sample_time=setup.sample_time, options=options, **kw)  # fmt: skip
+    A0, B0 = perturbed_model(setup.truth.A, setup.truth.B, initial_model_error)
+    try:
+        c0 = design(kind, A0, B0, sample_time=setup.sample_time, authority=st.authority_from,
+                    min_modulus_margin=st.min_modulus_margin, detune=True, **options)  # fmt: skip
+    except ClidError as exc:
+        raise ParameterError(f"initial controller (authority {st.authority_from:g} on the model "
+                             f"off by {initial_model_error:g}): {exc}") from exc  # fmt: skip
+    return st, c0, (A0, B0)
+
+
+def true_plant_check(entry: Mapping[str, Any], A: ArrayLike, B: ArrayLike) -> dict[str, Any]:
+    """An iteration's controller on the *true* plant ``B/A`` (a scenario's, which the designer
+    never sees): the achieved closed-loop poles, stability, the modulus margin, and the distance
+    of the dominant designed poles to the achieved ones (:func:`dominant_distance`)."""
+    from .design import margins
+
+    ctrl = entry["controller"]
+    ach = achieved_poles(A, B, ctrl)
+    stable = bool(np.max(np.abs(ach), initial=0.0) < 1.0)
+    mm = margins(A, B, RST.of(ctrl["R"], ctrl["S"], ctrl.get("T"))).modulus_margin if stable else 0.0
+    order = np.argsort(-np.abs(ach))
+    return {
+        "poles": [[float(z.real), float(z.imag)] for z in ach[order]],
+        "stable": stable,
+        "modulus_margin": float(mm),
+        "dominant_distance": dominant_distance(entry["designed"]["poles"], ach),
+    }
