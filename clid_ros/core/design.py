@@ -29,23 +29,60 @@ Robustness on the model, reported with the design:
   phase margin ``φ_c = (π + arg L) mod 2π`` and ``Δτ = min_c φ_c / ω_c`` (samples; × Ts seconds);
   infinite when ``|L|`` never reaches 1.
 
-A design whose modulus margin is below ``min_modulus_margin`` (default 0.5) is refused with a
-``ParameterError`` stating ΔM. This first part offers no detuning: choose a lower bandwidth, more
-damping or faster auxiliary poles yourself.
+:func:`design_rst` refuses a design whose modulus margin is below ``min_modulus_margin`` (default
+0.5) with a ``ParameterError`` stating ΔM.
+
+:func:`design` is the generic entry point for the three laws of the controller node (``rst``,
+``pid``, ``dmc``), each with one *authority* number (:data:`AUTHORITY`), returning a
+:class:`Design`: the controller as ``make_controller`` settings, its RST, the closed-loop poles on
+the model, the dominant pole's bandwidth and both margins. Below ``min_modulus_margin`` (or with a
+closed loop that is unstable on the model, or an RST whose ``S`` is unstable) it detunes: the
+authority steps toward less authority (× 0.8 for the rst bandwidth, × 1.25 for the pid λ and the
+dmc Λ), at most :data:`MAX_DETUNE_STEPS` steps, until the design holds; otherwise (or with
+``detune=False``) ``ParameterError``, one line.
+
+* ``pid``: IMC-PID with filter (Rivera, Morari & Skogestad 1986, ``controllers.imc_pid_fopdt``; seed
+  000_fd42851cc57276d6.txt, "ITCLI": "PI-PID-PID with filter controllers tuned using the IMC tuning
+  rules") on the first-order-plus-dead-time reduction :func:`fopdt_from_model`, λ the authority.
+* ``dmc``: the DMC of 000_fd42851cc57276d6.txt, "Example 1" with its step-response model replaced
+  by the identified model's step response (``controllers.step_response_from_tf``), move
+  suppression Λ the authority.
 """
 
 from __future__ import annotations
 
+import cmath
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from .errors import ParameterError
-from .poly import RST, FloatArray, as_poly, check_monic, pmul, roots, sensitivities, trim
+from .controllers import (
+    DMC,
+    Controller,
+    RSTController,
+    imc_pid_fopdt,
+    imc_tuning_fopdt,
+    step_response_from_tf,
+)
+from .errors import ModelError, ParameterError
+from .poly import (
+    RST,
+    FloatArray,
+    as_poly,
+    char_poly,
+    check_monic,
+    dc_gain,
+    is_schur_stable,
+    pmul,
+    roots,
+    sensitivities,
+    step_response,
+    trim,
+)
 
 #: the integrator ``Hs = 1 − q⁻¹`` (default fixed part of S)
 INTEGRATOR = (1.0, -1.0)
@@ -325,4 +362,380 @@ def design_rst(
         integrator=integrator,
         open_nyquist=open_nyquist,
         crossovers=list(m.crossovers),
+    )
+
+
+# -- the generic design: rst, pid, dmc ------------------------------------------------------------
+
+#: what the authority number of each method is
+AUTHORITY = {
+    "rst": "bandwidth w0 [rad/s] (higher = more authority)",
+    "pid": "IMC lambda [s] (lower = more authority)",
+    "dmc": "move suppression Lambda (lower = more authority)",
+}
+#: one detuning step: the factor applied to the authority (toward less authority)
+DETUNE_FACTOR = {"rst": 0.8, "pid": 1.25, "dmc": 1.25}
+#: at most this many detuning steps
+MAX_DETUNE_STEPS = 30
+#: a step response counts as settled when it stays within this fraction of its final value
+SETTLE_TOLERANCE = 1e-3
+#: the longest step response a pid/dmc design computes (samples)
+MAX_MODEL_HORIZON = 2000
+#: DMC defaults (the fopdt_mpc scenario's, Rivera 000_fd42851cc57276d6.txt, "Example 1")
+DMC_DEFAULTS = {"p": 50, "m": 5, "gamma": 1.0}
+#: θ grid of the FOPDT fit before refinement
+FOPDT_GRID = 200
+
+_OPTIONS = {
+    "rst": {"damping", "aux_poles", "integrator", "open_nyquist"},
+    "pid": {"u_min", "u_max", "b", "c", "anti_windup", "hold_delay"},
+    "dmc": {"p", "m", "gamma", "model_horizon", "u_min", "u_max"},
+}
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+@dataclass(frozen=True)
+class Design:
+    """A controller designed on a model (:func:`design`), with its closed loop on that model."""
+
+    method: str
+    #: the authority actually used (after detuning), :data:`AUTHORITY`
+    authority: float
+    requested_authority: float
+    detuned: bool
+    #: ``{"type", "settings"}``: ``make_controller(type, **settings)`` rebuilds it
+    controller: dict[str, Any]
+    #: its (unconstrained) RST, q⁻¹
+    R: list[float]
+    S: list[float]
+    T: list[float]
+    #: roots of ``A S + B R`` as [re, im], by decreasing modulus (dominant first)
+    poles: list[list[float]]
+    #: ``|ln z_dom| / Ts`` of the dominant closed-loop pole [rad/s] (inf: all poles at 0)
+    bandwidth: float
+    modulus_margin: float
+    delay_margin_s: float | None
+    delay_margin_samples: float | None
+    sample_time: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def rst(self) -> RST:
+        return RST.of(self.R, self.S, self.T)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready (an infinite bandwidth or delay margin is ``null``)."""
+        return {
+            "method": self.method,
+            "authority": self.authority,
+            "requested_authority": self.requested_authority,
+            "detuned": self.detuned,
+            "controller": self.controller,
+            "R": self.R,
+            "S": self.S,
+            "T": self.T,
+            "poles": self.poles,
+            "bandwidth": _finite(self.bandwidth),
+            "modulus_margin": self.modulus_margin,
+            "delay_margin_s": self.delay_margin_s,
+            "delay_margin_samples": self.delay_margin_samples,
+            "sample_time": self.sample_time,
+            "extra": self.extra,
+        }
+
+
+def _check_number(name: str, value: Any, *, positive: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ParameterError(f"{name} must be a finite number, got {value!r}")
+    if positive and value <= 0.0:
+        raise ParameterError(f"{name} must be > 0, got {value!r}")
+    return float(value)
+
+
+def _model(A: ArrayLike, B: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    try:
+        a = trim(check_monic(A, "A"))
+        b = trim(as_poly(B, "B"))
+    except ModelError as exc:
+        raise ParameterError(str(exc)) from exc
+    if b[0] != 0.0:
+        raise ParameterError(
+            f"B[0] must be 0 (B is the full numerator q^-d B' with the one-sample computation "
+            f"delay), got B = {b[:8].tolist()}"
+        )
+    if not np.any(b):
+        raise ParameterError("B is zero: no input reaches the output, nothing to design")
+    return a, b
+
+
+def _check_stable_model(a: FloatArray, method: str) -> None:
+    if not is_schur_stable(a):
+        worst = float(np.max(np.abs(roots(a)))) if a.size > 1 else 0.0
+        raise ParameterError(
+            f"a {method} design needs a stable model (its step response must settle): A has a "
+            f"root at |z| = {worst:.6g}"
+        )
+
+
+def settling_samples(B: ArrayLike, A: ArrayLike, tol: float = SETTLE_TOLERANCE,
+                     max_samples: int = MAX_MODEL_HORIZON) -> int:  # fmt: skip
+    """Samples ``n`` after which the step response of a stable ``B/A`` stays within
+    ``tol·|k|`` of its final value ``k = B(1)/A(1)``: ``|y(j) − k| ≤ tol |k|`` for ``j ≥ n``
+    (checked on ``4·max_samples`` samples). Raises ``ParameterError`` when ``n > max_samples``."""
+    a, b = as_poly(A, "A"), as_poly(B, "B")
+    k = dc_gain(b, a)
+    y = step_response(b, a, 4 * max_samples)
+    out = np.flatnonzero(np.abs(y - k) > tol * abs(k))
+    n = int(out[-1]) + 1 if out.size else 0
+    if n > max_samples:
+        raise ParameterError(
+            f"the model's step response does not settle within {max_samples} samples "
+            f"(to {tol:g} of its final value): too slow a model for this sample time"
+        )
+    return n
+
+
+def fopdt_from_model(A: ArrayLike, B: ArrayLike, sample_time: float) -> tuple[float, float, float]:
+    """First-order-plus-dead-time reduction ``k e^{-θs}/(τs + 1)`` of a stable model ``B/A``.
+
+    ``k = B(1)/A(1)``; ``(τ, θ)`` minimise the squared error between the model's sampled step
+    response ``y(j)`` (``poly.step_response``, ``j = 0 … N``, ``N`` the settling time of
+    :func:`settling_samples`, at least 20) and the FOPDT's
+
+        ``y_F(j Ts) = k (1 − exp(−(j Ts − θ)/τ))`` for ``j Ts ≥ θ``, else 0
+
+    (the nonlinear least-squares fit of the process reaction curve: Seborg, Edgar & Mellichamp,
+    *Process Dynamics and Control*, ch. 7, "Fitting first-order-plus-time-delay models by
+    nonlinear regression"). ``τ`` is found by a bounded scalar search (in ln τ) for each ``θ``;
+    ``θ`` on a grid of ``[0, t50]`` (``t50``: first time the response reaches half its final
+    value), refined by a bounded search around the best grid point.
+
+    The one-sample computation delay (``B[0] = 0``) is *not* part of θ: the ZOH sampling of a
+    continuous plant is strictly proper by itself and its step response at the sample instants is
+    the continuous one (step invariance; ``plants.zoh_discretize``). So a model that is exactly
+    the ZOH of ``k e^{-θs}/(τs+1)`` gives back ``(k, τ, θ)`` with zero residual; the digital
+    controller's hold is accounted for where the PID is designed (:func:`design`, ``hold_delay``).
+
+    On ``1/(s+1)^5`` (ITCLI, 000_fd42851cc57276d6.txt) at Ts = 1 the fit gives ``k = 1``,
+    ``τ ≈ 2.61``, ``θ ≈ 2.60``; Skogestad's half rule (``controllers.half_rule_fopdt``) gives
+    ``(1, 1.5, 3.5)``: the same ``τ + θ`` within 5 % (the mean residence time, 5 s), with more of
+    it in the delay (the half rule is a deliberately conservative reduction for PI tuning).
+    Raises ``ParameterError`` for an unstable or integrating model, or a zero static gain.
+    """
+    from scipy.optimize import least_squares, minimize_scalar
+
+    ts = _check_number("sample_time", sample_time)
+    a, b = _model(A, B)
+    _check_stable_model(a, "FOPDT reduction (pid)")
+    k = dc_gain(b, a)
+    if k == 0.0 or not math.isfinite(k):
+        raise ParameterError(f"the model's static gain B(1)/A(1) is {k!r}: no FOPDT reduction")
+    n = max(settling_samples(b, a), 20)
+    y = step_response(b, a, n + 1)
+    t = np.arange(n + 1) * ts
+    half = np.flatnonzero(y / k >= 0.5)
+    t50 = float(t[half[0]]) if half.size else float(t[-1])
+    ltau_lo, ltau_hi = math.log(1e-3 * ts), math.log(10.0 * max(t[-1], ts))
+
+    def sse(theta: float, ltau: float) -> float:
+        model = k * (1.0 - np.exp(-np.maximum(t - theta, 0.0) / math.exp(ltau)))
+        return float(np.sum((y - model) ** 2))
+
+    def best_tau(theta: float) -> tuple[float, float]:
+        res = minimize_scalar(lambda lt: sse(theta, lt), bounds=(ltau_lo, ltau_hi),
+                              method="bounded", options={"xatol": 1e-12})  # fmt: skip
+        return float(res.fun), float(res.x)
+
+    grid = np.linspace(0.0, t50, FOPDT_GRID + 1)
+    costs = [best_tau(float(th))[0] for th in grid]
+    i = int(np.argmin(costs))
+    lo, hi = float(grid[max(i - 1, 0)]), float(grid[min(i + 1, grid.size - 1)])
+    theta, cost = float(grid[i]), costs[i]
+    if hi > lo:
+        res = minimize_scalar(lambda th: best_tau(th)[0], bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-12 * max(t50, ts)})  # fmt: skip
+        if float(res.fun) <= cost:
+            theta = float(res.x)
+    ltau = best_tau(theta)[1]
+    # polish τ (smooth in ln τ at fixed θ): the bounded search stops at ~1e-8 relative
+    fit = least_squares(
+        lambda lt: y - k * (1.0 - np.exp(-np.maximum(t - theta, 0.0) / math.exp(lt[0]))),
+        [ltau], xtol=1e-15, ftol=1e-15, gtol=1e-15,
+    )  # fmt: skip
+    if sse(theta, float(fit.x[0])) <= sse(theta, ltau):
+        ltau = float(fit.x[0])
+    return float(k), math.exp(ltau), theta
+
+
+def _bandwidth(poles: NDArray[np.complex128], ts: float) -> float:
+    if poles.size == 0 or abs(poles[0]) == 0.0:
+        return math.inf
+    return abs(cmath.log(complex(poles[0]))) / ts
+
+
+class _Candidate:
+    """One design at one authority: the controller and what ``design`` reports of it."""
+
+    def __init__(self, controller: Controller, extra: dict[str, Any]) -> None:
+        self.controller = controller
+        self.extra = extra
+
+
+def _rst_candidate(a: FloatArray, b: FloatArray, ts: float, w0: float,
+                   opts: dict[str, Any]) -> _Candidate:  # fmt: skip
+    d = design_rst(a, b, bandwidth=w0, damping=opts.get("damping", 0.9), sample_time=ts,
+                   aux_poles=opts.get("aux_poles", ()), integrator=opts.get("integrator", True),
+                   open_nyquist=opts.get("open_nyquist", False),
+                   min_modulus_margin=0.0)  # fmt: skip
+    extra = {"damping": d.damping, "aux_poles": d.aux_poles, "P": d.P,
+             "integrator": d.integrator, "open_nyquist": d.open_nyquist}  # fmt: skip
+    # an unstable S is refused here (ParameterError): the detuning goes on
+    return _Candidate(RSTController(d.rst()), extra)
+
+
+def _pid_candidate(fopdt: tuple[float, float, float], ts: float, lam: float,
+                   opts: dict[str, Any]) -> _Candidate:  # fmt: skip
+    k, tau, theta = fopdt
+    hold = opts.get("hold_delay", True)
+    theta_d = theta + (0.5 * ts if hold else 0.0)
+    settings = {
+        key: opts[key] for key in ("u_min", "u_max", "b", "c", "anti_windup") if key in opts
+    }
+    pid = imc_pid_fopdt(k, tau, theta_d, lam, ts, **settings)
+    tuning = imc_tuning_fopdt(k, tau, theta_d, lam)
+    extra = {"k": k, "tau": tau, "theta": theta, "theta_design": theta_d, "hold_delay": hold,
+             **tuning.as_dict()}  # fmt: skip
+    return _Candidate(pid, extra)
+
+
+def _dmc_candidate(step: FloatArray, lam: float, opts: dict[str, Any]) -> _Candidate:
+    p = opts.get("p", DMC_DEFAULTS["p"])
+    m = opts.get("m", DMC_DEFAULTS["m"])
+    gamma = opts.get("gamma", DMC_DEFAULTS["gamma"])
+    dmc = DMC(step_response=step, p=p, m=m, gamma=gamma, lam=lam, u_min=opts.get("u_min"),
+              u_max=opts.get("u_max"))  # fmt: skip
+    extra = {"p": dmc.p, "m": dmc.m, "gamma": dmc.gamma, "lam": dmc.lam,
+             "model_horizon": int(step.size)}  # fmt: skip
+    return _Candidate(dmc, extra)
+
+
+def _check_options(method: str, options: dict[str, Any]) -> None:
+    unknown = sorted(set(options) - _OPTIONS[method])
+    if unknown:
+        raise ParameterError(
+            f"unknown {method} option(s) {unknown}; allowed: {sorted(_OPTIONS[method])}"
+        )
+    for key in ("integrator", "open_nyquist", "hold_delay"):
+        if key in options and not isinstance(options[key], bool):
+            raise ParameterError(f"{key} must be true or false, got {options[key]!r}")
+
+
+def design(
+    method: str,
+    A: ArrayLike,
+    B: ArrayLike,
+    *,
+    sample_time: float,
+    authority: float,
+    min_modulus_margin: float = MIN_MODULUS_MARGIN,
+    detune: bool = True,
+    **options: Any,
+) -> Design:
+    """Design a ``method`` controller (``rst``, ``pid`` or ``dmc``) on the model ``B/A`` (``B`` the
+    full numerator, ``B[0] = 0``) at ``authority`` (:data:`AUTHORITY`).
+
+    Options: rst ``damping=0.9, aux_poles=(), integrator=True, open_nyquist=False``
+    (:func:`design_rst`); pid ``u_min, u_max, b, c, anti_windup`` (passed to ``PID``) and
+    ``hold_delay=True`` (θ + Ts/2 in the IMC rule for the sample-and-hold of the digital PID,
+    Åström & Wittenmark, *Computer-Controlled Systems*, "the hold as a delay of h/2"); dmc ``p=50,
+    m=5, gamma=1.0, model_horizon`` (default: :func:`settling_samples`, at least ``p``),
+    ``u_min, u_max``.
+
+    The design holds when the closed loop ``A S + B R`` is stable, ``S`` is stable (the controller
+    node refuses an unstable one) and the modulus margin is ``≥ min_modulus_margin``. Otherwise,
+    with ``detune`` the authority is multiplied by :data:`DETUNE_FACTOR` (toward less authority)
+    up to :data:`MAX_DETUNE_STEPS` times; without it, or when no step holds, ``ParameterError``
+    (one line). A bad specification or model raises ``ParameterError`` at once.
+    """
+    if method not in AUTHORITY:
+        raise ParameterError(f"method must be one of {sorted(AUTHORITY)}, got {method!r}")
+    ts = _check_number("sample_time", sample_time)
+    auth0 = _check_number("authority", authority)
+    if (isinstance(min_modulus_margin, bool) or not isinstance(min_modulus_margin, int | float)
+            or not 0.0 <= min_modulus_margin <= 1.0):  # fmt: skip
+        raise ParameterError(f"min_modulus_margin must be in [0, 1], got {min_modulus_margin!r}")
+    if not isinstance(detune, bool):
+        raise ParameterError(f"detune must be true or false, got {detune!r}")
+    _check_options(method, options)
+    a, b = _model(A, B)
+    build: Callable[[float], _Candidate]
+    if method == "rst":
+        build = lambda w0: _rst_candidate(a, b, ts, w0, options)  # noqa: E731
+    elif method == "pid":
+        fopdt = fopdt_from_model(a, b, ts)
+        build = lambda lam: _pid_candidate(fopdt, ts, lam, options)  # noqa: E731
+    else:
+        _check_stable_model(a, "dmc")
+        p = options.get("p", DMC_DEFAULTS["p"])
+        if "model_horizon" in options:
+            n = options["model_horizon"]
+        else:
+            n = max(settling_samples(b, a), p if isinstance(p, int) else 1)
+        step = step_response_from_tf(b, a, n)
+        build = lambda lam: _dmc_candidate(step, lam, options)  # noqa: E731
+    auth = auth0
+    steps = MAX_DETUNE_STEPS if detune else 0
+    why = ""
+    for k in range(steps + 1):
+        if k:
+            auth *= DETUNE_FACTOR[method]
+        try:
+            cand = build(auth)
+        except ParameterError as exc:
+            if k == 0 and "unstable controller" not in str(exc):
+                raise
+            why = f"{exc}"
+            continue
+        rst = cand.controller.to_rst()
+        P = trim(char_poly(a, b, rst))
+        P = trim(P, 1e-13 * float(np.max(np.abs(P))))
+        if not is_schur_stable(P):
+            worst = float(np.max(np.abs(roots(P))))
+            why = f"the closed loop is unstable on the model (a pole at |z| = {worst:.4g})"
+            continue
+        m = margins(a, b, rst)
+        if m.modulus_margin < min_modulus_margin:
+            why = (f"modulus margin dM = {m.modulus_margin:.4g} < min_modulus_margin "
+                   f"{min_modulus_margin:g} (at {m.modulus_frequency:.4g} rad/sample)")  # fmt: skip
+            continue
+        poles = roots(P)
+        poles = poles[np.argsort(-np.abs(poles), kind="stable")]
+        dm = m.delay_margin_samples
+        extra = dict(cand.extra)
+        extra["crossovers"] = list(m.crossovers)
+        desc = cand.controller.description()
+        return Design(
+            method=method,
+            authority=float(auth),
+            requested_authority=auth0,
+            detuned=k > 0,
+            controller={"type": desc["type"], "settings": desc["settings"]},
+            R=rst.R.tolist(),
+            S=rst.S.tolist(),
+            T=rst.T.tolist(),
+            poles=[[float(z.real), float(z.imag)] for z in poles],
+            bandwidth=_bandwidth(poles, ts),
+            modulus_margin=m.modulus_margin,
+            delay_margin_s=_finite(dm * ts),
+            delay_margin_samples=_finite(dm),
+            sample_time=ts,
+            extra=extra,
+        )
+    name = {"rst": "bandwidth", "pid": "lambda", "dmc": "Lambda"}[method]
+    if not detune:
+        raise ParameterError(f"{method} design at {name} = {auth0:g}: {why} (detune is off)")
+    raise ParameterError(
+        f"{method} design: {why} at {name} = {auth:.4g} after {steps} detuning steps from {auth0:g}"
     )
