@@ -373,9 +373,9 @@ def aux_poles_arg(text: str) -> list[float]:
         ) from None
 
 
-def load_model(path: str) -> tuple[list[float], list[float], float | None]:
-    """``A``, ``B`` and the sample time (``sample_time`` or ``recording.sample_time``, else
-    None) of a ``clid identify --json`` result; one-line errors naming the file."""
+def read_model(path: str) -> dict[str, Any]:
+    """A ``clid identify --json`` result as a dict (its ``A`` and ``B`` checked); one-line errors
+    naming the file."""
     try:
         with open(path, encoding="utf-8") as fh:
             model = json.load(fh)
@@ -394,44 +394,130 @@ def load_model(path: str) -> tuple[list[float], list[float], float | None]:
         ):
             raise CliError(f"{path}: {key!r} missing or not a list of numbers "
                            "(expected a clid identify --json result)")  # fmt: skip
+    return model
+
+
+def load_model(path: str) -> tuple[list[float], list[float], float | None]:
+    """``A``, ``B`` and the sample time (``sample_time`` or ``recording.sample_time``, else
+    None) of a ``clid identify --json`` result; one-line errors naming the file."""
+    model = read_model(path)
+    return model["A"], model["B"], model_sample_time(model)
+
+
+def model_sample_time(model: dict[str, Any]) -> float | None:
     ts = model.get("sample_time")
     rec = model.get("recording")
     if ts is None and isinstance(rec, dict):
         ts = rec.get("sample_time")
-    return model["A"], model["B"], float(ts) if isinstance(ts, int | float) else None
+    return float(ts) if isinstance(ts, int | float) and not isinstance(ts, bool) else None
+
+
+#: ``clid design`` flags that belong to one method only (flag, attribute, methods)
+_DESIGN_METHOD_FLAGS = (
+    ("--bandwidth", "bandwidth", ("rst",)),
+    ("--damping", "damping", ("rst",)),
+    ("--aux-poles", "aux_poles", ("rst",)),
+    ("--no-integrator", "no_integrator", ("rst",)),
+    ("--open-nyquist", "open_nyquist", ("rst",)),
+    ("--lam", "lam", ("pid", "dmc")),
+    ("--p", "p", ("dmc",)),
+    ("--m", "m", ("dmc",)),
+    ("--gamma", "gamma", ("dmc",)),
+    ("--model-horizon", "model_horizon", ("dmc",)),
+)
+
+
+def _design_options(args: argparse.Namespace) -> tuple[float, dict[str, Any]]:
+    """The authority and the ``design()`` options of ``clid design``'s flags."""
+    for flag, attr, methods in _DESIGN_METHOD_FLAGS:
+        val = getattr(args, attr)
+        if args.method not in methods and val not in (None, False, []):
+            raise CliError(f"{flag} applies to --method {'/'.join(methods)} only")
+    if args.method == "rst":
+        if args.bandwidth is None:
+            raise CliError("--method rst needs --bandwidth W")
+        opts: dict[str, Any] = {"damping": 0.9 if args.damping is None else args.damping,
+                                "aux_poles": args.aux_poles or [],
+                                "integrator": not args.no_integrator,
+                                "open_nyquist": args.open_nyquist}  # fmt: skip
+        return args.bandwidth, opts
+    if args.lam is None:
+        raise CliError(f"--method {args.method} needs --lam L")
+    opts = {}
+    if args.method == "dmc":
+        for key in ("p", "m", "gamma", "model_horizon"):
+            if getattr(args, key) is not None:
+                opts[key] = getattr(args, key)
+    return args.lam, opts
+
+
+def _design_error(args: argparse.Namespace, exc: ClidError) -> CliError:
+    """A design error with the flag it names (the message's first word), else the model file."""
+    first = str(exc).split(" ", 1)[0]
+    authority = "--bandwidth" if args.method == "rst" else "--lam"
+    flag = {"bandwidth": "--bandwidth", "authority": authority, "damping": "--damping",
+            "sample_time": "--sample-time", "min_modulus_margin": "--min-modulus-margin",
+            "lam": "--lam", "p": "--p", "m": "--m", "gamma": "--gamma",
+            "n": "--model-horizon", "excitation_variance": "--excitation-variance",
+            "noise_variance": "--noise-variance"}.get(first)  # fmt: skip
+    if flag is None and first.startswith("aux_poles"):
+        flag = "--aux-poles"
+    return CliError(f"{flag}: {exc}" if flag else f"{args.model}: {exc}")
 
 
 def cmd_design(args: argparse.Namespace) -> int:
-    from .core.design import design_rst
+    from .core.design import design
+    from .core.performance import predict_performance
 
-    if args.method != "rst":
-        raise CliError(f"--method {args.method}: not implemented yet (issue 13, later part)")
-    A, B, ts = load_model(args.model)
-    if args.sample_time is not None:
-        ts = args.sample_time
+    model = read_model(args.model)
+    A, B = model["A"], model["B"]
+    ts = model_sample_time(model) if args.sample_time is None else args.sample_time
     if ts is None:
         raise CliError(f"{args.model} carries no sample time: give --sample-time TS")
+    authority, opts = _design_options(args)
+    injection = args.injection
+    if injection is None:
+        injection = model.get("injection") or "setpoint"
+        if injection not in ("setpoint", "actuator"):
+            raise CliError(f"{args.model}: injection must be 'setpoint' or 'actuator', "
+                           f"got {injection!r}")  # fmt: skip
+    noise = args.noise_variance
+    if noise is None:
+        ev = model.get("error_variance")
+        noise = float(ev) if isinstance(ev, int | float) and not isinstance(ev, bool) else 0.0
     try:
-        res = design_rst(A, B, bandwidth=args.bandwidth, damping=args.damping, sample_time=ts,
-                         aux_poles=args.aux_poles, integrator=not args.no_integrator,
-                         open_nyquist=args.open_nyquist,
-                         min_modulus_margin=args.min_modulus_margin)  # fmt: skip
+        res = design(args.method, A, B, sample_time=ts, authority=authority,
+                     min_modulus_margin=args.min_modulus_margin, detune=args.detune,
+                     **opts)  # fmt: skip
+        pred = predict_performance(A, B, res.rst(), injection=injection,
+                                   excitation_variance=args.excitation_variance,
+                                   noise_variance=noise)  # fmt: skip
     except ClidError as exc:
-        first = str(exc).split(" ", 1)[0]
-        flag = {"bandwidth": "--bandwidth", "damping": "--damping", "sample_time": "--sample-time",
-                "min_modulus_margin": "--min-modulus-margin"}.get(first)  # fmt: skip
-        if flag is None and first.startswith("aux_poles"):
-            flag = "--aux-poles"
-        raise CliError(f"{flag}: {exc}" if flag else f"{args.model}: {exc}") from exc
+        raise _design_error(args, exc) from exc
     if args.json:
-        print(json.dumps(res.as_dict()))
+        print(json.dumps({**res.as_dict(), "predicted": pred.as_dict()}))
         return 0
     print(rst_flags(res.rst()))
     print("closed-loop poles: " + ", ".join(f"{re:.6g}{im:+.6g}j" for re, im in res.poles))
     dm = res.delay_margin_samples
     print(f"modulus margin: {res.modulus_margin:.4g}")
-    print("delay margin: " + ("inf (|L| < 1 at every frequency)" if math.isinf(dm)
+    print("delay margin: " + ("inf (|L| < 1 at every frequency)" if dm is None
                               else f"{res.delay_margin_s:.4g} s ({dm:.4g} samples)"))  # fmt: skip
+    x = res.extra
+    settings = res.controller["settings"]
+    if res.method == "pid":
+        print(f"fopdt: k={x['k']:.6g} tau={x['tau']:.6g} s theta={x['theta']:.6g} s "
+              f"(theta + hold {x['theta_design']:.6g} s)")  # fmt: skip
+        gains = " ".join(f"{k}={settings[k]!r}" for k in ("kp", "ki", "kd", "tf"))
+        print(f"controller: pid {gains}")
+    elif res.method == "dmc":
+        print(f"controller: dmc p={x['p']} m={x['m']} gamma={x['gamma']!r} lam={x['lam']!r} "
+              f"model_horizon={x['model_horizon']}")  # fmt: skip
+    if res.detuned:
+        print(f"detuned: authority {res.requested_authority:g} -> {res.authority:.6g}")
+    print(f"predicted variances: output {pred.output_variance:.6g}, input "
+          f"{pred.input_variance:.6g} (injection {injection}, excitation variance "
+          f"{args.excitation_variance:g}, noise variance {noise:g})")  # fmt: skip
     return 0
 
 
@@ -499,24 +585,45 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     handlers["rst"] = cmd_rst
 
-    p = sub.add_parser("design", help="an RST by pole placement on a clid identify --json model")
+    p = sub.add_parser("design", help="a controller (rst, pid, dmc) designed on a clid identify "
+                       "--json model")  # fmt: skip
     p.add_argument("model", metavar="MODEL.json", help="a clid identify --json result")
     p.add_argument("--method", choices=["rst", "pid", "dmc"], default="rst",
-                   help="design method (only rst so far)")  # fmt: skip
-    p.add_argument("--bandwidth", required=True, type=float, metavar="W",
-                   help="natural frequency w0 of the dominant closed-loop pair, rad/s")  # fmt: skip
-    p.add_argument("--damping", type=float, default=0.9, metavar="Z",
-                   help="damping of the dominant pair (default 0.9)")  # fmt: skip
+                   help="rst: pole placement; pid: IMC on an FOPDT fit; dmc: the model's step "
+                   "response (default rst)")  # fmt: skip
+    p.add_argument("--bandwidth", type=float, default=None, metavar="W",
+                   help="rst: natural frequency w0 of the dominant pair, rad/s")  # fmt: skip
+    p.add_argument("--damping", type=float, default=None, metavar="Z",
+                   help="rst: damping of the dominant pair (default 0.9)")  # fmt: skip
     p.add_argument("--aux-poles", type=aux_poles_arg, default=[], metavar="Z1,Z2",
-                   help="auxiliary real closed-loop poles (z-plane, default none)")  # fmt: skip
+                   help="rst: auxiliary real closed-loop poles (z-plane)")  # fmt: skip
+    p.add_argument("--no-integrator", action="store_true",
+                   help="rst: no fixed integrator 1 - q^-1 in S")  # fmt: skip
+    p.add_argument("--open-nyquist", action="store_true",
+                   help="rst: fixed part 1 + q^-1 in R (loop opened at Nyquist)")  # fmt: skip
+    p.add_argument("--lam", type=float, default=None, metavar="L",
+                   help="pid: IMC lambda [s]; dmc: move suppression Lambda")  # fmt: skip
+    p.add_argument("--p", type=positive_int, default=None, metavar="P",
+                   help="dmc: prediction horizon (default 50)")  # fmt: skip
+    p.add_argument("--m", type=positive_int, default=None, metavar="M",
+                   help="dmc: control horizon (default 5)")  # fmt: skip
+    p.add_argument("--gamma", type=float, default=None, metavar="G",
+                   help="dmc: output weight (default 1)")  # fmt: skip
+    p.add_argument("--model-horizon", type=positive_int, default=None, metavar="N",
+                   help="dmc: step-response coefficients (default: until the model settles, "
+                   ">= P)")  # fmt: skip
     p.add_argument("--sample-time", type=float, default=None, metavar="TS",
                    help="sample time [s] (default: the model's, if it carries one)")  # fmt: skip
-    p.add_argument("--no-integrator", action="store_true",
-                   help="no fixed integrator 1 - q^-1 in S")  # fmt: skip
-    p.add_argument("--open-nyquist", action="store_true",
-                   help="fixed part 1 + q^-1 in R (loop opened at Nyquist)")  # fmt: skip
     p.add_argument("--min-modulus-margin", type=float, default=0.5, metavar="M",
                    help="refuse a design whose modulus margin is below M (default .5)")  # fmt: skip
+    p.add_argument("--detune", action="store_true",
+                   help="below the margin, step the authority down until it holds")  # fmt: skip
+    p.add_argument("--injection", choices=["setpoint", "actuator"], default=None,
+                   help="where the excitation enters (default: the model's)")  # fmt: skip
+    p.add_argument("--excitation-variance", type=float, default=1.0, metavar="V",
+                   help="variance of the white excitation (default 1)")  # fmt: skip
+    p.add_argument("--noise-variance", type=float, default=None, metavar="S2",
+                   help="noise variance (default: the model's error_variance, else 0)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     handlers["design"] = cmd_design
 

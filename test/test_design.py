@@ -16,8 +16,10 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from clid_ros.cli import main, parse_poly
-from clid_ros.core.design import design_rst, desired_poles
+from clid_ros.core.controllers import make_controller
+from clid_ros.core.design import design, design_rst, desired_poles
 from clid_ros.core.errors import ParameterError
+from clid_ros.core.performance import predict_performance
 from clid_ros.core.poly import padd, pmul, trim
 from clid_ros.core.scenarios import SCENARIOS
 
@@ -170,27 +172,75 @@ def test_bad_specification(kw, match):
         design_rst(A_SIMUBF, B_SIMUBF, **args)
 
 
-def test_cli_on_identified_model(tmp_path, capsys):
+def _identified_model(tmp_path, capsys):
     csv, model = tmp_path / "f.csv", tmp_path / "m.json"
     assert main(["simulate", "--scenario", "simubf", "--out", str(csv)]) == 0
     capsys.readouterr()
     assert main(["identify", str(csv), "--scenario", "simubf", "--json"]) == 0
     model.write_text(capsys.readouterr().out)
-    m = json.loads(model.read_text())
+    return model, json.loads(model.read_text())
+
+
+def test_cli_on_identified_model(tmp_path, capsys):
+    model, m = _identified_model(tmp_path, capsys)
     rc = main(["design", str(model), "--method", "rst", "--bandwidth", "0.5", "--damping", "0.8",
                "--sample-time", "1", "--json"])  # fmt: skip
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     ref = design_rst(m["A"], m["B"], bandwidth=0.5, damping=0.8, sample_time=1.0)
-    assert out == json.loads(json.dumps(ref.as_dict()))
+    gen = design("rst", m["A"], m["B"], sample_time=1.0, authority=0.5, damping=0.8,
+                 detune=False)  # fmt: skip
+    pred = predict_performance(m["A"], m["B"], gen.rst(), injection=m["injection"],
+                               noise_variance=m["error_variance"])  # fmt: skip
+    assert out == json.loads(json.dumps({**gen.as_dict(), "predicted": pred.as_dict()}))
+    for key in "RST":  # the generic design is design_rst's
+        assert out[key] == ref.as_dict()[key]
+    assert out["extra"]["P"] == ref.P
     check_placement(m["A"], m["B"], ref)
     assert main(["design", str(model), "--bandwidth", "0.5", "--damping", "0.8",
                  "--sample-time", "1"]) == 0  # fmt: skip
     text = capsys.readouterr().out
     assert text.startswith("--R=") and "modulus margin" in text and "delay margin" in text
+    assert "predicted variances: output" in text
     flags = dict(f[2:].split("=", 1) for f in text.splitlines()[0].split())
     for name in "RST":  # the printed flags round-trip exactly (clid identify --R=… --S=… --T=…)
         assert parse_poly(flags[name], name) == out[name]
+
+
+@pytest.mark.parametrize(
+    "argv, method, authority, opts",
+    [
+        (["--method", "pid", "--lam", "2", "--detune"], "pid", 2.0, {}),
+        (["--method", "dmc", "--lam", "1"], "dmc", 1.0, {}),
+        (["--method", "dmc", "--lam", "2", "--p", "30", "--m", "3", "--gamma", "2",
+          "--model-horizon", "80"], "dmc", 2.0, {"p": 30, "m": 3, "gamma": 2.0,
+                                                 "model_horizon": 80}),
+    ],
+)  # fmt: skip
+def test_cli_pid_dmc_round_trip(tmp_path, capsys, argv, method, authority, opts):
+    """``clid design --method pid|dmc --json`` is design() + predict_performance(); the
+    controller it prints rebuilds with make_controller to the same RST; the text output's flags
+    round-trip."""
+    model, m = _identified_model(tmp_path, capsys)
+    args = ["design", str(model), *argv, "--sample-time", "1", "--injection", "actuator",
+            "--excitation-variance", "0.5", "--noise-variance", "0.1"]  # fmt: skip
+    assert main([*args, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    ref = design(method, m["A"], m["B"], sample_time=1.0, authority=authority,
+                 detune="--detune" in argv, **opts)  # fmt: skip
+    pred = predict_performance(m["A"], m["B"], ref.rst(), injection="actuator",
+                               excitation_variance=0.5, noise_variance=0.1)  # fmt: skip
+    assert out == json.loads(json.dumps({**ref.as_dict(), "predicted": pred.as_dict()}))
+    ctrl = make_controller(out["controller"]["type"], **out["controller"]["settings"])
+    rst = ctrl.to_rst()
+    for name in "RST":
+        assert getattr(rst, name).tolist() == out[name]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    flags = dict(f[2:].split("=", 1) for f in text.splitlines()[0].split())
+    for name in "RST":
+        assert parse_poly(flags[name], name) == out[name]
+    assert f"controller: {method}" in text and "predicted variances: output" in text
 
 
 def _err(capsys, argv):
@@ -221,6 +271,25 @@ def test_cli_errors(tmp_path, capsys):
     assert "no sample time" in _err(capsys, ["design", str(good), "--bandwidth", "0.5"])
     assert "modulus margin" in _err(capsys, ["design", str(good), "--bandwidth", "1.2", *ts])
     for method in ("pid", "dmc"):
-        assert "not implemented yet (issue 13, later part)" in _err(
+        assert "--bandwidth applies to --method rst only" in _err(
             capsys, ["design", str(good), "--method", method, "--bandwidth", "0.5", *ts]
         )
+        assert f"--method {method} needs --lam" in _err(
+            capsys, ["design", str(good), "--method", method, *ts]
+        )
+        assert "--lam" in _err(capsys, ["design", str(good), "--method", method, "--lam", "0",
+                                        *ts])  # fmt: skip
+    assert "--method rst needs --bandwidth" in _err(capsys, ["design", str(good), *ts])
+    assert "--lam applies to --method pid/dmc only" in _err(
+        capsys, ["design", str(good), "--bandwidth", "0.5", "--lam", "1", *ts]
+    )
+    assert "--p applies to --method dmc only" in _err(
+        capsys, ["design", str(good), "--method", "pid", "--lam", "1", "--p", "10", *ts]
+    )
+    assert "--m" in _err(capsys, ["design", str(good), "--method", "dmc", "--lam", "1",
+                                  "--p", "3", "--m", "5", *ts])  # fmt: skip
+    assert "--excitation-variance" in _err(
+        capsys, ["design", str(good), "--bandwidth", "0.5", "--excitation-variance", "-1", *ts]
+    )
+    assert "detune is off" in _err(capsys, ["design", str(good), "--method", "pid", "--lam",
+                                            "0.5", *ts])  # fmt: skip
