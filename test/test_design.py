@@ -16,12 +16,19 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from clid_ros.cli import main, parse_poly
-from clid_ros.core.controllers import make_controller
-from clid_ros.core.design import design, design_rst, desired_poles
+from clid_ros.core.controllers import (
+    RSTController,
+    half_rule_fopdt,
+    imc_pid_fopdt,
+    make_controller,
+    step_response_from_tf,
+)
+from clid_ros.core.design import design, design_rst, desired_poles, fopdt_from_model, margins
 from clid_ros.core.errors import ParameterError
 from clid_ros.core.performance import predict_performance
+from clid_ros.core.plants import zoh_discretize
 from clid_ros.core.poly import padd, pmul, trim
-from clid_ros.core.scenarios import SCENARIOS
+from clid_ros.core.scenarios import SCENARIOS, build
 
 SIMUBF = SCENARIOS["simubf"]["plant"]
 A_SIMUBF, B_SIMUBF = SIMUBF["A"], SIMUBF["B"]
@@ -293,3 +300,188 @@ def test_cli_errors(tmp_path, capsys):
     )
     assert "detune is off" in _err(capsys, ["design", str(good), "--method", "pid", "--lam",
                                             "0.5", *ts])  # fmt: skip
+
+
+# -- the generic design: fopdt, pid, dmc, detuning ---------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "k, tau, theta, ts",
+    [(2.0, 3.0, 1.5, 0.5), (-0.7, 1.0, 0.0, 0.1), (1.0, 1.0, 0.1, 0.1), (5.0, 0.3, 2.0, 1.0)],
+)
+def test_fopdt_exact_on_a_sampled_fopdt(k, tau, theta, ts):
+    """ZOH of k e^{-θs}/(τs+1) with θ a multiple of Ts: the fit has zero residual there."""
+    B, A = zoh_discretize([k], [tau, 1.0], ts, dead_time=theta)
+    kf, tf_, thf = fopdt_from_model(A, B, ts)
+    assert kf == pytest.approx(k, rel=1e-12)
+    assert tf_ == pytest.approx(tau, rel=1e-8)
+    assert thf == pytest.approx(theta, abs=1e-8 * max(theta, ts))
+
+
+def test_fopdt_of_fifth_order_lag_against_half_rule():
+    """1/(s+1)^5 at Ts = 1: k exact; τ + θ (the mean residence time Σ τ_i = 5 the half rule keeps)
+    within 5 %; τ within 1.2 s and θ within 1.0 s of the half rule's (1.5, 3.5), the fit putting
+    less of the lag into the delay (τ ≈ 2.61, θ ≈ 2.60)."""
+    B, A = zoh_discretize([1.0], [1.0, 5.0, 10.0, 10.0, 5.0, 1.0], 1.0)
+    k, tau, theta = fopdt_from_model(A, B, 1.0)
+    hk, htau, htheta = half_rule_fopdt(1.0, [1.0] * 5)
+    assert k == pytest.approx(hk, rel=1e-9)
+    assert tau + theta == pytest.approx(htau + htheta, rel=0.05)
+    assert abs(tau - htau) <= 1.2 and abs(theta - htheta) <= 1.0
+
+
+def test_fopdt_refuses_unstable_and_integrating_models():
+    with pytest.raises(ParameterError, match="stable model"):
+        fopdt_from_model([1.0, -1.2], [0.0, 1.0], 1.0)
+    with pytest.raises(ParameterError, match="stable model"):
+        fopdt_from_model([1.0, -1.0], [0.0, 1.0], 1.0)
+
+
+def test_rst_design_is_design_rst():
+    d = design("rst", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=0.5, damping=0.8)
+    ref = design_rst(A_SIMUBF, B_SIMUBF, bandwidth=0.5, damping=0.8, sample_time=1.0)
+    assert (d.R, d.S, d.T) == (ref.R, ref.S, ref.T)
+    assert not d.detuned and d.authority == d.requested_authority == 0.5
+    assert d.modulus_margin == ref.modulus_margin
+    # the dominant pair is the specified one: its |ln z| / Ts is ω0
+    assert d.bandwidth == pytest.approx(0.5, rel=1e-12)
+    assert make_controller(d.controller["type"], **d.controller["settings"]).to_rst().R.tolist() \
+        == d.R  # fmt: skip
+
+
+def independent_pid_rst(s, ts):
+    """R, S of the backward-Euler PID with filter written out from its gains (PID docstring)."""
+    a = s["tf"] / (s["tf"] + ts)
+    kd = s["kd"] / (s["tf"] + ts)
+    S = np.convolve([1.0, -1.0], [1.0, -a])
+    R = s["kp"] * S + s["ki"] * ts * np.array([1.0, -a, 0.0]) + kd * np.array([1.0, -2.0, 1.0])
+    return R, S
+
+
+def sorted_roots(p):
+    r = np.roots(trim(np.asarray(p, dtype=float), 1e-13))
+    return r[np.argsort(-np.abs(r), kind="stable")]
+
+
+@pytest.mark.parametrize("scenario, lam", [("itcli5", 3.5), ("fopdt_mpc", 0.3), ("simubf", 5.0)])
+def test_pid_design_poles_and_margins(scenario, lam):
+    setup = build(scenario)
+    A, B, ts = setup.truth.A, setup.truth.B, setup.sample_time
+    d = design("pid", A, B, sample_time=ts, authority=lam, min_modulus_margin=0.0)
+    k, tau, theta = fopdt_from_model(A, B, ts)
+    ref = imc_pid_fopdt(k, tau, theta + ts / 2, lam, ts)
+    assert d.controller == {"type": "pid", "settings": ref.settings()}
+    R, S = independent_pid_rst(d.controller["settings"], ts)
+    assert np.max(np.abs(R - d.R)) <= 1e-12 and np.max(np.abs(S - d.S)) <= 1e-12
+    P = padd(np.convolve(A, S), np.convolve(B, R))
+    expected = sorted_roots(P)
+    got = np.array([complex(re, im) for re, im in d.poles])
+    assert got.size == expected.size
+    assert np.max(np.abs(np.abs(got) - np.abs(expected))) <= 1e-9
+    for z in expected:  # the same set (conjugates may come in either order)
+        assert np.min(np.abs(got - z)) <= 1e-9
+    assert d.bandwidth == pytest.approx(abs(np.log(expected[0])) / ts, rel=1e-9)
+    dm, dtau = grid_margins(A, B, d.R, d.S)
+    assert d.modulus_margin == pytest.approx(dm, rel=1e-3)
+    assert d.delay_margin_samples == pytest.approx(dtau, rel=1e-3)
+
+
+def test_dmc_design_rst_reproduces_the_dmc():
+    setup = build("fopdt_mpc")
+    A, B, ts = setup.truth.A, setup.truth.B, setup.sample_time
+    d = design("dmc", A, B, sample_time=ts, authority=3.0)
+    s = d.controller["settings"]
+    n = len(s["step_response"])
+    assert (s["p"], s["m"], s["gamma"], s["lam"]) == (50, 5, 1.0, 3.0)
+    assert n >= 50 and n == d.extra["model_horizon"]
+    assert s["step_response"] == step_response_from_tf(B, A, n).tolist()
+    k = np.sum(B) / np.sum(A)  # settled: the model's step response ends within 1e-3 of k
+    assert abs(s["step_response"][-1] - k) <= 1e-3 * abs(k)
+    dmc = make_controller("dmc", **s)
+    rst = RSTController(d.rst())
+    rng = np.random.default_rng(3)
+    y, r = rng.normal(size=400), rng.normal(size=400)
+    assert np.max(np.abs(dmc.run(y, r) - rst.run(y, r))) <= 1e-9
+    dm, dtau = grid_margins(A, B, d.R, d.S)
+    assert d.modulus_margin == pytest.approx(dm, rel=1e-3)
+    assert d.delay_margin_samples == pytest.approx(dtau, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "scenario, method, authority, factor, min_dm",
+    [
+        ("simubf", "rst", 1.2, 0.8, 0.5),
+        ("simubf", "pid", 2.0, 1.25, 0.5),
+        ("itcli5", "pid", 1.0, 1.25, 0.5),
+        ("fopdt_mpc", "dmc", 0.05, 1.25, 0.6),  # a DMC holds 0.5 at any Λ on these models
+    ],
+)
+def test_detuning_holds_the_margin(scenario, method, authority, factor, min_dm):
+    """Below the margin the authority steps by the factor until the margin holds: the design
+    returned has ΔM ≥ the minimum (also on the independent grid), the step before it does not."""
+    setup = build(scenario)
+    A, B, ts = setup.truth.A, setup.truth.B, setup.sample_time
+    kw = {"sample_time": ts, "min_modulus_margin": min_dm}
+    with pytest.raises(ParameterError, match="detune is off"):
+        design(method, A, B, authority=authority, detune=False, **kw)
+    d = design(method, A, B, authority=authority, **kw)
+    assert d.detuned and d.requested_authority == authority
+    steps = round(math.log(d.authority / authority) / math.log(factor))
+    assert steps >= 1 and d.authority == pytest.approx(authority * factor**steps, rel=1e-12)
+    assert d.modulus_margin >= min_dm
+    assert grid_margins(A, B, d.R, d.S)[0] >= min_dm * (1 - 1e-3)
+    with pytest.raises(ParameterError):  # one step less detuned: refused
+        design(method, A, B, authority=d.authority / factor, detune=False, **kw)
+
+
+def test_design_refusals():
+    with pytest.raises(ParameterError, match="after 30 detuning steps"):
+        design("pid", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=1.0, min_modulus_margin=1.0)
+    with pytest.raises(ParameterError, match="stable model"):
+        design("dmc", [1.0, -1.1], [0.0, 1.0], sample_time=1.0, authority=1.0)
+    with pytest.raises(ParameterError, match="unknown pid option"):
+        design("pid", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=1.0, damping=0.5)
+    with pytest.raises(ParameterError, match="method must be"):
+        design("lqg", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=1.0)
+    with pytest.raises(ParameterError, match="authority"):
+        design("rst", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=float("nan"))
+    with pytest.raises(ParameterError, match="B\\[0\\]"):
+        design("pid", A_SIMUBF, [1.0, 0.5], sample_time=1.0, authority=1.0)
+    with pytest.raises(ParameterError, match="monic"):
+        design("dmc", [2.0, 0.5], B_SIMUBF, sample_time=1.0, authority=1.0)
+
+
+def test_design_as_dict_is_json():
+    d = design("pid", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=6.0)
+    out = json.loads(json.dumps(d.as_dict(), allow_nan=False))
+    assert out["method"] == "pid" and out["extra"]["theta_design"] == d.extra["theta_design"]
+    assert out["poles"] == d.poles
+
+
+@pytest.mark.property
+@given(
+    a_roots=st.lists(st.floats(-0.9, 0.95), min_size=1, max_size=3),
+    b_roots=st.lists(st.floats(-0.9, 0.9), min_size=0, max_size=2),
+    delay=st.integers(0, 2),
+    gain=st.floats(-3.0, 3.0).filter(lambda g: abs(g) >= 0.1),
+    method=st.sampled_from(["rst", "pid", "dmc"]),
+    log_authority=st.floats(-2.0, 1.0),
+)
+def test_design_holds_its_margin_or_refuses(a_roots, b_roots, delay, gain, method,
+                                            log_authority):  # fmt: skip
+    """On random stable models design() returns a design whose closed loop is stable on the
+    model with ΔM ≥ 0.5, or refuses with ParameterError (never another exception)."""
+    A = pmul(*[[1.0, -p] for p in a_roots])
+    B = np.concatenate([np.zeros(delay + 1), gain * pmul(*[[1.0, -z] for z in b_roots])])
+    authority = 10.0**log_authority
+    if method == "rst":
+        authority = min(authority, 3.0)  # below the Nyquist frequency π/Ts
+    try:
+        d = design(method, A, B, sample_time=1.0, authority=authority, p=20, m=3) if method == \
+            "dmc" else design(method, A, B, sample_time=1.0, authority=authority)  # fmt: skip
+    except ParameterError:
+        return
+    P = padd(pmul(A, d.S), pmul(B, d.R))
+    assert np.max(np.abs(sorted_roots(P))) < 1.0
+    assert d.modulus_margin >= 0.5
+    assert margins(A, B, d.rst()).modulus_margin >= 0.5

@@ -559,13 +559,15 @@ def fopdt_from_model(A: ArrayLike, B: ArrayLike, sample_time: float) -> tuple[fl
         if float(res.fun) <= cost:
             theta = float(res.x)
     ltau = best_tau(theta)[1]
-    # polish τ (smooth in ln τ at fixed θ): the bounded search stops at ~1e-8 relative
+    # polish (ln τ, θ) jointly (smooth near the optimum): the bounded searches stop at ~1e-8
+    # relative; θ stays in [0, t50]
     fit = least_squares(
-        lambda lt: y - k * (1.0 - np.exp(-np.maximum(t - theta, 0.0) / math.exp(lt[0]))),
-        [ltau], xtol=1e-15, ftol=1e-15, gtol=1e-15,
+        lambda x: y - k * (1.0 - np.exp(-np.maximum(t - x[1], 0.0) / math.exp(x[0]))),
+        [ltau, min(max(theta, 0.0), t50)], bounds=([-np.inf, 0.0], [np.inf, max(t50, 1e-300)]),
+        method="trf", xtol=1e-15, ftol=1e-15, gtol=1e-15,
     )  # fmt: skip
-    if sse(theta, float(fit.x[0])) <= sse(theta, ltau):
-        ltau = float(fit.x[0])
+    if sse(float(fit.x[1]), float(fit.x[0])) <= sse(theta, ltau):
+        ltau, theta = float(fit.x[0]), float(fit.x[1])
     return float(k), math.exp(ltau), theta
 
 
