@@ -419,7 +419,8 @@ class Design:
     modulus_margin: float
     delay_margin_s: float | None
     delay_margin_samples: float | None
-    sample_time: float
+    #: method specifics (rst: damping, aux_poles, P, …; pid: the FOPDT k, tau, theta and the IMC
+    #: kc, ti, td, tf; dmc: p, m, gamma, lam, model_horizon), and for all: sample_time, crossovers
     extra: dict[str, Any] = field(default_factory=dict)
 
     def rst(self) -> RST:
@@ -441,7 +442,6 @@ class Design:
             "modulus_margin": self.modulus_margin,
             "delay_margin_s": self.delay_margin_s,
             "delay_margin_samples": self.delay_margin_samples,
-            "sample_time": self.sample_time,
             "extra": self.extra,
         }
 
@@ -661,6 +661,29 @@ def design(
     up to :data:`MAX_DETUNE_STEPS` times; without it, or when no step holds, ``ParameterError``
     (one line). A bad specification or model raises ``ParameterError`` at once.
     """
+    try:
+        return _design(method, A, B, sample_time=sample_time, authority=authority,
+                       min_modulus_margin=min_modulus_margin, detune=detune,
+                       **options)  # fmt: skip
+    except ModelError as exc:  # a polynomial the numerics cannot use: a bad model, one line
+        raise ParameterError(f"{method} design: {exc}") from exc
+    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+        raise ParameterError(
+            f"{method} design: numerically impossible on this model ({exc})"
+        ) from exc
+
+
+def _design(
+    method: str,
+    A: ArrayLike,
+    B: ArrayLike,
+    *,
+    sample_time: float,
+    authority: float,
+    min_modulus_margin: float,
+    detune: bool,
+    **options: Any,
+) -> Design:
     if method not in AUTHORITY:
         raise ParameterError(f"method must be one of {sorted(AUTHORITY)}, got {method!r}")
     ts = _check_number("sample_time", sample_time)
@@ -717,6 +740,7 @@ def design(
         dm = m.delay_margin_samples
         extra = dict(cand.extra)
         extra["crossovers"] = list(m.crossovers)
+        extra["sample_time"] = ts
         desc = cand.controller.description()
         return Design(
             method=method,
@@ -732,7 +756,6 @@ def design(
             modulus_margin=m.modulus_margin,
             delay_margin_s=_finite(dm * ts),
             delay_margin_samples=_finite(dm),
-            sample_time=ts,
             extra=extra,
         )
     name = {"rst": "bandwidth", "pid": "lambda", "dmc": "Lambda"}[method]
