@@ -485,13 +485,16 @@ def cmd_design(args: argparse.Namespace) -> int:
     if noise is None:
         ev = model.get("error_variance")
         noise = float(ev) if isinstance(ev, int | float) and not isinstance(ev, bool) else 0.0
+    C = model.get("C")  # the noise model of an xcloe result, else C = 1
+    if not (isinstance(C, list) and C and all(isinstance(c, int | float) for c in C)):
+        C = None
     try:
         res = design(args.method, A, B, sample_time=ts, authority=authority,
                      min_modulus_margin=args.min_modulus_margin, detune=args.detune,
                      **opts)  # fmt: skip
         pred = predict_performance(A, B, res.rst(), injection=injection,
                                    excitation_variance=args.excitation_variance,
-                                   noise_variance=noise)  # fmt: skip
+                                   noise_variance=noise, C=C)  # fmt: skip
     except ClidError as exc:
         raise _design_error(args, exc) from exc
     if args.json:

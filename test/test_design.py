@@ -485,3 +485,20 @@ def test_design_holds_its_margin_or_refuses(a_roots, b_roots, delay, gain, metho
     assert np.max(np.abs(sorted_roots(P))) < 1.0
     assert d.modulus_margin >= 0.5
     assert margins(A, B, d.rst()).modulus_margin >= 0.5
+
+
+def test_cli_noise_model_and_defaults(tmp_path, capsys):
+    """The predicted variances use the model's C, error_variance and injection by default."""
+    model = tmp_path / "m.json"
+    model.write_text(json.dumps({"A": A_SIMUBF, "B": B_SIMUBF, "C": SIMUBF["C"],
+                                 "error_variance": 0.05, "injection": "actuator",
+                                 "sample_time": 1.0}))  # fmt: skip
+    assert main(["design", str(model), "--method", "pid", "--lam", "6", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    d = design("pid", A_SIMUBF, B_SIMUBF, sample_time=1.0, authority=6.0, detune=False)
+    pred = predict_performance(A_SIMUBF, B_SIMUBF, d.rst(), injection="actuator",
+                               noise_variance=0.05, C=SIMUBF["C"])  # fmt: skip
+    assert out["predicted"] == pred.as_dict()
+    no_c = predict_performance(A_SIMUBF, B_SIMUBF, d.rst(), injection="actuator",
+                               noise_variance=0.05)  # fmt: skip
+    assert no_c.output_variance < pred.output_variance  # C = 1 + 1.6 q^-1 + 0.9 q^-2 amplifies
