@@ -458,7 +458,8 @@ def _design_error(args: argparse.Namespace, exc: ClidError) -> CliError:
     flag = {"bandwidth": "--bandwidth", "authority": authority, "damping": "--damping",
             "sample_time": "--sample-time", "min_modulus_margin": "--min-modulus-margin",
             "lam": "--lam", "p": "--p", "m": "--m", "gamma": "--gamma",
-            "n": "--model-horizon", "excitation_variance": "--excitation-variance",
+            "n": "--model-horizon", "step_response": "--model-horizon",
+            "excitation_variance": "--excitation-variance",
             "noise_variance": "--noise-variance"}.get(first)  # fmt: skip
     if flag is None and first.startswith("aux_poles"):
         flag = "--aux-poles"

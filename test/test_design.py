@@ -295,6 +295,8 @@ def test_cli_errors(tmp_path, capsys):
     )
     assert "--m" in _err(capsys, ["design", str(good), "--method", "dmc", "--lam", "1",
                                   "--p", "3", "--m", "5", *ts])  # fmt: skip
+    dmc = ["design", str(good), "--method", "dmc", "--lam", "1", "--p", "30"]
+    assert "--model-horizon" in _err(capsys, [*dmc, "--model-horizon", "10", *ts])
     assert "--excitation-variance" in _err(
         capsys, ["design", str(good), "--bandwidth", "0.5", "--excitation-variance", "-1", *ts]
     )
