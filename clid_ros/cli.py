@@ -458,7 +458,8 @@ def _design_error(args: argparse.Namespace, exc: ClidError) -> CliError:
     flag = {"bandwidth": "--bandwidth", "authority": authority, "damping": "--damping",
             "sample_time": "--sample-time", "min_modulus_margin": "--min-modulus-margin",
             "lam": "--lam", "p": "--p", "m": "--m", "gamma": "--gamma",
-            "n": "--model-horizon", "excitation_variance": "--excitation-variance",
+            "n": "--model-horizon", "step_response": "--model-horizon",
+            "excitation_variance": "--excitation-variance",
             "noise_variance": "--noise-variance"}.get(first)  # fmt: skip
     if flag is None and first.startswith("aux_poles"):
         flag = "--aux-poles"
@@ -485,13 +486,16 @@ def cmd_design(args: argparse.Namespace) -> int:
     if noise is None:
         ev = model.get("error_variance")
         noise = float(ev) if isinstance(ev, int | float) and not isinstance(ev, bool) else 0.0
+    C = model.get("C")  # the noise model of an xcloe result, else C = 1
+    if not (isinstance(C, list) and C and all(isinstance(c, int | float) for c in C)):
+        C = None
     try:
         res = design(args.method, A, B, sample_time=ts, authority=authority,
                      min_modulus_margin=args.min_modulus_margin, detune=args.detune,
                      **opts)  # fmt: skip
         pred = predict_performance(A, B, res.rst(), injection=injection,
                                    excitation_variance=args.excitation_variance,
-                                   noise_variance=noise)  # fmt: skip
+                                   noise_variance=noise, C=C)  # fmt: skip
     except ClidError as exc:
         raise _design_error(args, exc) from exc
     if args.json:
