@@ -555,7 +555,8 @@ def format_iterations(doc: dict[str, Any]) -> str:
         rel = e.get("relative_differential")
         lines.append(
             f"{e['index']:>3} {e['authority']:>10.4g} {e['designed']['modulus_margin']:>9.3f} "
-            f"{tp.get('modulus_margin', math.nan):>8.3f} {tp.get('dominant_distance', math.nan):>9.4f} "
+            f"{tp.get('modulus_margin', math.nan):>8.3f} "
+            f"{tp.get('dominant_distance', math.nan):>9.4f} "
             f"{jm:>10.4g} {jp:>10.4g} {100 * rel if rel is not None else math.nan:>7.1f}  "
             f"{e['reason']}"
         )  # fmt: skip

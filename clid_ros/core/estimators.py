@@ -450,6 +450,11 @@ class Estimator:
         diag = np.diag(self.covariance())
         return np.sqrt(np.maximum(diag, 0.0) * (var if math.isfinite(var) else math.nan))
 
+    def theta_covariance(self) -> FloatArray:
+        """``σ̂² F``: the covariance of θ̂ under the interpretation of :meth:`std_devs`."""
+        var = self.error_variance()
+        return np.asarray(self.covariance() * (var if math.isfinite(var) else math.nan), float)
+
     # -- batch ----------------------------------------------------------------------------------
     def run(
         self,

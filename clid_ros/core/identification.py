@@ -132,6 +132,8 @@ def result_dict(
     out["theta"] = est.theta.tolist()
     #: √(σ̂² diag F) (:meth:`Estimator.std_devs`): the designer's model uncertainty (issue 13)
     out["theta_std"] = [_clean(float(x)) for x in est.std_devs()]
+    #: σ̂² F (its diagonal is theta_std²): the correlations the designer's model draws need
+    out["theta_covariance"] = [[_clean(float(x)) for x in row] for row in est.theta_covariance()]
     out["parameter_names"] = est.parameter_names()
     out["injection"] = injection
     out["controller"] = est.controller.as_dict()

@@ -59,10 +59,14 @@ from .poly import RST, FloatArray, TransferFunction, char_poly, h2_norm_sq, pmul
 METHODS = tuple(AUTHORITY)
 #: per controller kind of a scenario: the design method and its default FROM:TO authority
 DEFAULT_AUTHORITY: dict[str, tuple[float, float]] = {
-    "rst": (0.2, 0.5),  # bandwidth [rad/s]
+    "rst": (0.3, 0.5),  # bandwidth [rad/s]
     "pid": (10.0, 3.5),  # IMC λ [s]
     "dmc": (20.0, 1.0),  # move suppression Λ
 }
+VALIDATION_GATES = ("statistical", "all")
+POOLS = ("authority", "all", "none")
+#: the verdicts the ``statistical`` gate leaves out
+NOT_STATISTICAL = ("fit",)
 #: models drawn from θ̂ ± σ̂ for a candidate's predicted performance differential
 UNCERTAINTY_DRAWS = 24
 
@@ -109,6 +113,18 @@ class IterationSettings:
     rho: float = 0.1
     min_modulus_margin: float = 0.5
     candidates: int = 6
+    #: which validation verdicts must pass before a redesign: ``statistical`` (every test but
+    #: the time-domain fit, a signal-to-noise figure that a low-authority loop under noise
+    #: fails with a valid model) or ``all``
+    validation_gate: str = "statistical"
+    #: at the target authority, a redesign on the pooled model is deployed only if it moves the
+    #: dominant designed poles by more than this
+    pole_tolerance: float = 0.01
+    #: which identifications the design model pools: ``authority`` | ``all`` | ``none``
+    pool: str = "authority"
+    #: identifications under one controller that may fail the validation gate before the
+    #: iteration stops (each failure: the designer asks for another one)
+    identification_retries: int = 2
     injection: str = "setpoint"
     sample_time: float = 1.0
     options: Mapping[str, Any] = field(default_factory=dict)
@@ -128,13 +144,27 @@ class IterationSettings:
                 f"{self.method} ({AUTHORITY[self.method]}): FROM is the low authority"
             )
         if not (isinstance(self.iterations, int) and 1 <= self.iterations <= 100):
-            raise ParameterError(f"iterations must be an integer in [1, 100], got {self.iterations!r}")
+            raise ParameterError(
+                f"iterations must be an integer in [1, 100], got {self.iterations!r}"
+            )
         if not (math.isfinite(self.threshold) and self.threshold > 0):
             raise ParameterError(f"threshold must be > 0, got {self.threshold!r}")
         if not (math.isfinite(self.rho) and self.rho >= 0):
             raise ParameterError(f"rho must be >= 0, got {self.rho!r}")
+        if self.pool not in POOLS:
+            raise ParameterError(f"pool must be one of {', '.join(POOLS)}, got {self.pool!r}")
+        if not (
+            isinstance(self.identification_retries, int) and 0 <= self.identification_retries <= 100
+        ):
+            raise ParameterError("identification_retries must be an integer in [0, 100], got "
+                                 f"{self.identification_retries!r}")  # fmt: skip
+        if self.validation_gate not in VALIDATION_GATES:
+            raise ParameterError(f"validation_gate must be one of {', '.join(VALIDATION_GATES)}, "
+                                 f"got {self.validation_gate!r}")  # fmt: skip
         if not (isinstance(self.candidates, int) and 2 <= self.candidates <= 50):
-            raise ParameterError(f"candidates must be an integer in [2, 50], got {self.candidates!r}")
+            raise ParameterError(
+                f"candidates must be an integer in [2, 50], got {self.candidates!r}"
+            )
 
     def authorities(self, current: float) -> list[float]:
         """Candidate authorities from ``current`` to the target, geometric, increasing
@@ -154,6 +184,10 @@ def controller_dict(d: Design) -> dict[str, Any]:
     """An iteration's ``controller``: ``{"type", "settings", "R", "S", "T"}``."""
     return {"type": d.controller["type"], "settings": d.controller["settings"],
             "R": list(d.R), "S": list(d.S), "T": list(d.T)}  # fmt: skip
+
+
+def _poles(d: Design) -> FloatArray:
+    return np.array([complex(p[0], p[1]) for p in d.poles])
 
 
 def _rst(d: Design) -> RST:
@@ -179,7 +213,9 @@ def innovation_variance(result: Mapping[str, Any], rst: RST) -> float:
     return float(ev) / g if g > 0 and math.isfinite(g) else 0.0
 
 
-def dominant_distance(designed: Sequence[Sequence[float]], achieved: ArrayLike, n: int = 2) -> float:
+def dominant_distance(
+    designed: Sequence[Sequence[float]], achieved: ArrayLike, n: int = 2
+) -> float:
     """Distance of the ``n`` dominant designed poles to the achieved ones: the largest, over the
     designed poles of largest modulus, of the distance to the nearest achieved pole."""
     des = sorted((complex(p[0], p[1]) for p in designed), key=lambda z: -abs(z))[:n]
@@ -208,8 +244,13 @@ class Iteration:
         self.design_models: list[tuple[FloatArray, FloatArray, FloatArray | None, float]] = []
         self.done = False
         self.reason = ""
-        self._add(initial, (np.asarray(initial_model[0], float), np.asarray(initial_model[1], float),
-                            None, 0.0), reason)  # fmt: skip
+        #: the last evaluation asks for another identification under the same controller
+        self.again = False
+        #: the identifications that passed the gate (pooled into the design model)
+        self.identified: list[dict[str, Any]] = []
+        A0 = np.asarray(initial_model[0], float)
+        B0 = np.asarray(initial_model[1], float)
+        self._add(initial, (A0, B0, None, 0.0), reason)
 
     @property
     def current(self) -> Design:
@@ -224,7 +265,8 @@ class Iteration:
             "index": len(self.entries),
             "controller": controller_dict(d),
             "authority": d.authority,
-            "design_model": {"A": model[0].tolist(), "B": model[1].tolist()},
+            "design_model": {"A": model[0].tolist(), "B": model[1].tolist(),
+                             "pooled": len(self.identified)},
             "designed": {
                 "poles": dd["poles"], "bandwidth": dd["bandwidth"],
                 "modulus_margin": dd["modulus_margin"], "delay_margin": dd["delay_margin_s"],
@@ -252,10 +294,12 @@ class Iteration:
         e = self.entries[i]
         rst_i = _rst(self.designs[i])
         model = {k: result.get(k) for k in ("algorithm", "na", "nb", "d", "A", "B", "C", "theta",
-                                             "theta_std", "error_variance")}  # fmt: skip
+                                             "theta_std", "theta_covariance",
+                                             "error_variance")}  # fmt: skip
         e["model"] = {k: v for k, v in model.items() if v is not None}
         e["validation"] = result.get("validation")
         e["passed"] = bool(result.get("passed", False))
+        e["gate_passed"] = gate_passed(result, st.validation_gate)
         e["switch_stamp"] = switch_stamp
         s2 = innovation_variance(result, rst_i)
         if i == 0:  # the a priori model has no noise estimate: the first identification's
@@ -270,30 +314,60 @@ class Iteration:
         e["measured"] = meas.as_dict()
         e["performance_differential"] = diff
         e["relative_differential"] = rel
-        if not e["passed"]:
-            return self._stop("the identification did not pass validation: the controller in "
-                              "force stays")  # fmt: skip
+        self.again = False
+        if not e["gate_passed"]:
+            verdicts = (result.get("validation") or {}).get("verdicts") or {}
+            failed = ", ".join(k for k, v in verdicts.items() if v != "pass") or "no validation"
+            e.setdefault("attempts", []).append({
+                "validation_failed": failed, "theta": result.get("theta"),
+                "switch_stamp": switch_stamp})  # fmt: skip
+            if len(e["attempts"]) <= st.identification_retries:
+                self.again = True  # wait for the next identification under the same law
+                return None
+            return self._stop(
+                f"{len(e['attempts'])} identification(s) under this controller did "
+                f"not pass validation (last: {failed}): it stays in force"
+            )
         if i >= 1 and rel > st.threshold:
             prev = self.designs[i - 1]
-            self._add(prev, self.design_models[i - 1],
-                      f"back to the previous controller: the measured performance departs from "
-                      f"the prediction by {100 * rel:.0f} % > {100 * st.threshold:.0f} %")  # fmt: skip
+            self._add(
+                prev,
+                self.design_models[i - 1],
+                f"back to the previous controller: the measured performance departs from "
+                f"the prediction by {100 * rel:.0f} % > {100 * st.threshold:.0f} %",
+            )
             self.done = True
             self.reason = self.entries[-1]["reason"]
             return prev
         if i >= st.iterations:
             return self._stop(f"{st.iterations} iteration(s) done")
-        if i >= 1 and self.designs[i].authority == st.authority_to:
-            return self._stop(f"target authority {st.authority_to:g} reached")
-        A = np.asarray(result["A"], float)
-        B = np.asarray(result["B"], float)
+        self.identified.append(dict(result, authority=self.designs[i].authority))
+        pooled = pooled_model(self.pool())
+        A = np.asarray(pooled["A"], float)
+        B = np.asarray(pooled["B"], float)
         C = None if result.get("C") is None else np.asarray(result["C"], float)
-        cands = self.candidates(result, A, B, C, s2, seg.x)
+        if i >= 1 and self.designs[i].authority == st.authority_to:
+            # at the target: redesign only if the pooled model says the controller in force
+            # misses its designed poles (pole placement puts the *designed* poles where asked
+            # whatever the model: compare the achieved ones on the model)
+            ctrl = self.entries[i]["controller"]
+            try:
+                moved = dominant_distance(self.entries[i]["designed"]["poles"],
+                                          achieved_poles(A, B, ctrl))  # fmt: skip
+            except ClidError:
+                moved = math.inf
+            if moved <= st.pole_tolerance:
+                return self._stop(f"target authority {st.authority_to:g} reached (on "
+                                  f"{pooled['pooled']} pooled identifications its closed loop is "
+                                  f"within {moved:.3g} of the design)")  # fmt: skip
+        cands = self.candidates(pooled, A, B, C, s2, seg.x)
         ok = [c for c in cands if c["accepted"]]
         if not ok:
             e["candidates"] = [{k: v for k, v in c.items() if k != "design"} for c in cands]
-            return self._stop("no candidate keeps its margins and its predicted performance "
-                              "differential under the threshold: the controller in force stays")
+            return self._stop(
+                "no candidate keeps its margins and its predicted performance "
+                "differential under the threshold: the controller in force stays"
+            )
         best = ok[-1]
         self._add(best["design"], (A, B, C, s2),
                   f"highest authority of {len(cands)} candidates whose predicted differential "
@@ -302,14 +376,35 @@ class Iteration:
                   [{k: v for k, v in c.items() if k != "design"} for c in cands])  # fmt: skip
         return best["design"]
 
-    def _stop(self, reason: str) -> None:
+    def pool(self) -> list[dict[str, Any]]:
+        """The identifications the design model pools (:func:`pooled_model`): with ``pool``
+        ``authority`` those made under controllers of the authority in force (a low-authority
+        loop identifies less well: its estimate would bias the pool), ``all`` every one,
+        ``none`` the last one only (seed 002's step 4)."""
+        ids = self.identified
+        mode = self.settings.pool
+        if mode == "none":
+            return ids[-1:]
+        if mode == "authority":
+            return [r for r in ids if r["authority"] == ids[-1]["authority"]]
+        return list(ids)
+
+    def _stop(self, reason: str) -> Design | None:
+        """Stop with ``reason`` (recorded on the last iteration); returns None."""
         self.done = True
         self.reason = reason
         self.entries[-1]["reason"] += f"; stopped: {reason}"
         return None
 
-    def candidates(self, result: Mapping[str, Any], A: FloatArray, B: FloatArray,
-                   C: FloatArray | None, s2: float, x: ArrayLike) -> list[dict[str, Any]]:  # fmt: skip
+    def candidates(
+        self,
+        result: Mapping[str, Any],
+        A: FloatArray,
+        B: FloatArray,
+        C: FloatArray | None,
+        s2: float,
+        x: ArrayLike,
+    ) -> list[dict[str, Any]]:
         """Designs on ``P̂`` at each candidate authority, with their robustness to ``θ̂ ± σ̂``."""
         st = self.settings
         models = uncertain_models(result, UNCERTAINTY_DRAWS)
@@ -325,16 +420,23 @@ class Iteration:
             rst = _rst(d)
             nominal = predict_performance(A, B, rst, injection=st.injection, excitation=x,
                                           noise_variance=s2, C=C).cost(st.rho)  # fmt: skip
-            worst = 0.0
+            spread = []
             for Am, Bm in models:
                 try:
                     jm = predict_performance(Am, Bm, rst, injection=st.injection, excitation=x,
                                              noise_variance=s2, C=C).cost(st.rho)  # fmt: skip
                 except ClidError:
                     jm = math.inf
-                worst = max(worst, abs(jm - nominal) / nominal if nominal > 0 else math.inf)
-            row.update(design=d, modulus_margin=d.modulus_margin, predicted_cost=nominal,
-                       predicted_differential=worst, accepted=bool(worst <= st.threshold))
+                spread.append(abs(jm - nominal) / nominal if nominal > 0 else math.inf)
+            # the expected differential over the model's uncertainty (an unstable draw: inf)
+            diff = float(np.mean(spread)) if spread else 0.0
+            row.update(
+                design=d,
+                modulus_margin=d.modulus_margin,
+                predicted_cost=nominal,
+                predicted_differential=diff,
+                accepted=bool(diff <= st.threshold),
+            )
             out.append(row)
         return out
 
@@ -351,26 +453,93 @@ class Iteration:
         }  # fmt: skip
 
 
+def _covariance(r: Mapping[str, Any], n: int) -> FloatArray | None:
+    """The result's ``theta_covariance`` (first ``n`` parameters: the plant's), or the diagonal
+    of ``theta_std``; None when neither is usable."""
+    cov = r.get("theta_covariance")
+    if cov is not None:
+        try:
+            m = np.asarray([[math.nan if v is None else float(v) for v in row[:n]]
+                            for row in cov[:n]], dtype=float)  # fmt: skip
+        except (TypeError, ValueError):
+            m = None
+        if m is not None and m.shape == (n, n) and np.all(np.isfinite(m)):
+            m = (m + m.T) / 2.0
+            if np.all(np.linalg.eigvalsh(m) > 0):
+                return m
+    std = r.get("theta_std")
+    if std is not None:
+        sd = np.asarray([math.nan if v is None else float(v) for v in std[:n]], dtype=float)
+        if sd.shape == (n,) and np.all(np.isfinite(sd) & (sd > 0)):
+            return np.diag(sd**2)
+    return None
+
+
+def pooled_model(results: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The design model from every identification so far: the information-weighted mean
+    ``θ̄ = (Σ Σᵢ⁻¹)⁻¹ Σ Σᵢ⁻¹ θ̂ᵢ`` with ``Σ̄ = (Σ Σᵢ⁻¹)⁻¹`` (``Σᵢ`` the result's
+    ``theta_covariance``). Seed 002, §4 (coupled-mass example): "five sets of measurements are
+    used and the five resulting sets of estimated system matrices are averaged"; here the sets
+    come from successive controllers, each estimate consistent (CLOE, 001_d05c7d16d2c69aac.txt,
+    "CLOE analysis"). Results of another structure than the last are left out; without a usable
+    covariance the last result is used alone."""
+    last = results[-1]
+    key = (int(last["na"]), int(last["nb"]), int(last["d"]))
+    n = key[0] + key[1]
+    same = [r for r in results if (int(r["na"]), int(r["nb"]), int(r["d"])) == key]
+    covs = [_covariance(r, n) for r in same]
+    used = [(r, c) for r, c in zip(same, covs, strict=True) if c is not None]
+    cov: FloatArray | None
+    if not used or _covariance(last, n) is None:
+        theta = np.asarray(last["theta"][:n], dtype=float)
+        cov = _covariance(last, n)
+        count = 1
+    else:
+        count = len(used)
+        info = sum(np.linalg.inv(c) for _, c in used)
+        vec = sum(np.linalg.solve(c, np.asarray(r["theta"][:n], dtype=float)) for r, c in used)
+        cov = np.linalg.inv(info)
+        theta = cov @ vec
+    m = PlantModel.from_theta(theta, *key)
+    out: dict[str, Any] = {"na": key[0], "nb": key[1], "d": key[2], "theta": theta.tolist(),
+                           "A": m.A.tolist(), "B": m.B.tolist(), "pooled": count}  # fmt: skip
+    if cov is not None:
+        out["theta_covariance"] = cov.tolist()
+        out["theta_std"] = np.sqrt(np.diag(cov)).tolist()
+    return out
+
+
+def gate_passed(result: Mapping[str, Any], gate: str) -> bool:
+    """Whether an identification result passes the designer's validation gate."""
+    if gate == "all":
+        return bool(result.get("passed", False))
+    verdicts = (result.get("validation") or {}).get("verdicts") or {}
+    kept = [v for k, v in verdicts.items() if k not in NOT_STATISTICAL]
+    return bool(kept) and all(v == "pass" for v in kept)
+
+
 def uncertain_models(result: Mapping[str, Any], draws: int, seed: int = 0
                      ) -> list[tuple[FloatArray, FloatArray]]:  # fmt: skip
-    """Plant models drawn from ``θ ~ N(θ̂, diag σ̂²)`` (the first ``na + nb`` parameters; none
-    when the result has no ``theta_std``). Seeded: the same result gives the same draws."""
-    std = result.get("theta_std")
-    theta = result.get("theta")
-    if not std or not theta:
-        return []
+    """Plant models drawn from ``θ ~ N(θ̂, Σ)`` (the plant's ``na + nb`` parameters, ``Σ`` the
+    result's ``theta_covariance``: its correlations matter — drawn independently, the
+    parameters of a 3rd-order model of a 5th-order plant give models far outside the confidence
+    region); none without a covariance. Seeded: the same result gives the same draws."""
     na, nb, d = int(result["na"]), int(result["nb"]), int(result["d"])
-    th = np.asarray(theta[: na + nb], dtype=float)
-    sd = np.asarray([0.0 if s is None else float(s) for s in std[: na + nb]])
+    n = na + nb
+    cov = _covariance(result, n)
+    if cov is None or not result.get("theta"):
+        return []
+    th = np.asarray(result["theta"][:n], dtype=float)
     rng = np.random.default_rng(seed)
+    L = np.linalg.cholesky(cov)
     out = []
     for _ in range(draws):
-        m = PlantModel.from_theta(th + sd * rng.standard_normal(th.size), na, nb, d)
+        m = PlantModel.from_theta(th + L @ rng.standard_normal(n), na, nb, d)
         out.append((m.A, m.B))
     return out
 
 
-def achieved_poles(A: ArrayLike, B: ArrayLike, controller: Mapping[str, Any]) -> FloatArray:
+def achieved_poles(A: ArrayLike, B: ArrayLike, controller: Mapping[str, Any]) -> Any:
     """Roots of ``A S + B R`` for an iteration's ``controller`` on a plant ``B/A``."""
     return roots(char_poly(A, B, RST.of(controller["R"], controller["S"], controller.get("T"))))
 
@@ -404,9 +573,14 @@ def controller_parameters(d: Design) -> dict[str, Any]:
     return out
 
 
-def scenario_iteration(setup: Any, *, iterations: int = 3, initial_model_error: float = 0.5,
-                       authority: tuple[float, float] | None = None, **kw: Any
-                       ) -> tuple[IterationSettings, Design, tuple[FloatArray, FloatArray]]:  # fmt: skip
+def scenario_iteration(
+    setup: Any,
+    *,
+    iterations: int = 3,
+    initial_model_error: float = 0.5,
+    authority: tuple[float, float] | None = None,
+    **kw: Any,
+) -> tuple[IterationSettings, Design, tuple[FloatArray, FloatArray]]:
     """The iteration of a scenario (a :class:`clid_ros.core.scenarios.Setup`): the method of its
     controller kind, its default authority range, and ``C_0`` designed at ``FROM`` on the true
     plant off by ``initial_model_error`` (:func:`perturbed_model`). Returns
@@ -441,7 +615,9 @@ def true_plant_check(entry: Mapping[str, Any], A: ArrayLike, B: ArrayLike) -> di
     ctrl = entry["controller"]
     ach = achieved_poles(A, B, ctrl)
     stable = bool(np.max(np.abs(ach), initial=0.0) < 1.0)
-    mm = margins(A, B, RST.of(ctrl["R"], ctrl["S"], ctrl.get("T"))).modulus_margin if stable else 0.0
+    mm = (
+        margins(A, B, RST.of(ctrl["R"], ctrl["S"], ctrl.get("T"))).modulus_margin if stable else 0.0
+    )
     order = np.argsort(-np.abs(ach))
     return {
         "poles": [[float(z.real), float(z.imag)] for z in ach[order]],

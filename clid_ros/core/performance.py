@@ -78,16 +78,23 @@ def _variance(name: str, value: Any) -> float:
 
 
 #: impulse-response length of the H2 norms: at least this, more for a slow loop
-H2_SAMPLES = 20000
+H2_MIN_SAMPLES = 256
+#: the impulse response is taken until the slowest pole's envelope ``|z|ⁿ`` is ``e^-72``
+#: (twice ``e^-36 ≈ 2e-16``: room for the ``nᵐ`` of repeated poles)
+H2_DECAY = 72.0
+H2_MAX_SAMPLES = 2_000_000
 
 
 def _h2(num: ArrayLike, P: ArrayLike) -> float:
     """``‖num/P‖²₂`` from the impulse response (``poly.h2_norm_sq``), long enough for the slowest
-    pole ``z`` of a stable ``P`` to decay by ``e^-30`` (``|z|ⁿ``), at least :data:`H2_SAMPLES`."""
+    pole ``z`` of a stable ``P`` to decay by ``e^-72`` (``|z|ⁿ``), at least
+    :data:`H2_MIN_SAMPLES` (a fixed 20,000 samples made a DMC loop's prediction take 25 ms; the
+    designer computes hundreds)."""
     den = np.asarray(P, dtype=float)
     zmax = float(np.max(np.abs(roots(den)))) if trim(den).size > 1 else 0.0
-    n = H2_SAMPLES if zmax <= 0.0 else max(H2_SAMPLES, math.ceil(-30.0 / math.log(zmax)))
-    if n > 100 * H2_SAMPLES:
+    n = H2_MIN_SAMPLES if zmax <= 0.0 else max(H2_MIN_SAMPLES,
+                                               math.ceil(-H2_DECAY / math.log(zmax)))  # fmt: skip
+    if n > H2_MAX_SAMPLES:
         raise ParameterError(
             f"the closed loop is too slow for its variances (a pole at |z| = {zmax:.8g})"
         )

@@ -195,6 +195,13 @@ def _controller(c: dict[str, Any], B: np.ndarray, A: np.ndarray, ts: float) -> C
 
     c = dict(c)
     kind = c.pop("kind")
+    if kind == "dmc" and "step_response" in c:  # a given model replaces the plant's
+        for key in ("B", "A", "model_horizon"):
+            c.pop(key, None)
+    if kind == "pid" and any(k in c for k in ("kp", "ki", "kd")) and "tuning" in c:
+        # given gains replace the scenario's tuning rule (its gains are the rule's otherwise)
+        for key in ("tuning", "lam", "time_constants", "delay"):
+            c.pop(key, None)
     if kind == "dmc" and "step_response" not in c:
         c.setdefault("B", B.tolist())
         c.setdefault("A", A.tolist())

@@ -47,10 +47,10 @@ from ..core.errors import ParameterError
 from ..settings import Setting
 from ..wire import (  # noqa: F401 - the topic names every node module uses as c.TOPIC_*
     TOPIC_CONTROLLER,
+    TOPIC_DESIGNER,
     TOPIC_DIAGNOSTICS,
     TOPIC_MODEL,
     TOPIC_PREDICTION,
-    TOPIC_DESIGNER,
     TOPIC_RESULT,
     TOPIC_STATUS,
     TOPIC_THETA,

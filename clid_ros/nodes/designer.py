@@ -8,7 +8,8 @@ A thin wrapper of :class:`clid_ros.core.iteration.Iteration`:
   identification per law);
 * when the identification of the law in force has finished, evaluates it and deploys the next
   law through the controller's ``set_parameters_atomically`` service (one call: ``type`` and the
-  ``rst.*`` / ``pid.*`` / ``dmc.*`` of the design, :func:`clid_ros.core.iteration.controller_parameters`);
+  ``rst.*`` / ``pid.*`` / ``dmc.*`` of the design,
+  :func:`clid_ros.core.iteration.controller_parameters`);
 * publishes every decision: the whole iteration record (JSON, latched) on
   ``clid/designer/iteration`` with ``state`` ``running`` / ``done``, a log line, and
   ``/diagnostics``.
@@ -80,8 +81,9 @@ class DesignerNode(Node):
         #: the estimator result waiting for its law's description or answers
         self.pending: dict[str, Any] | None = None
         self.decoder = c.LoopDecoder(c.LogLimiter(self.get_logger().warning))
-        self.client = self.create_client(SetParametersAtomically,
-                                         f"/{ds.controller_node}/set_parameters_atomically")  # fmt: skip
+        self.client = self.create_client(
+            SetParametersAtomically, f"/{ds.controller_node}/set_parameters_atomically"
+        )
         self.pub = self.create_publisher(String, c.TOPIC_DESIGNER, c.LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)
         self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description, c.LATCHED_QOS)
@@ -189,7 +191,7 @@ class DesignerNode(Node):
         self.deploying = False
         try:
             res = future.result().result
-        except Exception as exc:  # noqa: BLE001 - a failed service call is reported, not raised
+        except Exception as exc:
             self.fail(f"deploying iteration {self.expected}: {exc}")
             return
         if not res.successful:

@@ -12,8 +12,7 @@ import signal
 import sys
 from types import FrameType
 
-NODES = ("plant", "controller", "loop", "excitation", "estimator", "recorder", "player",
-         "designer")
+NODES = ("plant", "controller", "loop", "excitation", "estimator", "recorder", "player", "designer")
 #: the example robot (issue 12), a loop that is not clid's: name -> module of clid_ros.examples
 EXAMPLE_MODULES = {"example_joints": "joints", "example_pid": "pid_controller",
                    "example_base": "mobile_base"}  # fmt: skip
