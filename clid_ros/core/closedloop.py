@@ -28,6 +28,7 @@ they were late: a real-time loop's defect, reproducible in lock-step.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -38,6 +39,12 @@ from .controllers import Controller
 from .errors import DataError, ParameterError
 from .plants import DiscretePlant
 from .scenarios import Setup
+
+#: the past samples ``(y, r, u_c)`` a :class:`ControllerStep` keeps for a law switched in
+#: (:meth:`ControllerStep.switch`): more than any law needs (an RST polynomial has at most
+#: ``description.MAX_COEFFICIENTS`` = 256 coefficients, a DMC's step response as many), so that
+#: a new law starts from the loop's actual past, never from zeros it did not see
+PAST_SAMPLES = 512
 
 #: the columns a :class:`LoopData` may lack (``t, r, u, y`` it always has), in file order
 OPTIONAL_COLUMNS = ("ru", "u_applied", "held")
@@ -136,10 +143,14 @@ class ControllerStep:
     ``u_c = controller.step(y, r)``; ``u = u_c`` or ``u_c + x``. A non-finite ``x`` counts as 0;
     a non-finite ``y`` leaves the controller's state alone and holds the previous ``u_c``
     (0 before the first), counted in ``nonfinite_y`` and flagged by ``held``. ``setpoint`` may
-    be changed between samples.
+    be changed between samples, and so may the law (:meth:`switch`).
+
+    The last :data:`PAST_SAMPLES` samples the controller stepped on, ``(y, r, u_c)``, are kept
+    (one tuple appended per sample: the per-sample cost of the switch) for the law that may be
+    switched in.
     """
 
-    __slots__ = ("actuator", "controller", "held", "nonfinite_y", "setpoint", "u_c")
+    __slots__ = ("_past", "actuator", "controller", "held", "nonfinite_y", "setpoint", "u_c")
 
     def __init__(self, controller: Controller, injection: str, setpoint: float) -> None:
         self.controller = controller
@@ -148,6 +159,29 @@ class ControllerStep:
         self.u_c = 0.0  # the last controller output
         self.held = False  # the last answer held the previous output
         self.nonfinite_y = 0
+        self._past: deque[tuple[float, float, float]] = deque(maxlen=PAST_SAMPLES)
+
+    def past(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """The kept past ``(y, r, u_c)`` the controller stepped on, most recent first (the
+        arguments of :meth:`clid_ros.core.controllers.Controller.initialise`)."""
+        arr = np.array(list(reversed(self._past)), dtype=float).reshape(-1, 3)
+        return arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy()
+
+    def switch(self, controller: Controller) -> bool:
+        """Make ``controller`` the law from the next :meth:`answer` on (call it between two
+        answers: a sample boundary), bumplessly: its state is set from the kept past
+        (``controller.initialise(*self.past())``: the samples the old law stepped on and its
+        outputs). A law equal to the running one (same type, same settings) leaves the running
+        controller in place, so its answers do not change at all, bit for bit. Returns whether
+        the controller object changed. Raises ``DataError`` (nothing changed) if the new law
+        cannot take the past."""
+        old = self.controller
+        if controller is old or (type(controller) is type(old)
+                                 and controller.description() == old.description()):  # fmt: skip
+            return False
+        controller.initialise(*self.past())
+        self.controller = controller
+        return True
 
     def answer(self, y: float, x: float) -> Answer:
         if not math.isfinite(x):
@@ -158,6 +192,7 @@ class ControllerStep:
             self.nonfinite_y += 1
         else:
             self.u_c = self.controller.step(y, r)
+            self._past.append((y, r, self.u_c))
         uc = self.u_c
         return Answer(uc + x if self.actuator else uc, uc, r, x, y)
 

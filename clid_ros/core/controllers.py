@@ -8,6 +8,9 @@ produces ``y(t+1)`` (the plant numerator has ``B[0] = 0``). Every controller the
 * ``run(y_array, r_array) -> u_array``: repeated ``step`` from the current state (for open-loop
   evaluation on recorded ``y``; chunk-safe: two runs on consecutive chunks equal one run);
 * ``reset()``: back to zero initial conditions (all past ``y``, ``r``, ``u`` and internal states 0);
+* ``initialise(y_past, r_past, u_past)``: the state a law swapped in at a sample boundary
+  continues from, given the loop's actual past (most recent first: ``y_past[0] = y(t-1)``);
+  the bumpless transfer of a runtime law switch (``ControllerStep.switch``);
 * ``to_rst()``: the linear controller ``S u = -R y + T r`` (Landau, 001_d05c7d16d2c69aac.txt,
   "Notations"), exact when the controller is linear, the unconstrained equivalent otherwise;
 * ``description()``: a JSON-able dict ``{"type", "settings", "rst": {"R","S","T"}, "linear"}``;
@@ -125,6 +128,29 @@ def _poly_setting(name: str, value: ArrayLike) -> FloatArray:
         raise ParameterError(str(exc)) from exc
 
 
+def _past_arrays(y_past: ArrayLike, r_past: ArrayLike, u_past: ArrayLike
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:  # fmt: skip
+    """The past of ``initialise`` as three equally long 1-D finite float arrays."""
+    arrs = [np.asarray(v, dtype=float) for v in (y_past, r_past, u_past)]
+    if any(a.ndim != 1 for a in arrs) or not arrs[0].size == arrs[1].size == arrs[2].size:
+        raise DataError(
+            "initialise: y_past, r_past and u_past must be 1-D arrays of equal length, got "
+            f"shapes {arrs[0].shape}, {arrs[1].shape} and {arrs[2].shape}"
+        )
+    for name, a in zip(("y_past", "r_past", "u_past"), arrs, strict=True):
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise DataError(f"initialise: non-finite {name} at lag {int(bad[0]) + 1}")
+    return arrs[0], arrs[1], arrs[2]
+
+
+def _fill(dest: FloatArray, past: FloatArray) -> None:
+    """``dest[i] = past[i]`` where the past has a sample, 0 beyond (before the loop started)."""
+    n = min(dest.size, past.size)
+    dest[:n] = past[:n]
+    dest[n:] = 0.0
+
+
 def _deflate_unit_root(p: FloatArray) -> FloatArray:
     """Divide ``p(q⁻¹)`` by ``(1 - q⁻¹)`` (synthetic division; exact when ``p(1) = 0``)."""
     quot = np.cumsum(p)[:-1]
@@ -152,6 +178,22 @@ class Controller(ABC):
     @abstractmethod
     def to_rst(self) -> RST:
         """The (unconstrained) linear equivalent ``S u = -R y + T r``."""
+
+    def initialise(self, y_past: ArrayLike, r_past: ArrayLike, u_past: ArrayLike) -> None:
+        """Set the state from the loop's past, most recent first (``y_past[0] = y(t-1)``,
+        ``r_past[0] = r(t-1)``, ``u_past[0] = u(t-1)``, the controller outputs): the next
+        ``step(y(t), r(t))`` continues from it without a bump (bumpless transfer of a law
+        switched in at a sample boundary). Samples before the given past count as 0 (the loop
+        at rest before it started), so with the whole past since the start the state is the
+        one the controller would have had, had it run all along on the same data. Each
+        controller states its equations. Raises ``DataError`` for bad arrays (state untouched).
+        """
+        y, r, u = _past_arrays(y_past, r_past, u_past)
+        self._initialise(y, r, u)
+
+    @abstractmethod
+    def _initialise(self, y: FloatArray, r: FloatArray, u: FloatArray) -> None:
+        """``initialise`` on checked arrays."""
 
     @abstractmethod
     def settings(self) -> dict[str, Any]:
@@ -278,6 +320,17 @@ class RSTController(Controller):
 
     def to_rst(self) -> RST:
         return self.rst
+
+    def _initialise(self, y: FloatArray, r: FloatArray, u: FloatArray) -> None:
+        """The histories of the difference equation from the past I/O:
+        ``y_hist[i] = y(t-1-i)``, ``r_hist[i] = r(t-1-i)`` (``i < len R``, ``len T``) and
+        ``u_hist[i] = u(t-1-i)`` (``i < len S - 1``). The next ``u(t)`` is then the law's
+        ``[T r(t) - R y(t) - (S - s0) u(t)] / s0`` on the loop's actual past (the past ``u``
+        being the old law's outputs): exactly what this law, run all along, would give when
+        that past is its own (a switch to the same R, S, T changes nothing, bit for bit)."""
+        _fill(self.y_hist, y)
+        _fill(self.r_hist, r)
+        _fill(self.u_hist, u)
 
     def settings(self) -> dict[str, Any]:
         d: dict[str, Any] = dict(self.rst.as_dict())
@@ -419,6 +472,40 @@ class PID(Controller):
         self.derivative = d_term
         self.ed_prev = ed
         return u
+
+    def _initialise(self, y: FloatArray, r: FloatArray, u: FloatArray) -> None:
+        """Classic bumpless transfer (Åström & Hägglund, *Advanced PID Control*, ISA 2006,
+        "bumpless transfer"): the derivative state is the PID's own filter run
+        over the past ``e_d = c r - y`` (oldest first, from ``D = 0``, ``e_d = 0`` before the
+        past: zero initial conditions),
+
+            ``D(k) = a D(k-1) + kD (e_d(k) - e_d(k-1))``,  ``k`` up to ``t-1``,
+
+        ``e_d(t-1)`` is kept for the next difference, and the integral is set so that the
+        PID's output at the last past sample is the loop's ``u(t-1)``:
+
+            ``I(t-1) = sat(u(t-1)) - kp (b r(t-1) - y(t-1)) - D(t-1)``
+
+        (``sat``: the output limits of this PID, so that the integrator does not start wound
+        up beyond them). Then ``u(t) = P(t) + I(t-1) + kI e(t) + D(t)`` moves from ``u(t-1)``
+        only by the P, I and D increments of the new sample. With no past, the zero state."""
+        if y.size == 0:
+            self.reset()
+            return
+        ed = self.c * r[::-1] - y[::-1]  # oldest first
+        d_state, ed_prev = 0.0, 0.0
+        for v in ed.tolist():
+            d_state = self._ad * d_state + self._kdd * (v - ed_prev)
+            ed_prev = v
+        u_last = float(u[0])
+        if self.u_max is not None and u_last > self.u_max:
+            u_last = self.u_max
+        if self.u_min is not None and u_last < self.u_min:
+            u_last = self.u_min
+        p_last = self.kp * (self.b * float(r[0]) - float(y[0]))
+        self.integral = u_last - p_last - d_state
+        self.derivative = d_state
+        self.ed_prev = float(ed[-1])
 
     def to_rst(self) -> RST:
         """Exact RST form of the unsaturated PID (backward Euler, as in ``step``).
@@ -691,6 +778,20 @@ class DMC(Controller):
     def reset(self) -> None:
         self.u_prev = 0.0
         self.du_hist[:] = 0.0
+
+    def _initialise(self, y: FloatArray, r: FloatArray, u: FloatArray) -> None:
+        """The DMC's state is the past input only: ``u_prev = u(t-1)`` and
+        ``du_hist[i-1] = Δu(t-i) = u(t-i) - u(t-i-1)``, ``i = 1..N-1`` (``u = 0`` before the
+        past). The free response ``ŷ_free(t+j) = y(t) + Σ_i (s_{j+i} - s_i) Δu(t-i)`` then
+        predicts from the inputs the loop really applied, and the first move ``Δu(t)`` starts
+        from ``u(t-1)``: no bump beyond the move itself."""
+        self.u_prev = float(u[0]) if u.size else 0.0
+        n = min(self.du_hist.size, u.size)
+        du = np.zeros(self.du_hist.size)
+        if n:
+            older = np.append(u[1 : n + 1], np.zeros(max(0, n + 1 - u.size)))[:n]
+            du[:n] = u[:n] - older
+        self.du_hist[:] = du
 
     def free_response(self, y: float) -> FloatArray:
         """``ŷ_free(t+j|t)``, ``j = 1..p``, from the current state and the measurement ``y(t)``."""
