@@ -249,8 +249,23 @@ class PlantSettings(LoopSettings):
 RUNTIME_SIGNAL_RANGE = (-1e6, 1e6)
 
 
-def _unset(name: str, type_: str, what: str) -> Any:
-    return setting(name, type_, None, what)
+def _unset(name: str, type_: str, what: str, **kw: Any) -> Any:
+    return setting(name, type_, None, what, **kw)
+
+
+def _law(name: str, type_: str, what: str) -> Any:
+    """A parameter of the controller law: runtime (a new law, set in one call, is validated as
+    a whole and switched in bumplessly at the next sample boundary; README, "controller")."""
+    return _unset(name, type_, what + " (runtime)", runtime=True)
+
+
+#: the parameter groups of the controller law (with ``type``)
+LAW_GROUPS = ("pid", "dmc", "rst")
+
+
+def is_law_parameter(name: str) -> bool:
+    """``type`` and every ``pid.*``, ``dmc.*``, ``rst.*`` parameter."""
+    return name == "type" or name.partition(".")[0] in LAW_GROUPS
 
 
 @dataclass
@@ -263,38 +278,60 @@ class ControllerSettings(LoopSettings):
         "realtime: announce readiness (the description the plant waits for) only once "
         "clid/excitation has a publisher")  # fmt: skip
     type: str = setting("type", "str", "", "controller type: pid | dmc | rst ('' = the "
-                        "scenario's)", choices=("", "pid", "dmc", "rst"))  # fmt: skip
-    pid_kp: float | None = _unset("pid.kp", "float", "PID kp (unset = scenario's)")
-    pid_ki: float | None = _unset("pid.ki", "float", "PID ki (unset = scenario's)")
-    pid_kd: float | None = _unset("pid.kd", "float", "PID kd (unset = scenario's)")
-    pid_tf: float | None = _unset("pid.tf", "float", "PID tf (unset = scenario's)")
-    pid_u_min: float | None = _unset("pid.u_min", "float", "PID u_min (unset = scenario's)")
-    pid_u_max: float | None = _unset("pid.u_max", "float", "PID u_max (unset = scenario's)")
-    dmc_gamma: float | None = _unset("dmc.gamma", "float", "DMC gamma (unset = scenario's)")
-    dmc_lam: float | None = _unset("dmc.lam", "float", "DMC lam (unset = scenario's)")
-    dmc_u_min: float | None = _unset("dmc.u_min", "float", "DMC u_min (unset = scenario's)")
-    dmc_u_max: float | None = _unset("dmc.u_max", "float", "DMC u_max (unset = scenario's)")
-    dmc_p: int | None = _unset("dmc.p", "int", "DMC horizon p (unset = scenario's)")
-    dmc_m: int | None = _unset("dmc.m", "int", "DMC horizon m (unset = scenario's)")
-    rst_R: list[float] | None = _unset("rst.R", "float[]", "RST polynomial R in q^-1")
-    rst_S: list[float] | None = _unset("rst.S", "float[]", "RST polynomial S in q^-1")
-    rst_T: list[float] | None = _unset("rst.T", "float[]", "RST polynomial T in q^-1")
+                        "scenario's) (runtime)", choices=("", "pid", "dmc", "rst"),
+                        runtime=True)  # fmt: skip
+    pid_kp: float | None = _law("pid.kp", "float", "PID kp (unset = scenario's)")
+    pid_ki: float | None = _law("pid.ki", "float", "PID ki (unset = scenario's)")
+    pid_kd: float | None = _law("pid.kd", "float", "PID kd (unset = scenario's)")
+    pid_tf: float | None = _law("pid.tf", "float", "PID tf (unset = scenario's)")
+    pid_u_min: float | None = _law("pid.u_min", "float", "PID u_min (unset = scenario's)")
+    pid_u_max: float | None = _law("pid.u_max", "float", "PID u_max (unset = scenario's)")
+    dmc_gamma: float | None = _law("dmc.gamma", "float", "DMC gamma (unset = scenario's)")
+    dmc_lam: float | None = _law("dmc.lam", "float", "DMC lam (unset = scenario's)")
+    dmc_u_min: float | None = _law("dmc.u_min", "float", "DMC u_min (unset = scenario's)")
+    dmc_u_max: float | None = _law("dmc.u_max", "float", "DMC u_max (unset = scenario's)")
+    dmc_p: int | None = _law("dmc.p", "int", "DMC horizon p (unset = scenario's)")
+    dmc_m: int | None = _law("dmc.m", "int", "DMC horizon m (unset = scenario's)")
+    dmc_step_response: list[float] | None = _law(
+        "dmc.step_response",
+        "float[]",
+        "DMC model: step-response coefficients s_1..s_N, N >= p (unset = scenario's)",
+    )
+    rst_R: list[float] | None = _law("rst.R", "float[]", "RST polynomial R in q^-1")
+    rst_S: list[float] | None = _law("rst.S", "float[]", "RST polynomial S in q^-1")
+    rst_T: list[float] | None = _law("rst.T", "float[]", "RST polynomial T in q^-1")
     #: declared with the scenario's setpoint as its value when not given
     setpoint: float | None = setting("setpoint", "float", None, "reference value around which "
                                      "the excitation is applied (runtime)",
                                      range=RUNTIME_SIGNAL_RANGE, runtime=True)  # fmt: skip
 
     def controller_overrides(self) -> dict[str, Any]:
-        """The scenario overrides of the set controller parameters (``{}`` if none)."""
+        """The scenario overrides of the set controller parameters (``{}`` if none): what the
+        node starts with (a parameter of another kind than the law's is refused by the
+        scenario's builder)."""
         ctrl: dict[str, Any] = {}
         for attr, s in specs(self):
             group, _, key = s.name.partition(".")
-            if group in ("pid", "dmc", "rst") and getattr(self, attr) is not None:
+            if group in LAW_GROUPS and getattr(self, attr) is not None:
                 v = getattr(self, attr)
-                ctrl[key] = list(v) if group == "rst" else v
+                ctrl[key] = [float(x) for x in v] if s.type == "float[]" else v
         if self.type:
             ctrl["kind"] = self.type
         return {"controller": ctrl} if ctrl else {}
+
+    def law_overrides(self) -> dict[str, Any]:
+        """The scenario overrides of a law set at runtime: its kind (``type``, '' = the
+        scenario's) and the set parameters of that kind only; those of the other kinds are
+        kept for a later switch to their kind (they cannot be unset at runtime)."""
+        kind = self.type or str(scenario_spec(self.scenario, self.injection or None)
+                                ["controller"]["kind"])  # fmt: skip
+        ctrl: dict[str, Any] = {"kind": kind}
+        for attr, s in specs(self):
+            group, _, key = s.name.partition(".")
+            if group == kind and getattr(self, attr) is not None:
+                v = getattr(self, attr)
+                ctrl[key] = [float(x) for x in v] if s.type == "float[]" else v
+        return {"controller": ctrl}
 
 
 @dataclass

@@ -195,6 +195,11 @@ def _controller(c: dict[str, Any], B: np.ndarray, A: np.ndarray, ts: float) -> C
 
     c = dict(c)
     kind = c.pop("kind")
+    if kind == "dmc" and "step_response" in c:
+        c.pop("model_horizon", None)  # a given step response replaces the scenario's model
+    if kind == "pid" and "tuning" in c and any(k in c for k in ("kp", "ki", "kd", "ti", "td")):
+        for key in ("tuning", "lam", "time_constants", "delay"):  # given gains replace the tuning
+            c.pop(key, None)
     if kind == "dmc" and "step_response" not in c:
         c.setdefault("B", B.tolist())
         c.setdefault("A", A.tolist())

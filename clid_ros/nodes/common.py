@@ -32,6 +32,7 @@ from rclpy.exceptions import (
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -224,6 +225,11 @@ _NO_DEFAULT = object()
 S = TypeVar("S")
 
 
+def parameter_type(s: Setting) -> Parameter.Type:
+    """The ROS parameter type of a setting."""
+    return _PARAM_TYPES[s.type]
+
+
 def descriptor(s: Setting) -> ParameterDescriptor:
     """The ParameterDescriptor of a setting: description, type, range, read-only (every
     setting that is not ``runtime``), choices as ``additional_constraints``."""
@@ -303,6 +309,37 @@ def watch_settings(node: Node, obj: Any, apply: Callable[[list[str]], None],
     them in ``add_post_set_parameters_callback``: ``obj`` is updated, then ``apply(names)``."""
     node.add_on_set_parameters_callback(lambda ps: check_settings(obj, ps, extra))
     node.add_post_set_parameters_callback(lambda ps: apply(apply_settings(obj, ps)))
+
+
+class GroupedParameterService(ParameterService):
+    """rclpy's parameter services, but ``SetParameters`` sets the parameters of one call that
+    ``grouped(name)`` selects together, as ``SetParametersAtomically`` would: validated as a
+    whole (one ``on_set`` callback sees them all), all set or none, the one result (its reason)
+    repeated for each of them. The other parameters of the call are set one by one after them,
+    as rclpy does. (rclpy's own ``SetParameters`` calls the callbacks once per parameter, so a
+    controller law given as ``rst.R``, ``rst.S``, ``rst.T`` would be checked, and could be
+    refused, half set.) Start the node with ``start_parameter_services=False``."""
+
+    def __init__(self, node: Node, grouped: Callable[[str], bool]) -> None:
+        self._grouped = grouped
+        super().__init__(node)
+
+    def _set_parameters_callback(self, request: Any, response: Any) -> Any:
+        node = self._get_node()
+        params = [Parameter.from_parameter_msg(p) for p in request.parameters]
+        results: list[SetParametersResult | None] = [None] * len(params)
+        together = [i for i, p in enumerate(params) if self._grouped(p.name)]
+        batches = ([together] if together else []) + [[i] for i in range(len(params))
+                                                     if i not in together]  # fmt: skip
+        for batch in batches:
+            try:
+                res = node.set_parameters_atomically([params[i] for i in batch])
+            except ParameterNotDeclaredException as exc:
+                res = reject(str(exc))
+            for i in batch:
+                results[i] = SetParametersResult(successful=res.successful, reason=res.reason)
+        response.results = results
+        return response
 
 
 def reject(reason: str) -> SetParametersResult:

@@ -12,23 +12,41 @@ Setpoint injection: ``r = setpoint + x``, ``u = u_c``. Actuator injection: ``r =
 realtime mode the excitation is held between its samples: ``y`` stamped ``t`` is answered with
 the excitation sample of the latest stamp ``≤ t`` received (the excitation node publishes
 ahead), or the last one used if none has arrived (0 before the first).
+
+**Runtime law switch** (:class:`LawSwitch`): ``type`` and every ``rst.*``, ``pid.*``, ``dmc.*``
+parameter may be set while the node runs. The parameters of one ``SetParameters`` call (the
+node's own parameter service, :class:`clid_ros.nodes.common.GroupedParameterService`) or of one
+``SetParametersAtomically`` call form one law, validated as a whole in the call: the complete
+controller is built by the scenario's builder (``core.scenarios.build``, ``make_controller``)
+and its description must pass ``parse_description``; a refused law changes nothing (no
+parameter set) and its one-line reason is the call's result and a log line. An accepted law is
+switched in at the next sample boundary, before the next measurement is answered, bumplessly
+(``ControllerStep.switch``: its state initialised from the past ``y``, ``r``, ``u``), and the
+latched description is re-published with ``switch_stamp`` (the stamp of that measurement, ns)
+and ``switch_index`` (1, 2, …; the initial description has neither: index 0).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import threading
 from collections import deque
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from .. import wire
 from ..core.closedloop import ControllerStep
+from ..core.controllers import Controller
+from ..core.description import parse_description
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
-from ..settings import ControllerSettings, spec_of
+from ..settings import ControllerSettings, is_law_parameter, spec_of, specs
 from . import common as c
 
 CS = TypeVar("CS", bound=ControllerSettings)
@@ -50,7 +68,8 @@ def declare_controller(node: Node, cls: type[CS]) -> tuple[CS, Setup]:
 
 def controller_description(setup: Setup, setpoint: float) -> dict[str, Any]:
     """The latched ``clid/controller/description``: type, settings, exact or equivalent RST,
-    injection, sample time, scenario, setpoint, model orders."""
+    injection, sample time, scenario, setpoint, model orders (of ``setup.controller``, the law
+    in force)."""
     d = setup.controller.description()
     d.update({
         "injection": setup.injection,
@@ -60,6 +79,115 @@ def controller_description(setup: Setup, setpoint: float) -> dict[str, Any]:
         "model": setup.model,
     })  # fmt: skip
     return d
+
+
+def build_law(cs: ControllerSettings, setup: Setup) -> Controller:
+    """The complete controller of a law set at runtime (``cs.law_overrides()`` on the
+    scenario, by its builder), whose description the estimator can read; raises ClidError."""
+    new = cs.build_setup(cs.law_overrides()).controller
+    d = new.description()
+    d.update({"injection": setup.injection, "sample_time": setup.sample_time})
+    parse_description(json.dumps(d))
+    return new
+
+
+class LawSwitch:
+    """The runtime law switch of a node that runs a :class:`ControllerStep` (the controller
+    and loop nodes; module docstring). Owns the node's runtime settings: validates a change in
+    ``on_set`` (the law as a whole when law parameters are in it), applies it in ``post_set``
+    (``other(names)`` for the settings that are no law parameter, e.g. the setpoint) and holds
+    an accepted law until :meth:`at_boundary`. Thread-safe between the executor (parameters)
+    and a sampler thread (:meth:`at_boundary`); the per-sample cost is one attribute test."""
+
+    def __init__(self, node: Any, cs: ControllerSettings, setup: Setup, control: ControllerStep,
+                 other: Callable[[list[str]], None]) -> None:  # fmt: skip
+        self.node, self.cs, self.setup, self.control, self.other = node, cs, setup, control, other
+        self.index = 0  #: switches so far (0: the initial law)
+        self.stamp: int | None = None  #: stamp of the first measurement answered by the law
+        self.pending: Controller | None = None
+        self._candidate: Controller | None = None
+        self._lock = threading.Lock()
+        self.refused = 0
+        self._specs = {sp.name: sp for _, sp in specs(cs)}
+        node.add_pre_set_parameters_callback(self._log_wrong_types)
+        node.add_on_set_parameters_callback(self._check)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def _log_wrong_types(self, params: list[Parameter]) -> list[Parameter]:
+        """rclpy refuses a value of the wrong type before any ``on_set`` callback runs (and
+        says why in the result): the log line of that refusal (the list is not changed)."""
+        law = [p.name for p in params if is_law_parameter(p.name)]
+        for p in params:
+            sp = self._specs.get(p.name)
+            if sp is not None and law and p.type_ != c.parameter_type(sp):
+                self.refused += 1
+                self.node.get_logger().warning(
+                    f"controller law refused ({', '.join(law)}): {p.name} must be of type "
+                    f"{sp.type}, got {p.type_.name.lower()}; the law in force is kept"
+                )
+                break
+        return params
+
+    def _check(self, params: list[Parameter]) -> Any:
+        law = [p.name for p in params if is_law_parameter(p.name)]
+        self._candidate = None
+
+        def whole(candidate: Any) -> str | None:
+            if not law:
+                return None
+            try:
+                self._candidate = build_law(candidate, self.setup)
+            except (ClidError, ValueError, TypeError, ArithmeticError) as exc:
+                return f"controller law refused ({', '.join(law)}): {exc}"
+            return None
+
+        res = c.check_settings(self.cs, params, whole)
+        if law and not res.successful:
+            self.refused += 1
+            self.node.get_logger().warning(f"{res.reason}; the law in force is kept")
+        return res
+
+    def _apply(self, params: list[Parameter]) -> None:
+        names = c.apply_settings(self.cs, params)
+        if self._candidate is not None and any(is_law_parameter(n) for n in names):
+            self.node.get_logger().info(
+                f"new controller law {self._candidate.kind} accepted "
+                f"({', '.join(sorted(names))}): switched in at the next sample"
+            )
+            with self._lock:
+                self.pending, self._candidate = self._candidate, None
+        self.other([n for n in names if not is_law_parameter(n)])
+
+    def at_boundary(self, stamp: int) -> bool:
+        """Before the measurement ``stamp`` is answered: switch in the accepted law, if any
+        (True: the caller re-publishes the description)."""
+        if self.pending is None:
+            return False
+        with self._lock:
+            new, self.pending = self.pending, None
+        if new is None:
+            return False
+        try:
+            self.control.switch(new)
+        except ClidError as exc:  # the past is finite by construction: not expected
+            self.node.get_logger().error(f"controller law not switched in: {exc}")
+            return False
+        self.setup.controller = self.control.controller
+        self.index += 1
+        self.stamp = stamp
+        self.node.get_logger().info(
+            f"controller law switch {self.index}: {new.kind} from stamp {stamp} ns"
+        )
+        return True
+
+    def description(self, setpoint: float) -> dict[str, Any]:
+        """The latched description of the law in force (with ``switch_stamp`` and
+        ``switch_index`` after a switch)."""
+        d = controller_description(self.setup, setpoint)
+        if self.index:
+            d["switch_stamp"] = self.stamp
+            d["switch_index"] = self.index
+        return d
 
 
 class ExcitationInput:
@@ -103,7 +231,8 @@ class ExcitationInput:
 
 class ControllerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("controller", **kwargs)
+        super().__init__("controller", start_parameter_services=False, **kwargs)
+        self.param_service = c.GroupedParameterService(self, is_law_parameter)
         self.done = False
         # the setpoint's default is the scenario's: declared once the scenario is built
         cs, s = declare_controller(self, ControllerSettings)
@@ -111,8 +240,8 @@ class ControllerNode(Node):
         self.mode = cs.mode
         self.wait_for = cs.wait_for_subscribers
         self.setpoint = float(cs.setpoint)  # type: ignore[arg-type]
-        c.watch_settings(self, cs, self._apply_settings)
         self.loop = ControllerStep(s.controller, s.injection, self.setpoint)
+        self.law = LawSwitch(self, cs, s, self.loop, self._apply_settings)
         #: bytes on clid/y, clid/excitation that are no JointState: counted, logged, dropped
         self.decoder = c.LoopDecoder(c.LogLimiter(self.get_logger().warning))
         self.encoder = wire.JointStateEncoder(wire.U_CHANNELS)
@@ -140,7 +269,7 @@ class ControllerNode(Node):
             self.get_logger().info(f"setpoint changed to {self.setpoint}")
 
     def publish_description(self) -> None:
-        self.pub_desc.publish(c.json_msg(controller_description(self.setup, self.setpoint)))
+        self.pub_desc.publish(c.json_msg(self.law.description(self.setpoint)))
 
     # -- samples ------------------------------------------------------------------------------
     def on_y(self, data: bytes) -> None:
@@ -190,7 +319,10 @@ class ControllerNode(Node):
     def answer(self, stamp: int, plant: tuple[float, float, float], x: float) -> None:
         """The core's controller step (:class:`clid_ros.core.closedloop.ControllerStep`, as
         ``clid simulate`` runs it) on one measurement (``plant``: y, u_applied, held), published
-        on clid/u."""
+        on clid/u. A law accepted since the last answer is switched in first (and the
+        description re-published before this answer)."""
+        if self.law.at_boundary(stamp):
+            self.publish_description()
         a = self.loop.answer(plant[0], x)
         if self.loop.held:
             self.get_logger().warning(

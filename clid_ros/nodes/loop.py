@@ -25,6 +25,12 @@ only ``clid/excitation``. ``clid launch --loop-process single`` starts it instea
   kept the previous command that much longer, the simulated plant does not see wall time), in
   the status and the final log line, with the instant → answer latency.
 
+The controller law may be switched at runtime exactly as on the ``controller`` node (its
+:class:`clid_ros.nodes.controller.LawSwitch`: one ``SetParameters`` / ``SetParametersAtomically``
+call validated as a whole, the new law switched in bumplessly before the next measurement is
+answered — in the sampler thread in real time — and the description re-published with
+``switch_stamp`` and ``switch_index``).
+
 After the last sample the node stays up (as the controller node does; the plant node ends):
 its writers of ``clid/u`` and of the latched description must outlive their delivery.
 """
@@ -40,15 +46,19 @@ from std_msgs.msg import String
 
 from .. import wire
 from ..core.closedloop import ControllerStep
-from ..settings import LoopNodeSettings
+from ..settings import LoopNodeSettings, is_law_parameter
 from . import common as c
-from .controller import ExcitationInput, controller_description, declare_controller
+from .controller import ExcitationInput, LawSwitch, declare_controller
 from .plant import STATUS_EVERY, PlantNode
 
 
 class LoopNode(PlantNode):
     NODE_NAME = "loop"
     EXIT_WHEN_FINISHED = False  # as the controller node: clid/u and its description stay
+
+    def __init__(self, **kwargs: Any) -> None:
+        # the parameter services are the controller node's (a law set in one call together)
+        super().__init__(start_parameter_services=False, **kwargs)
 
     # -- the plant node's hooks -------------------------------------------------------------------
     def _declare(self) -> LoopNodeSettings:  # type: ignore[override]
@@ -60,7 +70,8 @@ class LoopNode(PlantNode):
         assert isinstance(cs, LoopNodeSettings)
         s = self.setup
         self.control = ControllerStep(s.controller, s.injection, float(cs.setpoint))  # type: ignore[arg-type]
-        c.watch_settings(self, cs, self._apply_settings)
+        self.param_service = c.GroupedParameterService(self, is_law_parameter)
+        self.law = LawSwitch(self, cs, s, self.control, self._apply_settings)
         self.x = ExcitationInput(self.mode == "realtime")
         self.u_encoder = wire.JointStateEncoder(wire.U_CHANNELS)
         self.described = False
@@ -87,9 +98,11 @@ class LoopNode(PlantNode):
             return False  # real time: an answer without its excitation sample is a wrong one
         if not self.described:
             self.described = True
-            desc = controller_description(self.setup, self.control.setpoint)
-            self.pub_desc.publish(c.json_msg(desc))
+            self.publish_description()
         return True
+
+    def publish_description(self) -> None:
+        self.pub_desc.publish(c.json_msg(self.law.description(self.control.setpoint)))
 
     def _start_lockstep(self) -> None:
         self.pump()
@@ -103,9 +116,13 @@ class LoopNode(PlantNode):
             self.get_logger().info(f"setpoint changed to {self.control.setpoint}")
 
     # -- one sample -------------------------------------------------------------------------------
-    def answer(self, x: float) -> tuple[tuple[float, ...], tuple[float, float, float]]:
-        """Measure ``y`` and answer it (:class:`ControllerStep`): the ``clid/u`` values and the
-        ``clid/y`` values (``y``, the input applied over the period that ended now, held)."""
+    def answer(self, x: float, stamp: int) -> tuple[tuple[float, ...], tuple[float, float, float]]:
+        """Measure ``y`` (stamped ``stamp``) and answer it (:class:`ControllerStep`; a law
+        accepted since the last answer is switched in first and the description re-published):
+        the ``clid/u`` values and the ``clid/y`` values (``y``, the input applied over the
+        period that ended now, held)."""
+        if self.law.at_boundary(stamp):
+            self.publish_description()
         y, applied, held = self.loop.measure()
         a = self.control.answer(y, x)
         if self.control.held:
@@ -136,7 +153,7 @@ class LoopNode(PlantNode):
             x = self.x.take(stamp)
             if x is None:
                 break
-            u_vals, y_vals = self.answer(x)
+            u_vals, y_vals = self.answer(x, stamp)
             self.publish(stamp, u_vals, y_vals)
             self.advance(u_vals[0])
             self.k += 1
@@ -153,7 +170,7 @@ class LoopNode(PlantNode):
         stamp = self.t0_ns + self.k * self.ts_ns
         if self.k > 0:
             self.advance(self._u_next)  # computed in this thread before this sample: never late
-        u_vals, y_vals = self.answer(self.x.at(stamp))
+        u_vals, y_vals = self.answer(self.x.at(stamp), stamp)
         done = time.time_ns()
         self._u_next = u_vals[0]
         if done > stamp + self.ts_ns:
