@@ -86,7 +86,8 @@ JSON = st.recursive(
                                                                 max_size=4),
     max_leaves=20,
 )  # fmt: skip
-FIELDS = st.sampled_from(["rst", "injection", "sample_time", "linear", "type"])
+FIELDS = st.sampled_from(["rst", "injection", "sample_time", "linear", "type", "switch_stamp",
+                          "switch_index"])  # fmt: skip
 RST_KEYS = st.sampled_from(["R", "S", "T"])
 
 
@@ -115,6 +116,30 @@ def test_a_field_replaced_by_any_json_is_checked(name: str, value: Any) -> None:
     assert desc.sample_time is not None and 1e-6 <= desc.sample_time <= 1e6
     assert desc.rst is not None and desc.rst.S[0] != 0.0
     assert isinstance(desc.linear, bool)
+    for got in (desc.switch_stamp, desc.switch_index):
+        assert got is None or (type(got) is int and 0 <= got < 2**63)
+
+
+@pytest.mark.parametrize(("fields", "stamp", "index"), [
+    ({}, None, 0),  # the initial law: neither field
+    ({"switch_stamp": None, "switch_index": 0}, None, 0),
+    ({"switch_stamp": 618 * 10**9, "switch_index": 1}, 618 * 10**9, 1),
+    ({"switch_stamp": 0, "switch_index": 2**63 - 1}, 0, 2**63 - 1),
+])  # fmt: skip
+def test_switch_fields_accepted(fields: dict[str, Any], stamp: int | None, index: int) -> None:
+    desc = parse_description(json.dumps({**GOOD_DESC, **fields}))
+    assert (desc.switch_stamp, desc.switch_index) == (stamp, index)
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("switch_stamp", -1), ("switch_stamp", 1.5), ("switch_stamp", 1e9), ("switch_stamp", True),
+    ("switch_stamp", "12"), ("switch_index", -3), ("switch_index", 2**63), ("switch_index", [1]),
+])  # fmt: skip
+def test_switch_fields_refused_with_one_line(name: str, value: Any) -> None:
+    with pytest.raises(DataError) as err:
+        parse_description(json.dumps({**GOOD_DESC, name: value}))
+    text = str(err.value)
+    assert "\n" not in text and text.startswith(f"controller description: {name} must be")
 
 
 @pytest.mark.property

@@ -27,6 +27,7 @@ from std_msgs.msg import String
 
 from clid_ros.core.closedloop import ControllerStep
 from clid_ros.core.controllers import RSTController, make_controller
+from clid_ros.core.description import parse_description
 from clid_ros.core.design import design_rst
 from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import build
@@ -165,7 +166,9 @@ def test_rst_law_switched_bumplessly_at_runtime_and_refused_laws_change_nothing(
     assert [d.get("switch_index", 0) for d in descs] == [0, 1, 2]
     assert "switch_stamp" not in descs[0]
     switches = {d["switch_stamp"]: d for d in descs[1:]}
-    assert all(isinstance(s, int) and s >= 0 for s in switches)
+    parsed = [parse_description(json.dumps(d)) for d in descs]  # as the estimator reads them
+    assert [(p.switch_stamp, p.switch_index) for p in parsed] == [
+        (None, 0), *((s, i) for i, s in enumerate(switches, start=1))]  # fmt: skip
     assert descs[1]["rst"] == {"R": law1.R, "S": law1.S, "T": law1.T}
     assert descs[2]["rst"] == {"R": law2.R, "S": law2.S, "T": law2.T}
     stamps = [c.stamp_to_ns(m.header.stamp) for m in msgs]

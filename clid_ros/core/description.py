@@ -13,7 +13,12 @@ line naming the field. Bounds (a description is a few hundred bytes):
 * ``sample_time`` finite, in [:data:`MIN_SAMPLE_TIME`, :data:`MAX_SAMPLE_TIME`] s;
 * ``injection`` ``setpoint`` or ``actuator``; ``linear`` a boolean;
 * ``rst``: an object with ``R``, ``S`` (and optionally ``T``), each a non-empty list of at most
-  :data:`MAX_COEFFICIENTS` finite numbers, ``s0 ≠ 0`` (:meth:`clid_ros.core.poly.RST.of`).
+  :data:`MAX_COEFFICIENTS` finite numbers, ``s0 ≠ 0`` (:meth:`clid_ros.core.poly.RST.of`);
+* ``switch_stamp`` (the stamp, ns, of the first measurement answered by a law switched in at
+  runtime) and ``switch_index`` (0 for the law the controller started with, +1 per switch):
+  each an integer in [0, 2⁶³) or null / absent (absent: the initial law, index 0).
+
+Other fields are kept in ``raw`` and not checked.
 
 No ROS import.
 """
@@ -55,6 +60,10 @@ class ControllerDescription:
     injection: str
     sample_time: float | None
     linear: bool
+    #: the stamp [ns] from which this law answers (None: the law the controller started with)
+    switch_stamp: int | None = None
+    #: 0 for the initial law, +1 per runtime switch
+    switch_index: int = 0
 
 
 def _number(value: Any) -> float | None:
@@ -121,6 +130,16 @@ def _sample_time(value: Any) -> float:
     return ts
 
 
+def _switch_field(desc: dict[str, Any], key: str) -> int | None:
+    value = desc.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**63:
+        raise DataError(f"controller description: {key} must be an integer in [0, 2^63) or "
+                        f"null, got {_short(value)}")  # fmt: skip
+    return value
+
+
 def parse_description(
     text: str | bytes, *, require: Sequence[str] = ("rst", "sample_time")
 ) -> ControllerDescription:
@@ -161,5 +180,8 @@ def parse_description(
                         f"{_short(linear)}")  # fmt: skip
     rst = _rst(desc["rst"]) if desc.get("rst") is not None else None
     ts = _sample_time(desc["sample_time"]) if desc.get("sample_time") is not None else None
+    stamp = _switch_field(desc, "switch_stamp")
+    index = _switch_field(desc, "switch_index")
     return ControllerDescription(raw=desc, rst=rst, injection=str(injection), sample_time=ts,
-                                 linear=linear)  # fmt: skip
+                                 linear=linear, switch_stamp=stamp,
+                                 switch_index=0 if index is None else index)  # fmt: skip
