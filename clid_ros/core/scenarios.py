@@ -198,9 +198,8 @@ def _controller(c: dict[str, Any], B: np.ndarray, A: np.ndarray, ts: float) -> C
     if kind == "dmc" and "step_response" in c:  # a given model replaces the plant's
         for key in ("B", "A", "model_horizon"):
             c.pop(key, None)
-    if kind == "pid" and any(k in c for k in ("kp", "ki", "kd")) and "tuning" in c:
-        # given gains replace the scenario's tuning rule (its gains are the rule's otherwise)
-        for key in ("tuning", "lam", "time_constants", "delay"):
+    if kind == "pid" and "tuning" in c and any(k in c for k in ("kp", "ki", "kd", "ti", "td")):
+        for key in ("tuning", "lam", "time_constants", "delay"):  # given gains replace the tuning
             c.pop(key, None)
     if kind == "dmc" and "step_response" not in c:
         c.setdefault("B", B.tolist())
