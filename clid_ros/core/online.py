@@ -66,8 +66,11 @@ from .estimators import Estimator, EstimatorConfig, Trajectory
 from .late import LateAnswers
 from .persistence import excitation_order
 from .poly import RST
+from .switches import StampWindow
 from .validation import Thresholds, ValidationResult, validate
 
+#: every stamp
+UNBOUNDED = StampWindow()
 #: samples kept for validation by default
 DEFAULT_HISTORY = 200_000
 
@@ -150,6 +153,10 @@ class OnlineSettings:
     sources: Mapping[str, tuple[str, ...]] | None = None
     #: ``none`` or ``first``: identify on deviations from the first sample (:class:`OperatingPoint`)
     operating_point: str = "none"
+    #: the stamps of the messages fed (:class:`~clid_ros.core.switches.StampWindow`: the samples
+    #: of one controller law); the others are dropped before the alignment and counted
+    #: (``outside_window``). Unbounded by default: every message.
+    window: StampWindow = UNBOUNDED
 
     def __post_init__(self) -> None:
         if self.operating_point not in OPERATING_POINTS:
@@ -329,6 +336,12 @@ class OnlineIdentifier:
                                      max_gap=settings.max_gap,
                                      sources=settings.sources)  # fmt: skip
         self.validate_every = settings.validate_every
+        #: samples after which the identifier finishes (0 = never): ``settings.samples``, or
+        #: what :meth:`limit` set
+        self.samples_limit = settings.samples
+        self._window = None if settings.window.unbounded else settings.window
+        #: messages dropped for a stamp outside ``settings.window``
+        self.outside_window = 0
         self.history = History(settings.history)
         #: the controller answers the plant held (it says so with each sample)
         self.late = LateAnswers()
@@ -370,6 +383,14 @@ class OnlineIdentifier:
         self.finished = False
         self.resets += 1
 
+    def limit(self, samples: int) -> None:
+        """Finish after ``samples`` samples (as ``settings.samples``; 0 = never): for a source
+        that knows how many samples the identification it feeds should take (``clid identify
+        --samples N``, the live estimator's ``samples``)."""
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+            raise ParameterError(f"samples must be an integer >= 0, got {samples!r}")
+        self.samples_limit = samples
+
     def halt(self, reason: str) -> None:
         """Stop feeding samples until :meth:`reset` (the owner found its input unusable, e.g.
         an inconsistent controller description); messages are still aligned and counted."""
@@ -410,7 +431,11 @@ class OnlineIdentifier:
 
     # -- one message at a time (live) ----------------------------------------------------------
     def add(self, kind: str, stamp_ns: int, values: Mapping[str, float]) -> None:
-        """One loop message (``kind`` one of ``settings.kinds``); feeds what became complete."""
+        """One loop message (``kind`` one of ``settings.kinds``); feeds what became complete.
+        A message stamped outside ``settings.window`` is dropped (``outside_window``)."""
+        if self._window is not None and not self._window.contains(stamp_ns):
+            self.outside_window += 1
+            return
         seen = self.aligner.rejections
         done = self.aligner.add(kind, stamp_ns, values)
         if self.aligner.rejections != seen:
@@ -488,8 +513,8 @@ class OnlineIdentifier:
 
     def _after_sample(self, stamp: int, n: int) -> bool:
         """The cadence after a sample; True when the identifier finished."""
-        s = self.settings
-        if s.samples and n >= s.samples:
+        limit = self.samples_limit
+        if limit and n >= limit:
             self.finished = True
             self.events.finished(stamp)
             return True
@@ -527,7 +552,11 @@ class OnlineIdentifier:
     # -- many at a time (offline) --------------------------------------------------------------
     def add_batch(self, batch: MessageBatch) -> None:
         """Many loop messages in arrival order (kind indices into ``settings.kinds``); what the
-        aligner rejects is reported once per counter, with ``kind = "batch"`` and no stamp."""
+        aligner rejects is reported once per counter, with ``kind = "batch"`` and no stamp;
+        messages stamped outside ``settings.window`` are dropped (``outside_window``)."""
+        if self._window is not None:
+            batch, out = self._window.select(batch)
+            self.outside_window += out
         seen = self.aligner.rejections
         block = self.aligner.add_batch(batch)
         if self.aligner.rejections != seen:
@@ -601,8 +630,8 @@ class OnlineIdentifier:
         miss = block.missing
         n_after = est.samples + pos + 1  # samples fed after each real sample
         end = n_in - 1
-        if s.samples:
-            over = np.flatnonzero(n_after >= s.samples)
+        if self.samples_limit:
+            over = np.flatnonzero(n_after >= self.samples_limit)
             if over.size:
                 end = int(over[0])
         cuts: list[int] = []

@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -58,6 +60,7 @@ from ..core.pidforms import pid_rst
 from ..core.poly import RST
 from ..core.sampling import ZohSampler
 from ..core.scenarios import scenario_spec
+from ..core.switches import StampWindow, switch_fields
 from ..core.validation import ValidationResult, validation_channels
 from ..runtime.background import BackgroundValidator
 from ..settings import EstimatorSettings, SettingError, estimator_config
@@ -79,6 +82,21 @@ SIGNAL_CHANNELS = {"y": ("y",), "u": ("u",), "r": ("r", "x")}
 SAMPLED_KIND = "s"
 #: s between two looks at the graph for the type of a signal's topic
 TYPE_POLL = 0.1
+#: raw loop messages kept (the last ones) for a controller switch whose description comes after
+#: the first samples of its law: they are replayed into the new identification
+REPLAY_MESSAGES = 8192
+
+
+@dataclass
+class _Run:
+    """One identification: of the controller law ``index`` (its description), fed the messages
+    stamped from ``stamp`` on (None: every message; the initial law)."""
+
+    ident: OnlineIdentifier
+    index: int
+    stamp: int | None
+    description: dict[str, Any] | None
+    t_start: float | None = None
 
 
 class _NodeEvents(Events):
@@ -86,6 +104,8 @@ class _NodeEvents(Events):
 
     def __init__(self, node: EstimatorNode) -> None:
         self.node = node
+        #: the identification these events are of (set once it exists)
+        self.run: _Run | None = None
 
     def rejected(self, what: str, kind: str, stamp_ns: int | None, total: int) -> None:
         self.node.warn(f"{what}:{kind}", f"{what.replace('_', ' ')} sample on {kind} at stamp "
@@ -110,16 +130,21 @@ class _NodeEvents(Events):
                        "skipped by the estimator (counted)")  # fmt: skip
 
     def estimate(self, stamp_ns: int, yhat: float, eps0: float, samples: int) -> None:
-        self.node.on_estimate(stamp_ns, yhat, eps0, samples)
+        assert self.run is not None
+        self.node.on_estimate(stamp_ns, yhat, eps0, samples, self.run)
 
     def validation_due(self, request: ValidationRequest) -> None:
         self.node.run_validation(request)
 
     def diverged(self, stamp_ns: int, reason: str) -> None:
-        self.node.fail(f"{reason}: stopped; call ~/reset")
+        if self.run is self.node.run:
+            self.node.fail(f"{reason}: stopped; call ~/reset")
+        else:  # the previous law's identification, not finished before the switch
+            self.node.get_logger().error(f"{reason} (identification of the previous law)")
 
     def finished(self, stamp_ns: int) -> None:
-        self.node.finish()
+        assert self.run is not None
+        self.node.finish(self.run)
 
 
 class EstimatorNode(Node):
@@ -132,7 +157,20 @@ class EstimatorNode(Node):
         self.exit_code = 0
         self._declare()
         self._init_signals()
-        self.ident: OnlineIdentifier | None = None
+        #: the identification of the newest controller law, and the previous law's while it
+        #: still gets the messages stamped before the switch (until the new one has a sample)
+        self.run: _Run | None = None
+        self.retiring: _Run | None = None
+        #: the last raw loop messages, for a switch whose description comes late
+        self.ring: deque[tuple[str, int, dict[str, float]]] = deque(maxlen=REPLAY_MESSAGES)
+        #: identifications left unfinished by a switch; results of an identification that had
+        #: taken samples of the next law (its description came after them); switch
+        #: descriptions older than the law in force (ignored); switches whose first samples
+        #: had left the replay ring
+        self.abandoned = 0
+        self.mixed_results = 0
+        self.stale_descriptions = 0
+        self.replay_short = 0
         self.ctrl_desc: dict[str, Any] | None = None
         self.injection: str | None = self.settings.injection or None
         self.error: str | None = None
@@ -251,6 +289,7 @@ class EstimatorNode(Node):
         self._type_timer = None
         self._grid_timer = None
         self._pending_start: tuple[RST, str, float] | None = None
+        self._pending_law: tuple[int, int | None] = (0, None)
         self.grid_lag = np.zeros(LATENCY_KEEP, dtype=np.int64)
         self.n_grid = 0
         #: the longest age of a stale signal's held value seen [ns]
@@ -360,7 +399,8 @@ class EstimatorNode(Node):
             self.create_subscription(cls, topic, self._signal_callback(topic), qos)
         if self._pending_start is not None:
             pending, self._pending_start = self._pending_start, None
-            self.start(*pending)
+            index, stamp = self._pending_law
+            self.start(*pending, index=index, stamp=stamp)
 
     def _r_at_measurement(self) -> tuple[str, ...]:
         """``("r",)`` when r is sampled as it was when the instant's y came in (``r_sample_point``
@@ -533,11 +573,30 @@ class EstimatorNode(Node):
         self.start(rst, self.settings.injection or "setpoint", self.settings.sample_time)
 
     def on_description(self, msg: String) -> None:
-        """A description is checked as a whole (:func:`parse_description`); a bad one is
-        logged (ERROR), counted (``bad_descriptions``) and ignored: the estimator goes on with
-        the last good one (or keeps waiting for one)."""
+        """A description is checked as a whole (:func:`parse_description`, and its switch
+        fields by :func:`~clid_ros.core.switches.switch_fields`); a bad one is logged (ERROR),
+        counted (``bad_descriptions``) and ignored: the estimator goes on with the last good one
+        (or keeps waiting for one).
+
+        A description with a higher ``switch_index`` than the law in force is a controller
+        switch: a new identification starts, fed only the messages stamped from its
+        ``switch_stamp`` on (those of the replay ring too, which came before the description);
+        the previous law's identification still gets the messages stamped before it until the
+        new one has fed a sample, and is abandoned then if it has not finished (logged,
+        counted). An older ``switch_index`` is ignored (a late copy, counted); the same index
+        with a changed ``rst`` restarts the estimator, as before switches existed."""
         try:
             parsed = parse_description(msg.data)
+            index, stamp = switch_fields(parsed.raw)
+            run = self.run
+            if run is not None and index == run.index and stamp != run.stamp:
+                raise DataError(f"controller description: switch_index {index} again with "
+                                f"another switch_stamp ({stamp}, was {run.stamp})")  # fmt: skip
+            if (run is not None and index > run.index and run.stamp is not None
+                    and stamp is not None and stamp <= run.stamp):  # fmt: skip
+                raise DataError(f"controller description: switch_stamp {stamp} of "
+                                f"switch_index {index} is not after the law in force's "
+                                f"({run.stamp})")  # fmt: skip
         except DataError as exc:
             self.bad_descriptions += 1
             self.description_error = str(exc)
@@ -557,21 +616,36 @@ class EstimatorNode(Node):
             self.fail(f"inconsistent settings: estimator sample_time {own.sample_time} s but the "
                       f"controller runs at {ts} s")  # fmt: skip
             return
+        if run is not None and index < run.index:
+            self.stale_descriptions += 1
+            self.get_logger().warning(
+                f"controller description of switch_index {index} after that of {run.index}: "
+                f"ignored (a late copy; {self.stale_descriptions} so far)"
+            )
+            return
         if not parsed.linear:
             self.get_logger().warning(
                 "the controller is constrained/saturating: its RST is only the unconstrained "
                 "equivalent, estimates are biased whenever the constraints are active"
             )
-        if self.ident is not None:
+        switch = run is not None and index > run.index
+        if self.ident is not None and not switch:
             if self.ctrl_desc is not None and desc.get("rst") == self.ctrl_desc.get("rst"):
                 return
             self.get_logger().warning("controller description changed: estimator restarted")
+        if switch:
+            self.get_logger().info(f"controller switch {index} at stamp {stamp} ns: a new "
+                                   "identification starts there")  # fmt: skip
         self.ctrl_desc = desc
-        self.start(rst, inj, ts)
+        self.start(rst, inj, ts, index=index, stamp=stamp, switch=switch)
 
-    def start(self, rst: RST, injection: str, sample_time: float) -> None:
+    def start(
+        self, rst: RST, injection: str, sample_time: float, *, index: int = 0,
+        stamp: int | None = None, switch: bool = False,
+    ) -> None:  # fmt: skip
         if self.mode is None:  # the signals' types are not known yet: once they are
             self._pending_start = (rst, injection, sample_time)
+            self._pending_law = (index, stamp)
             return
         self.injection = injection
         kinds: tuple[str, ...] = ("y", "u") if self.settings.y_source == "plant" else ("u",)
@@ -579,6 +653,7 @@ class EstimatorNode(Node):
         if self.specs is not None:
             kinds, sources = self._sources()
         previous = self.ident
+        events = _NodeEvents(self)
         try:
             self.config = self._config()  # with the forgetting factors as they are now
             settings = OnlineSettings(
@@ -586,26 +661,96 @@ class EstimatorNode(Node):
                 sample_time=sample_time, kinds=kinds, samples=self.settings.samples,
                 validate_every=self.settings.validate_every, history=self.settings.history,
                 max_gap=self.settings.max_gap_samples, sources=sources,
-                operating_point=self._operating_point(),
+                operating_point=self._operating_point(), window=StampWindow(stamp),
             )  # fmt: skip
-            self.ident = OnlineIdentifier(settings, self.events)
+            ident = OnlineIdentifier(settings, events)
         except ClidError as exc:
             self.fail(f"cannot build the estimator: {exc}")
             return
         if previous is not None:  # the node's lifetime counts go on across a restart
-            self.ident.resets = previous.resets
-            self.ident.bad_input_events = previous.bad_input_events
-        names = list(self.ident.estimator.parameter_names())
+            ident.resets = previous.resets
+            ident.bad_input_events = previous.bad_input_events
+        old = self.run
+        events.run = self.run = _Run(ident, index, stamp, self.ctrl_desc)
+        if switch and old is not None:
+            self._hand_over(old)
+        names = list(ident.estimator.parameter_names())
         self._enc_model = JointStateEncoder(names, with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))
         self.error = None
         self.get_logger().info(
             f"estimator {self.config.algorithm} na={self.config.na} nb={self.config.nb} "
             f"d={self.config.d} ({injection} injection, T = {sample_time} s)"
+            + (f", law {index} from stamp {stamp} ns" if stamp is not None else "")
         )
         pending, self.buffer = self.buffer, []
-        for kind, stamp, vals in pending:  # samples that came before the description
-            self.add(kind, stamp, vals)
+        for kind, st, vals in pending:  # samples that came before the description
+            self._route(kind, st, vals)
+        if switch and stamp is not None:
+            self._replay(stamp)
+        self.publish_status()
+
+    def _hand_over(self, old: _Run) -> None:
+        """A switch: the previous law's identification keeps the messages stamped before the
+        switch until the new one has fed a sample; one that already took samples of the new
+        law (the description came after them) cannot go on."""
+        run = self.run
+        assert run is not None and run.stamp is not None
+        if self.retiring is not None:  # a switch before the previous one's first sample
+            self._retire()
+        ident = old.ident
+        if ident.finished and ident.last_stamp >= run.stamp:
+            self.mixed_results += 1
+            self.get_logger().warning(
+                f"the result of law {old.index} (published) took samples up to stamp "
+                f"{ident.last_stamp} ns, after the switch at {run.stamp} ns: its description "
+                f"came late ({self.mixed_results} such results)"
+            )
+        self.retiring = old
+        if ident.samples and ident.last_stamp >= run.stamp:
+            self._retire()
+        if self.validator is not None:
+            self.validator.discard()  # a running validation may be of either law
+
+    def _retire(self) -> None:
+        """The previous law's identification gets no more messages: abandoned if unfinished."""
+        old, self.retiring = self.retiring, None
+        assert old is not None
+        ident = old.ident
+        if ident.finished or ident.error is not None:
+            return
+        self.abandoned += 1
+        assert self.run is not None
+        self.get_logger().warning(
+            f"identification of law {old.index} abandoned after {ident.samples} of "
+            f"{self.settings.samples or 'unlimited'} samples: the controller switched at stamp "
+            f"{self.run.stamp} ns ({self.abandoned} abandoned)"
+        )
+
+    def _replay(self, stamp: int) -> None:
+        """The kept raw messages stamped from ``stamp`` on, in arrival order, into the new
+        identification (they came before its description); short if the ring had dropped
+        messages of the new law already."""
+        ring = self.ring
+        if len(ring) == ring.maxlen and ring[0][1] > stamp:
+            self.replay_short += 1
+            self.get_logger().warning(
+                f"controller switch at stamp {stamp} ns: its description came after more than "
+                f"{REPLAY_MESSAGES} messages of the new law; the first ones are not identified "
+                f"({self.replay_short} such switches)"
+            )
+        for kind, st, vals in list(ring):
+            if st >= stamp:
+                self._route(kind, st, vals)
+
+    @property
+    def ident(self) -> OnlineIdentifier | None:
+        """The identification of the newest controller law (None before the first)."""
+        return self.run.ident if self.run is not None else None
+
+    @property
+    def switch_index(self) -> int | None:
+        return self.run.index if self.run is not None else None
 
     def _operating_point(self) -> str:
         """``auto``: deviations from the first sample on the user's topics (a loop that runs
@@ -646,24 +791,39 @@ class EstimatorNode(Node):
             self.add(kind, *got)
 
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
-        ident = self.ident
-        if ident is None:
+        self.ring.append((kind, stamp, vals))
+        self._route(kind, stamp, vals)
+
+    def _route(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
+        """One message to the identification of its law: the previous law's while it is fed
+        (stamp before the switch), else the newest one (which drops the messages stamped before
+        its switch, counted ``outside_window``)."""
+        run = self.run
+        if run is None:
             if len(self.buffer) < 2 * self.settings.history:
                 self.buffer.append((kind, stamp, vals))
             return
+        old = self.retiring
+        if old is not None and run.stamp is not None and stamp < run.stamp:
+            old.ident.add(kind, stamp, vals)
+            return
+        ident = run.ident
         ident.add(kind, stamp, vals)
+        if old is not None and ident.samples and self.retiring is old:
+            self._retire()
 
     # -- outputs ------------------------------------------------------------------------------
-    def on_estimate(self, stamp: int, yhat: float, eps0: float, n: int) -> None:
+    def on_estimate(self, stamp: int, yhat: float, eps0: float, n: int, run: _Run) -> None:
         """After every sample: θ̂ ± σ on clid/estimator/model, θ̂ on clid/estimator/theta, ŷ and
         ε⁰ on clid/estimator/prediction (every ``publish_every``) — serialised directly (≈15 µs
         for the three instead of ≈60)."""
         if self.t_start is None:
             self.t_start = time.monotonic()
+        if run.t_start is None:
+            run.t_start = time.monotonic() if run.index else self.t_start
         if n % self.settings.publish_every:
             return
-        assert self.ident is not None
-        est = self.ident.estimator
+        est = run.ident.estimator
         th = est.theta.tolist()
         self.pub_model.publish(self._enc_model.encode(stamp, th, est.std_devs().tolist()))
         self.pub_theta.publish(self._enc_theta.encode(th))
@@ -692,18 +852,29 @@ class EstimatorNode(Node):
         """Publish a finished background validation (timer)."""
         assert self.validator is not None
         done = self.validator.collect()
-        if done is None or self.ident is None or self.ident.finished:
+        if done is None or self.ident is None:
             return
         stamp, val, error = done
+        ident = self._owner(stamp)
+        if ident.finished:
+            return
         if error is not None:
             self.warn("validation", f"validation not possible yet: {error}")
             return
         assert val is not None
         self.publish_validation(val, stamp)
 
+    def _owner(self, stamp: int) -> OnlineIdentifier:
+        """The identification a sample stamped ``stamp`` went to."""
+        run, old = self.run, self.retiring
+        assert run is not None
+        if old is not None and run.stamp is not None and stamp < run.stamp:
+            return old.ident
+        return run.ident
+
     def publish_validation(self, val: ValidationResult, stamp: int) -> None:
         if self.ident is not None:
-            self.ident.record_validation(val)
+            self._owner(stamp).record_validation(val)
         names, vals = validation_channels(val)
         self.pub_val.publish(c.sample_msg(stamp, names, vals))
         self.publish_diagnostics()
@@ -728,15 +899,20 @@ class EstimatorNode(Node):
                 "arrival_p50_us": float(np.percentile(arr, 50)),
                 "arrival_p99_us": float(np.percentile(arr, 99)), "n": n}  # fmt: skip
 
-    def result(self) -> dict[str, Any]:
-        ident = self.ident
-        assert ident is not None
+    def result(self, run: _Run | None = None) -> dict[str, Any]:
+        """The result JSON of an identification (default: the newest law's), with the law it
+        ran under: ``switch_index`` (0: the initial law) and ``switch_stamp`` (None for it)."""
+        run = run if run is not None else self.run
+        assert run is not None
+        ident = run.ident
         extra = {
             "latency": self.latency_stats(),
             "alignment": ident.alignment(),
             "late_answers": ident.late.as_dict(),
             "resets": ident.resets,
-            "controller_description": self.ctrl_desc,
+            "controller_description": run.description,
+            "switch_index": run.index,
+            "switch_stamp": run.stamp,
             "live": True,
             **self.signal_info(),
         }
@@ -745,22 +921,25 @@ class EstimatorNode(Node):
         return result_dict(ident.estimator, ident.last_validation,
                            injection=self.injection or "setpoint", extra=extra)  # fmt: skip
 
-    def finish(self) -> None:
+    def finish(self, run: _Run) -> None:
         """``samples`` samples done: the final validation (here, not in the worker), the result."""
-        ident = self.ident
-        assert ident is not None
+        ident = run.ident
         try:
             val = ident.validate_final()
         except ClidError as exc:
             self.get_logger().warning(f"validation not possible yet: {exc}")
         else:
-            self.publish_validation(val, ident.last_stamp)
-        res = self.result()
-        if self.t_start is not None:
-            res["wall_time_s"] = time.monotonic() - self.t_start
+            ident.record_validation(val)
+            names, vals = validation_channels(val)
+            self.pub_val.publish(c.sample_msg(ident.last_stamp, names, vals))
+            self.publish_diagnostics()
+        res = self.result(run)
+        if run.t_start is not None:
+            res["wall_time_s"] = time.monotonic() - run.t_start
         self.pub_result.publish(c.json_msg(res))
         self.publish_status()
-        self.get_logger().info(f"final estimate after {ident.samples} samples: "
+        law = f" of law {run.index}" if run.index else ""
+        self.get_logger().info(f"final estimate{law} after {ident.samples} samples: "
                                f"theta = {res['theta']}")  # fmt: skip
 
     @property
@@ -837,6 +1016,11 @@ class EstimatorNode(Node):
         else:
             kv += [("resets", 0), ("bad_input_events", 0)]
         kv += [("bad_messages", self.bad_messages), ("bad_descriptions", self.bad_descriptions)]
+        kv += [("switch_index", self.switch_index if self.run is not None else "none"),
+               ("abandoned_identifications", self.abandoned),
+               ("stale_descriptions", self.stale_descriptions),
+               ("mixed_law_results", self.mixed_results), ("replay_short", self.replay_short),
+               ("outside_window", ident.outside_window if ident is not None else 0)]  # fmt: skip
         kv += [("time_base", self.mode or "unknown"), *self.stale_counts().items()]
         kv += [(f"{k}_signal", v) for k, v in self.settings.signal_specs().items()]
         self.warn.flush()
@@ -859,6 +1043,9 @@ class EstimatorNode(Node):
             "sample": n, "samples": self.settings.samples, "rate": rate, "error": self.error,
             "time_base": self.mode, "signals": self.settings.signal_specs(),
             **self.stale_counts(),
+            "switch_index": self.switch_index,
+            "switch_stamp": self.run.stamp if self.run is not None else None,
+            "abandoned": self.abandoned,
         }))  # fmt: skip
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
