@@ -50,6 +50,17 @@ def positive_int(text: str) -> int:
     return val
 
 
+def non_negative_int(text: str) -> int:
+    """An integer >= 0 (argparse type: a one-line usage error)."""
+    try:
+        val = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if val < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {val}")
+    return val
+
+
 def parse_poly(text: str, name: str) -> list[float]:
     """``"0.8659,-1.2763,0.5204"`` → floats; the error names the flag."""
     try:
@@ -202,13 +213,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # -- identify ------------------------------------------------------------------------------------
 
 
-def open_source(path: str) -> Any:
+def open_source(path: str, segment: int | None = None, samples: int = 0) -> Any:
     """A CSV file or an MCAP recording as a loop-data source, read block by block on each pass
-    (:class:`~clid_ros.io.csvio.CsvSource`, :class:`~clid_ros.bag.loopdata.LoopRecording`)."""
+    (:class:`~clid_ros.io.csvio.CsvSource`, :class:`~clid_ros.bag.loopdata.LoopRecording`);
+    ``segment``/``samples``: a recording's controller law and the samples to identify of it
+    (``clid identify --segment K --samples N``)."""
     if path.lower().endswith(".mcap"):
         from .bag.loopdata import LoopRecording
 
-        return LoopRecording(Path(path))
+        return LoopRecording(Path(path), segment=segment, samples=samples)
+    if segment or samples:
+        raise CliError(f"{path}: --segment and --samples are for MCAP recordings")
     from .io.csvio import CsvSource
 
     return CsvSource(path)
@@ -220,7 +235,8 @@ def prepare_input(
     """The source, the predictor's controller, the injection point and the default orders for
     ``clid identify`` / ``clid report`` (flags override the recording, which overrides the
     scenario)."""
-    src = open_source(args.file)
+    segment = getattr(args, "segment", None)  # clid identify's (not clid report's)
+    src = open_source(args.file, segment, args.samples if segment is not None else 0)
     injection = args.injection or src.injection
     if injection == "actuator" and not src.has_actuator_excitation:
         raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")
@@ -253,6 +269,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     )
 
     src, rst, injection, defaults = prepare_input(args)
+    if args.sweep and args.samples:
+        raise CliError("--samples is not for --sweep (it identifies every sample of the law)")
     if args.sweep:
         data, meta = src.load()
         warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
@@ -275,6 +293,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     res["source"] = str(args.file)
     if meta:
         res["recording"] = {k: v for k, v in meta.items() if k != "model"}
+        if "switch_index" in meta:  # the controller law identified (--segment)
+            res["switch_index"], res["switch_stamp"] = meta["switch_index"], meta["switch_stamp"]
     if args.json:
         warning = excitation_warning(res)
         if warning:
@@ -482,6 +502,12 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
         default=None,
         help="processes for --sweep (default: the number of cores)",
     )
+    p.add_argument("--segment", type=non_negative_int, default=0, metavar="K",
+                   help="MCAP: identify the samples of controller law K (its switch_index, see "
+                   "clid info) with its controller (default 0: the first law)")  # fmt: skip
+    p.add_argument("--samples", type=non_negative_int, default=0, metavar="N",
+                   help="MCAP: stop after N samples of the law, as the live estimator's "
+                   "samples parameter (default 0: all)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--compact", action="store_true", help="JSON on one line")
     handlers["identify"] = cmd_identify

@@ -88,6 +88,8 @@ def info_dict(path: str, *, progress: bool = False) -> dict[str, Any]:
         "alignment": meta["alignment"],
         "late_answers": meta["late_answers"],
         "live_result": meta.get("live_result"),
+        "switches": meta["laws"],
+        "switch_problems": meta["law_problems"],
     }
     return out
 
@@ -126,6 +128,21 @@ def format_info(d: dict[str, Any]) -> str:
             lr = loop["live_result"]
             lines.append(f"live estimate ({lr['algorithm']}, {lr['samples']} samples): "
                          f"{[round(x, 6) for x in lr['theta']]}")  # fmt: skip
+        switches = loop.get("switches") or []
+        if len(switches) > 1:
+            lines.append(f"controller switches: {len(switches) - 1} "
+                         "(clid identify --segment K: the samples of law K)")  # fmt: skip
+            for law in switches:
+                start = "start" if law["switch_stamp"] is None else f"{law['switch_stamp']} ns"
+                lines.append(f"  law {law['switch_index']:<3} from {start:<24} {law['type']!s:<6} "
+                             f"y {law['y_messages']:>8}  u {law['u_messages']:>8}  "
+                             f"samples {law['samples']:>8}")  # fmt: skip
+                lr = law.get("live_result")
+                if lr:
+                    lines.append(f"          live estimate ({lr['samples']} samples): "
+                                 f"{[round(x, 6) for x in lr['theta']]}")  # fmt: skip
+        for problem in loop.get("switch_problems") or []:
+            lines.append(f"WARNING: {problem}")
     elif d.get("loop_error"):
         lines.append(f"loop data: none ({d['loop_error']})")
     return "\n".join(lines)

@@ -7,6 +7,15 @@ them to the same :class:`~clid_ros.core.online.OnlineIdentifier` the live estima
 so the estimate of a recording is the live one by construction, and memory does not grow with
 the file. :func:`load_recording` pairs the whole recording into :class:`LoopData` arrays (for the
 reports, sweeps and tests) with the same aligner.
+
+**Controller switches.** The recorder keeps every description the controller publishes; each
+carries its ``switch_index`` and ``switch_stamp`` (:mod:`clid_ros.core.switches`).
+:func:`read_laws` lists the laws of a recording; ``LoopRecording(path, segment=K)`` takes law
+``K``'s description as its head and feeds only the messages stamped in law ``K``'s window
+(``switch_stamp(K) <= t < switch_stamp(K + 1)``), the window the live estimator fed its
+identification of law ``K`` (``samples=N`` finishes after ``N`` samples, as its ``samples``
+parameter): the offline estimate of a law is its live one. A recording with one description is
+read as before (no extra pass: the summary's statistics say so).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from ..core.alignment import CHANNELS, AlignedBlock, MessageBatch, SampleAligner
 from ..core.description import parse_description
 from ..core.errors import DataError
 from ..core.poly import RST
+from ..core.switches import Law, StampWindow, law_windows, order_laws, switch_fields
 from ..wire import (
     JOINT_STATE,
     STRING,
@@ -40,6 +50,7 @@ from ..wire import (
 )
 from .errors import BagError
 from .fastcdr import ChannelColumns, decode_chunk
+from .integrity import read_summary
 from .reader import ChunkMessages, RawMessage, ReadReport, check_mcap, iter_chunks, iter_raw
 
 if TYPE_CHECKING:  # the loop simulation (and scipy) only where arrays are wanted
@@ -136,6 +147,52 @@ def read_head(path: Path) -> RecordingHead:
     return RecordingHead(description=desc, sample_time=ts)
 
 
+def description_count(path: Path) -> int | None:
+    """Messages on the description topic by the summary's statistics (None: the file has no
+    readable summary, or no statistics)."""
+    with open(path, "rb") as fh:
+        summary, _ = read_summary(fh, path.stat().st_size)
+    if summary is None or summary.statistics is None:
+        return None
+    ids = [cid for cid, ch in summary.channels.items() if ch.topic == DESCRIPTION]
+    counts = summary.statistics.channel_message_counts
+    return sum(int(counts.get(cid, 0)) for cid in ids)
+
+
+def read_laws(path: Path) -> tuple[list[Law], list[str]]:
+    """The controller laws of a recording (one pass over its description messages), sorted by
+    ``switch_index``, and the problems met (a description whose switch fields are unusable is
+    left out, and named; see :func:`~clid_ros.core.switches.order_laws`)."""
+    found: list[Law] = []
+    problems: list[str] = []
+    for topic, type_name, _, _, data in iter_raw(path, topics={DESCRIPTION}):
+        _check_type(topic, type_name, STRING)
+        try:
+            raw = parse_description(decode_string(data), require=()).raw
+            index, stamp = switch_fields(raw)
+        except (DataError, WireError) as exc:
+            problems.append(f"{path}: {exc}: left out")
+            continue
+        found.append(Law(index, stamp, raw))
+    laws, more = order_laws(found, str(path))
+    return laws, problems + more
+
+
+def recording_laws(path: Path, head: RecordingHead) -> tuple[list[Law], list[str]]:
+    """:func:`read_laws`, without the pass when the summary counts at most one description
+    (the head's, as law 0)."""
+    count = description_count(path)
+    if count is not None and count <= 1:
+        if head.description is None:
+            return [], []
+        try:
+            index, stamp = switch_fields(head.description)
+        except DataError as exc:
+            return [], [f"{path}: {exc}: left out"]
+        return [Law(index, stamp, head.description)], []
+    return read_laws(path)
+
+
 class _BatchBuilder:
     """Loop messages → :class:`MessageBatch`, each message's channels over
     :data:`~clid_ros.core.alignment.CHANNELS` (the value of a repeated name is its last one; a
@@ -203,9 +260,21 @@ class LoopRecording:
     path: Path
     progress: Callable[[int, int], None] | None = None
     batch_messages: int = BATCH_MESSAGES
+    #: the controller law whose samples are read (its ``switch_index``; None: every sample, with
+    #: the first description as the head)
+    segment: int | None = None
+    #: with ``segment``: the identification finishes after this many samples (0 = all)
+    samples: int = 0
     head: RecordingHead = field(init=False)
     report: ReadReport = field(init=False)
     live_result: dict[str, Any] | None = field(init=False, default=None)
+    #: the last live result of each law (by its ``switch_index``; 0 for a result without one)
+    live_results: dict[int, dict[str, Any]] = field(init=False, default_factory=dict)
+    #: the law read (``segment``), its window, and every law of the recording
+    law: Law | None = field(init=False, default=None)
+    window: StampWindow = field(init=False, default_factory=StampWindow)
+    laws: list[Law] = field(init=False, default_factory=list)
+    law_problems: list[str] = field(init=False, default_factory=list)
     #: the alignment counters of the last :meth:`feed`
     alignment: dict[str, int] = field(init=False, default_factory=dict)
     kinds = KINDS
@@ -214,6 +283,31 @@ class LoopRecording:
         self.path = check_mcap(self.path)
         self.head = read_head(self.path)
         self.report = ReadReport(path=self.path, size=0)
+        if isinstance(self.samples, bool) or not isinstance(self.samples, int) or self.samples < 0:
+            raise BagError(f"samples must be an integer >= 0, got {self.samples!r}")
+        if self.segment is not None:
+            self._select_law(self.segment)
+
+    def _select_law(self, k: int) -> None:
+        """Law ``k``'s description as the head, its window for the messages."""
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise BagError(f"segment must be a switch_index >= 0, got {k!r}")
+        self.laws, self.law_problems = recording_laws(self.path, self.head)
+        if not self.laws and k == 0:  # no usable description: the whole file, as before
+            return
+        found = [i for i, law in enumerate(self.laws) if law.index == k]
+        if not found:
+            have = ", ".join(str(law.index) for law in self.laws) or "none"
+            raise BagError(f"{self.path}: no controller law with switch_index {k} in the "
+                           f"recording (laws: {have})")  # fmt: skip
+        i = found[0]
+        self.law = self.laws[i]
+        self.window = law_windows(self.laws)[i]
+        desc = self.law.description
+        ts = self.head.sample_time
+        if desc.get("sample_time") is not None:
+            ts = float(desc["sample_time"])  # checked by parse_description
+        self.head = RecordingHead(description=desc, sample_time=ts)
 
     @property
     def sample_time(self) -> float:
@@ -240,7 +334,10 @@ class LoopRecording:
         return {"scenario": desc.get("scenario"), "model": desc.get("model") or None}
 
     def feed(self, ident: Any) -> None:
-        """One pass: every batch into ``ident`` (an OnlineIdentifier), then :meth:`check`."""
+        """One pass: every batch into ``ident`` (an OnlineIdentifier, finishing after
+        :attr:`samples` samples when given), then :meth:`check`."""
+        if self.samples:
+            ident.limit(self.samples)
         for batch in self.batches():
             ident.add_batch(batch)
         self.alignment = ident.alignment()
@@ -259,11 +356,24 @@ class LoopRecording:
         return SampleAligner(KINDS, round(self.sample_time * 1e9))
 
     def batches(self) -> Iterator[MessageBatch]:
-        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``), in batches of
-        :attr:`batch_messages`; the JointState messages of consecutive chunks decoded at once
+        """The loop messages in file order (kind 0: ``/clid/y``, 1: ``/clid/u``) stamped in
+        :attr:`window` (every message without ``segment``), in batches of at most
+        :attr:`batch_messages`."""
+        window = self.window
+        for batch in self._all_batches():
+            if not window.unbounded:
+                batch = window.select(batch)[0]
+                if not len(batch):
+                    continue
+            yield batch
+
+    def _all_batches(self) -> Iterator[MessageBatch]:
+        """The loop messages in file order, in batches of :attr:`batch_messages`; the
+        JointState messages of consecutive chunks decoded at once
         (:func:`~clid_ros.bag.fastcdr.decode_chunk`, at least :data:`DECODE_MESSAGES` a call)."""
         self.report = ReadReport(path=self.path, size=0)
         self.live_result = None
+        self.live_results = {}
         decoder = JointStateDecoder()
         columns = ChannelColumns()
         pending: list[tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]] = []
@@ -323,6 +433,9 @@ class LoopRecording:
         except (ValueError, WireError):
             live = None
         self.live_result = live if isinstance(live, dict) else None
+        if self.live_result is not None:
+            index = self.live_result.get("switch_index")
+            self.live_results[index if isinstance(index, int) else 0] = self.live_result
 
     def _loop_rows(
         self, cm: ChunkMessages
@@ -390,9 +503,13 @@ class LoopRecording:
         if desc and desc.get("model"):
             meta["model"] = desc["model"]
         live = self.live_result
+        if self.law is not None:
+            meta["switch_index"] = self.law.index
+            meta["switch_stamp"] = self.law.stamp
+            meta["window"] = self.window.as_dict()
+            live = self.live_results.get(self.law.index)
         if live is not None:
-            meta["live_result"] = {"algorithm": live.get("algorithm"), "theta": live.get("theta"),
-                                   "samples": live.get("samples")}  # fmt: skip
+            meta["live_result"] = _live_summary(live)
         return meta
 
 
@@ -443,17 +560,48 @@ def scan_recording(
     """``(rows, metadata)`` of a recording's loop without keeping it: ``rows`` is what
     :func:`load_recording` would give (paired samples plus gap rows); ``metadata["late_answers"]``
     counts the samples at which the plant held its input (its ``held`` flags, as the estimator
-    counts them)."""
+    counts them); ``metadata["laws"]`` lists the controller laws (:func:`read_laws`) with the
+    ``y`` and ``u`` messages and the paired samples stamped in each one's window."""
     from ..core.alignment import HELD
     from ..core.late import LateAnswers
 
     rec = LoopRecording(Path(path), progress=progress)
+    laws, problems = recording_laws(rec.path, rec.head)
+    bounds = np.asarray([law.stamp for law in laws[1:]], dtype=np.int64)
+    n_laws = max(len(laws), 1)
+    y_msgs = np.zeros(n_laws, dtype=np.int64)
+    u_msgs = np.zeros(n_laws, dtype=np.int64)
+    paired = np.zeros(n_laws, dtype=np.int64)
+
+    def of_law(stamps: NDArray[np.int64]) -> NDArray[np.int64]:
+        return np.searchsorted(bounds, stamps, side="right")
+
     aligner = rec.aligner()
     late = LateAnswers()
     for batch in rec.batches():
-        late.add(aligner.add_batch(batch).values[:, HELD])
+        block = aligner.add_batch(batch)
+        late.add(block.values[:, HELD])
+        ids = of_law(batch.stamps)
+        y_msgs += np.bincount(ids[batch.kinds == 0], minlength=n_laws)
+        u_msgs += np.bincount(ids[batch.kinds == 1], minlength=n_laws)
+        paired += np.bincount(of_law(block.stamps), minlength=n_laws)
     cnt = aligner.counters
     rec.check(cnt.samples)
     meta = rec.meta(cnt.as_dict())
     meta["late_answers"] = late.as_dict()
+    meta["laws"] = [
+        {"switch_index": law.index, "switch_stamp": law.stamp, "type": law.type,
+         "rst": law.description.get("rst"), "y_messages": int(y_msgs[i]),
+         "u_messages": int(u_msgs[i]), "samples": int(paired[i]),
+         "live_result": _live_summary(rec.live_results.get(law.index))}
+        for i, law in enumerate(laws)
+    ]  # fmt: skip
+    meta["law_problems"] = problems or None
     return cnt.samples + cnt.gap_samples, meta
+
+
+def _live_summary(live: dict[str, Any] | None) -> dict[str, Any] | None:
+    if live is None:
+        return None
+    return {"algorithm": live.get("algorithm"), "theta": live.get("theta"),
+            "samples": live.get("samples")}  # fmt: skip

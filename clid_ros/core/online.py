@@ -40,6 +40,7 @@ happens is reported to an :class:`Events` object (the node logs and publishes; o
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -704,3 +705,109 @@ class TrajectoryRecorder(Events):
         thetas = [p[2] for p in parts if p[2] is not None]
         theta = np.concatenate(thetas) if thetas else np.zeros((0, 0))
         return Trajectory(theta=theta, yhat=yhat, eps0=eps0, consumed=int(yhat.size))
+
+
+#: raw loop messages a :class:`LawRouter` keeps (the last ones) for a controller switch whose
+#: description comes after the first samples of its law
+REPLAY_MESSAGES = 8192
+
+
+@dataclass
+class LawRun:
+    """The identification of one controller law: its ``switch_index``, the ``switch_stamp`` from
+    which it is fed (None: every message; the initial law) and the law's description."""
+
+    ident: OnlineIdentifier
+    index: int = 0
+    stamp: int | None = None
+    description: dict[str, Any] | None = None
+    #: when its first estimate came (the owner's clock)
+    t_start: float | None = None
+
+
+class LawRouter:
+    """Loop messages to the identification of the controller law that answered them
+    (:mod:`clid_ros.core.switches`: law ``k`` answered the stamps ``switch_stamp(k) <= t <
+    switch_stamp(k + 1)``).
+
+    DDS orders nothing across topics: a switch's description may come before its first samples
+    (a stamp in the future) or after some of them. So the router keeps the last ``capacity``
+    raw messages and, at a :meth:`switch`, replays those stamped from the switch on into the new
+    identification (whose window drops the older ones); the previous law's identification keeps
+    the messages stamped before the switch until the new one has fed a sample, and is then
+    abandoned if it has not finished. One that had already taken samples of the new law (the
+    description came after them) cannot go on: abandoned at once, or, if it had finished,
+    counted in ``mixed_results``. ``notify(what, old, new)`` hears of it: ``abandoned``,
+    ``mixed``, ``short`` (the ring had already dropped messages of the new law)."""
+
+    def __init__(
+        self,
+        capacity: int = REPLAY_MESSAGES,
+        notify: Any = None,
+    ) -> None:
+        self.ring: deque[tuple[str, int, Mapping[str, float]]] = deque(maxlen=capacity)
+        self.current: LawRun | None = None
+        self.previous: LawRun | None = None
+        self.notify = notify if notify is not None else (lambda what, old, new: None)
+        self.abandoned = 0
+        self.mixed_results = 0
+        self.replay_short = 0
+
+    def add(self, kind: str, stamp: int, values: Mapping[str, float]) -> None:
+        """One raw message: kept in the ring, routed (dropped while there is no identification:
+        the owner buffers what comes before the first description)."""
+        self.ring.append((kind, stamp, values))
+        self.route(kind, stamp, values)
+
+    def route(self, kind: str, stamp: int, values: Mapping[str, float]) -> None:
+        run = self.current
+        if run is None:
+            return
+        old = self.previous
+        if old is not None and run.stamp is not None and stamp < run.stamp:
+            old.ident.add(kind, stamp, values)
+            return
+        run.ident.add(kind, stamp, values)
+        if old is not None and self.previous is old and run.ident.samples:
+            self.retire()
+
+    def owner(self, stamp: int) -> LawRun | None:
+        """The identification a sample stamped ``stamp`` went to."""
+        run, old = self.current, self.previous
+        if old is not None and run is not None and run.stamp is not None and stamp < run.stamp:
+            return old
+        return run
+
+    def start(self, run: LawRun) -> None:
+        """The first identification, or a restart of the law in force (no hand-over)."""
+        self.current = run
+
+    def switch(self, run: LawRun) -> None:
+        """A new law from ``run.stamp`` on: the hand-over, then the replay of the ring."""
+        assert run.stamp is not None, "a switch has its switch_stamp"
+        old, self.current = self.current, run
+        if self.previous is not None:  # a switch before the previous one's first sample
+            self.retire()
+        if old is not None:
+            ident = old.ident
+            if ident.finished and ident.last_stamp >= run.stamp:
+                self.mixed_results += 1
+                self.notify("mixed", old, run)
+            self.previous = old
+            if ident.samples and ident.last_stamp >= run.stamp:
+                self.retire()
+        ring = self.ring
+        if len(ring) == ring.maxlen and ring[0][1] > run.stamp:
+            self.replay_short += 1
+            self.notify("short", None, run)
+        for kind, stamp, values in list(ring):
+            if stamp >= run.stamp:
+                self.route(kind, stamp, values)
+
+    def retire(self) -> None:
+        """The previous law's identification gets no more messages: abandoned if unfinished."""
+        old, self.previous = self.previous, None
+        if old is None or old.ident.finished or old.ident.error is not None:
+            return
+        self.abandoned += 1
+        self.notify("abandoned", old, self.current)

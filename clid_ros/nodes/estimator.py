@@ -36,8 +36,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -54,7 +52,15 @@ from ..core.errors import ClidError, DataError
 from ..core.estimators import Estimator, EstimatorConfig
 from ..core.identification import result_dict
 from ..core.late import late_answer_warning
-from ..core.online import Events, OnlineIdentifier, OnlineSettings, ValidationRequest
+from ..core.online import (
+    REPLAY_MESSAGES,
+    Events,
+    LawRouter,
+    LawRun,
+    OnlineIdentifier,
+    OnlineSettings,
+    ValidationRequest,
+)
 from ..core.pidforms import GAINS as PID_GAINS
 from ..core.pidforms import pid_rst
 from ..core.poly import RST
@@ -82,21 +88,6 @@ SIGNAL_CHANNELS = {"y": ("y",), "u": ("u",), "r": ("r", "x")}
 SAMPLED_KIND = "s"
 #: s between two looks at the graph for the type of a signal's topic
 TYPE_POLL = 0.1
-#: raw loop messages kept (the last ones) for a controller switch whose description comes after
-#: the first samples of its law: they are replayed into the new identification
-REPLAY_MESSAGES = 8192
-
-
-@dataclass
-class _Run:
-    """One identification: of the controller law ``index`` (its description), fed the messages
-    stamped from ``stamp`` on (None: every message; the initial law)."""
-
-    ident: OnlineIdentifier
-    index: int
-    stamp: int | None
-    description: dict[str, Any] | None
-    t_start: float | None = None
 
 
 class _NodeEvents(Events):
@@ -105,7 +96,7 @@ class _NodeEvents(Events):
     def __init__(self, node: EstimatorNode) -> None:
         self.node = node
         #: the identification these events are of (set once it exists)
-        self.run: _Run | None = None
+        self.run: LawRun | None = None
 
     def rejected(self, what: str, kind: str, stamp_ns: int | None, total: int) -> None:
         self.node.warn(f"{what}:{kind}", f"{what.replace('_', ' ')} sample on {kind} at stamp "
@@ -157,20 +148,11 @@ class EstimatorNode(Node):
         self.exit_code = 0
         self._declare()
         self._init_signals()
-        #: the identification of the newest controller law, and the previous law's while it
-        #: still gets the messages stamped before the switch (until the new one has a sample)
-        self.run: _Run | None = None
-        self.retiring: _Run | None = None
-        #: the last raw loop messages, for a switch whose description comes late
-        self.ring: deque[tuple[str, int, dict[str, float]]] = deque(maxlen=REPLAY_MESSAGES)
-        #: identifications left unfinished by a switch; results of an identification that had
-        #: taken samples of the next law (its description came after them); switch
-        #: descriptions older than the law in force (ignored); switches whose first samples
-        #: had left the replay ring
-        self.abandoned = 0
-        self.mixed_results = 0
+        #: the identification of the newest controller law (``router.current``), and the
+        #: previous law's while it still gets the messages stamped before the switch
+        self.router = LawRouter(REPLAY_MESSAGES, self._law_event)
+        #: switch descriptions older than the law in force (ignored)
         self.stale_descriptions = 0
-        self.replay_short = 0
         self.ctrl_desc: dict[str, Any] | None = None
         self.injection: str | None = self.settings.injection or None
         self.error: str | None = None
@@ -670,10 +652,9 @@ class EstimatorNode(Node):
         if previous is not None:  # the node's lifetime counts go on across a restart
             ident.resets = previous.resets
             ident.bad_input_events = previous.bad_input_events
-        old = self.run
-        events.run = self.run = _Run(ident, index, stamp, self.ctrl_desc)
-        if switch and old is not None:
-            self._hand_over(old)
+        run = events.run = LawRun(ident, index, stamp, self.ctrl_desc)
+        if self.validator is not None and switch:
+            self.validator.discard()  # a running validation may be of either law
         names = list(ident.estimator.parameter_names())
         self._enc_model = JointStateEncoder(names, with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:" + ",".join(names), len(names))
@@ -683,69 +664,44 @@ class EstimatorNode(Node):
             f"d={self.config.d} ({injection} injection, T = {sample_time} s)"
             + (f", law {index} from stamp {stamp} ns" if stamp is not None else "")
         )
+        if switch:
+            self.router.switch(run)  # the kept messages of the new law replayed
+        else:
+            self.router.start(run)
         pending, self.buffer = self.buffer, []
         for kind, st, vals in pending:  # samples that came before the description
-            self._route(kind, st, vals)
-        if switch and stamp is not None:
-            self._replay(stamp)
+            self.router.route(kind, st, vals)
         self.publish_status()
 
-    def _hand_over(self, old: _Run) -> None:
-        """A switch: the previous law's identification keeps the messages stamped before the
-        switch until the new one has fed a sample; one that already took samples of the new
-        law (the description came after them) cannot go on."""
-        run = self.run
-        assert run is not None and run.stamp is not None
-        if self.retiring is not None:  # a switch before the previous one's first sample
-            self._retire()
-        ident = old.ident
-        if ident.finished and ident.last_stamp >= run.stamp:
-            self.mixed_results += 1
+    def _law_event(self, what: str, old: LawRun | None, new: LawRun) -> None:
+        """What the router reports of a switch, as a warning."""
+        r = self.router
+        if what == "abandoned" and old is not None:
+            self.get_logger().warning(
+                f"identification of law {old.index} abandoned after {old.ident.samples} of "
+                f"{self.settings.samples or 'unlimited'} samples: the controller switched at "
+                f"stamp {new.stamp} ns ({r.abandoned} abandoned)"
+            )
+        elif what == "mixed" and old is not None:
             self.get_logger().warning(
                 f"the result of law {old.index} (published) took samples up to stamp "
-                f"{ident.last_stamp} ns, after the switch at {run.stamp} ns: its description "
-                f"came late ({self.mixed_results} such results)"
+                f"{old.ident.last_stamp} ns, after the switch at {new.stamp} ns: its description "
+                f"came late ({r.mixed_results} such results)"
             )
-        self.retiring = old
-        if ident.samples and ident.last_stamp >= run.stamp:
-            self._retire()
-        if self.validator is not None:
-            self.validator.discard()  # a running validation may be of either law
-
-    def _retire(self) -> None:
-        """The previous law's identification gets no more messages: abandoned if unfinished."""
-        old, self.retiring = self.retiring, None
-        assert old is not None
-        ident = old.ident
-        if ident.finished or ident.error is not None:
-            return
-        self.abandoned += 1
-        assert self.run is not None
-        self.get_logger().warning(
-            f"identification of law {old.index} abandoned after {ident.samples} of "
-            f"{self.settings.samples or 'unlimited'} samples: the controller switched at stamp "
-            f"{self.run.stamp} ns ({self.abandoned} abandoned)"
-        )
-
-    def _replay(self, stamp: int) -> None:
-        """The kept raw messages stamped from ``stamp`` on, in arrival order, into the new
-        identification (they came before its description); short if the ring had dropped
-        messages of the new law already."""
-        ring = self.ring
-        if len(ring) == ring.maxlen and ring[0][1] > stamp:
-            self.replay_short += 1
+        elif what == "short":
             self.get_logger().warning(
-                f"controller switch at stamp {stamp} ns: its description came after more than "
-                f"{REPLAY_MESSAGES} messages of the new law; the first ones are not identified "
-                f"({self.replay_short} such switches)"
+                f"controller switch at stamp {new.stamp} ns: its description came after more "
+                f"than {REPLAY_MESSAGES} messages of the new law; the first ones are not "
+                f"identified ({r.replay_short} such switches)"
             )
-        for kind, st, vals in list(ring):
-            if st >= stamp:
-                self._route(kind, st, vals)
+
+    @property
+    def run(self) -> LawRun | None:
+        """The identification of the newest controller law (None before the first)."""
+        return self.router.current
 
     @property
     def ident(self) -> OnlineIdentifier | None:
-        """The identification of the newest controller law (None before the first)."""
         return self.run.ident if self.run is not None else None
 
     @property
@@ -791,29 +747,17 @@ class EstimatorNode(Node):
             self.add(kind, *got)
 
     def add(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
-        self.ring.append((kind, stamp, vals))
-        self._route(kind, stamp, vals)
-
-    def _route(self, kind: str, stamp: int, vals: dict[str, float]) -> None:
-        """One message to the identification of its law: the previous law's while it is fed
-        (stamp before the switch), else the newest one (which drops the messages stamped before
-        its switch, counted ``outside_window``)."""
-        run = self.run
-        if run is None:
+        """One message to the identification of its controller law (:class:`LawRouter`); kept
+        until the controller is known (replayed once it is)."""
+        if self.run is None:
+            self.router.ring.append((kind, stamp, vals))
             if len(self.buffer) < 2 * self.settings.history:
                 self.buffer.append((kind, stamp, vals))
             return
-        old = self.retiring
-        if old is not None and run.stamp is not None and stamp < run.stamp:
-            old.ident.add(kind, stamp, vals)
-            return
-        ident = run.ident
-        ident.add(kind, stamp, vals)
-        if old is not None and ident.samples and self.retiring is old:
-            self._retire()
+        self.router.add(kind, stamp, vals)
 
     # -- outputs ------------------------------------------------------------------------------
-    def on_estimate(self, stamp: int, yhat: float, eps0: float, n: int, run: _Run) -> None:
+    def on_estimate(self, stamp: int, yhat: float, eps0: float, n: int, run: LawRun) -> None:
         """After every sample: θ̂ ± σ on clid/estimator/model, θ̂ on clid/estimator/theta, ŷ and
         ε⁰ on clid/estimator/prediction (every ``publish_every``) — serialised directly (≈15 µs
         for the three instead of ≈60)."""
@@ -866,10 +810,8 @@ class EstimatorNode(Node):
 
     def _owner(self, stamp: int) -> OnlineIdentifier:
         """The identification a sample stamped ``stamp`` went to."""
-        run, old = self.run, self.retiring
+        run = self.router.owner(stamp)
         assert run is not None
-        if old is not None and run.stamp is not None and stamp < run.stamp:
-            return old.ident
         return run.ident
 
     def publish_validation(self, val: ValidationResult, stamp: int) -> None:
@@ -899,7 +841,7 @@ class EstimatorNode(Node):
                 "arrival_p50_us": float(np.percentile(arr, 50)),
                 "arrival_p99_us": float(np.percentile(arr, 99)), "n": n}  # fmt: skip
 
-    def result(self, run: _Run | None = None) -> dict[str, Any]:
+    def result(self, run: LawRun | None = None) -> dict[str, Any]:
         """The result JSON of an identification (default: the newest law's), with the law it
         ran under: ``switch_index`` (0: the initial law) and ``switch_stamp`` (None for it)."""
         run = run if run is not None else self.run
@@ -921,7 +863,7 @@ class EstimatorNode(Node):
         return result_dict(ident.estimator, ident.last_validation,
                            injection=self.injection or "setpoint", extra=extra)  # fmt: skip
 
-    def finish(self, run: _Run) -> None:
+    def finish(self, run: LawRun) -> None:
         """``samples`` samples done: the final validation (here, not in the worker), the result."""
         ident = run.ident
         try:
@@ -1017,9 +959,10 @@ class EstimatorNode(Node):
             kv += [("resets", 0), ("bad_input_events", 0)]
         kv += [("bad_messages", self.bad_messages), ("bad_descriptions", self.bad_descriptions)]
         kv += [("switch_index", self.switch_index if self.run is not None else "none"),
-               ("abandoned_identifications", self.abandoned),
+               ("abandoned_identifications", self.router.abandoned),
                ("stale_descriptions", self.stale_descriptions),
-               ("mixed_law_results", self.mixed_results), ("replay_short", self.replay_short),
+               ("mixed_law_results", self.router.mixed_results),
+               ("replay_short", self.router.replay_short),
                ("outside_window", ident.outside_window if ident is not None else 0)]  # fmt: skip
         kv += [("time_base", self.mode or "unknown"), *self.stale_counts().items()]
         kv += [(f"{k}_signal", v) for k, v in self.settings.signal_specs().items()]
@@ -1045,7 +988,7 @@ class EstimatorNode(Node):
             **self.stale_counts(),
             "switch_index": self.switch_index,
             "switch_stamp": self.run.stamp if self.run is not None else None,
-            "abandoned": self.abandoned,
+            "abandoned": self.router.abandoned,
         }))  # fmt: skip
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
