@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -88,6 +89,10 @@ SIGNAL_CHANNELS = {"y": ("y",), "u": ("u",), "r": ("r", "x")}
 SAMPLED_KIND = "s"
 #: s between two looks at the graph for the type of a signal's topic
 TYPE_POLL = 0.1
+
+
+#: the controller descriptions' subscription: latched, with a history for several switches
+DESCRIPTION_QOS = c.qos_profile(replace(wire.LATCHED_QOS, depth=100))
 
 
 class _NodeEvents(Events):
@@ -204,8 +209,10 @@ class EstimatorNode(Node):
         self.create_service(Trigger, "~/reset", self.on_reset)
         c.watch_settings(self, self.settings, self._apply, self._schedule_ok)
         if self.settings.controller_source == "topic":
+            # deep: two switches in quick succession are both seen (a depth-1 reader keeps
+            # only the last description it has not taken yet)
             self.create_subscription(String, c.TOPIC_CONTROLLER, self.on_description,
-                                     c.LATCHED_QOS)  # fmt: skip
+                                     DESCRIPTION_QOS)  # fmt: skip
         else:
             self._controller_from_params()
         self.create_timer(self.settings.diagnostics_period, self.publish_diagnostics)

@@ -16,6 +16,7 @@ the file released (what was flushed stays readable), exit status 1 — ``clid la
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,11 @@ TYPE_CLASSES: dict[str, type] = {
     wire.FLOAT64_MULTI_ARRAY: Float64MultiArray,
     wire.DIAGNOSTIC_ARRAY: DiagnosticArray,
 }
+#: the recorder's history depth on the latched topics (controller description, results): a
+#: controller that switches, an estimator that publishes one result per law, publish several
+#: messages on them, and a depth-1 reader keeps only the last one it has not yet taken (the
+#: publishers' depth 1 still gives a late-joining recorder only their last message)
+LATCHED_DEPTH = 1000
 #: default topics (absolute names, as recorded) and their specs
 CLID_TOPICS: dict[str, wire.TopicSpec] = {wire.absolute(t.name): t for t in wire.TOPICS}
 
@@ -79,9 +85,12 @@ class RecorderNode(Node):
 
     def _subscribe(self, topic: str) -> None:
         spec = CLID_TOPICS[topic]
+        qos = spec.qos
+        if qos.durability == "transient_local":  # every description / result, not the last one
+            qos = replace(qos, depth=max(qos.depth, LATCHED_DEPTH))
         self.subs[topic] = self.create_subscription(
             TYPE_CLASSES[spec.type_name], topic, self._callback(topic, spec.type_name),
-            c.qos_profile(spec.qos), raw=True)  # fmt: skip
+            c.qos_profile(qos), raw=True)  # fmt: skip
 
     def _subscribe_loop_when_matched(self) -> None:
         if self._wait_timer is None:
