@@ -12,6 +12,7 @@ ring gives the new identification its samples)."""
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from dataclasses import replace
@@ -94,9 +95,13 @@ def test_live_switches_equal_the_recording_segments(tmp_path: Path) -> None:
 
         pub = pr.publisher(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
 
+        def own_descriptions() -> list[dict[str, Any]]:
+            return [d for d in pr.json_results(c.TOPIC_CONTROLLER)
+                    if d.get("switch_index") in (None, 0)]  # fmt: skip
+
         def publish_switch(index: int) -> None:
-            own = next(d for d in pr.json_results(c.TOPIC_CONTROLLER)
-                       if d.get("switch_index") in (None, 0))  # fmt: skip
+            wait(own_descriptions, "the controller's description")
+            own = own_descriptions()[0]
             desc = {**own, "switch_index": index, "switch_stamp": SWITCHES[index - 1] * T_NS}
             pub.publish(c.json_msg(desc))
 
@@ -121,6 +126,11 @@ def test_live_switches_equal_the_recording_segments(tmp_path: Path) -> None:
     est_log = (tmp_path / "estimator.log").read_text()
     assert "Traceback" not in est_log
     assert "abandoned" not in est_log  # each law had its N samples before the next switch
+    assert "law 1:" not in est_log  # law 1's description came before its samples
+    # law 2's came after (nearly) all of them: replayed from the ring (u(999) may still have
+    # been on its way)
+    got = re.search(r"law 2: (\d+) messages stamped from its switch came before", est_log)
+    assert got is not None and int(got.group(1)) >= 1, est_log[-3000:]
     for k in (0, 1, 2):
         res = live[k]
         assert res["samples"] == N
@@ -146,3 +156,69 @@ def test_live_switches_equal_the_recording_segments(tmp_path: Path) -> None:
         sl = slice(lo, lo + N)
         est, _ = identify(cfg, setup.predictor_controller, data.y[sl], data.r[sl], data.u[sl])
         assert_allclose(live[k]["theta"], est.theta, rtol=0, atol=1e-12)
+
+
+BAD_SWITCHES = [
+    ({"switch_index": 1}, "needs its switch_stamp"),
+    ({"switch_index": "1", "switch_stamp": 5}, "switch_index must be an integer"),
+    ({"switch_index": True, "switch_stamp": 5}, "switch_index must be an integer"),
+    ({"switch_index": 0, "switch_stamp": 5}, "given for switch_index 0"),
+    ({"switch_index": 1, "switch_stamp": -5}, "switch_stamp must be null or an integer"),
+    ({"switch_index": 1, "switch_stamp": 1.5}, "switch_stamp must be null or an integer"),
+    ({"switch_index": 1, "switch_stamp": 2**64}, "switch_stamp must be null or an integer"),
+    ({"switch_index": -1}, "switch_index must be an integer"),
+]
+
+
+def test_bad_switch_fields_are_refused_in_one_line_and_counted(tmp_path: Path) -> None:
+    """The estimator alone: its law, bad switch descriptions (each one ERROR line, counted in
+    bad_descriptions), a good switch, then the same index with another stamp and a stamp not
+    after it (refused too), an older index (a late copy: ignored, counted)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from .rosutil import stop
+    from .test_nodes import SIMUBF, diag_values, start_node
+
+    log = tmp_path / "est.log"
+    proc = start_node("estimator", "scenario:=simubf", "diagnostics_period:=0.2", log=log)
+    base = {"type": "rst", "rst": SIMUBF, "linear": True, "injection": "setpoint",
+            "sample_time": 1.0}  # fmt: skip
+    later = [({"switch_index": 1, "switch_stamp": 100}, None),
+             ({"switch_index": 1, "switch_stamp": 200}, "again with another switch_stamp"),
+             ({"switch_index": 2, "switch_stamp": 50}, "is not after the law in force"),
+             ({"switch_index": 0}, None)]  # fmt: skip
+    try:
+        with probe() as pr:
+            pr.subscribe(DiagnosticArray, c.TOPIC_DIAGNOSTICS, 10)
+            pr.subscribe(String, wire.status_topic("estimator"), c.LATCHED_QOS)
+            pub = pr.publisher(String, c.TOPIC_CONTROLLER, DEEP_LATCHED)
+            pub.publish(c.json_msg(base))
+            status = wire.status_topic("estimator")
+
+            def at(index: int) -> bool:
+                got = pr.json_results(status)
+                return bool(got) and got[-1].get("switch_index") == index
+
+            pr.wait_for(lambda: at(0), 30, "the estimator at law 0")
+            for fields, _ in BAD_SWITCHES + later:
+                pub.publish(c.json_msg({**base, **fields}))
+
+            def counted() -> bool:
+                arrs = pr.got(c.TOPIC_DIAGNOSTICS)
+                if not arrs:
+                    return False
+                vals = diag_values(arrs)[2]
+                return vals.get("bad_descriptions") == str(len(BAD_SWITCHES) + 2) and vals.get(
+                    "stale_descriptions") == "1"  # fmt: skip
+
+            pr.wait_for(counted, 30, "every refusal counted")
+            _, _, vals = diag_values(pr.got(c.TOPIC_DIAGNOSTICS))
+            assert vals["switch_index"] == "1" and at(1)
+    finally:
+        assert stop(proc) == 0
+    text = log.read_text()
+    assert "Traceback" not in text
+    refusals = [ln for ln in text.splitlines() if "controller description: switch_" in ln]
+    assert len(refusals) == len(BAD_SWITCHES) + 2, refusals
+    for (_, word), line in zip(BAD_SWITCHES + later[1:3], refusals, strict=True):
+        assert word in line and "ignored" in line, line

@@ -782,8 +782,9 @@ class LawRouter:
         """The first identification, or a restart of the law in force (no hand-over)."""
         self.current = run
 
-    def switch(self, run: LawRun) -> None:
-        """A new law from ``run.stamp`` on: the hand-over, then the replay of the ring."""
+    def switch(self, run: LawRun) -> int:
+        """A new law from ``run.stamp`` on: the hand-over, then the replay of the ring; returns
+        how many kept messages were replayed (stamped from the switch on)."""
         assert run.stamp is not None, "a switch has its switch_stamp"
         old, self.current = self.current, run
         if self.previous is not None:  # a switch before the previous one's first sample
@@ -800,9 +801,12 @@ class LawRouter:
         if len(ring) == ring.maxlen and ring[0][1] > run.stamp:
             self.replay_short += 1
             self.notify("short", None, run)
+        replayed = 0
         for kind, stamp, values in list(ring):
             if stamp >= run.stamp:
                 self.route(kind, stamp, values)
+                replayed += 1
+        return replayed
 
     def retire(self) -> None:
         """The previous law's identification gets no more messages: abandoned if unfinished."""

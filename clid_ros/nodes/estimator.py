@@ -672,7 +672,10 @@ class EstimatorNode(Node):
             + (f", law {index} from stamp {stamp} ns" if stamp is not None else "")
         )
         if switch:
-            self.router.switch(run)  # the kept messages of the new law replayed
+            replayed = self.router.switch(run)  # the kept messages of the new law replayed
+            if replayed:
+                self.get_logger().info(f"law {index}: {replayed} messages stamped from its "
+                                       "switch came before its description: replayed")  # fmt: skip
         else:
             self.router.start(run)
         pending, self.buffer = self.buffer, []
