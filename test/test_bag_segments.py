@@ -186,3 +186,14 @@ def test_segment_of_a_csv_is_a_one_line_error(tmp_path: Path) -> None:
     proc = clid("identify", str(csv), "--scenario", "simubf", "--segment", "1", ok=False)
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode != 0 and len(lines) == 1 and "MCAP" in lines[0], proc.stderr
+
+
+def test_a_segment_is_read_as_a_stream(switched: Path) -> None:
+    """The window is applied batch by batch: no batch exceeds batch_messages, nothing of the
+    file is kept but the laws (memory does not grow with the recording)."""
+    rec = LoopRecording(switched, segment=1, batch_messages=64)
+    sizes = [len(b) for b in rec.batches()]
+    assert max(sizes) <= 64 and sum(sizes) == 2 * 300
+    assert all(b.stamps.min() >= stamp(300) and b.stamps.max() < stamp(600)
+               for b in rec.batches())  # fmt: skip
+    assert len(rec.laws) == 3
