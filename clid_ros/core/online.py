@@ -40,6 +40,7 @@ happens is reported to an :class:`Events` object (the node logs and publishes; o
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -66,8 +67,11 @@ from .estimators import Estimator, EstimatorConfig, Trajectory
 from .late import LateAnswers
 from .persistence import excitation_order
 from .poly import RST
+from .switches import StampWindow
 from .validation import Thresholds, ValidationResult, validate
 
+#: every stamp
+UNBOUNDED = StampWindow()
 #: samples kept for validation by default
 DEFAULT_HISTORY = 200_000
 
@@ -150,6 +154,10 @@ class OnlineSettings:
     sources: Mapping[str, tuple[str, ...]] | None = None
     #: ``none`` or ``first``: identify on deviations from the first sample (:class:`OperatingPoint`)
     operating_point: str = "none"
+    #: the stamps of the messages fed (:class:`~clid_ros.core.switches.StampWindow`: the samples
+    #: of one controller law); the others are dropped before the alignment and counted
+    #: (``outside_window``). Unbounded by default: every message.
+    window: StampWindow = UNBOUNDED
 
     def __post_init__(self) -> None:
         if self.operating_point not in OPERATING_POINTS:
@@ -329,6 +337,12 @@ class OnlineIdentifier:
                                      max_gap=settings.max_gap,
                                      sources=settings.sources)  # fmt: skip
         self.validate_every = settings.validate_every
+        #: samples after which the identifier finishes (0 = never): ``settings.samples``, or
+        #: what :meth:`limit` set
+        self.samples_limit = settings.samples
+        self._window = None if settings.window.unbounded else settings.window
+        #: messages dropped for a stamp outside ``settings.window``
+        self.outside_window = 0
         self.history = History(settings.history)
         #: the controller answers the plant held (it says so with each sample)
         self.late = LateAnswers()
@@ -370,6 +384,14 @@ class OnlineIdentifier:
         self.finished = False
         self.resets += 1
 
+    def limit(self, samples: int) -> None:
+        """Finish after ``samples`` samples (as ``settings.samples``; 0 = never): for a source
+        that knows how many samples the identification it feeds should take (``clid identify
+        --samples N``, the live estimator's ``samples``)."""
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
+            raise ParameterError(f"samples must be an integer >= 0, got {samples!r}")
+        self.samples_limit = samples
+
     def halt(self, reason: str) -> None:
         """Stop feeding samples until :meth:`reset` (the owner found its input unusable, e.g.
         an inconsistent controller description); messages are still aligned and counted."""
@@ -410,7 +432,11 @@ class OnlineIdentifier:
 
     # -- one message at a time (live) ----------------------------------------------------------
     def add(self, kind: str, stamp_ns: int, values: Mapping[str, float]) -> None:
-        """One loop message (``kind`` one of ``settings.kinds``); feeds what became complete."""
+        """One loop message (``kind`` one of ``settings.kinds``); feeds what became complete.
+        A message stamped outside ``settings.window`` is dropped (``outside_window``)."""
+        if self._window is not None and not self._window.contains(stamp_ns):
+            self.outside_window += 1
+            return
         seen = self.aligner.rejections
         done = self.aligner.add(kind, stamp_ns, values)
         if self.aligner.rejections != seen:
@@ -488,8 +514,8 @@ class OnlineIdentifier:
 
     def _after_sample(self, stamp: int, n: int) -> bool:
         """The cadence after a sample; True when the identifier finished."""
-        s = self.settings
-        if s.samples and n >= s.samples:
+        limit = self.samples_limit
+        if limit and n >= limit:
             self.finished = True
             self.events.finished(stamp)
             return True
@@ -527,7 +553,11 @@ class OnlineIdentifier:
     # -- many at a time (offline) --------------------------------------------------------------
     def add_batch(self, batch: MessageBatch) -> None:
         """Many loop messages in arrival order (kind indices into ``settings.kinds``); what the
-        aligner rejects is reported once per counter, with ``kind = "batch"`` and no stamp."""
+        aligner rejects is reported once per counter, with ``kind = "batch"`` and no stamp;
+        messages stamped outside ``settings.window`` are dropped (``outside_window``)."""
+        if self._window is not None:
+            batch, out = self._window.select(batch)
+            self.outside_window += out
         seen = self.aligner.rejections
         block = self.aligner.add_batch(batch)
         if self.aligner.rejections != seen:
@@ -601,8 +631,8 @@ class OnlineIdentifier:
         miss = block.missing
         n_after = est.samples + pos + 1  # samples fed after each real sample
         end = n_in - 1
-        if s.samples:
-            over = np.flatnonzero(n_after >= s.samples)
+        if self.samples_limit:
+            over = np.flatnonzero(n_after >= self.samples_limit)
             if over.size:
                 end = int(over[0])
         cuts: list[int] = []
@@ -675,3 +705,113 @@ class TrajectoryRecorder(Events):
         thetas = [p[2] for p in parts if p[2] is not None]
         theta = np.concatenate(thetas) if thetas else np.zeros((0, 0))
         return Trajectory(theta=theta, yhat=yhat, eps0=eps0, consumed=int(yhat.size))
+
+
+#: raw loop messages a :class:`LawRouter` keeps (the last ones) for a controller switch whose
+#: description comes after the first samples of its law
+REPLAY_MESSAGES = 8192
+
+
+@dataclass
+class LawRun:
+    """The identification of one controller law: its ``switch_index``, the ``switch_stamp`` from
+    which it is fed (None: every message; the initial law) and the law's description."""
+
+    ident: OnlineIdentifier
+    index: int = 0
+    stamp: int | None = None
+    description: dict[str, Any] | None = None
+    #: when its first estimate came (the owner's clock)
+    t_start: float | None = None
+
+
+class LawRouter:
+    """Loop messages to the identification of the controller law that answered them
+    (:mod:`clid_ros.core.switches`: law ``k`` answered the stamps ``switch_stamp(k) <= t <
+    switch_stamp(k + 1)``).
+
+    DDS orders nothing across topics: a switch's description may come before its first samples
+    (a stamp in the future) or after some of them. So the router keeps the last ``capacity``
+    raw messages and, at a :meth:`switch`, replays those stamped from the switch on into the new
+    identification (whose window drops the older ones); the previous law's identification keeps
+    the messages stamped before the switch until the new one has fed a sample, and is then
+    abandoned if it has not finished. One that had already taken samples of the new law (the
+    description came after them) cannot go on: abandoned at once, or, if it had finished,
+    counted in ``mixed_results``. ``notify(what, old, new)`` hears of it: ``abandoned``,
+    ``mixed``, ``short`` (the ring had already dropped messages of the new law)."""
+
+    def __init__(
+        self,
+        capacity: int = REPLAY_MESSAGES,
+        notify: Any = None,
+    ) -> None:
+        self.ring: deque[tuple[str, int, Mapping[str, float]]] = deque(maxlen=capacity)
+        self.current: LawRun | None = None
+        self.previous: LawRun | None = None
+        self.notify = notify if notify is not None else (lambda what, old, new: None)
+        self.abandoned = 0
+        self.mixed_results = 0
+        self.replay_short = 0
+
+    def add(self, kind: str, stamp: int, values: Mapping[str, float]) -> None:
+        """One raw message: kept in the ring, routed (dropped while there is no identification:
+        the owner buffers what comes before the first description)."""
+        self.ring.append((kind, stamp, values))
+        self.route(kind, stamp, values)
+
+    def route(self, kind: str, stamp: int, values: Mapping[str, float]) -> None:
+        run = self.current
+        if run is None:
+            return
+        old = self.previous
+        if old is not None and run.stamp is not None and stamp < run.stamp:
+            old.ident.add(kind, stamp, values)
+            return
+        run.ident.add(kind, stamp, values)
+        if old is not None and self.previous is old and run.ident.samples:
+            self.retire()
+
+    def owner(self, stamp: int) -> LawRun | None:
+        """The identification a sample stamped ``stamp`` went to."""
+        run, old = self.current, self.previous
+        if old is not None and run is not None and run.stamp is not None and stamp < run.stamp:
+            return old
+        return run
+
+    def start(self, run: LawRun) -> None:
+        """The first identification, or a restart of the law in force (no hand-over)."""
+        self.current = run
+
+    def switch(self, run: LawRun) -> int:
+        """A new law from ``run.stamp`` on: the hand-over, then the replay of the ring; returns
+        how many kept messages were replayed (stamped from the switch on)."""
+        assert run.stamp is not None, "a switch has its switch_stamp"
+        old, self.current = self.current, run
+        if self.previous is not None:  # a switch before the previous one's first sample
+            self.retire()
+        if old is not None:
+            ident = old.ident
+            if ident.finished and ident.last_stamp >= run.stamp:
+                self.mixed_results += 1
+                self.notify("mixed", old, run)
+            self.previous = old
+            if ident.samples and ident.last_stamp >= run.stamp:
+                self.retire()
+        ring = self.ring
+        if len(ring) == ring.maxlen and ring[0][1] > run.stamp:
+            self.replay_short += 1
+            self.notify("short", None, run)
+        replayed = 0
+        for kind, stamp, values in list(ring):
+            if stamp >= run.stamp:
+                self.route(kind, stamp, values)
+                replayed += 1
+        return replayed
+
+    def retire(self) -> None:
+        """The previous law's identification gets no more messages: abandoned if unfinished."""
+        old, self.previous = self.previous, None
+        if old is None or old.ident.finished or old.ident.error is not None:
+            return
+        self.abandoned += 1
+        self.notify("abandoned", old, self.current)
