@@ -36,6 +36,7 @@ if TYPE_CHECKING:  # the cli imports this module on every `clid` call: keep it l
     from ..core.estimators import EstimatorConfig, PlantModel
     from ..core.poly import RST
     from .data import AlgorithmRun
+    from .iteration import RecordRead
 
 #: what each file of a report shows (the command prints these lines)
 FILE_DESCRIPTIONS = {
@@ -242,10 +243,13 @@ def make_report(
     algorithms: Sequence[EstimatorConfig],
     out_dir: str | Path,
     settings: ReportSettings,
+    designer: RecordRead | None = None,
 ) -> dict[str, Any]:
     """Identify ``data`` with each configuration (the first is the primary one), write the
     figures, ``index.html``, ``report.json`` (and ``comparison.txt`` for several algorithms) to
-    ``out_dir``, and return what was written.
+    ``out_dir``, and return what was written. With ``designer`` (the designer's record of the
+    recording, :func:`.iteration.read_designer_record`) also the iteration page
+    ``iteration.html`` and its figures (:mod:`.iteration`), linked from ``index.html``.
 
     ``controller`` is the RST as the predictor sees it (``T = S`` for actuator injection);
     ``truth`` the true plant when the scenario is known. The returned dict has ``headline``,
@@ -309,9 +313,20 @@ def make_report(
     passed = primary.validation.passed
     truth_theta = d.true_theta(truth, primary.config)
     files = ["index.html", *figs]
+    shown = list(figs)  # on index.html (the iteration page shows its own)
     if table is not None:
         (out / "comparison.txt").write_text(d.format_comparison(table) + "\n", encoding="utf-8")
         files.append("comparison.txt")
+    descriptions = dict(FILE_DESCRIPTIONS)
+    sections: list[str] = []
+    iteration_summary = None
+    if designer is not None:
+        files_it, sections, iteration_summary = _iteration_page(designer, truth, ts, out,
+                                                                settings, objs, figs)  # fmt: skip
+        files += files_it
+        from .iteration import FILE_DESCRIPTIONS as ITERATION_FILES
+
+        descriptions.update(ITERATION_FILES)
     files.append("report.json")
     html.write_index(
         out / "index.html",
@@ -321,10 +336,11 @@ def make_report(
         primary=primary,
         truth=truth_theta,
         comparison=table,
-        figures=[(n, FIGURE_TITLES[n], FILE_DESCRIPTIONS[n]) for n in figs],
+        figures=[(n, FIGURE_TITLES[n], FILE_DESCRIPTIONS[n]) for n in shown],
         alignment=meta.get("alignment"),
+        sections=sections,
     )
-    described = {n: FILE_DESCRIPTIONS[n] for n in files}
+    described = {n: descriptions[n] for n in files}
     summary = {
         "headline": head,
         "passed": passed,
@@ -339,10 +355,42 @@ def make_report(
         "results": [r.result for r in runs],
         "std": {r.algorithm: [float(x) for x in r.std] for r in runs},
     }
+    if iteration_summary is not None:
+        summary["iteration"] = iteration_summary
     with open(out / "report.json", "w", encoding="utf-8") as fh:
         json.dump(_json_safe(summary), fh, indent=2)
         fh.write("\n")
     return {**summary, "data": objs, "figures": figs}
+
+
+def _iteration_page(
+    designer: RecordRead,
+    truth: PlantModel | None,
+    sample_time: float,
+    out: Path,
+    settings: ReportSettings,
+    objs: dict[str, Any],
+    figs: dict[str, Figure],
+) -> tuple[list[str], list[str], dict[str, Any]]:
+    """The iteration page of a designer run: its figures and ``iteration.html`` written to
+    ``out``; returns (files written, index.html's section, report.json's ``iteration``)."""
+    from . import figures as f
+    from . import iteration as it
+
+    plant = None if truth is None else (truth.A, truth.B)
+    rep = it.iteration_report(designer.record, plant, sample_time,
+                              unreadable=designer.unreadable)  # fmt: skip
+    objs["iteration"] = rep
+    for name, draw in it.FIGURES.items():
+        fig = draw(rep)
+        f.save(fig, out / name, dpi=settings.dpi)
+        figs[name] = fig
+    it.write_page(out / "iteration.html", rep, list(it.FIGURES))
+    summary = {"state": rep.state, "reason": rep.reason, "method": rep.method,
+               "achieved_on": rep.achieved_on, "messages": designer.messages,
+               "unreadable": designer.unreadable,
+               "rows": [it.row_dict(r) for r in rep.rows]}  # fmt: skip
+    return ["iteration.html", *it.FIGURES], [it.index_section(rep)], summary
 
 
 def _json_safe(obj: Any) -> Any:
@@ -385,6 +433,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
     as ``clid identify`` does (cli.cmd_identify), then :func:`make_report`."""
     from ..cli import CliError, estimator_config, prepare_input, warn_if_incomplete
     from ..core.scenarios import build, scenario_spec
+    from .iteration import has_designer_record, read_designer_record
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -400,6 +449,9 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         data, meta = src.load()
         warn_if_incomplete(meta, "report", args.file, len(data), "reporting on")
         record = data
+    designer = None
+    if meta and has_designer_record(meta):  # a second pass, only over a designer run
+        designer = read_designer_record(args.file)
     configs = [
         estimator_config(argparse.Namespace(**{**vars(args), "algorithm": a}), defaults)
         for a in algorithms
@@ -418,7 +470,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         setpoint=setpoint,
         history=args.history,
     )
-    return make_report(record, rst, meta, truth, configs, out, settings)
+    return make_report(record, rst, meta, truth, configs, out, settings, designer)
 
 
 def format_summary(rep: dict[str, Any]) -> str:

@@ -33,6 +33,10 @@ def _new(width: float, height: float) -> Figure:
     return fig
 
 
+#: a new Figure with its own Agg canvas (for the figures of other report modules: .iteration)
+new_figure = _new
+
+
 def _verdict_colour(verdict: str) -> str:
     return PASS_COLOUR if verdict == "pass" else FAIL_COLOUR
 

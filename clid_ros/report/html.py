@@ -168,8 +168,10 @@ def write_index(
     comparison: d.ComparisonTable | None,
     figures: list[tuple[str, str, str]],
     alignment: dict[str, Any] | None = None,
+    sections: list[str] | None = None,
 ) -> None:
-    """Write the report page. ``figures``: ``(file, title, caption)`` in display order."""
+    """Write the report page. ``figures``: ``(file, title, caption)`` in display order;
+    ``sections``: HTML put before the figures (the iteration section of a designer run)."""
     res = primary.result
     cls = "pass" if passed else "fail"
     parts = [
@@ -191,6 +193,7 @@ def write_index(
     if comparison is not None:
         parts.append("<h2>Comparison of algorithms on the same data</h2>")
         parts.append(_comparison_table(comparison))
+    parts += sections or []
     parts.append("<h2>Figures</h2>")
     for i, (file, title, caption) in enumerate(figures, start=1):
         stem = Path(file).stem
