@@ -268,6 +268,7 @@ def test_figures_plot_the_data(record: dict[str, Any]) -> None:
     assert_allclose(lines["candidates:1"].get_xdata(), [0.2, 0.4, 0.8, 1.6])
     assert_allclose(lines["accepted:1"].get_ydata(), [2.0, 8.0])
     assert_allclose(lines["rejected:1"].get_ydata(), [45.0])
+    assert_allclose(lines["refused:1"].get_xdata(), [1.6])
     assert_allclose(lines["measured"].get_ydata(), 100 * rep.differential.measured_differential)
     assert_allclose(lines["threshold"].get_ydata(), [30.0, 30.0])
     assert_allclose(lines["perf:measured"].get_xydata(), [[0.4, 1.3]])

@@ -74,8 +74,9 @@ FILE_DESCRIPTIONS = {
     "(authority, margins, pole distance, J measured / predicted, differential, reason)",
     "iteration_poles.png": "designed vs achieved closed-loop poles per iteration (x designed on "
     "the design model, + achieved, o on the model identified under it)",
-    "iteration_differential.png": "performance differential vs authority (each iteration's "
-    "candidates predicted, deployed controllers measured) and output vs input cost (seed 002)",
+    "iteration_differential.png": "performance differential vs authority (each candidate set "
+    "predicted, ▼ refused designs, deployed controllers measured) and output vs input cost "
+    "(seed 002)",
     "iteration_steps.png": "closed-loop step responses r → y per iteration: designed (design "
     "model) vs achieved",
 }
@@ -546,13 +547,18 @@ def differential_figure(rep: IterationReport) -> Figure:
         colour = f"C{k % 10}"
         ax.plot(cs.authority, 100.0 * cs.differential, "-", color=colour, lw=1.0,
                 gid=f"candidates:{cs.index}",
-                label=f"candidates listed by C{cs.index}")  # fmt: skip
+                label=f"candidate set of C{cs.index}'s entry")  # fmt: skip
         ok = cs.accepted & np.isfinite(cs.differential)
         ax.plot(cs.authority[ok], 100.0 * cs.differential[ok], "o", color=colour, ms=6,
                 gid=f"accepted:{cs.index}")  # fmt: skip
         no = ~cs.accepted & np.isfinite(cs.differential)
         ax.plot(cs.authority[no], 100.0 * cs.differential[no], "o", mfc="none", mec=colour,
                 ms=6, gid=f"rejected:{cs.index}")  # fmt: skip
+        refused = ~np.isfinite(cs.differential)
+        if refused.any():  # no differential: marked on the axis (x in data, y in axes units)
+            ax.plot(cs.authority[refused], np.full(int(refused.sum()), 0.03), "v", color=colour,
+                    ms=7, transform=ax.get_xaxis_transform(), gid=f"refused:{cs.index}",
+                    label=f"refused design (C{cs.index}'s entry)")  # fmt: skip
     if c.measured_authority.size:
         ax.plot(c.measured_authority, 100.0 * c.measured_differential, "*", color="k", ms=13,
                 ls="none", gid="measured", label="deployed: measured")  # fmt: skip
@@ -565,7 +571,12 @@ def differential_figure(rep: IterationReport) -> Figure:
                    label=f"threshold {100 * c.threshold:g} %")  # fmt: skip
     xs = [cs.authority for cs in c.candidates] + [c.measured_authority]
     if all(np.all(x > 0) for x in xs) and any(x.size for x in xs):
+        from matplotlib.ticker import FuncFormatter
+
         ax.set_xscale("log")
+        plain = FuncFormatter(lambda v, _: f"{v:g}")
+        ax.xaxis.set_major_formatter(plain)
+        ax.xaxis.set_minor_formatter(plain)
     if not c.more_is_larger:
         ax.invert_xaxis()
     ax.set_xlabel(f"authority: {c.meaning}" + ("" if c.more_is_larger else " (axis reversed)"))
@@ -643,9 +654,10 @@ def captions(rep: IterationReport) -> dict[str, str]:
         f"the nearest achieved ones.{shown}",
         "iteration_differential.png": "Left: for each candidate set of the record, the "
         "predicted relative performance differential (over models drawn from θ̂ ± σ̂) against "
-        "authority, filled where accepted; stars: the measured |J_pred − J_meas| / J_meas of "
-        "each deployed controller at its authority; dashed: the threshold. Right: var y "
-        "against var u, predicted by the design model (o) and measured on the loop (x), per "
+        "authority, filled where accepted, ▼ on the axis a design refused (margins); stars: "
+        "the measured |J_pred − J_meas| / J_meas of each deployed controller at its "
+        "authority; dashed: the threshold. Right: var y against var u, predicted by the "
+        "design model (o) and measured on the loop (x), per "
         "iteration (Whorton & Calise, seed 002, figures 2, 4, 7, 8).",
         "iteration_steps.png": f"r → y step response B T / P: dashed designed on the design "
         f"model, solid achieved on {on}.{shown}",
@@ -708,7 +720,7 @@ def summary_lines(rep: IterationReport) -> list[str]:
         f"<b>{escape(rep.state or 'unknown')}</b>"
         + (f": {escape(rep.reason)}" if rep.reason else "") + ".",
         f"Achieved closed loops are taken on {escape(ACHIEVED_ON[rep.achieved_on])}"
-        + (". The true plant is unknown to the designer: this is the check the issue asks for."
+        + (". The designer never sees it: it shows here what each controller achieved."
            if rep.achieved_on == "truth" else
            " (the scenario is unknown: the true plant is not available).")
         + (f" Threshold on the relative differential: {100 * rep.threshold:g} %."
