@@ -235,6 +235,17 @@ def test_table_rows(record: dict[str, Any]) -> None:
     assert r0.achieved_modulus_margin == pytest.approx(
         margins(A_TRUE, B_TRUE, RST.of(c["R"], c["S"], c["T"])).modulus_margin, abs=1e-12
     )
+    assert r0.passed is True and r0.gate_passed is None  # no gate in this record
+    gated = json.loads(json.dumps(record))
+    gated["iterations"][0].update(gate_passed=False, relative_differential=math.inf)
+    g0 = it.iteration_report(gated, None, 1.0).rows[0]
+    assert g0.gate_passed is False and g0.relative_differential == math.inf
+    assert 'data-key="gate_passed" data-value="false">FAIL<' in it.table_html(
+        it.iteration_report(gated, None, 1.0)
+    )
+    assert 'data-key="relative_differential" data-value="null">n/a<' in it.table_html(
+        it.iteration_report(gated, None, 1.0)
+    )
     assert r1.j_measured is None and r1.relative_differential is None
     assert r1.reason.startswith("highest authority")
     # the differential curves: candidates as listed, the measured point of C0 at its authority
@@ -377,6 +388,7 @@ def test_clid_report_adds_the_iteration_page(tmp_path: Path, record: dict[str, A
     expected = it.iteration_report(record, (A_TRUE, B_TRUE), 1.0, unreadable=1)
     rows = page.rows["iterations"]
     assert [int(r["attrs"]["data-index"]) for r in rows] == [0, 1]
+    assert [jval(r["cells"]["passed"]) for r in rows] == [True, None]
     for row, ref in zip(rows, expected.rows, strict=True):
         for key in ("authority", "modulus_margin", "pole_distance", "j_measured", "j_predicted",
                     "relative_differential", "achieved_modulus_margin"):  # fmt: skip

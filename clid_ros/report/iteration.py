@@ -281,7 +281,8 @@ class IterationRow:
     index: int
     authority: float | None
     deployed: bool
-    passed: bool | None
+    passed: bool | None  # the identification under it passed validation (identify's verdict)
+    gate_passed: bool | None  # it passed the designer's validation gate (None: not in the record)
     modulus_margin: float | None  # designed, on the design model
     delay_margin: float | None  # designed, s
     achieved_modulus_margin: float | None  # on the plant of ``achieved_on`` (0: unstable)
@@ -442,6 +443,7 @@ def iteration_report(
         rows.append(IterationRow(
             index=int(e["index"]), authority=a, deployed=p.deployed,
             passed=None if e.get("passed") is None else bool(e.get("passed")),
+            gate_passed=None if e.get("gate_passed") is None else bool(e.get("gate_passed")),
             modulus_margin=_float(des.get("modulus_margin")),
             delay_margin=_float(des.get("delay_margin")),
             achieved_modulus_margin=mm,
@@ -671,6 +673,7 @@ COLUMNS = (
     ("authority", "authority", "{:.4g}"),
     ("deployed", "deployed", None),
     ("passed", "validation", None),
+    ("gate_passed", "designer's gate", None),
     ("modulus_margin", "ΔM designed", "{:.3f}"),
     ("delay_margin", "Δτ designed [s]", "{:.3g}"),
     ("achieved_modulus_margin", "ΔM achieved", "{:.3f}"),
