@@ -520,7 +520,7 @@ def poles_figure(rep: IterationReport) -> Figure:
         if p.identified is not None and p.achieved_on == "truth":
             ax.plot(p.identified.real, p.identified.imag, "o", mfc="none", mec="C0", ms=8,
                     gid=f"identified:{p.index}", label="on the identified model")  # fmt: skip
-        dist = "n/a" if math.isnan(p.distance) else f"{p.distance:.3f}"
+        dist = "n/a" if math.isnan(p.distance) else f"{p.distance:.3g}"
         unstable = " UNSTABLE" if p.stable is False else ""
         ax.set_title(f"C{p.index}: authority {_auth(p.authority)}, distance {dist}{unstable}",
                      fontsize="small", color="tab:red" if p.stable is False else "k")  # fmt: skip
