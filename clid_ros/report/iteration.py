@@ -770,10 +770,9 @@ def index_section(rep: IterationReport, page: str = "iteration.html") -> str:
     """The section ``index.html`` gets: one paragraph and the link to the iteration page."""
     last = rep.rows[-1] if rep.rows else None
     dist = "" if last is None or last.pole_distance is None else (
-        f"; pole distance of the last controller {last.pole_distance:.4f}")  # fmt: skip
+        f"; pole distance of the last controller {last.pole_distance:.3g}")  # fmt: skip
     return (f'<h2 id="iteration">Iterative redesign</h2>\n<p>The recording holds the designer\'s '
             f"record: {len(rep.rows)} iteration(s), state {escape(rep.state or 'unknown')}"
             f"{dist}. See <a href=\"{escape(page)}\">the iteration page</a> (designed vs "
             "achieved poles, performance differential vs authority, closed-loop step "
-            "responses). Note: the identification above runs on the whole recording with the "
-            "initial controller.</p>")  # fmt: skip
+            "responses).</p>")  # fmt: skip
