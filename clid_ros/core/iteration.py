@@ -49,6 +49,7 @@ from .design import AUTHORITY, Design, design
 from .errors import ClidError, ParameterError
 from .estimators import PlantModel
 from .performance import (
+    TRANSIENT_FRACTION,
     Performance,
     measured_performance,
     performance_differential,
@@ -272,7 +273,7 @@ class Iteration:
                 "modulus_margin": dd["modulus_margin"], "delay_margin": dd["delay_margin_s"],
                 "authority": d.authority, "detuned": d.detuned, "predicted": None,
             },
-            "switch_stamp": None,
+            "switch_stamp": None, "switch_index": None,
             "model": None, "validation": None, "passed": None,
             "measured": None, "performance_differential": None, "relative_differential": None,
             "deployed": True, "reason": reason, "candidates": candidates or [],
@@ -284,8 +285,8 @@ class Iteration:
         return predict_performance(A, B, _rst(self.designs[k]), injection=self.settings.injection,
                                    excitation=excitation, noise_variance=s2, C=C)  # fmt: skip
 
-    def evaluate(self, result: Mapping[str, Any], seg: Segment,
-                 switch_stamp: int | None = None) -> Design | None:  # fmt: skip
+    def evaluate(self, result: Mapping[str, Any], seg: Segment, switch_stamp: int | None = None,
+                 switch_index: int | None = None) -> Design | None:  # fmt: skip
         """Take iteration ``i``'s identification (``result``: the estimator's result JSON) and the
         samples it ran on; decide. Returns the controller to deploy next, or None (then
         :attr:`done` and :attr:`reason` say why)."""
@@ -301,12 +302,16 @@ class Iteration:
         e["passed"] = bool(result.get("passed", False))
         e["gate_passed"] = gate_passed(result, st.validation_gate)
         e["switch_stamp"] = switch_stamp
+        e["switch_index"] = switch_index
         s2 = innovation_variance(result, rst_i)
         if i == 0:  # the a priori model has no noise estimate: the first identification's
             A0, B0, _, _ = self.design_models[0]
             self.design_models[0] = (A0, B0, None, s2)
         pred = self.predicted(i, seg.x)
-        meas = measured_performance(seg.y, seg.u)
+        # as the prediction: after the first len // TRANSIENT_FRACTION samples (the switch's
+        # transient)
+        skip = seg.y.size // TRANSIENT_FRACTION
+        meas = measured_performance(seg.y[skip:], seg.u[skip:])
         diff = performance_differential(pred, meas, st.rho)
         j_meas = meas.cost(st.rho)
         rel = diff / j_meas if j_meas > 0 else math.inf
@@ -320,7 +325,10 @@ class Iteration:
             failed = ", ".join(k for k, v in verdicts.items() if v != "pass") or "no validation"
             e.setdefault("attempts", []).append({
                 "validation_failed": failed, "theta": result.get("theta"),
-                "switch_stamp": switch_stamp})  # fmt: skip
+                "switch_stamp": switch_stamp, "switch_index": switch_index})  # fmt: skip
+            if i >= st.iterations:
+                return self._stop(f"{st.iterations} iteration(s) done (the last identification "
+                                  f"did not pass validation: {failed})")  # fmt: skip
             if len(e["attempts"]) <= st.identification_retries:
                 self.again = True  # wait for the next identification under the same law
                 return None

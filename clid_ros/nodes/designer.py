@@ -158,18 +158,29 @@ class DesignerNode(Node):
             return  # the designer's copy of the answers is still coming in
         self.pending = None
         index = self.expected
+        k = len(self.iteration.entries) - 1
         try:
-            nxt = self.iteration.evaluate(res, self.segment(), switch_stamp=self.law_stamp)
+            nxt = self.iteration.evaluate(res, self.segment(), switch_stamp=self.law_stamp,
+                                          switch_index=index)  # fmt: skip
         except ClidError as exc:
-            self.fail(f"iteration {index}: {exc}")
+            self.fail(f"iteration {k}: {exc}")
             return
-        entry = self.iteration.entries[index]
+        entry = self.iteration.entries[k]
         self.get_logger().info(
-            f"iteration {index}: model A={np.round(entry['model']['A'], 4).tolist()} "
+            f"iteration {k} (law {index}): model A={np.round(entry['model']['A'], 4).tolist()} "
             f"B={np.round(entry['model']['B'], 4).tolist()}, measured differential "
             f"{100 * (entry['relative_differential'] or 0):.1f} %; "
             f"{self.iteration.entries[-1]['reason']}"
         )  # fmt: skip
+        if self.iteration.again:
+            # another identification under the same law: the law deployed again (a switch to
+            # the identical law changes no u; the estimator starts afresh at its stamp, and a
+            # recording keeps every identification as its own segment)
+            self.get_logger().warning(
+                f"iteration {k}: the identification failed validation "
+                f"({entry['attempts'][-1]['validation_failed']}): identifying again")  # fmt: skip
+            self.deploy(self.iteration.current)
+            return
         if nxt is None:
             self.finish()
             return
