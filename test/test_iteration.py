@@ -186,8 +186,10 @@ def _truth_result(passed: bool = True) -> dict:
     cov = np.diag([1e-6] * 4)
     verdicts = {"uncorrelation": "pass", "pole_closeness": "pass" if passed else "fail",
                 "fit": "fail"}  # fmt: skip
-    return {**_result([-1.5, 0.7, 1.0, 0.5], cov), "A": SIMUBF_A.tolist(), "B": SIMUBF_B.tolist(),
-            "error_variance": 0.0, "passed": False, "validation": {"verdicts": verdicts}}  # fmt: skip
+    out = _result([-1.5, 0.7, 1.0, 0.5], cov)
+    out.update(A=SIMUBF_A.tolist(), B=SIMUBF_B.tolist(), error_variance=0.0, passed=False,
+               validation={"verdicts": verdicts})  # fmt: skip
+    return out
 
 
 def _segment(it: Iteration, k: int, noise: float = 0.0) -> Segment:
@@ -249,7 +251,7 @@ def test_every_initial_design_holds_its_margin_on_its_model(error: float, w: flo
     or a one-line refusal."""
     setup = build("simubf")
     try:
-        st_, c0, (A0, B0) = scenario_iteration(setup, initial_model_error=w,
+        _, c0, (A0, B0) = scenario_iteration(setup, initial_model_error=w,
                                                authority=(error * 0.5, error))  # fmt: skip
     except ParameterError as exc:
         assert "\n" not in str(exc)
