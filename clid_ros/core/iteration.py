@@ -214,14 +214,24 @@ def innovation_variance(result: Mapping[str, Any], rst: RST) -> float:
     return float(ev) / g if g > 0 and math.isfinite(g) else 0.0
 
 
-def dominant_distance(
-    designed: Sequence[Sequence[float]], achieved: ArrayLike, n: int = 2
-) -> float:
+def as_complex_poles(poles: Any) -> Any:
+    """Poles as a complex array, from ``[[re, im], …]`` pairs (the JSON form) or complex."""
+    arr = np.asarray(poles)
+    if arr.ndim == 2 and arr.shape[1] == 2 and not np.iscomplexobj(arr):
+        return arr[:, 0].astype(float) + 1j * arr[:, 1].astype(float)
+    return arr.astype(complex).ravel()
+
+
+def dominant_distance(designed: Any, achieved: Any, n: int = 2) -> float:
     """Distance of the ``n`` dominant designed poles to the achieved ones: the largest, over the
-    designed poles of largest modulus, of the distance to the nearest achieved pole."""
-    des = sorted((complex(p[0], p[1]) for p in designed), key=lambda z: -abs(z))[:n]
-    ach = np.asarray(achieved, dtype=complex)
-    return max(float(np.min(np.abs(ach - z))) for z in des)
+    designed poles of largest modulus, of the distance to the nearest achieved pole (poles as
+    ``[[re, im], …]`` or complex; NaN when either set is empty)."""
+    des = as_complex_poles(designed)
+    ach = as_complex_poles(achieved)
+    if des.size == 0 or ach.size == 0:
+        return math.nan
+    dom = des[np.argsort(-np.abs(des), kind="stable")][:n]
+    return float(max(np.min(np.abs(ach - z)) for z in dom))
 
 
 @dataclass

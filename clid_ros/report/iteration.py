@@ -47,7 +47,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import wire
 from ..core.errors import ClidError, DataError
+from ..core.iteration import dominant_distance
 from ..core.poly import RST, char_poly, pmul, roots, step_response
 
 if TYPE_CHECKING:
@@ -57,7 +59,7 @@ FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
 
 #: the designer's topic as recorded (``wire.TOPIC_DESIGNER`` of the designer branch, absolute)
-DESIGNER_TOPIC = "/clid/designer/iteration"
+DESIGNER_TOPIC = wire.absolute(wire.TOPIC_DESIGNER)
 #: dominant designed poles the pole distance is taken over (the dominant pair)
 DOMINANT_POLES = 2
 #: iterations drawn as panels at most (the first ones and the last one; the table has them all)
@@ -184,14 +186,9 @@ def closed_loop_poles(A: ArrayLike, B: ArrayLike, rst: RST) -> ComplexArray:
 
 def pole_distance(designed: ArrayLike, achieved: ArrayLike, n: int = DOMINANT_POLES) -> float:
     """``max_k min_j |d_k − a_j|`` over the ``n`` designed poles ``d_k`` of largest modulus
-    (the dominant pair), ``a_j`` the achieved poles; NaN when either set is empty. (The same
-    measure as the designer's ``dominant_distance``.)"""
-    des = np.asarray(designed, dtype=complex)
-    ach = np.asarray(achieved, dtype=complex)
-    if des.size == 0 or ach.size == 0:
-        return math.nan
-    dom = des[np.argsort(-np.abs(des), kind="stable")][:n]
-    return float(max(np.min(np.abs(ach - z)) for z in dom))
+    (the dominant pair), ``a_j`` the achieved poles; NaN when either set is empty: the
+    designer's :func:`clid_ros.core.iteration.dominant_distance`."""
+    return dominant_distance(designed, achieved, n)
 
 
 def closed_loop_step(A: ArrayLike, B: ArrayLike, rst: RST, n: int) -> FloatArray:
