@@ -18,7 +18,7 @@ from .rosutil import isolate_ros
 from .test_nodes import run_until_results
 
 REPO = Path(__file__).resolve().parent.parent
-NODES = ("plant", "controller", "loop", "excitation", "estimator")
+NODES = ("plant", "controller", "loop", "excitation", "estimator", "designer")
 EXAMPLES = ("example_joints", "example_pid", "example_base")
 IGNORE = shutil.ignore_patterns(
     ".venv",
