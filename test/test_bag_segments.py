@@ -158,14 +158,16 @@ def test_identify_segment_is_the_core_on_exactly_its_samples(
 
 
 def test_one_law_recording_is_identified_as_before(tmp_path: Path) -> None:
-    """No switch: --segment 0 (the default) reads as without segments, bit for bit."""
+    """No switch: --segment 0 (the default) reads as without segments, bit for bit, and the
+    JSON is what it was (no switch fields: the recording has one law)."""
     bag = write_loop(tmp_path / "one.mcap")
     res = identify(bag)
     req = IdentifyRequest(config=CFG, controller=LoopRecording(bag).rst, injection="setpoint")
     _, _, ref = run_identification(LoopRecording(bag), req)
     assert res["theta"] == ref["theta"] and res["samples"] == ref["samples"] == 400
-    assert res["switch_index"] == 0 and res["switch_stamp"] is None
-    assert res["recording"]["window"] == {"start": None, "stop": None}
+    assert "switch_index" not in res and "switch_stamp" not in res
+    assert "window" not in res["recording"]
+    assert identify(bag, "--segment", "0") == res
 
 
 @pytest.mark.parametrize(("argv", "word"), [

@@ -310,6 +310,12 @@ class LoopRecording:
         self.head = RecordingHead(description=desc, sample_time=ts)
 
     @property
+    def switched(self) -> bool:
+        """The controller switched laws during the recording (or a law other than the first
+        was asked for): the metadata name the law read."""
+        return len(self.laws) > 1 or (self.law is not None and self.law.index != 0)
+
+    @property
     def sample_time(self) -> float:
         return self.head.sample_time
 
@@ -503,7 +509,7 @@ class LoopRecording:
         if desc and desc.get("model"):
             meta["model"] = desc["model"]
         live = self.live_result
-        if self.law is not None:
+        if self.switched and self.law is not None:
             meta["switch_index"] = self.law.index
             meta["switch_stamp"] = self.law.stamp
             meta["window"] = self.window.as_dict()

@@ -660,7 +660,7 @@ class EstimatorNode(Node):
             ident.resets = previous.resets
             ident.bad_input_events = previous.bad_input_events
         run = events.run = LawRun(ident, index, stamp, self.ctrl_desc)
-        if self.validator is not None and switch:
+        if switch and self.validator is not None:
             self.validator.discard()  # a running validation may be of either law
         names = list(ident.estimator.parameter_names())
         self._enc_model = JointStateEncoder(names, with_velocity=True)
