@@ -35,6 +35,11 @@ Three ways in, one contract: :meth:`~OnlineIdentifier.add` (one message: the liv
 sample by sample through the estimator's per-sample update, the others through its block run
 (the same kernel); a test pins them to each other (same estimates, counters, events). What
 happens is reported to an :class:`Events` object (the node logs and publishes; offline ignores).
+
+An identifier may be restricted to the messages stamped in a window (``settings.window``: the
+samples of one controller law, :mod:`clid_ros.core.switches`), dropped before the alignment and
+counted; :class:`LawRouter` hands each live message to the identification of its law (the
+estimator node), ``clid identify --segment K`` feeds a recording through the same window.
 """
 
 from __future__ import annotations

@@ -10,6 +10,14 @@ The controller (R, S, T) comes from the controller's latched description on
 ``clid/controller/description`` (``controller_source: topic``) or from the ``rst.*`` parameters;
 ``T = S`` is used for actuator injection.
 
+**Controller switches** (issue 13): a description with a higher ``switch_index`` starts a new
+identification fed only the messages stamped from its ``switch_stamp`` on
+(:class:`~clid_ros.core.online.LawRouter`: a ring of the last raw messages is replayed into it,
+for a description that came after the first samples of its law); the previous law's
+identification is abandoned if it had not finished (logged, counted). Each identification
+publishes its own result, with ``switch_index`` and ``switch_stamp``; the status shows the
+newest ``switch_index``.
+
 Publishes the estimate (``clid/estimator/model``, ``clid/estimator/theta``), the closed-loop
 prediction, the validation statistics every ``validate_every`` samples
 (``clid/estimator/validation`` and ``/diagnostics``: OK when every validation test passes, WARN
@@ -173,7 +181,6 @@ class EstimatorNode(Node):
         self._enc_model = JointStateEncoder([], with_velocity=True)
         self._enc_theta = Float64MultiArrayEncoder("theta:", 0)
         self.n_latency = 0
-        self.events = _NodeEvents(self)
         #: every event the node logs as a warning goes through this: once per kind, then a rate
         self.warn = c.LogLimiter(self.get_logger().warning, period=LOG_PERIOD)
         #: the samples' decoder: it counts (and drops) the messages that are no JointState
