@@ -31,7 +31,7 @@ import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from . import wire
 from .core.alignment import DEFAULT_MAX_GAP
@@ -46,8 +46,11 @@ from .core.estimators import (
 from .core.excitation import HARMONIC_GRIDS, Excitation, make_excitation
 from .core.pidforms import DERIVATIVE_ON as PID_DERIVATIVE_ON
 from .core.pidforms import FORMS as PID_FORMS
-from .core.scenarios import SCENARIOS, Setup, build, scenario_spec
+from .core.scenarios import SCENARIOS, Setup, build, build_controller, scenario_spec
 from .runtime.sched import MAX_PRIORITY
+
+if TYPE_CHECKING:  # the controllers module (scipy.optimize) only where a law is built
+    from .core.controllers import Controller
 
 TYPES = ("bool", "int", "float", "str", "float[]", "str[]")
 MODES = ("lockstep", "realtime")
@@ -332,6 +335,14 @@ class ControllerSettings(LoopSettings):
                 v = getattr(self, attr)
                 ctrl[key] = [float(x) for x in v] if s.type == "float[]" else v
         return {"controller": ctrl}
+
+    def build_law(self) -> Controller:
+        """The complete controller of :meth:`law_overrides` (the scenario's builder, at the
+        node's sample time); raises ``ParameterError`` / ``ClidError``."""
+        over: dict[str, Any] = self.law_overrides()
+        if self.sample_time:
+            over["sample_time"] = self.sample_time
+        return build_controller(self.scenario, injection=self.injection or None, overrides=over)
 
 
 @dataclass

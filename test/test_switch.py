@@ -31,7 +31,7 @@ from clid_ros.core.controllers import (
 from clid_ros.core.design import design_rst
 from clid_ros.core.errors import DataError
 from clid_ros.core.poly import RST
-from clid_ros.core.scenarios import build
+from clid_ros.core.scenarios import build, build_controller
 
 
 def rebuilt(ctrl: Controller) -> Controller:
@@ -209,3 +209,26 @@ def test_switch_is_bumpless_and_a_cold_start_is_not(case: str) -> None:
     assert abs(hot["u"][at] - hot["u_old"]) <= step, (hot["u"][at], hot["u_old"], step)
     assert abs(cold["u"][at] - cold["u_old"]) > step  # without initialise: a bump
     assert np.all(np.isfinite(hot["u"]))
+
+
+# -- the law of a runtime switch: the scenario's builder ------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", ["simubf", "itcli5", "fopdt_mpc"])
+@pytest.mark.parametrize("injection", ["setpoint", "actuator"])
+def test_build_controller_is_the_controller_build_makes(scenario: str, injection: str) -> None:
+    # (a PID on simubf destabilises its plant: build refuses it, computing the noise level)
+    law = {"T": [0.2]} if scenario == "simubf" else {"kind": "pid", "kp": 0.3, "ki": 0.1}
+    for overrides in (None, {"controller": law}):
+        a = build_controller(scenario, injection=injection, overrides=overrides)
+        b = build(scenario, injection=injection, overrides=overrides).controller
+        assert a.description() == b.description()
+
+
+def test_given_gains_replace_an_imc_tuning_and_a_step_response_the_dmc_model() -> None:
+    pid = build_controller("itcli5", overrides={"controller": {"kp": 0.5, "ki": 0.1}})
+    assert isinstance(pid, PID) and (pid.kp, pid.ki, pid.kd) == (0.5, 0.1, 0.0)
+    dmc = build_controller("fopdt_mpc", overrides={"controller": {
+        "step_response": [0.1 * k for k in range(1, 61)]}})  # fmt: skip
+    assert isinstance(dmc, DMC) and dmc.step_response[-1] == pytest.approx(6.0)
+    assert (dmc.p, dmc.m, dmc.lam) == (50, 5, 3.0)  # the scenario's other settings

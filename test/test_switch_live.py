@@ -194,3 +194,91 @@ def test_rst_law_switched_bumplessly_at_runtime_and_refused_laws_change_nothing(
         if stamps[k] in switches:
             assert abs(a.u_c - u_old_t) <= 2.0 * amplitude, (k, a.u_c, u_old_t)
     assert np.isfinite([m.position for m in msgs]).all()
+
+
+# -- across kinds, on the node in this process (its callbacks called directly) -----------------
+
+
+@pytest.fixture
+def context() -> Any:
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def controller_node(ctx: Any, scenario: str) -> Any:
+    from rclpy.parameter import Parameter
+
+    from clid_ros.nodes.controller import ControllerNode
+
+    return ControllerNode(context=ctx, parameter_overrides=[Parameter("scenario", value=scenario)])
+
+
+def params(law: dict[str, Any]) -> list[Any]:
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, Parameter.Type.DOUBLE_ARRAY, v) if isinstance(v, list)
+            else Parameter(k, value=v) for k, v in law.items()]  # fmt: skip
+
+
+def answer_some(node: Any, n: int, start: int) -> None:
+    """``n`` measurements answered by the node's own answer step (y from a fixed sequence)."""
+    rng = np.random.default_rng(start)
+    for k in range(start, start + n):
+        node.answer(k * node.ts_ns, (float(rng.normal()), float("nan"), 0.0), 0.5)
+
+
+@pytest.mark.parametrize(("scenario", "law", "kind"), [
+    ("simubf", {"type": "pid", "pid.kp": 0.2, "pid.ki": 0.05}, "PID"),
+    ("simubf", {"type": "dmc", "dmc.step_response": [0.0, 1.0, 2.0, 2.5, 2.8, 3.0], "dmc.p": 5,
+                "dmc.m": 2, "dmc.lam": 1.0}, "DMC"),
+    ("itcli5", {"pid.kp": 0.5, "pid.ki": 0.1, "pid.kd": 0.2, "pid.tf": 0.5}, "PID"),  # no IMC
+    ("fopdt_mpc", {"dmc.lam": 1.0}, "DMC"),
+    ("fopdt_mpc", {"type": "rst", "rst.R": [0.5, -0.3], "rst.S": [1.0, -1.0]}, "RSTController"),
+])  # fmt: skip
+def test_law_of_another_kind_switched_in_at_the_next_answer(
+    context: Any, scenario: str, law: dict[str, Any], kind: str
+) -> None:
+    node = controller_node(context, scenario)
+    try:
+        answer_some(node, 50, 0)
+        old = node.loop.controller
+        res = node.set_parameters_atomically(params(law))
+        assert res.successful, res.reason
+        assert node.loop.controller is old  # not before the next sample
+        answer_some(node, 1, 50)
+        assert type(node.loop.controller).__name__ == kind
+        assert (node.law.index, node.law.stamp) == (1, 50 * node.ts_ns)
+        d = node.law.description(node.setpoint)
+        assert d["switch_index"] == 1 and d["type"] == kind.replace("Controller", "").lower()
+        for k, v in law.items():
+            if k.startswith(("pid.", "dmc.")):
+                assert d["settings"][k.split(".")[1]] == v
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(("law", "word"), [
+    ({"type": "pid"}, "kp, ki and kd are all 0"),
+    ({"type": "pid", "pid.kp": 1.0, "pid.ki": -1.0}, "same sign"),
+    ({"type": "dmc", "dmc.p": 5, "dmc.m": 2}, "model_horizon"),  # simubf has no DMC model
+    ({"rst.R": [], "rst.S": [1.0]}, "rst.R"),
+    ({"rst.S": [0.0, 1.0]}, "S"),
+    ({"rst.S": [1.0, float("nan")]}, "finite"),
+])  # fmt: skip
+def test_refused_law_changes_nothing(context: Any, law: dict[str, Any], word: str) -> None:
+    node = controller_node(context, "simubf")
+    try:
+        answer_some(node, 20, 0)
+        before = (node.loop.controller, node.get_parameter("type").value)
+        res = node.set_parameters_atomically(params(law))
+        assert not res.successful and word in res.reason and "\n" not in res.reason, res.reason
+        answer_some(node, 5, 20)
+        assert (node.loop.controller, node.get_parameter("type").value) == before
+        assert node.law.index == 0 and node.law.pending is None
+        assert not node.has_parameter("rst.S") or node.settings.rst_S is None
+    finally:
+        node.destroy_node()

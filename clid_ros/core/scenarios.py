@@ -212,6 +212,35 @@ def _controller(c: dict[str, Any], B: np.ndarray, A: np.ndarray, ts: float) -> C
     return make_controller(kind, **c)
 
 
+def _resolved_spec(
+    name: str, injection: str | None, overrides: dict[str, Any] | None
+) -> dict[str, Any]:
+    """The scenario's data with the ``injection`` overrides, then ``overrides`` (a controller or
+    excitation of another kind replaces the scenario's instead of being merged into it)."""
+    spec = scenario_spec(name, injection)
+    if overrides:
+        overrides = dict(overrides)
+        for part, key in (("controller", "kind"), ("excitation", "kind")):
+            new = overrides.get(part)
+            if isinstance(new, dict) and new.get(key, spec[part][key]) != spec[part][key]:
+                spec[part] = copy.deepcopy(new)  # another kind: replace, do not merge
+                del overrides[part]
+        spec = _merge(spec, overrides)
+    return spec
+
+
+def build_controller(
+    name: str, *, injection: str | None = None, overrides: dict[str, Any] | None = None
+) -> Controller:
+    """The controller :func:`build` makes for these arguments, without the rest of the setup
+    (a law set at runtime: its plant noise level, computed under the scenario's controller,
+    and its excitation do not matter)."""
+    spec = _resolved_spec(name, injection, overrides)
+    ts = float(spec["sample_time"])
+    B, A, _ = _plant_polys(spec["plant"], ts)
+    return _controller(spec["controller"], B, A, ts)
+
+
 def build(
     name: str,
     *,
@@ -225,15 +254,7 @@ def build(
     from .excitation import make_excitation, rivera_prbs_design
     from .plants import DiscretePlant
 
-    spec = scenario_spec(name, injection)
-    if overrides:
-        overrides = dict(overrides)
-        for part, key in (("controller", "kind"), ("excitation", "kind")):
-            new = overrides.get(part)
-            if isinstance(new, dict) and new.get(key, spec[part][key]) != spec[part][key]:
-                spec[part] = copy.deepcopy(new)  # another kind: replace, do not merge
-                del overrides[part]
-        spec = _merge(spec, overrides)
+    spec = _resolved_spec(name, injection, overrides)
     ts = float(spec["sample_time"])
     p = spec["plant"]
     B, A, C = _plant_polys(p, ts)

@@ -82,9 +82,10 @@ def controller_description(setup: Setup, setpoint: float) -> dict[str, Any]:
 
 
 def build_law(cs: ControllerSettings, setup: Setup) -> Controller:
-    """The complete controller of a law set at runtime (``cs.law_overrides()`` on the
-    scenario, by its builder), whose description the estimator can read; raises ClidError."""
-    new = cs.build_setup(cs.law_overrides()).controller
+    """The complete controller of a law set at runtime (``cs.build_law()``: the law's
+    overrides on the scenario, by its builder), whose description (with the running loop's
+    injection and sample time) the estimator can read; raises ClidError."""
+    new = cs.build_law()
     d = new.description()
     d.update({"injection": setup.injection, "sample_time": setup.sample_time})
     parse_description(json.dumps(d))
@@ -142,6 +143,8 @@ class LawSwitch:
             return None
 
         res = c.check_settings(self.cs, params, whole)
+        if law and not res.successful and not res.reason.startswith("controller law refused"):
+            res = c.reject(f"controller law refused ({', '.join(law)}): {res.reason}")
         if law and not res.successful:
             self.refused += 1
             self.node.get_logger().warning(f"{res.reason}; the law in force is kept")
