@@ -268,6 +268,8 @@ def test_law_of_another_kind_switched_in_at_the_next_answer(
     ({"rst.R": [], "rst.S": [1.0]}, "rst.R"),
     ({"rst.S": [0.0, 1.0]}, "S"),
     ({"rst.S": [1.0, float("nan")]}, "finite"),
+    ({"rst.S": [1.0] + [0.0] * 300}, "at most 256"),  # refused before any root finding
+    ({"type": "dmc", "dmc.step_response": [0.1] * 300, "dmc.p": 5, "dmc.m": 2}, "at most 256"),
 ])  # fmt: skip
 def test_refused_law_changes_nothing(context: Any, law: dict[str, Any], word: str) -> None:
     node = controller_node(context, "simubf")

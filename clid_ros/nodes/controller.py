@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+from array import array
 from collections import deque
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -43,7 +44,7 @@ from std_msgs.msg import String
 from .. import wire
 from ..core.closedloop import ControllerStep
 from ..core.controllers import Controller
-from ..core.description import parse_description
+from ..core.description import MAX_COEFFICIENTS, parse_description
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
 from ..settings import ControllerSettings, is_law_parameter, spec_of, specs
@@ -136,6 +137,11 @@ class LawSwitch:
         def whole(candidate: Any) -> str | None:
             if not law:
                 return None
+            for p in params:  # before any root finding on them
+                n = len(p.value) if isinstance(p.value, list | tuple | array) else 0
+                if p.name in law and n > MAX_COEFFICIENTS:
+                    return (f"controller law refused ({', '.join(law)}): {p.name} has {n} "
+                            f"coefficients (at most {MAX_COEFFICIENTS})")  # fmt: skip
             try:
                 self._candidate = build_law(candidate, self.setup)
             except (ClidError, ValueError, TypeError, ArithmeticError) as exc:
