@@ -284,3 +284,29 @@ def test_refused_law_changes_nothing(context: Any, law: dict[str, Any], word: st
         assert not node.has_parameter("rst.S") or node.settings.rst_S is None
     finally:
         node.destroy_node()
+
+
+def test_set_parameters_call_sets_the_law_together_and_the_others_one_by_one(
+    context: Any,
+) -> None:
+    """The node's SetParameters service (its callback called as the executor would): the law
+    parameters of the call validated together (one refusal for both), the setpoint apart."""
+    node = controller_node(context, "simubf")
+    try:
+        req = SetParameters.Request()
+        req.parameters = [
+            ParameterMsg(name="setpoint", value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE, double_value=2.0)),
+            array("rst.S", [1.0, -2.5]),  # unstable
+            array("rst.R", [0.5, -0.3]),
+        ]  # fmt: skip
+        res = node.param_service._set_parameters_callback(req, SetParameters.Response()).results
+        assert [r.successful for r in res] == [True, False, False]
+        assert res[1].reason == res[2].reason and "unstable controller" in res[1].reason
+        assert node.setpoint == 2.0 and node.settings.rst_R is None and node.law.pending is None
+        req.parameters = [array("rst.R", [0.5, -0.3]), array("rst.S", [1.0, -1.0])]
+        res = node.param_service._set_parameters_callback(req, SetParameters.Response()).results
+        assert all(r.successful for r in res)
+        assert node.law.pending is not None and node.law.pending.to_rst().S.tolist() == [1.0, -1.0]
+    finally:
+        node.destroy_node()
