@@ -1,8 +1,9 @@
 """Runtime law switch in the core: ``Controller.initialise`` and ``ControllerStep.switch``.
 
 Reference facts: (1) a law initialised from the past it produced itself continues exactly as
-if it had not been swapped (RST: bit for bit; PID and DMC, whose states are recomputed from
-the past, to rounding: 1e-12 of the signal scale); (2) a switch to an identical law changes
+if it had not been swapped (bit for bit; with only the tail of a longer past kept, RST still
+bit for bit, PID and DMC, whose states are then rebuilt by the bumpless equations, to
+rounding: 1e-12 of the signal scale); (2) a switch to an identical law changes
 nothing at all, bit for bit; (3) the issue's bumpless criterion: at the switch
 ``|u(t) − u(t−1)|`` stays within what the old law would have produced ``±`` the excitation
 step, i.e. ``|u_new(t) − u_old(t)| ≤ step`` (``step`` = the excitation's step height, 2 × the
@@ -101,13 +102,26 @@ def test_rst_initialised_from_its_own_past_continues_bit_for_bit(n: int) -> None
 
 
 @pytest.mark.parametrize(("scenario", "n"), [("itcli5", 60), ("fopdt_mpc", 80),
-                                             ("itcli5", PAST_SAMPLES + 50)])  # fmt: skip
-def test_pid_and_dmc_initialised_from_their_own_past_continue_to_rounding(
+                                             ("itcli5", PAST_SAMPLES - 1)])  # fmt: skip
+def test_pid_and_dmc_initialised_from_their_whole_own_past_continue_bit_for_bit(
     scenario: str, n: int
 ) -> None:
     setup, st = recorded(scenario, n, setpoint=2.0)
     new = rebuilt(setup.controller)
     assert isinstance(new, PID | DMC)
+    new.initialise(*st.control.past())
+    out = continue_both(setup.controller, new, st, 200)
+    assert np.array_equal(out[:, 0], out[:, 1])
+
+
+@pytest.mark.parametrize("scenario", ["itcli5", "fopdt_mpc"])
+def test_pid_and_dmc_initialised_from_the_tail_of_their_past_continue_to_rounding(
+    scenario: str,
+) -> None:
+    """Only the last PAST_SAMPLES samples kept: the state is rebuilt from them (the bumpless
+    equations), equal to the running one to rounding."""
+    setup, st = recorded(scenario, PAST_SAMPLES + 88, setpoint=2.0)
+    new = rebuilt(setup.controller)
     new.initialise(*st.control.past())
     out = continue_both(setup.controller, new, st, 200)
     scale = float(np.max(np.abs(out[:, 0])))

@@ -475,37 +475,38 @@ class PID(Controller):
 
     def _initialise(self, y: FloatArray, r: FloatArray, u: FloatArray) -> None:
         """Classic bumpless transfer (Åström & Hägglund, *Advanced PID Control*, ISA 2006,
-        "bumpless transfer"): the derivative state is the PID's own filter run
-        over the past ``e_d = c r - y`` (oldest first, from ``D = 0``, ``e_d = 0`` before the
-        past: zero initial conditions),
+        "bumpless transfer"). The PID's own equations are run over the past ``y``, ``r``
+        (oldest first, from the zero state: ``e_d = 0``, ``D = 0``, ``I = 0`` before the past),
+        which gives the derivative state
 
-            ``D(k) = a D(k-1) + kD (e_d(k) - e_d(k-1))``,  ``k`` up to ``t-1``,
+            ``D(k) = a D(k-1) + kD (e_d(k) - e_d(k-1))``,  ``e_d = c r - y``,  ``k`` up to ``t-1``,
 
-        ``e_d(t-1)`` is kept for the next difference, and the integral is set so that the
-        PID's output at the last past sample is the loop's ``u(t-1)``:
+        ``e_d(t-1)`` for the next difference and an integral ``I_run(t-1)``. If that run's output
+        at ``t-1`` is the loop's ``u(t-1)`` (the past is this PID's own, whole: it has run all
+        along), its state is kept as is — a switch to the same PID changes nothing, bit for bit.
+        Otherwise the integral is set so that the PID's output at the last past sample is the
+        loop's ``u(t-1)``:
 
             ``I(t-1) = sat(u(t-1)) - kp (b r(t-1) - y(t-1)) - D(t-1)``
 
         (``sat``: the output limits of this PID, so that the integrator does not start wound
         up beyond them). Then ``u(t) = P(t) + I(t-1) + kI e(t) + D(t)`` moves from ``u(t-1)``
         only by the P, I and D increments of the new sample. With no past, the zero state."""
+        self.reset()
         if y.size == 0:
-            self.reset()
             return
-        ed = self.c * r[::-1] - y[::-1]  # oldest first
-        d_state, ed_prev = 0.0, 0.0
-        for v in ed.tolist():
-            d_state = self._ad * d_state + self._kdd * (v - ed_prev)
-            ed_prev = v
+        out = 0.0
+        for yk, rk in zip(y[::-1].tolist(), r[::-1].tolist(), strict=True):
+            out = self.step(yk, rk)
         u_last = float(u[0])
+        if out == u_last:
+            return
         if self.u_max is not None and u_last > self.u_max:
             u_last = self.u_max
         if self.u_min is not None and u_last < self.u_min:
             u_last = self.u_min
         p_last = self.kp * (self.b * float(r[0]) - float(y[0]))
-        self.integral = u_last - p_last - d_state
-        self.derivative = d_state
-        self.ed_prev = float(ed[-1])
+        self.integral = u_last - p_last - self.derivative
 
     def to_rst(self) -> RST:
         """Exact RST form of the unsaturated PID (backward Euler, as in ``step``).
@@ -784,7 +785,16 @@ class DMC(Controller):
         ``du_hist[i-1] = Δu(t-i) = u(t-i) - u(t-i-1)``, ``i = 1..N-1`` (``u = 0`` before the
         past). The free response ``ŷ_free(t+j) = y(t) + Σ_i (s_{j+i} - s_i) Δu(t-i)`` then
         predicts from the inputs the loop really applied, and the first move ``Δu(t)`` starts
-        from ``u(t-1)``: no bump beyond the move itself."""
+        from ``u(t-1)``: no bump beyond the move itself. An unconstrained DMC first runs its own
+        law over the past ``y``, ``r`` from the zero state; if that run gives the loop's ``u``
+        exactly (the past is its own, whole), its state is kept as is (the moves as it computed
+        them: a switch to the same DMC changes nothing, bit for bit)."""
+        if self.linear and u.size:
+            self.reset()
+            own = np.array([self.step(yk, rk) for yk, rk in
+                            zip(y[::-1].tolist(), r[::-1].tolist(), strict=True)])  # fmt: skip
+            if np.array_equal(own, u[::-1]):
+                return
         self.u_prev = float(u[0]) if u.size else 0.0
         n = min(self.du_hist.size, u.size)
         du = np.zeros(self.du_hist.size)
