@@ -1,8 +1,9 @@
 """Runtime law switch in the core: ``Controller.initialise`` and ``ControllerStep.switch``.
 
 Reference facts: (1) a law initialised from the past it produced itself continues exactly as
-if it had not been swapped (RST: bit for bit; PID and DMC, whose states are recomputed from
-the past, to rounding: 1e-12 of the signal scale); (2) a switch to an identical law changes
+if it had not been swapped (bit for bit; with only the tail of a longer past kept, RST still
+bit for bit, PID and DMC, whose states are then rebuilt by the bumpless equations, to
+rounding: 1e-12 of the signal scale); (2) a switch to an identical law changes
 nothing at all, bit for bit; (3) the issue's bumpless criterion: at the switch
 ``|u(t) − u(t−1)|`` stays within what the old law would have produced ``±`` the excitation
 step, i.e. ``|u_new(t) − u_old(t)| ≤ step`` (``step`` = the excitation's step height, 2 × the
@@ -31,7 +32,7 @@ from clid_ros.core.controllers import (
 from clid_ros.core.design import design_rst
 from clid_ros.core.errors import DataError
 from clid_ros.core.poly import RST
-from clid_ros.core.scenarios import build
+from clid_ros.core.scenarios import build, build_controller
 
 
 def rebuilt(ctrl: Controller) -> Controller:
@@ -101,13 +102,26 @@ def test_rst_initialised_from_its_own_past_continues_bit_for_bit(n: int) -> None
 
 
 @pytest.mark.parametrize(("scenario", "n"), [("itcli5", 60), ("fopdt_mpc", 80),
-                                             ("itcli5", PAST_SAMPLES + 50)])  # fmt: skip
-def test_pid_and_dmc_initialised_from_their_own_past_continue_to_rounding(
+                                             ("itcli5", PAST_SAMPLES - 1)])  # fmt: skip
+def test_pid_and_dmc_initialised_from_their_whole_own_past_continue_bit_for_bit(
     scenario: str, n: int
 ) -> None:
     setup, st = recorded(scenario, n, setpoint=2.0)
     new = rebuilt(setup.controller)
     assert isinstance(new, PID | DMC)
+    new.initialise(*st.control.past())
+    out = continue_both(setup.controller, new, st, 200)
+    assert np.array_equal(out[:, 0], out[:, 1])
+
+
+@pytest.mark.parametrize("scenario", ["itcli5", "fopdt_mpc"])
+def test_pid_and_dmc_initialised_from_the_tail_of_their_past_continue_to_rounding(
+    scenario: str,
+) -> None:
+    """Only the last PAST_SAMPLES samples kept: the state is rebuilt from them (the bumpless
+    equations), equal to the running one to rounding."""
+    setup, st = recorded(scenario, PAST_SAMPLES + 88, setpoint=2.0)
+    new = rebuilt(setup.controller)
     new.initialise(*st.control.past())
     out = continue_both(setup.controller, new, st, 200)
     scale = float(np.max(np.abs(out[:, 0])))
@@ -209,3 +223,26 @@ def test_switch_is_bumpless_and_a_cold_start_is_not(case: str) -> None:
     assert abs(hot["u"][at] - hot["u_old"]) <= step, (hot["u"][at], hot["u_old"], step)
     assert abs(cold["u"][at] - cold["u_old"]) > step  # without initialise: a bump
     assert np.all(np.isfinite(hot["u"]))
+
+
+# -- the law of a runtime switch: the scenario's builder ------------------------------------------
+
+
+@pytest.mark.parametrize("scenario", ["simubf", "itcli5", "fopdt_mpc"])
+@pytest.mark.parametrize("injection", ["setpoint", "actuator"])
+def test_build_controller_is_the_controller_build_makes(scenario: str, injection: str) -> None:
+    # (a PID on simubf destabilises its plant: build refuses it, computing the noise level)
+    law = {"T": [0.2]} if scenario == "simubf" else {"kind": "pid", "kp": 0.3, "ki": 0.1}
+    for overrides in (None, {"controller": law}):
+        a = build_controller(scenario, injection=injection, overrides=overrides)
+        b = build(scenario, injection=injection, overrides=overrides).controller
+        assert a.description() == b.description()
+
+
+def test_given_gains_replace_an_imc_tuning_and_a_step_response_the_dmc_model() -> None:
+    pid = build_controller("itcli5", overrides={"controller": {"kp": 0.5, "ki": 0.1}})
+    assert isinstance(pid, PID) and (pid.kp, pid.ki, pid.kd) == (0.5, 0.1, 0.0)
+    dmc = build_controller("fopdt_mpc", overrides={"controller": {
+        "step_response": [0.1 * k for k in range(1, 61)]}})  # fmt: skip
+    assert isinstance(dmc, DMC) and dmc.step_response[-1] == pytest.approx(6.0)
+    assert (dmc.p, dmc.m, dmc.lam) == (50, 5, 3.0)  # the scenario's other settings

@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+from array import array
 from collections import deque
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -43,7 +44,7 @@ from std_msgs.msg import String
 from .. import wire
 from ..core.closedloop import ControllerStep
 from ..core.controllers import Controller
-from ..core.description import parse_description
+from ..core.description import MAX_COEFFICIENTS, parse_description
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
 from ..settings import ControllerSettings, is_law_parameter, spec_of, specs
@@ -82,9 +83,10 @@ def controller_description(setup: Setup, setpoint: float) -> dict[str, Any]:
 
 
 def build_law(cs: ControllerSettings, setup: Setup) -> Controller:
-    """The complete controller of a law set at runtime (``cs.law_overrides()`` on the
-    scenario, by its builder), whose description the estimator can read; raises ClidError."""
-    new = cs.build_setup(cs.law_overrides()).controller
+    """The complete controller of a law set at runtime (``cs.build_law()``: the law's
+    overrides on the scenario, by its builder), whose description (with the running loop's
+    injection and sample time) the estimator can read; raises ClidError."""
+    new = cs.build_law()
     d = new.description()
     d.update({"injection": setup.injection, "sample_time": setup.sample_time})
     parse_description(json.dumps(d))
@@ -135,6 +137,11 @@ class LawSwitch:
         def whole(candidate: Any) -> str | None:
             if not law:
                 return None
+            for p in params:  # before any root finding on them
+                n = len(p.value) if isinstance(p.value, list | tuple | array) else 0
+                if p.name in law and n > MAX_COEFFICIENTS:
+                    return (f"controller law refused ({', '.join(law)}): {p.name} has {n} "
+                            f"coefficients (at most {MAX_COEFFICIENTS})")  # fmt: skip
             try:
                 self._candidate = build_law(candidate, self.setup)
             except (ClidError, ValueError, TypeError, ArithmeticError) as exc:
@@ -142,6 +149,8 @@ class LawSwitch:
             return None
 
         res = c.check_settings(self.cs, params, whole)
+        if law and not res.successful and not res.reason.startswith("controller law refused"):
+            res = c.reject(f"controller law refused ({', '.join(law)}): {res.reason}")
         if law and not res.successful:
             self.refused += 1
             self.node.get_logger().warning(f"{res.reason}; the law in force is kept")
