@@ -236,7 +236,18 @@ def prepare_input(
     ``clid identify`` / ``clid report`` (flags override the recording, which overrides the
     scenario)."""
     segment = getattr(args, "segment", None)  # clid identify's (not clid report's)
-    src = open_source(args.file, segment, args.samples if segment is not None else 0)
+    if segment is None and args.file.lower().endswith(".mcap"):
+        # clid report on a recording that switched law (clid launch --iterate): law 0's
+        # samples with law 0's controller, never the laws mixed (the iteration page has them)
+        from .bag.loopdata import read_laws
+
+        laws, _ = read_laws(Path(args.file))
+        if len(laws) > 1:
+            segment = 0
+            print(f"clid: {args.file} holds {len(laws)} controller laws: identifying law 0's "
+                  "samples (clid identify --segment K for the others)", file=sys.stderr)  # fmt: skip
+    samples = getattr(args, "samples", None) or 0
+    src = open_source(args.file, segment, samples if segment is not None else 0)
     injection = args.injection or src.injection
     if injection == "actuator" and not src.has_actuator_excitation:
         raise CliError(f"{args.file}: --injection actuator needs the column 'ru'")

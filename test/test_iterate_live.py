@@ -121,3 +121,18 @@ def test_clid_info_lists_every_switch(iterated: tuple[str, Path, dict[str, Any]]
     last = max((e["switch_index"] or 0) for e in doc["iterations"] if e["model"] is not None)
     for k in range(last + 1):
         assert f"law {k} " in text, text
+
+
+def test_clid_report_adds_the_iteration_page(iterated: tuple[str, Path, dict[str, Any]],
+                                             tmp_path: Path) -> None:  # fmt: skip
+    """The report of an iterated recording: law 0's identification pages (never the laws
+    mixed) and the iteration page with one table row per iteration."""
+    name, bag, doc = iterated
+    if name != "simubf":
+        pytest.skip("one scenario is enough for the page")
+    out = clid("report", str(bag), "--out", str(tmp_path / "rep"))
+    assert "identifying law 0's samples" in out.stderr
+    page = (tmp_path / "rep" / "iteration.html").read_text()
+    assert page.count("<tr") >= len(doc["iterations"]) + 1
+    for fig in ("iteration_poles.png", "iteration_differential.png", "iteration_steps.png"):
+        assert (tmp_path / "rep" / fig).stat().st_size > 1000
