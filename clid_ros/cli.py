@@ -244,8 +244,11 @@ def prepare_input(
         laws, _ = read_laws(Path(args.file))
         if len(laws) > 1:
             segment = 0
-            print(f"clid: {args.file} holds {len(laws)} controller laws: identifying law 0's "
-                  "samples (clid identify --segment K for the others)", file=sys.stderr)  # fmt: skip
+            print(
+                f"clid: {args.file} holds {len(laws)} controller laws: identifying law 0's "
+                "samples (clid identify --segment K for the others)",
+                file=sys.stderr,
+            )
     samples = getattr(args, "samples", None) or 0
     src = open_source(args.file, segment, samples if segment is not None else 0)
     injection = args.injection or src.injection
