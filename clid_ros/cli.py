@@ -39,26 +39,23 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def positive_int(text: str) -> int:
-    """An argparse type: an integer >= 1."""
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if val < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {val}")
-    return val
+def int_at_least(lo: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``lo`` (a one-line usage error otherwise)."""
+
+    def parse(text: str) -> int:
+        try:
+            val = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {text!r}") from None
+        if val < lo:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {lo}, got {val}")
+        return val
+
+    return parse
 
 
-def non_negative_int(text: str) -> int:
-    """An integer >= 0 (argparse type: a one-line usage error)."""
-    try:
-        val = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if val < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {val}")
-    return val
+positive_int = int_at_least(1)
+non_negative_int = int_at_least(0)
 
 
 def parse_poly(text: str, name: str) -> list[float]:

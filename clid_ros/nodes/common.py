@@ -207,6 +207,20 @@ class LoopDecoder:
             return None
 
 
+def publish_diagnostic(node: Node, pub: Any, status: Any, values: Sequence[tuple[str, Any]]
+                       ) -> None:  # fmt: skip
+    """Publish one ``diagnostic_msgs/DiagnosticStatus`` (``status``) with ``values`` as its
+    KeyValues (floats as ``%.10g``) in a DiagnosticArray stamped with the node's clock."""
+    from diagnostic_msgs.msg import DiagnosticArray, KeyValue
+
+    status.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
+                     for k, x in values]  # fmt: skip
+    arr = DiagnosticArray()
+    arr.header.stamp = node.get_clock().now().to_msg()
+    arr.status = [status]
+    pub.publish(arr)
+
+
 def json_msg(obj: Any) -> String:
     m = String()
     m.data = json.dumps(obj)

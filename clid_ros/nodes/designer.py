@@ -27,7 +27,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
@@ -245,12 +245,7 @@ class DesignerNode(Node):
                                      ("last_reason", last["reason"])]  # fmt: skip
         if last.get("relative_differential") is not None:
             kv.append(("relative_differential", last["relative_differential"]))
-        st.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
-                     for k, x in kv]  # fmt: skip
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.pub_diag.publish(arr)
+        c.publish_diagnostic(self, self.pub_diag, st, kv)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -48,7 +48,7 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -984,12 +984,7 @@ class EstimatorNode(Node):
         kv += [("time_base", self.mode or "unknown"), *self.stale_counts().items()]
         kv += [(f"{k}_signal", v) for k, v in self.settings.signal_specs().items()]
         self.warn.flush()
-        st.values = [KeyValue(key=k, value=f"{x:.10g}" if isinstance(x, float) else str(x))
-                     for k, x in kv]  # fmt: skip
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.pub_diag.publish(arr)
+        c.publish_diagnostic(self, self.pub_diag, st, kv)
 
     def publish_status(self) -> None:
         ident = self.ident
