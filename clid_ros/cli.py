@@ -240,12 +240,7 @@ def prepare_input(
 
         laws, _ = read_laws(Path(args.file))
         if len(laws) > 1:
-            segment = 0
-            print(
-                f"clid: {args.file} holds {len(laws)} controller laws: identifying law 0's "
-                "samples (clid identify --segment K for the others)",
-                file=sys.stderr,
-            )
+            segment = 0  # the result JSON says so: switch_index 0, recording.window
     samples = getattr(args, "samples", None) or 0
     src = open_source(args.file, segment, samples if segment is not None else 0)
     injection = args.injection or src.injection

@@ -124,7 +124,7 @@ def test_a_field_replaced_by_any_json_is_checked(name: str, value: Any) -> None:
     ({}, None, 0),  # the initial law: neither field
     ({"switch_stamp": None, "switch_index": 0}, None, 0),
     ({"switch_stamp": 618 * 10**9, "switch_index": 1}, 618 * 10**9, 1),
-    ({"switch_stamp": 0, "switch_index": 2**63 - 1}, 0, 2**63 - 1),
+    ({"switch_stamp": 0, "switch_index": 2**40}, 0, 2**40),  # core.switches.MAX_INDEX
 ])  # fmt: skip
 def test_switch_fields_accepted(fields: dict[str, Any], stamp: int | None, index: int) -> None:
     desc = parse_description(json.dumps({**GOOD_DESC, **fields}))

@@ -130,8 +130,9 @@ def test_clid_report_adds_the_iteration_page(iterated: tuple[str, Path, dict[str
     name, bag, doc = iterated
     if name != "simubf":
         pytest.skip("one scenario is enough for the page")
-    out = clid("report", str(bag), "--out", str(tmp_path / "rep"))
-    assert "identifying law 0's samples" in out.stderr
+    clid("report", str(bag), "--out", str(tmp_path / "rep"))
+    rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+    assert '"switch_index": 0' in json.dumps(rep)  # law 0's samples, not the laws mixed
     page = (tmp_path / "rep" / "iteration.html").read_text()
     assert page.count("<tr") >= len(doc["iterations"]) + 1
     for fig in ("iteration_poles.png", "iteration_differential.png", "iteration_steps.png"):

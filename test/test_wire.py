@@ -204,4 +204,5 @@ def test_topic_table() -> None:
         "/diagnostics")  # fmt: skip
     assert wire.status_topic("plant") == "clid/status/plant"
     assert {wire.absolute(t.name) for t in wire.TOPICS if t.qos == wire.LATCHED_QOS} == {
-        "/clid/controller/description", "/clid/estimator/result"}  # fmt: skip
+        "/clid/controller/description", "/clid/estimator/result",
+        "/clid/designer/iteration"}  # fmt: skip

@@ -36,6 +36,7 @@ import numpy as np
 
 from .errors import ClidError, DataError
 from .poly import RST
+from .switches import switch_fields
 
 MAX_BYTES = 1_000_000
 MAX_DEPTH = 32
@@ -130,16 +131,6 @@ def _sample_time(value: Any) -> float:
     return ts
 
 
-def _switch_field(desc: dict[str, Any], key: str) -> int | None:
-    value = desc.get(key)
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value < 2**63:
-        raise DataError(f"controller description: {key} must be an integer in [0, 2^63) or "
-                        f"null, got {_short(value)}")  # fmt: skip
-    return value
-
-
 def parse_description(
     text: str | bytes, *, require: Sequence[str] = ("rst", "sample_time")
 ) -> ControllerDescription:
@@ -180,8 +171,7 @@ def parse_description(
                         f"{_short(linear)}")  # fmt: skip
     rst = _rst(desc["rst"]) if desc.get("rst") is not None else None
     ts = _sample_time(desc["sample_time"]) if desc.get("sample_time") is not None else None
-    stamp = _switch_field(desc, "switch_stamp")
-    index = _switch_field(desc, "switch_index")
+    index, stamp = switch_fields(desc)  # the one reader of the switch fields
     return ControllerDescription(raw=desc, rst=rst, injection=str(injection), sample_time=ts,
                                  linear=linear, switch_stamp=stamp,
-                                 switch_index=0 if index is None else index)  # fmt: skip
+                                 switch_index=index)  # fmt: skip
