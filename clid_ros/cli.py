@@ -89,6 +89,39 @@ def add_model_args(
                    help="F-CLOE: filter by a first CLOE pass (CLID style)")  # fmt: skip
 
 
+def add_direct_args(p: argparse.ArgumentParser) -> None:
+    """``clid identify``'s direct prediction-error methods (issue 15): ``--algorithm`` also
+    takes ``arx``, ``armax``, ``oe``, ``bj`` (batch, :mod:`clid_ros.core.direct`), with
+    ``--nd``, ``--nf`` and ``--prefilter``."""
+    from .core.direct import DIRECT_METHODS
+
+    for action in p._actions:  # the generated --algorithm flag: the recursive estimators
+        if "--algorithm" in action.option_strings and action.choices is not None:
+            action.choices = [*action.choices, *DIRECT_METHODS]
+            action.help = f"{action.help}; direct (batch): {', '.join(DIRECT_METHODS)}"
+    p.add_argument("--nd", type=int, default=None, help="bj: order of D (default na)")
+    p.add_argument("--nf", type=int, default=None,
+                   help="oe, bj: order of F, the plant denominator (the same as --na)")  # fmt: skip
+    p.add_argument("--prefilter", type=prefilter_arg, default=None, metavar="NUM/DEN",
+                   help="direct methods: prefilter L = NUM/DEN on y and u, coefficients in q^-1 "
+                   "comma-separated, e.g. 0.5,0.5/1")  # fmt: skip
+
+
+def prefilter_arg(text: str) -> tuple[list[float], list[float]]:
+    """``NUM/DEN`` (argparse type): two comma-separated coefficient lists."""
+    num, sep, den = text.partition("/")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NUM/DEN, got {text!r}")
+    try:
+        n = [float(v) for v in num.split(",")]
+        dd = [float(v) for v in den.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers in NUM/DEN, got {text!r}") from None
+    if not all(map(math.isfinite, n + dd)) or not dd or dd[0] == 0.0:
+        raise argparse.ArgumentTypeError(f"expected finite numbers and DEN[0] != 0, got {text!r}")
+    return n, dd
+
+
 def add_controller_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", help="take the controller (and default orders) from a scenario")
     p.add_argument("--R", dest="R", help="controller R coefficients, comma-separated")
@@ -281,6 +314,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
         data, meta = src.load()
         warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
         return _sweep(args, data, rst, injection, defaults)
+    from .core.direct import DIRECT_METHODS
+
+    if args.algorithm in DIRECT_METHODS:
+        return _identify_direct(args, src, rst, injection, defaults)
+    if args.prefilter is not None or args.nd is not None or args.nf is not None:
+        raise CliError("--prefilter, --nd and --nf are for the direct methods "
+                       f"({', '.join(DIRECT_METHODS)})")  # fmt: skip
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
                           two_pass=args.two_pass, history=args.history,
@@ -305,6 +345,49 @@ def cmd_identify(args: argparse.Namespace) -> int:
         warning = excitation_warning(res)
         if warning:
             print(f"clid identify: warning: {warning}", file=sys.stderr)
+        print(json.dumps(res, indent=None if args.compact else 2))
+    else:
+        print(format_table(res))
+    return 0
+
+
+def _identify_direct(args: argparse.Namespace, src: Any, rst: RST, injection: str,
+                     defaults: dict[str, int] | None) -> int:  # fmt: skip
+    """``clid identify --algorithm arx|armax|oe|bj``: the whole record in memory, one batch fit
+    (:func:`clid_ros.core.direct.identify_direct`), the same JSON and validation."""
+    from .core.direct import identify_direct
+    from .core.identification import format_table
+
+    if args.sweep or args.two_pass:
+        raise CliError(f"--sweep and --two-pass are for the recursive methods, not "
+                       f"{args.algorithm}")  # fmt: skip
+    dflt = dict(defaults or {})
+    orders: dict[str, int] = {}
+    for key in ("na", "nb", "d"):
+        val = getattr(args, key, None)
+        if key == "na" and args.nf is not None:
+            if val is not None and val != args.nf:
+                raise CliError(f"--na {val} and --nf {args.nf}: give one (F is the plant's "
+                               "denominator)")  # fmt: skip
+            val = args.nf
+        if val is None or val < 0:
+            if key not in dflt:
+                raise CliError(f"--{key} is required (no scenario or recording gives it)")
+            val = dflt[key]
+        orders[key] = int(val)
+    data, meta = src.load()
+    if args.samples:
+        data = data.head(args.samples)
+    warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
+    res = identify_direct(data, args.algorithm, **orders, controller=rst, injection=injection,
+                          history=args.history, nc=args.nc, nd=args.nd,
+                          prefilter=args.prefilter)  # fmt: skip
+    res["source"] = str(args.file)
+    if meta:
+        res["recording"] = {k: v for k, v in meta.items() if k != "model"}
+        if "switch_index" in meta:
+            res["switch_index"], res["switch_stamp"] = meta["switch_index"], meta["switch_stamp"]
+    if args.json:
         print(json.dumps(res, indent=None if args.compact else 2))
     else:
         print(format_table(res))
@@ -585,6 +668,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     p = sub.add_parser("identify", help="identify a plant model from recorded closed-loop data")
     p.add_argument("file", help="CSV (t,r,u,y[,ru]) or MCAP recording")
     add_model_args(p)
+    add_direct_args(p)
     add_controller_args(p)
     p.add_argument(
         "--sweep",

@@ -82,6 +82,18 @@ class LoopData:
             return self.ru
         return self.r
 
+    def head(self, n: int) -> LoopData:
+        """The first ``n`` samples (all of them when ``n`` is 0 or more than there are)."""
+        if n <= 0 or n >= len(self):
+            return self
+
+        def cut(a: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
+            return None if a is None else a[:n].copy()
+
+        return LoopData(t=self.t[:n].copy(), r=self.r[:n].copy(), u=self.u[:n].copy(),
+                        y=self.y[:n].copy(), ru=cut(self.ru), u_applied=cut(self.u_applied),
+                        held=cut(self.held))  # fmt: skip
+
     @classmethod
     def concat(cls, parts: list[LoopData]) -> LoopData:
         """Blocks of one recording, in order, as one."""

@@ -1,0 +1,106 @@
+"""``clid identify --algorithm arx|armax|oe|bj``: the direct approach on closed-loop data (issue
+15, part 1), through the command line, with the CLOE family's JSON and validation."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clid_ros.core.closedloop import simulate
+from clid_ros.core.direct import identify_direct
+from clid_ros.core.scenarios import build
+from clid_ros.io.csvio import write_csv
+
+TRUE_THETA = [-1.5, 0.7, 1.0, 0.5]  # simubf: a1, a2, b1, b2
+
+
+def clid(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", *args], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    if check and proc.returncode != 0:
+        raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def csv_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("direct")
+    out = {}
+    for name, over in (("noisy", None), ("clean", {"plant": {"cl_error_variance": 0.0}})):
+        path = d / f"simubf_{name}.csv"
+        write_csv(path, simulate(build("simubf", seed=4, samples=2048, overrides=over)))
+        out[name] = path
+    return out
+
+
+@pytest.mark.parametrize("method", ["arx", "armax", "oe", "bj"])
+def test_noise_free_closed_loop_gives_the_plant(csv_files: dict[str, Path], method: str) -> None:
+    """A noise-free closed loop under a persistently exciting reference: every direct method
+    gives the plant exactly (the controller is only used for the validation)."""
+    res = json.loads(clid("identify", str(csv_files["clean"]), "--scenario", "simubf",
+                          "--algorithm", method, "--json").stdout)  # fmt: skip
+    assert res["algorithm"] == method
+    np.testing.assert_allclose(res["A"], [1.0, -1.5, 0.7], atol=1e-8)
+    np.testing.assert_allclose(res["B"], [0.0, 1.0, 0.5], atol=1e-8)
+    assert set(res["validation"]["verdicts"]) >= {"uncorrelation", "pole_closeness"}
+
+
+def test_the_json_has_the_cloe_families_fields(csv_files: dict[str, Path]) -> None:
+    direct = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+                             "--algorithm", "armax", "--json").stdout)  # fmt: skip
+    cloe = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+                           "--json").stdout)  # fmt: skip
+    for key in ("algorithm", "na", "nb", "d", "A", "B", "samples", "theta", "theta_std",
+                "theta_covariance", "error_variance", "injection", "controller", "validation",
+                "passed", "source"):  # fmt: skip
+        assert key in direct and key in cloe, key
+    assert direct["controller"] == cloe["controller"]
+    assert set(direct["validation"]) == set(cloe["validation"])
+    # ARMAX is simubf's own structure (C = 1 + 1.6 q^-1 + 0.9 q^-2): consistent, and on these
+    # 2048 samples within 4 of its own standard deviations of the truth
+    err = np.abs(np.array(direct["theta"][:4]) - TRUE_THETA)
+    assert np.all(err <= 4 * np.array(direct["theta_std"][:4])), (direct["theta"], err)
+
+
+def test_core_and_command_line_agree(csv_files: dict[str, Path]) -> None:
+    from clid_ros.io.csvio import read_csv
+
+    data = read_csv(csv_files["noisy"])
+    setup = build("simubf")
+    core = identify_direct(data, "oe", na=2, nb=2, d=0, controller=setup.predictor_controller,
+                           injection="setpoint", history=1024)  # fmt: skip
+    cli = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+                          "--algorithm", "oe", "--history", "1024", "--json").stdout)  # fmt: skip
+    assert cli["theta"] == core["theta"]
+    assert cli["validation"] == core["validation"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--algorithm", "arx", "--prefilter", "1,2"], "expected NUM/DEN"),
+    (["--algorithm", "arx", "--prefilter", "1/0,1"], "DEN[0] != 0"),
+    (["--algorithm", "arx", "--prefilter", "a/1"], "expected numbers"),
+    (["--nd", "2"], "are for the direct methods"),
+    (["--algorithm", "oe", "--na", "2", "--nf", "3"], "give one"),
+    (["--algorithm", "arx", "--two-pass"], "for the recursive methods"),
+])  # fmt: skip
+def test_bad_flags_are_one_line(csv_files: dict[str, Path], args: list[str], message: str) -> None:
+    proc = clid("identify", str(csv_files["noisy"]), "--scenario", "simubf", *args, check=False)
+    assert proc.returncode != 0
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) <= 2 and message in proc.stderr, proc.stderr  # usage line + error
+    assert "Traceback" not in proc.stderr
+
+
+def test_prefilter_is_recorded_and_changes_the_fit(csv_files: dict[str, Path]) -> None:
+    plain = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+                            "--algorithm", "arx", "--json").stdout)  # fmt: skip
+    filt = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+                           "--algorithm", "arx", "--prefilter", "0.5,0.5/1", "--json").stdout)  # fmt: skip
+    assert filt["prefilter"] == {"num": [0.5, 0.5], "den": [1.0]}
+    assert plain["prefilter"] is None
+    assert filt["theta"] != plain["theta"]
