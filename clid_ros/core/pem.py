@@ -1,0 +1,653 @@
+"""Direct prediction-error models: ARX, ARMAX, output error (OE) and Box–Jenkins (BJ).
+
+Rivera, 000_fd42851cc57276d6.txt, "Closed-loop identification approaches" (the direct approach):
+"Prediction-error methods applied in a direct fashion with a suitable noise model structure give
+consistent estimates with optimal accuracy. This is Ljung's recommended approach." The data are
+the plant's own input ``u`` and output ``y``, whether the loop is open or closed; no controller
+knowledge is used.
+
+One model family, ``y(t) = B(q⁻¹)/A(q⁻¹) u(t) + C(q⁻¹)/D(q⁻¹) e(t)``, with
+
+* ``A`` the plant denominator (for OE and BJ the polynomial the literature calls ``F``),
+* ``B = q^-(d+1) (b1 + b2 q⁻¹ + …)`` the full numerator with its delay zeros (``B[0] = 0``:
+  ``y(t)`` depends on ``u(t − 1 − d)`` …), as :meth:`estimators.PlantModel.from_theta`,
+* ``C / D`` the noise model: ARX ``C = 1, D = A``; ARMAX ``D = A``; OE ``C = D = 1``; BJ free.
+
+The one-step prediction error of every structure is (Ljung, *System Identification*, 2nd ed.,
+§4.2, eq. 4.33 and §10.2)
+
+    ``ε(t, θ) = D/C · (y(t) − B/A · u(t))``
+
+computed with zero initial conditions (data before the first sample taken as zero, ``lfilter``'s).
+The parameter vector holds the free coefficients in the order ``θ = [a1 … a_na, b1 … b_nb, c1 …
+c_nc, d1 … d_nd]`` (``d`` only for BJ; ARX and ARMAX tie ``D`` to ``A``; OE has no ``c``/``d``).
+
+ARX is linear least squares on the regressor ``φ(t) = [−y(t−1) … −y(t−na), u(t−d−1) …
+u(t−d−nb)]`` over the samples ``t ≥ max(na, d + nb)`` whose regressors lie inside the data.
+ARMAX, OE and BJ minimise ``V(θ) = (1/N) Σ ε(t, θ)²`` by Levenberg–Marquardt with the analytic
+Jacobian ``∂ε/∂θ = −ψ(t, θ)``, the predictor gradient obtained by filtering the regressors
+(Ljung §10.2, "pseudo-linear regressions"; the filters, for ``w = B/A u`` and ``v = y − w``):
+
+    ARMAX ``ε = (A y − B u)/C``:  ``∂ε/∂a_i = q⁻ⁱ y/C``, ``∂ε/∂b_i = −q^-(d+i) u/C``,
+                                 ``∂ε/∂c_i = −q⁻ⁱ ε/C``
+    OE    ``ε = y − w``:          ``∂ε/∂a_i = q⁻ⁱ w/A``, ``∂ε/∂b_i = −q^-(d+i) u/A``
+    BJ    ``ε = D/C · v``:        ``∂ε/∂a_i = q⁻ⁱ D w/(C A)``, ``∂ε/∂b_i = −q^-(d+i) D u/(C A)``,
+                                 ``∂ε/∂c_i = −q⁻ⁱ ε/C``, ``∂ε/∂d_i = q⁻ⁱ v/C``
+
+ARMAX starts from a Hannan–Rissanen estimate (a long ARX gives the innovations ``ê``, then least
+squares on ``[−y, u, ê]``; ``C = 1`` when the data are too short for it), OE from an
+instrumental-variable estimate (instruments: the input and the output simulated by the ARX
+estimate, Ljung §7.6), BJ from that IV plant plus a Hannan–Rissanen ARMA fit ``D v = C ê`` of its
+residual.
+
+The predictor's filters ``1/C`` (ARMAX, BJ) and ``1/A`` (OE, BJ) must be stable, and the noise
+model ``C/D`` a stable, inversely stable spectral factor: any root of ``C``, of ``D`` (BJ) or of
+the OE/BJ ``A`` with ``|z| ≥ 1`` is reflected to ``1/z̄`` (radius at most ``STABILITY_RADIUS``)
+in the starting point and in every Levenberg–Marquardt candidate; for the noise polynomials
+this leaves the spectrum's shape unchanged (Ljung §4.2, the spectral factorisation), and a
+reflected candidate is accepted only if it lowers ``V``.
+
+An optional prefilter ``L(q) = num/den`` (Rivera, 000_fd42851cc57276d6.txt, "choice of
+prefilter") is applied to ``y`` and ``u`` before the fit: the criterion becomes
+``Σ (L ε)²``, which weights the fit in frequency by ``|L|²``.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import lfilter
+
+from .errors import DataError, ParameterError
+from .poly import FloatArray, delay_numerator, is_schur_stable, pmul
+
+METHODS = ("arx", "armax", "oe", "bj")
+
+#: largest root magnitude of C, D and the OE/BJ A after a reflection (a root on the unit circle
+#: is pulled just inside it)
+STABILITY_RADIUS = 0.9999
+
+#: Levenberg–Marquardt settings: iteration limit, relative tolerance on the cost decrease and
+#: on the step, and the largest damping before the solver stops (no descent left)
+MAX_ITERATIONS = 100
+COST_TOL = 1e-12
+STEP_TOL = 1e-10
+MAX_DAMPING = 1e12
+
+
+@dataclass(frozen=True)
+class Structure:
+    """Orders of a prediction-error model (``na`` is ``A``'s, for OE/BJ the literature's ``nf``)."""
+
+    method: str
+    na: int
+    nb: int
+    nc: int
+    nd: int
+    d: int
+
+    @property
+    def n_theta(self) -> int:
+        """Number of free parameters (``D`` is free only for BJ)."""
+        return self.na + self.nb + self.nc + (self.nd if self.method == "bj" else 0)
+
+    def split(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(A, B, C, D)`` from ``θ = [a, b, c, d]``, the noise model tied as the method says."""
+        th = np.asarray(theta, dtype=float)
+        i = 0
+        A = np.concatenate([[1.0], th[i : i + self.na]])
+        i += self.na
+        B = delay_numerator(th[i : i + self.nb], self.d)
+        i += self.nb
+        C = np.concatenate([[1.0], th[i : i + self.nc]])
+        i += self.nc
+        if self.method == "bj":
+            D = np.concatenate([[1.0], th[i : i + self.nd]])
+        elif self.method in ("arx", "armax"):
+            D = A
+        else:
+            D = np.ones(1)
+        return A, B, C, D
+
+    def join(self, A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> FloatArray:
+        """Inverse of :meth:`split`."""
+        parts = [A[1:], B[self.d + 1 :], C[1:]]
+        if self.method == "bj":
+            parts.append(D[1:])
+        return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class PemModel:
+    """A fitted prediction-error model ``y = B/A u + C/D e`` (see the module docstring).
+
+    ``cost`` is the mean squared prediction error of the criterion (of the prefiltered data when
+    a prefilter was given); ``covariance`` is ``σ̂² (ΨᵀΨ)⁻¹`` with ``Ψ = ∂ŷ/∂θ`` at the estimate
+    (the regressor matrix for ARX) and ``σ̂² = Σ ε² / (N − n_θ)`` (Ljung §9.2, eq. 9.17), a
+    pseudo-inverse where ``ΨᵀΨ`` is singular (a noise model that the noise-free data do not
+    determine).
+    """
+
+    method: str
+    A: FloatArray
+    B: FloatArray
+    C: FloatArray
+    D: FloatArray
+    na: int
+    nb: int
+    nc: int
+    nd: int
+    d: int
+    theta: FloatArray
+    cost: float
+    iterations: int
+    converged: bool
+    covariance: NDArray[np.float64] = field(repr=False)
+
+    @property
+    def structure(self) -> Structure:
+        return Structure(self.method, self.na, self.nb, self.nc, self.nd, self.d)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready fields (lists and plain numbers)."""
+        return {
+            "method": self.method,
+            "A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
+            "D": self.D.tolist(),
+            "na": self.na, "nb": self.nb, "nc": self.nc, "nd": self.nd, "d": self.d,
+            "theta": self.theta.tolist(), "cost": float(self.cost),
+            "iterations": int(self.iterations), "converged": bool(self.converged),
+            "covariance": self.covariance.tolist(),
+        }  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# checks
+
+
+def _order(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool):
+        raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    try:
+        n = operator.index(value)
+    except TypeError:
+        raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
+    if n < minimum:
+        raise ParameterError(f"{name} must be an integer >= {minimum}, got {n}")
+    return int(n)
+
+
+def _signal(x: Any, name: str) -> FloatArray:
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise DataError(f"{name} must be a 1-D array of numbers") from None
+    if arr.ndim != 1:
+        raise DataError(f"{name} must be 1-D, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise DataError(f"{name} has non-finite samples (NaN or inf)")
+    return arr
+
+
+def _data(y: Any, u: Any) -> tuple[FloatArray, FloatArray]:
+    yy, uu = _signal(y, "y"), _signal(u, "u")
+    if yy.size != uu.size:
+        raise DataError(f"y and u must have equal length, got {yy.size} and {uu.size}")
+    return yy, uu
+
+
+def _prefiltered(
+    y: FloatArray, u: FloatArray, prefilter: tuple[ArrayLike, ArrayLike] | None
+) -> tuple[FloatArray, FloatArray]:
+    if prefilter is None:
+        return y, u
+    try:
+        num_in, den_in = prefilter
+    except (TypeError, ValueError):
+        raise ParameterError("prefilter must be a pair (numerator, denominator)") from None
+    try:
+        num = np.atleast_1d(np.asarray(num_in, dtype=float))
+        den = np.atleast_1d(np.asarray(den_in, dtype=float))
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError("prefilter coefficients must be numbers") from None
+    if num.ndim != 1 or den.ndim != 1 or num.size == 0 or den.size == 0:
+        raise ParameterError("prefilter numerator and denominator must be non-empty 1-D")
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+        raise ParameterError("prefilter coefficients must be finite")
+    if den[0] == 0.0 or not np.any(num != 0.0):
+        raise ParameterError("prefilter needs den[0] != 0 and a non-zero numerator")
+    num, den = num / den[0], den / den[0]
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) or not is_schur_stable(den):
+        raise ParameterError(f"prefilter denominator {den.tolist()} must be stable")
+    with np.errstate(over="ignore", invalid="ignore"):
+        yf = np.asarray(lfilter(num, den, y), dtype=float)
+        uf = np.asarray(lfilter(num, den, u), dtype=float)
+    if not (np.all(np.isfinite(yf)) and np.all(np.isfinite(uf))):
+        raise DataError("the prefiltered data overflow")
+    return yf, uf
+
+
+def _pow2(x: FloatArray) -> float:
+    """A power of two near ``max |x|`` (1 for zero data): dividing by it is exact."""
+    m = float(np.max(np.abs(x), initial=0.0))
+    return math.ldexp(1.0, math.frexp(m)[1] - 1) if m > 0.0 else 1.0
+
+
+def _first_row(s: Structure) -> int:
+    return max(s.na, s.nb + s.d, s.nc, s.nd)
+
+
+def _check_length(s: Structure, n: int) -> None:
+    need = _first_row(s) + s.n_theta + 1
+    if n < need:
+        raise DataError(
+            f"too few samples ({n}) for {s.method} with na={s.na}, nb={s.nb}, nc={s.nc}, "
+            f"nd={s.nd}, d={s.d}: need at least {need}"
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# filters and regressors
+
+
+def _shifts(x: FloatArray, lags: range, sign: float = 1.0) -> FloatArray:
+    """Columns ``sign · q⁻ᵏ x`` (zero before the first sample) for ``k`` in ``lags``."""
+    out = np.zeros((x.size, len(lags)))
+    for j, k in enumerate(lags):  # one column per parameter, no per-sample loop
+        if k < x.size:
+            out[k:, j] = sign * x[: x.size - k]
+    return out
+
+
+def _filt(num: FloatArray, den: FloatArray, x: FloatArray) -> FloatArray:
+    return np.asarray(lfilter(num, den, x), dtype=float)
+
+
+def stabilise(p: ArrayLike) -> FloatArray:
+    """Monic ``p(z⁻¹)`` with every root ``|z| ≥ 1`` reflected to ``1/z̄`` (magnitude at most
+    ``STABILITY_RADIUS``); a stable ``p`` is returned unchanged."""
+    f = np.asarray(p, dtype=float)
+    if f.size <= 1 or is_schur_stable(f):
+        return f
+    if not np.all(np.isfinite(f)):
+        return np.concatenate([[1.0], np.zeros(f.size - 1)])
+    rts = np.roots(f)
+    mags = np.abs(rts)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        new_mag = np.minimum(np.where(mags >= 1.0, 1.0 / mags, mags), STABILITY_RADIUS)
+        rts = np.where(mags >= STABILITY_RADIUS, rts / mags * new_mag, rts)
+    out = np.real(np.poly(rts))
+    return np.concatenate([out, np.zeros(f.size - out.size)])
+
+
+def _stabilised(s: Structure, theta: FloatArray) -> FloatArray:
+    A, B, C, D = s.split(theta)
+    if s.method in ("oe", "bj"):
+        A = stabilise(A)
+    if s.method in ("armax", "bj"):
+        C = stabilise(C)
+    if s.method == "bj":
+        D = stabilise(D)
+    return s.join(A, B, C, D)
+
+
+def _errors(s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray) -> FloatArray:
+    A, B, C, D = s.split(theta)
+    if s.method in ("arx", "armax"):
+        return _filt(np.ones(1), C, _filt(A, np.ones(1), y) - _filt(B, np.ones(1), u))
+    return _filt(D, C, y - _filt(B, A, u))
+
+
+def residual_jacobian(
+    s: Structure, theta: ArrayLike, y: ArrayLike, u: ArrayLike
+) -> tuple[FloatArray, FloatArray]:
+    """``(ε, ∂ε/∂θ)`` of structure ``s`` at ``θ`` (``N`` and ``N × n_θ``): the filtered
+    regressors of the module docstring (``∂ε/∂θ = −ψ``, Ljung §10.2), a few ``lfilter`` calls
+    and shifts."""
+    th = np.asarray(theta, dtype=float)
+    yy = np.asarray(y, dtype=float)
+    uu = np.asarray(u, dtype=float)
+    A, B, C, D = s.split(th)
+    one = np.ones(1)
+    blags = range(s.d + 1, s.d + 1 + s.nb)
+    cols: list[FloatArray] = []
+    if s.method in ("arx", "armax"):
+        eps = _filt(one, C, _filt(A, one, yy) - _filt(B, one, uu))
+        cols.append(_shifts(_filt(one, C, yy), range(1, s.na + 1)))
+        cols.append(_shifts(_filt(one, C, uu), blags, -1.0))
+        cols.append(_shifts(_filt(one, C, eps), range(1, s.nc + 1), -1.0))
+    else:
+        w = _filt(B, A, uu)
+        v = yy - w
+        eps = _filt(D, C, v)
+        CA = pmul(C, A)
+        cols.append(_shifts(_filt(D, CA, w), range(1, s.na + 1)))
+        cols.append(_shifts(_filt(D, CA, uu), blags, -1.0))
+        if s.method == "bj":
+            cols.append(_shifts(_filt(one, C, eps), range(1, s.nc + 1), -1.0))
+            cols.append(_shifts(_filt(one, C, v), range(1, s.nd + 1)))
+    return eps, np.concatenate(cols, axis=1)
+
+
+def cost_gradient(
+    s: Structure, theta: ArrayLike, y: ArrayLike, u: ArrayLike
+) -> tuple[float, FloatArray]:
+    """``V(θ) = mean ε²`` and its analytic gradient ``(2/N) (∂ε/∂θ)ᵀ ε`` (the solver's)."""
+    eps, J = residual_jacobian(s, theta, y, u)
+    n = eps.size
+    return float(eps @ eps) / n, (2.0 / n) * (J.T @ eps)
+
+
+def prediction_errors(model: PemModel, y: ArrayLike, u: ArrayLike) -> FloatArray:
+    """One-step prediction errors ``ε = D/C (y − B/A u)`` of ``model`` on ``y, u`` (zero
+    initial conditions; for ARX and ARMAX computed as ``(A y − B u)/C``, so an unstable ARX
+    ``A`` is fine). Pass prefiltered data if the model was fitted with a prefilter."""
+    yy, uu = _data(y, u)
+    return _errors(model.structure, model.theta, yy, uu)
+
+
+# ---------------------------------------------------------------------------------------------
+# starting points
+
+
+def _lstsq(M: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
+    if M.shape[1] and np.linalg.matrix_rank(M) < M.shape[1]:
+        raise DataError(
+            f"{what}: the regressors are rank-deficient (input not persistently exciting for "
+            f"these orders, or orders above the system's)"
+        )
+    theta, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    return np.asarray(theta, dtype=float)
+
+
+def arx_regressors(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> FloatArray:
+    """``Φ`` with rows ``φ(t)ᵀ = [−y(t−1) … −y(t−na), u(t−d−1) … u(t−d−nb)]`` for
+    ``t = max(na, d + nb) … N−1``."""
+    t0 = max(na, d + nb)
+    cols = [_shifts(y, range(1, na + 1), -1.0), _shifts(u, range(d + 1, d + 1 + nb))]
+    full = np.concatenate(cols, axis=1)
+    return full[t0:]
+
+
+def _arx_theta(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> FloatArray:
+    t0 = max(na, d + nb)
+    return _lstsq(arx_regressors(y, u, na, nb, d), y[t0:], "arx")
+
+
+def _hannan_rissanen(
+    x: FloatArray, known: FloatArray | None, na: int, nb: int, nc: int, d: int, long: int
+) -> FloatArray | None:
+    """``[a, b, c]`` of ``A x = B known + C e`` (``known`` None: the ARMA ``A x = C e``) by
+    Hannan–Rissanen: innovations ``ê`` of a long ARX/AR fit, then least squares on
+    ``[−x, known, ê]``; None when the data are too short or the regressors singular."""
+    n = x.size
+    if n < 3 * (2 * long + na + nb + nc) + 10:
+        return None
+    try:
+        cols = [_shifts(x, range(1, long + 1), -1.0)]
+        if known is not None:
+            cols.append(_shifts(known, range(d + 1, d + 1 + long)))
+        full = np.concatenate(cols, axis=1)
+        t_long = long + (d if known is not None else 0)
+        e = x - full @ _lstsq(full[t_long:], x[t_long:], "long ARX")
+        cols = [_shifts(x, range(1, na + 1), -1.0)]
+        if known is not None:
+            cols.append(_shifts(known, range(d + 1, d + 1 + nb)))
+        cols.append(_shifts(e, range(1, nc + 1)))
+        t0 = max(t_long, na, nb + d) + nc
+        M = np.concatenate(cols, axis=1)[t0:]
+        return _lstsq(M, x[t0:], "initial estimate")
+    except DataError:
+        return None
+
+
+def _iv_plant(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> FloatArray:
+    """``[a, b]`` by instrumental variables, instruments ``[−x(t−i), u(t−d−j)]`` with ``x`` the
+    output simulated by the ARX estimate (Ljung §7.6); the ARX estimate itself when the IV
+    system is singular."""
+    th = _arx_theta(y, u, na, nb, d)
+    A0 = stabilise(np.concatenate([[1.0], th[:na]]))
+    x = _filt(delay_numerator(th[na:], d), A0, u)
+    t0 = max(na, d + nb)
+    Phi = arx_regressors(y, u, na, nb, d)
+    Z = arx_regressors(x, u, na, nb, d)
+    G = Z.T @ Phi
+    if np.linalg.matrix_rank(G) < G.shape[0]:
+        return th
+    return np.asarray(np.linalg.solve(G, Z.T @ y[t0:]), dtype=float)
+
+
+def _initial(s: Structure, y: FloatArray, u: FloatArray) -> FloatArray:
+    long = max(2 * (s.na + s.nb + s.nc + s.nd), 10)
+    if s.method == "armax":
+        hr = _hannan_rissanen(y, u, s.na, s.nb, s.nc, s.d, long) if s.nc else None
+        if hr is None:
+            hr = np.concatenate([_arx_theta(y, u, s.na, s.nb, s.d), np.zeros(s.nc)])
+        return _stabilised(s, hr)
+    plant = _iv_plant(y, u, s.na, s.nb, s.d)
+    if s.method == "oe":
+        return _stabilised(s, plant)
+    A = stabilise(np.concatenate([[1.0], plant[: s.na]]))
+    B = delay_numerator(plant[s.na :], s.d)
+    v = y - _filt(B, A, u)
+    noise = _hannan_rissanen(v, None, s.nd, 0, s.nc, 0, long) if (s.nc or s.nd) else None
+    if noise is None:
+        noise = np.zeros(s.nd + s.nc)
+    D = np.concatenate([[1.0], noise[: s.nd]])
+    C = np.concatenate([[1.0], noise[s.nd :]])
+    return _stabilised(s, s.join(A, B, C, D))
+
+
+# ---------------------------------------------------------------------------------------------
+# solver
+
+
+@dataclass
+class _Solution:
+    theta: FloatArray
+    eps: FloatArray
+    jac: FloatArray
+    iterations: int
+    converged: bool
+
+
+def _cost(eps: FloatArray) -> float:
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = float(eps @ eps)
+    return c if math.isfinite(c) else math.inf
+
+
+def levenberg_marquardt(
+    s: Structure, theta0: ArrayLike, y: FloatArray, u: FloatArray,
+    max_iterations: int = MAX_ITERATIONS,
+) -> _Solution:  # fmt: skip
+    """Minimise ``Σ ε(t, θ)²`` from ``theta0``: each step solves the damped Gauss–Newton system
+    ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling) by SVD; a
+    candidate is stabilised (:func:`stabilise`) and accepted only if it lowers the cost
+    (λ ÷ 10), otherwise λ × 10. Stops when the relative cost decrease is below ``COST_TOL``, the
+    step below ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING``."""
+    theta = _stabilised(s, np.asarray(theta0, dtype=float))
+    with np.errstate(over="ignore", invalid="ignore"):
+        eps, J = residual_jacobian(s, theta, y, u)
+    cost = _cost(eps)
+    if not math.isfinite(cost) or not np.all(np.isfinite(J)):
+        return _Solution(theta, eps, np.nan_to_num(J), 0, False)
+    lam = 1e-3
+    scale_y = max(float(y @ y), 1e-300)
+    for it in range(1, max_iterations + 1):
+        if cost <= 1e-28 * scale_y:
+            return _Solution(theta, eps, J, it - 1, True)
+        norms = np.sqrt(np.sum(J * J, axis=0))
+        norms[norms == 0.0] = 1.0
+        U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
+        uteps = U.T @ eps
+        while True:
+            step = -(Vt.T @ (sv / (sv * sv + lam) * uteps)) / norms
+            cand = _stabilised(s, theta + step)
+            with np.errstate(over="ignore", invalid="ignore"):
+                c_eps = _errors(s, cand, y, u)
+            c_cost = _cost(c_eps)
+            if c_cost < cost:
+                break
+            lam *= 10.0
+            if lam > MAX_DAMPING:
+                return _Solution(theta, eps, J, it, True)
+        small_step = np.linalg.norm(cand - theta) <= STEP_TOL * (np.linalg.norm(theta) + STEP_TOL)
+        small_drop = cost - c_cost <= COST_TOL * cost
+        theta = cand
+        lam = max(lam / 10.0, 1e-12)
+        with np.errstate(over="ignore", invalid="ignore"):
+            eps, J = residual_jacobian(s, theta, y, u)
+        cost = _cost(eps)
+        if not np.all(np.isfinite(J)):
+            return _Solution(theta, eps, np.nan_to_num(J), it, False)
+        if small_step or small_drop:
+            return _Solution(theta, eps, J, it, True)
+    return _Solution(theta, eps, J, max_iterations, False)
+
+
+# ---------------------------------------------------------------------------------------------
+# public fits
+
+
+def _model(
+    s: Structure, theta: FloatArray, eps: FloatArray, psi: FloatArray, iterations: int,
+    converged: bool, sy: float, su: float,
+) -> PemModel:  # fmt: skip
+    """Undo the power-of-two scaling (``b`` by ``sy/su``, ε by ``sy``) and build the model."""
+    n = eps.size
+    p = s.n_theta
+    factor = np.ones(p)
+    factor[s.na : s.na + s.nb] = sy / su
+    sigma2 = float(eps @ eps) / max(n - p, 1)
+    info = psi.T @ psi
+    try:
+        inv = np.linalg.pinv(info, hermitian=True) if p else np.zeros((0, 0))
+    except np.linalg.LinAlgError:
+        inv = np.full((p, p), np.nan)
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = sigma2 * inv * np.outer(factor, factor)
+        th = theta * factor
+        cost = float(eps @ eps) / n * sy * sy
+    if not np.all(np.isfinite(th)):
+        raise DataError("the fit overflows at the scale of the data")
+    A, B, C, D = s.split(th)
+    nd = s.na if s.method in ("arx", "armax") else s.nd
+    return PemModel(
+        method=s.method, A=A, B=B, C=C, D=D, na=s.na, nb=s.nb, nc=s.nc, nd=nd, d=s.d,
+        theta=th, cost=cost, iterations=iterations, converged=converged, covariance=cov,
+    )  # fmt: skip
+
+
+def _prepare(
+    s: Structure, y: Any, u: Any, prefilter: tuple[ArrayLike, ArrayLike] | None
+) -> tuple[FloatArray, FloatArray, float, float]:
+    yy, uu = _data(y, u)
+    _check_length(s, yy.size)
+    yy, uu = _prefiltered(yy, uu, prefilter)
+    sy, su = _pow2(yy), _pow2(uu)
+    return yy / sy, uu / su, sy, su
+
+
+def _scaled_initial(
+    s: Structure, initial: ArrayLike | None, sy: float, su: float
+) -> FloatArray | None:
+    if initial is None:
+        return None
+    try:
+        th = np.asarray(initial, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError("initial must be a vector of numbers") from None
+    if th.shape != (s.n_theta,) or not np.all(np.isfinite(th)):
+        raise ParameterError(f"initial must be {s.n_theta} finite numbers, got shape {th.shape}")
+    th = th.copy()
+    th[s.na : s.na + s.nb] *= su / sy
+    return th
+
+
+def arx(
+    y: ArrayLike, u: ArrayLike, na: int, nb: int, d: int = 0, *,
+    prefilter: tuple[ArrayLike, ArrayLike] | None = None,
+) -> PemModel:  # fmt: skip
+    """ARX ``A y = B u + e`` by linear least squares on :func:`arx_regressors` (Ljung §7.3).
+
+    Parameters
+    ----------
+    y, u : 1-D arrays of equal length (output and input)
+    na, nb, d : orders of ``A`` (``>= 0``) and of ``B`` (``>= 1``), delay (``>= 0``)
+    prefilter : optional ``(num, den)`` of ``L(q)``, stable ``den``
+
+    Raises
+    ------
+    ParameterError, DataError
+        Bad orders or prefilter; non-finite or mis-shaped data, too few samples, or regressors
+        without full rank.
+    """
+    s = Structure("arx", _order(na, "na", 0), _order(nb, "nb", 1), 0, 0, _order(d, "d", 0))
+    yy, uu, sy, su = _prepare(s, y, u, prefilter)
+    t0 = max(s.na, s.nb + s.d)
+    Phi = arx_regressors(yy, uu, s.na, s.nb, s.d)
+    theta = _lstsq(Phi, yy[t0:], "arx")
+    eps = yy[t0:] - Phi @ theta
+    return _model(s, theta, eps, Phi, 0, True, sy, su)
+
+
+def _iterative(
+    s: Structure, y: Any, u: Any, prefilter: tuple[ArrayLike, ArrayLike] | None,
+    initial: ArrayLike | None, max_iterations: int,
+) -> PemModel:  # fmt: skip
+    max_iterations = _order(max_iterations, "max_iterations", 0)
+    yy, uu, sy, su = _prepare(s, y, u, prefilter)
+    theta0 = _scaled_initial(s, initial, sy, su)
+    if theta0 is None:
+        theta0 = _initial(s, yy, uu)
+    sol = levenberg_marquardt(s, theta0, yy, uu, max_iterations)
+    return _model(s, sol.theta, sol.eps, -sol.jac, sol.iterations, sol.converged, sy, su)
+
+
+def armax(
+    y: ArrayLike, u: ArrayLike, na: int, nb: int, nc: int, d: int = 0, *,
+    prefilter: tuple[ArrayLike, ArrayLike] | None = None, initial: ArrayLike | None = None,
+    max_iterations: int = MAX_ITERATIONS,
+) -> PemModel:  # fmt: skip
+    """ARMAX ``A y = B u + C e`` by prediction error (Levenberg–Marquardt, analytic gradient);
+    ``θ = [a, b, c]``, start from a Hannan–Rissanen ARX fit (or ``initial``). ``C`` is kept
+    stable (reflection). Raises ``ParameterError``/``DataError`` as :func:`arx`."""
+    s = Structure(
+        "armax", _order(na, "na", 0), _order(nb, "nb", 1), _order(nc, "nc", 0), 0,
+        _order(d, "d", 0),
+    )  # fmt: skip
+    return _iterative(s, y, u, prefilter, initial, max_iterations)
+
+
+def oe(
+    y: ArrayLike, u: ArrayLike, nb: int, nf: int, d: int = 0, *,
+    prefilter: tuple[ArrayLike, ArrayLike] | None = None, initial: ArrayLike | None = None,
+    max_iterations: int = MAX_ITERATIONS,
+) -> PemModel:  # fmt: skip
+    """Output error ``y = B/F u + e`` by prediction error; the model's ``A`` is ``F`` (``na =
+    nf``), ``θ = [f, b]``; start from an IV estimate (or ``initial``); ``F`` kept stable.
+    Raises ``ParameterError``/``DataError`` as :func:`arx`."""
+    s = Structure("oe", _order(nf, "nf", 0), _order(nb, "nb", 1), 0, 0, _order(d, "d", 0))
+    return _iterative(s, y, u, prefilter, initial, max_iterations)
+
+
+def bj(
+    y: ArrayLike, u: ArrayLike, nb: int, nc: int, nd: int, nf: int, d: int = 0, *,
+    prefilter: tuple[ArrayLike, ArrayLike] | None = None, initial: ArrayLike | None = None,
+    max_iterations: int = MAX_ITERATIONS,
+) -> PemModel:  # fmt: skip
+    """Box–Jenkins ``y = B/F u + C/D e`` by prediction error; the model's ``A`` is ``F`` (``na =
+    nf``), ``θ = [f, b, c, d]``; start from the IV plant and a Hannan–Rissanen ARMA fit of its
+    residual (or ``initial``); ``F``, ``C``, ``D`` kept stable. Raises
+    ``ParameterError``/``DataError`` as :func:`arx`."""
+    s = Structure(
+        "bj", _order(nf, "nf", 0), _order(nb, "nb", 1), _order(nc, "nc", 0),
+        _order(nd, "nd", 0), _order(d, "d", 0),
+    )  # fmt: skip
+    return _iterative(s, y, u, prefilter, initial, max_iterations)
