@@ -115,10 +115,11 @@ class Structure:
         return A, B, C, D
 
     def join(self, A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray) -> FloatArray:
-        """Inverse of :meth:`split`."""
-        parts = [A[1:], B[self.d + 1 :], C[1:]]
+        """Inverse of :meth:`split` (the coefficients the orders hold; the others ignored)."""
+        d0 = self.d + 1
+        parts = [A[1 : 1 + self.na], B[d0 : d0 + self.nb], C[1 : 1 + self.nc]]
         if self.method == "bj":
-            parts.append(D[1:])
+            parts.append(D[1 : 1 + self.nd])
         return np.concatenate(parts)
 
 
@@ -534,8 +535,8 @@ def _model(
         cov = sigma2 * inv * np.outer(factor, factor)
         th = theta * factor
         cost = float(eps @ eps) / n * sy * sy
-    if not np.all(np.isfinite(th)):
-        raise DataError("the fit overflows at the scale of the data")
+    if not (np.all(np.isfinite(th)) and math.isfinite(cost) and np.all(np.isfinite(cov))):
+        raise DataError("the fit overflows at the scale of the data (theta, cost or covariance)")
     A, B, C, D = s.split(th)
     nd = s.na if s.method in ("arx", "armax") else s.nd
     return PemModel(
