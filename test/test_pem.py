@@ -9,6 +9,8 @@ at the true parameters (Ljung, System Identification, §9.2) as the tolerance sc
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
@@ -112,6 +114,14 @@ def test_analytic_gradient_equals_central_differences(method: str, seed: int) ->
         fd[i] = (pem.cost_gradient(s, tp, y, u)[0] - pem.cost_gradient(s, tm, y, u)[0]) / (2 * h)
     # central differences: truncation O(h²), rounding O(1e-16 V / h) ≈ 1e-10 V, both << 1e-6
     assert np.linalg.norm(grad - fd) <= 1e-6 * np.linalg.norm(grad), (grad, fd)
+    _, J = pem.residual_jacobian(s, theta, y, u)  # and the solver's Jacobian, column by column
+    for i in range(theta.size):
+        h = 1e-6 * max(1.0, abs(theta[i]))
+        step = np.zeros_like(theta)
+        step[i] = h
+        col = (pem.residual_jacobian(s, theta + step, y, u)[0]
+               - pem.residual_jacobian(s, theta - step, y, u)[0]) / (2 * h)  # fmt: skip
+        assert np.linalg.norm(J[:, i] - col) <= 1e-6 * np.linalg.norm(col), (method, i)
 
 
 # --- exact recovery from noise-free data ----------------------------------------------------
@@ -350,3 +360,8 @@ def test_random_data_give_a_model_or_a_one_line_error(
             assert is_schur_stable(m.A), m.A
         if method in ("armax", "bj"):
             assert is_schur_stable(m.C), m.C
+
+
+def test_pem_imports_no_ros() -> None:
+    code = "import sys, clid_ros.core.pem; sys.exit(1 if 'rclpy' in sys.modules else 0)"
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0

@@ -1,10 +1,10 @@
 """Direct prediction-error models: ARX, ARMAX, output error (OE) and Box–Jenkins (BJ).
 
-Rivera, 000_fd42851cc57276d6.txt, "Closed-loop identification approaches" (the direct approach):
-"Prediction-error methods applied in a direct fashion with a suitable noise model structure give
-consistent estimates with optimal accuracy. This is Ljung's recommended approach." The data are
-the plant's own input ``u`` and output ``y``, whether the loop is open or closed; no controller
-knowledge is used.
+Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop Identification Summary, Continued": "Prediction-error
+methods applied in a direct fashion with a suitable noise model structure give consistent
+estimates with optimal accuracy. This is Ljung's recommended approach." The direct approach
+("Closed-Loop Identification Schemes"): prediction-error methods applied to ``(y, u)`` as in open
+loop, whether the loop is open or closed, without the external signals or the controller.
 
 One model family, ``y(t) = B(q⁻¹)/A(q⁻¹) u(t) + C(q⁻¹)/D(q⁻¹) e(t)``, with
 
@@ -47,9 +47,10 @@ in the starting point and in every Levenberg–Marquardt candidate; for the nois
 this leaves the spectrum's shape unchanged (Ljung §4.2, the spectral factorisation), and a
 reflected candidate is accepted only if it lowers ``V``.
 
-An optional prefilter ``L(q) = num/den`` (Rivera, 000_fd42851cc57276d6.txt, "choice of
-prefilter") is applied to ``y`` and ``u`` before the fit: the criterion becomes
-``Σ (L ε)²``, which weights the fit in frequency by ``|L|²``.
+An optional prefilter ``L(q) = num/den`` (Rivera, 000_fd42851cc57276d6.txt, "Choice of
+prefilter L(q)", with "Consider prefiltered input/output data") is applied to ``y`` and ``u``
+before the fit: the criterion becomes ``Σ (L ε)²``, the prediction-error spectrum weighted by
+``|L(e^{jω})|²``.
 """
 
 from __future__ import annotations
@@ -375,9 +376,11 @@ def arx_regressors(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> Fl
     return full[t0:]
 
 
-def _arx_theta(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> FloatArray:
+def _arx_theta(
+    y: FloatArray, u: FloatArray, na: int, nb: int, d: int, what: str = "arx"
+) -> FloatArray:
     t0 = max(na, d + nb)
-    return _lstsq(arx_regressors(y, u, na, nb, d), y[t0:], "arx")
+    return _lstsq(arx_regressors(y, u, na, nb, d), y[t0:], what)
 
 
 def _hannan_rissanen(
@@ -411,7 +414,7 @@ def _iv_plant(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> FloatAr
     """``[a, b]`` by instrumental variables, instruments ``[−x(t−i), u(t−d−j)]`` with ``x`` the
     output simulated by the ARX estimate (Ljung §7.6); the ARX estimate itself when the IV
     system is singular."""
-    th = _arx_theta(y, u, na, nb, d)
+    th = _arx_theta(y, u, na, nb, d, "the ARX start of the IV estimate")
     A0 = stabilise(np.concatenate([[1.0], th[:na]]))
     x = _filt(delay_numerator(th[na:], d), A0, u)
     t0 = max(na, d + nb)
@@ -428,7 +431,8 @@ def _initial(s: Structure, y: FloatArray, u: FloatArray) -> FloatArray:
     if s.method == "armax":
         hr = _hannan_rissanen(y, u, s.na, s.nb, s.nc, s.d, long) if s.nc else None
         if hr is None:
-            hr = np.concatenate([_arx_theta(y, u, s.na, s.nb, s.d), np.zeros(s.nc)])
+            th = _arx_theta(y, u, s.na, s.nb, s.d, "the ARX start of armax")
+            hr = np.concatenate([th, np.zeros(s.nc)])
         return _stabilised(s, hr)
     plant = _iv_plant(y, u, s.na, s.nb, s.d)
     if s.method == "oe":
@@ -449,7 +453,9 @@ def _initial(s: Structure, y: FloatArray, u: FloatArray) -> FloatArray:
 
 
 @dataclass
-class _Solution:
+class Solution:
+    """Result of :func:`levenberg_marquardt`: ``θ``, ``ε`` and ``∂ε/∂θ`` there."""
+
     theta: FloatArray
     eps: FloatArray
     jac: FloatArray
@@ -466,7 +472,7 @@ def _cost(eps: FloatArray) -> float:
 def levenberg_marquardt(
     s: Structure, theta0: ArrayLike, y: FloatArray, u: FloatArray,
     max_iterations: int = MAX_ITERATIONS,
-) -> _Solution:  # fmt: skip
+) -> Solution:  # fmt: skip
     """Minimise ``Σ ε(t, θ)²`` from ``theta0``: each step solves the damped Gauss–Newton system
     ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling) by SVD; a
     candidate is stabilised (:func:`stabilise`) and accepted only if it lowers the cost
@@ -477,12 +483,12 @@ def levenberg_marquardt(
         eps, J = residual_jacobian(s, theta, y, u)
     cost = _cost(eps)
     if not math.isfinite(cost) or not np.all(np.isfinite(J)):
-        return _Solution(theta, eps, np.nan_to_num(J), 0, False)
+        return Solution(theta, eps, np.nan_to_num(J), 0, False)
     lam = 1e-3
     scale_y = max(float(y @ y), 1e-300)
     for it in range(1, max_iterations + 1):
         if cost <= 1e-28 * scale_y:
-            return _Solution(theta, eps, J, it - 1, True)
+            return Solution(theta, eps, J, it - 1, True)
         norms = np.sqrt(np.sum(J * J, axis=0))
         norms[norms == 0.0] = 1.0
         U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
@@ -497,7 +503,7 @@ def levenberg_marquardt(
                 break
             lam *= 10.0
             if lam > MAX_DAMPING:
-                return _Solution(theta, eps, J, it, True)
+                return Solution(theta, eps, J, it, True)
         small_step = np.linalg.norm(cand - theta) <= STEP_TOL * (np.linalg.norm(theta) + STEP_TOL)
         small_drop = cost - c_cost <= COST_TOL * cost
         theta = cand
@@ -506,10 +512,10 @@ def levenberg_marquardt(
             eps, J = residual_jacobian(s, theta, y, u)
         cost = _cost(eps)
         if not np.all(np.isfinite(J)):
-            return _Solution(theta, eps, np.nan_to_num(J), it, False)
+            return Solution(theta, eps, np.nan_to_num(J), it, False)
         if small_step or small_drop:
-            return _Solution(theta, eps, J, it, True)
-    return _Solution(theta, eps, J, max_iterations, False)
+            return Solution(theta, eps, J, it, True)
+    return Solution(theta, eps, J, max_iterations, False)
 
 
 # ---------------------------------------------------------------------------------------------
