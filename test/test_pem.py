@@ -243,6 +243,22 @@ def test_prefilter_is_the_fit_of_the_filtered_data(method: str) -> None:
     assert_allclose(exact.A, A0, atol=1e-8)
 
 
+@pytest.mark.parametrize("method", ["arx", "armax", "oe", "bj"])
+def test_fit_is_equivariant_to_the_data_scale(method: str) -> None:
+    """``y → ky``, ``u → mu`` scales ``B`` by ``k/m``, the cost by ``k²`` and leaves A, C, D."""
+    rng = np.random.default_rng(81)
+    u = prbs_like(600, 82)
+    y = lfilter(B0, A0, u) + lfilter(C0, D0, 0.3 * rng.standard_normal(u.size))
+    ref = fit(method, y, u)
+    k, m_ = 3.0e7, 1.0e-5
+    m = fit(method, k * y, m_ * u)
+    # equal optima; the iterative fits stop within their tolerances (COST_TOL, STEP_TOL)
+    assert_allclose(m.B, ref.B * (k / m_), rtol=1e-6)
+    for name in ("A", "C", "D"):
+        assert_allclose(getattr(m, name), getattr(ref, name), rtol=1e-6, atol=1e-8)
+    assert_allclose(m.cost, ref.cost * k * k, rtol=1e-9)
+
+
 def test_stabilise_reflects_roots_and_keeps_the_spectrum_shape() -> None:
     p = np.array([1.0, -2.5, 1.0])  # roots 2 and 0.5
     s = pem.stabilise(p)
@@ -292,6 +308,9 @@ def test_as_dict_is_json_ready() -> None:
         (lambda y, u: pem.oe(y, u, 2, 2, 0, prefilter=([1], [1, -2])), ParameterError, "stable"),
         (lambda y, u: pem.oe(y, u, 2, 2, 0, initial=[1, 2]), ParameterError, "initial"),
         (lambda y, u: pem.arx(["a"] * 50, u[:50], 1, 1, 0), DataError, "y"),
+        (lambda y, u: pem.armax(y, u, 2, 2, 1, 0, max_iterations=-1), ParameterError, "max_it"),
+        (lambda y, u: pem.arx(y, u, 1, 1, 0, prefilter=[1.0]), ParameterError, "prefilter"),
+        (lambda y, u: pem.arx(y, u, 1, 1, 0, prefilter=([], [1])), ParameterError, "prefilter"),
     ],
 )
 def test_bad_input_is_refused_in_one_line(call: Any, exc: type, word: str) -> None:
