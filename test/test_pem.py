@@ -168,7 +168,7 @@ def test_noise_free_closed_loop_plant_is_recovered_exactly(
     m = fn(data.y, data.u, *kw[method])
     assert_allclose(m.A, A, atol=1e-8, err_msg=method)
     assert_allclose(m.B, B, atol=1e-8, err_msg=method)
-    if method in ("oe", "bj"):  # Levenberg–Marquardt from a perturbed plant
+    if method != "arx":  # Levenberg–Marquardt from a perturbed plant
         start = m.theta + np.random.default_rng(3).uniform(-0.05, 0.05, m.theta.size)
         m2 = fn(data.y, data.u, *kw[method], initial=start)
         assert_allclose(m2.A, A, atol=1e-8, err_msg=method)

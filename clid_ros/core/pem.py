@@ -477,7 +477,9 @@ def levenberg_marquardt(
     ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling) by SVD; a
     candidate is stabilised (:func:`stabilise`) and accepted only if it lowers the cost
     (λ ÷ 10), otherwise λ × 10. Stops when the relative cost decrease is below ``COST_TOL``, the
-    step below ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING``."""
+    step below ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING`` (no
+    descent direction left: a local minimum); ``converged`` is False after ``max_iterations`` or
+    when the predictor or its Jacobian is not finite (the last finite ``θ`` is kept)."""
     theta = _stabilised(s, np.asarray(theta0, dtype=float))
     with np.errstate(over="ignore", invalid="ignore"):
         eps, J = residual_jacobian(s, theta, y, u)
@@ -491,7 +493,10 @@ def levenberg_marquardt(
             return Solution(theta, eps, J, it - 1, True)
         norms = np.sqrt(np.sum(J * J, axis=0))
         norms[norms == 0.0] = 1.0
-        U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
+        try:
+            U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
+        except np.linalg.LinAlgError:  # LAPACK gave up on an extreme Jacobian: keep θ
+            return Solution(theta, eps, J, it - 1, False)
         uteps = U.T @ eps
         while True:
             step = -(Vt.T @ (sv / (sv * sv + lam) * uteps)) / norms
