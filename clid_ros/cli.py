@@ -379,7 +379,8 @@ def _identify_direct(args: argparse.Namespace, src: Any, rst: RST, injection: st
     if args.samples:
         data = data.head(args.samples)
     warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
-    res = identify_direct(data, args.algorithm, **orders, controller=rst, injection=injection,
+    res = identify_direct(data, args.algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"],
+                          controller=rst, injection=injection,
                           history=args.history, nc=args.nc, nd=args.nd,
                           prefilter=args.prefilter)  # fmt: skip
     res["source"] = str(args.file)

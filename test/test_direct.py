@@ -100,7 +100,8 @@ def test_prefilter_is_recorded_and_changes_the_fit(csv_files: dict[str, Path]) -
     plain = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
                             "--algorithm", "arx", "--json").stdout)  # fmt: skip
     filt = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
-                           "--algorithm", "arx", "--prefilter", "0.5,0.5/1", "--json").stdout)  # fmt: skip
+                           "--algorithm", "arx", "--prefilter", "0.5,0.5/1",
+                           "--json").stdout)  # fmt: skip
     assert filt["prefilter"] == {"num": [0.5, 0.5], "den": [1.0]}
     assert plain["prefilter"] is None
     assert filt["theta"] != plain["theta"]

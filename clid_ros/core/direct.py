@@ -15,15 +15,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from . import pem
-from .closedloop import LoopData
 from .errors import DataError, ParameterError
-from .poly import RST
-from .validation import Thresholds, validate
+
+if TYPE_CHECKING:  # imported where a fit runs: the CLI's parser needs DIRECT_METHODS only
+    from . import pem
+    from .closedloop import LoopData
+    from .poly import RST
+    from .validation import Thresholds
 
 #: the direct methods ``clid identify --algorithm`` accepts (batch: not for the live estimator)
 DIRECT_METHODS = ("arx", "armax", "oe", "bj")
@@ -38,6 +38,8 @@ def fit_direct(method: str, y: Any, u: Any, *, na: int, nb: int, d: int, nc: int
                = None) -> pem.PemModel:  # fmt: skip
     """The ``method`` fit of ``u → y`` with ``na`` the order of the plant's denominator (``A``
     of ARX/ARMAX, ``F`` of OE/BJ), ``nc``/``nd`` the noise model's orders (default ``na``)."""
+    from . import pem
+
     if method not in DIRECT_METHODS:
         raise ParameterError(f"direct method must be one of {', '.join(DIRECT_METHODS)}, got "
                              f"{method!r}")  # fmt: skip
@@ -61,6 +63,10 @@ def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
     samples, theta, theta_std, theta_covariance, error_variance, injection, controller,
     validation, passed`` and the fit's ``cost``, ``iterations``, ``converged``. Without a
     controller there is no validation (``validation`` null: the fit needs none)."""
+    import numpy as np
+
+    from .validation import validate
+
     y = np.asarray(data.y, dtype=float)
     u = np.asarray(data.u, dtype=float)
     bad = np.flatnonzero(~(np.isfinite(y) & np.isfinite(u)))
