@@ -184,7 +184,7 @@ def _iteration(**kw: object) -> Iteration:
 
 def _truth_result(passed: bool = True) -> dict:
     cov = np.diag([1e-6] * 4)
-    verdicts = {"uncorrelation": "pass", "pole_closeness": "pass" if passed else "fail",
+    verdicts = {"uncorrelation": "pass" if passed else "fail", "pole_closeness": "fail",
                 "fit": "fail"}  # fmt: skip
     out = _result([-1.5, 0.7, 1.0, 0.5], cov)
     out.update(A=SIMUBF_A.tolist(), B=SIMUBF_B.tolist(), error_variance=0.0, passed=False,
@@ -216,7 +216,7 @@ def test_a_failed_gate_asks_for_another_identification_then_stops() -> None:
     assert len(it.entries[0]["attempts"]) == 3
 
 
-def test_the_time_domain_fit_alone_does_not_hold_up_a_redesign() -> None:
+def test_pole_closeness_and_fit_alone_do_not_hold_up_a_redesign() -> None:
     it = _iteration()
     nxt = it.evaluate(_truth_result(), _segment(it, 0))
     assert nxt is not None and nxt.authority == pytest.approx(0.5)  # the target at once

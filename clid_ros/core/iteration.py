@@ -66,8 +66,10 @@ DEFAULT_AUTHORITY: dict[str, tuple[float, float]] = {
 }
 VALIDATION_GATES = ("statistical", "all")
 POOLS = ("authority", "all", "none")
-#: the verdicts the ``statistical`` gate leaves out
-NOT_STATISTICAL = ("fit",)
+#: the verdict of the ``statistical`` gate: seed 001's "1) Statistical Model Validation", the
+#: uncorrelation test |RN(i)| <= 2.17/sqrt(N) (001_d05c7d16d2c69aac.txt, "Validation of Models
+#: Identified in Closed Loop")
+STATISTICAL = ("uncorrelation",)
 #: models drawn from θ̂ ± σ̂ for a candidate's predicted performance differential
 UNCERTAINTY_DRAWS = 24
 
@@ -114,9 +116,11 @@ class IterationSettings:
     rho: float = 0.1
     min_modulus_margin: float = 0.5
     candidates: int = 6
-    #: which validation verdicts must pass before a redesign: ``statistical`` (every test but
-    #: the time-domain fit, a signal-to-noise figure that a low-authority loop under noise
-    #: fails with a valid model) or ``all``
+    #: which validation verdicts must pass before a redesign: ``statistical`` (seed 001's
+    #: statistical model validation, the uncorrelation test; its pole-closeness and time-domain
+    #: validations compare with an auxiliary fit of the closed loop r -> y and a signal-to-noise
+    #: figure, which a slow low-authority loop under noise fails with a valid model: simubf
+    #: under C_0 had pole distance 0.42 and fit 33-47 % with θ within 0.04) or ``all``
     validation_gate: str = "statistical"
     #: at the target authority, a redesign on the pooled model is deployed only if it moves the
     #: dominant designed poles by more than this
@@ -532,8 +536,8 @@ def gate_passed(result: Mapping[str, Any], gate: str) -> bool:
     if gate == "all":
         return bool(result.get("passed", False))
     verdicts = (result.get("validation") or {}).get("verdicts") or {}
-    kept = [v for k, v in verdicts.items() if k not in NOT_STATISTICAL]
-    return bool(kept) and all(v == "pass" for v in kept)
+    kept = [verdicts.get(k) for k in STATISTICAL]
+    return all(v == "pass" for v in kept)
 
 
 def uncertain_models(result: Mapping[str, Any], draws: int, seed: int = 0
