@@ -8,6 +8,10 @@ for the validation, which is the closed-loop one of every other method
 (:func:`clid_ros.core.validation.validate` of the plant model ``A, B`` under the controller, on
 the last ``history`` samples), so that a direct model and a CLOE model are judged alike.
 
+The closed-loop approaches that use the external excitation ``r`` (the signal entering through
+``T``, :meth:`LoopData.excitation`) — :func:`identify_indirect`, :func:`identify_two_stage`
+(``two-stage`` and ``iv``) — return the same JSON through the same builder (:func:`loop_result`).
+
 No ROS import.
 """
 
@@ -15,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from .errors import DataError, ParameterError
@@ -27,6 +32,12 @@ if TYPE_CHECKING:  # imported where a fit runs: the CLI's parser needs DIRECT_ME
 
 #: the direct methods ``clid identify --algorithm`` accepts (batch: not for the live estimator)
 DIRECT_METHODS = ("arx", "armax", "oe", "bj")
+#: the closed-loop approaches on the external excitation (batch, seeds 000 and 001)
+CLOSED_LOOP_METHODS = ("indirect", "two-stage", "iv")
+#: every batch method of ``clid identify --algorithm``
+IDENTIFY_METHODS = DIRECT_METHODS + CLOSED_LOOP_METHODS
+#: ``two-stage``: coefficients of the long FIR ``r → u`` of the first stage
+FIR_LENGTH = 64
 
 
 def _clean(x: float) -> float | None:
@@ -54,6 +65,18 @@ def fit_direct(method: str, y: Any, u: Any, *, na: int, nb: int, d: int, nc: int
     return pem.bj(y, u, nb, c, dd, na, d, prefilter=prefilter)
 
 
+def _loop_signals(data: LoopData, method: str) -> tuple[Any, Any]:
+    import numpy as np
+
+    y = np.asarray(data.y, dtype=float)
+    u = np.asarray(data.u, dtype=float)
+    bad = np.flatnonzero(~(np.isfinite(y) & np.isfinite(u)))
+    if bad.size:
+        raise DataError(f"direct {method}: non-finite y or u at sample {int(bad[0])} (the batch "
+                        "fit needs every sample; the recursive methods skip them)")  # fmt: skip
+    return y, u
+
+
 def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
                     controller: RST | None, injection: str, history: int,
                     nc: int | None = None, nd: int | None = None,
@@ -62,21 +85,37 @@ def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
     """The ``clid identify --json`` result of a direct fit: ``algorithm, na, nb, d, A, B, C, D,
     samples, theta, theta_std, theta_covariance, error_variance, injection, controller,
     validation, passed`` and the fit's ``cost``, ``iterations``, ``converged``. Without a
-    controller there is no validation (``validation`` null: the fit needs none)."""
+    controller there is no validation (``validation`` null: the fit needs none).
+
+    ``method`` may also be one of :data:`CLOSED_LOOP_METHODS` (:func:`identify_closed_loop`;
+    ``nc``/``nd`` are then unused: those methods estimate no noise model)."""
+    if method in CLOSED_LOOP_METHODS:
+        return identify_closed_loop(data, method, na=na, nb=nb, d=d, controller=controller,
+                                    injection=injection, history=history,
+                                    prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+    y, u = _loop_signals(data, method)
+    m = fit_direct(method, y, u, na=na, nb=nb, d=d, nc=nc, nd=nd, prefilter=prefilter)
+    return loop_result(data, method, m, na=na, nb=nb, d=d, controller=controller,
+                       injection=injection, history=history, prefilter=prefilter,
+                       thresholds=thresholds)  # fmt: skip
+
+
+def loop_result(data: LoopData, algorithm: str, m: pem.PemModel, *, na: int, nb: int, d: int,
+                controller: RST | None, injection: str, history: int,
+                prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
+                thresholds: Thresholds | None = None) -> dict[str, Any]:  # fmt: skip
+    """The result JSON of every batch method (see :func:`identify_direct`) for the plant model
+    ``m`` (``A``, ``B`` the plant; ``C``, ``D`` the noise model; ``theta``, ``covariance``,
+    ``cost``, ``iterations``, ``converged``), with the closed-loop validation of ``A, B`` under
+    ``controller`` on the last ``history`` samples."""
     import numpy as np
 
     from .validation import validate
 
     y = np.asarray(data.y, dtype=float)
-    u = np.asarray(data.u, dtype=float)
-    bad = np.flatnonzero(~(np.isfinite(y) & np.isfinite(u)))
-    if bad.size:
-        raise DataError(f"direct {method}: non-finite y or u at sample {int(bad[0])} (the batch "
-                        "fit needs every sample; the recursive methods skip them)")  # fmt: skip
-    m = fit_direct(method, y, u, na=na, nb=nb, d=d, nc=nc, nd=nd, prefilter=prefilter)
     cov = np.asarray(m.covariance, dtype=float)
     out: dict[str, Any] = {
-        "algorithm": method, "na": na, "nb": nb, "d": d,
+        "algorithm": algorithm, "na": na, "nb": nb, "d": d,
         "nc": m.nc, "nd": m.nd,
         "A": np.asarray(m.A).tolist(), "B": np.asarray(m.B).tolist(),
         "C": np.asarray(m.C).tolist(), "D": np.asarray(m.D).tolist(),
@@ -106,3 +145,266 @@ def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
     out["validation"] = v
     out["passed"] = val.passed
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the indirect approach
+
+
+def closed_loop_orders(controller: RST, na: int, nb: int, d: int) -> tuple[int, int]:
+    """Orders of the OE fit of ``r → y`` that hold the closed loop ``B T / P`` of a plant of
+    orders ``na, nb, d``: ``(n_P, nb + deg T)`` with ``n_P = deg(A S + B R) = max(na + deg S,
+    nb + d + deg R)`` (the numerator ``B T`` keeps the plant's ``d + 1`` leading zeros)."""
+    from .poly import degree
+
+    n_p = max(na + degree(controller.S), nb + d + degree(controller.R))
+    return n_p, nb + degree(controller.T)
+
+
+def _pdiv(num: Any, den: Any) -> tuple[Any, float]:
+    """``num = q·den + rem`` as polynomials in q⁻¹ (coefficient arrays lowest power first):
+    ``(q, ‖rem‖∞ / ‖num‖∞)``."""
+    import numpy as np
+
+    from .poly import trim
+
+    n, dd = trim(num), trim(den)
+    if n.size < dd.size:
+        return np.zeros(1), 1.0 if np.any(n) else 0.0
+    q, r = np.polydiv(n[::-1], dd[::-1])
+    scale = max(float(np.max(np.abs(n))), 1e-300)
+    return np.asarray(q[::-1], dtype=float), float(np.max(np.abs(r))) / scale
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """The plant of the closed loop ``N / F`` by exact division (:func:`recover_plant`):
+    ``B = s0 N / T``, ``A = (s0 F − B R) / S``, and the relative remainders of the two divisions
+    (zero, to rounding, when ``N / F`` is the closed loop of a plant under this controller)."""
+
+    A: Any
+    B: Any
+    remainder_B: float
+    remainder_A: float
+
+
+def recover_plant(F: Any, N: Any, controller: RST) -> Recovery:
+    """Invert ``G_cl = B T / P``, ``P = A S + B R`` (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop
+    Identification: Indirect Approach": ``p = p_cl / (1 − c p_cl)``, in RST form) for the monic
+    identified denominator ``F = P / s0`` and numerator ``N = B T / s0`` (``s0 = S[0]``: ``A`` is
+    monic and ``B[0] = 0``, so ``P[0] = s0``) by polynomial division: ``B = s0 N / T`` (a
+    division by the constant for a constant ``T``), then ``A = (s0 F − B R) / S``. The orders
+    are those the closed loop gives; :func:`reduce_plant` fits given ones."""
+    import numpy as np
+
+    from .poly import padd, pmul
+
+    s0 = float(controller.S[0])
+    B, rem_b = _pdiv(s0 * np.asarray(N, dtype=float), controller.T)
+    A, rem_a = _pdiv(padd(s0 * np.asarray(F, dtype=float), -pmul(B, controller.R)), controller.S)
+    return Recovery(A=A, B=B, remainder_B=rem_b, remainder_A=rem_a)
+
+
+def reduce_plant(F: Any, N: Any, controller: RST, na: int, nb: int, d: int,
+                 weight: Any = None) -> tuple[Any, Any]:  # fmt: skip
+    """The reduction to the requested orders: ``x = [a1 … a_na, b1 … b_nb]`` (``A = 1 + Σ aᵢq⁻ⁱ``,
+    ``B = q^-(d+1) Σ bⱼ q^-(j-1)``) by linear least squares on the coefficients of the two
+    identities of the closed loop, ``A S + B R = s0 F`` and ``B T = s0 N``: ``M x ≈ h``, rows
+    ``[coefficients 0 … l1−1 of A S + B R − S; coefficients 0 … l2−1 of B T]``, weighted by
+    ``weight`` (a symmetric positive semi-definite matrix on those rows; None: unweighted).
+    Exact (zero residual, any weight) when ``N / F`` is the closed loop of a plant of these
+    orders, equal then to :func:`recover_plant`'s. Returns ``(x, K)`` with ``x = K h`` (for the
+    covariance). ``ParameterError`` when the orders are not determined (rank-deficient)."""
+    import numpy as np
+
+    M, h = _reduction_system(F, N, controller, na, nb, d)
+    Wm = np.eye(M.shape[0]) if weight is None else np.asarray(weight, dtype=float)
+    G = M.T @ Wm @ M
+    if np.linalg.matrix_rank(M) < M.shape[1] or np.linalg.matrix_rank(G) < G.shape[0]:
+        raise ParameterError(f"indirect: the orders na={na}, nb={nb}, d={d} are not determined "
+                             "by A S + B R = P and B T = N with this controller")  # fmt: skip
+    K = np.linalg.solve(G, M.T @ Wm)
+    return K @ h, K
+
+
+def _reduction_system(F: Any, N: Any, controller: RST, na: int, nb: int,
+                      d: int) -> tuple[Any, Any]:  # fmt: skip
+    """``(M, h)`` of :func:`reduce_plant` (``l1 = max(na + deg S, nb + d + deg R, deg F) + 1``,
+    ``l2 = max(nb + d + deg T, deg N) + 1``)."""
+    import numpy as np
+
+    S, R, T = (np.asarray(p, dtype=float) for p in (controller.S, controller.R, controller.T))
+    s0 = float(S[0])
+    F = np.asarray(F, dtype=float)
+    N = np.asarray(N, dtype=float)
+    l1 = max(na + S.size, nb + d + R.size, F.size)
+    l2 = max(nb + d + T.size, N.size)
+    M = np.zeros((l1 + l2, na + nb))
+    h = np.zeros(l1 + l2)
+    for i in range(1, na + 1):
+        M[i : i + S.size, i - 1] += S
+    for j in range(1, nb + 1):
+        k = d + j
+        M[k : k + R.size, na + j - 1] += R
+        M[l1 + k : l1 + k + T.size, na + j - 1] += T
+    h[: F.size] += s0 * F
+    h[: S.size] -= S
+    h[l1 : l1 + N.size] += s0 * N
+    return M, h
+
+
+def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: RST | None,
+                      injection: str, history: int,
+                      prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
+                      thresholds: Thresholds | None = None) -> dict[str, Any]:  # fmt: skip
+    """The indirect approach (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop Identification
+    Schemes", *Indirect Approach*, and "Closed-Loop Identification: Indirect Approach"): an
+    output-error fit of the closed loop ``r → y``, ``y = B T / P · r + S C / P · e`` — open loop in
+    effect, consistent without a noise model because ``r`` is independent of the noise — of the
+    orders :func:`closed_loop_orders` gives (``nf = n_P``, numerator ``nb + deg T``, delay ``d``),
+    then the plant from the known controller ``controller`` (the one the excitation enters
+    through: ``T = S`` for ``actuator``), reduced to ``na, nb`` by :func:`reduce_plant`
+    weighted by the inverse of the closed-loop OE's covariance ``Σ`` (a Markov estimate: the
+    over-parametrised closed loop — ``n_P`` poles where two may sit near the origin, as
+    SIMUBF's — has coefficients that the data hardly determine, and the weight discounts them;
+    unweighted when that system is singular).
+
+    The reported ``theta = [a, b]`` has the covariance ``K Σ_h Kᵀ``, ``Σ_h`` the OE's ``Σ`` on
+    the reduction's right-hand side; ``cost`` (and
+    ``error_variance``), ``iterations``, ``converged`` are the closed-loop OE's. ``C = D = 1``.
+    The prefilter, if any, filters ``r`` and ``y`` of the closed-loop fit."""
+    import numpy as np
+
+    from . import pem
+
+    if controller is None:
+        raise ParameterError("indirect: the controller is needed to recover the plant from the "
+                             "closed loop (give it, or use two-stage or iv)")  # fmt: skip
+    y, _ = _loop_signals(data, "indirect")
+    r = np.asarray(data.excitation(injection), dtype=float)
+    n_p, n_num = closed_loop_orders(controller, na, nb, d)
+    cl = pem.oe(y, r, n_num, n_p, d, prefilter=prefilter)
+    # ∂h/∂θ_cl of reduce_plant's right-hand side, θ_cl = [f1 … f_nP, n1 … n_num]:
+    # h[i] = s0 f_i − S_i, h[l1 + d + j] = s0 n_j (l1 = n_P + 1)
+    s0 = float(controller.S[0])
+    l1 = n_p + 1
+    E = np.zeros((l1 + d + 1 + n_num, n_p + n_num))
+    for i in range(1, n_p + 1):
+        E[i, i - 1] = s0
+    for j in range(1, n_num + 1):
+        E[l1 + d + j, n_p + j - 1] = s0
+    cov_h = E @ np.asarray(cl.covariance, dtype=float) @ E.T
+    scale = float(np.max(np.diag(cov_h)))
+    weight = np.linalg.pinv(cov_h / scale, hermitian=True) if scale > 0.0 else None
+    try:
+        x, K = reduce_plant(cl.A, cl.B, controller, na, nb, d, weight)
+    except ParameterError:
+        if weight is None:
+            raise
+        x, K = reduce_plant(cl.A, cl.B, controller, na, nb, d)
+    cov = K @ cov_h @ K.T
+    s = pem.Structure("oe", na, nb, 0, 0, d)
+    A, B, C, D = s.split(x)
+    model = pem.PemModel(method="oe", A=A, B=B, C=C, D=D, na=na, nb=nb, nc=0, nd=0, d=d,
+                         theta=np.asarray(x, dtype=float), cost=cl.cost,
+                         iterations=cl.iterations, converged=cl.converged,
+                         covariance=cov)  # fmt: skip
+    return loop_result(data, "indirect", model, na=na, nb=nb, d=d, controller=controller,
+                       injection=injection, history=history, prefilter=prefilter,
+                       thresholds=thresholds)  # fmt: skip
+
+
+# ---------------------------------------------------------------------------------------------
+# the two-stage and instrumental-variable approaches
+
+
+def stage1_order(na: int, nb: int, d: int) -> int:
+    """``iv``'s order of the sensitivity ``r → u`` (denominator and numerator degree):
+    ``na + nb + d``. Landau, 001_d05c7d16d2c69aac.txt, "Identification in Closed Loop: The
+    instrumental variable approach", 1st approach: "approx: n_A + n_B + d − 1" — the degree of
+    ``P`` under the minimal pole-placement controller (``deg S = nB + d − 1``, ``deg R = nA −
+    1``); one more for the integrator ``(1 − q⁻¹)`` in ``S`` that the project's controllers
+    carry (``deg S = nB + d``, ``deg R = nA``: ``deg P = nA + nB + d``)."""
+    return na + nb + d
+
+
+def noise_free_input(
+    r: Any, u: Any, method: str, *, order: int | None = None, fir_length: int = FIR_LENGTH
+) -> Any:
+    """``û = Ŝ r``: the part of ``u`` the excitation explains, free of the loop's noise (Landau,
+    001_d05c7d16d2c69aac.txt, "The instrumental variable approach", steps 1–2; Rivera,
+    000_fd42851cc57276d6.txt, "Closed-Loop Identification Schemes (Cont.)", *Two-stage
+    Approach*: "retrieve the noise-free signal u(t), without making use of the controller").
+
+    ``Ŝ`` — ``A T / P`` (setpoint) or ``A S / P`` (actuator), its numerator starting with q⁰ — is
+    identified from ``r`` to ``u``: ``iv`` by output error of degree ``order`` (default
+    :func:`stage1_order`; the seed's 1st approach), ``two-stage`` by a FIR of ``fir_length``
+    coefficients (linear least squares; the seed's 2nd approach, "a FIR filter of large
+    dimension": exact to ``ρ^fir_length`` for closed-loop poles of radius ``ρ``). The direct
+    term fits :mod:`pem`'s one-sample-delay structure on ``[0, u]`` against ``[r, 0]`` (the
+    same zero initial conditions)."""
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from . import pem
+
+    uu = np.concatenate([[0.0], np.asarray(u, dtype=float)])
+    rr = np.concatenate([np.asarray(r, dtype=float), [0.0]])
+    if method == "two-stage":
+        m = pem.arx(uu, rr, 0, fir_length, 0)
+    else:
+        n = order if order is not None else 0
+        m = pem.oe(uu, rr, n + 1, n, 0)
+    return lfilter(m.B[1:], m.A, np.asarray(r, dtype=float))
+
+
+def identify_two_stage(data: LoopData, method: str, *, na: int, nb: int, d: int,
+                       controller: RST | None, injection: str, history: int,
+                       prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
+                       thresholds: Thresholds | None = None, order: int | None = None,
+                       fir_length: int = FIR_LENGTH) -> dict[str, Any]:  # fmt: skip
+    """``two-stage`` (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop Identification Schemes
+    (Cont.)") or ``iv`` (Landau, 001_d05c7d16d2c69aac.txt, "Identification in Closed Loop without
+    Controller knowledge — The instrumental variable approach (Hof/Shrama)"): ``û`` by
+    :func:`noise_free_input`, then the plant by output error ``û → y`` of orders ``na, nb, d``
+    (step 3, "identify the plant model between û and y using OLOE"). ``y = B/A û + (B/A (u − û) +
+    noise)``, the bracket independent of ``r``, hence of ``û``: consistent, with the variance of
+    an output error fed the excitation's part of ``u`` only. The controller is not used for the
+    fit; it is for the validation. ``theta_covariance`` is the second stage's (stage 1's
+    uncertainty not propagated). The prefilter, if any, filters ``û`` and ``y``."""
+    import numpy as np
+
+    from . import pem
+
+    if method not in ("two-stage", "iv"):
+        raise ParameterError(f"method must be two-stage or iv, got {method!r}")
+    y, u = _loop_signals(data, method)
+    r = np.asarray(data.excitation(injection), dtype=float)
+    n1 = stage1_order(na, nb, d) if order is None else order
+    u_hat = noise_free_input(r, u, method, order=n1, fir_length=fir_length)
+    m = pem.oe(y, u_hat, nb, na, d, prefilter=prefilter)
+    return loop_result(data, method, m, na=na, nb=nb, d=d, controller=controller,
+                       injection=injection, history=history, prefilter=prefilter,
+                       thresholds=thresholds)  # fmt: skip
+
+
+def identify_closed_loop(data: LoopData, method: str, *, na: int, nb: int, d: int,
+                         controller: RST | None, injection: str, history: int,
+                         prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
+                         thresholds: Thresholds | None = None) -> dict[str, Any]:  # fmt: skip
+    """``indirect`` (:func:`identify_indirect`), ``two-stage`` or ``iv``
+    (:func:`identify_two_stage`); ``ParameterError`` for orders outside ``na >= 0``, ``nb >= 1``,
+    ``d >= 0``."""
+    for name, val, low in (("na", na, 0), ("nb", nb, 1), ("d", d, 0)):
+        if isinstance(val, bool) or not isinstance(val, int) or val < low:
+            raise ParameterError(f"{method}: {name} must be an integer >= {low}, got {val!r}")
+    if method == "indirect":
+        return identify_indirect(data, na=na, nb=nb, d=d, controller=controller,
+                                 injection=injection, history=history, prefilter=prefilter,
+                                 thresholds=thresholds)  # fmt: skip
+    if method in ("two-stage", "iv"):
+        return identify_two_stage(data, method, na=na, nb=nb, d=d, controller=controller,
+                                  injection=injection, history=history, prefilter=prefilter,
+                                  thresholds=thresholds)  # fmt: skip
+    raise ParameterError(f"closed-loop method must be one of {', '.join(CLOSED_LOOP_METHODS)}, "
+                         f"got {method!r}")  # fmt: skip
