@@ -91,14 +91,15 @@ def add_model_args(
 
 def add_direct_args(p: argparse.ArgumentParser) -> None:
     """``clid identify``'s direct prediction-error methods (issue 15): ``--algorithm`` also
-    takes ``arx``, ``armax``, ``oe``, ``bj`` (batch, :mod:`clid_ros.core.direct`), with
-    ``--nd``, ``--nf`` and ``--prefilter``."""
-    from .core.direct import DIRECT_METHODS
+    takes ``arx``, ``armax``, ``oe``, ``bj`` and the closed-loop ``indirect``, ``two-stage``,
+    ``iv`` (batch, :mod:`clid_ros.core.direct`), with ``--nd``, ``--nf`` and ``--prefilter``."""
+    from .core.direct import CLOSED_LOOP_METHODS, DIRECT_METHODS, IDENTIFY_METHODS
 
     for action in p._actions:  # the generated --algorithm flag: the recursive estimators
         if "--algorithm" in action.option_strings and action.choices is not None:
-            action.choices = [*action.choices, *DIRECT_METHODS]
-            action.help = f"{action.help}; direct (batch): {', '.join(DIRECT_METHODS)}"
+            action.choices = [*action.choices, *IDENTIFY_METHODS]
+            action.help = (f"{action.help}; direct (batch): {', '.join(DIRECT_METHODS)}; "
+                           f"closed-loop (batch): {', '.join(CLOSED_LOOP_METHODS)}")  # fmt: skip
     p.add_argument("--nd", type=int, default=None, help="bj: order of D (default na)")
     p.add_argument("--nf", type=int, default=None,
                    help="oe, bj: order of F, the plant denominator (the same as --na)")  # fmt: skip
@@ -314,9 +315,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
         data, meta = src.load()
         warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
         return _sweep(args, data, rst, injection, defaults)
-    from .core.direct import DIRECT_METHODS
+    from .core.direct import DIRECT_METHODS, IDENTIFY_METHODS
 
-    if args.algorithm in DIRECT_METHODS:
+    if args.algorithm in IDENTIFY_METHODS:
         return _identify_direct(args, src, rst, injection, defaults)
     if args.prefilter is not None or args.nd is not None or args.nf is not None:
         raise CliError("--prefilter, --nd and --nf are for the direct methods "
@@ -353,14 +354,17 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 def _identify_direct(args: argparse.Namespace, src: Any, rst: RST, injection: str,
                      defaults: dict[str, int] | None) -> int:  # fmt: skip
-    """``clid identify --algorithm arx|armax|oe|bj``: the whole record in memory, one batch fit
-    (:func:`clid_ros.core.direct.identify_direct`), the same JSON and validation."""
-    from .core.direct import identify_direct
+    """``clid identify --algorithm arx|armax|oe|bj|indirect|two-stage|iv``: the whole record in
+    memory, one batch fit (:func:`clid_ros.core.direct.identify_direct`), the same JSON and
+    validation."""
+    from .core.direct import CLOSED_LOOP_METHODS, identify_direct
     from .core.identification import format_table
 
     if args.sweep or args.two_pass:
         raise CliError(f"--sweep and --two-pass are for the recursive methods, not "
                        f"{args.algorithm}")  # fmt: skip
+    if args.algorithm in CLOSED_LOOP_METHODS and args.nd is not None:
+        raise CliError(f"--nd: {args.algorithm} estimates no noise model (C = D = 1)")
     dflt = dict(defaults or {})
     orders: dict[str, int] = {}
     for key in ("na", "nb", "d"):

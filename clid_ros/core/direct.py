@@ -38,6 +38,10 @@ CLOSED_LOOP_METHODS = ("indirect", "two-stage", "iv")
 IDENTIFY_METHODS = DIRECT_METHODS + CLOSED_LOOP_METHODS
 #: ``two-stage``: coefficients of the long FIR ``r → u`` of the first stage
 FIR_LENGTH = 64
+#: ``indirect``: iteration limit of the closed-loop OE (4 × pem's: the over-parametrised closed
+#: loop converges slowly along the direction its data hardly determine, e.g. SIMUBF seed 22
+#: needs 122 iterations)
+CLOSED_LOOP_MAX_ITERATIONS = 400
 
 
 def _clean(x: float) -> float | None:
@@ -283,7 +287,8 @@ def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: R
     y, _ = _loop_signals(data, "indirect")
     r = np.asarray(data.excitation(injection), dtype=float)
     n_p, n_num = closed_loop_orders(controller, na, nb, d)
-    cl = pem.oe(y, r, n_num, n_p, d, prefilter=prefilter)
+    cl = pem.oe(y, r, n_num, n_p, d, prefilter=prefilter,
+                max_iterations=CLOSED_LOOP_MAX_ITERATIONS)  # fmt: skip
     # ∂h/∂θ_cl of reduce_plant's right-hand side, θ_cl = [f1 … f_nP, n1 … n_num]:
     # h[i] = s0 f_i − S_i, h[l1 + d + j] = s0 n_j (l1 = n_P + 1)
     s0 = float(controller.S[0])

@@ -1,0 +1,192 @@
+"""``clid identify --algorithm indirect|two-stage|iv``: the closed-loop approaches on the external
+excitation (issue 15; Rivera 000_fd42851cc57276d6.txt, Landau 001_d05c7d16d2c69aac.txt), in the
+core (:mod:`clid_ros.core.direct`) and through the command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clid_ros.core import pem
+from clid_ros.core.closedloop import LoopData, simulate
+from clid_ros.core.direct import (
+    CLOSED_LOOP_METHODS,
+    closed_loop_orders,
+    identify_direct,
+    recover_plant,
+    reduce_plant,
+)
+from clid_ros.core.errors import ParameterError
+from clid_ros.core.poly import RST, char_poly
+from clid_ros.core.scenarios import build
+from clid_ros.io.csvio import write_csv
+
+A_TRUE = [1.0, -1.5, 0.7]  # simubf
+B_TRUE = [0.0, 1.0, 0.5]
+TRUE_THETA = np.array([-1.5, 0.7, 1.0, 0.5])  # a1, a2, b1, b2
+CLEAN = {"plant": {"cl_error_variance": 0.0}}
+
+#: noisy simubf (2048 samples, setpoint PRBS): 4 × the root-mean-square error of [a1, a2, b1, b2]
+#: over seeds 0–19 (indirect [0.035 0.031 0.055 0.078], two-stage [0.047 0.040 0.092 0.128],
+#: iv [0.044 0.037 0.064 0.116]; the largest of the 20 errors is 2–2.8 × the rms), rounded up.
+#: All three are consistent; two-stage and iv, with the variance of an OE fed only the
+#: excitation's part of u, are the less efficient (for comparison: armax, simubf's own
+#: structure, rms [0.018 0.017 0.009 0.003]; the direct OE is biased, b1 off by 1.08).
+NOISY_TOL = {
+    "indirect": np.array([0.15, 0.13, 0.22, 0.32]),
+    "two-stage": np.array([0.19, 0.16, 0.37, 0.52]),
+    "iv": np.array([0.18, 0.15, 0.26, 0.47]),
+}
+
+
+@cache
+def _data(seed: int, clean: bool, injection: str = "setpoint") -> LoopData:
+    over = CLEAN if clean else None
+    return simulate(build("simubf", seed=seed, samples=2048, injection=injection,
+                          overrides=over))  # fmt: skip
+
+
+def _controller(injection: str = "setpoint") -> RST:
+    return build("simubf", injection=injection).predictor_controller
+
+
+def _fit(method: str, data: LoopData, injection: str = "setpoint", **kw: object) -> dict:
+    ctrl = kw.pop("controller", _controller(injection))
+    orders = {"na": 2, "nb": 2, "d": 0, **kw}
+    return identify_direct(data, method, controller=ctrl, injection=injection,  # type: ignore[arg-type]
+                           history=1024, **orders)  # type: ignore[arg-type]  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("method", CLOSED_LOOP_METHODS)
+def test_noise_free_closed_loop_gives_the_plant(method: str, seed: int) -> None:
+    res = _fit(method, _data(seed, True))
+    assert res["algorithm"] == method
+    np.testing.assert_allclose(res["A"], A_TRUE, atol=1e-8)
+    np.testing.assert_allclose(res["B"], B_TRUE, atol=1e-8)
+    assert res["C"] == [1.0] and res["D"] == [1.0] and res["nc"] == 0 and res["nd"] == 0
+    assert res["passed"]
+
+
+@pytest.mark.parametrize("method", CLOSED_LOOP_METHODS)
+def test_actuator_injection_noise_free(method: str) -> None:
+    """Excitation at the plant input: ``T = S``, a polynomial, in the indirect recovery."""
+    res = _fit(method, _data(0, True, "actuator"), "actuator")
+    np.testing.assert_allclose(res["A"], A_TRUE, atol=1e-8)
+    np.testing.assert_allclose(res["B"], B_TRUE, atol=1e-8)
+
+
+def test_indirect_recovery_is_exact_division_for_the_shipped_rst() -> None:
+    """The closed loop of the true plant, ``B T / P``, divides exactly (remainders 0 to
+    rounding), and the least-squares reduction at the plant's orders gives the same plant."""
+    ctrl = _controller()
+    P = char_poly(A_TRUE, B_TRUE, ctrl)
+    N = np.convolve(B_TRUE, ctrl.T)
+    rec = recover_plant(P / P[0], N / P[0], ctrl)
+    np.testing.assert_allclose(rec.A[:3], A_TRUE, atol=1e-12)
+    np.testing.assert_allclose(rec.B[:3], B_TRUE, atol=1e-12)
+    assert rec.remainder_A < 1e-12 and rec.remainder_B < 1e-12
+    x, _ = reduce_plant(P / P[0], N / P[0], ctrl, 2, 2, 0)
+    np.testing.assert_allclose(x, TRUE_THETA, atol=1e-12)
+    assert closed_loop_orders(ctrl, 2, 2, 0) == (4, 2)
+    # from the closed-loop OE of noise-free data: the same to the fit's accuracy
+    data = _data(0, True)
+    cl = pem.oe(data.y, data.excitation("setpoint"), 2, 4, 0)
+    rec = recover_plant(cl.A, cl.B, ctrl)
+    np.testing.assert_allclose(rec.A, A_TRUE, atol=1e-8)
+    assert rec.remainder_A < 1e-8
+
+
+def test_reduction_below_the_plant_order_is_the_least_squares_fit() -> None:
+    """na = nb = 1 on the true closed loop: the residual of ``M x = h`` is orthogonal to ``M``."""
+    from clid_ros.core.direct import _reduction_system
+
+    ctrl = _controller()
+    P = char_poly(A_TRUE, B_TRUE, ctrl)
+    N = np.convolve(B_TRUE, ctrl.T)
+    x, _ = reduce_plant(P, N, ctrl, 1, 1, 0)
+    M, h = _reduction_system(P, N, ctrl, 1, 1, 0)
+    ref, *_ = np.linalg.lstsq(M, h, rcond=None)
+    np.testing.assert_allclose(x, ref, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", CLOSED_LOOP_METHODS)
+def test_noisy_simubf_within_tolerance(method: str) -> None:
+    for seed in (21, 22):  # outside the seeds the tolerance was taken from
+        res = _fit(method, _data(seed, False))
+        err = np.abs(np.array(res["theta"]) - TRUE_THETA)
+        assert np.all(err <= NOISY_TOL[method]), (seed, res["theta"])
+        assert res["converged"]
+        assert all(s is not None and s > 0 for s in res["theta_std"])
+
+
+def test_same_keys_as_the_direct_methods() -> None:
+    data = _data(0, False)
+    ref = set(_fit("oe", data))
+    for method in CLOSED_LOOP_METHODS:
+        assert set(_fit(method, data)) == ref, method
+
+
+def test_refusals_are_one_line_errors() -> None:
+    data = _data(0, True)
+    with pytest.raises(ParameterError, match="indirect: the controller is needed"):
+        _fit("indirect", data, controller=None)
+    for bad, name in (({"nb": 0}, "nb"), ({"d": -1}, "d"), ({"na": 1.5}, "na")):
+        for method in CLOSED_LOOP_METHODS:
+            with pytest.raises(ParameterError, match=f"{method}: {name} must be an integer"):
+                _fit(method, data, **bad)
+    # two-stage and iv need no controller for the fit (no validation then)
+    res = _fit("iv", data, controller=None)
+    np.testing.assert_allclose(res["B"], B_TRUE, atol=1e-8)
+    assert res["validation"] is None and res["controller"] is None
+
+
+# ---------------------------------------------------------------------------------------------
+# the command line
+
+
+def clid(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", *args], capture_output=True,
+                          text=True, timeout=120)  # fmt: skip
+    if check and proc.returncode != 0:
+        raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def noisy_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("closed_pem") / "simubf_noisy.csv"
+    write_csv(path, _data(3, False))
+    return path
+
+
+@pytest.mark.parametrize("method", CLOSED_LOOP_METHODS)
+def test_command_line_gives_the_cores_numbers(noisy_csv: Path, method: str) -> None:
+    from clid_ros.io.csvio import read_csv
+
+    core = _fit(method, read_csv(noisy_csv))
+    cli = json.loads(clid("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm",
+                          method, "--history", "1024", "--json").stdout)  # fmt: skip
+    assert cli["algorithm"] == method
+    assert cli["theta"] == core["theta"]
+    assert cli["theta_covariance"] == core["theta_covariance"]
+    assert cli["validation"] == core["validation"]
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--algorithm", "indirect", "--na", "2", "--nb", "2", "--d", "0"], "controller is unknown"),
+    (["--scenario", "simubf", "--algorithm", "iv", "--nb", "0"], "iv: nb must be an integer"),
+    (["--scenario", "simubf", "--algorithm", "two-stage", "--nd", "1"], "estimates no noise"),
+])  # fmt: skip
+def test_command_line_refusals(noisy_csv: Path, args: list[str], message: str) -> None:
+    proc = clid("identify", str(noisy_csv), *args, check=False)
+    assert proc.returncode != 0
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and message in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
