@@ -190,3 +190,15 @@ def test_command_line_refusals(noisy_csv: Path, args: list[str], message: str) -
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("method", CLOSED_LOOP_METHODS)
+def test_prefilter_is_recorded_and_keeps_noise_free_exactness(method: str) -> None:
+    """``L = (1 + q⁻¹)/2`` on the OE fits (indirect: ``r, y``; two-stage, iv: ``û, y``): the same
+    plant on noise-free data, a different fit on noisy data."""
+    lp = ([0.5, 0.5], [1.0])
+    res = _fit(method, _data(0, True), prefilter=lp)
+    assert res["prefilter"] == {"num": [0.5, 0.5], "den": [1.0]}
+    np.testing.assert_allclose(res["theta"], TRUE_THETA, atol=1e-8)
+    noisy = _data(0, False)
+    assert _fit(method, noisy, prefilter=lp)["theta"] != _fit(method, noisy)["theta"]
