@@ -342,12 +342,12 @@ def noise_free_input(
     Approach*: "retrieve the noise-free signal u(t), without making use of the controller").
 
     ``Ŝ`` — ``A T / P`` (setpoint) or ``A S / P`` (actuator), its numerator starting with q⁰ — is
-    identified from ``r`` to ``u``: ``iv`` by output error of degree ``order`` (default
-    :func:`stage1_order`; the seed's 1st approach), ``two-stage`` by a FIR of ``fir_length``
-    coefficients (linear least squares; the seed's 2nd approach, "a FIR filter of large
-    dimension": exact to ``ρ^fir_length`` for closed-loop poles of radius ``ρ``). The direct
-    term fits :mod:`pem`'s one-sample-delay structure on ``[0, u]`` against ``[r, 0]`` (the
-    same zero initial conditions)."""
+    identified from ``r`` to ``u``: ``iv`` by output error of degree ``order`` (required;
+    :func:`identify_two_stage` passes :func:`stage1_order`; the seed's 1st approach),
+    ``two-stage`` by a FIR of ``fir_length`` coefficients (linear least squares; the seed's 2nd
+    approach, "a FIR filter of large dimension": exact to ``ρ^fir_length`` for closed-loop
+    poles of radius ``ρ``). The direct term fits :mod:`pem`'s one-sample-delay structure on
+    ``[0, u]`` against ``[r, 0]`` (the same zero initial conditions)."""
     import numpy as np
     from scipy.signal import lfilter
 
@@ -358,8 +358,9 @@ def noise_free_input(
     if method == "two-stage":
         m = pem.arx(uu, rr, 0, fir_length, 0)
     else:
-        n = order if order is not None else 0
-        m = pem.oe(uu, rr, n + 1, n, 0)
+        if order is None:
+            raise ParameterError("iv: the order of the sensitivity r -> u is needed")
+        m = pem.oe(uu, rr, order + 1, order, 0)
     return lfilter(m.B[1:], m.A, np.asarray(r, dtype=float))
 
 
