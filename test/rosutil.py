@@ -198,3 +198,13 @@ def stop(proc: subprocess.Popen[bytes]) -> int:
     except subprocess.TimeoutExpired:
         proc.kill()
         return proc.wait()
+
+
+def clid(*args: str, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """``python -m clid_ros.cli ARGS`` as a user runs it (output captured); with ``check`` a
+    non-zero exit fails the test with the command's stderr."""
+    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)  # fmt: skip
+    if check and proc.returncode != 0:
+        raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
+    return proc

@@ -5,8 +5,6 @@ core (:mod:`clid_ros.core.direct`) and through the command line."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from functools import cache
 from pathlib import Path
 
@@ -26,6 +24,8 @@ from clid_ros.core.errors import ParameterError
 from clid_ros.core.poly import RST, char_poly
 from clid_ros.core.scenarios import build
 from clid_ros.io.csvio import write_csv
+
+from .rosutil import clid
 
 A_TRUE = [1.0, -1.5, 0.7]  # simubf
 B_TRUE = [0.0, 1.0, 0.5]
@@ -149,14 +149,6 @@ def test_refusals_are_one_line_errors() -> None:
 
 # ---------------------------------------------------------------------------------------------
 # the command line
-
-
-def clid(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", *args], capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
-    if check and proc.returncode != 0:
-        raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
-    return proc
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,15 +14,9 @@ from clid_ros.core.direct import identify_direct
 from clid_ros.core.scenarios import build
 from clid_ros.io.csvio import write_csv
 
+from .rosutil import clid
+
 TRUE_THETA = [-1.5, 0.7, 1.0, 0.5]  # simubf: a1, a2, b1, b2
-
-
-def clid(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", *args], capture_output=True,
-                          text=True, timeout=120)  # fmt: skip
-    if check and proc.returncode != 0:
-        raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
-    return proc
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,6 @@ offline, law by law."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +17,8 @@ from clid_ros.core.iteration import achieved_poles, dominant_distance
 from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import build
 
+from .rosutil import clid
+
 #: per scenario: extra flags (simubf: X-CLOE, the algorithm for its ARMAX noise, seed 001
 #: "SIMUBF"; 4096 samples per identification, the low-authority loop identifies poorly on 1024)
 RUNS: dict[str, list[str]] = {
@@ -26,14 +26,6 @@ RUNS: dict[str, list[str]] = {
     "fopdt_mpc": [],
     "itcli5": [],
 }
-
-
-def clid(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.run([sys.executable, "-m", "clid_ros.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)  # fmt: skip
-    if proc.returncode != 0:
-        raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
-    return proc
 
 
 @pytest.fixture(scope="module", params=list(RUNS))
