@@ -1,0 +1,213 @@
+"""Monte-Carlo reproduction of seed 000's Example 2: the bias/variance picture of closed-loop
+identification of a first-order-plus-delay plant under MPC, by injection point and tuning.
+
+Rivera, 000_fd42851cc57276d6.txt, "Example 2: Unconstrained, with Noise" (the ``fopdt_mpc``
+scenario of :mod:`clid_ros.core.scenarios`): ``y = e^{−0.1s}/(s+1) u + n`` sampled at T = 0.1
+(ZOH: ``A = 1 − 0.9048q⁻¹``, ``B = 0.09516q⁻²``, ``na = nb = d = 1``), white measurement noise
+``n`` of the same variance for both injection points, a PRBS of ±1.5 at the setpoint or ±1.0 at
+the manipulated variable (two 21-minute cycles, N = 420), unconstrained DMC ``p = 50``, ``m =
+5``, ``Γ = 1``. The seed's Example 2 uses ``Λ = 3`` (setpoint) and ``Λ = 0.5`` (manipulated
+variable); its Example 1 runs ``Λ = 20, 3, 0.5`` at both injection points — this script runs
+that whole grid with noise.
+
+Methods, on the same data: the direct prediction-error methods ARX, OE and BJ
+(:func:`clid_ros.core.direct.identify_direct`, ``u → y``; BJ with ``nc = nd = 1``) and, when
+:mod:`clid_ros.core.direct` offers them, the two-stage, indirect and IV methods
+(``EXTRA_METHODS``); and the CLOE family's AF-CLOE (``--cloe`` picks another member; it runs on
+``y`` and the excitation through the known RST form of the DMC, with its default gain
+schedule). Per cell, over ``--seeds`` noise realisations: mean ± standard deviation of the
+static gain ``K = B(1)/A(1)`` (true 1) and of the time constant ``τ = −T/ln(−a1)`` (true 1 min),
+their bias in units of that standard deviation, the RMS step-response error over the true
+model's 2 % settling time (``t_s`` = 4.2 min with the delay; ``K = 1``: the error is relative),
+the pass rate of the closed-loop uncorrelation test ``|RN(i)| ≤ 2.17/√N`` (the validation every
+``clid identify`` method gets) and the time per identification (the fit, without the
+validation) as a ratio to ARX's in the same cell.
+
+What the seed says, and what the table shows (seed 000, "Closed-Loop Identification Summary"
+and "Signal Injection … Time-Domain Viewpoint"):
+
+* "Prediction-error methods applied in a direct fashion with a suitable noise model structure
+  give consistent estimates" — the noise here is white at the output, so OE (``C = D = 1``) and
+  BJ (which contains it) are the suitable structures: unbiased in every cell.
+* "Be careful with … PEM with wrong noise models … when using closed-loop data" — ARX forces
+  the noise model ``1/A``: its gain and time constant are biased, and the bias grows as the
+  controller gets more aggressive (smaller Λ), most at the setpoint.
+* Manipulated-variable injection: "aggressive tuning attenuates the low frequency portion of the
+  input signal … at the expense of long-time/steady-state information" — at Λ = 0.5 the spread
+  of the static gain is the largest of the actuator cells.
+* Setpoint injection: "aggressive tuning amplifies the high-frequency portion of the input
+  signal; tuning the closed-loop similar to open-loop … does not introduce substantial
+  controller bias" — Λ = 20 … 3 is the benign range there.
+* The seed's own estimation table and step-response comparison are figures (not in the text),
+  so the comparison is qualitative; the numbers are ours.
+
+    python benchmarks/rivera_example2.py              # 50 seeds per cell
+    python benchmarks/rivera_example2.py --seeds 2    # a smoke run (a few seconds)
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from scipy.signal import lfilter
+
+import clid_ros
+from clid_ros.core import direct
+from clid_ros.core.closedloop import LoopData, simulate
+from clid_ros.core.estimators import ALGORITHM_TITLES, EstimatorConfig, identify
+from clid_ros.core.scenarios import Setup, build
+from clid_ros.core.validation import validate
+
+#: the direct methods of the table, and those added when ``clid_ros.core.direct`` has them
+BASE_METHODS = ("arx", "oe", "bj")
+EXTRA_METHODS = ("two-stage", "indirect", "iv")
+METHODS = BASE_METHODS + tuple(m for m in EXTRA_METHODS if m in direct.DIRECT_METHODS)
+TITLES = {"arx": "ARX", "oe": "OE", "bj": "BJ", "two-stage": "two-stage", "indirect": "indirect",
+          "iv": "IV"}  # fmt: skip
+LAMBDAS = (20.0, 3.0, 0.5)
+INJECTIONS = ("setpoint", "actuator")
+NA, NB, D = 1, 1, 1
+#: the methods whose fit needs the controller (the rest are timed without the validation)
+NEEDS_CONTROLLER = ("indirect",)
+#: settling band of the true step response
+SETTLING = 0.02
+
+
+def gain_and_tau(A: np.ndarray, B: np.ndarray, ts: float) -> tuple[float, float]:
+    """``K = B(1)/A(1)`` and, for a first-order ``A = 1 + a1 q⁻¹``, ``τ = −T/ln(−a1)``."""
+    a = np.asarray(A, float)
+    den = float(np.sum(a))
+    k = float(np.sum(B)) / den if den != 0.0 else math.nan
+    tau = -ts / math.log(-a[1]) if a.size == 2 and 0.0 < -a[1] < 1.0 else math.nan
+    return k, tau
+
+
+def settling_samples(A: np.ndarray, B: np.ndarray, horizon: int = 10_000) -> int:
+    """Samples until the step response of ``B/A`` stays within ``SETTLING`` of its final value."""
+    s = lfilter(B, A, np.ones(horizon))
+    final = float(np.sum(B) / np.sum(A))
+    outside = np.flatnonzero(np.abs(s - final) > SETTLING * abs(final))
+    return int(outside[-1]) + 2 if outside.size else 1
+
+
+def step_rms(A: np.ndarray, B: np.ndarray, truth: np.ndarray, n: int) -> float:
+    """RMS difference of the step responses of ``B/A`` and the true one over ``n`` samples."""
+    s = lfilter(B, A, np.ones(n))
+    return float(np.sqrt(np.mean((s - truth) ** 2)))
+
+
+Fit = Callable[[Setup, LoopData], tuple[np.ndarray, np.ndarray, bool, float]]
+
+
+def _validated(setup: Setup, data: LoopData, A: Any, B: Any) -> bool:
+    """The closed-loop uncorrelation verdict of ``B/A`` on all of ``data`` (what
+    ``identify_direct`` and ``clid identify`` report, with ``history`` = all samples)."""
+    v = validate(A, B, setup.predictor_controller, data.y, data.excitation(), na=NA, nb=NB, d=D)
+    return v.verdicts["uncorrelation"] == "pass"
+
+
+def fit_direct(method: str) -> Fit:
+    """``identify_direct``; timed without its validation (~30 ms, 50x an ARX fit): the fit runs
+    without the controller and the model is validated here, except for a method that needs the
+    controller for the fit (``NEEDS_CONTROLLER``), whose validation time is subtracted."""
+
+    def fit(setup: Setup, data: LoopData) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        ctrl = setup.predictor_controller if method in NEEDS_CONTROLLER else None
+        t = time.perf_counter()
+        res = direct.identify_direct(data, method, na=NA, nb=NB, d=D, controller=ctrl,
+                                     injection=setup.injection, history=len(data.y), nc=1,
+                                     nd=1)  # fmt: skip
+        dt = time.perf_counter() - t
+        A, B = np.asarray(res["A"]), np.asarray(res["B"])
+        t = time.perf_counter()
+        ok = _validated(setup, data, A, B)
+        if ctrl is not None:
+            dt -= time.perf_counter() - t
+        return A, B, ok, dt
+
+    return fit
+
+
+def fit_cloe(alg: str) -> Fit:
+    def fit(setup: Setup, data: LoopData) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        t = time.perf_counter()
+        est, _ = identify(EstimatorConfig(alg, NA, NB, D), setup.predictor_controller, data.y,
+                          data.excitation(), data.u)  # fmt: skip
+        m = est.model()
+        dt = time.perf_counter() - t
+        A, B = np.asarray(m.A), np.asarray(m.B)
+        return A, B, _validated(setup, data, A, B), dt
+
+    return fit
+
+
+def cell(x: np.ndarray) -> str:
+    ok = x[np.isfinite(x)]
+    return f"{ok.mean():>8.3f} ±{ok.std():.3f}" if ok.size else f"{'n/a':>15}"
+
+
+def bias_sigma(x: np.ndarray, truth: float) -> str:
+    ok = x[np.isfinite(x)]
+    sd = ok.std() if ok.size > 1 else 0.0
+    return f"{(ok.mean() - truth) / sd:>+8.2f}" if sd > 0 else f"{'n/a':>8}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=50, help="noise realisations per cell")
+    ap.add_argument("--cloe", default="afcloe", choices=["afcloe", "cloe", "fcloe", "xcloe"],
+                    help="the CLOE-family member of the table (default afcloe)")  # fmt: skip
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    fits = {m: fit_direct(m) for m in METHODS}
+    fits[args.cloe] = fit_cloe(args.cloe)
+    titles = dict(TITLES, **{args.cloe: ALGORITHM_TITLES.get(args.cloe, args.cloe)})
+    warm = build("fopdt_mpc", seed=0)
+    warm_data = simulate(warm)
+    for fit in fits.values():  # compile/cache-load the kernels outside the timed runs
+        fit(warm, warm_data)
+    truth_A, truth_B = warm.truth.A, warm.truth.B
+    ts = warm.sample_time
+    k_true, tau_true = gain_and_tau(truth_A, truth_B, ts)
+    n_settle = settling_samples(truth_A, truth_B)
+    truth_step = lfilter(truth_B, truth_A, np.ones(n_settle))
+    print(f"Rivera Example 2 (seed 000): e^(-0.1s)/(s+1), T = {ts:g}, N = {warm.samples}, DMC p=50 "
+          f"m=5 Gamma=1, {args.seeds} noise seeds per cell; true K = {k_true:.3f}, tau = "
+          f"{tau_true:.3f}; step error = RMS over t_s = {n_settle * ts:.1f} (2 %); "
+          f"code: {clid_ros.__file__}")  # fmt: skip
+    print("bias/sd: (mean - true) / sd over the seeds (|.| > 2/sqrt(seeds) = "
+          f"{2 / math.sqrt(args.seeds):.2f} is significant); pass: closed-loop uncorrelation "
+          "test; time: per identification / ARX's")  # fmt: skip
+    head = (f"{'injection':<10}{'Lambda':>7}  {'method':<10}{'K':>15}{'bias/sd':>8}"
+            f"{'tau':>16}{'bias/sd':>8}{'step RMS':>16}{'pass':>8}{'time':>7}")  # fmt: skip
+    print(head)
+    for inj in INJECTIONS:
+        for lam in LAMBDAS:
+            res: dict[str, list[tuple[float, float, float, bool, float]]] = {m: [] for m in fits}
+            for seed in range(args.seeds):
+                setup = build("fopdt_mpc", injection=inj, seed=seed,
+                              overrides={"controller": {"lam": lam}})  # fmt: skip
+                data = simulate(setup)
+                for m, fit in fits.items():
+                    A, B, ok, dt = fit(setup, data)
+                    k, tau = gain_and_tau(A, B, ts)
+                    res[m].append((k, tau, step_rms(A, B, truth_step, n_settle), ok, dt))
+            t_ref = np.mean([row[4] for row in res["arx"]])
+            for m in fits:
+                arr = np.array(res[m], dtype=float)
+                print(f"{inj:<10}{lam:>7g}  {titles[m]:<10}{cell(arr[:, 0])}"
+                      f"{bias_sigma(arr[:, 0], k_true)} {cell(arr[:, 1])}"
+                      f"{bias_sigma(arr[:, 1], tau_true)} {cell(arr[:, 2])}"
+                      f"{int(arr[:, 3].sum()):>5d}/{args.seeds:<2d}"
+                      f"{arr[:, 4].mean() / t_ref:>7.1f}")  # fmt: skip
+    print(f"\nARX time per identification {1e3 * t_ref:.2f} ms (last cell); "
+          f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
