@@ -8,6 +8,15 @@ comparison, plus an independent batch closed-loop output-error fit (scipy least 
 reference the recursive CLOE family should agree with, and each row's rmse per parameter (against
 the nominal model) as a ratio to the batch fit's.
 
+The direct prediction-error methods (:func:`clid_ros.core.direct.identify_direct` on ``u → y``:
+ARX, ARMAX, OE, BJ with ``nc = nd = 2``, and the indirect, two-stage and IV methods when
+``clid_ros.core.direct.DIRECT_METHODS`` has them) get rows on the same data, validated alike.
+SIMUBF's noise is ARMAX (``C/A``), so ARMAX and BJ hold the true noise model and are consistent
+on closed-loop data, ARX and OE are not (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop
+Identification Summary, Continued": "PEM with wrong noise models"). A last block gives every
+row's bias in units of its standard deviation over the seeds and its time per identification
+(the estimation without the validation) as a ratio to AF-CLOE's.
+
 The rows without a schedule in their name use each algorithm's default gain schedule (an
 ``EstimatorConfig`` given none: ``clid_ros.core.estimators.DEFAULT_SCHEDULES``), or
 ``--lam1``/``--lam0`` when given. Run it on another checkout's code (the base) with
@@ -26,11 +35,13 @@ import time
 import numpy as np
 
 import clid_ros
+from clid_ros.core import direct
 from clid_ros.core.batch import fit_cloe_batch
-from clid_ros.core.closedloop import simulate
+from clid_ros.core.closedloop import LoopData, simulate
 from clid_ros.core.estimators import ALGORITHM_TITLES, EstimatorConfig, GainSchedule, identify
+from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import build
-from clid_ros.core.validation import validate
+from clid_ros.core.validation import ValidationResult, validate
 
 TRUTH = np.array([-1.5, 0.7, 1.0, 0.5])
 ORDER = ["afcloe", "cloe", "fcloe", "xcloe", "xcloe_dg", "xcloe_vf", "rls"]
@@ -47,6 +58,16 @@ TITLES = dict(ALGORITHM_TITLES, xcloe_dg="X-CLOE (decreasing gain)",
               xcloe_vf="X-CLOE (var. forget. .95/.995)")  # fmt: skip
 #: the acceptance bound of issue 11 item 4: default rows within 1.2× the batch CL-OE rmse
 BOUND = 1.2
+#: the direct rows: the prediction-error methods, and the closed-loop ones when core.direct has them
+EXTRA = tuple(m for m in ("indirect", "two-stage", "iv") if m in direct.DIRECT_METHODS)
+DIRECT = ("arx", "armax", "oe", "bj", *EXTRA)
+#: the direct methods whose fit needs the controller (validation time subtracted from theirs)
+NEEDS_CONTROLLER = ("indirect",)
+TITLES.update({"arx": "ARX (direct)", "armax": "ARMAX (direct)", "oe": "OE (direct)",
+               "bj": "BJ (direct)", "indirect": "indirect (r -> y, RST)",
+               "two-stage": "two-stage (r -> u, u^ -> y)", "iv": "IV (u^ -> y, OLOE)"})  # fmt: skip
+#: the direct methods without the true noise model of SIMUBF (C/A): biased on closed-loop data
+WRONG_NOISE = ("arx", "oe")
 SEED_TABLE = {  # 001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models"
     "afcloe": (-1.4689, 0.6699, 0.991, 0.5276, 0.03176, 0.0092),
     "cloe": (-1.476, 0.6674, 0.9592, 0.4862, 0.03181, 0.0284),
@@ -60,6 +81,23 @@ def rmse(thetas: list[np.ndarray]) -> np.ndarray:
     return np.sqrt(np.mean((np.array(thetas) - TRUTH) ** 2, axis=0))
 
 
+def fit_direct(
+    method: str, data: LoopData, ctrl: RST, injection: str
+) -> tuple[np.ndarray, ValidationResult, float]:
+    """``identify_direct`` and its closed-loop validation, with the time of the fit alone."""
+    need = method in NEEDS_CONTROLLER
+    t = time.perf_counter()
+    res = direct.identify_direct(data, method, na=2, nb=2, d=0, controller=ctrl if need else None,
+                                 injection=injection, history=len(data.y), nc=2, nd=2)  # fmt: skip
+    dt = time.perf_counter() - t
+    A, B = np.asarray(res["A"]), np.asarray(res["B"])
+    t = time.perf_counter()
+    v = validate(A, B, ctrl, data.y, data.excitation(injection), na=2, nb=2, d=0)
+    if need:
+        dt -= time.perf_counter() - t
+    return np.concatenate([A[1:3], B[1:3]]), v, dt
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=1024)
@@ -70,10 +108,19 @@ def main() -> None:
     ap.add_argument("--injection", default="setpoint", choices=["setpoint", "actuator"])
     args = ap.parse_args()
     t0 = time.perf_counter()
-    theta = {a: [] for a in ORDER}
-    r0 = {a: [] for a in ORDER}
-    rnmax = {a: [] for a in ORDER}
-    passes = {a: 0 for a in ORDER}
+    rows = ORDER + list(DIRECT)
+    theta = {a: [] for a in rows}
+    r0 = {a: [] for a in rows}
+    rnmax = {a: [] for a in rows}
+    passes = {a: 0 for a in rows}
+    seconds = {a: 0.0 for a in rows}
+    warm = build("simubf", injection=args.injection, seed=0, samples=args.samples)
+    warm_data = simulate(warm)
+    for alg in {k.split("_")[0] for k in ORDER}:  # load the compiled kernels before the timing
+        identify(EstimatorConfig(alg, 2, 2, 0, nc=2), warm.predictor_controller, warm_data.y,
+                 warm_data.excitation(), warm_data.u)  # fmt: skip
+    for method in DIRECT:
+        fit_direct(method, warm_data, warm.predictor_controller, args.injection)
     used: dict[str, GainSchedule] = {}
     batch = []
     batch_diff = []
@@ -93,7 +140,9 @@ def main() -> None:
                 lam0 = sch.lam0 if args.lam0 is None else args.lam0
                 cfg = cfg.with_(schedule=GainSchedule(lam1=lam1, lam0=lam0))
             used[key] = cfg.schedule
+            t = time.perf_counter()
             est, _ = identify(cfg, ctrl, data.y, r, data.u, two_pass=alg == "fcloe")
+            seconds[key] += time.perf_counter() - t
             m = est.model()
             v = validate(m.A, m.B, ctrl, data.y, r, na=2, nb=2, d=0)
             theta[key].append(est.theta[:4])
@@ -104,6 +153,13 @@ def main() -> None:
                 th_b, _ = fit_cloe_batch(data.y, r, ctrl, 2, 2, 0, theta0=est.theta[:4])
                 batch.append(th_b)
                 batch_diff.append(np.abs(th_b - est.theta[:4]))
+        for method in DIRECT:
+            th, v, dt = fit_direct(method, data, ctrl, args.injection)
+            theta[method].append(th)
+            r0[method].append(v.loss)
+            rnmax[method].append(v.rn_max)
+            passes[method] += v.verdicts["uncorrelation"] == "pass"
+            seconds[method] += dt
     elapsed = time.perf_counter() - t0
     n = args.samples
     print(f"SIMUBF closed-loop statistical validation: N = {n}, {args.seeds} noise seeds, "
@@ -112,7 +168,7 @@ def main() -> None:
     head = f"{'Method':<30}" + "".join(f"{c:>17}" for c in ("a1", "a2", "b1", "b2"))
     print(head + f"{'R(0)':>9}{'RN(max)':>9}{'uncorr. pass':>14}")
     print(f"{'Nominal model':<30}" + "".join(f"{x:>17.4f}" for x in TRUTH))
-    for alg in ORDER:
+    for alg in rows:
         th = np.array(theta[alg])
         mean, std = th.mean(0), th.std(0)
         cells = "".join(f"{m:>10.4f} ±{s:.3f}" for m, s in zip(mean, std, strict=True))
@@ -123,7 +179,7 @@ def main() -> None:
     print(f"{'batch CL output error (scipy)':<30}{cells}")
     print()
     print("mean |error| of the mean estimate vs the nominal model:")
-    for alg in ORDER:
+    for alg in rows:
         err = np.abs(np.mean(theta[alg], 0) - TRUTH)
         print(f"  {TITLES[alg]:<30}" + "".join(f"{e:>10.4f}" for e in err))
     print("AF-CLOE vs independent batch CL-OE fit, mean |difference| per parameter: "
@@ -135,14 +191,31 @@ def main() -> None:
     print(
         f"  {'Method':<31}{'schedule':<31}" + "".join(f"{c:>7}" for c in ("a1", "a2", "b1", "b2"))
     )
-    for alg in ORDER:
+    for alg in rows:
         ratio = rmse(theta[alg]) / ref
-        sch = used[alg]
-        label = f"{sch.kind} {sch.lam1:g}/{sch.lam0:g}" if sch.lam1 < 1 else sch.kind
-        mark = "" if alg in FIXED else ("  ok" if np.all(ratio <= BOUND) else f"  > {BOUND}")
+        if alg in DIRECT:
+            label = "batch least squares" if alg == "arx" else "batch prediction error"
+        else:
+            sch = used[alg]
+            label = f"{sch.kind} {sch.lam1:g}/{sch.lam0:g}" if sch.lam1 < 1 else sch.kind
+        mark = "" if alg in FIXED or alg in DIRECT else ("  ok" if np.all(ratio <= BOUND)
+                                                          else f"  > {BOUND}")  # fmt: skip
         if alg == "rls" and mark:
             mark += " (open loop on closed-loop data: biased)"
+        if alg in WRONG_NOISE:
+            mark += "  (wrong noise model on closed-loop data: biased)"
         print(f"  {TITLES[alg]:<31}{label:<31}" + "".join(f"{x:>7.2f}" for x in ratio) + mark)
+    print()
+    print(f"bias / std over the seeds (|.| > 2/sqrt(seeds) = {2 / np.sqrt(args.seeds):.2f} is "
+          "significant) and time per identification (without the validation) / AF-CLOE's "
+          f"({1e3 * seconds['afcloe'] / args.seeds:.2f} ms):")  # fmt: skip
+    print(f"  {'Method':<31}" + "".join(f"{c:>8}" for c in ("a1", "a2", "b1", "b2")) + "    time")
+    for alg in rows:
+        th = np.array(theta[alg])
+        sd = th.std(0)
+        z = np.where(sd > 0, (th.mean(0) - TRUTH) / np.where(sd > 0, sd, 1.0), np.nan)
+        ratio = seconds[alg] / seconds["afcloe"]
+        print(f"  {TITLES[alg]:<31}" + "".join(f"{x:>+8.2f}" for x in z) + f"{ratio:>8.2f}")
     print()
     print("seed 001 table (one realisation, N = 1024):")
     for alg in SEED_TABLE:
