@@ -20,7 +20,7 @@ static gain ``K = B(1)/A(1)`` (true 1) and of the time constant ``τ = −T/ln(�
 their bias in units of that standard deviation, the RMS step-response error over the true
 model's 2 % settling time (``t_s`` = 4.2 min with the delay; ``K = 1``: the error is relative),
 the pass rate of the closed-loop uncorrelation test ``|RN(i)| ≤ 2.17/√N`` (the validation every
-``clid identify`` method gets) and the time per identification (the fit, without the
+``clid identify`` method gets) and the median time per identification (the fit, without the
 validation) as a ratio to ARX's in the same cell.
 
 What the seed says, and what the table shows (seed 000, "Closed-Loop Identification Summary"
@@ -182,7 +182,7 @@ def main() -> None:
           f"code: {clid_ros.__file__}")  # fmt: skip
     print("bias/sd: (mean - true) / sd over the seeds (|.| > 2/sqrt(seeds) = "
           f"{2 / math.sqrt(args.seeds):.2f} is significant); pass: closed-loop uncorrelation "
-          "test; time: per identification / ARX's")  # fmt: skip
+          "test; time: median per identification (the fit) / ARX's")  # fmt: skip
     head = (f"{'injection':<10}{'Lambda':>7}  {'method':<10}{'K':>15}{'bias/sd':>8}"
             f"{'tau':>16}{'bias/sd':>8}{'step RMS':>16}{'pass':>8}{'time':>7}")  # fmt: skip
     print(head)
@@ -197,15 +197,15 @@ def main() -> None:
                     A, B, ok, dt = fit(setup, data)
                     k, tau = gain_and_tau(A, B, ts)
                     res[m].append((k, tau, step_rms(A, B, truth_step, n_settle), ok, dt))
-            t_ref = np.mean([row[4] for row in res["arx"]])
+            t_ref = float(np.median([row[4] for row in res["arx"]]))
             for m in fits:
                 arr = np.array(res[m], dtype=float)
                 print(f"{inj:<10}{lam:>7g}  {titles[m]:<10}{cell(arr[:, 0])}"
                       f"{bias_sigma(arr[:, 0], k_true)} {cell(arr[:, 1])}"
                       f"{bias_sigma(arr[:, 1], tau_true)} {cell(arr[:, 2])}"
                       f"{int(arr[:, 3].sum()):>5d}/{args.seeds:<2d}"
-                      f"{arr[:, 4].mean() / t_ref:>7.1f}")  # fmt: skip
-    print(f"\nARX time per identification {1e3 * t_ref:.2f} ms (last cell); "
+                      f"{np.median(arr[:, 4]) / t_ref:>7.1f}")  # fmt: skip
+    print(f"\nARX median time per identification {1e3 * t_ref:.2f} ms (last cell); "
           f"({time.perf_counter() - t0:.1f} s)")  # fmt: skip
 
 

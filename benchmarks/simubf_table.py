@@ -14,8 +14,8 @@ ARX, ARMAX, OE, BJ with ``nc = nd = 2``, and the indirect, two-stage and IV meth
 SIMUBF's noise is ARMAX (``C/A``), so ARMAX and BJ hold the true noise model and are consistent
 on closed-loop data, ARX and OE are not (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop
 Identification Summary, Continued": "PEM with wrong noise models"). A last block gives every
-row's bias in units of its standard deviation over the seeds and its time per identification
-(the estimation without the validation) as a ratio to AF-CLOE's.
+row's bias in units of its standard deviation over the seeds and its median time per
+identification (the estimation without the validation) as a ratio to AF-CLOE's.
 
 The rows without a schedule in their name use each algorithm's default gain schedule (an
 ``EstimatorConfig`` given none: ``clid_ros.core.estimators.DEFAULT_SCHEDULES``), or
@@ -113,7 +113,7 @@ def main() -> None:
     r0 = {a: [] for a in rows}
     rnmax = {a: [] for a in rows}
     passes = {a: 0 for a in rows}
-    seconds = {a: 0.0 for a in rows}
+    seconds: dict[str, list[float]] = {a: [] for a in rows}
     warm = build("simubf", injection=args.injection, seed=0, samples=args.samples)
     warm_data = simulate(warm)
     for alg in {k.split("_")[0] for k in ORDER}:  # load the compiled kernels before the timing
@@ -142,7 +142,7 @@ def main() -> None:
             used[key] = cfg.schedule
             t = time.perf_counter()
             est, _ = identify(cfg, ctrl, data.y, r, data.u, two_pass=alg == "fcloe")
-            seconds[key] += time.perf_counter() - t
+            seconds[key].append(time.perf_counter() - t)
             m = est.model()
             v = validate(m.A, m.B, ctrl, data.y, r, na=2, nb=2, d=0)
             theta[key].append(est.theta[:4])
@@ -159,7 +159,7 @@ def main() -> None:
             r0[method].append(v.loss)
             rnmax[method].append(v.rn_max)
             passes[method] += v.verdicts["uncorrelation"] == "pass"
-            seconds[method] += dt
+            seconds[method].append(dt)
     elapsed = time.perf_counter() - t0
     n = args.samples
     print(f"SIMUBF closed-loop statistical validation: N = {n}, {args.seeds} noise seeds, "
@@ -206,15 +206,16 @@ def main() -> None:
             mark += "  (wrong noise model on closed-loop data: biased)"
         print(f"  {TITLES[alg]:<31}{label:<31}" + "".join(f"{x:>7.2f}" for x in ratio) + mark)
     print()
+    t_ref = float(np.median(seconds["afcloe"]))
     print(f"bias / std over the seeds (|.| > 2/sqrt(seeds) = {2 / np.sqrt(args.seeds):.2f} is "
-          "significant) and time per identification (without the validation) / AF-CLOE's "
-          f"({1e3 * seconds['afcloe'] / args.seeds:.2f} ms):")  # fmt: skip
+          "significant) and median time per identification (without the validation) / "
+          f"AF-CLOE's ({1e3 * t_ref:.2f} ms):")  # fmt: skip
     print(f"  {'Method':<31}" + "".join(f"{c:>8}" for c in ("a1", "a2", "b1", "b2")) + "    time")
     for alg in rows:
         th = np.array(theta[alg])
         sd = th.std(0)
         z = np.where(sd > 0, (th.mean(0) - TRUTH) / np.where(sd > 0, sd, 1.0), np.nan)
-        ratio = seconds[alg] / seconds["afcloe"]
+        ratio = float(np.median(seconds[alg])) / t_ref
         print(f"  {TITLES[alg]:<31}" + "".join(f"{x:>+8.2f}" for x in z) + f"{ratio:>8.2f}")
     print()
     print("seed 001 table (one realisation, N = 1024):")
