@@ -13,7 +13,8 @@ that whole grid with noise.
 Methods, on the same data: the direct prediction-error methods ARX, OE and BJ
 (:func:`clid_ros.core.direct.identify_direct`, ``u → y``; BJ with ``nc = nd = 1``) and, when
 :mod:`clid_ros.core.direct` offers them, the two-stage, indirect and IV methods
-(``EXTRA_METHODS``); and the CLOE family's AF-CLOE (``--cloe`` picks another member; it runs on
+(``EXTRA_METHODS``: two-stage by default, indirect and IV with ``--methods``); and the CLOE
+family's AF-CLOE (``--cloe`` picks another member; it runs on
 ``y`` and the excitation through the known RST form of the DMC, with its default gain
 schedule). Per cell, over ``--seeds`` noise realisations: mean ± standard deviation of the
 static gain ``K = B(1)/A(1)`` (true 1) and of the time constant ``τ = −T/ln(−a1)`` (true 1 min),
@@ -66,7 +67,15 @@ from clid_ros.core.validation import validate
 #: the direct methods of the table, and those added when ``clid_ros.core.direct`` has them
 BASE_METHODS = ("arx", "oe", "bj")
 EXTRA_METHODS = ("two-stage", "indirect", "iv")
-METHODS = BASE_METHODS + tuple(m for m in EXTRA_METHODS if m in direct.DIRECT_METHODS)
+#: where the closed-loop approaches live: ``core.direct.CLOSED_LOOP_METHODS`` (run by
+#: ``identify_closed_loop``), or ``DIRECT_METHODS`` (run by ``identify_direct``)
+CLOSED_LOOP = tuple(getattr(direct, "CLOSED_LOOP_METHODS", ()))
+AVAILABLE = BASE_METHODS + tuple(
+    m for m in EXTRA_METHODS if m in direct.DIRECT_METHODS or m in CLOSED_LOOP
+)
+#: the default table: seed 000's methods (indirect and IV on request: ``--methods``; the DMC's
+#: RST is of high degree, so the indirect approach's closed-loop OE is large and slow)
+DEFAULT_METHODS = tuple(m for m in (*BASE_METHODS, "two-stage") if m in AVAILABLE)
 TITLES = {"arx": "ARX", "oe": "OE", "bj": "BJ", "two-stage": "two-stage", "indirect": "indirect",
           "iv": "IV"}  # fmt: skip
 LAMBDAS = (20.0, 3.0, 0.5)
@@ -111,6 +120,16 @@ def _validated(setup: Setup, data: LoopData, A: Any, B: Any) -> bool:
     return v.verdicts["uncorrelation"] == "pass"
 
 
+def identify_any(data: LoopData, method: str, ctrl: Any, injection: str) -> dict[str, Any]:
+    """The result JSON of ``method`` (first order, one sample of delay, BJ's ``nc = nd = 1``)."""
+    if method in CLOSED_LOOP:
+        return direct.identify_closed_loop(data, method, na=NA, nb=NB, d=D, controller=ctrl,
+                                           injection=injection, history=len(data.y))  # fmt: skip
+    return direct.identify_direct(data, method, na=NA, nb=NB, d=D, controller=ctrl,
+                                  injection=injection, history=len(data.y), nc=1,
+                                  nd=1)  # fmt: skip
+
+
 def fit_direct(method: str) -> Fit:
     """``identify_direct``; timed without its validation (~30 ms, 50x an ARX fit): the fit runs
     without the controller and the model is validated here, except for a method that needs the
@@ -119,9 +138,7 @@ def fit_direct(method: str) -> Fit:
     def fit(setup: Setup, data: LoopData) -> tuple[np.ndarray, np.ndarray, bool, float]:
         ctrl = setup.predictor_controller if method in NEEDS_CONTROLLER else None
         t = time.perf_counter()
-        res = direct.identify_direct(data, method, na=NA, nb=NB, d=D, controller=ctrl,
-                                     injection=setup.injection, history=len(data.y), nc=1,
-                                     nd=1)  # fmt: skip
+        res = identify_any(data, method, ctrl, setup.injection)
         dt = time.perf_counter() - t
         A, B = np.asarray(res["A"]), np.asarray(res["B"])
         t = time.perf_counter()
@@ -162,9 +179,16 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=50, help="noise realisations per cell")
     ap.add_argument("--cloe", default="afcloe", choices=["afcloe", "cloe", "fcloe", "xcloe"],
                     help="the CLOE-family member of the table (default afcloe)")  # fmt: skip
+    ap.add_argument("--methods", default=",".join(DEFAULT_METHODS),
+                    help=f"comma-separated, of {', '.join(AVAILABLE)} (ARX always: the time "
+                    f"baseline; default {','.join(DEFAULT_METHODS)})")  # fmt: skip
     args = ap.parse_args()
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in methods if m not in AVAILABLE]
+    if bad:
+        ap.error(f"--methods: {', '.join(bad)} not among {', '.join(AVAILABLE)}")
     t0 = time.perf_counter()
-    fits = {m: fit_direct(m) for m in METHODS}
+    fits = {m: fit_direct(m) for m in dict.fromkeys(["arx", *methods])}
     fits[args.cloe] = fit_cloe(args.cloe)
     titles = dict(TITLES, **{args.cloe: ALGORITHM_TITLES.get(args.cloe, args.cloe)})
     warm = build("fopdt_mpc", seed=0)

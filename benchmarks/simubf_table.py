@@ -59,13 +59,19 @@ TITLES = dict(ALGORITHM_TITLES, xcloe_dg="X-CLOE (decreasing gain)",
 #: the acceptance bound of issue 11 item 4: default rows within 1.2× the batch CL-OE rmse
 BOUND = 1.2
 #: the direct rows: the prediction-error methods, and the closed-loop ones when core.direct has them
-EXTRA = tuple(m for m in ("indirect", "two-stage", "iv") if m in direct.DIRECT_METHODS)
+#: ``core.direct.CLOSED_LOOP_METHODS`` run by ``identify_closed_loop``, else ``identify_direct``
+CLOSED_LOOP = tuple(getattr(direct, "CLOSED_LOOP_METHODS", ()))
+EXTRA = tuple(
+    m for m in ("indirect", "two-stage", "iv") if m in direct.DIRECT_METHODS or m in CLOSED_LOOP
+)
 DIRECT = ("arx", "armax", "oe", "bj", *EXTRA)
 #: the direct methods whose fit needs the controller (validation time subtracted from theirs)
 NEEDS_CONTROLLER = ("indirect",)
 TITLES.update({"arx": "ARX (direct)", "armax": "ARMAX (direct)", "oe": "OE (direct)",
                "bj": "BJ (direct)", "indirect": "indirect (r -> y, RST)",
                "two-stage": "two-stage (r -> u, u^ -> y)", "iv": "IV (u^ -> y, OLOE)"})  # fmt: skip
+DIRECT_LABELS = {"arx": "batch least squares", "indirect": "batch CL-OE + RST algebra",
+                 "two-stage": "batch FIR + OE", "iv": "batch OE + OE"}  # fmt: skip
 #: the direct methods without the true noise model of SIMUBF (C/A): biased on closed-loop data
 WRONG_NOISE = ("arx", "oe")
 SEED_TABLE = {  # 001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models"
@@ -87,8 +93,14 @@ def fit_direct(
     """``identify_direct`` and its closed-loop validation, with the time of the fit alone."""
     need = method in NEEDS_CONTROLLER
     t = time.perf_counter()
-    res = direct.identify_direct(data, method, na=2, nb=2, d=0, controller=ctrl if need else None,
-                                 injection=injection, history=len(data.y), nc=2, nd=2)  # fmt: skip
+    c = ctrl if need else None
+    if method in CLOSED_LOOP:
+        res = direct.identify_closed_loop(data, method, na=2, nb=2, d=0, controller=c,
+                                          injection=injection, history=len(data.y))  # fmt: skip
+    else:
+        res = direct.identify_direct(data, method, na=2, nb=2, d=0, controller=c,
+                                     injection=injection, history=len(data.y), nc=2,
+                                     nd=2)  # fmt: skip
     dt = time.perf_counter() - t
     A, B = np.asarray(res["A"]), np.asarray(res["B"])
     t = time.perf_counter()
@@ -194,7 +206,7 @@ def main() -> None:
     for alg in rows:
         ratio = rmse(theta[alg]) / ref
         if alg in DIRECT:
-            label = "batch least squares" if alg == "arx" else "batch prediction error"
+            label = DIRECT_LABELS.get(alg, "batch prediction error")
         else:
             sch = used[alg]
             label = f"{sch.kind} {sch.lam1:g}/{sch.lam0:g}" if sch.lam1 < 1 else sch.kind
