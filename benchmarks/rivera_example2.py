@@ -24,23 +24,38 @@ the pass rate of the closed-loop uncorrelation test ``|RN(i)| ≤ 2.17/√N`` (t
 ``clid identify`` method gets) and the median time per identification (the fit, without the
 validation) as a ratio to ARX's in the same cell.
 
-What the seed says, and what the table shows (seed 000, "Closed-Loop Identification Summary"
-and "Signal Injection … Time-Domain Viewpoint"):
+What the seed says, and what the table shows (50 seeds; the README has the table). The seed's
+own estimation table and step-response comparison are figures, not in its text, so the
+comparison is qualitative and the numbers are ours:
 
 * "Prediction-error methods applied in a direct fashion with a suitable noise model structure
-  give consistent estimates" — the noise here is white at the output, so OE (``C = D = 1``) and
-  BJ (which contains it) are the suitable structures: unbiased in every cell.
-* "Be careful with … PEM with wrong noise models … when using closed-loop data" — ARX forces
-  the noise model ``1/A``: its gain and time constant are biased, and the bias grows as the
-  controller gets more aggressive (smaller Λ), most at the setpoint.
+  give consistent estimates with optimal accuracy" (seed 000, "Closed-Loop Identification
+  Summary, Continued"). The noise is white at the output, so OE (``C = D = 1``) and BJ (which
+  contains it) are the suitable structures: K and τ within 0.8 % of the truth in every cell,
+  every run passing the uncorrelation test; BJ's two extra noise parameters cost nothing
+  visible.
+* "Be careful with … PEM with wrong noise models … when using closed-loop data" (ibid.). ARX
+  imposes the noise model ``1/A``: biased in every cell by 5–23 standard deviations, failing
+  the uncorrelation test (0–4 of 50). At the manipulated variable its bias grows as the
+  controller gets faster (K = 0.83, 0.76, 0.52 for Λ = 20, 3, 0.5); at the setpoint it shrinks
+  (K = 0.89, 0.93, 0.96), the faster loop putting more of the excitation into ``u``.
 * Manipulated-variable injection: "aggressive tuning attenuates the low frequency portion of the
-  input signal … at the expense of long-time/steady-state information" — at Λ = 0.5 the spread
-  of the static gain is the largest of the actuator cells.
+  input signal; greater emphasis given to initial-time (high frequency) information at the
+  expense of long-time/steady-state information" ("Signal Injection, Manipulated Variable").
+  The spread of the static gain of OE/BJ triples from Λ = 20 to Λ = 0.5 (±0.010 → ±0.028).
 * Setpoint injection: "aggressive tuning amplifies the high-frequency portion of the input
-  signal; tuning the closed-loop similar to open-loop … does not introduce substantial
-  controller bias" — Λ = 20 … 3 is the benign range there.
-* The seed's own estimation table and step-response comparison are figures (not in the text),
-  so the comparison is qualitative; the numbers are ours.
+  signal" ("Signal Injection, Setpoint"): the spread of K halves from Λ = 20 to Λ = 0.5 (±0.008
+  → ±0.004); the price, larger moves and output variance, is not in this table.
+* Example 2's own pair (setpoint with Λ = 3, manipulated variable with Λ = 0.5): the setpoint
+  experiment gives a static gain 5× less spread (OE ±0.006 against ±0.028) and an ARX bias of
+  7 % against 48 % — the seed's "signal injection at the setpoint (r), under a
+  not-too-aggressive feedback controller, seems sensible".
+* AF-CLOE (the CLOE family on the excitation, no noise model needed) is within 1.6 % wherever
+  it has converged, with 1.1–2.3× the spread of OE/BJ (a recursive estimate from 420 samples,
+  default gain schedule); at the setpoint with the slow Λ = 20 it has not (K = 1.02 ± 0.03,
+  τ = 0.96 ± 0.14, 29/50 passes).
+* Two-stage (when ``core.direct`` has it) needs neither the controller nor a noise model; the
+  README gives its rows as measured on the branch that adds it.
 
     python benchmarks/rivera_example2.py              # 50 seeds per cell
     python benchmarks/rivera_example2.py --seeds 2    # a smoke run (a few seconds)
