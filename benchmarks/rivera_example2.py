@@ -57,6 +57,10 @@ comparison is qualitative and the numbers are ours:
 * Two-stage (when ``core.direct`` has it) needs neither the controller nor a noise model; the
   README gives its rows as measured on the branch that adds it.
 
+The time baseline depends on OpenBLAS's threads: ARX's least squares (420 × 2) took 4.5 ms with
+the default threads and 0.43 ms with ``OPENBLAS_NUM_THREADS=1`` on this 2-core machine (OE and
+BJ the same either way), so the ratios are printed with the variable's value.
+
     python benchmarks/rivera_example2.py              # 50 seeds per cell
     python benchmarks/rivera_example2.py --seeds 2    # a smoke run (a few seconds)
 """
@@ -65,6 +69,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -221,7 +226,8 @@ def main() -> None:
           f"code: {clid_ros.__file__}")  # fmt: skip
     print("bias/sd: (mean - true) / sd over the seeds (|.| > 2/sqrt(seeds) = "
           f"{2 / math.sqrt(args.seeds):.2f} is significant); pass: closed-loop uncorrelation "
-          "test; time: median per identification (the fit) / ARX's")  # fmt: skip
+          "test; time: median per identification (the fit) / ARX's; OPENBLAS_NUM_THREADS="
+          f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")  # fmt: skip
     head = (f"{'injection':<10}{'Lambda':>7}  {'method':<10}{'K':>15}{'bias/sd':>8}"
             f"{'tau':>16}{'bias/sd':>8}{'step RMS':>16}{'pass':>8}{'time':>7}")  # fmt: skip
     print(head)

@@ -15,7 +15,9 @@ SIMUBF's noise is ARMAX (``C/A``), so ARMAX and BJ hold the true noise model and
 on closed-loop data, ARX and OE are not (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop
 Identification Summary, Continued": "PEM with wrong noise models"). A last block gives every
 row's bias in units of its standard deviation over the seeds and its median time per
-identification (the estimation without the validation) as a ratio to AF-CLOE's.
+identification (the estimation without the validation) as a ratio to AF-CLOE's. The direct
+fits' times depend on OpenBLAS's threads (numpy's least squares on 1024 × 6 matrices): on this
+2-core machine ``OPENBLAS_NUM_THREADS=1`` makes ARMAX and BJ 20-50x faster and the script 3x.
 
 The rows without a schedule in their name use each algorithm's default gain schedule (an
 ``EstimatorConfig`` given none: ``clid_ros.core.estimators.DEFAULT_SCHEDULES``), or
@@ -30,6 +32,7 @@ The rows without a schedule in their name use each algorithm's default gain sche
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -221,7 +224,8 @@ def main() -> None:
     t_ref = float(np.median(seconds["afcloe"]))
     print(f"bias / std over the seeds (|.| > 2/sqrt(seeds) = {2 / np.sqrt(args.seeds):.2f} is "
           "significant) and median time per identification (without the validation) / "
-          f"AF-CLOE's ({1e3 * t_ref:.2f} ms):")  # fmt: skip
+          f"AF-CLOE's ({1e3 * t_ref:.2f} ms; OPENBLAS_NUM_THREADS="
+          f"{os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}):")  # fmt: skip
     print(f"  {'Method':<31}" + "".join(f"{c:>8}" for c in ("a1", "a2", "b1", "b2")) + "    time")
     for alg in rows:
         th = np.array(theta[alg])
