@@ -58,7 +58,7 @@ comparison is qualitative and the numbers are ours:
   README gives its rows as measured on the branch that adds it.
 
 The time baseline depends on OpenBLAS's threads: ARX's least squares (420 × 2) took 4.5 ms with
-the default threads and 0.43 ms with ``OPENBLAS_NUM_THREADS=1`` on this 2-core machine (OE and
+the default threads and 0.45 ms with ``OPENBLAS_NUM_THREADS=1`` on this 2-core machine (OE and
 BJ the same either way), so the ratios are printed with the variable's value.
 
     python benchmarks/rivera_example2.py              # 50 seeds per cell
