@@ -115,13 +115,12 @@ def test_clid_info_lists_every_switch(iterated: tuple[str, Path, dict[str, Any]]
         assert f"law {k} " in text, text
 
 
+@pytest.mark.parametrize("iterated", ["simubf"], indirect=True)  # one scenario for the page
 def test_clid_report_adds_the_iteration_page(iterated: tuple[str, Path, dict[str, Any]],
                                              tmp_path: Path) -> None:  # fmt: skip
     """The report of an iterated recording: law 0's identification pages (never the laws
     mixed) and the iteration page with one table row per iteration."""
-    name, bag, doc = iterated
-    if name != "simubf":
-        pytest.skip("one scenario is enough for the page")
+    _, bag, doc = iterated
     clid("report", str(bag), "--out", str(tmp_path / "rep"))
     rep = json.loads((tmp_path / "rep" / "report.json").read_text())
     assert '"switch_index": 0' in json.dumps(rep)  # law 0's samples, not the laws mixed
