@@ -191,14 +191,6 @@ def controller_dict(d: Design) -> dict[str, Any]:
             "R": list(d.R), "S": list(d.S), "T": list(d.T)}  # fmt: skip
 
 
-def _poles(d: Design) -> FloatArray:
-    return np.array([complex(p[0], p[1]) for p in d.poles])
-
-
-def _rst(d: Design) -> RST:
-    return RST.of(d.R, d.S, d.T)
-
-
 def noise_gain(A: ArrayLike, B: ArrayLike, C: ArrayLike | None, rst: RST) -> float:
     """``‖C S/P‖²₂`` with ``P = A S + B R`` (``C = 1`` when None): ε_CL per unit innovation."""
     c = np.array([1.0]) if C is None else np.asarray(C, dtype=float)
@@ -296,7 +288,7 @@ class Iteration:
     def predicted(self, k: int, excitation: ArrayLike) -> Performance:
         """What iteration ``k``'s design model predicts for its controller under ``excitation``."""
         A, B, C, s2 = self.design_models[k]
-        return predict_performance(A, B, _rst(self.designs[k]), injection=self.settings.injection,
+        return predict_performance(A, B, self.designs[k].rst(), injection=self.settings.injection,
                                    excitation=excitation, noise_variance=s2, C=C)  # fmt: skip
 
     def evaluate(self, result: Mapping[str, Any], seg: Segment, switch_stamp: int | None = None,
@@ -307,7 +299,7 @@ class Iteration:
         st = self.settings
         i = len(self.entries) - 1
         e = self.entries[i]
-        rst_i = _rst(self.designs[i])
+        rst_i = self.designs[i].rst()
         model = {k: result.get(k) for k in ("algorithm", "na", "nb", "d", "A", "B", "C", "theta",
                                              "theta_std", "theta_covariance",
                                              "error_variance")}  # fmt: skip
@@ -439,7 +431,7 @@ class Iteration:
                 row["refused"] = str(exc)
                 out.append(row)
                 continue
-            rst = _rst(d)
+            rst = d.rst()
             nominal = predict_performance(A, B, rst, injection=st.injection, excitation=x,
                                           noise_variance=s2, C=C).cost(st.rho)  # fmt: skip
             spread = []
