@@ -607,6 +607,12 @@ class EstimatorSettings:
         "sampled time base: a signal with no new value for more than this many periods is "
         "stale (counted in stale_y/u/r, WARN; the sample is not fed)",
         range=(1, 1_000_000))  # fmt: skip
+    phase_lock: int = setting(
+        "phase_lock", "int", 20,
+        "sampled time base: the grid's phase is locked on this many regular y arrivals (one "
+        "to 1.5 periods after the previous): half a period after a typical measurement, "
+        "whatever the first one did (1: the first y alone)",
+        range=(1, 100_000))  # fmt: skip
     operating_point: str = setting(
         "operating_point", "str", "auto",
         "identify on deviations from where the loop was at the first sample (y - y0, u - u0, "

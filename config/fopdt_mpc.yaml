@@ -82,6 +82,7 @@ estimator:
     time_base: auto
     r_sample_point: auto
     stale_periods: 3
+    phase_lock: 20
     operating_point: auto
     signal_reliability: best_effort
     sample_time: 0.0

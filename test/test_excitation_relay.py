@@ -54,13 +54,16 @@ class Timed:
 
     def __init__(self, pr: Probe, msg_type: Any, topic: str) -> None:
         self.items: list[tuple[int, Any]] = []
+        #: the arrival times on the system clock (``time.time_ns``), as ``items``
+        self.wall: list[int] = []
         self.lock = threading.Lock()
         pr.node.create_subscription(msg_type, topic, self._cb, 1000)
 
     def _cb(self, msg: Any) -> None:
-        t = time.monotonic_ns()
+        t, w = time.monotonic_ns(), time.time_ns()
         with self.lock:
             self.items.append((t, msg))
+            self.wall.append(w)
 
     def got(self) -> list[tuple[int, Any]]:
         with self.lock:
@@ -300,6 +303,11 @@ def test_own_publisher_into_a_stamped_type(started: Any, node_log: Path) -> None
         assert {b - a for a, b in itertools.pairwise(stamps)} == {20_000_000}
         # realtime_phase 0.5: the instants half a period after those of the system clock's grid
         assert {s % 20_000_000 for s in stamps} == {10_000_000}
+        # and each message sent at its instant, not at the phase a late-started timer kept:
+        # the median delay from the stamp to the arrival here is well under a quarter period
+        with out.lock:
+            delays = sorted(w - s for w, s in zip(out.wall, stamps, strict=True))
+        assert 0 <= delays[len(delays) // 2] < 5_000_000, delays
         x_by_stamp = {c.stamp_to_ns(m.header.stamp): m.position[0] for _, m in xs.got()}
         for m, s in zip(msgs, stamps, strict=True):
             assert list(m.name) == ["shoulder", "elbow"] and m.velocity[0] == 0.25

@@ -16,6 +16,7 @@ about 4 σ of the offline spread of a.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -36,19 +37,24 @@ LOOPS = {
 }  # fmt: skip
 TOLERANCE = 0.005
 #: more per sample the zero-order hold took off its instant (a message more than T/2 late:
-#: ``repeated_*``) or could not feed (``stale_*``): observed, 12 such samples of 750 moved the
-#: base loop's estimate by 0.0061, 118 by 0.045 (about 4e-4 each)
+#: ``repeated_*``) or could not feed (``stale_*``), and per effort the robot held (its
+#: ``late``: an answer after the next instant, which the estimator does not see): observed,
+#: 12 such samples of 750 moved the base loop's estimate by 0.0061, 118 by 0.045 (about 4e-4
+#: each)
 PER_LATE_SAMPLE = 0.0005
 
 
 @pytest.mark.parametrize("loop", sorted(LOOPS))
 def test_example_loop_identified_from_its_own_topics(tmp_path: Path, loop: str) -> None:
     params, simulator, truth, signals = LOOPS[loop]
+    statuses = (f"/{simulator}/status", "/example_pid/status")
     with probe() as pr:
         res, procs = run_params_file_until_result(
             pr, tmp_path, (simulator, "example_pid", "excitation", "estimator"),
             EXAMPLES / params, f"the estimator's result on the {loop} loop",
+            status_topics=statuses,
         )  # fmt: skip
+        status = {t: json.loads(pr.got(t)[-1].data) if pr.got(t) else None for t in statuses}
     for node in procs:
         assert "Traceback" not in (tmp_path / f"{node}.log").read_text(), node
     assert res["time_base"] == "sampled" and res["signals"] == signals
@@ -56,7 +62,12 @@ def test_example_loop_identified_from_its_own_topics(tmp_path: Path, loop: str) 
     theta = res["theta"]
     err = [abs(t - e) for t, e in zip(theta, truth, strict=True)]
     late = sum(n for key, n in res["sampler"].items() if key.startswith(("repeated_", "stale_")))
-    tol = TOLERANCE + PER_LATE_SAMPLE * late
-    assert max(err) < tol, (theta, truth, res["sampler"], res["late_answers"])
+    held = (status[statuses[0]] or {}).get("late", 0)  # the robot held its effort: unseen here
+    tol = TOLERANCE + PER_LATE_SAMPLE * (late + held)
+    assert max(err) < tol, json.dumps({
+        "theta": theta, "truth": truth, "sampler": res["sampler"],
+        "operating_point": res["operating_point"], "status": status,
+        "r_sample_point": res.get("r_sample_point"),
+    })  # fmt: skip
     verdicts = res["validation"]["verdicts"]
     assert verdicts["uncorrelation_practical"] == "pass" and verdicts["fit"] == "pass", verdicts

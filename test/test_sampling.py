@@ -250,3 +250,130 @@ def test_sampled_samples_fed_with_gaps_equal_offline_with_missing_samples() -> N
     assert ident.samples == len(data)
     assert ident.alignment()["gap_samples"] == 18
     assert np.abs(ident.estimator.theta - ref.theta).max() <= 1e-12
+
+
+# -- the phase of the grid (a first measurement received late) ----------------------------------
+
+
+def _late_first_loop_arrivals(first_late_ns: int, seed: int = 4) -> tuple[
+        list[tuple[str, int, float]], tuple[object, object, object]]:  # fmt: skip
+    """The README's joint loop (test_operating_point's noise-free elbow under its PI) on the
+    wire at 100 Hz: y(k) received 0.3–0.5 ms after kT, the PID's answer u(k) 0.3–1.5 ms after
+    that, the reference r(k) (the excitation's, half a period ahead) at kT − 5 ms; the first y
+    received ``first_late_ns`` late (the receiver still busy starting)."""
+    import random
+
+    from .test_operating_point import joint_loop
+
+    y, u, r = joint_loop(n=800)
+    rnd = random.Random(seed)
+    period = 10_000_000
+    arrivals: list[tuple[str, int, float]] = []
+    for k in range(y.size):
+        ty = k * period + rnd.randrange(300_000, 500_000) + (first_late_ns if k == 0 else 0)
+        arrivals.append(("r", k * period - period // 2, float(r[k])))
+        arrivals.append(("y", ty, float(y[k])))
+        arrivals.append(("u", ty + rnd.randrange(300_000, 1_500_000), float(u[k])))
+    arrivals.sort(key=lambda a: a[1])
+    return arrivals, (y, u, r)
+
+
+def _sampled_theta(arrivals: list[tuple[str, int, float]], phase_lock: int) -> tuple[
+        object, ZohSampler]:  # fmt: skip
+    from .test_operating_point import identifier
+
+    z = ZohSampler(SIGNALS, 10_000_000, at_anchor=("r",), phase_lock=phase_lock)
+    ident = identifier("first")
+
+    def feed(now: int) -> None:
+        for smp in z.sample_until(now):
+            if smp.values is not None:
+                w = smp.values
+                ident.add("y", smp.stamp_ns, {"y": w["y"]})
+                ident.add("u", smp.stamp_ns, {"u": w["u"], "r": w["r"]})
+
+    for s, t, v in arrivals:
+        feed(t - 1)
+        z.add(s, t, v)
+    feed(arrivals[-1][1] + 5_000_000)
+    return ident.estimator.theta, z
+
+
+@pytest.mark.parametrize("first_late_ms", [0.0, 2.0, 5.6, 7.0, 9.5])
+def test_phase_locked_on_regular_arrivals_samples_the_loop_as_it_ran(first_late_ms: float) -> None:
+    """The first y received up to 9.5 ms (0.95 T) late: with the phase locked on 20 regular
+    arrivals every instant pairs y(k) with the PID's u(k) and the r(k) it used — the estimate
+    equals the block identification of the loop's own samples from the first one sampled on,
+    to 1e-12 — and ``first_offset_ns`` says how late the first came. Locked on the first
+    arrival alone (``phase_lock = 1``) a first y 5 ms late puts the grid among the y arrivals:
+    instants hold y(k) or y(k − 1) as the arrival jitter falls (counted in ``repeated_y``) and
+    the estimate is off."""
+    import numpy as np
+
+    from .test_operating_point import A_TRUE, block_theta
+
+    late = round(first_late_ms * 1e6)
+    arrivals, (y, u, r) = _late_first_loop_arrivals(late)
+    theta, z = _sampled_theta(arrivals, phase_lock=20)
+    # the first y more than T/2 late counts as in y(1)'s slot: superseded by y(1) there
+    skip = y.size - z.fed  # type: ignore[attr-defined]
+    assert skip == (late > 5_000_000)
+    ref = block_theta("first", y[skip:], u[skip:], r[skip:])  # type: ignore[index]
+    np.testing.assert_allclose(theta, ref, rtol=0, atol=1e-12)
+    assert abs(theta[0] + A_TRUE) < 1e-4  # noise-free: the recursion converged
+    assert z.repeated == {"y": 0, "u": 0, "r": 0}
+    offset_ms = z.first_offset_ns / 1e6
+    assert abs(offset_ms - (first_late_ms - 10.0 * skip)) < 0.3
+
+
+def test_grid_on_the_first_arrival_alone_falls_among_the_y_arrivals() -> None:
+    """The first y 5 ms late and the grid locked on it alone (``phase_lock = 1``): the
+    instants sit among the y arrivals (0.3–0.5 ms after kT) and hold y(k) or y(k − 1) as the
+    jitter falls — hundreds of repeats, the estimate off; locked on 20 regular arrivals, no
+    repeat of y."""
+    from .test_operating_point import A_TRUE
+
+    arrivals, _ = _late_first_loop_arrivals(5_000_000)
+    old, z1 = _sampled_theta(arrivals, phase_lock=1)
+    assert z1.repeated["y"] > 100 and abs(old[0] + A_TRUE) > 1e-3, (z1.repeated, old)
+    _, z20 = _sampled_theta(arrivals, phase_lock=20)
+    assert z20.repeated["y"] == 0
+
+
+@pytest.mark.property
+@given(
+    phase=st.integers(0, 9_999),
+    jitter=st.integers(0, 2_000),
+    burst=st.integers(0, 15),
+    first_late=st.integers(0, 30_000),
+    seed=st.integers(0, 10**6),
+)
+def test_locked_phase_is_the_typical_arrival(phase: int, jitter: int, burst: int,
+                                             first_late: int, seed: int) -> None:  # fmt: skip
+    """y at ``kT + phase + U(0, jitter)`` (T = 10 µs here, in ns), its first ``burst`` messages
+    queued and received together after ``first_late``: the locked phase (``t0 − T/2``) is
+    within the span of the regular arrivals' phases (circularly), and the first offset is the
+    first arrival's distance from its slot."""
+    import random
+
+    rnd = random.Random(seed)
+    period = 10_000
+    z = ZohSampler(SIGNALS, period, phase_lock=20)
+    t_burst = phase + first_late
+    times = []
+    for k in range(200):
+        t = k * period + phase + rnd.randrange(0, jitter + 1)
+        if k < burst:
+            t = max(t, t_burst + k)
+        times.append(t)
+    times.sort()
+    for t in times:
+        z.add("y", t, 0.0)
+        if z.t0 is not None:
+            break
+    assert z.t0 is not None
+    locked = (z.t0 - period // 2 - phase) % period  # the locked phase after `phase`
+    assert locked <= jitter or locked >= period - 1, (locked, jitter)
+    assert (times[0] - z.first_offset_ns - phase) % period <= jitter + 1 or (
+        times[0] - z.first_offset_ns - phase
+    ) % period >= period - 1

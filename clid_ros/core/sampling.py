@@ -5,13 +5,29 @@ it is stamped on receipt. Such signals cannot be paired by stamp
 (:class:`~clid_ros.core.alignment.SampleAligner`); :class:`ZohSampler` samples each of them on one
 grid instead, the way a digital controller sees its inputs: at the grid instant
 
-    t_k = t0 + k·T,   k = 0, 1, …,   t0 = (receipt time of the first ``y`` value) + T/2,
+    t_k = t0 + k·T,   k = 0, 1, …,   t0 = φ + T/2,
 
 the sample of signal ``s`` is the latest value of ``s`` received at or before ``t_k``
 (zero-order hold). The grid sits half a period after the ``y`` arrivals: when ``y(k)`` arrives
 at about ``kT`` and the controller's answer ``u(k)`` (and its reference ``r(k)``) right after
 it, both are in at ``kT + T/2``, and ``y(k+1)`` is not yet — so a loop whose messages are late by
 less than ``T/2`` is sampled exactly as its controller ran.
+
+**The phase φ of the ``y`` arrivals** (``phase_lock``, default 1) is locked on ``phase_lock``
+*regular* arrivals of ``y``: those that come between ``T/2`` and ``3T/2`` after the previous one
+(an arrival of a burst — messages queued while the receiver was busy, delivered together — says
+nothing of the phase and is left out). With ``a_j`` their times and ``ψ`` the circular mean of
+their phases ``2π (a_j mod T)/T``, the offsets ``o_j = wrap(a_j − ψ)`` to ``[−T/2, T/2)`` form one
+cluster around 0 and φ is their median: the arrival phase of a typical ``y``, whatever the first
+one did. ``t0`` is the first instant of that phase after the first ``y`` arrival's slot,
+``t0 = a_1 − wrap(a_1 − φ) + T/2``; no instant is sampled before φ is locked (the arrivals are
+kept and sampled once it is). With ``phase_lock = 1`` the first ``y`` sets the grid,
+``t0 = a_1 + T/2`` — a first measurement received late (the receiver still busy starting, a
+queued message) then misplaces the whole grid: when ``t0`` falls just after ``y(k+1)``'s
+arrival, every instant pairs ``y(k+1)`` with ``u(k)`` or ``u(k+1)`` as the controller's latency
+falls, and no counter shows it (the README's joint loop identified a = −0.936 for −0.975 in a CI
+run that way). The estimator locks on 20 (its ``phase_lock`` parameter).
+:attr:`ZohSampler.first_offset_ns` is how late the first ``y`` came against its slot.
 
 **The reference as the controller saw it** (``at_anchor``; the estimator gives ``("r",)`` for
 a reference on a topic of its own, its ``r_sample_point`` parameter):
@@ -44,6 +60,9 @@ a list of arrivals.
 
 from __future__ import annotations
 
+import cmath
+import math
+import statistics
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -79,6 +98,8 @@ class ZohSampler:
     #: signals sampled at the arrival of the anchor value the instant holds (see above)
     at_anchor: tuple[str, ...] = ()
     max_instants: int = DEFAULT_MAX_INSTANTS
+    #: regular anchor arrivals the grid's phase is locked on (module docstring)
+    phase_lock: int = 1
     #: stale instants per signal (each instant counts once per signal stale at it)
     stale: dict[str, int] = field(default_factory=dict)
     #: instants per signal whose held value is the one of the previous instant
@@ -94,7 +115,7 @@ class ZohSampler:
                                  f"anchor {self.anchor!r}")  # fmt: skip
         if isinstance(self.sample_period_ns, bool) or int(self.sample_period_ns) <= 0:
             raise ParameterError(f"sample period must be > 0 ns, got {self.sample_period_ns}")
-        for name in ("stale_periods", "max_instants"):
+        for name in ("stale_periods", "max_instants", "phase_lock"):
             val = getattr(self, name)
             if isinstance(val, bool) or not isinstance(val, int) or val < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {val!r}")
@@ -118,6 +139,12 @@ class ZohSampler:
         self.skipped = 0
         self.arrivals = 0
         self.clock_steps_back = 0
+        #: the anchor's first arrival, and its regular arrivals until the phase is locked
+        self._first_anchor: int | None = None
+        self._last_anchor: int | None = None
+        self._lock_times: list[int] = []
+        #: how late the first anchor value came against its slot (ns; 0 before the lock)
+        self.first_offset_ns = 0
 
     @property
     def period_ns(self) -> int:
@@ -144,7 +171,28 @@ class ZohSampler:
         self.arrivals += 1
         q.append((t, float(value), self.arrivals))
         if self.t0 is None and signal == self.anchor:
-            self.t0 = t + self.period_ns // 2
+            self._lock_phase(t)
+
+    def _lock_phase(self, t: int) -> None:
+        """One anchor arrival before the lock (module docstring: the phase φ). The lock also
+        comes ``2·phase_lock`` periods after the first arrival with fewer regular arrivals (an
+        anchor faster or slower than the grid: its phase matters little), on those it has."""
+        T = self.period_ns
+        prev, self._last_anchor = self._last_anchor, t
+        if self._first_anchor is None:
+            self._first_anchor = t
+        if prev is None or T // 2 <= t - prev <= T + T // 2:
+            self._lock_times.append(t)
+        first = self._first_anchor
+        if len(self._lock_times) < self.phase_lock and t - first < 2 * self.phase_lock * T:
+            return
+        times = self._lock_times
+        mean = sum(cmath.exp(2j * math.pi * (a % T) / T) for a in times)
+        psi = round((cmath.phase(mean) / (2 * math.pi)) % 1.0 * T)
+        phi = psi + round(statistics.median(_wrap(a - psi, T) for a in times))
+        self.first_offset_ns = _wrap(first - phi, T)
+        self.t0 = first - self.first_offset_ns + T // 2
+        self._lock_times = []
 
     def sample(self) -> ZohSample:
         """The samples at the next grid instant (the caller knows it has come: no arrival at
@@ -227,5 +275,11 @@ class ZohSampler:
         out.update({f"repeated_{s}": n for s, n in self.repeated.items()})
         out.update(instants=self.instants, fed=self.fed, waiting=self.waiting,
                    skipped=self.skipped, arrivals=self.arrivals,
-                   clock_steps_back=self.clock_steps_back)  # fmt: skip
+                   clock_steps_back=self.clock_steps_back,
+                   first_offset_us=self.first_offset_ns // 1000)  # fmt: skip
         return out
+
+
+def _wrap(dt: int, period: int) -> int:
+    """``dt`` wrapped to ``[−period/2, period/2)``."""
+    return (dt + period // 2) % period - period // 2

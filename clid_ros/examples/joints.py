@@ -44,9 +44,10 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core.errors import ParameterError
 from ..nodes import common as c
+from ..runtime.instants import InstantSampler
 from . import node_util as nu
 from .models import FloatArray, JointModel
-from .sampler import CommandHold, Sampler
+from .sampler import CommandHold
 
 NODE_NAME = "example_joints"
 
@@ -89,7 +90,7 @@ class JointsNode(nu.SimulatorNode):
         self.create_subscription(Float64MultiArray, command_topic, self.on_command, nu.SUB_QOS)
         self.status = nu.Status(self, self.status_fields)
         self.create_timer(5.0, self.warn.flush)
-        self.sampler = Sampler(period_ns, self.on_instant)
+        self.sampler = InstantSampler(period_ns, self.on_instant)
         self.sampler.start()
         self.get_logger().info(
             f"{n} joints {self.names} at {rate} Hz: a = {self.model.a.tolist()}, "

@@ -33,9 +33,10 @@ from nav_msgs.msg import Odometry
 
 from ..core.errors import ParameterError
 from ..nodes import common as c
+from ..runtime.instants import InstantSampler
 from . import node_util as nu
 from .models import BaseModel, FloatArray
-from .sampler import CommandHold, Sampler
+from .sampler import CommandHold
 
 NODE_NAME = "example_base"
 
@@ -67,7 +68,7 @@ class BaseNode(nu.SimulatorNode):
         self.create_subscription(Twist, command_topic, self.on_command, nu.SUB_QOS)
         self.status = nu.Status(self, self.status_fields)
         self.create_timer(5.0, self.warn.flush)
-        self.sampler = Sampler(period_ns, self.on_instant)
+        self.sampler = InstantSampler(period_ns, self.on_instant)
         self.sampler.start()
         self.get_logger().info(
             f"base at {rate} Hz: [v, ω] a = {self.model.a.tolist()}, "

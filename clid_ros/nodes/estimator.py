@@ -379,7 +379,7 @@ class EstimatorNode(Node):
             self.groups[topic] = ("".join(ks), ks)
         if mode == "sampled":
             self.sampler = ZohSampler(SIGNALS, round(s.sample_time * 1e9),
-                                      stale_periods=s.stale_periods,
+                                      stale_periods=s.stale_periods, phase_lock=s.phase_lock,
                                       at_anchor=self._r_at_measurement())  # fmt: skip
         self.mode = mode
         qos = QoSProfile(

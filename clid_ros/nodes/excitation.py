@@ -50,6 +50,7 @@ excitation (:meth:`clid_ros.settings.ExcitationSettings.build_excitation`).
 from __future__ import annotations
 
 import json
+import threading
 from typing import Any
 
 from rclpy.node import Node
@@ -63,6 +64,7 @@ from std_srvs.srv import SetBool
 from .. import wire
 from ..core.errors import ClidError, ParameterError
 from ..msgdict import fill_message, parse_fields
+from ..runtime.instants import InstantSampler
 from ..settings import ExcitationSettings, spec_of
 from ..signals import BoundSignal, SignalSpec, bind, graph_type, parse_spec
 from . import common as c
@@ -179,6 +181,8 @@ class ExcitationNode(Node):
         self.t_e0_ns = 0
         self.plant_t0_ns: int | None = None
         self.grid_started = False
+        self._lock = threading.Lock()
+        self._instants: InstantSampler | None = None
         if self.mode == "lockstep" or self.rt_anchor == "plant":
             self.create_subscription(String, wire.status_topic("plant"), self.on_plant_status,
                                      c.LATCHED_QOS)  # fmt: skip
@@ -314,6 +318,10 @@ class ExcitationNode(Node):
         limiter(kind, text)
 
     def _apply_settings(self, names: list[str]) -> None:
+        with self._lock:  # between two samples of the real-time thread
+            self._apply_settings_locked(names)
+
+    def _apply_settings_locked(self, names: list[str]) -> None:
         for name in names:
             if name == "amplitude":
                 self.exc.amplitude = float(self.settings.amplitude)  # type: ignore[arg-type]
@@ -381,7 +389,8 @@ class ExcitationNode(Node):
     def start_grid(self, t0_ns: int) -> None:
         """Real time: samples at ``t0_ns + k·T`` from now on. With a look-ahead L the timer
         runs every L/4 (each sample goes out at least 3L/4 before its instant, whatever the
-        sample period); without, it runs at the sample period, phased on the grid."""
+        sample period); without, a thread publishes each sample at its instant (instants
+        already past, a ``t0_ns`` before now: at once, in order)."""
         if self.grid_started:
             return
         self.grid_started = True
@@ -390,19 +399,19 @@ class ExcitationNode(Node):
             self.create_timer(self.rt_lookahead_ns / 4e9, self.on_tick)
             self.on_tick()
             return
-        delay = (t0_ns - self.get_clock().now().nanoseconds) / 1e9
-        if delay <= 0:
-            self._periodic()
-            return
-        self._phase_timer: Timer | None = self.create_timer(delay, self._periodic)
+        self._instants = InstantSampler(self.ts_ns, self._on_instant)
+        self._instants.start(t0_ns)
 
-    def _periodic(self) -> None:
-        timer: Timer | None = getattr(self, "_phase_timer", None)
-        if timer is not None:
-            timer.cancel()
-            self._phase_timer = None
-        self.create_timer(self.sample_time, self.on_tick)
-        self.on_tick()
+    def _on_instant(self, k: int, stamp_ns: int) -> bool:
+        """Real time without look-ahead: sample ``k`` at its instant, from the
+        :class:`~clid_ros.runtime.instants.InstantSampler` thread (an rclpy timer keeps the
+        phase at which it was created: one started late by a busy executor publishes late at
+        every period). False once ``samples`` are out."""
+        with self._lock:
+            if 0 < self.samples <= self.k:
+                return False
+            self.emit(stamp_ns)
+            return True
 
     def on_plant_status(self, msg: String) -> None:
         try:
@@ -436,6 +445,11 @@ class ExcitationNode(Node):
             if stamp > horizon:
                 return
             self.emit(stamp)
+
+    def destroy_node(self) -> None:
+        if self._instants is not None:  # no sample published by a destroyed node
+            self._instants.stop()
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:
