@@ -23,10 +23,10 @@ one did. ``t0`` is the first instant of that phase after the first ``y`` arrival
 ``t0 = a_1 − wrap(a_1 − φ) + T/2``; no instant is sampled before φ is locked (the arrivals are
 kept and sampled once it is). With ``phase_lock = 1`` the first ``y`` sets the grid,
 ``t0 = a_1 + T/2`` — a first measurement received late (the receiver still busy starting, a
-queued message) then misplaces the whole grid: when ``t0`` falls just after ``y(k+1)``'s
-arrival, every instant pairs ``y(k+1)`` with ``u(k)`` or ``u(k+1)`` as the controller's latency
-falls, and no counter shows it (the README's joint loop identified a = −0.936 for −0.975 in a CI
-run that way). The estimator locks on 20 (its ``phase_lock`` parameter).
+queued message) then misplaces the whole grid: when ``t0`` falls among the ``y`` arrivals, the
+instants hold ``y(k)`` or ``y(k−1)`` as the arrival jitter falls (hundreds of ``repeated_y`` in
+800 samples, ``test/test_sampling.py``); among the controller's answers, ``u(k)`` or ``u(k−1)``.
+The estimator locks on 20 (its ``phase_lock`` parameter).
 :attr:`ZohSampler.first_offset_ns` is how late the first ``y`` came against its slot.
 
 **The reference as the controller saw it** (``at_anchor``; the estimator gives ``("r",)`` for
