@@ -167,11 +167,13 @@ def check_flag_ranges(args: argparse.Namespace) -> None:
 
 
 def resolve_controller(
-    args: argparse.Namespace, injection: str, recorded: RST | None = None
-) -> tuple[RST, dict[str, int] | None]:
+    args: argparse.Namespace, injection: str, recorded: RST | None = None,
+    *, optional: bool = False,
+) -> tuple[RST | None, dict[str, int] | None]:  # fmt: skip
     """The predictor's controller: flags override a recording's, which overrides a scenario's.
 
-    Returns ``(rst_for_the_predictor, default_orders)``.
+    Returns ``(rst_for_the_predictor, default_orders)``; with ``optional`` (a method whose fit
+    needs no controller) ``None`` when none is known, else a one-line error.
     """
     from .core.scenarios import build
 
@@ -193,6 +195,8 @@ def resolve_controller(
         except ClidError as exc:
             raise CliError(f"--S: {exc}") from exc
     if rst is None:
+        if optional:
+            return None, defaults
         raise CliError("the controller is unknown: give --scenario NAME or --R … --S … [--T …]")
     from .core.controllers import check_controller
 
@@ -261,11 +265,11 @@ def open_source(path: str, segment: int | None = None, samples: int = 0) -> Any:
 
 
 def prepare_input(
-    args: argparse.Namespace,
-) -> tuple[Any, RST, str, dict[str, int] | None]:
+    args: argparse.Namespace, *, controller_optional: bool = False,
+) -> tuple[Any, RST | None, str, dict[str, int] | None]:  # fmt: skip
     """The source, the predictor's controller, the injection point and the default orders for
     ``clid identify`` / ``clid report`` (flags override the recording, which overrides the
-    scenario)."""
+    scenario); the controller may be None with ``controller_optional``."""
     segment = getattr(args, "segment", None)  # clid identify's (not clid report's)
     if segment is None and args.file.lower().endswith(".mcap"):
         # clid report on a recording that switched law (clid launch --iterate): law 0's
@@ -283,7 +287,8 @@ def prepare_input(
     head = src.head_meta
     if args.scenario is None and head.get("scenario"):
         args.scenario = head["scenario"]
-    rst, defaults = resolve_controller(args, injection, src.recorded_rst)
+    rst, defaults = resolve_controller(args, injection, src.recorded_rst,
+                                       optional=controller_optional)  # fmt: skip
     if head.get("model") and defaults is None:
         defaults = head["model"]
     return src, rst, injection, defaults
@@ -300,6 +305,7 @@ def warn_if_incomplete(
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
+    from .core.direct import CONTROLLER_FREE_METHODS, DIRECT_METHODS, IDENTIFY_METHODS
     from .core.identification import (
         DivergedError,
         IdentifyRequest,
@@ -308,17 +314,18 @@ def cmd_identify(args: argparse.Namespace) -> int:
         run_identification,
     )
 
-    src, rst, injection, defaults = prepare_input(args)
+    src, rst, injection, defaults = prepare_input(
+        args, controller_optional=args.algorithm in CONTROLLER_FREE_METHODS
+    )
+    if args.algorithm in IDENTIFY_METHODS:
+        return _identify_direct(args, src, rst, injection, defaults)
+    assert rst is not None  # the recursive methods: required above
     if args.sweep and args.samples:
         raise CliError("--samples is not for --sweep (it identifies every sample of the law)")
     if args.sweep:
         data, meta = src.load()
         warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
         return _sweep(args, data, rst, injection, defaults)
-    from .core.direct import DIRECT_METHODS, IDENTIFY_METHODS
-
-    if args.algorithm in IDENTIFY_METHODS:
-        return _identify_direct(args, src, rst, injection, defaults)
     if args.prefilter is not None or args.nd is not None or args.nf is not None:
         raise CliError("--prefilter, --nd and --nf are for the direct methods "
                        f"({', '.join(DIRECT_METHODS)})")  # fmt: skip
@@ -352,7 +359,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
-def _identify_direct(args: argparse.Namespace, src: Any, rst: RST, injection: str,
+def _identify_direct(args: argparse.Namespace, src: Any, rst: RST | None, injection: str,
                      defaults: dict[str, int] | None) -> int:  # fmt: skip
     """``clid identify --algorithm arx|armax|oe|bj|indirect|two-stage|iv``: the whole record in
     memory, one batch fit (:func:`clid_ros.core.direct.identify_direct`), the same JSON and

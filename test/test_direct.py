@@ -97,3 +97,30 @@ def test_prefilter_is_recorded_and_changes_the_fit(csv_files: dict[str, Path]) -
     assert filt["prefilter"] == {"num": [0.5, 0.5], "den": [1.0]}
     assert plain["prefilter"] is None
     assert filt["theta"] != plain["theta"]
+
+
+@pytest.mark.parametrize("method", ["arx", "armax", "oe", "bj", "two-stage", "iv"])
+def test_no_controller_needed_for_the_fit(csv_files: dict[str, Path], method: str) -> None:
+    """A CSV with no scenario and no --R/--S/--T: the methods whose fit needs no controller
+    run (the same plant as with the scenario's controller, to 1e-12: the controller is the
+    validation's only), with ``validation`` null and a note saying why; ``indirect`` and the
+    recursive CLOE family refuse in one line."""
+    orders = ("--na", "2", "--nb", "2", "--d", "0")
+    path = str(csv_files["clean"])
+    res = json.loads(clid("identify", path, "--algorithm", method, *orders, "--json").stdout)
+    ref = json.loads(clid("identify", path, "--algorithm", method, "--scenario", "simubf",
+                          *orders, "--json").stdout)  # fmt: skip
+    np.testing.assert_allclose(res["theta"], ref["theta"], rtol=0, atol=1e-12)
+    assert res["controller"] is None and res["validation"] is None and not res["passed"]
+    assert "closed-loop validation needs R, S, T" in res["validation_note"]
+    text = clid("identify", path, "--algorithm", method, *orders).stdout
+    assert "validation: none (no controller known" in text
+
+
+@pytest.mark.parametrize("method", ["indirect", "cloe"])
+def test_methods_that_need_the_controller_say_so(csv_files: dict[str, Path], method: str) -> None:
+    proc = clid("identify", str(csv_files["clean"]), "--algorithm", method, "--na", "2",
+                "--nb", "2", "--d", "0", check=False)  # fmt: skip
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().endswith("the controller is unknown: give --scenario NAME or "
+                                        "--R … --S … [--T …]"), proc.stderr  # fmt: skip

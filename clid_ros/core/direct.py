@@ -36,6 +36,9 @@ DIRECT_METHODS = ("arx", "armax", "oe", "bj")
 CLOSED_LOOP_METHODS = ("indirect", "two-stage", "iv")
 #: every batch method of ``clid identify --algorithm``
 IDENTIFY_METHODS = DIRECT_METHODS + CLOSED_LOOP_METHODS
+#: the methods whose fit needs no controller (``clid identify`` runs them without R, S, T: no
+#: closed-loop validation then); ``indirect`` recovers the plant with it
+CONTROLLER_FREE_METHODS = (*DIRECT_METHODS, "two-stage", "iv")
 #: ``two-stage``: coefficients of the long FIR ``r → u`` of the first stage
 FIR_LENGTH = 64
 #: ``indirect``: iteration limit of the closed-loop OE (4 × pem's: the over-parametrised closed
@@ -135,6 +138,8 @@ def loop_result(data: LoopData, algorithm: str, m: pem.PemModel, *, na: int, nb:
     if controller is None:
         out["controller"] = None
         out["validation"] = None
+        out["validation_note"] = ("no controller known: the closed-loop validation needs R, S, "
+                                  "T (--R/--S/--T or --scenario)")  # fmt: skip
         out["passed"] = False
         return out
     out["controller"] = controller.as_dict()

@@ -255,6 +255,8 @@ def format_table(res: dict[str, Any]) -> str:
             bs = "" if bound is None else f"{bound:.4g}"
             lines.append(f"  {name:<26}{vs:>12}{bs:>12}  {verdict}")
         lines.append("  RN(i) = [" + ", ".join(f"{x:.4f}" for x in v["rn"]) + "]")
+    elif res.get("validation_note"):
+        lines.append(f"validation: none ({res['validation_note']})")
     cnt = res.get("counters", {})
     skipped = cnt.get("skipped_nonfinite_y", 0) + cnt.get("held_nonfinite_r", 0)
     if skipped:

@@ -440,6 +440,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         raise CliError(f"--out: {out} exists and is not a directory")
     algorithms = parse_algorithms(args.algorithm)
     src, rst, injection, defaults = prepare_input(args)
+    assert rst is not None  # not controller_optional: a one-line error above when unknown
     from ..io.csvio import CsvSource
 
     record: LoopData | CsvRecord
