@@ -194,3 +194,56 @@ def test_prefilter_is_recorded_and_keeps_noise_free_exactness(method: str) -> No
     np.testing.assert_allclose(res["theta"], TRUE_THETA, atol=1e-8)
     noisy = _data(0, False)
     assert _fit(method, noisy, prefilter=lp)["theta"] != _fit(method, noisy)["theta"]
+
+
+def test_reported_std_is_the_spread_of_the_estimates() -> None:
+    """Two-stage and IV over 30 noisy SIMUBF seeds (N = 2048): the spread of each estimated
+    parameter is 0.75–1.4 × the mean ``theta_std`` reported (the std of a 30-sample standard
+    deviation is 13 %: the band is about ±2.5 of it). The second stage's own white-noise
+    ``σ̂² H₂₂⁻¹`` (stage 1's uncertainty and the coloured disturbance left out, as before)
+    understates the spread of a1 and a2 more than 1.5 times."""
+    from scipy.signal import lfilter
+
+    from clid_ros.core import pem
+    from clid_ros.core.direct import sensitivity_fit, stage1_order
+
+    for method in ("two-stage", "iv"):
+        theta, std, naive = [], [], []
+        for seed in range(30):
+            data = _data(seed, False)
+            res = _fit(method, data)
+            theta.append(res["theta"])
+            std.append(res["theta_std"])
+            if seed < 10:
+                m1, _, _ = sensitivity_fit(data.r, data.u, method, order=stage1_order(2, 2, 0))
+                m2 = pem.oe(data.y, lfilter(m1.B[1:], m1.A, data.r), 2, 2, 0)
+                naive.append(np.sqrt(np.diag(m2.covariance)))
+        ratio = np.std(theta, axis=0, ddof=1) / np.mean(std, axis=0)
+        assert np.all((ratio > 0.75) & (ratio < 1.4)), (method, ratio)
+        naive_ratio = np.std(theta, axis=0, ddof=1) / np.mean(naive, axis=0)
+        assert np.all(naive_ratio[:2] > 1.5), (method, naive_ratio)
+
+
+def test_hac_scores_against_direct_sums() -> None:
+    """:func:`pem.hac_scores` equals the Bartlett-weighted double sum written out (1e-12); lag 0
+    is ``gᵀg``; ``robust_covariance`` of an OE on white noise (open loop) is its ``σ̂² H⁻¹``
+    within 10 % on the diagonal (N = 20000)."""
+    from clid_ros.core import pem
+
+    rng = np.random.default_rng(3)
+    g = rng.standard_normal((50, 3))
+    lag = 4
+    ref = np.zeros((3, 3))
+    for t in range(50):
+        for s in range(50):
+            if abs(t - s) <= lag:
+                ref += (1 - abs(t - s) / (lag + 1)) * np.outer(g[t], g[s])
+    np.testing.assert_allclose(pem.hac_scores(g, lag), ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pem.hac_scores(g, 0), g.T @ g, rtol=0, atol=1e-12)
+    from scipy.signal import lfilter
+
+    u = rng.standard_normal(20000)
+    y = lfilter([0.0, 1.0, 0.5], [1.0, -1.5, 0.7], u) + 0.3 * rng.standard_normal(u.size)
+    m = pem.oe(y, u, 2, 2, 0)
+    ratio = np.diag(pem.robust_covariance(m, y, u)) / np.diag(m.covariance)
+    assert np.all(np.abs(ratio - 1.0) < 0.1), ratio

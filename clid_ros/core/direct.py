@@ -278,6 +278,10 @@ def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: R
     SIMUBF's — has coefficients that the data hardly determine, and the weight discounts them;
     unweighted when that system is singular).
 
+    ``Σ`` is the closed-loop OE's :func:`pem.robust_covariance` (its residual ``S C / P · e`` is
+    coloured; the white-noise ``σ̂² H⁻¹`` understated the spread of SIMUBF's estimates 1.4–2.3
+    times, the robust one 1.3–1.6 times — the reduction is linearised — and weighted by it
+    the estimate of b2 spreads 0.039 instead of 0.063, 30 seeds, N = 2048).
     The reported ``theta = [a, b]`` has the covariance ``K Σ_h Kᵀ``, ``Σ_h`` the OE's ``Σ`` on
     the reduction's right-hand side; ``cost`` (and
     ``error_variance``), ``iterations``, ``converged`` are the closed-loop OE's. ``C = D = 1``.
@@ -303,7 +307,10 @@ def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: R
         E[i, i - 1] = s0
     for j in range(1, n_num + 1):
         E[l1 + d + j, n_p + j - 1] = s0
-    cov_h = E @ np.asarray(cl.covariance, dtype=float) @ E.T
+    cov_cl = pem.robust_covariance(cl, y, r, prefilter=prefilter)  # S C / P e: coloured
+    if not np.all(np.isfinite(cov_cl)):
+        cov_cl = np.asarray(cl.covariance, dtype=float)
+    cov_h = E @ cov_cl @ E.T
     scale = float(np.max(np.diag(cov_h)))
     weight = np.linalg.pinv(cov_h / scale, hermitian=True) if scale > 0.0 else None
     try:
@@ -356,17 +363,63 @@ def noise_free_input(
     import numpy as np
     from scipy.signal import lfilter
 
+    m, _, _ = sensitivity_fit(r, u, method, order=order, fir_length=fir_length)
+    return lfilter(m.B[1:], m.A, np.asarray(r, dtype=float))
+
+
+def sensitivity_fit(
+    r: Any, u: Any, method: str, *, order: int | None = None, fir_length: int = FIR_LENGTH
+) -> tuple[Any, Any, Any]:
+    """Stage 1 of :func:`noise_free_input`: the fit of ``Ŝ`` and the data it was fitted on,
+    ``(model, [0, u], [r, 0])``."""
+    import numpy as np
+
     from . import pem
 
     uu = np.concatenate([[0.0], np.asarray(u, dtype=float)])
     rr = np.concatenate([np.asarray(r, dtype=float), [0.0]])
     if method == "two-stage":
-        m = pem.arx(uu, rr, 0, fir_length, 0)
-    else:
-        if order is None:
-            raise ParameterError("iv: the order of the sensitivity r -> u is needed")
-        m = pem.oe(uu, rr, order + 1, order, 0)
-    return lfilter(m.B[1:], m.A, np.asarray(r, dtype=float))
+        return pem.arx(uu, rr, 0, fir_length, 0), uu, rr
+    if order is None:
+        raise ParameterError("iv: the order of the sensitivity r -> u is needed")
+    return pem.oe(uu, rr, order + 1, order, 0), uu, rr
+
+
+def two_step_covariance(stage1: Any, uu: Any, rr: Any, stage2: Any, y: Any, u_hat: Any, *,
+                        prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
+                        lag: int | None = None) -> Any:  # fmt: skip
+    """The covariance of the second stage's ``θ₂`` with the first stage's uncertainty in it: the
+    two steps as one M-estimator (Newey & McFadden, "Large sample estimation and hypothesis
+    testing", Handbook of Econometrics IV, 1994, §6), with the scores ``g = [ψ₁ε₁; ψ₂ε₂]``
+    and their Jacobian (Gauss–Newton) ``−[[H₁₁, 0], [C₂₁, H₂₂]]``, ``H_ii = ψ_iᵀψ_i``,
+    ``C₂₁ = ψ₂ᵀ K``, ``K = L·(B̂/F̂)·∂û/∂θ₁`` (how ``ŷ₂`` moves with stage 1):
+    ``V₂ = H₂₂⁻¹ M S Mᵀ H₂₂⁻¹``, ``M = [−C₂₁ H₁₁⁻¹, I]``, ``S`` = :func:`pem.hac_scores` (the
+    second stage's disturbance ``B/A (u − û) + v`` is coloured). Measured on SIMUBF (30 seeds,
+    N = 2048): the empirical spread of the two-stage and IV estimates is 1.0–1.2 × this
+    standard deviation, 1.8–5 × the second stage's own ``σ̂² H₂₂⁻¹``."""
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from . import pem
+
+    e1, j1 = pem.residual_jacobian(stage1.structure, stage1.theta, uu, rr)
+    psi1, e1 = -j1[1:], e1[1:]  # ∂û(t)/∂θ₁ at sample t (the fit's frame is one sample later)
+    yy, uh = np.asarray(y, dtype=float), np.asarray(u_hat, dtype=float)
+    if prefilter is not None:
+        num = np.asarray(prefilter[0], dtype=float)
+        den = np.asarray(prefilter[1], dtype=float)
+        num, den = num / den[0], den / den[0]
+        yy, uh = lfilter(num, den, yy), lfilter(num, den, uh)
+        psi1 = lfilter(num, den, psi1, axis=0)
+    e2, j2 = pem.residual_jacobian(stage2.structure, stage2.theta, yy, uh)
+    psi2 = -j2
+    K = lfilter(stage2.B, stage2.A, psi1, axis=0)
+    h11_inv = np.linalg.pinv(psi1.T @ psi1, hermitian=True)
+    h22_inv = np.linalg.pinv(psi2.T @ psi2, hermitian=True)
+    M = np.hstack([-(psi2.T @ K) @ h11_inv, np.eye(psi2.shape[1])])
+    g = np.hstack([psi1 * e1[:, None], psi2 * e2[:, None]])
+    lag = pem.newey_west_lag(e2.size) if lag is None else lag
+    return h22_inv @ M @ pem.hac_scores(g, lag) @ M.T @ h22_inv
 
 
 def identify_two_stage(data: LoopData, method: str, *, na: int, nb: int, d: int,
@@ -381,19 +434,28 @@ def identify_two_stage(data: LoopData, method: str, *, na: int, nb: int, d: int,
     (step 3, "identify the plant model between û and y using OLOE"). ``y = B/A û + (B/A (u − û) +
     noise)``, the bracket independent of ``r``, hence of ``û``: consistent, with the variance of
     an output error fed the excitation's part of ``u`` only. The controller is not used for the
-    fit; it is for the validation. ``theta_covariance`` is the second stage's (stage 1's
-    uncertainty not propagated). The prefilter, if any, filters ``û`` and ``y``."""
+    fit; it is for the validation. ``theta_covariance`` is :func:`two_step_covariance`: the
+    second stage's with stage 1's uncertainty and the coloured disturbance in it. The
+    prefilter, if any, filters ``û`` and ``y``."""
     import numpy as np
 
     from . import pem
 
     if method not in ("two-stage", "iv"):
         raise ParameterError(f"method must be two-stage or iv, got {method!r}")
+    from dataclasses import replace
+
+    from scipy.signal import lfilter
+
     y, u = _loop_signals(data, method)
     r = np.asarray(data.excitation(injection), dtype=float)
     n1 = stage1_order(na, nb, d) if order is None else order
-    u_hat = noise_free_input(r, u, method, order=n1, fir_length=fir_length)
+    m1, uu, rr = sensitivity_fit(r, u, method, order=n1, fir_length=fir_length)
+    u_hat = lfilter(m1.B[1:], m1.A, r)
     m = pem.oe(y, u_hat, nb, na, d, prefilter=prefilter)
+    cov = two_step_covariance(m1, uu, rr, m, y, u_hat, prefilter=prefilter)
+    if np.all(np.isfinite(cov)):
+        m = replace(m, covariance=cov)
     return loop_result(data, method, m, na=na, nb=nb, d=d, controller=controller,
                        injection=injection, history=history, prefilter=prefilter,
                        thresholds=thresholds)  # fmt: skip

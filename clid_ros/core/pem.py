@@ -663,3 +663,44 @@ def bj(
         _order(nd, "nd", 0), _order(d, "d", 0),
     )  # fmt: skip
     return _iterative(s, y, u, prefilter, initial, max_iterations)
+
+
+# ---------------------------------------------------------------------------------------------
+# covariance robust to coloured residuals
+
+
+def newey_west_lag(n: int) -> int:
+    """The Bartlett kernel's truncation lag ``⌊4 (N/100)^{2/9}⌋`` (Newey & West, "Automatic
+    lag selection in covariance matrix estimation", Rev. Econ. Stud. 61, 1994): 7 at N = 2048."""
+    return int(4.0 * (max(n, 1) / 100.0) ** (2.0 / 9.0))
+
+
+def hac_scores(g: ArrayLike, lag: int) -> FloatArray:
+    """``Σ_{|τ|≤L} (1 − |τ|/(L+1)) Σ_t g_t g_{t−τ}ᵀ``: the long-run covariance of the score rows
+    ``g_t`` (N × p) with Bartlett weights (Newey & West 1987, positive semi-definite by
+    construction)."""
+    gg = np.asarray(g, dtype=float)
+    out = gg.T @ gg
+    for tau in range(1, int(lag) + 1):
+        if tau >= gg.shape[0]:
+            break
+        c = gg[tau:].T @ gg[:-tau]
+        out += (1.0 - tau / (lag + 1.0)) * (c + c.T)
+    return np.asarray(out, dtype=float)
+
+
+def robust_covariance(model: PemModel, y: ArrayLike, u: ArrayLike, *,
+                      prefilter: tuple[ArrayLike, ArrayLike] | None = None,
+                      lag: int | None = None) -> FloatArray:  # fmt: skip
+    """The sandwich ``H⁻¹ S H⁻¹`` of ``model``'s criterion on ``y, u``: ``H = ΨᵀΨ``, ``S`` the
+    :func:`hac_scores` of ``ψ_t ε_t`` (lag :func:`newey_west_lag` by default). Unlike
+    :attr:`PemModel.covariance` (``σ̂² H⁻¹``, white ε) it holds when the residuals are
+    coloured — an output error whose disturbance is not white: Ljung §9.3, "the asymptotic
+    covariance … for a general noise", ``P = R⁻¹ Q R⁻¹``. Pass the data the model was fitted on
+    (``prefilter`` as given to the fit)."""
+    yy, uu = _prefiltered(*_data(y, u), prefilter)
+    eps, jac = residual_jacobian(model.structure, model.theta, yy, uu)
+    psi = -jac
+    h_inv = np.linalg.pinv(psi.T @ psi, hermitian=True)
+    lag = newey_west_lag(eps.size) if lag is None else int(lag)
+    return np.asarray(h_inv @ hac_scores(psi * eps[:, None], lag) @ h_inv, dtype=float)
