@@ -364,7 +364,7 @@ def _identify_direct(args: argparse.Namespace, src: Any, rst: RST | None, inject
     """``clid identify --algorithm arx|armax|oe|bj|indirect|two-stage|iv``: the whole record in
     memory, one batch fit (:func:`clid_ros.core.direct.identify_direct`), the same JSON and
     validation."""
-    from .core.direct import CLOSED_LOOP_METHODS, identify_direct
+    from .core.direct import CLOSED_LOOP_METHODS, identify_direct, indirect_warning
     from .core.identification import format_table
 
     if args.sweep or args.two_pass:
@@ -399,6 +399,9 @@ def _identify_direct(args: argparse.Namespace, src: Any, rst: RST | None, inject
         res["recording"] = {k: v for k, v in meta.items() if k != "model"}
         if "switch_index" in meta:
             res["switch_index"], res["switch_stamp"] = meta["switch_index"], meta["switch_stamp"]
+    warning = indirect_warning(res)
+    if warning:
+        print(f"clid identify: warning: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(res, indent=None if args.compact else 2))
     else:

@@ -124,3 +124,20 @@ def test_methods_that_need_the_controller_say_so(csv_files: dict[str, Path], met
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().endswith("the controller is unknown: give --scenario NAME or "
                                         "--R … --S … [--T …]"), proc.stderr  # fmt: skip
+
+
+def test_indirect_on_a_high_order_controller_warns(tmp_path: Path) -> None:
+    """fopdt_mpc's DMC has deg S = 60: the indirect fit's closed loop has 61 poles, said in
+    ``closed_loop_order`` and in one warning line on stderr; simubf's RST (4 poles) gets none."""
+    path = tmp_path / "f.csv"
+    write_csv(path, simulate(build("fopdt_mpc", seed=0)))
+    proc = clid("identify", str(path), "--scenario", "fopdt_mpc", "--algorithm", "indirect",
+                "--json")  # fmt: skip
+    assert json.loads(proc.stdout)["closed_loop_order"] == 61
+    assert proc.stderr.count("\n") == 1 and "closed loop r -> y has 61 poles" in proc.stderr
+
+
+def test_indirect_on_a_low_order_controller_is_quiet(csv_files: dict[str, Path]) -> None:
+    proc = clid("identify", str(csv_files["noisy"]), "--scenario", "simubf", "--algorithm",
+                "indirect", "--json")  # fmt: skip
+    assert json.loads(proc.stdout)["closed_loop_order"] == 4 and proc.stderr == ""

@@ -326,9 +326,28 @@ def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: R
                          theta=np.asarray(x, dtype=float), cost=cl.cost,
                          iterations=cl.iterations, converged=cl.converged,
                          covariance=cov)  # fmt: skip
-    return loop_result(data, "indirect", model, na=na, nb=nb, d=d, controller=controller,
-                       injection=injection, history=history, prefilter=prefilter,
-                       thresholds=thresholds)  # fmt: skip
+    out = loop_result(data, "indirect", model, na=na, nb=nb, d=d, controller=controller,
+                      injection=injection, history=history, prefilter=prefilter,
+                      thresholds=thresholds)  # fmt: skip
+    out["closed_loop_order"] = n_p
+    return out
+
+
+#: closed-loop orders above which ``clid identify --algorithm indirect`` warns: the OE of
+#: ``r → y`` has ``n_P`` poles (a DMC's S has the degree of its horizon: fopdt_mpc's 61 gave
+#: K = 0.37 ± 0.66 for 1 at the actuator, 10 seeds of seed 000's Example 2, and 600–1600 ×
+#: ARX's time)
+INDIRECT_ORDER_WARNING = 20
+
+
+def indirect_warning(res: dict[str, Any]) -> str | None:
+    """The one-line warning for an indirect fit of a high closed-loop order (or None)."""
+    n_p = res.get("closed_loop_order")
+    if not isinstance(n_p, int) or n_p <= INDIRECT_ORDER_WARNING:
+        return None
+    return (f"indirect: the closed loop r -> y has {n_p} poles (the controller's degree): its "
+            f"output-error fit is ill-conditioned on {res.get('samples')} samples; two-stage or "
+            "iv do not depend on the controller's order")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
