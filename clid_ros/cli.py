@@ -105,11 +105,31 @@ def add_direct_args(p: argparse.ArgumentParser) -> None:
                    help="oe, bj: order of F, the plant denominator (the same as --na)")  # fmt: skip
     p.add_argument("--prefilter", type=prefilter_arg, default=None, metavar="NUM/DEN",
                    help="direct methods: prefilter L = NUM/DEN on y and u, coefficients in q^-1 "
-                   "comma-separated, e.g. 0.5,0.5/1")  # fmt: skip
+                   "comma-separated, e.g. 0.5,0.5/1; or butter:ORDER:LOW:HIGH, a Butterworth "
+                   "band in fractions of Nyquist (LOW 0: low-pass, HIGH 1: high-pass)")  # fmt: skip
 
 
 def prefilter_arg(text: str) -> tuple[list[float], list[float]]:
-    """``NUM/DEN`` (argparse type): two comma-separated coefficient lists."""
+    """``NUM/DEN`` (argparse type): two comma-separated coefficient lists; or
+    ``butter:ORDER:LOW:HIGH``, a Butterworth band in fractions of Nyquist
+    (:func:`clid_ros.core.pem.butterworth_prefilter`)."""
+    if text.startswith("butter:"):
+        from .core.pem import butterworth_prefilter
+
+        parts = text.split(":")
+        try:
+            if len(parts) != 4:
+                raise ValueError
+            order, low, high = int(parts[1]), float(parts[2]), float(parts[3])
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected butter:ORDER:LOW:HIGH (fractions of Nyquist), got {text!r}"
+            ) from None
+        try:
+            num_b, den_b = butterworth_prefilter(order, low, high)
+        except ClidError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+        return num_b.tolist(), den_b.tolist()
     num, sep, den = text.partition("/")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected NUM/DEN, got {text!r}")

@@ -141,3 +141,40 @@ def test_indirect_on_a_low_order_controller_is_quiet(csv_files: dict[str, Path])
     proc = clid("identify", str(csv_files["noisy"]), "--scenario", "simubf", "--algorithm",
                 "indirect", "--json")  # fmt: skip
     assert json.loads(proc.stdout)["closed_loop_order"] == 4 and proc.stderr == ""
+
+
+def test_butterworth_prefilter_is_scipys_and_keeps_noise_free_exactness(
+    csv_files: dict[str, Path],
+) -> None:  # fmt: skip
+    """``--prefilter butter:2:0.05:0.5``: the recorded L is ``scipy.signal.butter(2, [0.05,
+    0.5], 'bandpass')`` (1e-15), its gain is 1 at the band's (warped) centre (1e-12), and the
+    noise-free closed loop still gives the plant (1e-8: L filters y and u alike)."""
+    from scipy.signal import butter, freqz
+
+    res = json.loads(clid("identify", str(csv_files["clean"]), "--scenario", "simubf",
+                          "--algorithm", "oe", "--prefilter", "butter:2:0.05:0.5",
+                          "--json").stdout)  # fmt: skip
+    num, den = butter(2, [0.05, 0.5], btype="bandpass")
+    np.testing.assert_allclose(res["prefilter"]["num"], num, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(res["prefilter"]["den"], den, rtol=0, atol=1e-15)
+    # the analogue prototype's centre, through the bilinear transform's warping
+    wc = 2 * np.arctan(np.sqrt(np.tan(np.pi * 0.05 / 2) * np.tan(np.pi * 0.5 / 2)))
+    _, h = freqz(res["prefilter"]["num"], res["prefilter"]["den"], worN=[wc])
+    assert abs(abs(h[0]) - 1.0) < 1e-12
+    np.testing.assert_allclose(res["B"], [0.0, 1.0, 0.5], atol=1e-8)
+    low = json.loads(clid("identify", str(csv_files["clean"]), "--scenario", "simubf",
+                          "--algorithm", "arx", "--prefilter", "butter:3:0:0.3",
+                          "--json").stdout)  # fmt: skip
+    np.testing.assert_allclose(low["prefilter"]["num"], butter(3, 0.3)[0], atol=1e-15)
+
+
+BAD_BUTTER = ["butter:2:0.5:0.1", "butter:0:0.1:0.2", "butter:2:0:1", "butter:2:0.1",
+              "butter:x:0.1:0.2", "butter:2:-1:0.5"]  # fmt: skip
+
+
+@pytest.mark.parametrize("text", BAD_BUTTER)
+def test_bad_butterworth_is_one_line(csv_files: dict[str, Path], text: str) -> None:
+    proc = clid("identify", str(csv_files["clean"]), "--scenario", "simubf", "--algorithm",
+                "arx", "--prefilter", text, check=False)  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "--prefilter" in proc.stderr.strip().splitlines()[-1], proc.stderr

@@ -203,6 +203,31 @@ def _data(y: Any, u: Any) -> tuple[FloatArray, FloatArray]:
     return yy, uu
 
 
+def butterworth_prefilter(order: int, low: float, high: float) -> tuple[FloatArray, FloatArray]:
+    """A Butterworth prefilter ``L(q) = NUM/DEN`` (coefficients in ``q⁻¹``) passing the band
+    ``[low, high]``, fractions of the Nyquist frequency (``scipy.signal.butter``): ``low = 0`` a
+    low-pass at ``high``, ``high = 1`` a high-pass at ``low``, else a band-pass of twice
+    ``order``. Seed 000 (000_fd42851cc57276d6.txt, "Choice of prefilter L(q)"): "a frequency-
+    dependent weight on the estimation problem that can be used to influence the goodness of
+    fit in selected portions of the model's response"."""
+    from scipy.signal import butter
+
+    if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 10:
+        raise ParameterError(f"butterworth order must be an integer in 1..10, got {order!r}")
+    lo, hi = float(low), float(high)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi <= 1.0 and
+            (lo > 0.0 or hi < 1.0)):  # fmt: skip
+        raise ParameterError(f"butterworth band must be 0 <= low < high <= 1 (fractions of "
+                             f"Nyquist, not both 0 and 1), got {low!r}, {high!r}")  # fmt: skip
+    if lo == 0.0:
+        num, den = butter(int(order), hi, btype="lowpass")
+    elif hi == 1.0:
+        num, den = butter(int(order), lo, btype="highpass")
+    else:
+        num, den = butter(int(order), [lo, hi], btype="bandpass")
+    return np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+
+
 def _prefiltered(
     y: FloatArray, u: FloatArray, prefilter: tuple[ArrayLike, ArrayLike] | None
 ) -> tuple[FloatArray, FloatArray]:
