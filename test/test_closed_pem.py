@@ -247,3 +247,27 @@ def test_hac_scores_against_direct_sums() -> None:
     m = pem.oe(y, u, 2, 2, 0)
     ratio = np.diag(pem.robust_covariance(m, y, u)) / np.diag(m.covariance)
     assert np.all(np.abs(ratio - 1.0) < 0.1), ratio
+
+
+#: fopdt_mpc (seed 000's Example 2: e^{-0.1s}/(s+1) at T = 0.1 under a DMC, N = 420): the
+#: exact discretisation, a = −e^{−0.1}, b = 1 − e^{−0.1}, one sample of delay
+FOPDT_TRUE = np.array([-np.exp(-0.1), 1.0 - np.exp(-0.1)])
+
+
+@pytest.mark.parametrize("method", ["armax", "oe", "bj", "two-stage", "iv"])
+def test_noisy_fopdt_mpc_within_tolerance(method: str) -> None:
+    """A second plant and controller: over seeds 0–11 every consistent method's a and b spread
+    ±0.001 around the truth (mean within 0.0005); tolerance 0.006 (about 5 σ) on seeds 21–23,
+    with the controller knowledge each needs (none for the fit). ARX, the wrong noise model,
+    is biased by more than 0.01 in a (−0.892 for −0.905) on the same data."""
+    for seed in (21, 22, 23):
+        setup = build("fopdt_mpc", seed=seed)
+        data = simulate(setup)
+        res = identify_direct(data, method, na=1, nb=1, d=1, controller=None,
+                              injection="setpoint", history=420, nc=1)  # fmt: skip
+        err = np.abs(np.array(res["theta"][:2]) - FOPDT_TRUE)
+        assert np.all(err < 0.006), (seed, res["theta"])
+        if method == "armax":
+            arx = identify_direct(data, "arx", na=1, nb=1, d=1, controller=None,
+                                  injection="setpoint", history=420)  # fmt: skip
+            assert abs(arx["theta"][0] - FOPDT_TRUE[0]) > 0.01, arx["theta"]
