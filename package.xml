@@ -18,7 +18,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- from PyPI (no rosdep keys): mcap, mcap-ros2-support, numba — see requirements.txt -->
+  <!-- from PyPI (no rosdep keys): mcap, mcap-ros2-support, numba, threadpoolctl — see requirements.txt -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -64,6 +64,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
+from .blas import one_thread
 from .errors import DataError, ParameterError
 from .poly import FloatArray, delay_numerator, is_schur_stable, pmul
 
@@ -603,10 +604,11 @@ def arx(
     s = Structure("arx", _order(na, "na", 0), _order(nb, "nb", 1), 0, 0, _order(d, "d", 0))
     yy, uu, sy, su = _prepare(s, y, u, prefilter)
     t0 = max(s.na, s.nb + s.d)
-    Phi = arx_regressors(yy, uu, s.na, s.nb, s.d)
-    theta = _lstsq(Phi, yy[t0:], "arx")
-    eps = yy[t0:] - Phi @ theta
-    return _model(s, theta, eps, Phi, 0, True, sy, su)
+    with one_thread():  # small dense solves: one BLAS thread (core/blas.py)
+        Phi = arx_regressors(yy, uu, s.na, s.nb, s.d)
+        theta = _lstsq(Phi, yy[t0:], "arx")
+        eps = yy[t0:] - Phi @ theta
+        return _model(s, theta, eps, Phi, 0, True, sy, su)
 
 
 def _iterative(
@@ -616,10 +618,11 @@ def _iterative(
     max_iterations = _order(max_iterations, "max_iterations", 0)
     yy, uu, sy, su = _prepare(s, y, u, prefilter)
     theta0 = _scaled_initial(s, initial, sy, su)
-    if theta0 is None:
-        theta0 = _initial(s, yy, uu)
-    sol = levenberg_marquardt(s, theta0, yy, uu, max_iterations)
-    return _model(s, sol.theta, sol.eps, -sol.jac, sol.iterations, sol.converged, sy, su)
+    with one_thread():  # small dense solves: one BLAS thread (core/blas.py)
+        if theta0 is None:
+            theta0 = _initial(s, yy, uu)
+        sol = levenberg_marquardt(s, theta0, yy, uu, max_iterations)
+        return _model(s, sol.theta, sol.eps, -sol.jac, sol.iterations, sol.converged, sy, su)
 
 
 def armax(
