@@ -143,7 +143,8 @@ def main() -> None:
         with busy(n):
             core = core_times(data.y, data.u, args.repeats)
             cli = {a: cli_times(a, args.runs) for a in ("armax", "bj")}
-        print(f"\n{n} busy process(es) beside:")
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        print(f"\n{n} busy process(es) beside (load average after: {load}):")
         print(f"  {'core fit (SIMUBF, N = 1024)':<44}{'before':>10}{'after':>10}{'ratio':>8}")
         for name, (b, a) in core.items():
             print(f"  {'pem.' + name:<44}{1e3 * b:>8.2f}ms{1e3 * a:>8.2f}ms{b / a:>8.1f}")

@@ -55,6 +55,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
 import statistics
 import sys
 import time
@@ -292,7 +293,8 @@ def main() -> None:
     print("\nSIPPY / ours per method (rms error ratio, time ratio):")
     for (name, label), (r_err, r_time) in ratios.items():
         print(f"  {name:<9}{label:<12}{r_err:>7.2f}{r_time:>8.1f}")
-    print(f"\n({time.perf_counter() - t0:.1f} s)")
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\n({time.perf_counter() - t0:.1f} s; load average {load})")
 
 
 if __name__ == "__main__":

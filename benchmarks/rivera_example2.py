@@ -59,7 +59,8 @@ comparison is qualitative and the numbers are ours:
 
 The time baseline depends on OpenBLAS's threads: ARX's least squares (420 × 2) took 4.5 ms with
 the default threads and 0.45 ms with ``OPENBLAS_NUM_THREADS=1`` on this 2-core machine (OE and
-BJ the same either way), so the ratios are printed with the variable's value.
+BJ the same either way), so the ratios are printed with the variable's value; the fits now run
+with one BLAS thread themselves (``clid_ros.core.blas``).
 
     python benchmarks/rivera_example2.py              # 50 seeds per cell
     python benchmarks/rivera_example2.py --seeds 2    # a smoke run (a few seconds)

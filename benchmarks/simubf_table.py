@@ -16,8 +16,9 @@ on closed-loop data, ARX and OE are not (Rivera, 000_fd42851cc57276d6.txt, "Clos
 Identification Summary, Continued": "PEM with wrong noise models"). A last block gives every
 row's bias in units of its standard deviation over the seeds and its median time per
 identification (the estimation without the validation) as a ratio to AF-CLOE's. The direct
-fits' times depend on OpenBLAS's threads (numpy's least squares on 1024 × 6 matrices): on this
-2-core machine ``OPENBLAS_NUM_THREADS=1`` makes ARMAX and BJ 20-50x faster and the script 3x.
+fits' times depended on OpenBLAS's threads (numpy's least squares on 1024 × 6 matrices): on this
+2-core machine ``OPENBLAS_NUM_THREADS=1`` made ARMAX and BJ 20-50x faster and the script 3x;
+the fits now run with one BLAS thread themselves (``clid_ros.core.blas``).
 
 The rows without a schedule in their name use each algorithm's default gain schedule (an
 ``EstimatorConfig`` given none: ``clid_ros.core.estimators.DEFAULT_SCHEDULES``), or
