@@ -4,8 +4,8 @@ The prediction-error fits solve many small problems (an ``N × n_θ`` SVD per Le
 step, ``N`` ≈ 10³, ``n_θ`` ≤ 10) between ``lfilter`` calls. OpenBLAS hands each of them to its
 worker threads; when the other cores are busy (the node suite, another fit) a woken worker waits
 for a time slice, and a fit of a few milliseconds takes tens to hundreds
-(``benchmarks/blas_threads.py``: ARMAX on SIMUBF 33× slower with both cores of this machine
-busy). One thread does these sizes as fast as two on an idle machine, so :func:`one_thread`
+(``benchmarks/blas_threads.py``: ARMAX on SIMUBF 17–21× slower on this 2-core machine under
+load). One thread does these sizes as fast as two on an idle machine, so :func:`one_thread`
 limits every BLAS library the process has loaded (numpy's and scipy's OpenBLAS, MKL, BLIS …) to
 one thread while a fit runs, through ``threadpoolctl``, and restores the previous limits after.
 
