@@ -130,7 +130,8 @@ def test_same_keys_as_the_direct_methods() -> None:
     data = _data(0, False)
     ref = set(_fit("oe", data))
     for method in CLOSED_LOOP_METHODS:
-        assert set(_fit(method, data)) == ref, method
+        extra = {"closed_loop_order"} if method == "indirect" else set()
+        assert set(_fit(method, data)) == ref | extra, method
 
 
 def test_refusals_are_one_line_errors() -> None:

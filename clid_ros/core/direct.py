@@ -95,7 +95,22 @@ def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
     controller there is no validation (``validation`` null: the fit needs none).
 
     ``method`` may also be one of :data:`CLOSED_LOOP_METHODS` (:func:`identify_closed_loop`;
-    ``nc``/``nd`` are then unused: those methods estimate no noise model)."""
+    ``nc``/``nd`` are then unused: those methods estimate no noise model). The whole of it —
+    fits, covariances, the indirect reduction, the validation — runs with one BLAS thread
+    (:func:`clid_ros.core.blas.one_thread`)."""
+    from .blas import one_thread
+
+    with one_thread():
+        return _identify_direct(data, method, na=na, nb=nb, d=d, controller=controller,
+                                injection=injection, history=history, nc=nc, nd=nd,
+                                prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+
+
+def _identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
+                     controller: RST | None, injection: str, history: int,
+                     nc: int | None, nd: int | None,
+                     prefilter: tuple[Sequence[float], Sequence[float]] | None,
+                     thresholds: Thresholds | None) -> dict[str, Any]:  # fmt: skip
     if method in CLOSED_LOOP_METHODS:
         return identify_closed_loop(data, method, na=na, nb=nb, d=d, controller=controller,
                                     injection=injection, history=history,

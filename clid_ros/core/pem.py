@@ -726,9 +726,10 @@ def robust_covariance(model: PemModel, y: ArrayLike, u: ArrayLike, *,
     coloured — an output error whose disturbance is not white: Ljung §9.3, "the asymptotic
     covariance … for a general noise", ``P = R⁻¹ Q R⁻¹``. Pass the data the model was fitted on
     (``prefilter`` as given to the fit)."""
-    yy, uu = _prefiltered(*_data(y, u), prefilter)
-    eps, jac = residual_jacobian(model.structure, model.theta, yy, uu)
-    psi = -jac
-    h_inv = np.linalg.pinv(psi.T @ psi, hermitian=True)
-    lag = newey_west_lag(eps.size) if lag is None else int(lag)
-    return np.asarray(h_inv @ hac_scores(psi * eps[:, None], lag) @ h_inv, dtype=float)
+    with one_thread():
+        yy, uu = _prefiltered(*_data(y, u), prefilter)
+        eps, jac = residual_jacobian(model.structure, model.theta, yy, uu)
+        psi = -jac
+        h_inv = np.linalg.pinv(psi.T @ psi, hermitian=True)
+        lag = newey_west_lag(eps.size) if lag is None else int(lag)
+        return np.asarray(h_inv @ hac_scores(psi * eps[:, None], lag) @ h_inv, dtype=float)
