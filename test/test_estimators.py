@@ -46,7 +46,7 @@ from clid_ros.core.estimators import (
 from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import Setup, build
 
-ALGS = ("rls", "cloe", "fcloe", "afcloe", "xcloe")
+ALGS = ("rls", "cloe", "fcloe", "afcloe", "xcloe", "rels", "rml", "roe")
 
 # Landau, 001_d05c7d16d2c69aac.txt, "File SIMUBF": plant and RST controller
 A_TRUE = np.array([1.0, -1.5, 0.7])

@@ -1,6 +1,7 @@
-"""Recursive closed-loop estimators: open-loop RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE.
+"""Recursive closed-loop estimators: open-loop RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE, and the
+recursive prediction-error forms of the direct approach: RELS, RML (ARMAX) and ROE (output error).
 
-All five share one parameter adaptation algorithm (PAA) and one sample loop
+All eight share one parameter adaptation algorithm (PAA) and one sample loop
 (:mod:`clid_ros.core.kernels`, equations in its docstring; Landau, 001_d05c7d16d2c69aac.txt,
 "The CLOE Algorithms", "X-CLOE – the algorithm", "The Parameter Adaptation Algorithm"). The
 per-sample API (:meth:`Estimator.update`) and the batch API (:meth:`Estimator.run`) call the same
@@ -26,7 +27,11 @@ Bad samples: a non-finite ``y(t)`` skips that update (θ unchanged) and is count
 regressor holding a non-finite past ``y`` or ``u`` skips the update likewise; a non-finite
 excitation ``r(t)`` is replaced by the previous excitation value and counted. The closed-loop
 predictor of the CLOE family depends only on ``r`` and θ, never on ``y``, so a skipped ``y``
-does not disturb it. X-CLOE takes ``ε_CL(t) = 0`` where ``y(t)`` is missing.
+does not disturb it. X-CLOE takes ``ε_CL(t) = 0`` where ``y(t)`` is missing. RELS, RML and ROE
+skip like RLS (their regressors hold the measured y and u); RELS / RML take the residual
+``ε(t) = 0`` where it is not finite, RML's filter 1/Ĉ takes a non-finite regressor entry as 0,
+and ROE holds ``ŷ(t) = ŷ(t-1)`` where a missing u leaves the prediction undefined: one bad
+sample is forgotten after a few samples, it does not propagate through the recursions.
 """
 
 from __future__ import annotations
@@ -49,7 +54,17 @@ ALGORITHMS: dict[str, int] = {
     "fcloe": K.ALG_FCLOE,
     "afcloe": K.ALG_AFCLOE,
     "xcloe": K.ALG_XCLOE,
+    "rels": K.ALG_RELS,
+    "rml": K.ALG_RML,
+    "roe": K.ALG_ROE,
 }
+
+#: algorithms of the direct (open-loop type) approach: regressors of the measured y and u, no
+#: closed-loop predictor, so no controller is needed and u is required
+MEASURED_INPUT = ("rls", "rels", "rml", "roe")
+
+#: algorithms whose model has a noise polynomial C (:meth:`Estimator.model`)
+NOISE_MODEL = ("xcloe", "rels", "rml")
 
 #: F-CLOE freezes its filter at its own estimate after this many updates (unless given a model);
 #: AF-CLOE runs as CLOE for this many updates before it starts filtering by S/P̂(t): with
@@ -63,6 +78,9 @@ ALGORITHM_TITLES = {
     "fcloe": "F-CLOE",
     "afcloe": "AF-CLOE",
     "xcloe": "X-CLOE",
+    "rels": "OL type identification (RELS, ARMAX)",
+    "rml": "OL type identification (RML, ARMAX)",
+    "roe": "OL type identification (recursive OE)",
 }
 
 
@@ -159,6 +177,9 @@ DEFAULT_SCHEDULES: dict[str, tuple[float, float]] = {
     "fcloe": (1.0, 1.0),
     "afcloe": (1.0, 1.0),
     "xcloe": (0.99, 0.999),
+    "rels": (1.0, 1.0),
+    "rml": (1.0, 1.0),
+    "roe": (1.0, 1.0),
 }
 
 
@@ -194,7 +215,7 @@ class EstimatorConfig:
     """Structure and settings of one recursive estimator.
 
     ``na``, ``nb``: orders of ``A = 1 + a1 q⁻¹ + …`` and ``B = b1 q⁻¹ + …``; ``d``: pure delay
-    in samples; ``nc``: order of ``C`` (X-CLOE only, default ``na``). ``filter_model``: fixed
+    in samples; ``nc``: order of ``C`` (X-CLOE, RELS, RML; default ``na``). ``filter_model``: fixed
     ``(A, B)`` of F-CLOE's filter ``S/P̂``; without it F-CLOE runs as CLOE for ``filter_after``
     updates and then freezes the filter at its own current estimate (the first stable one from
     then on). AF-CLOE
@@ -331,7 +352,7 @@ class Estimator:
 
     ``controller`` is the RST controller *as seen by the predictor*: use
     ``rst.for_injection("actuator")`` (``T = S``) when the excitation is added to the plant input.
-    RLS ignores it.
+    RLS, RELS, RML and ROE (:data:`MEASURED_INPUT`) ignore it and need none.
 
     Divergence: once an update leaves θ̂ not finite or above ``config.divergence_limit`` in
     magnitude, that sample is completed and the estimator stops (:attr:`diverged`):
@@ -342,7 +363,7 @@ class Estimator:
         self, config: EstimatorConfig, controller: RST | None = None, *, pure: bool | None = None
     ) -> None:
         self.config = config
-        if config.algorithm != "rls" and controller is None:
+        if config.algorithm not in MEASURED_INPUT and controller is None:
             raise ModelError(
                 f"{config.algorithm} needs the controller (R, S, T): give --scenario or --R/--S/--T"
             )
@@ -356,6 +377,8 @@ class Estimator:
             if config.algorithm == "xcloe"
             else 0
         )
+        #: order of Ĉ estimated by RELS / RML (0 for the others)
+        self.nc = config.nc_eff if config.algorithm in ("rels", "rml") else 0
         self._alg = ALGORITHMS[config.algorithm]
         self.reset()
 
@@ -377,6 +400,7 @@ class Estimator:
             fin=c.fin, lam1=sch.lam1, lam0=sch.lam0, lam2=sch.lam2, trace_max=trace_max,
             trace_target=sch.trace_target if sch.trace_target is not None else 0.0,
             filter_after=c.filter_after_eff, divergence_limit=float(c.divergence_limit),
+            nc=self.nc,
         )  # fmt: skip
         if c.algorithm == "fcloe" and c.filter_model is not None:
             A_f = check_monic(c.filter_model[0], "filter model A")
@@ -415,7 +439,7 @@ class Estimator:
     @property
     def n_theta(self) -> int:
         c = self.config
-        return c.na + c.nb + self.nh
+        return c.na + c.nb + self.nh + self.nc
 
     # -- per sample ---------------------------------------------------------------------------
     def update(self, y: float, r: float, u: float = math.nan, ua: float = math.nan) -> float:
@@ -475,8 +499,8 @@ class Estimator:
         if yy.ndim != 1 or rr.shape != yy.shape:
             raise DataError(f"y and r must be 1-D of equal length, got {yy.shape} and {rr.shape}")
         if u is None:
-            if self.config.algorithm == "rls":
-                raise DataError("rls needs the measured plant input u")
+            if self.config.algorithm in MEASURED_INPUT:
+                raise DataError(f"{self.config.algorithm} needs the measured plant input u")
             uu = np.full(yy.shape, math.nan)
         else:
             uu = np.ascontiguousarray(u, dtype=float)
@@ -558,11 +582,14 @@ class Estimator:
             h = th[c.na + c.nb :]
             C = xcloe_noise_polynomial(m.A, m.B, h, self.controller, c.nc_eff)
             m = replace(m, C=C)
+        elif c.algorithm in ("rels", "rml"):
+            m = replace(m, C=np.concatenate([[1.0], th[c.na + c.nb : c.na + c.nb + self.nc]]))
         return m
 
     def parameter_names(self) -> list[str]:
         c = self.config
         names = [f"a{i + 1}" for i in range(c.na)] + [f"b{i + 1}" for i in range(c.nb)]
+        names += [f"c{i + 1}" for i in range(self.nc)]
         return names + [f"h{i + 1}" for i in range(self.nh)]
 
 

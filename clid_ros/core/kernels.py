@@ -30,6 +30,25 @@ in closed loop – direct approach"):
 Step 2 at sample t does what the end of sample t-1 did before the applied input was data: with
 ``δ = 0`` the numbers are the same to the bit.
 
+The recursive prediction-error forms for the direct (open-loop type) approach use the measured
+y and u like RLS and ignore the controller (001_d05c7d16d2c69aac.txt, "Identification in closed
+loop – direct approach": "for theoretical reasons one prefers OL alg. for ARMAX (pred. error)";
+Ljung & Söderström 1983, "Theory and Practice of Recursive Identification"; Landau, Lozano &
+M'Saad 1997, "Adaptive Control"), on the same PAA (step 3, ``Φ = φ`` unless stated):
+
+* RELS (extended least squares) for ARMAX ``A y = q⁻ᵈ B u + C e``:
+  ``φ(t) = [-y(t) … -y(t-nA+1), u(t-d) … u(t-d-nB+1), ε(t) … ε(t-nC+1)]``, with the a
+  posteriori residual ``ε(t) = y(t) - θ̂ᵀ(t) φ(t-1)`` (:func:`residual_regressor`), ``θ̂ = [a…,
+  b…, c…]``; convergence condition ``1/C - λ2/2`` strictly positive real (001, "X-CLOE
+  Properties": "like in open loop for ELS");
+* RML (recursive maximum likelihood, the RPEM of ARMAX): RELS's ``φ`` and ``ε``, with the
+  observation vector ``Φ(t) = φ(t) / Ĉ(t, q⁻¹)`` while Ĉ is Schur-stable
+  (:func:`rml_observation`) — no positive-real condition;
+* ROE (recursive output error, open-loop predictor driven by the measured u):
+  ``φ(t) = [-ŷ(t) … -ŷ(t-nA+1), u(t-d) … u(t-d-nB+1)]`` with ``ŷ(t) = θ̂ᵀ(t) φ(t-1)`` the a
+  posteriori output-error prediction; unbiased in open loop, biased by the noise in closed loop
+  (u is correlated with it), exact on noise-free data.
+
 The stages take the arrays they work on as arguments, not the state: numba passes a NamedTuple
 by value, field by field, so a stage taking the ~50-field state would copy it on every call.
 
@@ -55,6 +74,9 @@ ALG_CLOE = 1
 ALG_FCLOE = 2
 ALG_AFCLOE = 3
 ALG_XCLOE = 4
+ALG_RELS = 5
+ALG_RML = 6
+ALG_ROE = 7
 
 #: reflection coefficients with ``|k| >= 1 - SCHUR_MARGIN`` count as unstable: a root on the unit
 #: circle (an integrator) must not pass because rounding put it at ``|z| = 1 - 1e-17``
@@ -83,6 +105,7 @@ class KernelState(NamedTuple):
     nb: int  # order of B̂
     d: int  # pure delay
     nh: int  # X-CLOE: order of Ĥ* (0 otherwise)
+    nc: int  # RELS / RML: order of Ĉ (0 otherwise)
     filter_after: int  # F-CLOE / AF-CLOE: updates before P̂ may be adopted
     filter_given: int  # 1: F-CLOE filters by the given P̂ in Pf from the first sample
     lam0: float  # variable forgetting λ1(t) = λ0 λ1(t-1) + 1 - λ0
@@ -106,8 +129,8 @@ class KernelState(NamedTuple):
     updates: Ints  # parameter updates performed
     skipped_y: Ints  # updates skipped: y (or, for RLS, the regressor) not finite
     held_r: Ints  # non-finite excitation samples replaced by the previous value
-    filter_adopted: Ints  # 1 once a stable filter P̂ is in use (F-CLOE / AF-CLOE)
-    filter_rejected: Ints  # AF-CLOE: samples where P̂(t) was unstable and the old one kept
+    filter_adopted: Ints  # 1 once a stable filter P̂ (RML: Ĉ) is in use (F-CLOE / AF-CLOE / RML)
+    filter_rejected: Ints  # AF-CLOE / RML: samples where P̂(t) (Ĉ(t)) was unstable, old one kept
     trace_clipped: Ints  # updates where the trace ceiling was applied
     diverged: Ints  # 1 once θ̂ diverged (nothing is consumed any more)
     # histories, index i = i samples ago
@@ -118,13 +141,14 @@ class KernelState(NamedTuple):
     ym_h: Floats  # measured y (RLS)
     um_h: Floats  # measured u (RLS)
     epsf_h: Floats  # X-CLOE ε_CLf
+    eps_h: Floats  # RELS / RML: a posteriori residual ε
     prev: Floats  # y(t-1), u(t-1), ε_CL(t-1) of the sample whose φ is completed at t
     # regressor and observation vector, with their histories for the filter S/P̂
     phi: Floats
     Phi: Floats
     phi_h: Floats  # (ns + 1, n) for F-CLOE / AF-CLOE, else (0, n)
-    Phi_h: Floats  # (deg P̂, n) for F-CLOE / AF-CLOE, else (0, n)
-    Pf: Floats  # P̂ in use
+    Phi_h: Floats  # (deg P̂, n) for F-CLOE / AF-CLOE, (nc, n) for RML, else (0, n)
+    Pf: Floats  # P̂ in use (RML: Ĉ)
     # scratch
     Ptmp: Floats  # candidate P̂(t)
     work: Floats  # Schur-Cohn recursion
@@ -153,13 +177,17 @@ def new_state(
     trace_target: float,
     filter_after: int,
     divergence_limit: float,
+    nc: int = 0,
 ) -> KernelState:
-    """State at ``t = 0``: ``θ̂ = 0``, ``F0 = fin·I`` (U = I, D = fin), zero histories."""
-    n = na + nb + (nh if alg == ALG_XCLOE else 0)
+    """State at ``t = 0``: ``θ̂ = 0``, ``F0 = fin·I`` (U = I, D = fin), zero histories.
+
+    ``nc`` (RELS / RML only) is the order of Ĉ: ``θ̂ = [a…, b…, c1 … c_nc]``."""
+    nc = nc if alg in (ALG_RELS, ALG_RML) else 0
+    n = na + nb + (nh if alg == ALG_XCLOE else 0) + nc
     ns = S.shape[0] - 1
     nr = R.shape[0] - 1
     nt = T.shape[0] - 1
-    npf = max(na + ns, d + nb + nr)
+    npf = nc if alg == ALG_RML else max(na + ns, d + nb + nr)
     filtered = alg in (ALG_FCLOE, ALG_AFCLOE)
 
     def one(x: float) -> Floats:
@@ -169,7 +197,7 @@ def new_state(
         return np.zeros(1, dtype=np.int64)
 
     return KernelState(
-        alg=int(alg), na=int(na), nb=int(nb), d=int(d), nh=int(nh),
+        alg=int(alg), na=int(na), nb=int(nb), d=int(d), nh=int(nh), nc=int(nc),
         filter_after=int(filter_after), filter_given=0,
         lam0=float(lam0), lam2=float(lam2), trace_max=float(trace_max),
         trace_target=float(trace_target), divergence_limit=float(divergence_limit),
@@ -183,10 +211,10 @@ def new_state(
         yhat_h=np.zeros(max(na, nr + 1)), uhat_h=np.zeros(max(d + nb, ns, 1)),
         r_h=np.zeros(nt + 1), ua_h=np.zeros(max(d + nb, 1)), ym_h=np.zeros(max(na, 1)),
         um_h=np.zeros(max(d + nb, 1)),
-        epsf_h=np.zeros(max(nh, ns, 1)), prev=np.zeros(3),
+        epsf_h=np.zeros(max(nh, ns, 1)), eps_h=np.zeros(max(nc, 1)), prev=np.zeros(3),
         phi=np.zeros(n), Phi=np.zeros(n),
         phi_h=np.zeros((ns + 1 if filtered else 0, n)),
-        Phi_h=np.zeros((npf if filtered else 0, n)),
+        Phi_h=np.zeros((npf if filtered or alg == ALG_RML else 0, n)),
         Pf=np.zeros(npf + 1), Ptmp=np.zeros(npf + 1), work=np.zeros(npf + 1),
         f=np.zeros(n), v=np.zeros(n), b=np.zeros(n), io=np.zeros(6), theta_row=np.zeros((1, n)),
     )  # fmt: skip
@@ -452,13 +480,21 @@ def regressor(
     ``û_a = û + δ`` the predicted plant input plus the known deviation of the applied input
     from the control law (0 in a loop that applied every answer); RLS (open-loop type on
     closed-loop data, "Identification in closed loop – direct approach"): the measured y and the
-    applied u instead (their histories are kept for every algorithm).
+    applied u instead (their histories are kept for every algorithm); RELS / RML likewise (their
+    residual part is :func:`residual_regressor`); ROE (open-loop output error): the a posteriori
+    predictions ``-ŷ(t) …`` of the output-error model driven by the measured u,
+    ``[-ŷ(t) … -ŷ(t-nA+1), u(t-d) … u(t-d-nB+1)]``.
     """
     shift_in(ym_h, y)
     shift_in(um_h, u)
-    if alg == ALG_RLS:
+    if alg in (ALG_RLS, ALG_RELS, ALG_RML):
         for i in range(na):
             phi[i] = -ym_h[i]
+        for i in range(nb):
+            phi[na + i] = um_h[d + i]
+    elif alg == ALG_ROE:
+        for i in range(na):
+            phi[i] = -yhat_h[i]
         for i in range(nb):
             phi[na + i] = um_h[d + i]
     else:
@@ -480,6 +516,69 @@ def xcloe_error(eps: float, S: Floats, epsf_h: Floats, phi: Floats, first: int, 
     shift_in(epsf_h, acc / S[0])
     for i in range(nh):
         phi[first + i] = epsf_h[i]
+
+
+def residual_regressor(eps: float, eps_h: Floats, phi: Floats, first: int, nc: int) -> None:
+    """RELS / RML's part of ``φ(t)``: the a posteriori residuals ``ε(t) … ε(t-nC+1)`` into
+    ``phi[first:first+nc]``, with ``ε(t) = y(t) - θ̂ᵀ(t) φ(t-1)`` (``eps``; 0 where it is not
+    finite: y missing, or a regressor entry missing, so that one bad sample leaves the residual
+    history after nC samples)."""
+    shift_in(eps_h, eps)
+    for i in range(nc):
+        phi[first + i] = eps_h[i]
+
+
+def rml_observation(
+    theta: Floats,
+    first: int,
+    nc: int,
+    updates: int,
+    filter_after: int,
+    Pf: Floats,
+    Ptmp: Floats,
+    work: Floats,
+    filter_adopted: Ints,
+    filter_rejected: Ints,
+    phi: Floats,
+    Phi_h: Floats,
+    Phi: Floats,
+) -> None:
+    """RML's observation vector ``ψ(t) = φ(t) / Ĉ(q⁻¹)``: ``ψ(t) = φ(t) - ĉ1 ψ(t-1) - … -
+    ĉ_nC ψ(t-nC)`` entry by entry (Ljung & Söderström 1983, "Theory and Practice of Recursive
+    Identification", RML / RPEM for ARMAX; Landau, Lozano & M'Saad 1997, "Adaptive Control",
+    recursive maximum likelihood).
+
+    ``Ĉ`` is the current estimate's ``[1, θ̂[first:first+nc]]`` when it is Schur-stable (1/Ĉ
+    must not explode), after ``filter_after`` updates (before: ``ψ = φ``, RELS); an unstable
+    ``Ĉ(t)`` keeps the last stable one (counted in ``filter_rejected``). A non-finite entry of
+    ``φ`` (a missing y or u, which skips the update) enters the filter's history as 0, so the
+    filter recovers nC samples later."""
+    n = phi.shape[0]
+    if updates >= filter_after:
+        Ptmp[0] = 1.0
+        for i in range(nc):
+            Ptmp[1 + i] = theta[first + i]
+        if schur_stable(Ptmp, work):
+            for i in range(nc + 1):
+                Pf[i] = Ptmp[i]
+            filter_adopted[0] = 1
+        elif filter_adopted[0] == 1:
+            filter_rejected[0] += 1
+    if filter_adopted[0] == 1:
+        for j in range(n):
+            acc = phi[j]
+            for i in range(nc):
+                acc -= Pf[1 + i] * Phi_h[i, j]
+            Phi[j] = acc
+    else:
+        for j in range(n):
+            Phi[j] = phi[j]
+    for i in range(Phi_h.shape[0] - 1, 0, -1):
+        for j in range(n):
+            Phi_h[i, j] = Phi_h[i - 1, j]
+    if Phi_h.shape[0] > 0:
+        for j in range(n):
+            Phi_h[0, j] = Phi[j] if math.isfinite(Phi[j]) else 0.0
 
 
 def filtered_observation(
@@ -615,6 +714,8 @@ def consume(
     ym_h = st.ym_h
     um_h = st.um_h
     epsf_h = st.epsf_h
+    eps_h = st.eps_h
+    nc = st.nc
     prev = st.prev
     phi = st.phi
     Phi = st.Phi
@@ -654,10 +755,15 @@ def consume(
             regressor(alg, na, nb, d, prev[0], um, yhat_h, ua_h, ym_h, um_h, phi)
             if alg == ALG_XCLOE:
                 xcloe_error(prev[2], S, epsf_h, phi, na + nb, nh)
+            elif alg in (ALG_RELS, ALG_RML):
+                residual_regressor(prev[2], eps_h, phi, na + nb, nc)
             if filtered:
                 observation(alg, na, nb, d, filter_after, filter_given, R, S, theta, updates[0],
                             Pf, Ptmp, work, filter_adopted, filter_rejected, phi, phi_h, Phi_h,
                             Phi)  # fmt: skip
+            elif alg == ALG_RML:
+                rml_observation(theta, na + nb, nc, updates[0], filter_after, Pf, Ptmp, work,
+                                filter_adopted, filter_rejected, phi, Phi_h, Phi)  # fmt: skip
             else:
                 for j in range(n):
                     Phi[j] = phi[j]
@@ -680,12 +786,16 @@ def consume(
                 updates[0] += 1
             for i in range(n):
                 yhat += theta[i] * phi[i]
+            if alg == ALG_ROE and not math.isfinite(yhat):
+                yhat = yhat_h[0]  # ROE: a missing u holds the output-error prediction ŷ(t-1)
 
         # 2. closed-loop predictor û(t); y(t), u(t), ε_CL(t) kept for completing φ(t)
         closed_loop_predictor(yhat, r, R, S, T, yhat_h, r_h, uhat_h)
         prev[0] = y
         prev[1] = u_in[k]
-        prev[2] = y - yhat if y_ok else 0.0  # ε_CL(t), X-CLOE's noise-model input
+        # ε_CL(t), X-CLOE's noise-model input; RELS / RML: the a posteriori residual ε(t)
+        eps_post = y - yhat
+        prev[2] = eps_post if y_ok and math.isfinite(eps_post) else 0.0
 
         t[0] += 1
         last_eps0[0] = eps0
@@ -763,6 +873,8 @@ JITABLE = (
     closed_loop_predictor,
     regressor,
     xcloe_error,
+    residual_regressor,
+    rml_observation,
     filtered_observation,
     observation,
     consume,
