@@ -512,9 +512,10 @@ class EstimatorSettings:
     d: int = setting("d", "int", -1, "pure delay in samples (-1 = scenario's)", range=(-1, 1000),
                      flag="--d", commands=COMMANDS, unset=-1,
                      help="pure delay in samples (default: the scenario's)")  # fmt: skip
-    nc: int = setting("nc", "int", -1, "order of C for xcloe (-1 = scenario's / na)",
+    nc: int = setting("nc", "int", -1, "order of C for xcloe, rels, rml (-1 = scenario's / na)",
                       range=(-1, 100), flag="--nc", commands=COMMANDS, unset=-1,
-                      help="order of C for xcloe (default: the scenario's, or na)")  # fmt: skip
+                      help="order of C for xcloe, rels, rml (default: the scenario's, or "
+                      "na)")  # fmt: skip
     fin: float = setting("fin", "float", 1000.0, "initial adaptation gain F0 = fin*I",
                          range=(1e-9, 1e12), flag="--fin", commands=COMMANDS,
                          help="F0 = fin*I (default 1000)")  # fmt: skip
@@ -538,10 +539,10 @@ class EstimatorSettings:
                                help="ceiling on trace F against wind-up "
                                "(default trace F0)")  # fmt: skip
     filter_after: int = setting(
-        "filter_after", "int", -1, "fcloe/afcloe updates before filtering (-1 = default)",
+        "filter_after", "int", -1, "fcloe/afcloe/rml updates before filtering (-1 = default)",
         range=(-1, 2**31 - 1), flag="--filter-after", commands=COMMANDS, unset=-1,
-        help="F-CLOE/AF-CLOE: updates before the filter S/P is adopted (default 256 for "
-        "fcloe, 50 for afcloe)")  # fmt: skip
+        help="F-CLOE/AF-CLOE/RML: updates before the filter S/P (RML: 1/C) is adopted "
+        "(default 256 for fcloe, 50 for afcloe and rml)")  # fmt: skip
     injection: str = setting("injection", "str", "",
                              "setpoint | actuator ('' = from the controller description)",
                              choices=INJECTIONS)  # fmt: skip

@@ -70,7 +70,11 @@ NOISE_MODEL = ("xcloe", "rels", "rml")
 #: AF-CLOE runs as CLOE for this many updates before it starts filtering by S/P̂(t): with
 #: F0 = 1000·I the first tens of estimates are far off, and a stable but wrong P̂ early on
 #: slows convergence (measured on SIMUBF, 50 seeds: std of b2 0.089 without warm-up, 0.043 with).
-DEFAULT_FILTER_AFTER = {"fcloe": 256, "afcloe": 50}
+#: RML runs as RELS for this many updates before it filters by 1/Ĉ(t): on open-loop ARMAX data
+#: (test_recursive_pem, C = 1 - 0.5q⁻¹ + 0.2q⁻², N = 4000, 20 seeds) the largest distance to
+#: the batch ARMAX optimum is 4.4 of its standard deviations without warm-up (an early, wrong
+#: stable Ĉ), 0.70 after 20 updates, 0.46 after 50 and 0.50 after 100.
+DEFAULT_FILTER_AFTER = {"fcloe": 256, "afcloe": 50, "rml": 50}
 
 ALGORITHM_TITLES = {
     "rls": "OL type identification (RLS)",
@@ -258,7 +262,7 @@ class EstimatorConfig:
 
     @property
     def filter_after_eff(self) -> int:
-        """Updates before F-CLOE/AF-CLOE adopt a filter (default 256 and 50 respectively)."""
+        """Updates before F-CLOE/AF-CLOE/RML adopt a filter (default 256, 50 and 50)."""
         if self.filter_after is not None:
             return self.filter_after
         return DEFAULT_FILTER_AFTER.get(self.algorithm, 0)

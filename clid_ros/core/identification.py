@@ -18,7 +18,13 @@ import numpy as np
 from .alignment import DEFAULT_MAX_GAP
 from .closedloop import LoopData
 from .errors import DataError
-from .estimators import Estimator, EstimatorConfig, with_first_pass_filter
+from .estimators import (
+    MEASURED_INPUT,
+    NOISE_MODEL,
+    Estimator,
+    EstimatorConfig,
+    with_first_pass_filter,
+)
 from .late import late_answer_warning
 from .online import DEFAULT_HISTORY, Events, OnlineIdentifier, OnlineSettings
 from .persistence import excitation_order
@@ -124,7 +130,7 @@ def result_dict(
         "A": m.A.tolist(),
         "B": m.B.tolist(),
     }
-    if c.algorithm == "xcloe":
+    if c.algorithm in NOISE_MODEL:
         out["nc"] = c.nc_eff
         out["C"] = m.C.tolist() if m.C is not None else None
     out["samples"] = est.samples
@@ -146,7 +152,7 @@ def result_dict(
         "trace_target": sch.trace_target,
         "trace_max": sch.trace_max,
         "schedule": sch.kind,
-        "filter_after": c.filter_after_eff if c.algorithm in ("fcloe", "afcloe") else None,
+        "filter_after": c.filter_after_eff if c.algorithm in ("fcloe", "afcloe", "rml") else None,
     }
     out["counters"] = est.counters()
     out["error_variance"] = _clean(est.error_variance())
@@ -217,7 +223,7 @@ def run_identification(
         raise DataError(
             f"no usable sample: {ident.samples} samples, no parameter update "
             f"({cnt['skipped_nonfinite_y']} skipped for a non-finite y or regressor entry"
-            f"{', e.g. u for rls' if cfg.algorithm == 'rls' else ''}, "
+            f"{f', e.g. u for {cfg.algorithm}' if cfg.algorithm in MEASURED_INPUT else ''}, "
             f"{ident.aligner.counters.gap_samples} missing)"
         )
     val = ident.validate_final()
