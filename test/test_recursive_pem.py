@@ -353,3 +353,29 @@ def test_clid_identify_equals_library(tmp_path: Path, alg: str) -> None:
         assert res["nc"] == 2 and res["C"] == est.model().C.tolist()  # type: ignore[union-attr]
     assert "verdicts" in res["validation"]
     assert res["adaptation"]["filter_after"] == (50 if alg == "rml" else None)
+
+
+@pytest.mark.ros
+def test_live_estimator_node_runs_rels(tmp_path: Path) -> None:
+    """``clid launch --algorithm rels`` (plant, controller, excitation and estimator nodes over
+    DDS, lock-step, recorded): the live result equals the library's identification of the same
+    simulated loop to 1e-12, with C, and ``clid identify`` of the recording gives it again."""
+    from clid_ros.core.identification import IdentifyRequest, run_identification
+
+    from .rosutil import isolated_ros
+
+    bag = tmp_path / "rels.mcap"
+    with isolated_ros():
+        out = clid("launch", "--scenario", "simubf", "--seed", "5", "--algorithm", "rels",
+                   "--record", str(bag), "--json", "--quiet")  # fmt: skip
+    live = json.loads(out.stdout)
+    setup = build("simubf", seed=5)
+    req = IdentifyRequest(config=EstimatorConfig("rels", 2, 2, 0, nc=2),
+                          controller=setup.predictor_controller, injection="setpoint")  # fmt: skip
+    _, _, ref = run_identification(simulate(setup), req)
+    assert live["algorithm"] == "rels" and live["samples"] == setup.samples
+    assert_allclose(live["theta"], ref["theta"], rtol=0, atol=1e-12)
+    assert_allclose(live["C"], ref["C"], rtol=0, atol=1e-12)
+    assert live["validation"]["verdicts"] == ref["validation"]["verdicts"]
+    offline = json.loads(clid("identify", str(bag), "--algorithm", "rels", "--json").stdout)
+    assert_allclose(offline["theta"], live["theta"], rtol=0, atol=1e-12)
