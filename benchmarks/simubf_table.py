@@ -19,6 +19,11 @@ identification (the estimation without the validation) as a ratio to AF-CLOE's. 
 fits' times depend on OpenBLAS's threads (numpy's least squares on 1024 × 6 matrices): on this
 2-core machine ``OPENBLAS_NUM_THREADS=1`` makes ARMAX and BJ 20-50x faster and the script 3x.
 
+The recursive prediction-error rows (RELS, RML with ``nc = 2``, ROE: the measured ``u → y``
+on the estimators' PAA, when ``ALGORITHMS`` has them) are the live counterparts of ARMAX and OE:
+RML holds the true noise model and needs no positive-real condition, RELS needs ``1/C − 1/2``
+strictly positive real (it is not for SIMUBF's C), ROE is output error (biased in closed loop).
+
 The rows without a schedule in their name use each algorithm's default gain schedule (an
 ``EstimatorConfig`` given none: ``clid_ros.core.estimators.DEFAULT_SCHEDULES``), or
 ``--lam1``/``--lam0`` when given. Run it on another checkout's code (the base) with
@@ -41,13 +46,25 @@ import clid_ros
 from clid_ros.core import direct
 from clid_ros.core.batch import fit_cloe_batch
 from clid_ros.core.closedloop import LoopData, simulate
-from clid_ros.core.estimators import ALGORITHM_TITLES, EstimatorConfig, GainSchedule, identify
+from clid_ros.core.estimators import (
+    ALGORITHM_TITLES,
+    ALGORITHMS,
+    EstimatorConfig,
+    GainSchedule,
+    identify,
+)
 from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import build
 from clid_ros.core.validation import ValidationResult, validate
 
 TRUTH = np.array([-1.5, 0.7, 1.0, 0.5])
-ORDER = ["afcloe", "cloe", "fcloe", "xcloe", "xcloe_dg", "xcloe_vf", "rls"]
+#: the recursive prediction-error forms of the direct approach (issue 15), when the estimators
+#: have them: RELS, RML (ARMAX, nc = 2) and ROE on the measured u → y
+RECURSIVE_PEM = [a for a in ("rels", "rml", "roe") if a in ALGORITHMS]
+ORDER = ["afcloe", "cloe", "fcloe", "xcloe", "xcloe_dg", "xcloe_vf", "rls", *RECURSIVE_PEM]
+#: why a recursive direct row is biased on SIMUBF's closed loop
+BIASED_WHY = {"rls": "open loop on closed-loop data: biased",
+              "roe": "output error on closed-loop data: biased"}  # fmt: skip
 #: X-CLOE's convergence condition 1/C − λ2/2 strictly positive real (001_d05c7d16d2c69aac.txt,
 #: "X-CLOE Properties") fails for SIMUBF's C = 1 + 1.6q⁻¹ + 0.9q⁻² (min Re 1/C(e^jω) = −3.0), so
 #: with a decreasing gain its noise parameters converge slowly; variable forgetting
@@ -215,8 +232,8 @@ def main() -> None:
             label = f"{sch.kind} {sch.lam1:g}/{sch.lam0:g}" if sch.lam1 < 1 else sch.kind
         mark = "" if alg in FIXED or alg in DIRECT else ("  ok" if np.all(ratio <= BOUND)
                                                           else f"  > {BOUND}")  # fmt: skip
-        if alg == "rls" and mark:
-            mark += " (open loop on closed-loop data: biased)"
+        if alg in BIASED_WHY and mark:
+            mark += f" ({BIASED_WHY[alg]})"
         if alg in WRONG_NOISE:
             mark += "  (wrong noise model on closed-loop data: biased)"
         print(f"  {TITLES[alg]:<31}{label:<31}" + "".join(f"{x:>7.2f}" for x in ratio) + mark)

@@ -82,9 +82,9 @@ ALGORITHM_TITLES = {
     "fcloe": "F-CLOE",
     "afcloe": "AF-CLOE",
     "xcloe": "X-CLOE",
-    "rels": "OL type identification (RELS, ARMAX)",
-    "rml": "OL type identification (RML, ARMAX)",
-    "roe": "OL type identification (recursive OE)",
+    "rels": "RELS (direct, recursive)",
+    "rml": "RML (direct, recursive)",
+    "roe": "ROE (direct, recursive)",
 }
 
 
