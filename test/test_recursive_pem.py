@@ -66,7 +66,7 @@ def open_loop(seed: int, sigma: float, C: np.ndarray = C_OL) -> tuple[np.ndarray
 
 def reference_recursive(
     alg: str, y: np.ndarray, u: np.ndarray, na: int, nb: int, nc: int, d: int, *,
-    fin: float = 1000.0, filter_after: int = 0,
+    fin: float = 1000.0, filter_after: int = 0, lam1: float = 1.0, lam0: float = 1.0,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """RELS / RML / ROE as the kernel's docstring states them, time-indexed, standard-form F.
 
@@ -74,7 +74,8 @@ def reference_recursive(
     (0 where not finite), ``ŷ(t) = θ̂ᵀ(t)φ(t−1)`` (ROE: ŷ(t−1) where not finite); RML's
     ``Φ(t) = φ(t) − Σ ĉ_i Φ(t−i)`` with the latest Schur-stable Ĉ (np.roots) after
     ``filter_after`` updates (non-finite Φ entries enter the filter's past as 0), else ``Φ = φ``.
-    No update where ``y(t)`` or ``φ(t−1)`` is not finite.
+    No update where ``y(t)`` or ``φ(t−1)`` is not finite. Gain schedule ``λ1(t) = λ0 λ1(t−1) +
+    1 − λ0``, ``trace F`` capped at ``trace F0`` (the documented ceiling).
     """
     nc = nc if alg != "roe" else 0
     n = na + nb + nc
@@ -89,7 +90,10 @@ def reference_recursive(
     updates = 0
     for t in range(y.size):
         if t > 0 and np.isfinite(y[t]) and np.all(np.isfinite(phis[t - 1])):
-            theta, F = _paa_step(theta, F, Phis[t - 1], y[t] - theta @ phis[t - 1], 1.0, 1.0)
+            theta, F = _paa_step(theta, F, Phis[t - 1], y[t] - theta @ phis[t - 1], lam1, 1.0)
+            if np.trace(F) > n * fin:
+                F = F * (n * fin / np.trace(F))
+            lam1 = lam0 * lam1 + 1.0 - lam0
             updates += 1
         if t > 0:
             yhat[t] = theta @ phis[t - 1]
@@ -132,8 +136,9 @@ def test_kernel_equals_reference_implementation(
     u[600] = np.nan
     cfg = EstimatorConfig(alg, na, nb, d, nc=nc)
     traj = Estimator(cfg).run(y, np.zeros(y.size), u)
-    ref, ref_yhat = reference_recursive(alg, y, u, na, nb, nc, d,
-                                        filter_after=cfg.filter_after_eff)  # fmt: skip
+    sch = cfg.schedule
+    ref, ref_yhat = reference_recursive(alg, y, u, na, nb, nc, d, filter_after=cfg.filter_after_eff,
+                                        lam1=sch.lam1, lam0=sch.lam0)  # fmt: skip
     assert_allclose(traj.theta, ref, rtol=0, atol=1e-8, err_msg=f"{alg}: θ̂ != reference")
     assert_allclose(traj.yhat, ref_yhat, rtol=0, atol=1e-8, err_msg=f"{alg}: ŷ != reference")
 
@@ -157,10 +162,10 @@ def test_roe_is_landaus_open_loop_output_error(d: int) -> None:
 # noise-free data: the plant
 # ----------------------------------------------------------------------------------------------
 
-#: max |θ̂ − θ| over a1, a2, b1, b2 after N = 4000 samples (decreasing gain, F0 = 1000 I),
-#: measured worst over seeds 0…9: open loop rels/rml 2.6e-7, roe 5.2e-5; SIMUBF closed loop
-#: rels/rml 3.2e-5, roe 3.5e-3 (the error falls like 1/N: 2.1e-7 / 2.4e-5 at N = 5000 on seed
-#: 1). Tolerances: about 10× those.
+#: max |θ̂ − θ| over a1, a2, b1, b2 after N = 4000 samples (default schedules, F0 = 1000 I),
+#: measured worst over seeds 0…9: open loop rels/rml 8.6e-8, roe 5.2e-5; SIMUBF closed loop
+#: rels/rml 8.2e-6, roe 3.5e-3 (with a decreasing gain the error falls like 1/N: rels 5.1e-7
+#: at N = 2000, 2.1e-7 at N = 5000 on seed 1). Tolerances: 10× or more of those.
 NOISE_FREE_TOL = {"open": {"rels": 3e-6, "rml": 3e-6, "roe": 5e-4},
                   "closed": {"rels": 3e-4, "rml": 3e-4, "roe": 3e-2}}  # fmt: skip
 
@@ -191,11 +196,11 @@ def test_noise_free_data_give_the_plant(alg: str, loop: str) -> None:
 
 SEEDS = range(5)
 #: max over the 6 parameters of |θ̂_rec − θ̂_pem| / σ_pem (σ_pem: pem's standard deviations), on
-#: A y = B u + C e with C = C_OL, σ_e = 0.3, N = 4000; measured worst over seeds 0…19:
-#: RELS 2.09, RML 0.46 (4.4 without RML's warm-up of 50 updates). Max |ĉ − c|: RELS 0.046,
-#: RML 0.033, pem 0.030.
-PEM_SIGMAS = {"rels": 3.0, "rml": 1.0}
-C_TOL = 0.06
+#: A y = B u + C e with C = C_OL, σ_e = 0.3, N = 4000, default schedules (variable forgetting,
+#: chosen on SIMUBF's closed loop); measured worst over seeds 0…19: RELS 4.33, RML 0.92 (with a
+#: decreasing gain 2.09 and 0.46). Max |ĉ − c|: RELS 0.050, RML 0.033, pem 0.030.
+PEM_SIGMAS = {"rels": 6.0, "rml": 1.5}
+C_TOL = 0.07
 
 
 @pytest.mark.parametrize("alg", ["rels", "rml"])
@@ -233,11 +238,12 @@ def test_roe_agrees_with_batch_oe() -> None:
 
 def test_simubf_closed_loop_direct_rml_agrees_with_batch_armax_rels_and_roe_do_not() -> None:
     """Direct identification on SIMUBF's noisy closed loop (C = 1 + 1.6q⁻¹ + 0.9q⁻², 1/C not
-    positive real; N = 4096), against the batch ARMAX optimum on the same y, u: RML within 5 of
-    pem's σ (measured worst 3.6 over seeds 0…9), RELS off by more than 5 σ (10.9…61: its
-    positive-real condition fails), ROE off by more than 50 σ (192…210: the noise is correlated
-    with u in closed loop) — 001_d05c7d16d2c69aac.txt, "Identification in closed loop – direct
-    approach": "for theoretical reasons one prefers OL alg. for ARMAX (pred. error)"."""
+    positive real; N = 4096), against the batch ARMAX optimum on the same y, u: RML within 2 of
+    pem's σ (measured worst 0.82 over seeds 0…9; 3.6 with a decreasing gain), RELS further, by
+    more than 2 σ and twice RML's distance (2.9…27 σ, at least 4.4× RML's: its positive-real
+    condition fails), ROE by more than 50 σ (192…210: the noise is correlated with u in closed
+    loop) — 001_d05c7d16d2c69aac.txt, "Identification in closed loop – direct approach": "for
+    theoretical reasons one prefers OL alg. for ARMAX (pred. error)"."""
     for seed in range(3):
         data = simulate(build("simubf", seed=seed, samples=4096))
         ref = pem.armax(data.y, data.u, 2, 2, 2, 0)
@@ -248,7 +254,8 @@ def test_simubf_closed_loop_direct_rml_agrees_with_batch_armax_rels_and_roe_do_n
             est.run(data.y, data.r, data.u, record=False)
             k = est.n_theta
             dist[alg] = np.max(np.abs(est.theta - ref.theta[:k]) / sd[:k])
-        assert dist["rml"] < 5.0 and dist["rels"] > 5.0 and dist["roe"] > 50.0, (seed, dist)
+        assert dist["rml"] < 2.0 < dist["rels"], (seed, dist)
+        assert dist["rels"] > 2 * dist["rml"] and dist["roe"] > 50.0, (seed, dist)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -158,7 +158,8 @@ def test_default_gain_schedule_depends_on_the_algorithm() -> None:
         core = EstimatorConfig(alg, 2, 2, 0).schedule
         assert cli == node == core == expected == st.EstimatorSettings(algorithm=alg).schedule()
     assert DEFAULT_SCHEDULES["xcloe"] == (0.99, 0.999)
-    assert set(DEFAULT_SCHEDULES.values()) - {(0.99, 0.999)} == {(1.0, 1.0)}
+    forgetting = {a: v for a, v in DEFAULT_SCHEDULES.items() if v != (1.0, 1.0)}
+    assert forgetting == {"xcloe": (0.99, 0.999), "rels": (0.99, 0.999), "rml": (0.98, 0.995)}
     x = ("identify", "f.csv", "--algorithm", "xcloe")
     assert estimator_config(parse(*x, "--lam1", "0.95"), orders).schedule == GainSchedule(
         lam1=0.95, lam0=0.999

@@ -71,9 +71,10 @@ NOISE_MODEL = ("xcloe", "rels", "rml")
 #: F0 = 1000·I the first tens of estimates are far off, and a stable but wrong P̂ early on
 #: slows convergence (measured on SIMUBF, 50 seeds: std of b2 0.089 without warm-up, 0.043 with).
 #: RML runs as RELS for this many updates before it filters by 1/Ĉ(t): on open-loop ARMAX data
-#: (test_recursive_pem, C = 1 - 0.5q⁻¹ + 0.2q⁻², N = 4000, 20 seeds) the largest distance to
-#: the batch ARMAX optimum is 4.4 of its standard deviations without warm-up (an early, wrong
-#: stable Ĉ), 0.70 after 20 updates, 0.46 after 50 and 0.50 after 100.
+#: (test_recursive_pem, C = 1 - 0.5q⁻¹ + 0.2q⁻², N = 4000, 20 seeds) with a decreasing gain,
+#: the largest distance to the batch ARMAX optimum is 4.4 of its standard deviations without
+#: warm-up (an early, wrong stable Ĉ), 0.70 after 20 updates, 0.46 after 50 and 0.50 after 100;
+#: with RML's default variable forgetting (which forgets the early Ĉ anyway) 0.92…0.94 for all.
 DEFAULT_FILTER_AFTER = {"fcloe": 256, "afcloe": 50, "rml": 50}
 
 ALGORITHM_TITLES = {
@@ -175,14 +176,23 @@ class GainSchedule:
 #:   converge (worst ratio 2.3–2.8 at N = 8192, 20 seeds).
 #: * RLS: decreasing gain. Open-loop least squares is biased on closed-loop data (worst ratio
 #:   3.94; 3.93 at best with any schedule): it is the table's negative reference.
+#: * RELS, RML (direct, on u → y, nc = 2): variable forgetting, as X-CLOE and for the same
+#:   reason (SIMUBF's 1/C is not positive real; the early noise-model estimates must be
+#:   forgotten). Worst ratio, decreasing gain: RELS 1.64, RML 1.62 on the table's 50 seeds (N =
+#:   1024); 1.16, 1.34 at N = 256 and 1.67, 0.95 at N = 8192 (20 seeds). Candidates 0.95/0.995,
+#:   0.98/0.995, 0.99/0.999, 0.995/0.999; the lowest worst ratio over N = 256, 1024, 8192:
+#:   RELS 0.99/0.999 (0.80, 0.87, 1.02; 0.98/0.995 measures 0.77 at N = 1024 but 1.37 at 8192),
+#:   RML 0.98/0.995 (0.90, 0.70, 0.51).
+#: * ROE: decreasing gain (output error on u → y: biased on closed-loop data, no noise model to
+#:   forget; not searched).
 DEFAULT_SCHEDULES: dict[str, tuple[float, float]] = {
     "rls": (1.0, 1.0),
     "cloe": (1.0, 1.0),
     "fcloe": (1.0, 1.0),
     "afcloe": (1.0, 1.0),
     "xcloe": (0.99, 0.999),
-    "rels": (1.0, 1.0),
-    "rml": (1.0, 1.0),
+    "rels": (0.99, 0.999),
+    "rml": (0.98, 0.995),
     "roe": (1.0, 1.0),
 }
 
