@@ -511,7 +511,7 @@ def test_pure_and_numba_per_sample_updates_agree(alg: str, simubf3: tuple[Setup,
     assert fast.counters() == slow.counters()
 
 
-@pytest.mark.parametrize("alg", ["rls", "afcloe", "xcloe"])
+@pytest.mark.parametrize("alg", ["rls", "afcloe", "xcloe", "rml"])
 def test_copied_and_pickled_estimators_continue_independently(
     alg: str, simubf3: tuple[Setup, LoopData]
 ) -> None:
