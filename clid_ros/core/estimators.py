@@ -1,6 +1,7 @@
-"""Recursive closed-loop estimators: open-loop RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE.
+"""Recursive closed-loop estimators: open-loop RLS, CLOE, F-CLOE, AF-CLOE and X-CLOE, and the
+recursive prediction-error forms of the direct approach: RELS, RML (ARMAX) and ROE (output error).
 
-All five share one parameter adaptation algorithm (PAA) and one sample loop
+All eight share one parameter adaptation algorithm (PAA) and one sample loop
 (:mod:`clid_ros.core.kernels`, equations in its docstring; Landau, 001_d05c7d16d2c69aac.txt,
 "The CLOE Algorithms", "X-CLOE – the algorithm", "The Parameter Adaptation Algorithm"). The
 per-sample API (:meth:`Estimator.update`) and the batch API (:meth:`Estimator.run`) call the same
@@ -26,7 +27,11 @@ Bad samples: a non-finite ``y(t)`` skips that update (θ unchanged) and is count
 regressor holding a non-finite past ``y`` or ``u`` skips the update likewise; a non-finite
 excitation ``r(t)`` is replaced by the previous excitation value and counted. The closed-loop
 predictor of the CLOE family depends only on ``r`` and θ, never on ``y``, so a skipped ``y``
-does not disturb it. X-CLOE takes ``ε_CL(t) = 0`` where ``y(t)`` is missing.
+does not disturb it. X-CLOE takes ``ε_CL(t) = 0`` where ``y(t)`` is missing. RELS, RML and ROE
+skip like RLS (their regressors hold the measured y and u); RELS / RML take the residual
+``ε(t) = 0`` where it is not finite, RML's filter 1/Ĉ takes a non-finite regressor entry as 0,
+and ROE holds ``ŷ(t) = ŷ(t-1)`` where a missing u leaves the prediction undefined: one bad
+sample is forgotten after a few samples, it does not propagate through the recursions.
 """
 
 from __future__ import annotations
@@ -49,13 +54,28 @@ ALGORITHMS: dict[str, int] = {
     "fcloe": K.ALG_FCLOE,
     "afcloe": K.ALG_AFCLOE,
     "xcloe": K.ALG_XCLOE,
+    "rels": K.ALG_RELS,
+    "rml": K.ALG_RML,
+    "roe": K.ALG_ROE,
 }
+
+#: algorithms of the direct (open-loop type) approach: regressors of the measured y and u, no
+#: closed-loop predictor, so no controller is needed and u is required
+MEASURED_INPUT = ("rls", "rels", "rml", "roe")
+
+#: algorithms whose model has a noise polynomial C (:meth:`Estimator.model`)
+NOISE_MODEL = ("xcloe", "rels", "rml")
 
 #: F-CLOE freezes its filter at its own estimate after this many updates (unless given a model);
 #: AF-CLOE runs as CLOE for this many updates before it starts filtering by S/P̂(t): with
 #: F0 = 1000·I the first tens of estimates are far off, and a stable but wrong P̂ early on
 #: slows convergence (measured on SIMUBF, 50 seeds: std of b2 0.089 without warm-up, 0.043 with).
-DEFAULT_FILTER_AFTER = {"fcloe": 256, "afcloe": 50}
+#: RML runs as RELS for this many updates before it filters by 1/Ĉ(t): on open-loop ARMAX data
+#: (test_recursive_pem, C = 1 - 0.5q⁻¹ + 0.2q⁻², N = 4000, 20 seeds) with a decreasing gain,
+#: the largest distance to the batch ARMAX optimum is 4.4 of its standard deviations without
+#: warm-up (an early, wrong stable Ĉ), 0.70 after 20 updates, 0.46 after 50 and 0.50 after 100;
+#: with RML's default variable forgetting (which forgets the early Ĉ anyway) 0.92…0.94 for all.
+DEFAULT_FILTER_AFTER = {"fcloe": 256, "afcloe": 50, "rml": 50}
 
 ALGORITHM_TITLES = {
     "rls": "OL type identification (RLS)",
@@ -63,6 +83,9 @@ ALGORITHM_TITLES = {
     "fcloe": "F-CLOE",
     "afcloe": "AF-CLOE",
     "xcloe": "X-CLOE",
+    "rels": "RELS (direct, recursive)",
+    "rml": "RML (direct, recursive)",
+    "roe": "ROE (direct, recursive)",
 }
 
 
@@ -153,12 +176,24 @@ class GainSchedule:
 #:   converge (worst ratio 2.3–2.8 at N = 8192, 20 seeds).
 #: * RLS: decreasing gain. Open-loop least squares is biased on closed-loop data (worst ratio
 #:   3.94; 3.93 at best with any schedule): it is the table's negative reference.
+#: * RELS, RML (direct, on u → y, nc = 2): variable forgetting, as X-CLOE and for the same
+#:   reason (SIMUBF's 1/C is not positive real; the early noise-model estimates must be
+#:   forgotten). Worst ratio, decreasing gain: RELS 1.64, RML 1.62 on the table's 50 seeds (N =
+#:   1024); 1.16, 1.34 at N = 256 and 1.67, 0.95 at N = 8192 (20 seeds). Candidates 0.95/0.995,
+#:   0.98/0.995, 0.99/0.999, 0.995/0.999; the lowest worst ratio over N = 256, 1024, 8192:
+#:   RELS 0.99/0.999 (0.80, 0.87, 1.02; 0.98/0.995 measures 0.77 at N = 1024 but 1.37 at 8192),
+#:   RML 0.98/0.995 (0.90, 0.70, 0.51).
+#: * ROE: decreasing gain (output error on u → y: biased on closed-loop data, no noise model to
+#:   forget; not searched).
 DEFAULT_SCHEDULES: dict[str, tuple[float, float]] = {
     "rls": (1.0, 1.0),
     "cloe": (1.0, 1.0),
     "fcloe": (1.0, 1.0),
     "afcloe": (1.0, 1.0),
     "xcloe": (0.99, 0.999),
+    "rels": (0.99, 0.999),
+    "rml": (0.98, 0.995),
+    "roe": (1.0, 1.0),
 }
 
 
@@ -194,7 +229,7 @@ class EstimatorConfig:
     """Structure and settings of one recursive estimator.
 
     ``na``, ``nb``: orders of ``A = 1 + a1 q⁻¹ + …`` and ``B = b1 q⁻¹ + …``; ``d``: pure delay
-    in samples; ``nc``: order of ``C`` (X-CLOE only, default ``na``). ``filter_model``: fixed
+    in samples; ``nc``: order of ``C`` (X-CLOE, RELS, RML; default ``na``). ``filter_model``: fixed
     ``(A, B)`` of F-CLOE's filter ``S/P̂``; without it F-CLOE runs as CLOE for ``filter_after``
     updates and then freezes the filter at its own current estimate (the first stable one from
     then on). AF-CLOE
@@ -237,7 +272,7 @@ class EstimatorConfig:
 
     @property
     def filter_after_eff(self) -> int:
-        """Updates before F-CLOE/AF-CLOE adopt a filter (default 256 and 50 respectively)."""
+        """Updates before F-CLOE/AF-CLOE/RML adopt a filter (default 256, 50 and 50)."""
         if self.filter_after is not None:
             return self.filter_after
         return DEFAULT_FILTER_AFTER.get(self.algorithm, 0)
@@ -331,7 +366,7 @@ class Estimator:
 
     ``controller`` is the RST controller *as seen by the predictor*: use
     ``rst.for_injection("actuator")`` (``T = S``) when the excitation is added to the plant input.
-    RLS ignores it.
+    RLS, RELS, RML and ROE (:data:`MEASURED_INPUT`) ignore it and need none.
 
     Divergence: once an update leaves θ̂ not finite or above ``config.divergence_limit`` in
     magnitude, that sample is completed and the estimator stops (:attr:`diverged`):
@@ -342,7 +377,7 @@ class Estimator:
         self, config: EstimatorConfig, controller: RST | None = None, *, pure: bool | None = None
     ) -> None:
         self.config = config
-        if config.algorithm != "rls" and controller is None:
+        if config.algorithm not in MEASURED_INPUT and controller is None:
             raise ModelError(
                 f"{config.algorithm} needs the controller (R, S, T): give --scenario or --R/--S/--T"
             )
@@ -356,6 +391,8 @@ class Estimator:
             if config.algorithm == "xcloe"
             else 0
         )
+        #: order of Ĉ estimated by RELS / RML (0 for the others)
+        self.nc = config.nc_eff if config.algorithm in ("rels", "rml") else 0
         self._alg = ALGORITHMS[config.algorithm]
         self.reset()
 
@@ -377,6 +414,7 @@ class Estimator:
             fin=c.fin, lam1=sch.lam1, lam0=sch.lam0, lam2=sch.lam2, trace_max=trace_max,
             trace_target=sch.trace_target if sch.trace_target is not None else 0.0,
             filter_after=c.filter_after_eff, divergence_limit=float(c.divergence_limit),
+            nc=self.nc,
         )  # fmt: skip
         if c.algorithm == "fcloe" and c.filter_model is not None:
             A_f = check_monic(c.filter_model[0], "filter model A")
@@ -415,7 +453,7 @@ class Estimator:
     @property
     def n_theta(self) -> int:
         c = self.config
-        return c.na + c.nb + self.nh
+        return c.na + c.nb + self.nh + self.nc
 
     # -- per sample ---------------------------------------------------------------------------
     def update(self, y: float, r: float, u: float = math.nan, ua: float = math.nan) -> float:
@@ -475,8 +513,8 @@ class Estimator:
         if yy.ndim != 1 or rr.shape != yy.shape:
             raise DataError(f"y and r must be 1-D of equal length, got {yy.shape} and {rr.shape}")
         if u is None:
-            if self.config.algorithm == "rls":
-                raise DataError("rls needs the measured plant input u")
+            if self.config.algorithm in MEASURED_INPUT:
+                raise DataError(f"{self.config.algorithm} needs the measured plant input u")
             uu = np.full(yy.shape, math.nan)
         else:
             uu = np.ascontiguousarray(u, dtype=float)
@@ -558,11 +596,14 @@ class Estimator:
             h = th[c.na + c.nb :]
             C = xcloe_noise_polynomial(m.A, m.B, h, self.controller, c.nc_eff)
             m = replace(m, C=C)
+        elif c.algorithm in ("rels", "rml"):
+            m = replace(m, C=np.concatenate([[1.0], th[c.na + c.nb : c.na + c.nb + self.nc]]))
         return m
 
     def parameter_names(self) -> list[str]:
         c = self.config
         names = [f"a{i + 1}" for i in range(c.na)] + [f"b{i + 1}" for i in range(c.nb)]
+        names += [f"c{i + 1}" for i in range(self.nc)]
         return names + [f"h{i + 1}" for i in range(self.nh)]
 
 
