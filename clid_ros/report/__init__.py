@@ -4,7 +4,8 @@
 Writes PNG figures (matplotlib, Agg canvas, no display) and an ``index.html`` that shows them with
 the numbers: parameter trajectories (with the true values when the scenario is known), ITCLI's
 signal plots and step-response comparison (Rivera, 000_fd42851cc57276d6.txt, "ITCLI"), CLID's
-uncorrelation test, pole map, sensitivity functions and ν-gap, and the comparison table of
+uncorrelation test, pole map, sensitivity functions and ν-gap, ITCLI's power spectra of the input
+and residuals and additive error with the sensitivity function, and the comparison table of
 algorithms (Landau, 001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed Loop"). The
 first line (stdout and the page's heading) says in words whether validation passed.
 
@@ -53,6 +54,11 @@ FILE_DESCRIPTIONS = {
     "sensitivity.png": "Bode magnitude of Syp, Syr, Sup, Syv and Hyr: model vs true plant (or "
     "the second algorithm), identified closed loop, ν-gap in the title",
     "step.png": "open-loop step responses of the identified model(s) vs the true plant",
+    "spectra.png": "power spectra (Welch) of the plant input u and of each model's residual "
+    "ε = y − ŷ over the validation window, dB vs ω up to Nyquist (ITCLI's power spectrum)",
+    "additive_error.png": "per model: additive error |p − p̂| (with the true plant), its CLOE "
+    "weighting |Syp||ÂT/P̂||p − p̂| and 2σ of p̂ from the parameter covariance, with |Ŝyp| "
+    "overlaid (ITCLI's additive error; where |Syp| is high the model must be right)",
     "comparison.txt": "the algorithms on the same data as a text table (seed 001's table)",
     "report.json": "every number of the report: each algorithm's identify JSON, std. devs., "
     "headline, files",
@@ -65,6 +71,8 @@ FIGURE_TITLES = {
     "poles.png": "Pole map",
     "sensitivity.png": "Sensitivity functions and ν-gap",
     "step.png": "Step responses",
+    "spectra.png": "Power spectra of input and residuals",
+    "additive_error.png": "Additive error and sensitivity function",
 }
 
 
@@ -276,8 +284,9 @@ def make_report(
         if meta:
             run.result["recording"] = {k: v for k, v in meta.items() if k != "model"}
     primary = runs[0]
+    window = max(len(r.validation.yhat) for r in runs)
     sampled = d.RecordPass(record.rows, primary.validation.yhat, settings.injection,
-                           settings.setpoint, d.theta_points(primary)[0])  # fmt: skip
+                           settings.setpoint, d.theta_points(primary)[0], window)  # fmt: skip
     for block in record.blocks():
         sampled.add(block)
     given = settings.sample_time
@@ -289,6 +298,8 @@ def make_report(
         "poles": d.pole_map(runs, controller, truth),
         "sensitivity": d.sensitivity_curves(runs, controller, truth),
         "step": d.step_responses(runs, truth, ts),
+        "spectra": d.power_spectra(runs, sampled.window_signals(), ts),
+        "additive_error": d.additive_errors(runs, controller, truth, ts),
     }
     table = d.comparison_table(runs, truth) if len(runs) > 1 else None
     if table is not None:
@@ -300,6 +311,8 @@ def make_report(
         "poles": f.poles_figure,
         "sensitivity": f.sensitivity_figure,
         "step": f.step_figure,
+        "spectra": f.spectra_figure,
+        "additive_error": f.additive_error_figure,
     }
     out.mkdir(parents=True, exist_ok=True)
     figs = {}
@@ -336,7 +349,7 @@ def make_report(
         primary=primary,
         truth=truth_theta,
         comparison=table,
-        figures=[(n, FIGURE_TITLES[n], FILE_DESCRIPTIONS[n]) for n in shown],
+        figures=[(n, FIGURE_TITLES[n], _caption(n, objs)) for n in shown],
         alignment=meta.get("alignment"),
         sections=sections,
     )
@@ -361,6 +374,15 @@ def make_report(
         json.dump(_json_safe(summary), fh, indent=2)
         fh.write("\n")
     return {**summary, "data": objs, "figures": figs}
+
+
+def _caption(name: str, objs: dict[str, Any]) -> str:
+    """A figure's caption on the page: what it shows, then its notes (bad input said plainly)."""
+    notes = {"spectra.png": "spectra", "additive_error.png": "additive_error"}
+    text = FILE_DESCRIPTIONS[name]
+    if name in notes and objs[notes[name]].notes:
+        text += ". Note: " + "; ".join(objs[notes[name]].notes)
+    return text
 
 
 def _iteration_page(

@@ -22,6 +22,9 @@ here and the artists there against each other.
   (000_fd42851cc57276d6.txt, "Model Step Response Comparison").
 * :class:`ComparisonTable` — the algorithms on the same data
   (001_d05c7d16d2c69aac.txt, "File SIMUBF – comparison of identified models").
+* :class:`PowerSpectra` and :class:`AdditiveErrors` — ITCLI's "Power Spectrum" (input u and each
+  model's residual ε) and "Additive Error" (|p − p̂| with the sensitivity function) panels
+  (000_fd42851cc57276d6.txt, "ITCLI"; numbers by :mod:`clid_ros.core.spectra`).
 
 Long records are decimated for plotting (:func:`plot_indices`): at most :data:`MAX_PLOT_POINTS`
 points per figure's time axis, keeping in each bucket of samples the ones where each plotted
@@ -37,14 +40,22 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..core.closedloop import LoopData
 from ..core.estimators import Estimator, EstimatorConfig, PlantModel, Trajectory
 from ..core.online import Events
 from ..core.plants import step_response
 from ..core.poly import RST, char_poly, roots, sensitivities
-from ..core.validation import RN_PRACTICAL, ValidationResult
+from ..core.spectra import (
+    Spectrum,
+    additive_error,
+    cloe_error_weight,
+    output_sensitivity,
+    power_spectrum,
+    response_std,
+)
+from ..core.validation import RN_PRACTICAL, ValidationResult, hold_nonfinite
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -320,6 +331,16 @@ class LoopSignals:
     samples: int  # N, the samples of the record
 
 
+@dataclass(frozen=True)
+class WindowSignals:
+    """The excitation x, plant input u and output y over the validation window (the last
+    samples of the record), every sample."""
+
+    x: FloatArray
+    u: FloatArray
+    y: FloatArray
+
+
 class RecordPass:
     """What the figures need of the record, from one pass over its blocks in bounded memory:
     the loop signals min/max decimated (:class:`MinMaxDecimator`; ITCLI's signal plots,
@@ -329,7 +350,9 @@ class RecordPass:
 
     ``samples`` is the record's length and ``yhat`` the validation's closed-loop simulation of
     the primary model over its window, the last ``len(yhat)`` samples (``--history``); ŷ is NaN
-    before it. ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so."""
+    before it. ``setpoint`` ``None`` (a CSV without scenario) is taken as 0 and said so. The
+    excitation x, u and y of the last ``window`` samples (default ``len(yhat)``: the validation
+    window) are kept whole for the spectra (:meth:`window_signals`)."""
 
     def __init__(
         self,
@@ -338,9 +361,12 @@ class RecordPass:
         injection: str,
         setpoint: float | None,
         theta_index: NDArray[np.int_],
+        window: int | None = None,
     ) -> None:
         self.samples, self.injection, self.setpoint = samples, injection, setpoint
         self.sim = np.asarray(yhat, dtype=float)[-samples:] if samples else np.zeros(0)
+        keep = self.sim.size if window is None else max(0, min(int(window), samples))
+        self._win = np.full((keep, 3), np.nan)  # x, u, y of the last `keep` samples
         self.theta_index = np.asarray(theta_index, dtype=np.int_)
         self.decimator = MinMaxDecimator(5, carry=1)  # x, r, u, y, ŷ; t carried
         self.theta_t = np.full(self.theta_index.size, np.nan)
@@ -361,6 +387,12 @@ class RecordPass:
         if b > a:
             yhat[a - lo : b - lo] = self.sim[a - first : b - first]
         self.decimator.add(np.column_stack([x, r, block.u, block.y, yhat, t]))
+        first_w = self.samples - len(self._win)
+        a, b = max(lo, first_w), min(hi, self.samples)
+        if b > a:
+            bu, by = np.asarray(block.u, dtype=float), np.asarray(block.y, dtype=float)
+            rows = slice(a - lo, b - lo)
+            self._win[a - first_w : b - first_w] = np.column_stack([x[rows], bu[rows], by[rows]])
         i, j = np.searchsorted(self.theta_index, [lo, hi])
         self.theta_t[i:j] = t[self.theta_index[i:j] - lo]
         if self._timed < SAMPLE_TIME_ROWS:
@@ -374,6 +406,11 @@ class RecordPass:
         t = np.concatenate(self._times) if self._times else np.zeros(0)
         dt = np.diff(t)
         return float(np.median(dt)) if dt.size and np.median(dt) > 0 else 1.0
+
+    def window_signals(self) -> WindowSignals:
+        """x, u and y of the last samples (the validation window), every sample."""
+        x, u, y = self._win.T
+        return WindowSignals(x=x.copy(), u=u.copy(), y=y.copy())
 
     def signals(self) -> LoopSignals:
         index, rows = self.decimator.result()
@@ -622,3 +659,122 @@ def format_comparison(table: ComparisonTable) -> str:
             line += "none"
         lines.append(line.rstrip())
     return "\n".join(lines)
+
+
+# -- 8. power spectra and additive error (ITCLI's frequency panels) ------------------------------
+
+
+def residual(y: ArrayLike, x: ArrayLike, yhat: ArrayLike) -> tuple[FloatArray, int]:
+    """The validation's closed-loop output error ``ε = y − ŷ`` (:func:`~clid_ros.core.validation
+    .validate`), 0 where ``y`` or the excitation ``x`` is not finite, as there; and how many
+    such samples."""
+    yy, xx, yh = (np.asarray(v, dtype=float) for v in (y, x, yhat))
+    ok = np.isfinite(yy) & np.isfinite(xx) & np.isfinite(yh)
+    with np.errstate(invalid="ignore"):
+        eps = np.where(ok, yy - yh, 0.0)
+    return np.asarray(eps, dtype=float), int(np.sum(~ok))
+
+
+@dataclass(frozen=True)
+class PowerSpectra:
+    """ITCLI's "Power Spectrum" panel (000_fd42851cc57276d6.txt, "ITCLI"): Φu of the plant input
+    and Φε of each model's closed-loop output error over the validation window
+    (:mod:`clid_ros.core.spectra`: Welch, Hann, 50 % overlap)."""
+
+    sample_time: float
+    input: Spectrum
+    residuals: dict[str, Spectrum]  # algorithm -> Φε
+    window: int  # samples of the validation window
+    notes: tuple[str, ...]
+
+
+def power_spectra(
+    runs: list[AlgorithmRun], window: WindowSignals, sample_time: float
+) -> PowerSpectra:
+    """Φu and each run's Φε on ``window`` (the last samples of the record, those the
+    validation used). Bad input (too few samples, a constant input, non-finite samples) gives a
+    note, never an error."""
+    notes: list[str] = []
+    u = np.asarray(window.u, dtype=float)
+    bad_u = int(np.sum(~np.isfinite(u)))
+    if bad_u:
+        notes.append(f"u: {bad_u} non-finite samples held at their previous value")
+        u = hold_nonfinite(u)
+    spec_u = power_spectrum(u, name="plant input u")
+    if spec_u.note:
+        notes.append(spec_u.note)
+    residuals = {}
+    for r in runs:
+        yhat = np.asarray(r.validation.yhat, dtype=float)
+        n = min(yhat.size, window.y.size)
+        eps, bad = residual(window.y[-n:] if n else window.y[:0], window.x[-n:] if n else
+                            window.x[:0], yhat[yhat.size - n :])  # fmt: skip
+        if bad:
+            notes.append(f"{r.algorithm}: {bad} samples without a finite y or excitation: ε = 0")
+        spec = power_spectrum(eps, name=f"{r.algorithm} residual ε")
+        if spec.note:
+            notes.append(spec.note)
+        residuals[r.algorithm] = spec
+    return PowerSpectra(float(sample_time), spec_u, residuals, int(window.y.size), tuple(notes))
+
+
+@dataclass(frozen=True)
+class AdditiveErrors:
+    """ITCLI's "Additive Error" panel (000_fd42851cc57276d6.txt, "ITCLI"), per model:
+    ``|p − p̂|(ω)`` (truth known), its CLOE weighting ``|Syp| |Â T / P̂| |p − p̂|``
+    (001_d05c7d16d2c69aac.txt, "Properties of the Estimated Model (1)/(2)"), the model's ``2σ``
+    of ``p̂(e^{jω})`` from the parameter covariance, and ``|Ŝyp|`` of the loop with the model
+    (``1/max`` of it: the modulus margin on the grid). ``w`` in rad/sample, 0 < ω ≤ π."""
+
+    primary: str
+    w: FloatArray
+    sample_time: float
+    truth_known: bool
+    error: dict[str, FloatArray]  # |p − p̂| (empty without the truth)
+    weighted: dict[str, FloatArray]  # |Syp| |Â T/P̂| |p − p̂| (empty without the truth)
+    two_sigma: dict[str, FloatArray]  # 2 σp̂(ω)
+    syp: dict[str, FloatArray]  # |Ŝyp| with each model
+    syp_true: FloatArray | None  # |Syp| with the true plant
+    modulus_margin: dict[str, float]  # 1 / max |Ŝyp| on the grid
+    notes: tuple[str, ...]
+
+
+def additive_errors(
+    runs: list[AlgorithmRun],
+    controller: RST,
+    truth: PlantModel | None,
+    sample_time: float,
+    n_freq: int = 512,
+) -> AdditiveErrors:
+    """The :class:`AdditiveErrors` of every run on ``ω = π k / n_freq``, k = 1 … n_freq (the
+    grid of :func:`frequency_grid`)."""
+    w = 2.0 * math.pi * frequency_grid(n_freq)
+    error, weighted, sigma, syp, mm = {}, {}, {}, {}, {}
+    notes: list[str] = []
+    if truth is None:
+        notes.append(
+            "true plant unknown: |p − p̂| cannot be computed; shown instead: 2σ of p̂(e^jω) "
+            "from the parameter covariance (variance only: a bias does not show)"
+        )
+    for r in runs:
+        m, c = r.model, r.config
+        with np.errstate(all="ignore"):
+            s = output_sensitivity(m.A, m.B, controller, w)
+            cov = r.estimator.theta_covariance()
+            sigma[r.algorithm] = 2.0 * response_std(m.A, m.B, c.na, c.nb, c.d, cov, w)
+            if truth is not None:
+                error[r.algorithm] = additive_error(truth.A, truth.B, m.A, m.B, w)
+                weighted[r.algorithm] = error[r.algorithm] * cloe_error_weight(
+                    truth.A, truth.B, m.A, m.B, controller, w
+                )
+        syp[r.algorithm] = s
+        peak = float(np.max(s)) if np.all(np.isfinite(s)) else math.inf
+        mm[r.algorithm] = 1.0 / peak if peak > 0 else math.inf
+        if not np.all(np.isfinite(sigma[r.algorithm])):
+            notes.append(f"{r.algorithm}: parameter covariance not finite: no 2σ band")
+    syp_true = None if truth is None else output_sensitivity(truth.A, truth.B, controller, w)
+    return AdditiveErrors(
+        primary=runs[0].algorithm, w=w, sample_time=float(sample_time),
+        truth_known=truth is not None, error=error, weighted=weighted, two_sigma=sigma, syp=syp,
+        syp_true=syp_true, modulus_margin=mm, notes=tuple(notes),
+    )  # fmt: skip

@@ -8,15 +8,18 @@ state and no display is needed. Every plotted series carries a ``gid`` (``theta:
 
 Figures follow the seeds: ITCLI's signal plots and step-response comparison (Rivera,
 000_fd42851cc57276d6.txt, "ITCLI"), CLID's RN(i) bars, pole map and ν-gap (Landau,
-001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed Loop").
+001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed Loop"), ITCLI's power spectra
+and additive error (000_fd42851cc57276d6.txt, "ITCLI").
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -324,6 +327,110 @@ def step_figure(s: d.StepResponses) -> Figure:
     return fig
 
 
+def _hz_axis(ax: Axes, sample_time: float) -> None:
+    """A top x axis in Hz for a bottom axis in rad/sample (``Hz = ω / (2π T)``)."""
+    k = 1.0 / (2.0 * math.pi * sample_time)
+
+    def to_hz(w: Any) -> Any:
+        return np.asarray(w, dtype=float) * k
+
+    def to_w(hz: Any) -> Any:
+        return np.asarray(hz, dtype=float) / k
+
+    top = ax.secondary_xaxis("top", functions=(to_hz, to_w))
+    top.set_xlabel(f"frequency [Hz] (T = {sample_time:g} s)", fontsize="small")
+
+
+def _db_power(x: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return 10.0 * np.log10(np.asarray(x, dtype=float))
+
+
+def _db_mag(x: np.ndarray) -> np.ndarray:
+    with np.errstate(divide="ignore"):
+        return 20.0 * np.log10(np.asarray(x, dtype=float))
+
+
+def _notes(ax: Axes, notes: tuple[str, ...] | list[str]) -> None:
+    if notes:
+        ax.text(0.01, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize="x-small",
+                va="bottom", ha="left", wrap=True,
+                bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})  # fmt: skip
+
+
+RESIDUAL_COLOURS = ("C3", "C0", "C2", "C4", "C1", "C6", "C8", "C9")
+
+
+def spectra_figure(p: d.PowerSpectra) -> Figure:
+    """ITCLI's "Power Spectrum" panel (000_fd42851cc57276d6.txt, "ITCLI"): Φu of the plant input
+    and Φε of each model's residual, 10 log10 Φ [dB], ω from 0 to π (Nyquist)."""
+    fig = _new(8.0, 4.8)
+    ax = fig.add_subplot()
+    spectra = [("u", "plant input u", p.input, "k", 1.6)]
+    spectra += [(f"eps:{alg}", f"residual ε = y − ŷ, {d.method_label(alg)}", s,
+                 RESIDUAL_COLOURS[i % len(RESIDUAL_COLOURS)], 1.3 if i == 0 else 0.9)
+                for i, (alg, s) in enumerate(p.residuals.items())]  # fmt: skip
+    for gid, label, spec, colour, lw in spectra:
+        if spec.w.size:
+            ax.plot(spec.w, _db_power(spec.density), color=colour, lw=lw, gid=f"psd:{gid}",
+                    label=label)  # fmt: skip
+    ax.set_xlim(0.0, math.pi)
+    ax.set_xlabel("ω [rad/sample] (π: Nyquist)")
+    ax.set_ylabel("10 log10 Φ(ω) [dB];  var = (1/2π) ∫ Φ dω")
+    seg = p.input.segment
+    ax.set_title(
+        f"Power spectra over the validation window ({p.window} samples; Welch, Hann {seg}, "
+        f"50 % overlap)",
+        fontsize="medium",
+    )
+    _hz_axis(ax, p.sample_time)
+    ax.grid(True, alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize="x-small")
+    _notes(ax, p.notes)
+    return fig
+
+
+def additive_error_figure(a: d.AdditiveErrors) -> Figure:
+    """ITCLI's "Additive Error" panel (000_fd42851cc57276d6.txt, "ITCLI"), one row per model:
+    |p − p̂| [dB] with its CLOE weighting |Syp||ÂT/P̂||p − p̂| and 2σ of p̂ (left axis), |Ŝyp|
+    (and the true loop's |Syp|) [dB] on the right axis (001_d05c7d16d2c69aac.txt, "Properties of
+    the Estimated Model (1)/(2)")."""
+    algs = list(a.syp)
+    fig = _new(9.0, 1.0 + 2.8 * len(algs))
+    axes = fig.subplots(len(algs), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, alg in zip(axes, algs, strict=True):
+        if alg in a.error:
+            ax.plot(a.w, _db_mag(a.error[alg]), color="C3", lw=1.4, gid=f"additive:{alg}",
+                    label="|p − p̂|")  # fmt: skip
+            ax.plot(a.w, _db_mag(a.weighted[alg]), color="C1", lw=1.0, ls="-.",
+                    gid=f"weighted:{alg}",
+                    label="|Syp| |ÂT/P̂| |p − p̂| (CLOE weighting)")  # fmt: skip
+        ax.plot(a.w, _db_mag(a.two_sigma[alg]), color="C0", lw=1.0, ls=":",
+                gid=f"sigma:{alg}", label="2σ of p̂ (parameter covariance)")  # fmt: skip
+        ax.set_ylabel("model error [dB]")
+        twin = ax.twinx()
+        twin.plot(a.w, _db_mag(a.syp[alg]), color="k", lw=1.2, gid=f"syp:{alg}",
+                  label="|Ŝyp| = |ÂS/P̂| with the model (right axis)")  # fmt: skip
+        if a.syp_true is not None:
+            twin.plot(a.w, _db_mag(a.syp_true), color="0.5", lw=0.9, ls="--", gid=f"syp_true:{alg}",
+                      label="|Syp| with the true plant (right axis)")  # fmt: skip
+        twin.set_ylabel("|Syp| [dB]")
+        ax.set_title(f"{d.method_label(alg)} model: modulus margin ΔM = 1/max|Ŝyp| = "
+                     f"{a.modulus_margin[alg]:.3f}", fontsize="medium")  # fmt: skip
+        ax.grid(True, alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    h2, l2 = fig.axes[-1].get_legend_handles_labels()  # the last twin axis
+    fig.legend(handles + h2, labels + l2, loc="outside lower center", ncol=3, fontsize="small")
+    axes[-1].set_xlim(0.0, math.pi)
+    axes[-1].set_xlabel("ω [rad/sample] (π: Nyquist)")
+    _hz_axis(axes[0], a.sample_time)
+    _notes(axes[-1], a.notes)
+    fig.suptitle("Additive error and output sensitivity: where |Syp| is large the model must be "
+                 "right", fontsize="medium")  # fmt: skip
+    return fig
+
+
 #: file name -> (figure builder, one line on what it shows)
 FIGURE_FILES = {
     "parameters": "parameters.png",
@@ -332,6 +439,8 @@ FIGURE_FILES = {
     "poles": "poles.png",
     "sensitivity": "sensitivity.png",
     "step": "step.png",
+    "spectra": "spectra.png",
+    "additive_error": "additive_error.png",
 }
 
 
