@@ -10,6 +10,7 @@ import sys
 from collections.abc import Iterator
 from html.parser import HTMLParser
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,8 @@ PNGS = (
     "poles.png",
     "sensitivity.png",
     "step.png",
+    "spectra.png",
+    "additive_error.png",
 )
 
 
@@ -362,6 +365,89 @@ def test_step_responses_and_signals(inproc: dict[str, Any], simubf: dict[str, An
     ref = simubf["refs"]["afcloe"]
     yhat = closed_loop_output(np.array(ref["A"]), np.array(ref["B"]), rst, data.r)
     assert_allclose(sig["signal:yhat"].get_ydata(), yhat, rtol=0, atol=1e-12)
+
+
+def hand_welch(x: np.ndarray, seg: int = 256) -> np.ndarray:
+    """Welch's two-sided density for 0 ≤ ω ≤ π written out: periodic Hann, 50 % overlap, each
+    segment's mean removed, |FFT|² / Σw² averaged (var x = (1/2π)∫Φ dω)."""
+    win = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(seg) / seg)
+    starts = range(0, x.size - seg + 1, seg // 2)
+    pers = [np.abs(np.fft.fft((x[i : i + seg] - x[i : i + seg].mean()) * win)) ** 2
+            for i in starts]  # fmt: skip
+    return np.mean(pers, axis=0)[: seg // 2 + 1] / np.sum(win**2)
+
+
+def test_itcli_power_spectra_equal_an_independent_welch(
+    inproc: dict[str, Any], simubf: dict[str, Any]
+) -> None:
+    """spectra.png: Φu of the recorded u and Φε of each model's ε = y − ŷ (ŷ: the closed-loop
+    simulation of its identify JSON's A, B) equal a hand-written Welch (1e-10)."""
+    data, rst, _ = load_recording(SIMUBF_BAG)
+    lines = lines_by_gid(inproc["figures"]["spectra.png"])
+    w = lines["psd:u"].get_xdata()
+    assert w[0] == 0.0 and w[-1] == pytest.approx(np.pi)
+    assert_allclose(10 ** (lines["psd:u"].get_ydata() / 10), hand_welch(data.u), rtol=1e-10)
+    for alg in ALGORITHMS:
+        ref = simubf["refs"][alg]
+        eps = data.y - closed_loop_output(np.array(ref["A"]), np.array(ref["B"]), rst, data.r)
+        assert_allclose(10 ** (lines[f"psd:eps:{alg}"].get_ydata() / 10), hand_welch(eps),
+                        rtol=1e-9, err_msg=alg)  # fmt: skip
+
+
+def test_itcli_additive_error_and_sensitivity_equal_direct_sums(
+    inproc: dict[str, Any], simubf: dict[str, Any]
+) -> None:
+    """additive_error.png, per model: |p − p̂| and |Ŝyp| = |ÂS/P̂| summed term by term on
+    e^{-jωk} from the identify JSON and the true plant (1e-10); ΔM in the title is 1/max|Ŝyp|."""
+    fig = inproc["figures"]["additive_error.png"]
+    lines = lines_by_gid(fig)
+    truth = build("simubf").truth
+
+    def resp(num: Any, den: Any, w: np.ndarray) -> np.ndarray:
+        num, den = np.asarray(num, float), np.asarray(den, float)
+        e = lambda c: np.exp(-1j * np.outer(w, np.arange(c.size))) @ c  # noqa: E731
+        return np.asarray(e(num) / e(den))
+
+    titles = [ax.get_title() for ax in fig.axes]
+    for alg in ALGORITHMS:
+        ref = simubf["refs"][alg]
+        ctrl = RST.of(ref["controller"]["R"], ref["controller"]["S"], ref["controller"]["T"])
+        w = lines[f"additive:{alg}"].get_xdata()
+        assert w[0] > 0 and w[-1] == pytest.approx(np.pi)
+        err = np.abs(resp(truth.B, truth.A, w) - resp(ref["B"], ref["A"], w))
+        assert_allclose(10 ** (lines[f"additive:{alg}"].get_ydata() / 20), err, rtol=1e-10)
+        A_, B_ = np.array(ref["A"]), np.array(ref["B"])
+        syp = np.abs(resp(np.convolve(A_, ctrl.S), np.convolve(A_, ctrl.S)
+                          + np.convolve(B_, ctrl.R), w))  # fmt: skip
+        assert_allclose(10 ** (lines[f"syp:{alg}"].get_ydata() / 20), syp, rtol=1e-10)
+        assert any(f"ΔM = 1/max|Ŝyp| = {1 / syp.max():.3f}" in t for t in titles), alg
+        assert np.all(np.isfinite(lines[f"sigma:{alg}"].get_ydata()))
+
+
+def test_constant_input_and_zero_residual_are_notes_not_errors(tmp_path: Path) -> None:
+    """A recorded u that is constant (an input channel stuck: CLOE needs only r and y) gives a
+    zero input spectrum and a note on the page; an exact model's zero residual a note too."""
+    csv = tmp_path / "loop.csv"
+    ok(subprocess.run(cmd("simulate", "--scenario", "simubf", "--seed", "4", "--out", str(csv)),
+                      capture_output=True, text=True, timeout=120))  # fmt: skip
+    rows = csv.read_text().splitlines()
+    stuck = [rows[0]] + [",".join([*r.split(",")[:2], "0.25", r.split(",")[3]]) for r in rows[1:]]
+    csv.write_text("\n".join(stuck) + "\n")
+    out = tmp_path / "rep"
+    parser, _ = build_parser()
+    argv = ["report", str(csv), "--scenario", "simubf", "--algorithm", "cloe", "--out", str(out)]
+    rep = report_from_args(parser.parse_args(argv))
+    lines = lines_by_gid(rep["figures"]["spectra.png"])
+    assert np.all(np.isneginf(lines["psd:u"].get_ydata()))
+    note = f"plant input u is constant over the {len(rows) - 1} samples: zero power spectrum"
+    assert note in (out / "index.html").read_text(encoding="utf-8")
+    assert (out / "spectra.png").stat().st_size > 5000
+    win = report_data.WindowSignals(x=np.ones(50), u=np.ones(50), y=np.zeros(50))
+    run = SimpleNamespace(algorithm="cloe", validation=SimpleNamespace(yhat=np.zeros(50)))
+    spec = report_data.power_spectra([run], win, 1.0)  # type: ignore[list-item]
+    assert spec.notes == ("plant input u is constant over the 50 samples: zero power spectrum",
+                          "cloe residual ε is constant over the 50 samples: zero power "
+                          "spectrum")  # fmt: skip
 
 
 # -- failing validation, no known scenario, bad input ------------------------------------------

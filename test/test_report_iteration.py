@@ -37,7 +37,8 @@ A0, B0 = [1.0, -1.4, 0.6], [0.0, 1.3, 0.6]
 A1, B1 = [1.0, -1.49, 0.695], [0.0, 1.02, 0.49]
 RHO = 0.1
 BASE_FILES = {"index.html", "parameters.png", "signals.png", "uncorrelation.png", "poles.png",
-              "sensitivity.png", "step.png", "report.json"}  # fmt: skip
+              "sensitivity.png", "step.png", "spectra.png", "additive_error.png",
+              "report.json"}  # fmt: skip
 ITERATION_FILES = {"iteration.html", "iteration_poles.png", "iteration_differential.png",
                    "iteration_steps.png"}  # fmt: skip
 
