@@ -15,6 +15,7 @@ and additive error (000_fd42851cc57276d6.txt, "ITCLI").
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -353,8 +354,9 @@ def _db_mag(x: np.ndarray) -> np.ndarray:
 
 def _notes(ax: Axes, notes: tuple[str, ...] | list[str]) -> None:
     if notes:
-        ax.text(0.01, 0.02, "\n".join(notes), transform=ax.transAxes, fontsize="x-small",
-                va="bottom", ha="left", wrap=True,
+        text = "\n".join(textwrap.fill(n, 110) for n in notes)
+        ax.text(0.01, 0.02, text, transform=ax.transAxes, fontsize="x-small",
+                va="bottom", ha="left",
                 bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"})  # fmt: skip
 
 
@@ -425,9 +427,9 @@ def additive_error_figure(a: d.AdditiveErrors) -> Figure:
     axes[-1].set_xlim(0.0, math.pi)
     axes[-1].set_xlabel("ω [rad/sample] (π: Nyquist)")
     _hz_axis(axes[0], a.sample_time)
-    _notes(axes[-1], a.notes)
-    fig.suptitle("Additive error and output sensitivity: where |Syp| is large the model must be "
-                 "right", fontsize="medium")  # fmt: skip
+    title = "Additive error and output sensitivity: where |Syp| is large the model must be right"
+    notes = [textwrap.fill(n, 100) for n in a.notes]
+    fig.suptitle("\n".join([title, *notes]), fontsize="medium")
     return fig
 
 
