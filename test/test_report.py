@@ -421,6 +421,9 @@ def test_itcli_additive_error_and_sensitivity_equal_direct_sums(
                           + np.convolve(B_, ctrl.R), w))  # fmt: skip
         assert_allclose(10 ** (lines[f"syp:{alg}"].get_ydata() / 20), syp, rtol=1e-10)
         assert any(f"ΔM = 1/max|Ŝyp| = {1 / syp.max():.3f}" in t for t in titles), alg
+        freq = simubf["json"]["frequency"]
+        assert freq["modulus_margin_grid"][alg] == pytest.approx(1 / syp.max(), rel=1e-10)
+        assert freq["additive_error_max"][alg] == pytest.approx(err.max(), rel=1e-10)
         assert np.all(np.isfinite(lines[f"sigma:{alg}"].get_ydata()))
 
 

@@ -61,7 +61,7 @@ FILE_DESCRIPTIONS = {
     "overlaid (ITCLI's additive error; where |Syp| is high the model must be right)",
     "comparison.txt": "the algorithms on the same data as a text table (seed 001's table)",
     "report.json": "every number of the report: each algorithm's identify JSON, std. devs., "
-    "headline, files",
+    "headline, files, the spectra's settings and notes",
 }
 
 FIGURE_TITLES = {
@@ -367,6 +367,7 @@ def make_report(
         "true_theta": truth_theta,
         "results": [r.result for r in runs],
         "std": {r.algorithm: [float(x) for x in r.std] for r in runs},
+        "frequency": _frequency_summary(objs["spectra"], objs["additive_error"]),
     }
     if iteration_summary is not None:
         summary["iteration"] = iteration_summary
@@ -374,6 +375,29 @@ def make_report(
         json.dump(_json_safe(summary), fh, indent=2)
         fh.write("\n")
     return {**summary, "data": objs, "figures": figs}
+
+
+def _frequency_summary(spectra: Any, errors: Any) -> dict[str, Any]:
+    """report.json's ``frequency``: the Welch settings, the notes of the two ITCLI figures, and
+    per model the largest |p − p̂| (null without the truth) and ΔM = 1/max|Ŝyp| on the grid."""
+    from ..core.spectra import WELCH_WINDOW
+
+    spec = spectra.input
+    return {
+        "welch": {
+            "window": WELCH_WINDOW,
+            "segment": spec.segment,
+            "overlap": 0.5,
+            "segments": spec.segments,
+            "samples": spec.samples,
+        },
+        "notes": [*spectra.notes, *errors.notes],
+        "additive_error_max": {
+            alg: float(errors.error[alg].max()) if alg in errors.error else None
+            for alg in errors.syp
+        },
+        "modulus_margin_grid": dict(errors.modulus_margin),
+    }
 
 
 def _caption(name: str, objs: dict[str, Any]) -> str:
