@@ -451,6 +451,12 @@ def test_constant_input_and_zero_residual_are_notes_not_errors(tmp_path: Path) -
     assert spec.notes == ("plant input u is constant over the 50 samples: zero power spectrum",
                           "cloe residual ε is constant over the 50 samples: zero power "
                           "spectrum")  # fmt: skip
+    big = np.where(np.arange(50) % 2, 1e308, 1.0)  # y − ŷ overflows on every other sample
+    win = report_data.WindowSignals(x=np.ones(50), u=np.arange(50.0), y=big)
+    run = SimpleNamespace(algorithm="rls", validation=SimpleNamespace(yhat=-big))
+    spec = report_data.power_spectra([run], win, 1.0)  # type: ignore[list-item]
+    assert spec.notes == ("rls: 25 samples without a finite y, excitation or ŷ: ε = 0",)
+    assert np.all(np.isfinite(spec.residuals["rls"].density))
 
 
 # -- failing validation, no known scenario, bad input ------------------------------------------

@@ -666,12 +666,13 @@ def format_comparison(table: ComparisonTable) -> str:
 
 def residual(y: ArrayLike, x: ArrayLike, yhat: ArrayLike) -> tuple[FloatArray, int]:
     """The validation's closed-loop output error ``ε = y − ŷ`` (:func:`~clid_ros.core.validation
-    .validate`), 0 where ``y`` or the excitation ``x`` is not finite, as there; and how many
-    such samples."""
+    .validate`), 0 where ``y`` or the excitation ``x`` is not finite, as there (and where ŷ or
+    the difference is not: a diverging model's simulation); and how many such samples."""
     yy, xx, yh = (np.asarray(v, dtype=float) for v in (y, x, yhat))
-    ok = np.isfinite(yy) & np.isfinite(xx) & np.isfinite(yh)
-    with np.errstate(invalid="ignore"):
-        eps = np.where(ok, yy - yh, 0.0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        diff = yy - yh
+    ok = np.isfinite(yy) & np.isfinite(xx) & np.isfinite(diff)
+    eps = np.where(ok, diff, 0.0)
     return np.asarray(eps, dtype=float), int(np.sum(~ok))
 
 
@@ -710,7 +711,7 @@ def power_spectra(
         eps, bad = residual(window.y[-n:] if n else window.y[:0], window.x[-n:] if n else
                             window.x[:0], yhat[yhat.size - n :])  # fmt: skip
         if bad:
-            notes.append(f"{r.algorithm}: {bad} samples without a finite y or excitation: ε = 0")
+            notes.append(f"{r.algorithm}: {bad} samples without a finite y, excitation or ŷ: ε = 0")
         spec = power_spectrum(eps, name=f"{r.algorithm} residual ε")
         if spec.note:
             notes.append(spec.note)
