@@ -366,7 +366,7 @@ RESIDUAL_COLOURS = ("C3", "C0", "C2", "C4", "C1", "C6", "C8", "C9")
 def spectra_figure(p: d.PowerSpectra) -> Figure:
     """ITCLI's "Power Spectrum" panel (000_fd42851cc57276d6.txt, "ITCLI"): Φu of the plant input
     and Φε of each model's residual, 10 log10 Φ [dB], ω from 0 to π (Nyquist)."""
-    fig = _new(8.0, 4.8)
+    fig = _new(8.0, 5.4)
     ax = fig.add_subplot()
     spectra = [("u", "plant input u", p.input, "k", 1.6)]
     spectra += [(f"eps:{alg}", f"residual ε = y − ŷ, {d.method_label(alg)}", s,
@@ -388,7 +388,7 @@ def spectra_figure(p: d.PowerSpectra) -> Figure:
     _hz_axis(ax, p.sample_time)
     ax.grid(True, alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper right", fontsize="x-small")
+        fig.legend(loc="outside lower center", ncol=2, fontsize="small")
     _notes(ax, p.notes)
     return fig
 
