@@ -40,7 +40,7 @@ BASE_FILES = {"index.html", "parameters.png", "signals.png", "uncorrelation.png"
               "sensitivity.png", "step.png", "spectra.png", "additive_error.png",
               "report.json"}  # fmt: skip
 ITERATION_FILES = {"iteration.html", "iteration_poles.png", "iteration_differential.png",
-                   "iteration_steps.png"}  # fmt: skip
+                   "iteration_steps.png", "iteration_additive_error.png"}  # fmt: skip
 
 
 def entry(index: int, d: Any, model: tuple[list[float], list[float]], identified: Any,
@@ -289,6 +289,38 @@ def test_figures_plot_the_data(record: dict[str, Any]) -> None:
     ax = it.differential_figure(it.iteration_report(pid, None, 1.0)).axes[0]
     lo, hi = ax.get_xlim()
     assert lo > hi
+
+
+def test_additive_error_per_iteration_equals_direct_sums(record: dict[str, Any]) -> None:
+    """Each iteration's |p − p̂| (its identified model against the truth) and |Ŝyp| = |ÂS/P̂|
+    under its controller, summed term by term on e^{-jωk} (1e-10); no model or no truth: no
+    curve, and the panel says why."""
+
+    def resp(num: Any, den: Any, w: np.ndarray) -> np.ndarray:
+        num, den = np.asarray(num, float), np.asarray(den, float)
+        e = lambda c: np.exp(-1j * np.outer(w, np.arange(c.size))) @ c  # noqa: E731
+        return np.asarray(e(num) / e(den))
+
+    rep = it.iteration_report(record, (A_TRUE, B_TRUE), 1.0)
+    fig = it.additive_figure(rep)
+    lines = lines_by_gid(fig)
+    e0 = record["iterations"][0]
+    A_, B_ = e0["model"]["A"], e0["model"]["B"]
+    R, S = e0["controller"]["R"], e0["controller"]["S"]
+    w = lines["additive:0"].get_xdata()
+    assert w[0] > 0 and w[-1] == pytest.approx(np.pi)
+    err = np.abs(resp(B_TRUE, A_TRUE, w) - resp(B_, A_, w))
+    assert_allclose(10 ** (lines["additive:0"].get_ydata() / 20), err, rtol=1e-10)
+    P = np.convolve(A_, S) + np.convolve(B_, R)
+    syp = np.abs(resp(np.convolve(A_, S), P, w))
+    assert_allclose(10 ** (lines["syp_model:0"].get_ydata() / 20), syp, rtol=1e-10)
+    assert "syp_true:1" in lines and "additive:1" not in lines  # iteration 1: no model yet
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert "|p − p̂|: no model identified yet" in texts
+    no_truth = it.additive_figure(it.iteration_report(record, None, 1.0))
+    assert not any(g.startswith("additive:") for g in lines_by_gid(no_truth))
+    assert "|p − p̂|: true plant unknown" in [t.get_text() for ax in no_truth.axes
+                                              for t in ax.texts]  # fmt: skip
 
 
 def test_many_iterations_panels_are_capped(record: dict[str, Any]) -> None:

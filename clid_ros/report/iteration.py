@@ -28,6 +28,9 @@ Per iteration (closed loop ``P = A S + B R``, r → y transfer ``B T / P``; 001_
   largest, over the two dominant designed poles, of the distance to the nearest achieved pole;
 * closed-loop step responses ``B T / P`` designed (design model) and achieved (true plant or
   identified model), :func:`clid_ros.core.poly.step_response`.
+* ITCLI's additive error (000_fd42851cc57276d6.txt, "ITCLI"): ``|p − p̂|`` of the model identified
+  under the controller against the true plant (scenario known), with ``|Ŝyp|`` of that model and
+  ``|Syp|`` of the true plant under that controller (:mod:`clid_ros.core.spectra`).
 
 Data (this module's dataclasses, pure numpy) are apart from the figures (:func:`poles_figure`,
 :func:`differential_figure`, :func:`steps_figure`, matplotlib objects as in
@@ -81,11 +84,14 @@ FILE_DESCRIPTIONS = {
     "(seed 002)",
     "iteration_steps.png": "closed-loop step responses r → y per iteration: designed (design "
     "model) vs achieved",
+    "iteration_additive_error.png": "per iteration: additive error |p − p̂| of the model "
+    "identified under it (scenario known) with |Ŝyp| and the true |Syp| under it",
 }
 FIGURE_TITLES = {
     "iteration_poles.png": "Designed vs achieved closed-loop poles",
     "iteration_differential.png": "Performance differential vs authority",
     "iteration_steps.png": "Closed-loop step responses, designed vs achieved",
+    "iteration_additive_error.png": "Additive error and sensitivity function per iteration",
 }
 
 
@@ -240,6 +246,22 @@ class IterationStep:
 
 
 @dataclass(frozen=True)
+class IterationAdditive:
+    """One iteration's ITCLI "Additive Error" panel (000_fd42851cc57276d6.txt, "ITCLI"): the
+    model identified under its controller against the true plant, ``|p − p̂|(ω)``
+    (:func:`clid_ros.core.spectra.additive_error`), with ``|Ŝyp|`` of that model under that
+    controller and ``|Syp|`` of the true plant under it; None where the record or the scenario
+    does not give it. ``w`` in rad/sample, 0 < ω ≤ π."""
+
+    index: int
+    authority: float | None
+    w: FloatArray
+    error: FloatArray | None  # truth and model known
+    syp_model: FloatArray | None  # model known
+    syp_true: FloatArray | None  # truth known
+
+
+@dataclass(frozen=True)
 class CandidateSet:
     """The candidates an iteration's entry lists: authority, predicted relative differential
     (NaN for a refused design), accepted."""
@@ -309,6 +331,7 @@ class IterationReport:
     differential: DifferentialCurves
     rows: tuple[IterationRow, ...]
     unreadable: int = 0
+    additive: tuple[IterationAdditive, ...] = ()
 
 
 def _cost(perf: Any, rho: float | None) -> float | None:
@@ -448,6 +471,7 @@ def iteration_report(
             j_predicted=_cost(pred, rho), j_measured=_cost(meas, rho),
             differential=_float(e.get("performance_differential")),
             relative_differential=rel, reason=str(e.get("reason") or "")))  # fmt: skip
+    additive = tuple(_additive(e, rst, true_plant) for e, rst in zip(its, rsts, strict=True))
     cands = tuple(c for c in (_candidate_set(e) for e in its) if c is not None)
     curves = DifferentialCurves(
         method=method, meaning=str(auth.get("meaning") or "authority"),
@@ -463,7 +487,22 @@ def iteration_report(
         method=method, meaning=curves.meaning, authority_from=_float(auth.get("from")),
         authority_to=_float(auth.get("to")), threshold=curves.threshold, rho=rho,
         achieved_on=on, poles=tuple(poles), steps=tuple(steps), differential=curves,
-        rows=tuple(rows), unreadable=unreadable)  # fmt: skip
+        rows=tuple(rows), unreadable=unreadable, additive=additive)  # fmt: skip
+
+
+def _additive(entry: Mapping[str, Any], rst: RST,
+              truth: tuple[FloatArray, FloatArray] | None) -> IterationAdditive:  # fmt: skip
+    from ..core.spectra import additive_error, output_sensitivity
+    from .data import frequency_grid
+
+    w = 2.0 * math.pi * frequency_grid()
+    model = entry_plant(entry, "model")
+    with np.errstate(all="ignore"):
+        error = None if model is None or truth is None else additive_error(*truth, *model, w)
+        syp_model = None if model is None else output_sensitivity(*model, rst, w)
+        syp_true = None if truth is None else output_sensitivity(*truth, rst, w)
+    return IterationAdditive(index=int(entry["index"]), authority=_float(entry.get("authority")),
+                             w=w, error=error, syp_model=syp_model, syp_true=syp_true)  # fmt: skip
 
 
 def row_dict(row: IterationRow) -> dict[str, Any]:
@@ -633,10 +672,52 @@ def steps_figure(rep: IterationReport) -> Figure:
     return fig
 
 
+def _db20(x: ArrayLike) -> FloatArray:
+    with np.errstate(divide="ignore"):
+        return np.asarray(20.0 * np.log10(np.asarray(x, dtype=float)), dtype=float)
+
+
+def additive_figure(rep: IterationReport) -> Figure:
+    """One panel per iteration, ITCLI's "Additive Error" (000_fd42851cc57276d6.txt, "ITCLI"):
+    |p − p̂| of the model identified under that controller (left axis, dB) and |Ŝyp| of that
+    model, |Syp| of the true plant, under it (right axis, dB)."""
+    items = panel_items(rep.additive)
+    fig = _figure_for(len(items), 3.0)
+    for ax, a in zip(_grid(fig, len(items)), items, strict=True):
+        twin = ax.twinx()
+        if a.error is not None:
+            ax.plot(a.w, _db20(a.error), color="C3", lw=1.3, gid=f"additive:{a.index}",
+                    label="|p − p̂|")  # fmt: skip
+        if a.syp_model is not None:
+            twin.plot(a.w, _db20(a.syp_model), color="k", lw=1.1, gid=f"syp_model:{a.index}",
+                      label="|Ŝyp| (model, right)")  # fmt: skip
+        if a.syp_true is not None:
+            twin.plot(a.w, _db20(a.syp_true), color="0.5", ls="--", lw=0.9,
+                      gid=f"syp_true:{a.index}", label="|Syp| (true plant, right)")  # fmt: skip
+        if a.error is None:
+            why = "no model identified yet" if a.syp_model is None else "true plant unknown"
+            ax.text(0.5, 0.5, f"|p − p̂|: {why}", transform=ax.transAxes, ha="center",
+                    fontsize="x-small", color="0.3")  # fmt: skip
+        ax.set_xlim(0.0, math.pi)
+        ax.set_title(f"C{a.index}: authority {_auth(a.authority)}", fontsize="small")
+        ax.set_xlabel("ω [rad/sample]", fontsize="small")
+        ax.set_ylabel("|p − p̂| [dB]", fontsize="small")
+        twin.set_ylabel("|Syp| [dB]", fontsize="small")
+        ax.grid(True, alpha=0.3)
+        h1, l1 = ax.get_legend_handles_labels()
+        h2, l2 = twin.get_legend_handles_labels()
+        if h1 or h2:
+            ax.legend(h1 + h2, l1 + l2, loc="lower right", fontsize="xx-small")
+    fig.suptitle("Additive error of the model identified under each controller, with its "
+                 "output sensitivity", fontsize="medium")  # fmt: skip
+    return fig
+
+
 FIGURES = {
     "iteration_poles.png": poles_figure,
     "iteration_differential.png": differential_figure,
     "iteration_steps.png": steps_figure,
+    "iteration_additive_error.png": additive_figure,
 }
 
 
@@ -660,6 +741,10 @@ def captions(rep: IterationReport) -> dict[str, str]:
         "iteration (Whorton & Calise, seed 002, figures 2, 4, 7, 8).",
         "iteration_steps.png": f"r → y step response B T / P: dashed designed on the design "
         f"model, solid achieved on {on}.{shown}",
+        "iteration_additive_error.png": "ITCLI's additive error (seed 000) per iteration: "
+        "|p − p̂| of the model identified under that controller against the true plant (only "
+        "when the scenario is known), with |Ŝyp| = |ÂS/P̂| of that model and |Syp| of the true "
+        f"plant under that controller: where |Syp| is high the model must be right.{shown}",
     }
 
 
@@ -772,4 +857,4 @@ def index_section(rep: IterationReport, page: str = "iteration.html") -> str:
             f"record: {len(rep.rows)} iteration(s), state {escape(rep.state or 'unknown')}"
             f"{dist}. See <a href=\"{escape(page)}\">the iteration page</a> (designed vs "
             "achieved poles, performance differential vs authority, closed-loop step "
-            "responses).</p>")  # fmt: skip
+            "responses, additive error per iteration).</p>")  # fmt: skip
