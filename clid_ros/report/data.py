@@ -707,9 +707,9 @@ def power_spectra(
     residuals = {}
     for r in runs:
         yhat = np.asarray(r.validation.yhat, dtype=float)
-        n = min(yhat.size, window.y.size)
-        eps, bad = residual(window.y[-n:] if n else window.y[:0], window.x[-n:] if n else
-                            window.x[:0], yhat[yhat.size - n :])  # fmt: skip
+        n = min(yhat.size, window.y.size)  # the last n samples of both
+        tail = slice(window.y.size - n, None)
+        eps, bad = residual(window.y[tail], window.x[tail], yhat[yhat.size - n :])
         if bad:
             notes.append(f"{r.algorithm}: {bad} samples without a finite y, excitation or ŷ: ε = 0")
         spec = power_spectrum(eps, name=f"{r.algorithm} residual ε")
