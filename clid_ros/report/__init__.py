@@ -189,13 +189,16 @@ def _summary(
 ) -> list[str]:
     from html import escape
 
+    from ..core.estimators import NOISE_MODEL
     from ..core.late import late_answer_warning
     from .data import method_label
 
     p = runs[0]
     res = p.result
     c = p.config
-    orders = f"na={c.na} nb={c.nb} d={c.d}" + (f" nc={c.nc_eff}" if c.algorithm == "xcloe" else "")
+    orders = f"na={c.na} nb={c.nb} d={c.d}" + (
+        f" nc={c.nc_eff}" if c.algorithm in NOISE_MODEL else ""
+    )
     scen = f"scenario {settings.scenario}" if settings.scenario else "no known scenario"
     lines = [
         f"{escape(method_label(c.algorithm))} (<code>{c.algorithm}</code>) on "

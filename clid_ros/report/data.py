@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..core.closedloop import LoopData
-from ..core.estimators import Estimator, EstimatorConfig, PlantModel, Trajectory
+from ..core.estimators import ALGORITHM_TITLES, Estimator, EstimatorConfig, PlantModel, Trajectory
 from ..core.online import Events
 from ..core.plants import step_response
 from ..core.poly import RST, char_poly, roots, sensitivities
@@ -64,13 +64,7 @@ ComplexArray = NDArray[np.complex128]
 SENSITIVITY_NAMES = ("Syp", "Syr", "Sup", "Syv", "Hyr")
 
 #: labels of the seed 001 table ("File SIMUBF – comparison of identified models")
-METHOD_LABELS = {
-    "afcloe": "AF-CLOE",
-    "cloe": "CLOE",
-    "fcloe": "F-CLOE",
-    "xcloe": "X-CLOE",
-    "rls": "OL type identification (RLS)",
-}
+METHOD_LABELS = ALGORITHM_TITLES  # the estimators' own titles: one table of names
 
 #: the tests of :func:`clid_ros.core.validation.validate`, in the order of the README's table
 TEST_ORDER = ("uncorrelation", "uncorrelation_practical", "pole_closeness", "nu_gap", "fit")
