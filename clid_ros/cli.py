@@ -299,6 +299,12 @@ def warn_if_incomplete(
               "recovered samples", file=sys.stderr)  # fmt: skip
 
 
+def _direct_methods() -> tuple[str, ...]:
+    from .core.direct import IDENTIFY_METHODS
+
+    return IDENTIFY_METHODS
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from .core.identification import (
         DivergedError,
@@ -309,6 +315,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     )
 
     src, rst, injection, defaults = prepare_input(args)
+    if args.integrator and (args.sweep or args.algorithm in _direct_methods()):
+        raise CliError(f"--integrator is for the recursive methods (cloe, fcloe, afcloe, xcloe, "
+                       f"rls), not {'--sweep' if args.sweep else args.algorithm}")  # fmt: skip
     if args.sweep and args.samples:
         raise CliError("--samples is not for --sweep (it identifies every sample of the law)")
     if args.sweep:
@@ -327,7 +336,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
                           two_pass=args.two_pass, history=args.history,
                           max_gap=args.max_gap_samples,
                           operating_point="none" if args.operating_point == "auto"
-                          else args.operating_point)  # fmt: skip
+                          else args.operating_point,
+                          integrator=bool(args.integrator))  # fmt: skip
     try:
         _, _, res = run_identification(src, req)
     except DivergedError as exc:

@@ -125,6 +125,8 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         # the estimator takes y from the controller's answer (one subscription less per sample;
         # the recorder still records the plant's own clid/y)
         y_source="controller",
+        # the scenario's plant has an integrator (or --integrator)
+        integrator=bool(getattr(args, "integrator", None) or setup.spec.get("integrator", False)),
     )  # fmt: skip
     nodes: dict[str, object] = {
         # let discovery settle before the first real-time sample: a reader still being matched
@@ -172,7 +174,7 @@ def make_plan(args: argparse.Namespace, *, recorder: bool = False) -> LaunchPlan
         est_names.append("validate_in_background")
     est_names += [n for n, v in (("trace_target", est.trace_target), ("trace_max", est.trace_max),
                                  ("filter_after", est.filter_after >= 0)) if v]  # fmt: skip
-    est_names += ["y_source", "wait_for_subscribers"]
+    est_names += ["y_source", "wait_for_subscribers"] + (["integrator"] if est.integrator else [])
     if est.history != st.EstimatorSettings.history:
         est_names.append("history")
     plan.nodes["estimator"] = node_params(nodes["estimator"], est_names)

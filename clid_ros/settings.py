@@ -622,6 +622,14 @@ class EstimatorSettings:
         help="first: identify on deviations from the first sample's y and u (a loop running at "
         "an operating point; exact for a controller with integral action); none (the default "
         "of auto offline): the values as recorded")  # fmt: skip
+    integrator: bool = setting(
+        "integrator", "bool", False,
+        "the plant has an integrator: identify A, B without it on the output variations "
+        "dy = y(t) - y(t-1) under S(1-q^-1), T(1-q^-1), report A with it (seed 001 appendix; "
+        "true for scenario integrator)", flag="--integrator", commands=("identify", "launch"),
+        help="the plant has an integrator: identify A and B without it on the output "
+        "variations (the controller modified accordingly); A is reported with it, "
+        "A_without_integrator without (default: the scenario's, off)")  # fmt: skip
     signal_reliability: str = setting(
         "signal_reliability", "str", "best_effort",
         "QoS reliability of the subscriptions to signal specs other than the defaults: "
@@ -901,7 +909,8 @@ def scenario_settings(name: str) -> dict[str, object]:
         "controller": ControllerSettings(**loop, **ctrl),
         "excitation": ExcitationSettings(**loop, **ex),
         "estimator": EstimatorSettings(scenario=name, na=m["na"], nb=m["nb"], d=m["d"],
-                                       nc=m.get("nc", -1), samples=setup.samples),
+                                       nc=m.get("nc", -1), samples=setup.samples,
+                                       integrator=bool(spec.get("integrator", False))),
     }  # fmt: skip
     nodes = with_wait_counts(nodes)
     for obj in nodes.values():
@@ -979,6 +988,9 @@ def add_flags(p: argparse.ArgumentParser, cls: type, command: str,
         if s.flag is None or command not in s.commands or s.name in skipped:
             continue
         kw: dict[str, Any] = {"dest": s.dest, "help": s.help or s.description}
+        if s.type == "bool":  # a switch: given = true, not given = None (the default)
+            p.add_argument(s.flag, action="store_const", const=True, default=None, **kw)
+            continue
         kw["type"] = {"int": int, "float": float, "str": str}[s.type]
         kw["default"] = None if s.unset is not None else s.default
         if s.choices is not None:

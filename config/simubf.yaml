@@ -83,6 +83,7 @@ estimator:
     stale_periods: 3
     phase_lock: 20
     operating_point: auto
+    integrator: false
     signal_reliability: best_effort
     sample_time: 0.0
     samples: 1024

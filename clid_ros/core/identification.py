@@ -19,6 +19,7 @@ from .alignment import DEFAULT_MAX_GAP
 from .closedloop import LoopData
 from .errors import DataError
 from .estimators import Estimator, EstimatorConfig, with_first_pass_filter
+from .integrator import Integrator
 from .late import late_answer_warning
 from .online import DEFAULT_HISTORY, Events, OnlineIdentifier, OnlineSettings
 from .persistence import excitation_order
@@ -35,6 +36,7 @@ class IdentifyRequest:
     history: int = DEFAULT_HISTORY  # samples kept for the validation (the last ones)
     max_gap: int = DEFAULT_MAX_GAP  # a longer gap restarts the time base
     operating_point: str = "none"  # or "first": deviations (online.OperatingPoint)
+    integrator: bool = False  # the plant has an integrator (clid_ros.core.integrator)
 
 
 class DivergedError(DataError):
@@ -112,8 +114,10 @@ def result_dict(
     *,
     injection: str,
     extra: dict[str, Any] | None = None,
+    integrator: Integrator | None = None,
 ) -> dict[str, Any]:
-    """The result JSON: ``algorithm, na, nb, d, A, B, [C], samples, validation, …``."""
+    """The result JSON: ``algorithm, na, nb, d, A, B, [C], samples, validation, …``; with
+    ``integrator``, ``A`` with the integrator (:meth:`Integrator.report`)."""
     c = est.config
     m = est.model()
     out: dict[str, Any] = {
@@ -157,6 +161,8 @@ def result_dict(
         v["fit_percent"] = _clean(v["fit_percent"])
         out["validation"] = v
         out["passed"] = val.passed
+    if integrator is not None:
+        integrator.report(out)
     if extra:
         out.update(extra)
     return out
@@ -190,7 +196,7 @@ def run_identification(
             config=config, controller=req.controller, injection=req.injection,
             sample_time=source.sample_time, kinds=source.kinds, history=history,
             thresholds=thresholds, record_theta=record, max_gap=req.max_gap,
-            operating_point=req.operating_point,
+            operating_point=req.operating_point, integrator=req.integrator,
         )  # fmt: skip
         ident = OnlineIdentifier(settings, ev)
         source.feed(ident)
@@ -221,7 +227,7 @@ def run_identification(
             f"{ident.aligner.counters.gap_samples} missing)"
         )
     val = ident.validate_final()
-    res = result_dict(est, val, injection=req.injection)
+    res = result_dict(est, val, injection=req.injection, integrator=ident.integrator)
     res["two_pass"] = bool(req.two_pass and req.config.algorithm == "fcloe")
     res["excitation"] = excitation_check(ident)
     res["late_answers"] = ident.late.as_dict()
@@ -241,7 +247,10 @@ def format_table(res: dict[str, Any]) -> str:
         f"algorithm {res['algorithm']}  na={res['na']} nb={res['nb']} d={res['d']}"
         f"  samples={res['samples']}  injection={res['injection']}"
     )
-    lines.append("  A = [" + ", ".join(f"{x:.6g}" for x in res["A"]) + "]")
+    lines.append("  A = [" + ", ".join(f"{x:.6g}" for x in res["A"]) + "]"
+                 + ("  (with the integrator; identified without it: ["
+                    + ", ".join(f"{x:.6g}" for x in res["A_without_integrator"]) + "])"
+                    if res.get("integrator") else ""))  # fmt: skip
     lines.append("  B = [" + ", ".join(f"{x:.6g}" for x in res["B"]) + "]")
     if res.get("C") is not None:
         lines.append("  C = [" + ", ".join(f"{x:.6g}" for x in res["C"]) + "]")

@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import integrator as integ
 from .alignment import (
     CHANNELS,
     DEFAULT_MAX_GAP,
@@ -163,8 +164,13 @@ class OnlineSettings:
     #: of one controller law); the others are dropped before the alignment and counted
     #: (``outside_window``). Unbounded by default: every message.
     window: StampWindow = UNBOUNDED
+    #: the plant has an integrator: identify ``A``, ``B`` without it on ``Δy`` under
+    #: ``S (1 − q⁻¹)``, ``T (1 − q⁻¹)`` (:mod:`clid_ros.core.integrator`)
+    integrator: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.integrator, bool):
+            raise ParameterError(f"integrator must be true or false, got {self.integrator!r}")
         if self.operating_point not in OPERATING_POINTS:
             raise ParameterError(f"operating_point must be one of {', '.join(OPERATING_POINTS)}, "
                                  f"got {self.operating_point!r}")  # fmt: skip
@@ -337,7 +343,10 @@ class OnlineIdentifier:
     def __init__(self, settings: OnlineSettings, events: Events | None = None) -> None:
         self.settings = settings
         self.events = events if events is not None else Events()
-        self.estimator = Estimator(settings.config, settings.controller)
+        #: the integrator transform (None: the plant as it is)
+        self.integrator = integ.make(settings.controller, settings.integrator)
+        self.estimator = Estimator(settings.config, settings.controller if self.integrator is None
+                                   else self.integrator.predictor)  # fmt: skip
         self.aligner = SampleAligner(settings.kinds, round(settings.sample_time * 1e9),
                                      max_gap=settings.max_gap,
                                      sources=settings.sources)  # fmt: skip
@@ -381,6 +390,8 @@ class OnlineIdentifier:
         self._report_rejections("reset", None)
         self.estimator.reset()
         self.history.clear()
+        if self.integrator is not None:
+            self.integrator.reset()
         if self.operating_point is not None:
             self.operating_point.values = None
         self.excitation = None
@@ -410,12 +421,16 @@ class OnlineIdentifier:
         """The current model and a copy of the history, ready to validate."""
         cfg = self.settings.config
         m = self.estimator.model()
+        A, B, ctrl, na = m.A, m.B, self.estimator.controller, cfg.na
+        if self.integrator is not None:  # the loop with the integrator, on the measured y
+            A, B, ctrl = self.integrator.full_model(A, B)
+            na += 1
         y, r, u, ua = self.history.snapshot()
         du = input_deviation(u, ua)
         return ValidationRequest(
             stamp_ns=self.last_stamp if stamp_ns is None else stamp_ns,
-            samples=self.samples, A=m.A, B=m.B, controller=self.estimator.controller, y=y, r=r,
-            orders={"na": cfg.na, "nb": cfg.nb, "d": cfg.d}, thresholds=self.settings.thresholds,
+            samples=self.samples, A=A, B=B, controller=ctrl, y=y, r=r,
+            orders={"na": na, "nb": cfg.nb, "d": cfg.d}, thresholds=self.settings.thresholds,
             du=du if du.any() else None,
         )  # fmt: skip
 
@@ -499,12 +514,17 @@ class OnlineIdentifier:
             if op.values is not None:
                 y0, u0, r0 = op.values
                 y, u, r, ua = y - y0, u - u0, r - r0, ua - u0
+        y_est = y  # what the estimator identifies: y, or Δy with the integrator
+        if self.integrator is not None:
+            if missing:
+                self.integrator.previous = math.nan  # the gap's y
+            y_est, y0 = self.integrator.variation(y), 0.0
         try:
             if missing:  # the missing instants, as one block
                 gap = np.full(missing, math.nan)
                 est.run(gap, gap, gap, gap, record=False)
                 self.history.extend(gap, gap, gap, gap)
-            yhat = est.update(y, r, u, ua) + y0
+            yhat = est.update(y_est, r, u, ua) + y0
         except ARITHMETIC_FAILURES as exc:
             self._arithmetic_failed(stamp, exc)
             return
@@ -633,6 +653,9 @@ class OnlineIdentifier:
                     col[start:] -= off
                 y_back = np.zeros(y.size)
                 y_back[start:] = y0
+        y_est = y  # what the estimator identifies: y, or Δy with the integrator
+        if self.integrator is not None:
+            y_est, y_back = self.integrator.variations(y), 0.0
         miss = block.missing
         n_after = est.samples + pos + 1  # samples fed after each real sample
         end = n_in - 1
@@ -650,7 +673,8 @@ class OnlineIdentifier:
             lo = int(pos[first] - miss[first])
             hi = int(pos[last]) + 1
             try:
-                traj = est.run(y[lo:hi], r[lo:hi], u[lo:hi], ua[lo:hi], record=s.record_theta)
+                traj = est.run(y_est[lo:hi], r[lo:hi], u[lo:hi], ua[lo:hi],
+                               record=s.record_theta)  # fmt: skip
             except ARITHMETIC_FAILURES as exc:
                 self._arithmetic_failed(int(block.stamps[first]), exc)
                 return

@@ -19,6 +19,15 @@ scenario-specific code path anywhere else.
 * ``itcli5`` — Rivera, 000_fd42851cc57276d6.txt "ITCLI": ``1/(s+1)^5`` under an IMC-tuned PID (FOPDT
   by Skogestad's half rule: k = 1, τ = 1.5, θ = 3.5; λ = θ), ``y = p(q)(u + n1) + n2`` with white
   input and output disturbances; T = 1 (our choice), PRBS from Rivera's rule with τ_dom = 5.
+* ``integrator`` — a plant with an integrator (Landau, 001_d05c7d16d2c69aac.txt, "Appendix":
+  closed-loop identification of systems with integrators): a DC-motor-like position loop
+  ``1/(s (0.5 s + 1))`` sampled at T = 0.1 s (ZOH: ``A = (1 − q⁻¹)(1 − 0.81873q⁻¹)``,
+  ``B = 0.0093654q⁻¹ + 0.0087615q⁻²``) under an RST placed by ``design_rst`` on the known plant
+  (ω0 = 3 rad/s, ζ = 0.9, no integrator in S: the plant has one; closed-loop poles
+  0.7569 ± 0.0995j and 0, |z| = 0.763, modulus margin 0.81), PRBS ±1 at the setpoint (8 registers,
+  divider 2), white measurement noise σ = 0.005 (our choice); ``"integrator": true``: identified
+  without the integrator (``na = 1``, ``nb = 2``, ``d = 0``) on the output variations
+  (:mod:`clid_ros.core.integrator`), the estimator's ``integrator`` default.
 """
 
 from __future__ import annotations
@@ -124,6 +133,30 @@ SCENARIOS: dict[str, dict[str, Any]] = {
         },
         "model": {"na": 3, "nb": 3, "d": 0, "nc": 3},
         "injections": {"actuator": {"excitation": {"amplitude": 0.5}}},
+    },
+    "integrator": {
+        "description": "DC-motor-like position loop 1/(s(0.5s+1)), T=0.1, RST (seed 001 appendix)",
+        "sample_time": 0.1,
+        "samples": 2048,
+        "injection": "setpoint",
+        "setpoint": 0.0,
+        "integrator": True,
+        "plant": {
+            "type": "continuous",
+            "num": [1.0],
+            "den": [0.5, 1.0, 0.0],
+            "dead_time": 0.0,
+            "sigma": 0.005,
+        },
+        "controller": {
+            "kind": "rst",
+            "R": [17.23029512683032, -13.422453301735041],
+            "S": [1.0, 0.14363876096660422],
+            "T": [3.8078418250952857],
+        },
+        "excitation": {"kind": "prbs", "registers": 8, "divider": 2, "amplitude": 1.0},
+        "model": {"na": 1, "nb": 2, "d": 0, "nc": 1},
+        "injections": {"actuator": {"excitation": {"amplitude": 5.0}}},
     },
 }
 

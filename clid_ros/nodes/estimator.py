@@ -658,6 +658,7 @@ class EstimatorNode(Node):
                 validate_every=self.settings.validate_every, history=self.settings.history,
                 max_gap=self.settings.max_gap_samples, sources=sources,
                 operating_point=self._operating_point(), window=StampWindow(stamp),
+                integrator=self.settings.integrator,
             )  # fmt: skip
             ident = OnlineIdentifier(settings, events)
         except ClidError as exc:
@@ -878,7 +879,8 @@ class EstimatorNode(Node):
         if ident.operating_point is not None:
             extra["operating_point"] = ident.operating_point.as_dict()
         return result_dict(ident.estimator, ident.last_validation,
-                           injection=self.injection or "setpoint", extra=extra)  # fmt: skip
+                           injection=self.injection or "setpoint", extra=extra,
+                           integrator=ident.integrator)  # fmt: skip
 
     def finish(self, run: LawRun) -> None:
         """``samples`` samples done: the final validation (here, not in the worker), the result."""
