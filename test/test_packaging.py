@@ -59,7 +59,7 @@ def test_install_tree_layout(colcon_install: Path) -> None:
     marker = colcon_install / "share" / "ament_index" / "resource_index" / "packages" / "clid_ros"
     assert marker.is_file()
     assert (colcon_install / "share" / "clid_ros" / "package.xml").is_file()
-    for name in ("simubf", "fopdt_mpc", "itcli5"):
+    for name in ("simubf", "fopdt_mpc", "itcli5", "integrator"):
         assert (colcon_install / "share" / "clid_ros" / "config" / f"{name}.yaml").is_file()
     for name in ("joint_loop", "base_loop"):
         assert (colcon_install / "share" / "clid_ros" / "examples" / f"{name}.yaml").is_file()
