@@ -164,7 +164,7 @@ NOISY_TOLERANCE = {
     "cloe": (3e-3, 1.5e-4, 1.5e-4),  # measured 1.1e-3, 4.4e-5, 4.4e-5
     "fcloe": (3e-3, 1.5e-4, 1.5e-4),  # 6.6e-4, 5.8e-5, 5.3e-5
     "afcloe": (3e-3, 1.5e-4, 1.5e-4),  # 6.4e-4, 4.6e-5, 4.9e-5
-    # white noise on y is C = A(1 - q^-1) after differencing, out of X-CLOE's reach: 4x worse
+    # white noise on y is C = A(1 - q^-1) after differencing, out of X-CLOE's reach: 3-5x worse
     "xcloe": (1.5e-2, 4e-4, 4e-4),  # 5.6e-3, 1.3e-4, 1.1e-4
 }
 
