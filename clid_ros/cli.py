@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 from .core.description import MAX_COEFFICIENTS
 from .core.errors import ClidError, ParameterError
-from .core.estimators import EstimatorConfig
+from .core.estimators import ALGORITHMS, EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
@@ -334,6 +334,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
         run_identification,
     )
 
+    if args.integrator and (args.sweep or args.algorithm in IDENTIFY_METHODS):
+        raise CliError(f"--integrator is for the recursive methods ({', '.join(ALGORITHMS)}), "
+                       f"not {'--sweep' if args.sweep else args.algorithm}")  # fmt: skip
     src, rst, injection, defaults = prepare_input(
         args, controller_optional=args.algorithm in CONTROLLER_FREE_METHODS
     )
@@ -354,7 +357,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
                           two_pass=args.two_pass, history=args.history,
                           max_gap=args.max_gap_samples,
                           operating_point="none" if args.operating_point == "auto"
-                          else args.operating_point)  # fmt: skip
+                          else args.operating_point,
+                          integrator=bool(args.integrator))  # fmt: skip
     try:
         _, _, res = run_identification(src, req)
     except DivergedError as exc:
