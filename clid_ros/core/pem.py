@@ -293,7 +293,18 @@ def _shifts(x: FloatArray, lags: range, sign: float = 1.0) -> FloatArray:
 
 
 def _filt(num: FloatArray, den: FloatArray, x: FloatArray) -> FloatArray:
-    return np.asarray(lfilter(num, den, x), dtype=float)
+    """``num/den`` on ``x`` (1-D, or each column of ``N × k``), zero initial conditions; a
+    constant ``num/den`` is a product (no filter call: an ``lfilter`` call costs about 30 µs
+    whatever its length, most of a small fit's time)."""
+    if num.size == 1 and den.size == 1:
+        return np.asarray(x * (num[0] / den[0]), dtype=float)
+    return np.asarray(lfilter(num, den, x, axis=0), dtype=float)
+
+
+def _fir(b: FloatArray, x: FloatArray) -> FloatArray:
+    """``b(q⁻¹) x`` with zero initial conditions (``np.convolve``: the FIR part of the
+    predictors, without an ``lfilter`` call)."""
+    return np.convolve(x, b)[: x.size]
 
 
 def stabilise(p: ArrayLike) -> FloatArray:
@@ -327,7 +338,7 @@ def _stabilised(s: Structure, theta: FloatArray) -> FloatArray:
 def _errors(s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray) -> FloatArray:
     A, B, C, D = s.split(theta)
     if s.method in ("arx", "armax"):
-        return _filt(np.ones(1), C, _filt(A, np.ones(1), y) - _filt(B, np.ones(1), u))
+        return _filt(np.ones(1), C, _fir(A, y) - _fir(B, u))
     return _filt(D, C, y - _filt(B, A, u))
 
 
@@ -345,20 +356,22 @@ def residual_jacobian(
     blags = range(s.d + 1, s.d + 1 + s.nb)
     cols: list[FloatArray] = []
     if s.method in ("arx", "armax"):
-        eps = _filt(one, C, _filt(A, one, yy) - _filt(B, one, uu))
-        cols.append(_shifts(_filt(one, C, yy), range(1, s.na + 1)))
-        cols.append(_shifts(_filt(one, C, uu), blags, -1.0))
-        cols.append(_shifts(_filt(one, C, eps), range(1, s.nc + 1), -1.0))
+        eps = _filt(one, C, _fir(A, yy) - _fir(B, uu))
+        f = _filt(one, C, np.stack([yy, uu, eps], axis=1))  # y, u, ε through 1/C: one call
+        cols.append(_shifts(f[:, 0], range(1, s.na + 1)))
+        cols.append(_shifts(f[:, 1], blags, -1.0))
+        cols.append(_shifts(f[:, 2], range(1, s.nc + 1), -1.0))
     else:
         w = _filt(B, A, uu)
         v = yy - w
         eps = _filt(D, C, v)
-        CA = pmul(C, A)
-        cols.append(_shifts(_filt(D, CA, w), range(1, s.na + 1)))
-        cols.append(_shifts(_filt(D, CA, uu), blags, -1.0))
+        g = _filt(D, pmul(C, A), np.stack([w, uu], axis=1))  # w, u through D/(C A)
+        cols.append(_shifts(g[:, 0], range(1, s.na + 1)))
+        cols.append(_shifts(g[:, 1], blags, -1.0))
         if s.method == "bj":
-            cols.append(_shifts(_filt(one, C, eps), range(1, s.nc + 1), -1.0))
-            cols.append(_shifts(_filt(one, C, v), range(1, s.nd + 1)))
+            h = _filt(one, C, np.stack([eps, v], axis=1))
+            cols.append(_shifts(h[:, 0], range(1, s.nc + 1), -1.0))
+            cols.append(_shifts(h[:, 1], range(1, s.nd + 1)))
     return eps, np.concatenate(cols, axis=1)
 
 
