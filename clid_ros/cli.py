@@ -324,6 +324,16 @@ def warn_if_incomplete(
               "recovered samples", file=sys.stderr)  # fmt: skip
 
 
+def plant_has_integrator(args: argparse.Namespace) -> bool:
+    """``--integrator``, or the scenario's (given or recorded: ``prepare_input`` has set
+    ``args.scenario``) ``integrator`` (:mod:`clid_ros.core.integrator`)."""
+    from .core.scenarios import scenario_spec
+
+    if getattr(args, "integrator", False):
+        return True
+    return bool(args.scenario and scenario_spec(args.scenario).get("integrator", False))
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from .core.direct import CONTROLLER_FREE_METHODS, DIRECT_METHODS, IDENTIFY_METHODS
     from .core.identification import (
@@ -358,7 +368,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
                           max_gap=args.max_gap_samples,
                           operating_point="none" if args.operating_point == "auto"
                           else args.operating_point,
-                          integrator=bool(args.integrator))  # fmt: skip
+                          integrator=plant_has_integrator(args))  # fmt: skip
     try:
         _, _, res = run_identification(src, req)
     except DivergedError as exc:

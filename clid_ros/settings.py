@@ -627,7 +627,8 @@ class EstimatorSettings:
         "integrator", "bool", False,
         "the plant has an integrator: identify A, B without it on the output variations "
         "dy = y(t) - y(t-1) under S(1-q^-1), T(1-q^-1), report A with it (seed 001 appendix; "
-        "true for scenario integrator)", flag="--integrator", commands=("identify", "launch"),
+        "true for scenario integrator)", flag="--integrator",
+        commands=("identify", "launch", "report"),
         help="the plant has an integrator: identify A and B without it on the output "
         "variations (the controller modified accordingly); A is reported with it, "
         "A_without_integrator without (default: the scenario's, off)")  # fmt: skip

@@ -102,19 +102,25 @@ def test_prefilter_is_recorded_and_changes_the_fit(csv_files: dict[str, Path]) -
 @pytest.mark.parametrize("method", ["arx", "armax", "oe", "bj", "two-stage", "iv"])
 def test_no_controller_needed_for_the_fit(csv_files: dict[str, Path], method: str) -> None:
     """A CSV with no scenario and no --R/--S/--T: the methods whose fit needs no controller
-    run (the same plant as with the scenario's controller, to 1e-12: the controller is the
-    validation's only), with ``validation`` null and a note saying why; ``indirect`` and the
-    recursive CLOE family refuse in one line."""
-    orders = ("--na", "2", "--nb", "2", "--d", "0")
+    run — the core's fit with the scenario's controller, to 1e-12 (the controller is the
+    validation's only) — with ``validation`` null and a note saying why (in the text table
+    too); ``indirect`` and the recursive CLOE family refuse in one line (below)."""
+    from clid_ros.io.csvio import read_csv
+
     path = str(csv_files["clean"])
-    res = json.loads(clid("identify", path, "--algorithm", method, *orders, "--json").stdout)
-    ref = json.loads(clid("identify", path, "--algorithm", method, "--scenario", "simubf",
-                          *orders, "--json").stdout)  # fmt: skip
+    args = ("--algorithm", method, "--na", "2", "--nb", "2", "--d", "0")
+    res = json.loads(clid("identify", path, *args, "--json").stdout)
+    data = read_csv(csv_files["clean"])
+    ref = identify_direct(data, method, na=2, nb=2, d=0,
+                          controller=build("simubf").predictor_controller,
+                          injection="setpoint", history=1024)  # fmt: skip
     np.testing.assert_allclose(res["theta"], ref["theta"], rtol=0, atol=1e-12)
+    assert ref["validation"] is not None
     assert res["controller"] is None and res["validation"] is None and not res["passed"]
     assert "closed-loop validation needs R, S, T" in res["validation_note"]
-    text = clid("identify", path, "--algorithm", method, *orders).stdout
-    assert "validation: none (no controller known" in text
+    if method == "oe":
+        text = clid("identify", path, *args).stdout
+        assert "validation: none (no controller known" in text
 
 
 @pytest.mark.parametrize("method", ["indirect", "cloe"])

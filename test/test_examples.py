@@ -347,6 +347,10 @@ def test_bad_commands_and_references_are_counted_never_fatal(ros_env: None,
             for pub in (cmd_pub, ref_pub, st_pub):
                 wait(pr, lambda p=pub: p.get_subscription_count() >= 1, 20.0, "a node", logs)
             wait(pr, lambda: len(pr.got("/joint_states")) >= 5, 10.0, "states", logs)
+            # the PID's answers go to a volatile topic: its publisher known to the probe first
+            # (else the answers to the states below can go out before the probe has matched it)
+            wait(pr, lambda: pr.node.count_publishers("/other_commands") >= 1, 20.0,
+                 "the PID's command publisher", logs)  # fmt: skip
             for data in ([1.0], [math.nan, 0.0], [1.0, 2.0, 3.0]):
                 cmd_pub.publish(Float64MultiArray(data=data))
                 ref_pub.publish(Float64MultiArray(data=data))

@@ -297,6 +297,25 @@ def test_clid_identify_integrator_equals_the_core(integ_csv: Path) -> None:
     assert res["passed"] is True
     table = clid("identify", str(integ_csv), "--scenario", "integrator", "--integrator").stdout
     assert "(with the integrator; identified without it:" in table
+    # the scenario's plant has one: --scenario integrator alone applies it (the same numbers)
+    dflt = json.loads(clid("identify", str(integ_csv), "--scenario", "integrator",
+                           "--algorithm", "cloe", "--json").stdout)  # fmt: skip
+    assert dflt["integrator"] is True and dflt["theta"] == res["theta"]
+
+
+def test_clid_report_identifies_with_the_integrator(integ_csv: Path, tmp_path: Path) -> None:
+    """``clid report`` on the integrating scenario's data: the report's model is the one
+    ``clid identify`` gives with the integrator (A with it, 1e-12), its validation passes."""
+    out = tmp_path / "rep"
+    clid("report", str(integ_csv), "--scenario", "integrator", "--algorithm", "cloe",
+         "--out", str(out))  # fmt: skip
+    rep = json.loads((out / "report.json").read_text())
+    ident = json.loads(clid("identify", str(integ_csv), "--scenario", "integrator",
+                            "--algorithm", "cloe", "--json").stdout)  # fmt: skip
+    (res,) = rep["results"]
+    assert res["integrator"] is True
+    assert_allclose(res["A"], ident["A"], rtol=0, atol=1e-12)
+    assert res["passed"] is True
 
 
 @pytest.mark.parametrize(

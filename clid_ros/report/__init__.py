@@ -88,6 +88,7 @@ class ReportSettings:
     setpoint: float | None = None  # None: unknown (plotted as 0, and said so)
     dpi: int = 100
     history: int | None = None  # samples the validation uses (the last ones; None: default)
+    integrator: bool = False  # the plant has an integrator (clid_ros.core.integrator)
 
 
 #: rows fed to the identifier at a time (as a CSV file is read): the estimator's per-block work
@@ -163,6 +164,7 @@ def run_algorithm(
         injection=settings.injection,
         two_pass=settings.two_pass,
         history=DEFAULT_HISTORY if settings.history is None else settings.history,
+        integrator=settings.integrator,
     )
     recorder = ThetaRecorder()
     record = data if isinstance(data, (LoopBlocks, CsvRecord)) else LoopBlocks(data)
@@ -480,7 +482,13 @@ def parse_algorithms(text: str) -> list[str]:
 def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """``clid report`` without the printing: resolve data, controller, orders and truth exactly
     as ``clid identify`` does (cli.cmd_identify), then :func:`make_report`."""
-    from ..cli import CliError, estimator_config, prepare_input, warn_if_incomplete
+    from ..cli import (
+        CliError,
+        estimator_config,
+        plant_has_integrator,
+        prepare_input,
+        warn_if_incomplete,
+    )
     from ..core.scenarios import build, scenario_spec
     from .iteration import has_designer_record, read_designer_record
 
@@ -519,6 +527,7 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         sample_time=meta.get("sample_time"),
         setpoint=setpoint,
         history=args.history,
+        integrator=plant_has_integrator(args),
     )
     return make_report(record, rst, meta, truth, configs, out, settings, designer)
 
