@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -23,6 +24,8 @@ from .core.estimators import ALGORITHMS, EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
+#: the reader of stdout closed it (128 + SIGPIPE, as a Unix tool the signal ends)
+EXIT_BROKEN_PIPE = 141
 #: coefficients of a controller polynomial given by flags: the description's bound
 MAX_CONTROLLER_COEFFICIENTS = MAX_COEFFICIENTS
 
@@ -823,6 +826,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     np.seterr(over="ignore", invalid="ignore", divide="ignore", under="ignore")
     try:
         return handlers[args.command](args)
+    except BrokenPipeError:  # the reader went away (`clid identify … | head`): quiet, as a
+        # Unix tool killed by SIGPIPE; stdout to /dev/null so the exit's flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     except (ClidError, OSError) as exc:
         print(f"clid {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR

@@ -184,3 +184,17 @@ def test_clid_info_imports_neither_scipy_nor_ros() -> None:
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "paired samples" in proc.stdout
+
+
+def test_a_closed_stdout_is_quiet(simubf_csv: Path) -> None:
+    """``clid identify … | true`` (the reader gone before the output is written: a pipe to
+    ``head``): no error line, the status of a Unix tool ended by SIGPIPE (141), not the
+    ``[Errno 32] Broken pipe`` error of before."""
+    proc = subprocess.Popen([sys.executable, "-m", "clid_ros.cli", "identify", str(simubf_csv),
+                             "--scenario", "simubf", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # the reader goes away before anything is written
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == ""
