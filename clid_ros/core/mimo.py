@@ -196,9 +196,13 @@ def element_zoh(element: Element, sample_time: float) -> tuple[FloatArray, Float
     ``θ' > 0`` gives ``B = q⁻ˡ K[(1 − e^{-(T−θ')/τ}) q⁻¹ + (e^{-(T−θ')/τ} − a) q⁻²]``,
     ``A = 1 − a q⁻¹``.
     """
+    from scipy.signal import BadCoefficients
+
     from .plants import zoh_discretize
 
-    return zoh_discretize(list(element.num), list(element.den), sample_time, element.dead_time)
+    with warnings.catch_warnings():  # scipy's tf2ss flags a gain below 1e-14 as "badly conditioned"
+        warnings.simplefilter("ignore", BadCoefficients)
+        return zoh_discretize(list(element.num), list(element.den), sample_time, element.dead_time)
 
 
 def _poly_ss(B: FloatArray, A: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, float]:
@@ -426,7 +430,7 @@ class MimoPlant:
         """``(B_ij, A_ij)`` in ``q⁻¹`` of every input and noise element (ZOH polynomials of a
         transfer matrix; ``scipy.signal.ss2tf`` of a state space)."""
         if self._elements is None:
-            from scipy.signal import ss2tf
+            from scipy.signal import BadCoefficients, ss2tf
 
             out = []
             for BB, DD in ((self.B, self.D), (self.Bw, self.Dw)):
@@ -438,7 +442,9 @@ class MimoPlant:
                         for i in range(self.n_outputs):
                             rows[i].append((np.array([DD[i, j]]), np.array([1.0])))
                         continue
-                    num, den = ss2tf(self.A, BB, self.C, DD, input=j)
+                    with warnings.catch_warnings():  # a zero numerator is exact here
+                        warnings.simplefilter("ignore", BadCoefficients)
+                        num, den = ss2tf(self.A, BB, self.C, DD, input=j)
                     for i in range(self.n_outputs):
                         rows[i].append((np.asarray(num[i], float), np.asarray(den, float)))
                 out.append(rows)
@@ -521,7 +527,8 @@ def _sample_matrix(
         polys = []
         for j, value in enumerate(row):
             el = _as_element(f"{name}[{i}][{j}]", value)
-            polys.append((np.zeros(1), np.ones(1)) if el is None else element_zoh(el, h))
+            none = el is None or not any(el.num)  # no coupling, or a zero gain
+            polys.append((np.zeros(1), np.ones(1)) if none or el is None else element_zoh(el, h))
         out.append(polys)
     return out
 
