@@ -250,7 +250,39 @@ def add_hold_fraction_arg(p: argparse.ArgumentParser) -> None:
 # -- simulate ------------------------------------------------------------------------------------
 
 
+def cmd_simulate_mimo(args: argparse.Namespace) -> int:
+    """``clid simulate --scenario seed004-…``: a seed 004 loop (:mod:`clid_ros.core.mimo`) to a
+    MIMO CSV ``t, r1…rm, u1…ul, y1…ym`` (``clid_ros.io.csvio.write_mimo_csv``, issue 14)."""
+    from .core.mimo import build_seed004
+
+    if args.injection is not None or args.hold_fraction:
+        raise CliError(f"--injection and --hold-fraction do not apply to {args.scenario}")
+    if args.samples is not None and args.samples < 10:
+        raise CliError(f"--samples must be >= 10, got {args.samples}")
+    if args.seed < 0:
+        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    try:  # the MIMO CSV writer comes with the cl-subspace reader (issue 14, another branch)
+        from .io.csvio import write_mimo_csv  # type: ignore[attr-defined,unused-ignore]
+    except ImportError as exc:
+        raise CliError(
+            f"{args.scenario}: this build cannot write a MIMO CSV (clid_ros.io.csvio has no "
+            "write_mimo_csv yet)"
+        ) from exc
+    loop = build_seed004(args.scenario, seed=args.seed, samples=args.samples)
+    write_mimo_csv(args.out, loop.t, loop.r, loop.u, loop.y)
+    print(
+        f"wrote {len(loop)} samples of scenario {loop.name} ({loop.r.shape[1]} setpoint(s), "
+        f"{loop.u.shape[1]} input(s), seed {args.seed}) to {args.out}",
+        file=sys.stderr,
+    )
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from .core.mimo import SEED004_SCENARIOS
+
+    if args.scenario in SEED004_SCENARIOS:
+        return cmd_simulate_mimo(args)
     from .core.closedloop import simulate
     from .core.scenarios import build
     from .io.csvio import write_csv
@@ -709,7 +741,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     handlers: dict[str, Command] = {}
 
     p = sub.add_parser("simulate", help="simulate a scenario's closed loop to CSV")
-    p.add_argument("--scenario", required=True, choices=scenario_names())
+    from .core.mimo import SEED004_SCENARIOS
+
+    p.add_argument("--scenario", required=True, choices=[*scenario_names(), *SEED004_SCENARIOS])
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--samples", type=int, default=None, help="number of samples")
     p.add_argument("--injection", choices=["setpoint", "actuator"], default=None)

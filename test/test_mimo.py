@@ -256,3 +256,41 @@ def test_bad_loop_inputs() -> None:
     siso = mimo.SisoLoopController(PID(kp=1.0, sample_time=1.0))
     with pytest.raises(ParameterError, match="controller is 1x1"):
         mimo.simulate_loop(plant, siso, np.zeros((10, 2)))
+
+
+# ---- clid simulate ------------------------------------------------------------------------------
+
+
+def _has_mimo_writer() -> bool:
+    from clid_ros.io import csvio
+
+    return hasattr(csvio, "write_mimo_csv")
+
+
+def test_cli_simulate_seed004_refuses_siso_only_flags() -> None:
+    from test.rosutil import clid
+
+    proc = clid("simulate", "--scenario", "seed004-tank", "--out", "/nonexistent/x.csv",
+                "--hold-fraction", "0.1", check=False)  # fmt: skip
+    assert proc.returncode != 0
+    assert proc.stderr.strip().count("\n") == 0 and "--hold-fraction" in proc.stderr
+
+
+@pytest.mark.skipif(
+    not _has_mimo_writer(), reason="clid_ros.io.csvio.write_mimo_csv not merged yet"
+)
+def test_cli_simulate_seed004_column_csv(tmp_path: object) -> None:
+    import pathlib
+
+    from test.rosutil import clid
+
+    out = pathlib.Path(str(tmp_path)) / "column.csv"
+    clid("simulate", "--scenario", "seed004-column", "--samples", "300", "--seed", "2",
+         "--out", str(out))  # fmt: skip
+    with out.open() as f:
+        header = f.readline().strip().split(",")
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    loop = mimo.build_seed004("seed004-column", seed=2, samples=300)
+    assert header == ["t", "r1", "r2", "u1", "u2", "y1", "y2"]
+    want = np.column_stack([loop.t, loop.r, loop.u, loop.y])
+    np.testing.assert_allclose(data, want, rtol=1e-15, atol=0)
