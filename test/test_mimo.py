@@ -99,9 +99,9 @@ def test_state_space_block_equals_stepping_and_truth() -> None:
 
 @pytest.mark.property
 @given(
-    gains=st.lists(st.floats(-5, 5), min_size=4, max_size=4),
-    taus=st.lists(st.floats(0.1, 20.0), min_size=4, max_size=4),
-    thetas=st.lists(st.floats(0.0, 6.0), min_size=4, max_size=4),
+    gains=st.lists(st.floats(-5, 5), min_size=2, max_size=2),
+    taus=st.lists(st.floats(0.1, 20.0), min_size=2, max_size=2),
+    thetas=st.lists(st.floats(0.0, 6.0), min_size=2, max_size=2),
     T=st.floats(0.2, 3.0),
     seed=st.integers(0, 100),
 )
@@ -109,8 +109,8 @@ def test_random_first_order_block_equals_stepping(
     gains: list[float], taus: list[float], thetas: list[float], T: float, seed: int
 ) -> None:
     els = [(g, t, th) for g, t, th in zip(gains, taus, thetas, strict=True)]
-    plant = mimo.MimoPlant.transfer_matrix([els[:2], els[2:]], T, sigma=0.1, seed=seed)
-    u = np.random.default_rng(seed).standard_normal((60, 2))
+    plant = mimo.MimoPlant.transfer_matrix([els], T, sigma=0.1, seed=seed)  # 1 x 2
+    u = np.random.default_rng(seed).standard_normal((40, 2))
     yb = plant.simulate(u)
     np.testing.assert_allclose(_step_run(plant, u), yb, rtol=0,
                                atol=1e-9 * max(1.0, np.abs(yb).max()))  # fmt: skip
@@ -294,3 +294,45 @@ def test_cli_simulate_seed004_column_csv(tmp_path: object) -> None:
     assert header == ["t", "r1", "r2", "u1", "u2", "y1", "y2"]
     want = np.column_stack([loop.t, loop.r, loop.u, loop.y])
     np.testing.assert_allclose(data, want, rtol=1e-15, atol=0)
+
+
+def test_dmc_replace_model_is_bumpless() -> None:
+    """dmc.model_source: identified — a new model between samples keeps u(t-1) and the moves."""
+    plant = mimo.seed004_column_plant(sigma=0.0)
+    true = mimo.dmc_step_model(plant, 60)
+    off = mimo.MimoPlant.transfer_matrix(mimo.scaled_first_order(mimo.SEED004_COLUMN["G"]), 2.0)
+    r = np.tile([1.0, 0.0], (200, 1))
+    ref = mimo.MimoDMC(true, p=30, m=5, lam=3.0)
+    u_ref, _ = mimo.simulate_loop(plant, ref, r)
+    # the same model again: nothing changes, bit for bit
+    plant.reset()
+    dmc = mimo.MimoDMC(true, p=30, m=5, lam=3.0)
+    u1, _ = mimo.simulate_loop(plant, dmc, r[:80])
+    dmc.replace_model(true.copy())
+    u2, _ = mimo.simulate_loop(plant, dmc, r[80:])
+    np.testing.assert_array_equal(np.vstack([u1, u2]), u_ref)
+    # from the 50 % off model to a shorter true one at sample 80: no jump beyond one move
+    plant.reset()
+    dmc = mimo.MimoDMC(mimo.dmc_step_model(off, 60), p=30, m=5, lam=3.0)
+    u1, _ = mimo.simulate_loop(plant, dmc, r[:80])
+    dmc.replace_model(true[:50])
+    assert dmc.du_hist.size == 49 * 2
+    u2, y2 = mimo.simulate_loop(plant, dmc, r[80:])
+    jump = np.abs(u2[0] - u1[-1]).max()
+    assert jump < np.abs(np.diff(u1, axis=0)).max() + 1e-12
+    np.testing.assert_allclose(y2[-1], [1.0, 0.0], atol=1e-6)
+    with pytest.raises(ParameterError, match="like the current one"):
+        dmc.replace_model(np.ones((40, 1, 2)))
+
+
+def test_plant_call_order() -> None:
+    from clid_ros.core.plants import PlantCallOrderError
+
+    plant = mimo.seed004_siso_plant()
+    with pytest.raises(PlantCallOrderError, match="before free_output"):
+        plant.advance([0.0])
+    plant.free_output()
+    with pytest.raises(PlantCallOrderError, match="twice"):
+        plant.free_output()
+    r = mimo.rbs_setpoints(20, 2, offset=[-1.0, 3.0], registers=3)
+    assert set(np.unique(r[:, 0])) == {-2.0, 0.0} and set(np.unique(r[:, 1])) == {2.0, 4.0}

@@ -408,7 +408,9 @@ class MimoPlant:
 
         ``eps`` is the unit-variance noise row ``ε(t)`` (``p`` values); ``None`` draws it."""
         if self._w is not None:
-            raise ParameterError(f"free_output() called twice for sample {self._t}: advance first")
+            from .plants import PlantCallOrderError
+
+            raise PlantCallOrderError(f"free_output() called twice for sample {self._t}: advance")
         e = self.noise.draw() if eps is None else _vector("eps", eps, self.n_noise)
         self._w = self.sigma * e
         return np.asarray(self.C @ self._x + self.Dw @ self._w, dtype=float)
@@ -416,7 +418,9 @@ class MimoPlant:
     def advance(self, u: ArrayLike) -> FloatArray:
         """Apply ``u(t)``, return ``y(t) = y0(t) + D u(t)`` and move to sample ``t + 1``."""
         if self._w is None:
-            raise ParameterError(f"advance() called before free_output() at sample {self._t}")
+            from .plants import PlantCallOrderError
+
+            raise PlantCallOrderError(f"advance() before free_output() at sample {self._t}")
         uu = _vector("u", u, self.n_inputs)
         y = self.C @ self._x + self.Dw @ self._w + self.D @ uu
         self._x = self.A @ self._x + self.B @ uu + self.Bw @ self._w
@@ -565,9 +569,7 @@ def rbs_setpoints(
 
     n = _positive_int("samples", samples, lo=0)
     c = _positive_int("channels", channels)
-    off = _weights("offset", offset, c, strict=False) if np.ndim(offset) else np.full(c, offset)
-    if not np.all(np.isfinite(off)):
-        raise ParameterError(f"offset must be finite, got {offset!r}")
+    off = _vector("offset", [offset] * c if np.ndim(offset) == 0 else offset, c)
     out = np.zeros((n, c))
     for k in range(c):
         sig = Prbs(registers=registers, divider=divider, amplitude=amplitude, offset=float(off[k]))
@@ -664,7 +666,8 @@ class MimoDMC(MimoController):
     only ``Δu(t)`` applied (receding horizon). Because ``ŷ_free`` starts from the measured
     ``y(t)``, a constant output disturbance or a model gain error leaves no steady-state offset
     (the law has integral action). For ``m = l = 1`` this is the project's DMC operation for
-    operation (tested to 1e-12).
+    operation (tested to 1e-12). As there, the model starts at ``S_1`` (``S_0 = D`` is taken as
+    0: a plant without direct term, like every DMC plant here).
     """
 
     def __init__(
@@ -676,6 +679,19 @@ class MimoDMC(MimoController):
         gamma: float | ArrayLike = 1.0,
         lam: float | ArrayLike = 0.0,
     ) -> None:
+        self.p = _positive_int("p", p)
+        self.m = _positive_int("m", m)
+        if self.m > self.p:
+            raise ParameterError(f"m (control horizon) must be <= p, got m={self.m}, p={self.p}")
+        s = self._check_model(step_model)
+        self.n_measured, self.n_inputs = s.shape[1], s.shape[2]
+        self.gamma = _weights("gamma", gamma, self.n_measured, strict=True)
+        self.lam = _weights("lam", lam, self.n_inputs, strict=False)
+        self._set_model(s)
+        self.u_prev = np.zeros(self.n_inputs)
+        self.du_hist = np.zeros((s.shape[0] - 1) * self.n_inputs)  # [Δu(t-1), Δu(t-2), …]
+
+    def _check_model(self, step_model: ArrayLike) -> FloatArray:
         try:
             s = np.array(step_model, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -688,17 +704,14 @@ class MimoDMC(MimoController):
             raise ParameterError(f"step_model must have shape (N, m, l), got {s.shape}")
         if not np.all(np.isfinite(s)):
             raise ParameterError("step_model must be finite")
-        self.p = _positive_int("p", p)
-        self.m = _positive_int("m", m)
-        if self.m > self.p:
-            raise ParameterError(f"m (control horizon) must be <= p, got m={self.m}, p={self.p}")
+        if self.p > s.shape[0]:
+            raise ParameterError(
+                f"step_model must hold N >= p coefficients, got N={s.shape[0]}, p={self.p}"
+            )
+        return s
+
+    def _set_model(self, s: FloatArray) -> None:
         N, ny, nu = s.shape
-        if self.p > N:
-            raise ParameterError(f"step_model must hold N >= p coefficients, got N={N}, p={self.p}")
-        self.n_measured, self.n_inputs = ny, nu
-        self.gamma = _weights("gamma", gamma, ny, strict=True)
-        self.lam = _weights("lam", lam, nu, strict=False)
-        self.step_model = s
 
         def coef(k: int) -> FloatArray:  # S_k, 1-based; S_k = S_N beyond N; 0 for k <= 0
             return np.zeros((ny, nu)) if k <= 0 else s[min(k, N) - 1]
@@ -718,11 +731,29 @@ class MimoDMC(MimoController):
                 f"lam={self.lam.tolist()} with m={self.m}, p={self.p} and this step_model gives an "
                 f"ill-posed problem (condition number {cond:.3g}); increase lam or p, or reduce m"
             )
+        self.step_model = s
         self.G = G
         self.M = M
         self.K = np.asarray(np.linalg.solve(H, G.T * g2)[:nu], dtype=float)
-        self.u_prev = np.zeros(nu)
-        self.du_hist = np.zeros((N - 1) * nu)  # [Δu(t-1), Δu(t-2), …], each l values
+
+    def replace_model(self, step_model: ArrayLike) -> None:
+        """Take a new step model (same m × l) between two samples, without a bump.
+
+        The state — ``u(t-1)`` and the past moves ``Δu(t-i)`` — is the loop's own, whatever the
+        model, so it is kept (cut or zero-extended to the new ``N − 1``); the next ``u(t)`` moves
+        from ``u(t-1)`` by the new law's first move only. This is the switch of
+        ``dmc.model_source: identified`` (issue 14): the same model again changes nothing."""
+        s = self._check_model(step_model)
+        if s.shape[1:] != (self.n_measured, self.n_inputs):
+            raise ParameterError(
+                f"step_model must be (N, {self.n_measured}, {self.n_inputs}) like the current "
+                f"one, got {s.shape}"
+            )
+        self._set_model(s)
+        keep = np.zeros((s.shape[0] - 1) * self.n_inputs)
+        n = min(keep.size, self.du_hist.size)
+        keep[:n] = self.du_hist[:n]
+        self.du_hist = keep
 
     def reset(self) -> None:
         self.u_prev[:] = 0.0
