@@ -569,7 +569,8 @@ def rbs_setpoints(
 
     n = _positive_int("samples", samples, lo=0)
     c = _positive_int("channels", channels)
-    off = _vector("offset", [offset] * c if np.ndim(offset) == 0 else offset, c)
+    off_in: Any = [offset] * c if np.ndim(offset) == 0 else offset
+    off = _vector("offset", off_in, c)
     out = np.zeros((n, c))
     for k in range(c):
         sig = Prbs(registers=registers, divider=divider, amplitude=amplitude, offset=float(off[k]))
