@@ -42,6 +42,7 @@ matrix plugs in the same way (``dmc.model_source: identified``, issue 14).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import warnings
 from abc import ABC, abstractmethod
@@ -1118,7 +1119,7 @@ def tank_step_test(
     with an open-loop identification). ``noise=False``: no disturbance, no measurement noise."""
     p = (params or TankParams()).check()
     if not noise:
-        p = TankParams(**{**p.__dict__, "sigma_d": 0.0, "sigma_y": 0.0})
+        p = dataclasses.replace(p, sigma_d=0.0, sigma_y=0.0)
     dv = float(du)
     if not math.isfinite(dv) or dv == 0.0:
         raise ParameterError(f"du must be finite and != 0, got {du!r}")
