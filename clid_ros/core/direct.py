@@ -88,14 +88,16 @@ def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
                     controller: RST | None, injection: str, history: int,
                     nc: int | None = None, nd: int | None = None,
                     prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
-                    thresholds: Thresholds | None = None) -> dict[str, Any]:  # fmt: skip
+                    thresholds: Thresholds | None = None,
+                    indirect_signals: str | None = None) -> dict[str, Any]:  # fmt: skip
     """The ``clid identify --json`` result of a direct fit: ``algorithm, na, nb, d, A, B, C, D,
     samples, theta, theta_std, theta_covariance, error_variance, injection, controller,
     validation, passed`` and the fit's ``cost``, ``iterations``, ``converged``. Without a
     controller there is no validation (``validation`` null: the fit needs none).
 
     ``method`` may also be one of :data:`CLOSED_LOOP_METHODS` (:func:`identify_closed_loop`;
-    ``nc``/``nd`` are then unused: those methods estimate no noise model). The whole of it —
+    ``nc``/``nd`` are then unused: those methods estimate no noise model;
+    ``indirect_signals`` is :func:`identify_indirect`'s ``signals``). The whole of it —
     fits, covariances, the indirect reduction, the validation — runs with one BLAS thread
     (:func:`clid_ros.core.blas.one_thread`)."""
     from .blas import one_thread
@@ -103,18 +105,23 @@ def identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
     with one_thread():
         return _identify_direct(data, method, na=na, nb=nb, d=d, controller=controller,
                                 injection=injection, history=history, nc=nc, nd=nd,
-                                prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+                                prefilter=prefilter, thresholds=thresholds,
+                                indirect_signals=indirect_signals)  # fmt: skip
 
 
 def _identify_direct(data: LoopData, method: str, *, na: int, nb: int, d: int,
                      controller: RST | None, injection: str, history: int,
                      nc: int | None, nd: int | None,
                      prefilter: tuple[Sequence[float], Sequence[float]] | None,
-                     thresholds: Thresholds | None) -> dict[str, Any]:  # fmt: skip
+                     thresholds: Thresholds | None,
+                     indirect_signals: str | None = None) -> dict[str, Any]:  # fmt: skip
     if method in CLOSED_LOOP_METHODS:
         return identify_closed_loop(data, method, na=na, nb=nb, d=d, controller=controller,
                                     injection=injection, history=history,
-                                    prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+                                    prefilter=prefilter, thresholds=thresholds,
+                                    indirect_signals=indirect_signals)  # fmt: skip
+    if indirect_signals is not None:
+        raise ParameterError(f"indirect signals are for the indirect method, not {method}")
     y, u = _loop_signals(data, method)
     m = fit_direct(method, y, u, na=na, nb=nb, d=d, nc=nc, nd=nd, prefilter=prefilter)
     return loop_result(data, method, m, na=na, nb=nb, d=d, controller=controller,
@@ -230,18 +237,24 @@ def recover_plant(F: Any, N: Any, controller: RST) -> Recovery:
 
 
 def reduce_plant(F: Any, N: Any, controller: RST, na: int, nb: int, d: int,
-                 weight: Any = None) -> tuple[Any, Any]:  # fmt: skip
+                 weight: Any = None, *, F_u: Any = None,
+                 N_u: Any = None) -> tuple[Any, Any]:  # fmt: skip
     """The reduction to the requested orders: ``x = [a1 … a_na, b1 … b_nb]`` (``A = 1 + Σ aᵢq⁻ⁱ``,
     ``B = q^-(d+1) Σ bⱼ q^-(j-1)``) by linear least squares on the coefficients of the two
-    identities of the closed loop, ``A S + B R = s0 F`` and ``B T = s0 N``: ``M x ≈ h``, rows
-    ``[coefficients 0 … l1−1 of A S + B R − S; coefficients 0 … l2−1 of B T]``, weighted by
+    identities of the closed loop ``r → y``, ``A S + B R = s0 F`` and ``B T = s0 N``: ``M x ≈ h``,
+    rows ``[coefficients 0 … l1−1 of A S + B R − S; coefficients 0 … l2−1 of B T]``, weighted by
     ``weight`` (a symmetric positive semi-definite matrix on those rows; None: unweighted).
-    Exact (zero residual, any weight) when ``N / F`` is the closed loop of a plant of these
+
+    With the fit of ``r → u`` (``F_u``, ``N_u``: ``u = A T / P · r``, monic ``F_u = P / s0``,
+    ``N_u = A T / s0`` from ``q⁰``) its two identities ``A S + B R = s0 F_u`` and ``A T = s0 N_u``
+    are further rows, ``[…; coefficients 0 … l1−1 of A S + B R − S; coefficients 0 … l3−1 of
+    A T − T]`` (``weight`` then on all of them); ``F = N = None`` for ``r → u`` alone.
+    Exact (zero residual, any weight) when the fits are the closed loop of a plant of these
     orders, equal then to :func:`recover_plant`'s. Returns ``(x, K)`` with ``x = K h`` (for the
     covariance). ``ParameterError`` when the orders are not determined (rank-deficient)."""
     import numpy as np
 
-    M, h = _reduction_system(F, N, controller, na, nb, d)
+    M, h = _reduction_system(F, N, controller, na, nb, d, F_u=F_u, N_u=N_u)
     Wm = np.eye(M.shape[0]) if weight is None else np.asarray(weight, dtype=float)
     G = M.T @ Wm @ M
     if np.linalg.matrix_rank(M) < M.shape[1] or np.linalg.matrix_rank(G) < G.shape[0]:
@@ -251,36 +264,274 @@ def reduce_plant(F: Any, N: Any, controller: RST, na: int, nb: int, d: int,
     return K @ h, K
 
 
-def _reduction_system(F: Any, N: Any, controller: RST, na: int, nb: int,
-                      d: int) -> tuple[Any, Any]:  # fmt: skip
-    """``(M, h)`` of :func:`reduce_plant` (``l1 = max(na + deg S, nb + d + deg R, deg F) + 1``,
-    ``l2 = max(nb + d + deg T, deg N) + 1``)."""
+def _pole_rows(F: Any, S: Any, R: Any, na: int, nb: int, d: int) -> tuple[Any, Any]:
+    """``(M, h)`` of ``A S + B R − S = s0 F − S`` on coefficients ``0 … l1−1``, ``l1 = max(na +
+    deg S, nb + d + deg R, deg F) + 1``."""
     import numpy as np
 
-    S, R, T = (np.asarray(p, dtype=float) for p in (controller.S, controller.R, controller.T))
     s0 = float(S[0])
-    F = np.asarray(F, dtype=float)
-    N = np.asarray(N, dtype=float)
     l1 = max(na + S.size, nb + d + R.size, F.size)
-    l2 = max(nb + d + T.size, N.size)
-    M = np.zeros((l1 + l2, na + nb))
-    h = np.zeros(l1 + l2)
+    M = np.zeros((l1, na + nb))
+    h = np.zeros(l1)
     for i in range(1, na + 1):
         M[i : i + S.size, i - 1] += S
     for j in range(1, nb + 1):
         k = d + j
         M[k : k + R.size, na + j - 1] += R
-        M[l1 + k : l1 + k + T.size, na + j - 1] += T
     h[: F.size] += s0 * F
     h[: S.size] -= S
-    h[l1 : l1 + N.size] += s0 * N
     return M, h
+
+
+def _reduction_system(F: Any, N: Any, controller: RST, na: int, nb: int, d: int, *,
+                      F_u: Any = None, N_u: Any = None) -> tuple[Any, Any]:  # fmt: skip
+    """``(M, h)`` of :func:`reduce_plant`: the rows of ``r → y`` (``l1`` of :func:`_pole_rows`,
+    ``l2 = max(nb + d + deg T, deg N) + 1`` of ``B T = s0 N``), then those of ``r → u`` (``l1``
+    of ``F_u``, ``l3 = max(na + deg T, deg N_u) + 1`` of ``A T − T = s0 N_u − T``)."""
+    import numpy as np
+
+    S, R, T = (np.asarray(p, dtype=float) for p in (controller.S, controller.R, controller.T))
+    s0 = float(S[0])
+    blocks: list[tuple[Any, Any]] = []
+    if F is not None:
+        M1, h1 = _pole_rows(np.asarray(F, dtype=float), S, R, na, nb, d)
+        Ny = np.asarray(N, dtype=float)
+        l2 = max(nb + d + T.size, Ny.size)
+        M2 = np.zeros((l2, na + nb))
+        h2 = np.zeros(l2)
+        for j in range(1, nb + 1):
+            k = d + j
+            M2[k : k + T.size, na + j - 1] += T
+        h2[: Ny.size] += s0 * Ny
+        blocks += [(M1, h1), (M2, h2)]
+    if F_u is not None:
+        M3, h3 = _pole_rows(np.asarray(F_u, dtype=float), S, R, na, nb, d)
+        Nu = np.asarray(N_u, dtype=float)
+        l3 = max(na + T.size, Nu.size)
+        M4 = np.zeros((l3, na + nb))
+        h4 = np.zeros(l3)
+        for i in range(1, na + 1):
+            M4[i : i + T.size, i - 1] += T
+        h4[: Nu.size] += s0 * Nu
+        h4[: T.size] -= T
+        blocks += [(M3, h3), (M4, h4)]
+    if not blocks:
+        raise ParameterError("indirect: the reduction needs the fit of r -> y or of r -> u")
+    return np.vstack([b[0] for b in blocks]), np.concatenate([b[1] for b in blocks])
+
+
+#: ``indirect``'s closed-loop fits (``clid identify --indirect-signals``): ``r → y`` (the
+#: default), ``r → u``, or both
+INDIRECT_SIGNALS = ("y", "u", "yu")
+
+
+def closed_loop_orders_u(controller: RST, na: int, nb: int, d: int) -> tuple[int, int]:
+    """Orders of the OE fit of ``r → u``, ``u = A T / P · r``: ``(n_P, na + deg T + 1)``, the
+    denominator of :func:`closed_loop_orders` and the numerator ``A T`` from ``q⁰`` in pem's
+    one-sample-delay structure, fitted on ``[0, u]`` against ``[r, 0]`` (as
+    :func:`sensitivity_fit`), so ``N_u`` is the fit's ``B[1:]``."""
+    from .poly import degree
+
+    n_p, _ = closed_loop_orders(controller, na, nb, d)
+    return n_p, na + degree(controller.T) + 1
+
+
+def _prefiltered(prefilter: tuple[Sequence[float], Sequence[float]] | None, *xs: Any) -> list[Any]:
+    """``L = num/den`` (normalised by ``den[0]``, as :mod:`pem` filters) on each of ``xs``."""
+    import numpy as np
+    from scipy.signal import lfilter
+
+    arrs = [np.asarray(x, dtype=float) for x in xs]
+    if prefilter is None:
+        return arrs
+    num = np.asarray(prefilter[0], dtype=float)
+    den = np.asarray(prefilter[1], dtype=float)
+    num, den = num / den[0], den / den[0]
+    return [np.asarray(lfilter(num, den, x), dtype=float) for x in arrs]
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """The two-output output-error fit of :func:`joint_oe`: ``y = N_y / F · r + v_y``, ``u = N_u
+    / F · r + v_u`` with one monic ``F``; ``theta = [f1 … f_nP, n_y…, n_u…]`` (``N_y`` with its
+    ``d + 1`` leading zeros, ``N_u`` from ``q⁰``), ``cost_y``, ``cost_u`` the mean squared
+    errors of each output, ``weights = (λ_y, λ_u)`` of the criterion."""
+
+    F: Any
+    N_y: Any
+    N_u: Any
+    theta: Any
+    cost_y: float
+    cost_u: float
+    weights: tuple[float, float]
+    iterations: int
+    converged: bool
+
+
+def _joint_residuals(theta: Any, y: Any, r: Any, uu: Any, rr: Any, n_p: int, n_num: int,
+                     n_num_u: int, d: int) -> tuple[Any, Any, Any, Any]:  # fmt: skip
+    """``(ε_y, Ψ_y, ε_u, Ψ_u)`` of :func:`joint_oe` at ``θ``: pem's OE errors and predictor
+    gradients (:func:`pem.residual_jacobian`) of each output, the gradients placed in the
+    columns of the whole ``θ`` (``ε_u``, ``Ψ_u`` on ``[0, u]`` against ``[r, 0]``)."""
+    import numpy as np
+
+    from . import pem
+
+    th = np.asarray(theta, dtype=float)
+    f, ny, nu = th[:n_p], th[n_p : n_p + n_num], th[n_p + n_num :]
+    ey, jy = pem.residual_jacobian(pem.Structure("oe", n_p, n_num, 0, 0, d), np.r_[f, ny], y, r)
+    eu, ju = pem.residual_jacobian(pem.Structure("oe", n_p, n_num_u, 0, 0, 0), np.r_[f, nu],
+                                   uu, rr)  # fmt: skip
+    psi_y = np.zeros((ey.size, th.size))
+    psi_y[:, : n_p + n_num] = -jy
+    psi_u = np.zeros((eu.size, th.size))
+    psi_u[:, :n_p] = -ju[:, :n_p]
+    psi_u[:, n_p + n_num :] = -ju[:, n_p:]
+    return ey, psi_y, eu, psi_u
+
+
+def joint_oe(y: Any, r: Any, u: Any, *, n_p: int, n_num: int, n_num_u: int, d: int,
+             start: pem.PemModel, max_iterations: int = CLOSED_LOOP_MAX_ITERATIONS
+             ) -> JointFit:  # fmt: skip
+    """The closed loop ``r → (y, u)`` with one denominator: ``min_θ Σ_t ε_y(t)²/λ_y + ε_u(t)²/λ_u``
+    over ``θ = [f, n_y, n_u]``, ``ε_y = y − N_y/F · r``, ``ε_u = u − N_u/F · r`` (a two-output
+    output error; Ljung, *System Identification*, 2nd ed., §7.3, the multivariable criterion
+    with the weight ``Λ⁻¹ = diag(1/λ_y, 1/λ_u)``: consistent for any fixed weight, as ``r`` is
+    independent of the noise). ``start`` is the OE fit of ``r → u`` (:func:`closed_loop_orders_u`,
+    on ``[0, u]`` against ``[r, 0]``): ``F``, ``N_u`` from it, ``N_y`` by least squares of
+    ``y`` on ``q^-(d+j) r / F``; ``λ_u`` its cost, ``λ_y`` the mean squared residual of that
+    least squares. Levenberg–Marquardt as :func:`pem.levenberg_marquardt` (the stacked
+    ``[ε_y/√λ_y; ε_u/√λ_u]``, Marquardt's column scaling, ``F`` stabilised by
+    :func:`pem.stabilise`, the same stopping rules)."""
+    import numpy as np
+    from scipy.signal import lfilter
+
+    from . import pem
+
+    y, r, u = (np.asarray(x, dtype=float) for x in (y, r, u))
+    uu, rr = np.r_[0.0, u], np.r_[r, 0.0]
+    F0 = np.asarray(start.A, dtype=float)
+    lags = np.stack([np.r_[np.zeros(k), r[: r.size - k]] for k in range(d + 1, d + 1 + n_num)],
+                    axis=1)  # fmt: skip
+    X = lfilter([1.0], F0, lags, axis=0)
+    ny0, *_ = np.linalg.lstsq(X, y, rcond=None)
+    lam_y = max(float(np.mean((y - X @ ny0) ** 2)), 1e-300)
+    lam_u = max(float(start.cost), 1e-300)
+    wy, wu = 1.0 / math.sqrt(lam_y), 1.0 / math.sqrt(lam_u)
+
+    def stacked(th: Any) -> tuple[Any, Any]:
+        ey, py, eu, pu = _joint_residuals(th, y, r, uu, rr, n_p, n_num, n_num_u, d)
+        return np.r_[wy * ey, wu * eu], -np.vstack([wy * py, wu * pu])
+
+    def stabilised(th: Any) -> Any:
+        out = np.array(th, dtype=float)
+        out[:n_p] = pem.stabilise(np.r_[1.0, out[:n_p]])[1:]
+        return out
+
+    theta = stabilised(np.r_[F0[1:], ny0, np.asarray(start.theta)[n_p:]])
+    with np.errstate(over="ignore", invalid="ignore"):
+        eps, J = stacked(theta)
+    cost = float(eps @ eps)
+    lam, it, converged = 1e-3, 0, False
+    while it < max_iterations and math.isfinite(cost) and cost > 1e-28 * (y @ y + u @ u):
+        it += 1
+        norms = np.sqrt(np.sum(J * J, axis=0))
+        norms[norms == 0.0] = 1.0
+        U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
+        uteps = U.T @ eps
+        while True:
+            cand = stabilised(theta - (Vt.T @ (sv / (sv * sv + lam) * uteps)) / norms)
+            with np.errstate(over="ignore", invalid="ignore"):
+                c_eps, c_J = stacked(cand)
+            c_cost = float(c_eps @ c_eps) if np.all(np.isfinite(c_eps)) else math.inf
+            if c_cost < cost:
+                break
+            lam *= 10.0
+            if lam > pem.MAX_DAMPING:
+                break
+        if lam > pem.MAX_DAMPING:
+            converged = True  # no descent direction left: a local minimum
+            break
+        small_step = (np.linalg.norm(cand - theta)
+                      <= pem.STEP_TOL * (np.linalg.norm(theta) + pem.STEP_TOL))  # fmt: skip
+        small_drop = cost - c_cost <= pem.COST_TOL * cost
+        theta, eps, J, cost = cand, c_eps, c_J, c_cost
+        lam = max(lam / 10.0, 1e-12)
+        if small_step or small_drop:
+            converged = True
+            break
+    else:
+        converged = math.isfinite(cost) and it < max_iterations
+    ey, _, eu, _ = _joint_residuals(theta, y, r, uu, rr, n_p, n_num, n_num_u, d)
+    F = np.r_[1.0, theta[:n_p]]
+    N_y = np.r_[np.zeros(d + 1), theta[n_p : n_p + n_num]]
+    return JointFit(F=F, N_y=N_y, N_u=np.asarray(theta[n_p + n_num :]), theta=theta,
+                    cost_y=float(np.mean(ey**2)), cost_u=float(np.mean(eu[1:] ** 2)),
+                    weights=(lam_y, lam_u), iterations=it, converged=converged)  # fmt: skip
+
+
+def joint_oe_covariance(fit: JointFit, y: Any, r: Any, u: Any, *, n_p: int, n_num: int,
+                        n_num_u: int, d: int, lag: int | None = None) -> Any:  # fmt: skip
+    """The sandwich covariance of :func:`joint_oe`'s ``θ`` with the two outputs' errors
+    correlated (``ε_y = S C/P · e`` and ``ε_u = −R C/P · e`` share ``e``) and coloured:
+
+        ``Σ = H⁻¹ S H⁻¹``, ``H = Ψ_yᵀΨ_y/λ_y + Ψ_uᵀΨ_u/λ_u``,
+        ``S`` = :func:`pem.hac_scores` of ``g_t = ψ_y(t) ε_y(t)/λ_y + ψ_u(t) ε_u(t)/λ_u``
+
+    (the criterion's Gauss–Newton Hessian and the long-run covariance of its per-sample score,
+    both outputs' terms of sample ``t`` summed: Ljung §9.3 ``P = R⁻¹ Q R⁻¹`` for the weighted
+    two-output criterion, Bartlett lag :func:`pem.newey_west_lag` by default), as
+    :func:`pem.robust_covariance` for one output. Pass the (prefiltered) data of the fit."""
+    import numpy as np
+
+    from . import pem
+
+    y, r, u = (np.asarray(x, dtype=float) for x in (y, r, u))
+    ey, py, eu, pu = _joint_residuals(fit.theta, y, r, np.r_[0.0, u], np.r_[r, 0.0], n_p, n_num,
+                                      n_num_u, d)  # fmt: skip
+    eu, pu = eu[1:], pu[1:]  # [0, u]'s first row is before the first sample (ε = ψ = 0)
+    lam_y, lam_u = fit.weights
+    H = py.T @ py / lam_y + pu.T @ pu / lam_u
+    g = py * (ey / lam_y)[:, None] + pu * (eu / lam_u)[:, None]
+    h_inv = np.linalg.pinv(H, hermitian=True)
+    lag = pem.newey_west_lag(ey.size) if lag is None else int(lag)
+    return np.asarray(h_inv @ pem.hac_scores(g, lag) @ h_inv, dtype=float)
+
+
+def _rhs_jacobian_y(s0: float, n_p: int, n_num: int, d: int) -> Any:
+    """``∂h/∂θ_cl`` of the ``r → y`` rows of :func:`reduce_plant`'s right-hand side, ``θ_cl =
+    [f1 … f_nP, n1 … n_num]``: ``h[i] = s0 f_i − S_i``, ``h[l1 + d + j] = s0 n_j`` (``l1 = n_P +
+    1``)."""
+    import numpy as np
+
+    l1 = n_p + 1
+    E = np.zeros((l1 + d + 1 + n_num, n_p + n_num))
+    for i in range(1, n_p + 1):
+        E[i, i - 1] = s0
+    for j in range(1, n_num + 1):
+        E[l1 + d + j, n_p + j - 1] = s0
+    return E
+
+
+def _rhs_jacobian_u(s0: float, n_p: int, n_num_u: int) -> Any:
+    """``∂h/∂θ_u`` of the ``r → u`` rows, ``θ_u = [f1 … f_nP, b1 … b_nu]`` (``N_u = [b1 …]``):
+    ``h[i] = s0 f_i − S_i``, ``h[l1 + j] = s0 b_(j+1) − T_j``."""
+    import numpy as np
+
+    l1 = n_p + 1
+    E = np.zeros((l1 + n_num_u, n_p + n_num_u))
+    for i in range(1, n_p + 1):
+        E[i, i - 1] = s0
+    for j in range(n_num_u):
+        E[l1 + j, n_p + j] = s0
+    return E
 
 
 def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: RST | None,
                       injection: str, history: int,
                       prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
-                      thresholds: Thresholds | None = None) -> dict[str, Any]:  # fmt: skip
+                      thresholds: Thresholds | None = None,
+                      signals: str | None = None) -> dict[str, Any]:  # fmt: skip
     """The indirect approach (Rivera, 000_fd42851cc57276d6.txt, "Closed-Loop Identification
     Schemes", *Indirect Approach*, and "Closed-Loop Identification: Indirect Approach"): an
     output-error fit of the closed loop ``r → y``, ``y = B T / P · r + S C / P · e`` — open loop in
@@ -300,7 +551,26 @@ def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: R
     The reported ``theta = [a, b]`` has the covariance ``K Σ_h Kᵀ``, ``Σ_h`` the OE's ``Σ`` on
     the reduction's right-hand side; ``cost`` (and
     ``error_variance``), ``iterations``, ``converged`` are the closed-loop OE's. ``C = D = 1``.
-    The prefilter, if any, filters ``r`` and ``y`` of the closed-loop fit."""
+    The prefilter, if any, filters ``r`` and ``y`` of the closed-loop fit.
+
+    ``signals`` (:data:`INDIRECT_SIGNALS`; None: ``"y"`` without the JSON field) chooses the
+    closed-loop fits: ``"y"`` the above; ``"u"`` the OE fit of ``r → u``, ``u = A T / P · r −
+    R C / P · e`` (:func:`closed_loop_orders_u`; ``T = S`` at the actuator: ``A S / P``), ``Σ``
+    its :func:`pem.robust_covariance`, and the plant from its identities ``A S + B R = s0 F_u``,
+    ``A T = s0 N_u``; ``"yu"`` the two-output OE of ``r → (y, u)`` with one denominator
+    (:func:`joint_oe`, started from the ``r → u`` fit), ``Σ`` its :func:`joint_oe_covariance`
+    (the two outputs' errors share ``e``), and the reduction on all four identities with ``F_u
+    = F`` (:func:`reduce_plant`'s ``F_u``, ``N_u`` rows; the repeated pole rows are perfectly
+    correlated, the weight ``pinv(Σ_h)`` counts them once). Two separate fits, stacked with their
+    joint sandwich covariance, were measured first and dropped: on SIMUBF (20 seeds, N = 1024,
+    setpoint) b1 spread 0.028 and the spread was 1.3–1.8 × the reported std (the ``r → y`` fit's
+    covariance is too small, as the ``"y"`` row's 1.3–1.65 ×, and the weight trusts it); the
+    joint fit: b1 0.023, 0.93–1.23 ×. The JSON then has ``indirect_signals``, and for
+    ``u``/``yu`` ``closed_loop_order_u`` (``n_P``, the poles of ``r → u``), ``cost_u`` (the mean
+    squared error of ``u``), ``iterations_u`` and ``converged_u`` (the ``r → u`` OE's); ``cost``
+    and ``iterations`` are the ``r → y`` OE's, the joint fit's (``yu``, ``cost`` its ``y``
+    error) or the ``r → u`` OE's (``u``); ``converged`` that every fit converged. The prefilter
+    filters ``r``, ``y`` and ``u`` of every closed-loop fit."""
     import numpy as np
 
     from . import pem
@@ -308,43 +578,136 @@ def identify_indirect(data: LoopData, *, na: int, nb: int, d: int, controller: R
     if controller is None:
         raise ParameterError("indirect: the controller is needed to recover the plant from the "
                              "closed loop (give it, or use two-stage or iv)")  # fmt: skip
+    if signals is not None and signals not in INDIRECT_SIGNALS:
+        raise ParameterError(f"indirect: signals must be one of {', '.join(INDIRECT_SIGNALS)}, "
+                             f"got {signals!r}")  # fmt: skip
+    if signals in ("u", "yu"):
+        return _identify_indirect_u(data, na=na, nb=nb, d=d, controller=controller,
+                                    injection=injection, history=history,
+                                    prefilter=prefilter, thresholds=thresholds,
+                                    signals=signals)  # fmt: skip
     y, _ = _loop_signals(data, "indirect")
     r = np.asarray(data.excitation(injection), dtype=float)
     n_p, n_num = closed_loop_orders(controller, na, nb, d)
     cl = pem.oe(y, r, n_num, n_p, d, prefilter=prefilter,
                 max_iterations=CLOSED_LOOP_MAX_ITERATIONS)  # fmt: skip
-    # ∂h/∂θ_cl of reduce_plant's right-hand side, θ_cl = [f1 … f_nP, n1 … n_num]:
-    # h[i] = s0 f_i − S_i, h[l1 + d + j] = s0 n_j (l1 = n_P + 1)
     s0 = float(controller.S[0])
-    l1 = n_p + 1
-    E = np.zeros((l1 + d + 1 + n_num, n_p + n_num))
-    for i in range(1, n_p + 1):
-        E[i, i - 1] = s0
-    for j in range(1, n_num + 1):
-        E[l1 + d + j, n_p + j - 1] = s0
+    E = _rhs_jacobian_y(s0, n_p, n_num, d)
     cov_cl = pem.robust_covariance(cl, y, r, prefilter=prefilter)  # S C / P e: coloured
     if not np.all(np.isfinite(cov_cl)):
         cov_cl = np.asarray(cl.covariance, dtype=float)
     cov_h = E @ cov_cl @ E.T
+    x, K = _weighted_reduction(cov_h, controller, na, nb, d, F=cl.A, N=cl.B)
+    out = _indirect_result(data, x, K @ cov_h @ K.T, cl, na=na, nb=nb, d=d,
+                           controller=controller, injection=injection, history=history,
+                           prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+    out["closed_loop_order"] = n_p
+    if signals is not None:
+        out["indirect_signals"] = signals
+    return out
+
+
+def _weighted_reduction(cov_h: Any, controller: RST, na: int, nb: int, d: int, *, F: Any = None,
+                        N: Any = None, F_u: Any = None,
+                        N_u: Any = None) -> tuple[Any, Any]:  # fmt: skip
+    """:func:`reduce_plant` weighted by ``pinv(Σ_h)`` (scaled by its largest diagonal entry),
+    unweighted when that system is singular."""
+    import numpy as np
+
     scale = float(np.max(np.diag(cov_h)))
     weight = np.linalg.pinv(cov_h / scale, hermitian=True) if scale > 0.0 else None
     try:
-        x, K = reduce_plant(cl.A, cl.B, controller, na, nb, d, weight)
+        return reduce_plant(F, N, controller, na, nb, d, weight, F_u=F_u, N_u=N_u)
     except ParameterError:
         if weight is None:
             raise
-        x, K = reduce_plant(cl.A, cl.B, controller, na, nb, d)
-    cov = K @ cov_h @ K.T
+        return reduce_plant(F, N, controller, na, nb, d, F_u=F_u, N_u=N_u)
+
+
+def _indirect_result(data: LoopData, x: Any, cov: Any, cl: pem.PemModel, *, na: int, nb: int,
+                     d: int, controller: RST, injection: str, history: int,
+                     prefilter: tuple[Sequence[float], Sequence[float]] | None,
+                     thresholds: Thresholds | None,
+                     converged: bool | None = None) -> dict[str, Any]:  # fmt: skip
+    """:func:`loop_result` of the reduced plant ``x`` (covariance ``cov``) with the closed-loop
+    fit ``cl``'s cost and iterations."""
+    import numpy as np
+
+    from . import pem
+
     s = pem.Structure("oe", na, nb, 0, 0, d)
     A, B, C, D = s.split(x)
     model = pem.PemModel(method="oe", A=A, B=B, C=C, D=D, na=na, nb=nb, nc=0, nd=0, d=d,
                          theta=np.asarray(x, dtype=float), cost=cl.cost,
-                         iterations=cl.iterations, converged=cl.converged,
+                         iterations=cl.iterations,
+                         converged=cl.converged if converged is None else converged,
                          covariance=cov)  # fmt: skip
-    out = loop_result(data, "indirect", model, na=na, nb=nb, d=d, controller=controller,
-                      injection=injection, history=history, prefilter=prefilter,
-                      thresholds=thresholds)  # fmt: skip
+    return loop_result(data, "indirect", model, na=na, nb=nb, d=d, controller=controller,
+                       injection=injection, history=history, prefilter=prefilter,
+                       thresholds=thresholds)  # fmt: skip
+
+
+def _identify_indirect_u(data: LoopData, *, na: int, nb: int, d: int, controller: RST,
+                         injection: str, history: int,
+                         prefilter: tuple[Sequence[float], Sequence[float]] | None,
+                         thresholds: Thresholds | None,
+                         signals: str) -> dict[str, Any]:  # fmt: skip
+    """:func:`identify_indirect` with ``signals`` ``"u"`` (the OE of ``r → u``, its
+    :func:`pem.robust_covariance`) or ``"yu"`` (:func:`joint_oe` started from it, its
+    :func:`joint_oe_covariance`)."""
+    import numpy as np
+
+    from . import pem
+
+    y, u = _loop_signals(data, "indirect")
+    r = np.asarray(data.excitation(injection), dtype=float)
+    n_p, n_num = closed_loop_orders(controller, na, nb, d)
+    _, n_num_u = closed_loop_orders_u(controller, na, nb, d)
+    s0 = float(controller.S[0])
+    uu = np.concatenate([[0.0], u])
+    rr = np.concatenate([r, [0.0]])
+    cl_u = pem.oe(uu, rr, n_num_u, n_p, 0, prefilter=prefilter,
+                  max_iterations=CLOSED_LOOP_MAX_ITERATIONS)  # fmt: skip
+    Eu = _rhs_jacobian_u(s0, n_p, n_num_u)
+    if signals == "u":
+        cov = pem.robust_covariance(cl_u, uu, rr, prefilter=prefilter)  # −R C / P e: coloured
+        if not np.all(np.isfinite(cov)):
+            cov = np.asarray(cl_u.covariance, dtype=float)
+        cov_h = Eu @ cov @ Eu.T
+        x, K = _weighted_reduction(cov_h, controller, na, nb, d, F_u=cl_u.A, N_u=cl_u.B[1:])
+        out = _indirect_result(data, x, K @ cov_h @ K.T, cl_u, na=na, nb=nb, d=d,
+                               controller=controller, injection=injection, history=history,
+                               prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+        cost_u = float(cl_u.cost)
+    else:
+        yf, rf, uf = _prefiltered(prefilter, y, r, u)
+        orders = {"n_p": n_p, "n_num": n_num, "n_num_u": n_num_u, "d": d}
+        jf = joint_oe(yf, rf, uf, start=cl_u, **orders)
+        cov = joint_oe_covariance(jf, yf, rf, uf, **orders)
+        Ey = _rhs_jacobian_y(s0, n_p, n_num, d)
+        # h = [r → y rows; r → u rows], θ = [f, n_y, n_u]: F's columns shared by both blocks
+        E = np.zeros((Ey.shape[0] + Eu.shape[0], jf.theta.size))
+        E[: Ey.shape[0], : n_p + n_num] = Ey
+        E[Ey.shape[0] :, :n_p] = Eu[:, :n_p]
+        E[Ey.shape[0] :, n_p + n_num :] = Eu[:, n_p:]
+        cov_h = E @ cov @ E.T
+        x, K = _weighted_reduction(cov_h, controller, na, nb, d, F=jf.F, N=jf.N_y, F_u=jf.F,
+                                   N_u=jf.N_u)  # fmt: skip
+        model = pem.PemModel(method="oe", A=jf.F, B=jf.N_y, C=np.ones(1), D=np.ones(1),
+                             na=n_p, nb=n_num, nc=0, nd=0, d=d, theta=jf.theta,
+                             cost=jf.cost_y, iterations=jf.iterations,
+                             converged=jf.converged and cl_u.converged,
+                             covariance=cov)  # fmt: skip
+        out = _indirect_result(data, x, K @ cov_h @ K.T, model, na=na, nb=nb, d=d,
+                               controller=controller, injection=injection, history=history,
+                               prefilter=prefilter, thresholds=thresholds)  # fmt: skip
+        cost_u = jf.cost_u
     out["closed_loop_order"] = n_p
+    out["indirect_signals"] = signals
+    out["closed_loop_order_u"] = n_p
+    out["cost_u"] = _clean(cost_u)
+    out["iterations_u"] = int(cl_u.iterations)
+    out["converged_u"] = bool(cl_u.converged)
     return out
 
 
@@ -498,17 +861,20 @@ def identify_two_stage(data: LoopData, method: str, *, na: int, nb: int, d: int,
 def identify_closed_loop(data: LoopData, method: str, *, na: int, nb: int, d: int,
                          controller: RST | None, injection: str, history: int,
                          prefilter: tuple[Sequence[float], Sequence[float]] | None = None,
-                         thresholds: Thresholds | None = None) -> dict[str, Any]:  # fmt: skip
-    """``indirect`` (:func:`identify_indirect`), ``two-stage`` or ``iv``
-    (:func:`identify_two_stage`); ``ParameterError`` for orders outside ``na >= 0``, ``nb >= 1``,
-    ``d >= 0``."""
+                         thresholds: Thresholds | None = None,
+                         indirect_signals: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """``indirect`` (:func:`identify_indirect`, ``indirect_signals`` its ``signals``),
+    ``two-stage`` or ``iv`` (:func:`identify_two_stage`); ``ParameterError`` for orders outside
+    ``na >= 0``, ``nb >= 1``, ``d >= 0``, and for ``indirect_signals`` with another method."""
     for name, val, low in (("na", na, 0), ("nb", nb, 1), ("d", d, 0)):
         if isinstance(val, bool) or not isinstance(val, int) or val < low:
             raise ParameterError(f"{method}: {name} must be an integer >= {low}, got {val!r}")
     if method == "indirect":
         return identify_indirect(data, na=na, nb=nb, d=d, controller=controller,
                                  injection=injection, history=history, prefilter=prefilter,
-                                 thresholds=thresholds)  # fmt: skip
+                                 thresholds=thresholds, signals=indirect_signals)  # fmt: skip
+    if indirect_signals is not None:
+        raise ParameterError(f"indirect signals are for the indirect method, not {method}")
     if method in ("two-stage", "iv"):
         return identify_two_stage(data, method, na=na, nb=nb, d=d, controller=controller,
                                   injection=injection, history=history, prefilter=prefilter,
