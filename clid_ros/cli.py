@@ -95,8 +95,14 @@ def add_model_args(
 def add_direct_args(p: argparse.ArgumentParser) -> None:
     """``clid identify``'s direct prediction-error methods (issue 15): ``--algorithm`` also
     takes ``arx``, ``armax``, ``oe``, ``bj`` and the closed-loop ``indirect``, ``two-stage``,
-    ``iv`` (batch, :mod:`clid_ros.core.direct`), with ``--nd``, ``--nf`` and ``--prefilter``."""
-    from .core.direct import CLOSED_LOOP_METHODS, DIRECT_METHODS, IDENTIFY_METHODS
+    ``iv`` (batch, :mod:`clid_ros.core.direct`), with ``--nd``, ``--nf``, ``--prefilter`` and
+    ``--indirect-signals`` (``indirect``'s closed-loop fit: ``y``, ``u`` or ``yu``)."""
+    from .core.direct import (
+        CLOSED_LOOP_METHODS,
+        DIRECT_METHODS,
+        IDENTIFY_METHODS,
+        INDIRECT_SIGNALS,
+    )
 
     for action in p._actions:  # the generated --algorithm flag: the recursive estimators
         if "--algorithm" in action.option_strings and action.choices is not None:
@@ -110,6 +116,9 @@ def add_direct_args(p: argparse.ArgumentParser) -> None:
                    help="direct methods: prefilter L = NUM/DEN on y and u, coefficients in q^-1 "
                    "comma-separated, e.g. 0.5,0.5/1; or butter:ORDER:LOW:HIGH, a Butterworth "
                    "band in fractions of Nyquist (LOW 0: low-pass, HIGH 1: high-pass)")  # fmt: skip
+    p.add_argument("--indirect-signals", choices=INDIRECT_SIGNALS, default=None,
+                   help="indirect: the closed-loop fit the plant is recovered from: r -> y "
+                   "(default), r -> u, or both with one denominator (yu)")  # fmt: skip
 
 
 def prefilter_arg(text: str) -> tuple[list[float], list[float]]:
@@ -347,6 +356,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         run_identification,
     )
 
+    if args.indirect_signals is not None and args.algorithm != "indirect":
+        raise CliError(f"--indirect-signals is for --algorithm indirect, not {args.algorithm}")
     if args.integrator and (args.sweep or args.algorithm in IDENTIFY_METHODS):
         raise CliError(f"--integrator is for the recursive methods ({', '.join(ALGORITHMS)}), "
                        f"not {'--sweep' if args.sweep else args.algorithm}")  # fmt: skip
@@ -409,6 +420,7 @@ def _identify_direct(args: argparse.Namespace, src: Any, rst: RST | None, inject
                        f"{args.algorithm}")  # fmt: skip
     if args.algorithm in CLOSED_LOOP_METHODS and args.nd is not None:
         raise CliError(f"--nd: {args.algorithm} estimates no noise model (C = D = 1)")
+    signals = (args.indirect_signals or "y") if args.algorithm == "indirect" else None
     dflt = dict(defaults or {})
     orders: dict[str, int] = {}
     for key in ("na", "nb", "d"):
@@ -430,7 +442,7 @@ def _identify_direct(args: argparse.Namespace, src: Any, rst: RST | None, inject
     res = identify_direct(data, args.algorithm, na=orders["na"], nb=orders["nb"], d=orders["d"],
                           controller=rst, injection=injection,
                           history=args.history, nc=args.nc, nd=args.nd,
-                          prefilter=args.prefilter)  # fmt: skip
+                          prefilter=args.prefilter, indirect_signals=signals)  # fmt: skip
     res["source"] = str(args.file)
     if meta:
         res["recording"] = {k: v for k, v in meta.items() if k != "model"}
