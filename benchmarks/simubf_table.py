@@ -20,6 +20,11 @@ fits' times depended on OpenBLAS's threads (numpy's least squares on 1024 × 6 m
 2-core machine ``OPENBLAS_NUM_THREADS=1`` made ARMAX and BJ 20-50x faster and the script 3x;
 the fits now run with one BLAS thread themselves (``clid_ros.core.blas``).
 
+The indirect method gets two more rows when ``core.direct`` has ``INDIRECT_SIGNALS``: the plant
+from the closed loop ``r → u`` alone and from ``r → (y, u)`` with one denominator
+(``identify_closed_loop(..., indirect_signals="u" | "yu")``). A block after the timings gives
+every direct row's spread over the seeds as a ratio to its mean reported ``theta_std``.
+
 The recursive prediction-error rows (RELS, RML with ``nc = 2``, ROE: the measured ``u → y``
 on the estimators' PAA, when ``ALGORITHMS`` has them) are the live counterparts of ARMAX and OE:
 RML holds the true noise model and needs no positive-real condition, RELS needs ``1/C − 1/2``
@@ -85,13 +90,19 @@ CLOSED_LOOP = tuple(getattr(direct, "CLOSED_LOOP_METHODS", ()))
 EXTRA = tuple(
     m for m in ("indirect", "two-stage", "iv") if m in direct.DIRECT_METHODS or m in CLOSED_LOOP
 )
-DIRECT = ("arx", "armax", "oe", "bj", *EXTRA)
+#: the indirect rows from r -> u and from r -> (y, u) when core.direct has them (``signals``)
+INDIRECT_ROWS = {"indirect_u": "u", "indirect_yu": "yu"} if hasattr(direct, "INDIRECT_SIGNALS") \
+    else {}  # fmt: skip
+DIRECT = ("arx", "armax", "oe", "bj", *EXTRA[:1], *INDIRECT_ROWS, *EXTRA[1:])
 #: the direct methods whose fit needs the controller (validation time subtracted from theirs)
-NEEDS_CONTROLLER = ("indirect",)
+NEEDS_CONTROLLER = ("indirect", *INDIRECT_ROWS)
 TITLES.update({"arx": "ARX (direct)", "armax": "ARMAX (direct)", "oe": "OE (direct)",
                "bj": "BJ (direct)", "indirect": "indirect (r -> y, RST)",
+               "indirect_u": "indirect (r -> u, RST)", "indirect_yu": "indirect (r -> y,u, RST)",
                "two-stage": "two-stage (r -> u, u^ -> y)", "iv": "IV (u^ -> y, OLOE)"})  # fmt: skip
 DIRECT_LABELS = {"arx": "batch least squares", "indirect": "batch CL-OE + RST algebra",
+                 "indirect_u": "batch CL-OE r->u + RST algebra",
+                 "indirect_yu": "batch 2-output CL-OE + RST",
                  "two-stage": "batch FIR + OE", "iv": "batch OE + OE"}  # fmt: skip
 #: the direct methods without the true noise model of SIMUBF (C/A): biased on closed-loop data
 WRONG_NOISE = ("arx", "oe")
@@ -110,12 +121,17 @@ def rmse(thetas: list[np.ndarray]) -> np.ndarray:
 
 def fit_direct(
     method: str, data: LoopData, ctrl: RST, injection: str
-) -> tuple[np.ndarray, ValidationResult, float]:
-    """``identify_direct`` and its closed-loop validation, with the time of the fit alone."""
+) -> tuple[np.ndarray, ValidationResult, float, np.ndarray]:
+    """``identify_direct`` and its closed-loop validation, with the time of the fit alone and the
+    reported ``theta_std``."""
     need = method in NEEDS_CONTROLLER
     t = time.perf_counter()
     c = ctrl if need else None
-    if method in CLOSED_LOOP:
+    if method in INDIRECT_ROWS:
+        res = direct.identify_closed_loop(data, "indirect", na=2, nb=2, d=0, controller=c,
+                                          injection=injection, history=len(data.y),
+                                          indirect_signals=INDIRECT_ROWS[method])  # fmt: skip
+    elif method in CLOSED_LOOP:
         res = direct.identify_closed_loop(data, method, na=2, nb=2, d=0, controller=c,
                                           injection=injection, history=len(data.y))  # fmt: skip
     else:
@@ -128,7 +144,8 @@ def fit_direct(
     v = validate(A, B, ctrl, data.y, data.excitation(injection), na=2, nb=2, d=0)
     if need:
         dt -= time.perf_counter() - t
-    return np.concatenate([A[1:3], B[1:3]]), v, dt
+    std = np.array([np.nan if x is None else x for x in res["theta_std"][:4]], dtype=float)
+    return np.concatenate([A[1:3], B[1:3]]), v, dt, std
 
 
 def main() -> None:
@@ -147,6 +164,7 @@ def main() -> None:
     rnmax = {a: [] for a in rows}
     passes = {a: 0 for a in rows}
     seconds: dict[str, list[float]] = {a: [] for a in rows}
+    stds: dict[str, list[np.ndarray]] = {a: [] for a in DIRECT}
     warm = build("simubf", injection=args.injection, seed=0, samples=args.samples)
     warm_data = simulate(warm)
     for alg in {k.split("_")[0] for k in ORDER}:  # load the compiled kernels before the timing
@@ -187,7 +205,8 @@ def main() -> None:
                 batch.append(th_b)
                 batch_diff.append(np.abs(th_b - est.theta[:4]))
         for method in DIRECT:
-            th, v, dt = fit_direct(method, data, ctrl, args.injection)
+            th, v, dt, sd = fit_direct(method, data, ctrl, args.injection)
+            stds[method].append(sd)
             theta[method].append(th)
             r0[method].append(v.loss)
             rnmax[method].append(v.rn_max)
@@ -251,6 +270,14 @@ def main() -> None:
         z = np.where(sd > 0, (th.mean(0) - TRUTH) / np.where(sd > 0, sd, 1.0), np.nan)
         ratio = float(np.median(seconds[alg])) / t_ref
         print(f"  {TITLES[alg]:<31}" + "".join(f"{x:>+8.2f}" for x in z) + f"{ratio:>8.2f}")
+    print()
+    rel = 100 / np.sqrt(2 * (args.seeds - 1))
+    print("spread over the seeds / mean reported theta_std (1 = the std is the spread; the "
+          f"std of a {args.seeds}-seed std is {rel:.0f} %):")  # fmt: skip
+    print(f"  {'Method':<31}" + "".join(f"{c:>8}" for c in ("a1", "a2", "b1", "b2")))
+    for alg in DIRECT:
+        ratio = np.std(theta[alg], axis=0, ddof=1) / np.nanmean(stds[alg], axis=0)
+        print(f"  {TITLES[alg]:<31}" + "".join(f"{x:>8.2f}" for x in ratio))
     print()
     print("seed 001 table (one realisation, N = 1024):")
     for alg in SEED_TABLE:
