@@ -402,7 +402,18 @@ def joint_oe(y: Any, r: Any, u: Any, *, n_p: int, n_num: int, n_num_u: int, d: i
     ``y`` on ``q^-(d+j) r / F``; ``λ_u`` its cost, ``λ_y`` the mean squared residual of that
     least squares. Levenberg–Marquardt as :func:`pem.levenberg_marquardt` (the stacked
     ``[ε_y/√λ_y; ε_u/√λ_u]``, Marquardt's column scaling, ``F`` stabilised by
-    :func:`pem.stabilise`, the same stopping rules)."""
+    :func:`pem.stabilise`, the same stopping rules), with one BLAS thread
+    (:func:`clid_ros.core.blas.one_thread`: its SVDs of ``2N × n_θ`` matrices took up to 30 ×
+    as long with OpenBLAS's threads on this 2-core machine)."""
+    from .blas import one_thread
+
+    with one_thread():
+        return _joint_oe(y, r, u, n_p=n_p, n_num=n_num, n_num_u=n_num_u, d=d, start=start,
+                         max_iterations=max_iterations)  # fmt: skip
+
+
+def _joint_oe(y: Any, r: Any, u: Any, *, n_p: int, n_num: int, n_num_u: int, d: int,
+              start: pem.PemModel, max_iterations: int) -> JointFit:  # fmt: skip
     import numpy as np
     from scipy.signal import lfilter
 
@@ -485,17 +496,19 @@ def joint_oe_covariance(fit: JointFit, y: Any, r: Any, u: Any, *, n_p: int, n_nu
     import numpy as np
 
     from . import pem
+    from .blas import one_thread
 
     y, r, u = (np.asarray(x, dtype=float) for x in (y, r, u))
-    ey, py, eu, pu = _joint_residuals(fit.theta, y, r, np.r_[0.0, u], np.r_[r, 0.0], n_p, n_num,
-                                      n_num_u, d)  # fmt: skip
-    eu, pu = eu[1:], pu[1:]  # [0, u]'s first row is before the first sample (ε = ψ = 0)
-    lam_y, lam_u = fit.weights
-    H = py.T @ py / lam_y + pu.T @ pu / lam_u
-    g = py * (ey / lam_y)[:, None] + pu * (eu / lam_u)[:, None]
-    h_inv = np.linalg.pinv(H, hermitian=True)
-    lag = pem.newey_west_lag(ey.size) if lag is None else int(lag)
-    return np.asarray(h_inv @ pem.hac_scores(g, lag) @ h_inv, dtype=float)
+    with one_thread():
+        ey, py, eu, pu = _joint_residuals(fit.theta, y, r, np.r_[0.0, u], np.r_[r, 0.0], n_p,
+                                          n_num, n_num_u, d)  # fmt: skip
+        eu, pu = eu[1:], pu[1:]  # [0, u]'s first row is before the first sample (ε = ψ = 0)
+        lam_y, lam_u = fit.weights
+        H = py.T @ py / lam_y + pu.T @ pu / lam_u
+        g = py * (ey / lam_y)[:, None] + pu * (eu / lam_u)[:, None]
+        h_inv = np.linalg.pinv(H, hermitian=True)
+        lag = pem.newey_west_lag(ey.size) if lag is None else int(lag)
+        return np.asarray(h_inv @ pem.hac_scores(g, lag) @ h_inv, dtype=float)
 
 
 def _rhs_jacobian_y(s0: float, n_p: int, n_num: int, d: int) -> Any:
