@@ -258,8 +258,12 @@ def reduce_plant(F: Any, N: Any, controller: RST, na: int, nb: int, d: int,
     Wm = np.eye(M.shape[0]) if weight is None else np.asarray(weight, dtype=float)
     G = M.T @ Wm @ M
     if np.linalg.matrix_rank(M) < M.shape[1] or np.linalg.matrix_rank(G) < G.shape[0]:
+        which = ", ".join(
+            ([] if F is None else ["A S + B R = P", "B T = N"])
+            + ([] if F_u is None else ["A S + B R = P_u", "A T = N_u"])
+        )
         raise ParameterError(f"indirect: the orders na={na}, nb={nb}, d={d} are not determined "
-                             "by A S + B R = P and B T = N with this controller")  # fmt: skip
+                             f"by {which} with this controller")  # fmt: skip
     K = np.linalg.solve(G, M.T @ Wm)
     return K @ h, K
 
