@@ -258,7 +258,7 @@ def reduce_plant(F: Any, N: Any, controller: RST, na: int, nb: int, d: int,
     Wm = np.eye(M.shape[0]) if weight is None else np.asarray(weight, dtype=float)
     G = M.T @ Wm @ M
     if np.linalg.matrix_rank(M) < M.shape[1] or np.linalg.matrix_rank(G) < G.shape[0]:
-        which = ", ".join(
+        which = " and ".join(
             ([] if F is None else ["A S + B R = P", "B T = N"])
             + ([] if F_u is None else ["A S + B R = P_u", "A T = N_u"])
         )
