@@ -20,7 +20,7 @@ from typing import Any, NoReturn
 
 from .core.description import MAX_COEFFICIENTS
 from .core.errors import ClidError, ParameterError
-from .core.estimators import ALGORITHMS, EstimatorConfig
+from .core.estimators import ALGORITHMS, MEASURED_INPUT, EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
@@ -107,43 +107,26 @@ def add_direct_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--nf", type=int, default=None,
                    help="oe, bj: order of F, the plant denominator (the same as --na)")  # fmt: skip
     p.add_argument("--prefilter", type=prefilter_arg, default=None, metavar="NUM/DEN",
-                   help="direct methods: prefilter L = NUM/DEN on y and u, coefficients in q^-1 "
+                   help="prediction-error methods (the direct ones; rls, rels, rml, roe): "
+                   "prefilter L = NUM/DEN on y and u, coefficients in q^-1 "
                    "comma-separated, e.g. 0.5,0.5/1; or butter:ORDER:LOW:HIGH, a Butterworth "
                    "band in fractions of Nyquist (LOW 0: low-pass, HIGH 1: high-pass)")  # fmt: skip
 
 
 def prefilter_arg(text: str) -> tuple[list[float], list[float]]:
-    """``NUM/DEN`` (argparse type): two comma-separated coefficient lists; or
-    ``butter:ORDER:LOW:HIGH``, a Butterworth band in fractions of Nyquist
-    (:func:`clid_ros.core.pem.butterworth_prefilter`)."""
-    if text.startswith("butter:"):
-        from .core.pem import butterworth_prefilter
+    """``--prefilter`` (argparse type): ``NUM/DEN``, two comma-separated coefficient lists; or
+    ``butter:ORDER:LOW:HIGH``, a Butterworth band in fractions of Nyquist — parsed and checked
+    by :func:`clid_ros.core.prefilter.parse_prefilter`, as the estimator's ``prefilter``
+    parameter."""
+    from .core.prefilter import parse_prefilter
 
-        parts = text.split(":")
-        try:
-            if len(parts) != 4:
-                raise ValueError
-            order, low, high = int(parts[1]), float(parts[2]), float(parts[3])
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected butter:ORDER:LOW:HIGH (fractions of Nyquist), got {text!r}"
-            ) from None
-        try:
-            num_b, den_b = butterworth_prefilter(order, low, high)
-        except ClidError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-        return num_b.tolist(), den_b.tolist()
-    num, sep, den = text.partition("/")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected NUM/DEN, got {text!r}")
     try:
-        n = [float(v) for v in num.split(",")]
-        dd = [float(v) for v in den.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected numbers in NUM/DEN, got {text!r}") from None
-    if not all(map(math.isfinite, n + dd)) or not dd or dd[0] == 0.0:
-        raise argparse.ArgumentTypeError(f"expected finite numbers and DEN[0] != 0, got {text!r}")
-    return n, dd
+        got = parse_prefilter(text)
+    except ClidError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if got is None:
+        raise argparse.ArgumentTypeError("expected NUM/DEN or butter:ORDER:LOW:HIGH, got ''")
+    return got
 
 
 def add_controller_args(p: argparse.ArgumentParser) -> None:
@@ -358,20 +341,28 @@ def cmd_identify(args: argparse.Namespace) -> int:
     assert rst is not None  # the recursive methods: required above
     if args.sweep and args.samples:
         raise CliError("--samples is not for --sweep (it identifies every sample of the law)")
+    if args.sweep and args.prefilter is not None:
+        raise CliError("--prefilter is not for --sweep")
     if args.sweep:
         data, meta = src.load()
         warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
         return _sweep(args, data, rst, injection, defaults)
-    if args.prefilter is not None or args.nd is not None or args.nf is not None:
-        raise CliError("--prefilter, --nd and --nf are for the direct methods "
+    if args.nd is not None or args.nf is not None:
+        raise CliError("--nd and --nf are for the direct methods "
                        f"({', '.join(DIRECT_METHODS)})")  # fmt: skip
+    if args.prefilter is not None and args.algorithm not in MEASURED_INPUT:
+        raise CliError(f"--prefilter is for the prediction-error methods "
+                       f"({', '.join([*DIRECT_METHODS, *MEASURED_INPUT])}), not "
+                       f"{args.algorithm}: the CLOE family's predictor is driven by r through "
+                       "the controller")  # fmt: skip
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
                           two_pass=args.two_pass, history=args.history,
                           max_gap=args.max_gap_samples,
                           operating_point="none" if args.operating_point == "auto"
                           else args.operating_point,
-                          integrator=plant_has_integrator(args))  # fmt: skip
+                          integrator=plant_has_integrator(args),
+                          prefilter=args.prefilter)  # fmt: skip
     try:
         _, _, res = run_identification(src, req)
     except DivergedError as exc:

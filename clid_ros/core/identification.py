@@ -10,6 +10,7 @@ recording is the live one by construction and memory does not grow with the file
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -43,6 +44,8 @@ class IdentifyRequest:
     max_gap: int = DEFAULT_MAX_GAP  # a longer gap restarts the time base
     operating_point: str = "none"  # or "first": deviations (online.OperatingPoint)
     integrator: bool = False  # the plant has an integrator (clid_ros.core.integrator)
+    #: the prefilter (num, den) of rls, rels, rml, roe (clid_ros.core.prefilter); None: none
+    prefilter: tuple[Sequence[float], Sequence[float]] | None = None
 
 
 class DivergedError(DataError):
@@ -203,6 +206,7 @@ def run_identification(
             sample_time=source.sample_time, kinds=source.kinds, history=history,
             thresholds=thresholds, record_theta=record, max_gap=req.max_gap,
             operating_point=req.operating_point, integrator=req.integrator,
+            prefilter=req.prefilter,
         )  # fmt: skip
         ident = OnlineIdentifier(settings, ev)
         source.feed(ident)
@@ -239,7 +243,18 @@ def run_identification(
     res["late_answers"] = ident.late.as_dict()
     if ident.operating_point is not None:
         res["operating_point"] = ident.operating_point.as_dict()
+    res.update(prefilter_fields(ident))
     return est, val, res
+
+
+def prefilter_fields(ident: OnlineIdentifier) -> dict[str, Any]:
+    """The result's ``prefilter`` (``{"num", "den"}`` as given, as the batch methods give it)
+    and ``prefilter_restarts`` (:class:`~clid_ros.core.prefilter.LoopPrefilter`); none without
+    a prefilter (the JSON of a run without one is unchanged)."""
+    pf = ident.prefilter
+    if pf is None:
+        return {}
+    return {"prefilter": pf.as_dict(), "prefilter_restarts": pf.restarts}
 
 
 def format_table(res: dict[str, Any]) -> str:

@@ -16,7 +16,11 @@ sample and in this order:
    held at its previous value (both in the estimator kernel; counted there, and reported here);
 4. the **estimate** (:class:`~clid_ros.core.estimators.Estimator`, Landau,
    001_d05c7d16d2c69aac.txt, "The CLOE Algorithms"), the excitation being ``r`` (setpoint
-   injection) or ``x`` (actuator injection, ``T = S``);
+   injection) or ``x`` (actuator injection, ``T = S``); with ``settings.prefilter`` (the
+   prediction-error methods RLS, RELS, RML, ROE only) the estimator identifies on ``L y``,
+   ``L u``, ``L u_a`` (:class:`~clid_ros.core.prefilter.LoopPrefilter`: after the integrator's
+   ``Δy``, not on ``r`` nor on the history; a gap or a non-finite sample restarts the filter
+   from rest), and its prediction and ε⁰ are those of ``L y``;
 5. the **divergence stop**: a non-finite θ̂ or ``max|θ̂| > divergence_limit`` (checked in the
    kernel after every update) stops the identifier with :attr:`error` set until :meth:`reset`;
 6. the **bounded history**: the last ``history`` samples of ``y`` and ``r`` (gaps included), on
@@ -69,10 +73,11 @@ from .alignment import (
 )  # fmt: skip
 from .closedloop import input_deviation
 from .errors import DataError, ParameterError
-from .estimators import Estimator, EstimatorConfig, Trajectory
+from .estimators import MEASURED_INPUT, Estimator, EstimatorConfig, Trajectory
 from .late import LateAnswers
 from .persistence import excitation_order
 from .poly import RST
+from .prefilter import LoopPrefilter, PrefilterSpec, check_prefilter
 from .switches import StampWindow
 from .validation import Thresholds, ValidationResult, validate
 
@@ -167,8 +172,20 @@ class OnlineSettings:
     #: the plant has an integrator: identify ``A``, ``B`` without it on ``Δy`` under
     #: ``S (1 − q⁻¹)``, ``T (1 − q⁻¹)`` (:mod:`clid_ros.core.integrator`)
     integrator: bool = False
+    #: the prefilter ``L = num/den`` of the prediction-error methods (RLS, RELS, RML, ROE:
+    #: :data:`~clid_ros.core.estimators.MEASURED_INPUT`), on what the estimator identifies
+    #: (:class:`~clid_ros.core.prefilter.LoopPrefilter`); None: none
+    prefilter: PrefilterSpec | None = None
 
     def __post_init__(self) -> None:
+        if self.prefilter is not None:
+            check_prefilter(self.prefilter)
+            if self.config.algorithm not in MEASURED_INPUT:
+                raise ParameterError(
+                    f"prefilter is for the prediction-error methods ({', '.join(MEASURED_INPUT)}), "
+                    f"not {self.config.algorithm}: the CLOE family's predictor is driven by r "
+                    "through the controller, not by the measured y and u"
+                )  # fmt: skip
         if not isinstance(self.integrator, bool):
             raise ParameterError(f"integrator must be true or false, got {self.integrator!r}")
         if self.operating_point not in OPERATING_POINTS:
@@ -345,6 +362,8 @@ class OnlineIdentifier:
         self.events = events if events is not None else Events()
         #: the integrator transform (None: the plant as it is)
         self.integrator = integ.make(settings.controller, settings.integrator)
+        #: the prefilter L on the estimator's y, u, u_a (None: none)
+        self.prefilter = None if settings.prefilter is None else LoopPrefilter(settings.prefilter)
         self.estimator = Estimator(settings.config, settings.controller if self.integrator is None
                                    else self.integrator.predictor)  # fmt: skip
         self.aligner = SampleAligner(settings.kinds, round(settings.sample_time * 1e9),
@@ -392,6 +411,8 @@ class OnlineIdentifier:
         self.history.clear()
         if self.integrator is not None:
             self.integrator.reset()
+        if self.prefilter is not None:
+            self.prefilter.reset()
         if self.operating_point is not None:
             self.operating_point.values = None
         self.excitation = None
@@ -519,12 +540,19 @@ class OnlineIdentifier:
             if missing:
                 self.integrator.previous = math.nan  # the gap's y
             y_est, y0 = self.integrator.variation(y), 0.0
+        u_est, ua_est = u, ua
+        pf = self.prefilter
+        if pf is not None:  # L on what the estimator identifies (its prediction is of L y)
+            if missing:
+                pf.gap()
+            y_est, u_est, ua_est = pf.step(y_est, u, ua)
+            y0 = 0.0
         try:
             if missing:  # the missing instants, as one block
                 gap = np.full(missing, math.nan)
                 est.run(gap, gap, gap, gap, record=False)
                 self.history.extend(gap, gap, gap, gap)
-            yhat = est.update(y_est, r, u, ua) + y0
+            yhat = est.update(y_est, r, u_est, ua_est) + y0
         except ARITHMETIC_FAILURES as exc:
             self._arithmetic_failed(stamp, exc)
             return
@@ -656,6 +684,10 @@ class OnlineIdentifier:
         y_est = y  # what the estimator identifies: y, or Δy with the integrator
         if self.integrator is not None:
             y_est, y_back = self.integrator.variations(y), 0.0
+        u_est, ua_est = u, ua
+        if self.prefilter is not None:  # L on what the estimator identifies, as sample by sample
+            y_est, u_est, ua_est = self.prefilter.block(y_est, u, ua)
+            y_back = 0.0
         miss = block.missing
         n_after = est.samples + pos + 1  # samples fed after each real sample
         end = n_in - 1
@@ -673,7 +705,7 @@ class OnlineIdentifier:
             lo = int(pos[first] - miss[first])
             hi = int(pos[last]) + 1
             try:
-                traj = est.run(y_est[lo:hi], r[lo:hi], u[lo:hi], ua[lo:hi],
+                traj = est.run(y_est[lo:hi], r[lo:hi], u_est[lo:hi], ua_est[lo:hi],
                                record=s.record_theta)  # fmt: skip
             except ARITHMETIC_FAILURES as exc:
                 self._arithmetic_failed(int(block.stamps[first]), exc)

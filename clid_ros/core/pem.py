@@ -232,26 +232,11 @@ def butterworth_prefilter(order: int, low: float, high: float) -> tuple[FloatArr
 def _prefiltered(
     y: FloatArray, u: FloatArray, prefilter: tuple[ArrayLike, ArrayLike] | None
 ) -> tuple[FloatArray, FloatArray]:
+    from .prefilter import check_prefilter  # the one check of L (clid_ros.core.prefilter)
+
     if prefilter is None:
         return y, u
-    try:
-        num_in, den_in = prefilter
-    except (TypeError, ValueError):
-        raise ParameterError("prefilter must be a pair (numerator, denominator)") from None
-    try:
-        num = np.atleast_1d(np.asarray(num_in, dtype=float))
-        den = np.atleast_1d(np.asarray(den_in, dtype=float))
-    except (TypeError, ValueError, OverflowError):
-        raise ParameterError("prefilter coefficients must be numbers") from None
-    if num.ndim != 1 or den.ndim != 1 or num.size == 0 or den.size == 0:
-        raise ParameterError("prefilter numerator and denominator must be non-empty 1-D")
-    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
-        raise ParameterError("prefilter coefficients must be finite")
-    if den[0] == 0.0 or not np.any(num != 0.0):
-        raise ParameterError("prefilter needs den[0] != 0 and a non-zero numerator")
-    num, den = num / den[0], den / den[0]
-    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))) or not is_schur_stable(den):
-        raise ParameterError(f"prefilter denominator {den.tolist()} must be stable")
+    num, den = check_prefilter(prefilter)
     with np.errstate(over="ignore", invalid="ignore"):
         yf = np.asarray(lfilter(num, den, y), dtype=float)
         uf = np.asarray(lfilter(num, den, u), dtype=float)
