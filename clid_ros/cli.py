@@ -20,7 +20,7 @@ from typing import Any, NoReturn
 
 from .core.description import MAX_COEFFICIENTS
 from .core.errors import ClidError, ParameterError
-from .core.estimators import ALGORITHMS, MEASURED_INPUT, EstimatorConfig
+from .core.estimators import ALGORITHMS, EstimatorConfig
 from .core.poly import RST
 
 EXIT_ERROR = 2
@@ -329,6 +329,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
         format_table,
         run_identification,
     )
+    from .core.prefilter import refusal
 
     if args.integrator and (args.sweep or args.algorithm in IDENTIFY_METHODS):
         raise CliError(f"--integrator is for the recursive methods ({', '.join(ALGORITHMS)}), "
@@ -350,11 +351,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if args.nd is not None or args.nf is not None:
         raise CliError("--nd and --nf are for the direct methods "
                        f"({', '.join(DIRECT_METHODS)})")  # fmt: skip
-    if args.prefilter is not None and args.algorithm not in MEASURED_INPUT:
-        raise CliError(f"--prefilter is for the prediction-error methods "
-                       f"({', '.join([*DIRECT_METHODS, *MEASURED_INPUT])}), not "
-                       f"{args.algorithm}: the CLOE family's predictor is driven by r through "
-                       "the controller")  # fmt: skip
+    why = refusal(args.algorithm) if args.prefilter is not None else None
+    if why is not None:
+        raise CliError(f"--{why}")
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
                           two_pass=args.two_pass, history=args.history,

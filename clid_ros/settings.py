@@ -28,7 +28,7 @@ import contextlib
 import math
 import re
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -39,6 +39,7 @@ from .core.errors import ParameterError
 from .core.estimators import (
     ALGORITHMS,
     DEFAULT_SCHEDULES,
+    MEASURED_INPUT,
     EstimatorConfig,
     GainSchedule,
     default_schedule,
@@ -46,6 +47,7 @@ from .core.estimators import (
 from .core.excitation import HARMONIC_GRIDS, Excitation, make_excitation
 from .core.pidforms import DERIVATIVE_ON as PID_DERIVATIVE_ON
 from .core.pidforms import FORMS as PID_FORMS
+from .core.prefilter import parse_prefilter, refusal
 from .core.scenarios import SCENARIOS, Setup, build, build_controller, scenario_spec
 from .runtime.sched import MAX_PRIORITY
 
@@ -78,6 +80,9 @@ class Setting:
     help: str | None = None
     #: the parameter value meaning "not given" (the flag's default None maps to it)
     unset: Any = None
+    #: a check of a value beyond its type, range and choices: raises ParameterError saying why
+    #: (e.g. :func:`clid_ros.core.prefilter.parse_prefilter`)
+    parse: Callable[[Any], Any] | None = None
 
     def check(self, value: Any) -> str | None:
         """Why ``value`` is not a valid value of this parameter, or None. (rclpy enforces type,
@@ -94,6 +99,11 @@ class Setting:
         }[self.type]
         if not ok(value):
             return f"{self.name} must be of type {self.type}, got {value!r}"
+        if self.parse is not None:
+            try:
+                self.parse(value)
+            except ParameterError as exc:
+                return f"{self.name}: {exc}"
         if self.type in ("float", "float[]"):
             vals = [value] if self.type == "float" else list(value)
             if not all(math.isfinite(v) for v in vals):
@@ -632,6 +642,12 @@ class EstimatorSettings:
         help="the plant has an integrator: identify A and B without it on the output "
         "variations (the controller modified accordingly); A is reported with it, "
         "A_without_integrator without (default: the scenario's, off)")  # fmt: skip
+    prefilter: str = setting(
+        "prefilter", "str", "",
+        "prefilter L = NUM/DEN on y and u of the prediction-error methods "
+        f"({', '.join(MEASURED_INPUT)}): NUM/DEN, coefficients in q^-1 comma-separated (e.g. "
+        "0.5,0.5/1), or butter:ORDER:LOW:HIGH, a Butterworth band in fractions of Nyquist "
+        "('' = none; clid identify --prefilter)", parse=parse_prefilter)  # fmt: skip
     signal_reliability: str = setting(
         "signal_reliability", "str", "best_effort",
         "QoS reliability of the subscriptions to signal specs other than the defaults: "
@@ -689,6 +705,20 @@ class EstimatorSettings:
     def default_signals(self) -> bool:
         """The signals are clid_ros's own topics, paired by stamp: the node's raw path."""
         return self.signal_specs() == DEFAULT_SIGNALS and self.time_base != "sampled"
+
+    def prefilter_spec(self) -> tuple[list[float], list[float]] | None:
+        """The ``prefilter`` parsed (:func:`~clid_ros.core.prefilter.parse_prefilter`; None for
+        ''). Raises :class:`SettingError` naming it for a bad value or an algorithm that has no
+        use for it (the CLOE family: its predictor is driven by r through the controller)."""
+        spec = spec_of(self, "prefilter")[1]
+        try:
+            got = parse_prefilter(self.prefilter, "prefilter")
+        except ParameterError as exc:
+            raise SettingError(spec, str(exc)) from None
+        why = refusal(self.algorithm) if got is not None else None
+        if why is not None:
+            raise SettingError(spec, why)
+        return got
 
     def schedule(self) -> GainSchedule:
         """The adaptation gain schedule, ``lam1``/``lam0`` at 0 from the algorithm's default

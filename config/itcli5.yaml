@@ -81,6 +81,7 @@ estimator:
     phase_lock: 20
     operating_point: auto
     integrator: false
+    prefilter: ''
     signal_reliability: best_effort
     sample_time: 0.0
     samples: 630

@@ -73,11 +73,11 @@ from .alignment import (
 )  # fmt: skip
 from .closedloop import input_deviation
 from .errors import DataError, ParameterError
-from .estimators import MEASURED_INPUT, Estimator, EstimatorConfig, Trajectory
+from .estimators import Estimator, EstimatorConfig, Trajectory
 from .late import LateAnswers
 from .persistence import excitation_order
 from .poly import RST
-from .prefilter import LoopPrefilter, PrefilterSpec, check_prefilter
+from .prefilter import LoopPrefilter, PrefilterSpec, check_prefilter, refusal
 from .switches import StampWindow
 from .validation import Thresholds, ValidationResult, validate
 
@@ -180,12 +180,9 @@ class OnlineSettings:
     def __post_init__(self) -> None:
         if self.prefilter is not None:
             check_prefilter(self.prefilter)
-            if self.config.algorithm not in MEASURED_INPUT:
-                raise ParameterError(
-                    f"prefilter is for the prediction-error methods ({', '.join(MEASURED_INPUT)}), "
-                    f"not {self.config.algorithm}: the CLOE family's predictor is driven by r "
-                    "through the controller, not by the measured y and u"
-                )  # fmt: skip
+            why = refusal(self.config.algorithm)
+            if why is not None:
+                raise ParameterError(why)
         if not isinstance(self.integrator, bool):
             raise ParameterError(f"integrator must be true or false, got {self.integrator!r}")
         if self.operating_point not in OPERATING_POINTS:

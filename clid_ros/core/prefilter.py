@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import lfilter
 
 from .errors import ParameterError
 from .poly import is_schur_stable
@@ -214,6 +213,8 @@ class StreamingFilter:
         if self._broken:
             self.restarts += 1
             self._broken = False
+        from scipy.signal import lfilter  # here: the settings parse prefilters without scipy
+
         seg = x[lo:hi]
         with np.errstate(over="ignore", invalid="ignore"):
             if self._z:
@@ -230,12 +231,6 @@ class StreamingFilter:
         out[lo:hi] = y
         self._z = np.asarray(zf, dtype=float).tolist()
         return hi
-
-
-def filtered(prefilter: Any, x: ArrayLike) -> FloatArray:
-    """``L x`` of a whole signal from zero state (``scipy.signal.lfilter``; finite ``x``)."""
-    num, den = check_prefilter(prefilter)
-    return np.asarray(lfilter(num, den, np.asarray(x, dtype=float)), dtype=float)
 
 
 class LoopPrefilter:
@@ -276,3 +271,17 @@ class LoopPrefilter:
 
     def as_dict(self) -> dict[str, list[float]] | None:
         return as_dict(self.spec)
+
+
+def refusal(algorithm: str) -> str | None:
+    """Why ``algorithm`` takes no prefilter (one line), or None: the recursive ones take it only
+    in :data:`~clid_ros.core.estimators.MEASURED_INPUT` (RLS, RELS, RML, ROE, whose regressors
+    hold the measured ``y`` and ``u``); the CLOE family's predictor is driven by ``r`` through
+    the controller, so filtering ``y`` and ``u`` would not filter what it predicts."""
+    from .estimators import ALGORITHMS, MEASURED_INPUT
+
+    if algorithm not in ALGORITHMS or algorithm in MEASURED_INPUT:
+        return None
+    return (f"prefilter is for the prediction-error methods (the batch ones and "
+            f"{', '.join(MEASURED_INPUT)}), not {algorithm}: the CLOE family's predictor is "
+            "driven by r through the controller")  # fmt: skip

@@ -59,7 +59,7 @@ from .. import wire
 from ..core.description import parse_description
 from ..core.errors import ClidError, DataError
 from ..core.estimators import Estimator, EstimatorConfig
-from ..core.identification import result_dict
+from ..core.identification import prefilter_fields, result_dict
 from ..core.late import late_answer_warning
 from ..core.online import (
     REPLAY_MESSAGES,
@@ -506,6 +506,8 @@ class EstimatorNode(Node):
         choices); ``self.settings`` holds their values (runtime changes applied to it)."""
         self.settings = c.declare_settings(self, EstimatorSettings)
         self.config = self._config()
+        #: the ``prefilter`` parsed (None: none); refused at start for the CLOE family
+        self.prefilter = self.settings.prefilter_spec()
 
     def _config(self) -> EstimatorConfig:
         s = self.settings
@@ -658,7 +660,7 @@ class EstimatorNode(Node):
                 validate_every=self.settings.validate_every, history=self.settings.history,
                 max_gap=self.settings.max_gap_samples, sources=sources,
                 operating_point=self._operating_point(), window=StampWindow(stamp),
-                integrator=self.settings.integrator,
+                integrator=self.settings.integrator, prefilter=self.prefilter,
             )  # fmt: skip
             ident = OnlineIdentifier(settings, events)
         except ClidError as exc:
@@ -878,6 +880,7 @@ class EstimatorNode(Node):
         }
         if ident.operating_point is not None:
             extra["operating_point"] = ident.operating_point.as_dict()
+        extra.update(prefilter_fields(ident))
         return result_dict(ident.estimator, ident.last_validation,
                            injection=self.injection or "setpoint", extra=extra,
                            integrator=ident.integrator)  # fmt: skip
