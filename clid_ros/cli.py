@@ -342,18 +342,18 @@ def cmd_identify(args: argparse.Namespace) -> int:
     assert rst is not None  # the recursive methods: required above
     if args.sweep and args.samples:
         raise CliError("--samples is not for --sweep (it identifies every sample of the law)")
+    if args.nd is not None or args.nf is not None:  # before --sweep: it would ignore them
+        raise CliError("--nd and --nf are for the direct methods "
+                       f"({', '.join(DIRECT_METHODS)})")  # fmt: skip
     if args.sweep and args.prefilter is not None:
         raise CliError("--prefilter is not for --sweep")
+    why = refusal(args.algorithm) if args.prefilter is not None else None
+    if why is not None:
+        raise CliError(f"--{why}")
     if args.sweep:
         data, meta = src.load()
         warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
         return _sweep(args, data, rst, injection, defaults)
-    if args.nd is not None or args.nf is not None:
-        raise CliError("--nd and --nf are for the direct methods "
-                       f"({', '.join(DIRECT_METHODS)})")  # fmt: skip
-    why = refusal(args.algorithm) if args.prefilter is not None else None
-    if why is not None:
-        raise CliError(f"--{why}")
     cfg = estimator_config(args, defaults)
     req = IdentifyRequest(config=cfg, controller=rst, injection=injection,
                           two_pass=args.two_pass, history=args.history,

@@ -331,6 +331,7 @@ def test_clid_identify_takes_the_prefilter_for_the_recursive_forms(csv_file: Pat
     (["--algorithm", "afcloe", "--prefilter", "0.5,0.5/1"], "driven by r through the controller"),
     (["--algorithm", "rels", "--prefilter", "0.5,0.5/1", "--sweep", "na=1:2"], "not for --sweep"),
     (["--algorithm", "roe", "--prefilter", "1/1,-2"], "stable"),
+    (["--algorithm", "rels", "--nd", "2", "--sweep", "na=1:2"], "are for the direct methods"),
 ])  # fmt: skip
 def test_refusals_are_one_line(csv_file: Path, args: list[str], message: str) -> None:
     proc = clid("identify", str(csv_file), "--scenario", "simubf", *args, check=False)
