@@ -304,3 +304,74 @@ def test_double_round_trip_repr_is_shortest() -> None:
     arr = np.loadtxt(text.splitlines(), dtype=np.float64)
     ref = np.array([float(s) for s in text.splitlines()])
     assert arr.tobytes() == ref.tobytes()
+
+
+# -- MIMO layout (issue 14: t, r1…rm, u1…ul, y1…ym) ------------------------------------------
+
+
+def _mimo(n: int = 50, m: int = 2, l: int = 2, seed: int = 0) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 0.1
+    return t, rng.standard_normal((n, m)), rng.standard_normal((n, l)) * 1e-300, \
+        rng.standard_normal((n, m)) * 1e300  # fmt: skip
+
+
+def test_mimo_csv_round_trip_bit_for_bit(tmp_path: Path) -> None:
+    from clid_ros.io.csvio import read_mimo_csv, write_mimo_csv
+
+    t, r, u, y = _mimo()
+    u[3, 1] = math.nan  # nan cells read back as nan (the estimators' business)
+    p = tmp_path / "m.csv"
+    write_mimo_csv(p, t, r, u, y)
+    assert p.read_text().splitlines()[0] == "t,r1,r2,u1,u2,y1,y2"
+    back = read_mimo_csv(p)
+    for a, b in zip((t, r, u, y), back, strict=True):
+        assert a.shape == b.shape and a.tobytes() == b.tobytes()
+    # the fast and the precise paths agree on the same file
+    fast = np.concatenate(list(CsvLoopFile(p, mimo=True).row_blocks()))
+    precise = np.concatenate(list(CsvLoopFile(p, mimo=True, fast=False).row_blocks()))
+    assert fast.tobytes() == precise.tobytes()
+
+
+def test_mimo_reader_reads_siso_files_as_one_by_one(tmp_path: Path) -> None:
+    from clid_ros.io.csvio import read_mimo_csv
+
+    p = write(tmp_path, "t,r,u,y,ru\n0,1,2,3,9\n1,4,5,6,9\n")
+    t, r, u, y = read_mimo_csv(p)
+    assert r.shape == u.shape == y.shape == (2, 1)
+    np.testing.assert_array_equal(np.c_[t, r, u, y], [[0, 1, 2, 3], [1, 4, 5, 6]])
+    assert read_csv(p).y.tolist() == [3.0, 6.0]  # the SISO reader unchanged
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        ("t,r1,r2,u1,y1,y3\n", "y2 is missing before y3"),
+        ("t,r1,u1,u2,y1,y2\n", "1 setpoint column(s) r1… for 2 output(s)"),
+        ("t,r,r1,u1,y1\n", "both r and r1"),
+        ("t,r1,y1\n", "no column u1"),
+        ("r1,u1,y1\n", "missing column(s) t"),
+        ("t,r1,u1,y1\n0,1,x,3\n", "line 2: column 'u1': 'x' is not a number"),
+        ("t,r1,u1,y1\n1,1,2,3\n0,1,2,3\n", "line 3: time stamps must increase"),
+        ("t,r1,u1,y1\n", "no data rows after the header"),
+    ],
+)
+def test_mimo_reader_errors_name_file_line_column(tmp_path: Path, content: str,
+                                                  message: str) -> None:  # fmt: skip
+    from clid_ros.io.csvio import read_mimo_csv
+
+    p = write(tmp_path, content)
+    with pytest.raises(DataError) as info:
+        read_mimo_csv(p)
+    assert message in str(info.value) and str(p) in str(info.value)
+
+
+def test_write_mimo_csv_checks_shapes(tmp_path: Path) -> None:
+    from clid_ros.core.errors import ParameterError
+    from clid_ros.io.csvio import write_mimo_csv
+
+    t, r, u, y = _mimo(10)
+    with pytest.raises(ParameterError, match=r"u: expected shape \(10, k\)"):
+        write_mimo_csv(tmp_path / "x.csv", t, r, u[:5], y)
+    with pytest.raises(ParameterError, match="r: 2 setpoint column"):
+        write_mimo_csv(tmp_path / "x.csv", t, r, u, y[:, :1])

@@ -18,6 +18,11 @@ What a file may hold (one contract, two paths):
 - line endings ``\\n``, ``\\r\\n`` or ``\\r``; the last line may lack one; the text is UTF-8;
 - ``t`` is finite and increases.
 
+Multivariable data (:func:`read_mimo_csv`, :func:`write_mimo_csv`; ``clid identify --algorithm
+cl-subspace``): the header names ``t, r1…rm, u1…ul, y1…ym`` (numbered from 1 without gaps, one
+setpoint per output), or the SISO ``t, r, u, y`` (``m = l = 1``); the same reader
+(``CsvLoopFile(path, mimo=True)``), paths and errors.
+
 Reading is done in chunks of :data:`CHUNK_BYTES` (memory does not grow with the file) by two
 paths behind that one contract. The **fast path** hands a chunk of whole lines to numpy's C
 ``loadtxt`` when the chunk is plain ASCII without quotes, lone ``\\r`` or over-long lines, and
@@ -45,10 +50,10 @@ from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..core.closedloop import OPTIONAL_COLUMNS, LoopData
-from ..core.errors import DataError
+from ..core.errors import DataError, ParameterError
 
 REQUIRED = ("t", "r", "u", "y")
 OPTIONAL = OPTIONAL_COLUMNS
@@ -137,11 +142,15 @@ class CsvLoopFile:
         block_rows: int = 65536,
         chunk_bytes: int = CHUNK_BYTES,
         fast: bool = True,
+        mimo: bool = False,
     ) -> None:
         self.path = Path(path)
         self.block_rows = block_rows
         self.chunk_bytes = chunk_bytes
         self.fast = fast
+        self.mimo = mimo
+        #: MIMO layout (``mimo=True``): setpoints/outputs ``m`` and inputs ``l``
+        self.outputs = self.inputs = 1
         self.names, self.wanted, self._data_offset = self._header()
         self.has_ru = "ru" in self.wanted
         self.rows = 0  # data rows read so far
@@ -175,6 +184,8 @@ class CsvLoopFile:
                 raise DataError(f"{p} line 1: not a CSV file ({exc.reason})") from None
             offset = lines.consumed
         names = [h.strip() for h in header]
+        if self.mimo:
+            return names, self._mimo_columns(names), offset
         missing = [c for c in REQUIRED if c not in names]
         if missing:
             raise DataError(
@@ -185,10 +196,56 @@ class CsvLoopFile:
             raise DataError(f"{p} line 1: duplicate column names in {','.join(names)}")
         return names, [c for c in (*REQUIRED, *OPTIONAL) if c in names], offset
 
+    def _mimo_columns(self, names: list[str]) -> list[str]:
+        """The wanted columns of a MIMO file, ``t, r1…rm, u1…ul, y1…ym`` (numbered from 1 without
+        gaps, ``m`` setpoints as outputs), or of a SISO one, ``t, r, u, y`` (``m = l = 1``)."""
+        p = self.path
+        if len(set(names)) != len(names):
+            raise DataError(f"{p} line 1: duplicate column names in {','.join(names)}")
+        expected = "expected t,r1…rm,u1…ul,y1…ym or t,r,u,y"
+        if "r1" not in names and "u1" not in names and "y1" not in names:
+            missing = [c for c in REQUIRED if c not in names]
+            if missing:
+                raise DataError(f"{p} line 1: missing column(s) {', '.join(missing)} "
+                                f"(header is {','.join(names)}; {expected})")  # fmt: skip
+            return list(REQUIRED)
+        counts = {}
+        for v in ("r", "u", "y"):
+            k = 0
+            while f"{v}{k + 1}" in names:
+                k += 1
+            stray = sorted(n for n in names if re.fullmatch(rf"{v}\d+", n) and
+                           not 1 <= int(n[1:]) <= k)  # fmt: skip
+            if k == 0 or stray or v in names:
+                if stray:
+                    what = f"{v}{k + 1} is missing before {stray[0]}"
+                else:
+                    what = f"both {v} and {v}1" if v in names and k else f"no column {v}1"
+                raise DataError(f"{p} line 1: {what} (header is {','.join(names)}; {expected})")
+            counts[v] = k
+        if "t" not in names:
+            raise DataError(f"{p} line 1: missing column(s) t (header is {','.join(names)}; "
+                            f"{expected})")  # fmt: skip
+        if counts["r"] != counts["y"]:
+            raise DataError(f"{p} line 1: {counts['r']} setpoint column(s) r1… for "
+                            f"{counts['y']} output(s) y1… (one setpoint per output)")  # fmt: skip
+        self.outputs, self.inputs = counts["y"], counts["u"]
+        return ["t", *(f"{v}{k + 1}" for v in ("r", "u", "y") for k in range(counts[v]))]
+
     # -- blocks: pieces of parsed rows regrouped into blocks of block_rows -----------------------
 
     def blocks(self) -> Iterator[LoopData]:
         """The data rows as :class:`LoopData` blocks, in file order."""
+        if self.mimo:
+            raise DataError(f"{self.path}: a MIMO layout is read by rows(), not blocks()")
+        return self._blocks(self._block)
+
+    def row_blocks(self) -> Iterator[NDArray[np.float64]]:
+        """The data rows as arrays of the :attr:`wanted` columns (``t`` checked as in
+        :meth:`blocks`), in file order: the MIMO reader's blocks."""
+        return self._blocks(self._rows)
+
+    def _blocks(self, make: Any) -> Iterator[Any]:
         self.rows = 0
         k = len(self.wanted)
         vals = np.empty((0, k))
@@ -200,13 +257,13 @@ class CsvLoopFile:
                 lines = np.concatenate([lines, piece.lines]) if len(lines) else piece.lines
             while len(vals) >= self.block_rows:
                 n = self.block_rows
-                yield self._block(vals[:n], lines[:n], t_prev)
+                yield make(vals[:n], lines[:n], t_prev)
                 t_prev = float(vals[n - 1, 0])
                 vals, lines = vals[n:], lines[n:]
             if piece.error is not None:
                 raise piece.error
         if len(vals):
-            yield self._block(vals, lines, t_prev)
+            yield make(vals, lines, t_prev)
         if self.rows == 0:
             raise DataError(f"{self.path}: no data rows after the header")
 
@@ -357,6 +414,28 @@ class CsvLoopFile:
             f"{p} line {lines[k]}: time stamps must increase (t = {float(t[k])!r} after {before!r})"
         )
 
+    def _rows(
+        self, vals: NDArray[np.float64], lines: NDArray[np.int64], t_prev: float | None
+    ) -> NDArray[np.float64]:
+        """Rows → the same array, after :meth:`_block`'s checks of the time column."""
+        p = self.path
+        t = vals[:, 0]
+        self.rows += len(vals)
+        bad_t = np.flatnonzero(~np.isfinite(t))
+        if bad_t.size:
+            raise DataError(f"{p} line {lines[int(bad_t[0])]}: column 't' must be finite")
+        back = np.flatnonzero(np.diff(t) <= 0)
+        if t_prev is not None and not t[0] > t_prev:
+            k, before = 0, t_prev
+        elif back.size:
+            k = int(back[0]) + 1
+            before = float(t[k - 1])
+        else:
+            return vals
+        raise DataError(
+            f"{p} line {lines[k]}: time stamps must increase (t = {float(t[k])!r} after {before!r})"
+        )
+
 
 def _cut(data: bytes) -> int:
     """Length of the whole lines at the start of ``data`` (0: none): after its last ``\\n``,
@@ -373,6 +452,59 @@ def _count_lines(chunk: bytes) -> int:
 def read_csv(path: str | Path) -> LoopData:
     """Read loop data; raises :class:`DataError` naming the file, line and column on bad input."""
     return LoopData.concat(list(CsvLoopFile(path).blocks()))
+
+
+class MimoLoopData(NamedTuple):
+    """Multivariable closed-loop data: ``t`` ``(N,)``, setpoints ``r`` ``(N, m)``, inputs ``u``
+    ``(N, l)``, outputs ``y`` ``(N, m)``."""
+
+    t: NDArray[np.float64]
+    r: NDArray[np.float64]
+    u: NDArray[np.float64]
+    y: NDArray[np.float64]
+
+
+def read_mimo_csv(path: str | Path) -> MimoLoopData:
+    """Read ``t, r1…rm, u1…ul, y1…ym`` (or the SISO ``t, r, u, y``: ``m = l = 1``) by the same
+    chunked reader as :func:`read_csv` (fast and precise paths, the same errors naming the file,
+    line and column)."""
+    f = CsvLoopFile(path, mimo=True)
+    parts = list(f.row_blocks())
+    vals = np.concatenate(parts) if len(parts) > 1 else parts[0]
+    m, l = f.outputs, f.inputs
+    cols = np.ascontiguousarray
+    return MimoLoopData(t=cols(vals[:, 0]), r=cols(vals[:, 1 : 1 + m]),
+                        u=cols(vals[:, 1 + m : 1 + m + l]),
+                        y=cols(vals[:, 1 + m + l : 1 + 2 * m + l]))  # fmt: skip
+
+
+def write_mimo_csv(
+    path: str | Path, t: ArrayLike, r: ArrayLike, u: ArrayLike, y: ArrayLike
+) -> None:
+    """Write ``t`` ``(N,)``, ``r`` ``(N, m)``, ``u`` ``(N, l)``, ``y`` ``(N, m)`` (1-D ``r``,
+    ``u``, ``y``: one column) as ``t, r1…rm, u1…ul, y1…ym``, values as ``repr(float)``: read
+    back bit for bit by :func:`read_mimo_csv`."""
+    tt = np.asarray(t, dtype=np.float64)
+    if tt.ndim != 1:
+        raise ParameterError(f"t: expected a 1-D array (N,), got shape {tt.shape}")
+    n = tt.size
+    arrays = {}
+    for name, x in (("r", r), ("u", u), ("y", y)):
+        a = np.asarray(x, dtype=np.float64)
+        a = a.reshape(-1, 1) if a.ndim == 1 else a
+        if a.ndim != 2 or a.shape[0] != n or a.shape[1] < 1:
+            raise ParameterError(f"{name}: expected shape ({n}, k) to match t, got {a.shape}")
+        arrays[name] = a
+    if arrays["r"].shape[1] != arrays["y"].shape[1]:
+        raise ParameterError(f"r: {arrays['r'].shape[1]} setpoint column(s) for "
+                             f"{arrays['y'].shape[1]} output(s) y")  # fmt: skip
+    names = ["t"] + [f"{v}{k + 1}" for v in ("r", "u", "y") for k in range(arrays[v].shape[1])]
+    table = np.column_stack([tt, arrays["r"], arrays["u"], arrays["y"]])
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for row in table.tolist():
+            w.writerow([repr(float(v)) for v in row])
 
 
 class CsvSource:
