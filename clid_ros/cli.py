@@ -112,6 +112,31 @@ def add_direct_args(p: argparse.ArgumentParser) -> None:
                    "band in fractions of Nyquist (LOW 0: low-pass, HIGH 1: high-pass)")  # fmt: skip
 
 
+#: ``clid identify --algorithm cl-subspace`` (issue 14): :mod:`clid_ros.core.clsubspace`
+CL_SUBSPACE = "cl-subspace"
+
+
+def add_cl_subspace_args(p: argparse.ArgumentParser) -> None:
+    """``clid identify --algorithm cl-subspace [--rows I] [--cols J]``: the dynamic matrix and
+    the noise model from closed-loop data without the controller (seed 004,
+    :mod:`clid_ros.core.clsubspace`)."""
+    for action in p._actions:
+        if "--algorithm" in action.option_strings and action.choices is not None:
+            action.choices = [*action.choices, CL_SUBSPACE]
+            action.help = f"{action.help}; no controller needed (batch): {CL_SUBSPACE}"
+    p.add_argument("--rows", type=positive_int, default=None, metavar="I",
+                   help="cl-subspace: impulse coefficients g_1..g_I (Hankel block rows I+1; "
+                   "default: doubled from 10 until the impulse response settles, seed 004 "
+                   "§4.1 (a))")  # fmt: skip
+    p.add_argument(
+        "--cols",
+        type=positive_int,
+        default=None,
+        metavar="J",
+        help="cl-subspace: Hankel columns (default: all the data give, N - 2I - 1)",
+    )
+
+
 def prefilter_arg(text: str) -> tuple[list[float], list[float]]:
     """``NUM/DEN`` (argparse type): two comma-separated coefficient lists; or
     ``butter:ORDER:LOW:HIGH``, a Butterworth band in fractions of Nyquist
@@ -347,6 +372,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
         run_identification,
     )
 
+    if args.algorithm == CL_SUBSPACE:
+        return _identify_cl_subspace(args)
+    if args.rows is not None or args.cols is not None:
+        raise CliError(f"--rows and --cols are for --algorithm {CL_SUBSPACE}")
     if args.integrator and (args.sweep or args.algorithm in IDENTIFY_METHODS):
         raise CliError(f"--integrator is for the recursive methods ({', '.join(ALGORITHMS)}), "
                        f"not {'--sweep' if args.sweep else args.algorithm}")  # fmt: skip
@@ -444,6 +473,102 @@ def _identify_direct(args: argparse.Namespace, src: Any, rst: RST | None, inject
     else:
         print(format_table(res))
     return 0
+
+
+def _identify_cl_subspace(args: argparse.Namespace) -> int:
+    """``clid identify FILE --algorithm cl-subspace [--rows I] [--cols J]``: a CSV (``t, r, u,
+    y`` or ``t, r1…rm, u1…ul, y1…ym``) or a SISO MCAP recording; no controller is needed (one
+    given is ignored, with a note); JSON: :meth:`ClSubspaceResult.as_dict` plus the validation
+    of :func:`clid_ros.core.clsubspace.validate_cl_subspace`."""
+    from .core.clsubspace import auto_rows, identify_cl_subspace, validate_cl_subspace
+
+    misplaced = {"--sweep": args.sweep, "--two-pass": args.two_pass,
+                 "--prefilter": args.prefilter is not None, "--nd": args.nd is not None,
+                 "--nf": args.nf is not None, "--integrator": args.integrator}  # fmt: skip
+    for flag, used in misplaced.items():
+        if used:
+            raise CliError(f"{flag} is not for --algorithm {CL_SUBSPACE}")
+    meta: dict[str, Any] = {}
+    recorded = False
+    if args.file.lower().endswith(".mcap"):
+        src = open_source(args.file, args.segment, args.samples)
+        data, meta = src.load()
+        if args.injection == "actuator" or (args.injection is None and data.ru is not None):
+            raise CliError(f"{args.file}: {CL_SUBSPACE} needs setpoint excitation (r), the "
+                           "recording excites the actuator (ru)")  # fmt: skip
+        warn_if_incomplete(meta, "identify", args.file, len(data), "identifying")
+        r, u, y = data.r, data.u, data.y
+        recorded = src.recorded_rst is not None
+    else:
+        if args.segment or args.samples:
+            raise CliError(f"{args.file}: --segment and --samples are for MCAP recordings")
+        if args.injection == "actuator":
+            raise CliError(f"--injection actuator: {CL_SUBSPACE} needs setpoint excitation (r)")
+        from .io.csvio import read_mimo_csv
+
+        _, r, u, y = read_mimo_csv(args.file)
+    notes: list[str] = []
+    if args.R or args.S or args.T or args.scenario or recorded:
+        given = ("--R/--S/--T" if args.R or args.S or args.T
+                 else "--scenario" if args.scenario else "recorded")  # fmt: skip
+        notes.append(f"the controller ({given}) is ignored: {CL_SUBSPACE} needs no controller "
+                     "(seed 004 §3)")  # fmt: skip
+    rows_rule = "--rows"
+    rows = args.rows
+    if rows is None:
+        rows, rows_rule = auto_rows(r, u, y, args.cols)
+    res = identify_cl_subspace(r, u, y, rows, args.cols)
+    out: dict[str, Any] = {"algorithm": CL_SUBSPACE, "samples": len(y),
+                           **res.as_dict(), "rows_rule": rows_rule}  # fmt: skip
+    out["validation"] = validate_cl_subspace(res, u, y) if res.noise.size else None
+    out["notes"] = notes
+    out["source"] = str(args.file)
+    if meta:
+        out["recording"] = {k: v for k, v in meta.items() if k != "model"}
+    for w in res.warnings:
+        print(f"clid identify: warning: {w}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(out, indent=None if args.compact else 2))
+    else:
+        print(format_cl_subspace(out, res))
+    return 0
+
+
+def format_cl_subspace(out: dict[str, Any], res: Any) -> str:
+    """The human-readable ``clid identify --algorithm cl-subspace`` table: per output/input
+    pair ``k, g_k ± σ, s_k ± σ``, the noise model ``l_{k−1} ± σ``, the validation."""
+    m, q = res.outputs, res.inputs
+    lines = [f"{CL_SUBSPACE}: {out['samples']} samples, rows {res.rows}, cols {res.cols}, "
+             f"{m} output(s), {q} input(s); L^I_c condition {res.condition:.3g}"]  # fmt: skip
+    for a in range(m):
+        for b in range(q):
+            tag = "" if m == q == 1 else f" y{a + 1}/u{b + 1}"
+            lines.append(f"  k {'g_k' + tag:>18} {'±σ':>9} {'s_k' + tag:>18} {'±σ':>9}")
+            for k in range(res.rows):
+                lines.append(f"{k + 1:3d} {res.impulse[k, a, b]:18.6g} "
+                             f"{res.impulse_std[k, a, b]:9.2g} {res.step[k, a, b]:18.6g} "
+                             f"{res.step_std[k, a, b]:9.2g}")  # fmt: skip
+    for a in range(m):
+        for b in range(m):
+            tag = "" if m == 1 else f" y{a + 1}/e{b + 1}"
+            lines.append(f"  k {'l_k' + tag:>18} {'±σ':>9}")
+            for k in range(res.rows):
+                lines.append(f"{k:3d} {res.noise_impulse[k, a, b]:18.6g} "
+                             f"{res.noise_std[k, a, b]:9.2g}")  # fmt: skip
+    v = out.get("validation")
+    if v:
+        w, f = v["whiteness"], v["fit"]
+        rn = w["rn_max"] if isinstance(w["rn_max"], dict) else {"e": w["rn_max"]}
+        fp = f["fit_percent"] if isinstance(f["fit_percent"], dict) else {"y": f["fit_percent"]}
+        rn_txt = ", ".join(f"{k} {v:.3g}" if v is not None else f"{k} nan" for k, v in rn.items())
+        fit_txt = ", ".join(f"{k} {v:.1f} %" if v is not None else f"{k} nan"
+                            for k, v in fp.items())  # fmt: skip
+        lines.append(f"noise whiteness: max|RN| {rn_txt} (bound {w['rn_threshold']:.3g}, "
+                     f"practical {w['rn_practical_threshold']}): "
+                     f"{'pass' if w['passed'] else 'FAIL'}")  # fmt: skip
+        lines.append(f"fit (deterministic part, last {f['samples']} samples): {fit_txt}")
+    lines.extend(f"note: {n}" for n in out.get("notes", []))
+    return "\n".join(lines)
 
 
 def _sweep(
@@ -721,6 +846,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Command]]:
     p.add_argument("file", help="CSV (t,r,u,y[,ru]) or MCAP recording")
     add_model_args(p)
     add_direct_args(p)
+    add_cl_subspace_args(p)
     add_controller_args(p)
     p.add_argument(
         "--sweep",

@@ -6,6 +6,8 @@ on bad input, and a hypothesis property on random shapes."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -220,3 +222,98 @@ def test_property_random_shapes(m, rows, extra, a, b, seed):  # type: ignore[no-
     np.testing.assert_array_equal(res.dynamic_matrix, dynamic_matrix(res.step))
     H = block_hankel(np.asarray(y).reshape(n, m), rows + 1, res.cols, rows + 1)
     assert H[m * rows, res.cols - 1] == np.asarray(y).reshape(n, m)[2 * rows + res.cols, 0]
+
+
+# -- clid identify --algorithm cl-subspace -----------------------------------------------------
+
+
+def _run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    from clid_ros.cli import main as clid_main
+
+    try:
+        rc = clid_main(["identify", *args])
+    except SystemExit as exc:  # argparse usage errors
+        rc = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_cli_siso_json_equals_true_impulse_and_notes_the_controller(tmp_path, capsys):  # type: ignore[no-untyped-def]
+    import json
+
+    from clid_ros.core.closedloop import LoopData
+    from clid_ros.io.csvio import write_csv
+
+    r, u, y = closed_loop(**SISO, kp=0.08, ki=0.03, n=2000)
+    p = tmp_path / "siso.csv"  # the SISO layout t,r,u,y
+    write_csv(p, LoopData(t=np.arange(2000.0), r=r[:, 0], u=u[:, 0], y=y[:, 0]))
+    rc, out, err = _run(capsys, str(p), "--algorithm", "cl-subspace", "--rows", "30", "--json",
+                        "--R", "1", "--S", "1")  # fmt: skip
+    assert rc == 0, err
+    d = json.loads(out)
+    g = markov(SISO["A"], SISO["B"], SISO["C"], 30)[:, 0, 0]
+    np.testing.assert_allclose(d["impulse"], g, atol=1e-6)
+    np.testing.assert_allclose(d["step"], np.cumsum(g), atol=1e-6)
+    assert len(d["dynamic_matrix"]) == 30 and d["dynamic_matrix"][1][:2] == d["step"][1::-1]
+    assert d["rows"] == 30 and d["cols"] == 2000 - 61
+    assert set(d["std"]) >= {"impulse", "step", "noise_impulse"}
+    assert "ignored" in d["notes"][0]
+    assert d["noise_impulse"][0] is None  # noise-free: undetermined (NaN → null)
+    rc, out, _ = _run(capsys, str(p), "--algorithm", "cl-subspace", "--rows", "30")
+    assert rc == 0 and "g_k" in out and "s_k" in out
+
+
+def test_cli_mimo_csv_keys_and_validation(tmp_path, capsys):  # type: ignore[no-untyped-def]
+    import json
+
+    from clid_ros.io.csvio import write_mimo_csv
+
+    kp, ki = np.array([0.3, 0.4]), np.array([0.1, 0.12])
+    r, u, y = closed_loop(**MIMO, kp=kp, ki=ki, n=3000, sigma=0.1, seed=2)
+    p = tmp_path / "mimo.csv"
+    write_mimo_csv(p, np.arange(3000.0), r, u, y)
+    rc, out, err = _run(capsys, str(p), "--algorithm", "cl-subspace", "--rows", "20", "--json")
+    assert rc == 0, err
+    d = json.loads(out)
+    assert set(d["impulse"]) == {"y1/u1", "y1/u2", "y2/u1", "y2/u2"}
+    assert set(d["noise_impulse"]) == {"y1/e1", "y1/e2", "y2/e1", "y2/e2"}
+    assert len(d["dynamic_matrix"]) == 40 and len(d["dynamic_matrix"][0]) == 40
+    w = d["validation"]["whiteness"]
+    assert w["passed"] and set(w["rn_max"]) == {"e1", "e2"}  # a right model: white noise
+    assert set(d["validation"]["fit"]["fit_percent"]) == {"y1", "y2"}
+
+
+@pytest.mark.parametrize(
+    ("args", "text"),
+    [
+        (["--rows", "0"], "--rows"),
+        (["--rows", "400"], "too short for rows=400"),
+        (["--rows", "5", "--sweep", "na=1:2"], "--sweep is not for --algorithm cl-subspace"),
+    ],
+)
+def test_cli_errors_are_one_line(tmp_path, capsys, args, text):  # type: ignore[no-untyped-def]
+    from clid_ros.io.csvio import write_mimo_csv
+
+    r, u, y = closed_loop(**SISO, kp=0.08, ki=0.03, n=500, sigma=0.1)
+    p = tmp_path / "x.csv"
+    write_mimo_csv(p, np.arange(500.0), r, u, y)
+    rc, _, err = _run(capsys, str(p), "--algorithm", "cl-subspace", *args)
+    assert rc == 2 and text in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+SIMUBF_BAG = str(Path(__file__).resolve().parents[1] / "bags" / "simubf.mcap")
+
+
+def test_cli_rows_only_for_cl_subspace(capsys):  # type: ignore[no-untyped-def]
+    rc, _, err = _run(capsys, SIMUBF_BAG, "--algorithm", "arx", "--rows", "5")
+    assert rc == 2 and "--rows and --cols are for --algorithm cl-subspace" in err
+
+
+def test_cli_siso_mcap_ignores_the_recorded_controller(capsys):  # type: ignore[no-untyped-def]
+    import json
+
+    rc, out, err = _run(capsys, SIMUBF_BAG, "--algorithm", "cl-subspace", "--rows", "10",
+                        "--json")  # fmt: skip
+    assert rc == 0, err
+    d = json.loads(out)
+    assert len(d["impulse"]) == 10 and "recorded" in d["notes"][0] and d["recording"]

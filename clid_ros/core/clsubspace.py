@@ -562,14 +562,126 @@ def dynamic_matrix(step: ArrayLike) -> FloatArray:
     return out
 
 
-def _settle_notes(imp: FloatArray, imp_std: FloatArray, i: int) -> list[str]:
-    """§4.1 (a): a warning when the last tenth of the coefficients is not ~0."""
-    k = max(1, i // 10)
+def significant(imp: FloatArray, imp_std: FloatArray) -> NDArray[np.bool_]:
+    """Per ``k``: some ``|g_k|`` above :data:`SETTLE_FRACTION` of the peak and above 3 of its
+    standard errors (NaN errors: the first test alone)."""
     peak = float(np.max(np.abs(imp)))
-    tail = np.abs(imp[-k:])
-    band = 2 * np.nan_to_num(imp_std[-k:], nan=0.0)
-    if peak > 0 and bool(np.any((tail > SETTLE_FRACTION * peak) & (tail > band))):
-        return [f"the impulse response has not settled within rows={i} (its last coefficients "
-                f"exceed {SETTLE_FRACTION:.0%} of the peak; 004_58c3dc5b85f23eba.txt §4.1 (a)): "
-                "increase rows"]  # fmt: skip
+    a = np.abs(imp)
+    band = 3 * np.nan_to_num(imp_std, nan=0.0)
+    return np.asarray(np.any((a > SETTLE_FRACTION * peak) & (a > band), axis=(1, 2)))
+
+
+def _settle_notes(imp: FloatArray, imp_std: FloatArray, i: int) -> list[str]:
+    """§4.1 (a): a warning when a coefficient of the last tenth is :func:`significant`."""
+    k = max(1, i // 10)
+    if bool(np.any(significant(imp, imp_std)[-k:])):
+        return [f"the impulse response has not settled within rows={i} (a coefficient of the "
+                f"last tenth exceeds {SETTLE_FRACTION:.0%} of the peak and 3 standard errors; "
+                "004_58c3dc5b85f23eba.txt §4.1 (a)): increase rows"]  # fmt: skip
     return []
+
+
+# ---------------------------------------------------------------------------------------------
+# validation without the controller
+
+#: the fit is computed on this last fraction of the samples
+FIT_FRACTION = 0.25
+
+
+def validate_cl_subspace(
+    res: ClSubspaceResult, u: ArrayLike, y: ArrayLike, *, max_lag: int | None = None
+) -> dict[str, Any]:
+    """Checks a user can run without the controller:
+
+    - *whiteness of the noise estimate* ``e_f`` (step II): per noise channel, the project's
+      uncorrelation statistic (:func:`clid_ros.core.validation.uncorrelation_test` of ``e`` with
+      itself, Landau, 001_d05c7d16d2c69aac.txt, "« Uncorrelation » Test") ``RN(τ) = R(τ)/R(0)``,
+      ``τ = 1 … max_lag`` (default ``min(rows, 20)``), pass when ``max |RN| ≤ 2.17/√N``
+      (practical 0.15);
+    - *fit of the deterministic part* on the last :data:`FIT_FRACTION` of the samples: the
+      predictor ``ŷ(t) = Σ_{k=0..i} g_k u(t−k)`` (the identified impulse response, the noise
+      model not used), ``fit = 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)`` % per output. Under feedback
+      ``y − ŷ`` is the disturbance ``H e`` (plus the truncation of ``g`` at ``i``), so the fit
+      measures the noise level as much as the model; compare it with the same predictor of a
+      reference model."""
+    from .validation import RN_FACTOR, RN_PRACTICAL, uncorrelation_test
+
+    uu, yy = _signal("u", u), _signal("y", y)
+    e = res.noise
+    lag = max_lag or min(res.rows, 20)
+    ne = e.shape[0]
+    bound = RN_FACTOR / math.sqrt(ne)
+    rn = []
+    for c in range(e.shape[1]):
+        ec = e[:, c] - e[:, c].mean()
+        rn.append(uncorrelation_test(ec, ec, lag)[1:])
+    rn_max = [float(np.max(np.abs(v))) if np.all(np.isfinite(v)) else math.nan for v in rn]
+    g = np.concatenate([res.feedthrough[None], res.impulse])  # g_0 … g_i
+    n = yy.shape[0]
+    start = max(g.shape[0] - 1, n - max(int(FIT_FRACTION * n), 1))
+    yhat = np.zeros((n - start, yy.shape[1]))
+    for k in range(g.shape[0]):
+        yhat += uu[start - k : n - k] @ g[k].T
+    yv = yy[start:]
+    fit = []
+    for c in range(yy.shape[1]):
+        den = float(np.linalg.norm(yv[:, c] - yv[:, c].mean()))
+        num = float(np.linalg.norm(yv[:, c] - yhat[:, c]))
+        fit.append(100.0 * (1.0 - num / den) if den > 0 else math.nan)
+    single = yy.shape[1] == 1
+    white = all(v <= bound for v in rn_max)
+    return {
+        "whiteness": {
+            "statistic": "RN(tau) = R(tau)/R(0) of the noise estimate e_f (seed 004 eq. 32)",
+            "lags": lag, "samples": ne,
+            "rn_max": _num(rn_max[0]) if single else {f"e{c + 1}": _num(v)
+                                                    for c, v in enumerate(rn_max)},
+            "rn": [_num(v) for v in rn[0]] if single else {f"e{c + 1}": [_num(x) for x in v]
+                                                           for c, v in enumerate(rn)},
+            "rn_threshold": bound, "rn_practical_threshold": RN_PRACTICAL,
+            "passed": white,
+            "passed_practical": all(v <= RN_PRACTICAL for v in rn_max),
+        },
+        "fit": {
+            "predictor": "deterministic part only: y_hat(t) = sum_{k=0..i} g_k u(t-k)",
+            "samples": int(n - start), "first_sample": int(start),
+            "fit_percent": _num(fit[0]) if single else {f"y{c + 1}": _num(v)
+                                                        for c, v in enumerate(fit)},
+        },
+    }  # fmt: skip
+
+
+def auto_rows(r: ArrayLike, u: ArrayLike, y: ArrayLike, cols: int | None = None,
+              first: int = 10) -> tuple[int, str]:  # fmt: skip
+    """§4.1 (a) as a default: ``rows`` doubled from ``first`` until
+    :func:`rows_from_settling` of the last :func:`significant` coefficient ``k`` fits in it
+    (``1.2 k ≤ rows``), or the data allow no more (fewer than
+    :data:`MIN_COLUMNS_PER_REGRESSOR` columns per regressor); then ``rows = 1.2 k`` (capped).
+    Returns ``(rows, how it was chosen)``."""
+    yy = _signal("y", y)
+    n, m = yy.shape
+    i = first
+
+    def fits(k: int) -> bool:
+        j = default_cols(n, k) if cols is None else cols
+        return j >= MIN_COLUMNS_PER_REGRESSOR * regressors(k, m, m) and 2 * (k + 1) + j - 1 <= n
+
+    if not fits(i):
+        raise DataError(
+            f"r, u, y: {n} samples are too few to choose rows (need rows >= {first} with "
+            f"{MIN_COLUMNS_PER_REGRESSOR} columns per regressor); give rows"
+        )
+    while True:
+        res = identify_cl_subspace(r, u, y, i, cols, std=True)
+        big = np.flatnonzero(significant(res.impulse, res.impulse_std))
+        settle = int(big[-1]) + 1 if big.size else 1
+        settled = rows_from_settling(settle) <= i
+        if settled or not fits(2 * i):
+            break
+        i *= 2
+    rows = min(i, rows_from_settling(settle))
+    how = (f"§4.1 (a): impulse response significant (above {SETTLE_FRACTION:.0%} of its peak "
+           f"and 3 standard errors) up to k = "
+           f"{settle} (rows tried up to {i}{'' if settled else ', not settled: data too short'});"
+           f" rows = 1.2 × {settle}")  # fmt: skip
+    return rows, how
