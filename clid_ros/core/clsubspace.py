@@ -51,9 +51,12 @@ residuals of ``V`` and ``a = Zᵀ(ZZᵀ)⁻¹ S (L^I_c)⁻¹`` (``S`` places the
 ``s_k``: the sums of the ``ψ`` of ``g_0 … g_k``. For ``l_k``: ``δH^s = −(L^I_c)⁻¹(δL^I_c H^s +
 δL^I_e)``, the second regression's errors ``ε_Ξ Ef^†``, through the division by ``l_0``. The
 Hankel columns overlap, so ``ψ_c`` are correlated over up to ``p`` lags: ``var θ̂ = Σ_c ψ_c
-Σ_{|τ|≤p} ψ_{c+τ}`` (a truncated-kernel HAC sum, clipped at 0). Left out: the error of the
-estimated noise ``e_f`` in ``Ef`` (second order). ``benchmarks/clsubspace_calibration.py``
-measures the band against a Monte-Carlo spread.
+Σ_{|τ|≤p} ψ_{c+τ}`` (a truncated-kernel HAC sum, clipped at 0), for ``g`` and ``s`` times
+``√(j/(j − n_z))`` (``n_z`` regressors of step I, HC1). The estimated noise ``ê = e − bᵀZ``
+enters ``Ef`` shifted, ``Δ_k(c) = bᵀZ_{c+k}``, which is correlated with the future noise: a
+first-order term of ``δL^I_e`` that is kept (without it the noise-model errors were 3.4 times too
+small). ``benchmarks/clsubspace_calibration.py`` measures the band against a Monte-Carlo spread
+(README, "Closed-loop subspace: the dynamic matrix").
 """
 
 from __future__ import annotations
@@ -489,11 +492,13 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
         psi_g = psi_g.reshape(l, p, m, j)
         psi_s = np.cumsum(psi_g, axis=1)
         K = l * p * m
-        sd = _hac_std(np.concatenate([psi_g.reshape(K, j), psi_s.reshape(K, j)]), p)
+        dof = math.sqrt(j / (j - nz))  # residuals of nz regressors: the HC1 correction
+        sd = dof * _hac_std(np.concatenate([psi_g.reshape(K, j), psi_s.reshape(K, j)]), p)
         imp_std = sd[:K].reshape(l, p, m).transpose(1, 2, 0)
         step_std = sd[K:].reshape(l, p, m).transpose(1, 2, 0)
         if LIe is not None:
-            noise_std = _noise_std(W, LIe, resU, aW, ef, Xi, Hs0, p, m, je, i)
+            ef_err = _ef_error_weights(ef, zparts, p, je, j, Lzz, nz, m)
+            noise_std = _noise_std(W, LIe, resU, aW, ef, Xi, Hs0, p, m, je, i, ef_err)
     dyn = dynamic_matrix(step[1:])
     imp = g[1:]
     notes.extend(_settle_notes(imp, imp_std[1:], i))
@@ -517,19 +522,56 @@ def _lq_ef(ef: FloatArray, Xi: FloatArray, p: int, je: int) -> FloatArray:
     return np.ascontiguousarray(_tsqr(fill, d + Xi.shape[1], je).T)
 
 
+def _ef_beta(ef: FloatArray, p: int, je: int) -> FloatArray:
+    """``β' = Efᵀ (Ef Efᵀ)⁻¹ [I_m; 0]`` (``je × m``): the influence of step II's columns on the
+    first block column of ``L^I_e``."""
+    m = ef.shape[1]
+    Eft = block_hankel(ef, p, je).T
+    G = Eft.T @ Eft
+    return np.asarray(Eft @ np.linalg.solve(G, np.eye(p * m)[:, :m]))
+
+
+def _ef_error_weights(ef: FloatArray, zparts: list[tuple[FloatArray, int]], p: int, je: int,
+                      j: int, Lzz: FloatArray, nz: int, m: int) -> FloatArray:  # fmt: skip
+    """``h_{q'}(c) = W_{q'}ᵀ (ZZᵀ)⁻¹ Z_c`` (``(j, m, p)``): the error of the estimated noise
+    ``ê = e − bᵀZ`` (``b = (ZZᵀ)⁻¹ Z εᵀ``, step I) enters step II's ``Ef`` shifted by ``k``,
+    ``Δ_k(c) = bᵀ Z_{c+k}``, so ``δL^I_e[:, q'] ∋ L^I_e Δ β'_{q'}`` with ``(Δ β'_{q'})_{k,a} =
+    Σ_c ε_a(c) h_{q'}(c)_k``, ``W_{q'}[:, k] = Σ_c β'_{q'}(c) Z_{c+k}`` (cross-correlations of
+    ``β'`` with the data, by the Hankel structure)."""
+    beta = _ef_beta(ef, p, je)
+    Wq = np.zeros((m, nz, p))
+    row = 0
+    for x, start in zparts:
+        d = x.shape[1]
+        for a in range(d):
+            seg = x[start : start + je + 2 * p - 2, a]
+            for q in range(m):
+                corr = np.correlate(seg, beta[:, q], "valid")  # corr[τ], τ = 0 … 2p−2
+                for kk in range(p):  # Hankel block kk of this part: rows row + kk d + a
+                    Wq[q, row + kk * d + a] = corr[kk : kk + p]
+        row += p * d
+    Dall = Wq.transpose(1, 0, 2).reshape(nz, m * p)
+    Dall = sl.lstsq(Lzz.T, sl.lstsq(Lzz, Dall, cond=1e-13, check_finite=False)[0], cond=1e-13,
+                    check_finite=False)[0]  # fmt: skip
+    h = np.empty((j, m * p))
+    buf = np.empty((CHUNK_COLUMNS, nz), order="F")
+    for c0, c1 in _chunks(j):
+        _fill_chunk(zparts, p, c0, c1, buf)
+        h[c0:c1] = buf[: c1 - c0] @ Dall
+    return h.reshape(j, m, p)
+
+
 def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray, ef: FloatArray,
                Xi: FloatArray, Hs0: FloatArray, p: int, m: int, je: int,
-               i: int) -> FloatArray:  # fmt: skip
+               i: int, ef_err: FloatArray) -> FloatArray:  # fmt: skip
     """Standard errors of ``l_0 … l_{i−1}``: ``δH^s = −(L^I_c)⁻¹(δL^I_c H^s + δL^I_e)``, with
     ``δL^I_c H^s_{:,q} = ε_U a'_q``, ``a' = Zᵀ(ZZᵀ)⁻¹ S H^s = −a L^I_e`` (``a``: step I's
-    ``Zᵀ(ZZᵀ)⁻¹ S (L^I_c)⁻¹``), ``δL^I_e = ε_Ξ Ef^†`` (step II), then ``l_k = H^s_k
-    (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module docstring)."""
+    ``Zᵀ(ZZᵀ)⁻¹ S (L^I_c)⁻¹``), ``δL^I_e = ε_Ξ Ef^† + L^I_e Δ Ef^†`` (step II's residuals,
+    and the error ``Δ`` of the estimated noise in ``Ef``: :func:`_ef_error_weights`), then
+    ``l_k = H^s_k (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module docstring)."""
     j = resU.shape[1]
-    pm = p * m
-    Ef = block_hankel(ef, p, je)  # (pm × je) view
-    Eft = Ef.T
-    G = Eft.T @ Eft
-    beta = Eft @ np.linalg.solve(G, np.eye(pm)[:, :m])  # (je × m)
+    Eft = block_hankel(ef, p, je).T
+    beta = _ef_beta(ef, p, je)  # (je × m)
     eXi = Xi - Eft @ LIe.T  # (je × pl): ε_Ξ
     a_p = -(aW @ LIe[:, :m])  # (j × m)
     l0inv = np.linalg.inv(Hs0[:m])
@@ -538,6 +580,8 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     for q in range(m):
         inner = resU * a_p[:, q][None, :]
         inner[:, :je] += eXi.T * beta[:, q][None, :]
+        v = ef_err[:, q, :, None] * ef[:, None, :]  # (j, p, m): ε_a(c) h_q(c)_k
+        inner += LIe @ v.reshape(j, p * m).T
         psi[q] = (-(W @ inner)).reshape(p, m, j)
     # δl_k[:, q] = Σ_q'' (ψ_q''[k] − l_k ψ_q''[0]) l0inv[q'', q]
     corr = psi - np.einsum("kab,qbc->qkac", lk, psi[:, 0])
