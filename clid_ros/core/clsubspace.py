@@ -326,13 +326,17 @@ def _hac_std(psi: FloatArray, lags: int) -> FloatArray:
     kernel), by a moving sum (O(K J))."""
     K, J = psi.shape
     L = lags
-    ext = np.empty((K, J + 1 + 2 * L))
-    ext[:, : L + 1] = 0.0
-    np.cumsum(psi, axis=1, out=ext[:, L + 1 : L + 1 + J])
-    ext[:, L + 1 + J :] = ext[:, L + J : L + J + 1]
-    window = ext[:, 2 * L + 1 : 2 * L + 1 + J] - ext[:, :J]  # Σ_{c−L ≤ c' ≤ c+L} ψ_c'
-    var = np.einsum("kc,kc->k", psi, window)
-    return np.sqrt(np.maximum(var, 0.0))
+    out = np.empty(K)
+    rows = max(1, (1 << 19) // (J + 2 * L + 1))  # a few MB per block: stays in cache
+    ext = np.zeros((rows, J + 1 + 2 * L))
+    for k0 in range(0, K, rows):
+        k1 = min(K, k0 + rows)
+        e = ext[: k1 - k0]
+        np.cumsum(psi[k0:k1], axis=1, out=e[:, L + 1 : L + 1 + J])
+        e[:, L + 1 + J :] = e[:, L + J : L + J + 1]
+        window = e[:, 2 * L + 1 : 2 * L + 1 + J] - e[:, :J]  # Σ_{c−L ≤ c' ≤ c+L} ψ_c'
+        out[k0:k1] = np.einsum("kc,kc->k", psi[k0:k1], window)
+    return np.sqrt(np.maximum(out, 0.0))
 
 
 def _lstsq_right(Lmat: FloatArray, rhs: FloatArray) -> FloatArray:
@@ -493,9 +497,8 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
         psi_s = np.cumsum(psi_g, axis=1)
         K = l * p * m
         dof = math.sqrt(j / (j - nz))  # residuals of nz regressors: the HC1 correction
-        sd = dof * _hac_std(np.concatenate([psi_g.reshape(K, j), psi_s.reshape(K, j)]), p)
-        imp_std = sd[:K].reshape(l, p, m).transpose(1, 2, 0)
-        step_std = sd[K:].reshape(l, p, m).transpose(1, 2, 0)
+        imp_std = (dof * _hac_std(psi_g.reshape(K, j), p)).reshape(l, p, m).transpose(1, 2, 0)
+        step_std = (dof * _hac_std(psi_s.reshape(K, j), p)).reshape(l, p, m).transpose(1, 2, 0)
         if LIe is not None:
             ef_err = _ef_error_weights(ef, zparts, p, je, j, Lzz, nz, m)
             noise_std = _noise_std(W, LIe, resU, aW, ef, Xi, Hs0, p, m, je, i, ef_err)
@@ -526,7 +529,7 @@ def _ef_beta(ef: FloatArray, p: int, je: int) -> FloatArray:
     """``β' = Efᵀ (Ef Efᵀ)⁻¹ [I_m; 0]`` (``je × m``): the influence of step II's columns on the
     first block column of ``L^I_e``."""
     m = ef.shape[1]
-    Eft = block_hankel(ef, p, je).T
+    Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
     G = Eft.T @ Eft
     return np.asarray(Eft @ np.linalg.solve(G, np.eye(p * m)[:, :m]))
 
@@ -570,7 +573,7 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     and the error ``Δ`` of the estimated noise in ``Ef``: :func:`_ef_error_weights`), then
     ``l_k = H^s_k (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module docstring)."""
     j = resU.shape[1]
-    Eft = block_hankel(ef, p, je).T
+    Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
     beta = _ef_beta(ef, p, je)  # (je × m)
     eXi = Xi - Eft @ LIe.T  # (je × pl): ε_Ξ
     a_p = -(aW @ LIe[:, :m])  # (j × m)
@@ -584,8 +587,10 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
         inner += LIe @ v.reshape(j, p * m).T
         psi[q] = (-(W @ inner)).reshape(p, m, j)
     # δl_k[:, q] = Σ_q'' (ψ_q''[k] − l_k ψ_q''[0]) l0inv[q'', q]
-    corr = psi - np.einsum("kab,qbc->qkac", lk, psi[:, 0])
-    psi_l = np.einsum("qkac,qs->skac", corr, l0inv)  # [q, k, out, c]
+    corr = psi.copy()  # ψ_q''[k] − l_k ψ_q''[0], (q'', k, out, c)
+    for b in range(m):
+        corr -= lk[None, :, :, b, None] * psi[:, None, 0, b, None, :]
+    psi_l = np.tensordot(l0inv, corr, axes=([0], [0]))  # [q, k, out, c]
     sd = _hac_std(psi_l[:, :i].reshape(-1, j), p)
     return sd.reshape(m, i, m).transpose(1, 2, 0)
 
