@@ -580,17 +580,23 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     l0inv = np.linalg.inv(Hs0[:m])
     lk = (Hs0 @ l0inv).reshape(p, m, m)
     psi = np.empty((m, p, m, j))  # [q', block, out, c] of δH^s_{:, q'}
+    inner = np.empty_like(resU)
+    tmp = np.empty_like(resU)
     for q in range(m):
-        inner = resU * a_p[:, q][None, :]
-        inner[:, :je] += eXi.T * beta[:, q][None, :]
+        np.multiply(resU, a_p[:, q][None, :], out=inner)
+        np.multiply(eXi.T, beta[:, q][None, :], out=tmp[:, :je])
+        inner[:, :je] += tmp[:, :je]
         v = ef_err[:, q, :, None] * ef[:, None, :]  # (j, p, m): ε_a(c) h_q(c)_k
-        inner += LIe @ v.reshape(j, p * m).T
-        psi[q] = (-(W @ inner)).reshape(p, m, j)
+        np.matmul(LIe, v.reshape(j, p * m).T, out=tmp)
+        inner += tmp
+        out = psi[q].reshape(p * m, j)
+        np.matmul(W, inner, out=out)
+        np.negative(out, out=out)
     # δl_k[:, q] = Σ_q'' (ψ_q''[k] − l_k ψ_q''[0]) l0inv[q'', q]
-    corr = psi.copy()  # ψ_q''[k] − l_k ψ_q''[0], (q'', k, out, c)
+    psi0 = psi[:, 0].copy()  # (q'', m, j)
     for b in range(m):
-        corr -= lk[None, :, :, b, None] * psi[:, None, 0, b, None, :]
-    psi_l = np.tensordot(l0inv, corr, axes=([0], [0]))  # [q, k, out, c]
+        psi -= lk[None, :, :, b, None] * psi0[:, None, b, None, :]
+    psi_l = psi if m == 1 and l0inv[0, 0] == 1.0 else np.tensordot(l0inv, psi, axes=([0], [0]))
     sd = _hac_std(psi_l[:, :i].reshape(-1, j), p)
     return sd.reshape(m, i, m).transpose(1, 2, 0)
 
