@@ -192,6 +192,20 @@ def test_rows_from_settling():
         rows_from_settling(0)
 
 
+def test_auto_rows_covers_the_settling_time():
+    """§4.1 (a) default: the rows chosen hold every significant coefficient (1.2 × the last),
+    and the true impulse response has decayed below 5 % of its peak by then."""
+    from clid_ros.core.clsubspace import SETTLE_FRACTION, auto_rows
+
+    r, u, y = closed_loop(**SISO, kp=0.08, ki=0.03, n=6000, sigma=0.1, seed=4)
+    rows, how = auto_rows(r, u, y)
+    g = markov(SISO["A"], SISO["B"], SISO["C"], 200)[:, 0, 0]
+    assert "§4.1 (a)" in how and 10 <= rows <= 80
+    assert np.all(np.abs(g[rows:]) < 2 * SETTLE_FRACTION * np.max(np.abs(g)))
+    with pytest.raises(DataError, match="too few to choose rows"):
+        auto_rows(r[:300], u[:300], y[:300])
+
+
 @pytest.mark.property
 @settings(max_examples=20)
 @given(
