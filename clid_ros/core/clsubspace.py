@@ -320,22 +320,27 @@ def rows_from_settling(settling_samples: float) -> int:
 # the estimator
 
 
-def _hac_std(psi: FloatArray, lags: int) -> FloatArray:
+def _hac_std(psi: FloatArray, lags: int, scale: FloatArray | None = None) -> FloatArray:
     """``sqrt(max(0, Σ_c ψ_c Σ_{|τ|≤lags} ψ_{c+τ}))`` per row of ``psi`` (``(K, J)``): the
     variance of ``Σ_c ψ_c`` when ``ψ`` is correlated over at most ``lags`` columns (truncated
-    kernel), by a moving sum (O(K J))."""
+    kernel), by a moving sum (O(K J)); with ``scale`` (``(J,)``) the rows are ``psi[k] * scale``
+    (formed a block of rows at a time)."""
     K, J = psi.shape
     L = lags
     out = np.empty(K)
     rows = max(1, (1 << 19) // (J + 2 * L + 1))  # a few MB per block: stays in cache
     ext = np.zeros((rows, J + 1 + 2 * L))
+    buf = np.empty((rows, J)) if scale is not None else None
     for k0 in range(0, K, rows):
         k1 = min(K, k0 + rows)
         e = ext[: k1 - k0]
-        np.cumsum(psi[k0:k1], axis=1, out=e[:, L + 1 : L + 1 + J])
+        blk = psi[k0:k1]
+        if buf is not None and scale is not None:
+            blk = np.multiply(blk, scale[None, :], out=buf[: k1 - k0])
+        np.cumsum(blk, axis=1, out=e[:, L + 1 : L + 1 + J])
         e[:, L + 1 + J :] = e[:, L + J : L + J + 1]
         window = e[:, 2 * L + 1 : 2 * L + 1 + J] - e[:, :J]  # Σ_{c−L ≤ c' ≤ c+L} ψ_c'
-        out[k0:k1] = np.einsum("kc,kc->k", psi[k0:k1], window)
+        out[k0:k1] = np.einsum("kc,kc->k", blk, window)
     return np.sqrt(np.maximum(out, 0.0))
 
 
@@ -466,7 +471,7 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
     je = j - p + 1
     yscale = float(np.linalg.norm(yy[p : p + j] - yy[p : p + j].mean(axis=0)))
     noise_free = not float(np.linalg.norm(ef)) > 1e-9 * max(yscale, 1e-300)
-    Xi = np.ascontiguousarray(resU[:, :je].T)  # (je × pl)
+    XiT = resU[:, :je]  # Ξf (pl × je), a view
     nan_noise = np.full((i, m, m), math.nan)
     if noise_free:
         notes.append("the noise estimate is zero (noise-free data): the noise model is "
@@ -475,7 +480,7 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
         noise_imp = nan_noise.copy()
         LIe = None
     else:
-        Lx = _lq_ef(ef, Xi, p, je)
+        Lx = _lq_ef(ef, XiT, p, je)
         pm = p * m
         LIe = sl.solve_triangular(Lx[:pm, :pm], Lx[pm:, :pm].T, trans="T", lower=True,
                                   check_finite=False).T  # fmt: skip
@@ -492,16 +497,21 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
     if std and aW is not None:
         # ψ for g: ε_V(c) a_q(c), ε_V = ε_Y − H_i ε_U
         eV = resY - Hi @ resU  # (pm × j)
-        psi_g = eV[None, :, :] * aW[:, :l].T[:, None, :]  # (l, pm, j)
-        psi_g = psi_g.reshape(l, p, m, j)
-        psi_s = np.cumsum(psi_g, axis=1)
-        K = l * p * m
         dof = math.sqrt(j / (j - nz))  # residuals of nz regressors: the HC1 correction
-        imp_std = (dof * _hac_std(psi_g.reshape(K, j), p)).reshape(l, p, m).transpose(1, 2, 0)
-        step_std = (dof * _hac_std(psi_s.reshape(K, j), p)).reshape(l, p, m).transpose(1, 2, 0)
+        imp_std = np.empty((p, m, l))
+        step_std = np.empty((p, m, l))
+        for q in range(l):  # ψ_q(c) = ε_V(c) a_q(c)
+            imp_std[:, :, q] = (dof * _hac_std(eV, p, aW[:, q])).reshape(p, m)
+        ev3 = eV.reshape(p, m, j)
+        np.cumsum(ev3, axis=0, out=ev3)  # s_k: the sums of the ψ of g_0 … g_k
+        for q in range(l):
+            step_std[:, :, q] = (dof * _hac_std(eV, p, aW[:, q])).reshape(p, m)
+        del eV, ev3
         if LIe is not None:
-            ef_err = _ef_error_weights(ef, zparts, p, je, j, Lzz, nz, m)
-            noise_std = _noise_std(W, LIe, resU, aW, ef, Xi, Hs0, p, m, je, i, ef_err)
+            Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
+            beta = _ef_beta(Eft, m)
+            ef_err = _ef_error_weights(beta, zparts, p, je, j, Lzz, nz, m)
+            noise_std = _noise_std(W, LIe, resU, aW, ef, Eft, beta, Hs0, p, m, je, i, ef_err)
     dyn = dynamic_matrix(step[1:])
     imp = g[1:]
     notes.extend(_settle_notes(imp, imp_std[1:], i))
@@ -513,35 +523,31 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
     )  # fmt: skip
 
 
-def _lq_ef(ef: FloatArray, Xi: FloatArray, p: int, je: int) -> FloatArray:
-    """``L`` of the LQ of ``[Ef; Ξf]`` (``Ef``: ``p`` block rows of ``e_f``; ``Ξf``'s columns
-    are the rows of ``Xi``)."""
+def _lq_ef(ef: FloatArray, XiT: FloatArray, p: int, je: int) -> FloatArray:
+    """``L`` of the LQ of ``[Ef; Ξf]`` (``Ef``: ``p`` block rows of ``e_f``; ``Ξf = XiT``)."""
     d = ef.shape[1] * p
 
     def fill(c0: int, c1: int, out: FloatArray) -> None:
         _fill_chunk([(ef, 0)], p, c0, c1, out)
-        out[: c1 - c0, d:] = Xi[c0:c1]
+        out[: c1 - c0, d:] = XiT[:, c0:c1].T
 
-    return np.ascontiguousarray(_tsqr(fill, d + Xi.shape[1], je).T)
+    return np.ascontiguousarray(_tsqr(fill, d + XiT.shape[0], je).T)
 
 
-def _ef_beta(ef: FloatArray, p: int, je: int) -> FloatArray:
-    """``β' = Efᵀ (Ef Efᵀ)⁻¹ [I_m; 0]`` (``je × m``): the influence of step II's columns on the
-    first block column of ``L^I_e``."""
-    m = ef.shape[1]
-    Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
+def _ef_beta(Eft: FloatArray, m: int) -> FloatArray:
+    """``β' = Efᵀ (Ef Efᵀ)⁻¹ [I_m; 0]`` (``je × m``; ``Eft = Efᵀ``): the influence of step
+    II's columns on the first block column of ``L^I_e``."""
     G = Eft.T @ Eft
-    return np.asarray(Eft @ np.linalg.solve(G, np.eye(p * m)[:, :m]))
+    return np.asarray(Eft @ np.linalg.solve(G, np.eye(G.shape[0])[:, :m]))
 
 
-def _ef_error_weights(ef: FloatArray, zparts: list[tuple[FloatArray, int]], p: int, je: int,
+def _ef_error_weights(beta: FloatArray, zparts: list[tuple[FloatArray, int]], p: int, je: int,
                       j: int, Lzz: FloatArray, nz: int, m: int) -> FloatArray:  # fmt: skip
     """``h_{q'}(c) = W_{q'}ᵀ (ZZᵀ)⁻¹ Z_c`` (``(j, m, p)``): the error of the estimated noise
     ``ê = e − bᵀZ`` (``b = (ZZᵀ)⁻¹ Z εᵀ``, step I) enters step II's ``Ef`` shifted by ``k``,
     ``Δ_k(c) = bᵀ Z_{c+k}``, so ``δL^I_e[:, q'] ∋ L^I_e Δ β'_{q'}`` with ``(Δ β'_{q'})_{k,a} =
     Σ_c ε_a(c) h_{q'}(c)_k``, ``W_{q'}[:, k] = Σ_c β'_{q'}(c) Z_{c+k}`` (cross-correlations of
-    ``β'`` with the data, by the Hankel structure)."""
-    beta = _ef_beta(ef, p, je)
+    ``β'`` with the data, by the Hankel structure; ``beta``: :func:`_ef_beta`)."""
     Wq = np.zeros((m, nz, p))
     row = 0
     for x, start in zparts:
@@ -565,7 +571,7 @@ def _ef_error_weights(ef: FloatArray, zparts: list[tuple[FloatArray, int]], p: i
 
 
 def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray, ef: FloatArray,
-               Xi: FloatArray, Hs0: FloatArray, p: int, m: int, je: int,
+               Eft: FloatArray, beta: FloatArray, Hs0: FloatArray, p: int, m: int, je: int,
                i: int, ef_err: FloatArray) -> FloatArray:  # fmt: skip
     """Standard errors of ``l_0 … l_{i−1}``: ``δH^s = −(L^I_c)⁻¹(δL^I_c H^s + δL^I_e)``, with
     ``δL^I_c H^s_{:,q} = ε_U a'_q``, ``a' = Zᵀ(ZZᵀ)⁻¹ S H^s = −a L^I_e`` (``a``: step I's
@@ -573,9 +579,7 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     and the error ``Δ`` of the estimated noise in ``Ef``: :func:`_ef_error_weights`), then
     ``l_k = H^s_k (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module docstring)."""
     j = resU.shape[1]
-    Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
-    beta = _ef_beta(ef, p, je)  # (je × m)
-    eXi = Xi - Eft @ LIe.T  # (je × pl): ε_Ξ
+    eXiT = resU[:, :je] - LIe @ Eft.T  # (pl × je): ε_Ξ = Ξf − L^I_e Ef
     a_p = -(aW @ LIe[:, :m])  # (j × m)
     l0inv = np.linalg.inv(Hs0[:m])
     lk = (Hs0 @ l0inv).reshape(p, m, m)
@@ -584,7 +588,7 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     tmp = np.empty_like(resU)
     for q in range(m):
         np.multiply(resU, a_p[:, q][None, :], out=inner)
-        np.multiply(eXi.T, beta[:, q][None, :], out=tmp[:, :je])
+        np.multiply(eXiT, beta[:, q][None, :], out=tmp[:, :je])
         inner[:, :je] += tmp[:, :je]
         v = ef_err[:, q, :, None] * ef[:, None, :]  # (j, p, m): ε_a(c) h_q(c)_k
         np.matmul(LIe, v.reshape(j, p * m).T, out=tmp)
@@ -596,7 +600,11 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     psi0 = psi[:, 0].copy()  # (q'', m, j)
     for b in range(m):
         psi -= lk[None, :, :, b, None] * psi0[:, None, b, None, :]
-    psi_l = psi if m == 1 and l0inv[0, 0] == 1.0 else np.tensordot(l0inv, psi, axes=([0], [0]))
+    if m == 1:
+        psi *= l0inv[0, 0]
+        psi_l = psi
+    else:
+        psi_l = np.tensordot(l0inv, psi, axes=([0], [0]))
     sd = _hac_std(psi_l[:, :i].reshape(-1, j), p)
     return sd.reshape(m, i, m).transpose(1, 2, 0)
 
