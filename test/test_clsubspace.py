@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from clid_ros.core.clsubspace import (
@@ -66,6 +66,26 @@ SISO = {"A": [[1.5, -0.7], [1.0, 0.0]], "B": [[1.0], [0.0]], "C": [[1.0, 0.5]],
         "K": [[0.6], [0.2]]}  # fmt: skip
 MIMO = {"A": np.diag([0.8, 0.7]), "B": [[0.5, 0.2], [0.1, 0.4]], "C": np.eye(2),
         "K": [[0.3, 0.0], [0.1, 0.2]]}  # fmt: skip
+
+
+def test_feedthrough_plant_in_an_algebraic_loop():
+    """``y = C x + D u + e`` with ``D = −0.5`` under the PI (direct term: an algebraic loop,
+    solved per sample, as seed 004 §5.1's plant with ``D = −0.7759``): ``g_0 = D`` is
+    ``feedthrough`` and ``g_1 … g_30`` the Markov parameters, to 1e-6."""
+    A, B, C = (np.asarray(SISO[k], dtype=float) for k in ("A", "B", "C"))
+    D, kp, ki, n = -0.5, 0.08, 0.03, 3000
+    r = rbs(n, 1, np.random.default_rng(5))[:, 0]
+    x, u, y, up, errp = np.zeros(2), np.zeros(n), np.zeros(n), 0.0, 0.0
+    for t in range(n):
+        y[t] = (float(C[0] @ x) + D * (up - kp * errp + (kp + ki) * r[t])) / (1 + D * (kp + ki))
+        err = r[t] - y[t]
+        u[t] = up + kp * (err - errp) + ki * err
+        x = A @ x + B[:, 0] * u[t]
+        up, errp = u[t], err
+    res = identify_cl_subspace(r, u, y, rows=30)
+    np.testing.assert_allclose(res.feedthrough, [[D]], atol=1e-6)
+    np.testing.assert_allclose(res.impulse, markov(A, B, C, 30), atol=1e-6, rtol=0)
+    np.testing.assert_allclose(res.step[0, 0, 0], D + 1.0, atol=1e-6)  # s_1 = g_0 + g_1
 
 
 def test_hankel_views_equal_explicit_construction():
@@ -207,7 +227,6 @@ def test_auto_rows_covers_the_settling_time():
 
 
 @pytest.mark.property
-@settings(max_examples=20)
 @given(
     m=st.integers(1, 2), rows=st.integers(1, 6), extra=st.integers(0, 300),
     a=st.floats(0.0, 0.9), b=st.floats(0.1, 1.0), seed=st.integers(0, 2**16),
