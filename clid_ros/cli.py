@@ -484,7 +484,9 @@ def _identify_cl_subspace(args: argparse.Namespace) -> int:
 
     misplaced = {"--sweep": args.sweep, "--two-pass": args.two_pass,
                  "--prefilter": args.prefilter is not None, "--nd": args.nd is not None,
-                 "--nf": args.nf is not None, "--integrator": args.integrator}  # fmt: skip
+                 "--nf": args.nf is not None, "--integrator": args.integrator,
+                 "--indirect-signals": getattr(args, "indirect_signals", None) is not None,
+                 }  # fmt: skip
     for flag, used in misplaced.items():
         if used:
             raise CliError(f"{flag} is not for --algorithm {CL_SUBSPACE}")
