@@ -223,7 +223,7 @@ def test_auto_rows_covers_the_settling_time():
     assert "§4.1 (a)" in how and 10 <= rows <= 80
     assert np.all(np.abs(g[rows:]) < 2 * SETTLE_FRACTION * np.max(np.abs(g)))
     with pytest.raises(DataError, match="too few to choose rows"):
-        auto_rows(r[:300], u[:300], y[:300])
+        auto_rows(r[:200], u[:200], y[:200])
 
 
 @pytest.mark.property

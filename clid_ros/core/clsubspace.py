@@ -78,8 +78,9 @@ FloatArray = NDArray[np.float64]
 
 #: Hankel columns per QR chunk (bounded memory; this size measured fastest for ~200 columns)
 CHUNK_COLUMNS = 2048
-#: §4.1 (b): fewer Hankel columns than this many times the regressors gives a warning
-MIN_COLUMNS_PER_REGRESSOR = 10
+#: §4.1 (b): fewer Hankel columns than this many times the regressors gives a warning (seed 004
+#: §5.2 has 2500 columns for 408 regressors: 6.1)
+MIN_COLUMNS_PER_REGRESSOR = 5
 #: §4.1 (c): a closed-loop subspace matrix L^I_c with a larger condition number is rank deficient
 MAX_CONDITION = 1e10
 #: §4.1 (a): the last coefficients (``|g_k|``, last tenth of ``k``) above this fraction of the
