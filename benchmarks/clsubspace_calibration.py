@@ -10,8 +10,13 @@ errors, their ratio (reported / Monte-Carlo: 1 is calibrated, < 1 too narrow), a
 of the ± 2σ̂ band around the truth (the fraction of seeds whose error is within twice the reported
 error; 95.4 % for a Gaussian error with calibrated σ̂).
 
-    python benchmarks/clsubspace_calibration.py               # 200 seeds (~30 s)
+With ``--mimo``: the test's 2×2 loop (``A = diag(0.8, 0.7)``, coupled ``B``, diagonal PI
+``kp = (0.3, 0.4)``, ``ki = (0.1, 0.12)``), ``rows = 20``, ``cols = 2500``; the table has one block
+per output/input pair (``g``, ``s``) and per output/noise pair (``l``).
+
+    python benchmarks/clsubspace_calibration.py               # 200 seeds (~10 s)
     python benchmarks/clsubspace_calibration.py --seeds 50
+    python benchmarks/clsubspace_calibration.py --mimo --rows 20 --cols 2500
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from clid_ros.core.clsubspace import identify_cl_subspace
-from test.test_clsubspace import SISO, closed_loop, markov
+from test.test_clsubspace import MIMO, SISO, closed_loop, markov
 
 
 def main() -> None:
@@ -36,47 +41,51 @@ def main() -> None:
     ap.add_argument("--cols", type=int, default=2000)
     ap.add_argument("--sigma", type=float, default=0.1)
     ap.add_argument("--coefficients", type=int, default=10)
+    ap.add_argument("--mimo", action="store_true", help="the test's 2x2 loop")
     args = ap.parse_args()
     i, j, kk = args.rows, args.cols, args.coefficients
     n = 2 * (i + 1) + j - 1
-    A, B, C, K = (np.asarray(SISO[k], dtype=float) for k in ("A", "B", "C", "K"))
-    g = markov(A, B, C, i)[:, 0, 0]
-    truth = {
-        "g": g[:kk],
-        "s": np.cumsum(g)[:kk],
-        "l": np.array(
-            [(C @ np.linalg.matrix_power(A, k - 1) @ K).item() for k in range(1, kk + 1)]
-        ),
-    }
+    plant = MIMO if args.mimo else SISO
+    kp: float | np.ndarray = np.array([0.3, 0.4]) if args.mimo else 0.08
+    ki: float | np.ndarray = np.array([0.1, 0.12]) if args.mimo else 0.03
+    A, B, C, K = (np.atleast_2d(np.asarray(plant[k], dtype=float)) for k in ("A", "B", "C", "K"))
+    g = markov(A, B, C, i)
+    lk = np.array([C @ np.linalg.matrix_power(A, k - 1) @ K for k in range(1, kk + 1)])
+    truth = {"g": g[:kk], "s": np.cumsum(g, axis=0)[:kk], "l": lk}
     est: dict[str, list[np.ndarray]] = {k: [] for k in truth}
     sd: dict[str, list[np.ndarray]] = {k: [] for k in truth}
     t0 = time.perf_counter()
     for seed in range(args.seeds):
-        r, u, y = closed_loop(A, B, C, K, kp=0.08, ki=0.03, n=n, sigma=args.sigma, seed=seed)
+        r, u, y = closed_loop(A, B, C, K, kp=kp, ki=ki, n=n, sigma=args.sigma, seed=seed)
         res = identify_cl_subspace(r, u, y, rows=i, cols=j)
-        est["g"].append(res.impulse[:kk, 0, 0])
-        sd["g"].append(res.impulse_std[:kk, 0, 0])
-        est["s"].append(res.step[:kk, 0, 0])
-        sd["s"].append(res.step_std[:kk, 0, 0])
-        est["l"].append(res.noise_impulse[1 : kk + 1, 0, 0])
-        sd["l"].append(res.noise_std[1 : kk + 1, 0, 0])
+        est["g"].append(res.impulse[:kk])
+        sd["g"].append(res.impulse_std[:kk])
+        est["s"].append(res.step[:kk])
+        sd["s"].append(res.step_std[:kk])
+        est["l"].append(res.noise_impulse[1 : kk + 1])
+        sd["l"].append(res.noise_std[1 : kk + 1])
     wall = time.perf_counter() - t0
-    print(f"{args.seeds} seeds, N = {n}, rows {i}, cols {j}, sigma {args.sigma} "
-          f"({wall:.1f} s)")  # fmt: skip
-    print(f"{'coef':>5} {'truth':>9} {'bias':>9} {'MC std':>9} {'mean se':>9} {'ratio':>6} "
+    print(f"{args.seeds} seeds, N = {n}, rows {i}, cols {j}, sigma {args.sigma}, "
+          f"{'2x2' if args.mimo else 'SISO'} ({wall:.1f} s)")  # fmt: skip
+    print(f"{'coef':>9} {'truth':>9} {'bias':>9} {'MC std':>9} {'mean se':>9} {'ratio':>6} "
           f"{'cover2':>6}")  # fmt: skip
     for name in ("g", "s", "l"):
-        E, S = np.array(est[name]), np.array(sd[name])
+        E, S = np.array(est[name]), np.array(sd[name])  # (seeds, kk, m, q)
         ratios, covers = [], []
-        for k in range(kk):
-            err = E[:, k] - truth[name][k]
-            mc = float(np.std(E[:, k], ddof=1))
-            se = float(np.mean(S[:, k]))
-            cover = float(np.mean(np.abs(err) <= 2 * S[:, k]))
-            ratios.append(se / mc)
-            covers.append(cover)
-            print(f"{name}_{k + 1:<3d} {truth[name][k]:9.4f} {float(np.mean(err)):9.4f} {mc:9.4f} "
-                  f"{se:9.4f} {se / mc:6.2f} {cover:6.1%}")  # fmt: skip
+        tag = "e" if name == "l" else "u"
+        for a in range(E.shape[2]):
+            for b in range(E.shape[3]):
+                pair = "" if E.shape[2] == E.shape[3] == 1 else f"y{a + 1}/{tag}{b + 1} "
+                for k in range(kk):
+                    err = E[:, k, a, b] - truth[name][k, a, b]
+                    mc = float(np.std(E[:, k, a, b], ddof=1))
+                    se = float(np.mean(S[:, k, a, b]))
+                    cover = float(np.mean(np.abs(err) <= 2 * S[:, k, a, b]))
+                    ratios.append(se / mc)
+                    covers.append(cover)
+                    label = f"{pair}{name}_{k + 1}"
+                    print(f"{label:>9} {truth[name][k, a, b]:9.4f} {float(np.mean(err)):9.4f} "
+                          f"{mc:9.4f} {se:9.4f} {se / mc:6.2f} {cover:6.1%}")  # fmt: skip
         print(f"{name}: ratio reported/MC {min(ratios):.2f}–{max(ratios):.2f} (median "
               f"{float(np.median(ratios)):.2f}), ±2σ coverage {min(covers):.1%}–{max(covers):.1%}"
               f" (median {float(np.median(covers)):.1%})")  # fmt: skip
