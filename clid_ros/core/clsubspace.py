@@ -456,7 +456,7 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
     bW = sl.lstsq(Lzz.T, sl.lstsq(Lzz, SW, cond=1e-13, check_finite=False)[0], cond=1e-13,
                   check_finite=False)[0] if std else None  # fmt: skip
     res = np.empty((nt, j))
-    aW = np.empty((j, p * l)) if std else None
+    aW = np.empty((j, l)) if std else None  # a_q, q < l (the noise's a' in a later pass)
     buf = np.empty((CHUNK_COLUMNS, nz + nt), order="F")
     for c0, c1 in _chunks(j):
         _fill_chunk(zparts + tparts, p, c0, c1, buf)
@@ -464,7 +464,7 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
         Zc, Tc = buf[:nc, :nz], buf[:nc, nz:]
         res[:, c0:c1] = Tc.T - theta @ Zc.T
         if aW is not None and bW is not None:
-            aW[c0:c1] = Zc @ bW
+            aW[c0:c1] = Zc @ bW[:, :l]
     resY, resU = res[: p * m], res[p * m :]
 
     # -- step II: the noise and L^I_e = Ξf Ef^† -------------------------------------------------
@@ -511,8 +511,10 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
         if LIe is not None:
             Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
             beta = _ef_beta(Eft, m)
-            ef_err = _ef_error_weights(beta, zparts, p, je, j, Lzz, nz, m)
-            noise_std = _noise_std(W, LIe, resU, aW, ef, Eft, beta, Hs0, p, m, je, i, ef_err)
+            assert bW is not None
+            ef_err, a_p = _ef_error_weights(beta, zparts, p, je, j, Lzz, nz, m,
+                                            -(bW @ LIe[:, :m]))  # fmt: skip
+            noise_std = _noise_std(W, LIe, resU, a_p, ef, Eft, beta, Hs0, p, m, je, i, ef_err)
     dyn = dynamic_matrix(step[1:])
     imp = g[1:]
     notes.extend(_settle_notes(imp, imp_std[1:], i))
@@ -543,12 +545,14 @@ def _ef_beta(Eft: FloatArray, m: int) -> FloatArray:
 
 
 def _ef_error_weights(beta: FloatArray, zparts: list[tuple[FloatArray, int]], p: int, je: int,
-                      j: int, Lzz: FloatArray, nz: int, m: int) -> FloatArray:  # fmt: skip
+                      j: int, Lzz: FloatArray, nz: int, m: int,
+                      b_p: FloatArray) -> tuple[FloatArray, FloatArray]:  # fmt: skip
     """``h_{q'}(c) = W_{q'}ᵀ (ZZᵀ)⁻¹ Z_c`` (``(j, m, p)``): the error of the estimated noise
     ``ê = e − bᵀZ`` (``b = (ZZᵀ)⁻¹ Z εᵀ``, step I) enters step II's ``Ef`` shifted by ``k``,
     ``Δ_k(c) = bᵀ Z_{c+k}``, so ``δL^I_e[:, q'] ∋ L^I_e Δ β'_{q'}`` with ``(Δ β'_{q'})_{k,a} =
     Σ_c ε_a(c) h_{q'}(c)_k``, ``W_{q'}[:, k] = Σ_c β'_{q'}(c) Z_{c+k}`` (cross-correlations of
-    ``β'`` with the data, by the Hankel structure; ``beta``: :func:`_ef_beta`)."""
+    ``β'`` with the data, by the Hankel structure; ``beta``: :func:`_ef_beta`). The same pass
+    gives ``a' = Z b_p`` (``(j, m)``, ``b_p = −(ZZᵀ)⁻¹ S (L^I_c)⁻¹ L^I_e``: :func:`_noise_std`)."""
     Wq = np.zeros((m, nz, p))
     row = 0
     for x, start in zparts:
@@ -563,15 +567,16 @@ def _ef_error_weights(beta: FloatArray, zparts: list[tuple[FloatArray, int]], p:
     Dall = Wq.transpose(1, 0, 2).reshape(nz, m * p)
     Dall = sl.lstsq(Lzz.T, sl.lstsq(Lzz, Dall, cond=1e-13, check_finite=False)[0], cond=1e-13,
                     check_finite=False)[0]  # fmt: skip
-    h = np.empty((j, m * p))
+    Dall = np.hstack([Dall, b_p])
+    h = np.empty((j, m * p + m))
     buf = np.empty((CHUNK_COLUMNS, nz), order="F")
     for c0, c1 in _chunks(j):
         _fill_chunk(zparts, p, c0, c1, buf)
         h[c0:c1] = buf[: c1 - c0] @ Dall
-    return h.reshape(j, m, p)
+    return h[:, : m * p].reshape(j, m, p), np.ascontiguousarray(h[:, m * p :])
 
 
-def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray, ef: FloatArray,
+def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, a_p: FloatArray, ef: FloatArray,
                Eft: FloatArray, beta: FloatArray, Hs0: FloatArray, p: int, m: int, je: int,
                i: int, ef_err: FloatArray) -> FloatArray:  # fmt: skip
     """Standard errors of ``l_0 … l_{i−1}``: ``δH^s = −(L^I_c)⁻¹(δL^I_c H^s + δL^I_e)``, with
@@ -581,7 +586,6 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, aW: FloatArray,
     ``l_k = H^s_k (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module docstring)."""
     j = resU.shape[1]
     eXiT = resU[:, :je] - LIe @ Eft.T  # (pl × je): ε_Ξ = Ξf − L^I_e Ef
-    a_p = -(aW @ LIe[:, :m])  # (j × m)
     l0inv = np.linalg.inv(Hs0[:m])
     lk = (Hs0 @ l0inv).reshape(p, m, m)
     psi = np.empty((m, p, m, j))  # [q', block, out, c] of δH^s_{:, q'}
