@@ -497,7 +497,9 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
     noise_std = nan_noise.copy()
     if std and aW is not None:
         # ψ for g: ε_V(c) a_q(c), ε_V = ε_Y − H_i ε_U
-        eV = resY - Hi @ resU  # (pm × j)
+        eV = resY  # in place (e_f is a copy): ε_V = ε_Y − H_i ε_U, (pm × j)
+        for c0, c1 in _chunks(j):
+            eV[:, c0:c1] -= Hi @ resU[:, c0:c1]
         dof = math.sqrt(j / (j - nz))  # residuals of nz regressors: the HC1 correction
         imp_std = np.empty((p, m, l))
         step_std = np.empty((p, m, l))
@@ -507,14 +509,9 @@ def _identify(r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int, cols: int | N
         np.cumsum(ev3, axis=0, out=ev3)  # s_k: the sums of the ψ of g_0 … g_k
         for q in range(l):
             step_std[:, :, q] = (dof * _hac_std(eV, p, aW[:, q])).reshape(p, m)
-        del eV, ev3
-        if LIe is not None:
-            Eft = np.ascontiguousarray(block_hankel(ef, p, je).T)  # BLAS needs a plain layout
-            beta = _ef_beta(Eft, m)
-            assert bW is not None
-            ef_err, a_p = _ef_error_weights(beta, zparts, p, je, j, Lzz, nz, m,
-                                            -(bW @ LIe[:, :m]))  # fmt: skip
-            noise_std = _noise_std(W, LIe, resU, a_p, ef, Eft, beta, Hs0, p, m, je, i, ef_err)
+        if LIe is not None and bW is not None:
+            noise_std = _noise_std(W, LIe, resU, ef, Hs0, p, m, je, i, zparts, Lzz,
+                                   -(bW @ LIe[:, :m]))  # fmt: skip
     dyn = dynamic_matrix(step[1:])
     imp = g[1:]
     notes.extend(_settle_notes(imp, imp_std[1:], i))
@@ -537,22 +534,30 @@ def _lq_ef(ef: FloatArray, XiT: FloatArray, p: int, je: int) -> FloatArray:
     return np.ascontiguousarray(_tsqr(fill, d + XiT.shape[0], je).T)
 
 
-def _ef_beta(Eft: FloatArray, m: int) -> FloatArray:
-    """``β' = Efᵀ (Ef Efᵀ)⁻¹ [I_m; 0]`` (``je × m``; ``Eft = Efᵀ``): the influence of step
-    II's columns on the first block column of ``L^I_e``."""
-    G = Eft.T @ Eft
-    return np.asarray(Eft @ np.linalg.solve(G, np.eye(G.shape[0])[:, :m]))
+def _ef_beta(ef: FloatArray, p: int, je: int) -> FloatArray:
+    """``β' = Efᵀ (Ef Efᵀ)⁻¹ [I_m; 0]`` (``je × m``): the influence of step II's columns on the
+    first block column of ``L^I_e`` (``Ef Efᵀ`` summed chunk by chunk)."""
+    m = ef.shape[1]
+    pm = p * m
+    G = np.zeros((pm, pm))
+    for c0, c1 in _chunks(je):
+        Efc = np.ascontiguousarray(_hankel_t(ef, p, 0, c0, c1))  # BLAS needs a plain layout
+        G += Efc.T @ Efc
+    X = np.linalg.solve(G, np.eye(pm)[:, :m])
+    beta = np.empty((je, m))
+    for c0, c1 in _chunks(je):
+        beta[c0:c1] = np.ascontiguousarray(_hankel_t(ef, p, 0, c0, c1)) @ X
+    return beta
 
 
 def _ef_error_weights(beta: FloatArray, zparts: list[tuple[FloatArray, int]], p: int, je: int,
-                      j: int, Lzz: FloatArray, nz: int, m: int,
-                      b_p: FloatArray) -> tuple[FloatArray, FloatArray]:  # fmt: skip
-    """``h_{q'}(c) = W_{q'}ᵀ (ZZᵀ)⁻¹ Z_c`` (``(j, m, p)``): the error of the estimated noise
-    ``ê = e − bᵀZ`` (``b = (ZZᵀ)⁻¹ Z εᵀ``, step I) enters step II's ``Ef`` shifted by ``k``,
-    ``Δ_k(c) = bᵀ Z_{c+k}``, so ``δL^I_e[:, q'] ∋ L^I_e Δ β'_{q'}`` with ``(Δ β'_{q'})_{k,a} =
-    Σ_c ε_a(c) h_{q'}(c)_k``, ``W_{q'}[:, k] = Σ_c β'_{q'}(c) Z_{c+k}`` (cross-correlations of
-    ``β'`` with the data, by the Hankel structure; ``beta``: :func:`_ef_beta`). The same pass
-    gives ``a' = Z b_p`` (``(j, m)``, ``b_p = −(ZZᵀ)⁻¹ S (L^I_c)⁻¹ L^I_e``: :func:`_noise_std`)."""
+                      Lzz: FloatArray, nz: int, m: int) -> FloatArray:  # fmt: skip
+    """``(ZZᵀ)⁻¹ W_{q'}`` (``nz × m p``, column ``q' p + k``), so that ``h_{q'}(c)_k`` is its
+    column times ``Z_c``: the error of the estimated noise ``ê = e − bᵀZ`` (``b = (ZZᵀ)⁻¹ Z εᵀ``,
+    step I) enters step II's ``Ef`` shifted by ``k``, ``Δ_k(c) = bᵀ Z_{c+k}``, so
+    ``δL^I_e[:, q'] ∋ L^I_e Δ β'_{q'}`` with ``(Δ β'_{q'})_{k,a} = Σ_c ε_a(c) h_{q'}(c)_k``,
+    ``W_{q'}[:, k] = Σ_c β'_{q'}(c) Z_{c+k}`` (cross-correlations of ``β'`` with the data, by
+    the Hankel structure; ``beta``: :func:`_ef_beta`)."""
     Wq = np.zeros((m, nz, p))
     row = 0
     for x, start in zparts:
@@ -564,43 +569,48 @@ def _ef_error_weights(beta: FloatArray, zparts: list[tuple[FloatArray, int]], p:
                 for kk in range(p):  # Hankel block kk of this part: rows row + kk d + a
                     Wq[q, row + kk * d + a] = corr[kk : kk + p]
         row += p * d
-    Dall = Wq.transpose(1, 0, 2).reshape(nz, m * p)
-    Dall = sl.lstsq(Lzz.T, sl.lstsq(Lzz, Dall, cond=1e-13, check_finite=False)[0], cond=1e-13,
-                    check_finite=False)[0]  # fmt: skip
-    Dall = np.hstack([Dall, b_p])
-    h = np.empty((j, m * p + m))
-    buf = np.empty((CHUNK_COLUMNS, nz), order="F")
-    for c0, c1 in _chunks(j):
-        _fill_chunk(zparts, p, c0, c1, buf)
-        h[c0:c1] = buf[: c1 - c0] @ Dall
-    return h[:, : m * p].reshape(j, m, p), np.ascontiguousarray(h[:, m * p :])
+    D = Wq.transpose(1, 0, 2).reshape(nz, m * p)
+    out = sl.lstsq(Lzz.T, sl.lstsq(Lzz, D, cond=1e-13, check_finite=False)[0], cond=1e-13,
+                   check_finite=False)[0]  # fmt: skip
+    return np.asarray(out)
 
 
-def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, a_p: FloatArray, ef: FloatArray,
-               Eft: FloatArray, beta: FloatArray, Hs0: FloatArray, p: int, m: int, je: int,
-               i: int, ef_err: FloatArray) -> FloatArray:  # fmt: skip
+def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, ef: FloatArray,
+               Hs0: FloatArray, p: int, m: int, je: int, i: int,
+               zparts: list[tuple[FloatArray, int]], Lzz: FloatArray,
+               b_p: FloatArray) -> FloatArray:  # fmt: skip
     """Standard errors of ``l_0 … l_{i−1}``: ``δH^s = −(L^I_c)⁻¹(δL^I_c H^s + δL^I_e)``, with
-    ``δL^I_c H^s_{:,q} = ε_U a'_q``, ``a' = Zᵀ(ZZᵀ)⁻¹ S H^s = −a L^I_e`` (``a``: step I's
-    ``Zᵀ(ZZᵀ)⁻¹ S (L^I_c)⁻¹``), ``δL^I_e = ε_Ξ Ef^† + L^I_e Δ Ef^†`` (step II's residuals,
-    and the error ``Δ`` of the estimated noise in ``Ef``: :func:`_ef_error_weights`), then
-    ``l_k = H^s_k (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module docstring)."""
+    ``δL^I_c H^s_{:,q} = ε_U a'_q``, ``a' = Zᵀ(ZZᵀ)⁻¹ S H^s = Z b_p`` (``b_p = −(ZZᵀ)⁻¹ S
+    (L^I_c)⁻¹ L^I_e``), ``δL^I_e = ε_Ξ Ef^† + L^I_e Δ Ef^†`` (step II's residuals ``ε_Ξ = Ξf −
+    L^I_e Ef``, and the error ``Δ`` of the estimated noise in ``Ef``: :func:`_ef_error_weights`),
+    then ``l_k = H^s_k (H^s_0)⁻¹``: ``δl_k = (δH^s_k − l_k δH^s_0)(H^s_0)⁻¹`` (module
+    docstring). One pass over the columns (chunks of :data:`CHUNK_COLUMNS`) forms ``ψ``."""
     j = resU.shape[1]
-    eXiT = resU[:, :je] - LIe @ Eft.T  # (pl × je): ε_Ξ = Ξf − L^I_e Ef
+    nz = Lzz.shape[0]
+    pm = p * m
+    beta = _ef_beta(ef, p, je)  # (je × m)
+    Dext = np.hstack([_ef_error_weights(beta, zparts, p, je, Lzz, nz, m), b_p])
     l0inv = np.linalg.inv(Hs0[:m])
     lk = (Hs0 @ l0inv).reshape(p, m, m)
     psi = np.empty((m, p, m, j))  # [q', block, out, c] of δH^s_{:, q'}
-    inner = np.empty_like(resU)
-    tmp = np.empty_like(resU)
-    for q in range(m):
-        np.multiply(resU, a_p[:, q][None, :], out=inner)
-        np.multiply(eXiT, beta[:, q][None, :], out=tmp[:, :je])
-        inner[:, :je] += tmp[:, :je]
-        v = ef_err[:, q, :, None] * ef[:, None, :]  # (j, p, m): ε_a(c) h_q(c)_k
-        np.matmul(LIe, v.reshape(j, p * m).T, out=tmp)
-        inner += tmp
-        out = psi[q].reshape(p * m, j)
-        np.matmul(W, inner, out=out)
-        np.negative(out, out=out)
+    zbuf = np.empty((CHUNK_COLUMNS, nz), order="F")
+    for c0, c1 in _chunks(j):
+        nc = c1 - c0
+        _fill_chunk(zparts, p, c0, c1, zbuf)
+        hc = zbuf[:nc] @ Dext  # (nc × (m p + m)): h_{q'}(c)_k, then a'(c)
+        h, ap = hc[:, :pm].reshape(nc, m, p), hc[:, pm:]
+        Uc = resU[:, c0:c1]  # ε_U = Ξf, (pl × nc)
+        ne = max(0, min(c1, je) - c0)  # columns with a step II regression
+        if ne:
+            Efc = np.ascontiguousarray(_hankel_t(ef, p, 0, c0, c0 + ne))
+            eXc = Uc[:, :ne] - LIe @ Efc.T  # ε_Ξ
+        for q in range(m):
+            inner = Uc * ap[:, q][None, :]
+            if ne:
+                inner[:, :ne] += eXc * beta[c0 : c0 + ne, q][None, :]
+            v = h[:, q, :, None] * ef[c0:c1, None, :]  # (nc, p, m): ε_a(c) h_q(c)_k
+            inner += LIe @ v.reshape(nc, pm).T
+            psi[q][:, :, c0:c1] = (-(W @ inner)).reshape(p, m, nc)
     # δl_k[:, q] = Σ_q'' (ψ_q''[k] − l_k ψ_q''[0]) l0inv[q'', q]
     psi0 = psi[:, 0].copy()  # (q'', m, j)
     for b in range(m):
