@@ -6,7 +6,9 @@ Data: the SISO closed loop of ``test/test_clsubspace.py`` (``G = (q⁻¹ + 0.5q�
 ``--samples`` samples (default 10⁵). Ours: ``rows = 30``, all the columns the data give (``j =
 N − 61``), with the standard errors (the default) and without (``std=False``), one BLAS thread
 (``identify_cl_subspace`` runs under :func:`clid_ros.core.blas.one_thread`); the median of
-``--repeats`` runs. SIPPY (``sippy_unipi`` 1.0.1, a benchmark-only dependency: ``.venv/bin/pip
+``--repeats`` runs, and the first full-size call of the process apart (it touches fresh memory
+pages, which cost on this machine; ``clid identify`` makes one call). SIPPY (``sippy_unipi``
+1.0.1, a benchmark-only dependency: ``.venv/bin/pip
 install -r benchmarks/requirements-peers.txt``): ``system_identification(y, u, "N4SID", SS_f=30,
 SS_fixed_order=2)`` (the future horizon ``f = i``, the true order), also under ``one_thread``.
 Both are also scored on the impulse response they give, ``g_1 … g_30`` against the truth
@@ -59,12 +61,14 @@ def main() -> None:
     r, u, y = r[:, 0], u[:, 0], y[:, 0]
     g = markov(A, B, C, i)[:, 0, 0]
     identify_cl_subspace(r[:5000], u[:5000], y[:5000], i)  # warm up (imports, LAPACK)
+    t_first, _ = timed(lambda: identify_cl_subspace(r, u, y, i), 1)  # fresh memory pages
     t_std, res = timed(lambda: identify_cl_subspace(r, u, y, i), args.repeats)
     t_nostd, _ = timed(lambda: identify_cl_subspace(r, u, y, i, std=False), args.repeats)
     err = float(np.max(np.abs(res.impulse[:, 0, 0] - g)))  # type: ignore[attr-defined]
     print(f"N = {args.samples}, rows {i}, cols {res.cols} (SISO), one BLAS thread, median of "  # type: ignore[attr-defined]
           f"{args.repeats}")  # fmt: skip
-    print(f"cl-subspace with std    {t_std:8.3f} s   max|g_k - true| {err:.4f}")
+    print(f"cl-subspace with std    {t_std:8.3f} s   max|g_k - true| {err:.4f}  (the first "
+          f"call in the process: {t_first:.3f} s)")  # fmt: skip
     print(f"cl-subspace without std {t_nostd:8.3f} s")
     if args.no_sippy:
         return
