@@ -333,6 +333,21 @@ def test_mimo_csv_round_trip_bit_for_bit(tmp_path: Path) -> None:
     assert fast.tobytes() == precise.tobytes()
 
 
+def test_mimo_reader_chunks_and_blocks_equal_one_read(tmp_path: Path) -> None:
+    """Many chunks (4 KiB) and blocks (100 rows) give the rows of the precise one-stream read."""
+    from clid_ros.io.csvio import write_mimo_csv
+
+    t, r, u, y = _mimo(2000, m=2, l=3, seed=1)
+    p = tmp_path / "big.csv"
+    write_mimo_csv(p, t, r, u, y)
+    f = CsvLoopFile(p, mimo=True, chunk_bytes=4096, block_rows=100)
+    blocks = list(f.row_blocks())
+    assert len(blocks) == 20 and (f.outputs, f.inputs) == (2, 3)
+    precise = np.concatenate(list(CsvLoopFile(p, mimo=True, fast=False).row_blocks()))
+    assert np.concatenate(blocks).tobytes() == precise.tobytes()
+    assert precise.tobytes() == np.column_stack([t, r, u, y]).tobytes()
+
+
 def test_mimo_reader_reads_siso_files_as_one_by_one(tmp_path: Path) -> None:
     from clid_ros.io.csvio import read_mimo_csv
 
