@@ -350,3 +350,15 @@ def test_cli_siso_mcap_ignores_the_recorded_controller(capsys):  # type: ignore[
     assert rc == 0, err
     d = json.loads(out)
     assert len(d["impulse"]) == 10 and "recorded" in d["notes"][0] and d["recording"]
+
+
+def test_core_module_does_not_import_rclpy():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, clid_ros.core.clsubspace, clid_ros.io.csvio; "
+        "assert 'rclpy' not in sys.modules, sorted(m for m in sys.modules if 'rclpy' in m)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
