@@ -541,7 +541,10 @@ def format_cl_subspace(out: dict[str, Any], res: Any) -> str:
     pair ``k, g_k ± σ, s_k ± σ``, the noise model ``l_{k−1} ± σ``, the validation."""
     m, q = res.outputs, res.inputs
     lines = [f"{CL_SUBSPACE}: {out['samples']} samples, rows {res.rows}, cols {res.cols}, "
-             f"{m} output(s), {q} input(s); L^I_c condition {res.condition:.3g}"]  # fmt: skip
+             f"{m} output(s), {q} input(s); L^I_c condition {res.condition:.3g}",
+             "feedthrough g_0 (in s_k): " + ", ".join(
+                 f"{res.feedthrough[a, b]:.4g} ± {res.feedthrough_std[a, b]:.2g}"
+                 for a in range(m) for b in range(q))]  # fmt: skip
     for a in range(m):
         for b in range(q):
             tag = "" if m == q == 1 else f" y{a + 1}/u{b + 1}"
