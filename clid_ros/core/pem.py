@@ -62,6 +62,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dgeqrf, dgesdd, dtrtrs
 from scipy.signal import lfilter
 
 from .blas import one_thread
@@ -283,22 +284,30 @@ def _check_length(s: Structure, n: int) -> None:
 # filters and regressors
 
 
-def _shifts(x: FloatArray, lags: range, sign: float = 1.0) -> FloatArray:
-    """Columns ``sign · q⁻ᵏ x`` (zero before the first sample) for ``k`` in ``lags``."""
-    out = np.zeros((x.size, len(lags)))
-    for j, k in enumerate(lags):  # one column per parameter, no per-sample loop
-        if k < x.size:
-            out[k:, j] = sign * x[: x.size - k]
-    return out
+def _lagged(parts: list[tuple[FloatArray, range, float]]) -> FloatArray:
+    """The ``N × p`` matrix of columns ``sign · q⁻ᵏ x`` (zero before the first sample), for
+    each ``(x, lags, sign)`` of ``parts`` in turn and ``k`` in its ``lags``: each column one
+    copy of a slice into a row of a ``p × N`` buffer (the result is its transpose, Fortran
+    order, as LAPACK takes it; no per-sample loop)."""
+    n = parts[0][0].size if parts else 0
+    out = np.zeros((sum(len(lags) for _, lags, _ in parts), n))
+    j = 0
+    for x, lags, sign in parts:
+        xs = x if sign == 1.0 else sign * x
+        for k in lags:
+            if k < n:
+                out[j, k:] = xs[: n - k]
+            j += 1
+    return out.T
 
 
 def _filt(num: FloatArray, den: FloatArray, x: FloatArray) -> FloatArray:
-    """``num/den`` on ``x`` (1-D, or each column of ``N × k``), zero initial conditions; a
+    """``num/den`` on ``x`` (1-D, or each row of ``k × N``), zero initial conditions; a
     constant ``num/den`` is a product (no filter call: an ``lfilter`` call costs about 30 µs
     whatever its length, most of a small fit's time)."""
     if num.size == 1 and den.size == 1:
         return np.asarray(x * (num[0] / den[0]), dtype=float)
-    return np.asarray(lfilter(num, den, x, axis=0), dtype=float)
+    return np.asarray(lfilter(num, den, x, axis=-1), dtype=float)
 
 
 def _fir(b: FloatArray, x: FloatArray) -> FloatArray:
@@ -325,21 +334,58 @@ def stabilise(p: ArrayLike) -> FloatArray:
 
 
 def _stabilised(s: Structure, theta: FloatArray) -> FloatArray:
+    """``θ`` with :func:`stabilise` applied to the predictor's denominators (``C`` of ARMAX,
+    ``A`` of OE, ``A``, ``C`` and ``D`` of BJ); ``θ`` itself when they are all stable (the
+    Schur–Cohn test on each, without splitting ``θ``)."""
+    i_c = s.na + s.nb
+    blocks = {"armax": ((i_c, s.nc),), "oe": ((0, s.na),),
+              "bj": ((0, s.na), (i_c, s.nc), (i_c + s.nc, s.nd))}.get(s.method, ())  # fmt: skip
+    out = theta
+    for i, n in blocks:
+        poly = np.concatenate([[1.0], theta[i : i + n]])
+        if n and not is_schur_stable(poly):
+            out = out.copy() if out is theta else out
+            out[i : i + n] = stabilise(poly)[1:]
+    return out
+
+
+def _predict(
+    s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray
+) -> tuple[FloatArray, FloatArray | None]:
+    """``(ε, w)``: the prediction errors and, for OE/BJ, the simulated output ``w = B/A u``
+    that :func:`_jacobian` filters (None for ARX/ARMAX, whose ``ε = (A y − B u)/C``)."""
     A, B, C, D = s.split(theta)
-    if s.method in ("oe", "bj"):
-        A = stabilise(A)
-    if s.method in ("armax", "bj"):
-        C = stabilise(C)
-    if s.method == "bj":
-        D = stabilise(D)
-    return s.join(A, B, C, D)
+    if s.method in ("arx", "armax"):
+        return _filt(np.ones(1), C, _fir(A, y) - _fir(B, u)), None
+    w = _filt(B, A, u)
+    return _filt(D, C, y - w), w
 
 
 def _errors(s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray) -> FloatArray:
-    A, B, C, D = s.split(theta)
+    return _predict(s, theta, y, u)[0]
+
+
+def _jacobian(
+    s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray, eps: FloatArray,
+    w: FloatArray | None,
+) -> FloatArray:  # fmt: skip
+    """``∂ε/∂θ`` (``N × n_θ``) at ``θ`` from its :func:`_predict` ``(ε, w)``: the filtered
+    regressors of the module docstring, one ``lfilter`` call on the stacked signals per
+    filter (ARMAX: ``y, u, ε`` through ``1/C``), then the shifts (:func:`_lagged`)."""
+    A, _, C, D = s.split(theta)
+    one = np.ones(1)
+    alags, blags = range(1, s.na + 1), range(s.d + 1, s.d + 1 + s.nb)
     if s.method in ("arx", "armax"):
-        return _filt(np.ones(1), C, _fir(A, y) - _fir(B, u))
-    return _filt(D, C, y - _filt(B, A, u))
+        f = _filt(one, C, np.stack([y, u, eps]))  # y, u, ε through 1/C: one call
+        return _lagged([(f[0], alags, 1.0), (f[1], blags, -1.0),
+                        (f[2], range(1, s.nc + 1), -1.0)])  # fmt: skip
+    assert w is not None
+    g = _filt(D, pmul(C, A), np.stack([w, u]))  # w, u through D/(C A)
+    parts = [(g[0], alags, 1.0), (g[1], blags, -1.0)]
+    if s.method == "bj":
+        h = _filt(one, C, np.stack([eps, y - w]))  # ε, v through 1/C
+        parts += [(h[0], range(1, s.nc + 1), -1.0), (h[1], range(1, s.nd + 1), 1.0)]
+    return _lagged(parts)
 
 
 def residual_jacobian(
@@ -347,32 +393,12 @@ def residual_jacobian(
 ) -> tuple[FloatArray, FloatArray]:
     """``(ε, ∂ε/∂θ)`` of structure ``s`` at ``θ`` (``N`` and ``N × n_θ``): the filtered
     regressors of the module docstring (``∂ε/∂θ = −ψ``, Ljung §10.2), a few ``lfilter`` calls
-    and shifts."""
+    and shifts (:func:`_predict`, :func:`_jacobian`)."""
     th = np.asarray(theta, dtype=float)
     yy = np.asarray(y, dtype=float)
     uu = np.asarray(u, dtype=float)
-    A, B, C, D = s.split(th)
-    one = np.ones(1)
-    blags = range(s.d + 1, s.d + 1 + s.nb)
-    cols: list[FloatArray] = []
-    if s.method in ("arx", "armax"):
-        eps = _filt(one, C, _fir(A, yy) - _fir(B, uu))
-        f = _filt(one, C, np.stack([yy, uu, eps], axis=1))  # y, u, ε through 1/C: one call
-        cols.append(_shifts(f[:, 0], range(1, s.na + 1)))
-        cols.append(_shifts(f[:, 1], blags, -1.0))
-        cols.append(_shifts(f[:, 2], range(1, s.nc + 1), -1.0))
-    else:
-        w = _filt(B, A, uu)
-        v = yy - w
-        eps = _filt(D, C, v)
-        g = _filt(D, pmul(C, A), np.stack([w, uu], axis=1))  # w, u through D/(C A)
-        cols.append(_shifts(g[:, 0], range(1, s.na + 1)))
-        cols.append(_shifts(g[:, 1], blags, -1.0))
-        if s.method == "bj":
-            h = _filt(one, C, np.stack([eps, v], axis=1))
-            cols.append(_shifts(h[:, 0], range(1, s.nc + 1), -1.0))
-            cols.append(_shifts(h[:, 1], range(1, s.nd + 1)))
-    return eps, np.concatenate(cols, axis=1)
+    eps, w = _predict(s, th, yy, uu)
+    return eps, _jacobian(s, th, yy, uu, eps, w)
 
 
 def cost_gradient(
@@ -397,12 +423,32 @@ def prediction_errors(model: PemModel, y: ArrayLike, u: ArrayLike) -> FloatArray
 
 
 def _lstsq(M: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
-    if M.shape[1] and np.linalg.matrix_rank(M) < M.shape[1]:
-        raise DataError(
-            f"{what}: the regressors are rank-deficient (input not persistently exciting for "
-            f"these orders, or orders above the system's)"
-        )
-    theta, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    """``argmin ‖M θ − rhs‖`` by one Householder QR of ``[M rhs]`` (LAPACK ``dgeqrf``: ``R``
+    and ``Qᵀ rhs`` without forming ``Q``) and the triangular solve ``R θ = Qᵀ rhs``; refused
+    (``DataError``) when ``M`` is rank-deficient by ``numpy.linalg.matrix_rank``'s rule, on the
+    singular values of ``R`` (those of ``M``): fewer than ``p`` above ``s_max · max(m, p) · eps``
+    (a third of the time of ``matrix_rank`` and ``numpy.linalg.lstsq`` on the 1012 × 24 long
+    ARX of :func:`_hannan_rissanen`; the same estimate to rounding)."""
+    m, p = M.shape
+    if p == 0:
+        return np.zeros(0)
+    deficient = DataError(
+        f"{what}: the regressors are rank-deficient (input not persistently exciting for "
+        f"these orders, or orders above the system's)"
+    )
+    if m < p:
+        raise deficient
+    a = np.empty((m, p + 1), order="F")
+    a[:, :p] = M
+    a[:, p] = rhs
+    qr, _, _, info = dgeqrf(a, overwrite_a=1)
+    R = np.triu(qr[:p, :p])
+    if info != 0 or not np.all(np.isfinite(qr[:p])):
+        raise deficient
+    sv = np.linalg.svd(R, compute_uv=False)
+    if np.count_nonzero(sv > sv.max() * max(m, p) * np.finfo(float).eps) < p:
+        raise deficient
+    theta, info = dtrtrs(R, qr[:p, p])
     return np.asarray(theta, dtype=float)
 
 
@@ -410,9 +456,7 @@ def arx_regressors(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> Fl
     """``Φ`` with rows ``φ(t)ᵀ = [−y(t−1) … −y(t−na), u(t−d−1) … u(t−d−nb)]`` for
     ``t = max(na, d + nb) … N−1``."""
     t0 = max(na, d + nb)
-    cols = [_shifts(y, range(1, na + 1), -1.0), _shifts(u, range(d + 1, d + 1 + nb))]
-    full = np.concatenate(cols, axis=1)
-    return full[t0:]
+    return _lagged([(y, range(1, na + 1), -1.0), (u, range(d + 1, d + 1 + nb), 1.0)])[t0:]
 
 
 def _arx_theta(
@@ -432,18 +476,18 @@ def _hannan_rissanen(
     if n < 3 * (2 * long + na + nb + nc) + 10:
         return None
     try:
-        cols = [_shifts(x, range(1, long + 1), -1.0)]
+        parts = [(x, range(1, long + 1), -1.0)]
         if known is not None:
-            cols.append(_shifts(known, range(d + 1, d + 1 + long)))
-        full = np.concatenate(cols, axis=1)
+            parts.append((known, range(d + 1, d + 1 + long), 1.0))
+        full = _lagged(parts)
         t_long = long + (d if known is not None else 0)
         e = x - full @ _lstsq(full[t_long:], x[t_long:], "long ARX")
-        cols = [_shifts(x, range(1, na + 1), -1.0)]
+        parts = [(x, range(1, na + 1), -1.0)]
         if known is not None:
-            cols.append(_shifts(known, range(d + 1, d + 1 + nb)))
-        cols.append(_shifts(e, range(1, nc + 1)))
+            parts.append((known, range(d + 1, d + 1 + nb), 1.0))
+        parts.append((e, range(1, nc + 1), 1.0))
         t0 = max(t_long, na, nb + d) + nc
-        M = np.concatenate(cols, axis=1)[t0:]
+        M = _lagged(parts)[t0:]
         return _lstsq(M, x[t0:], "initial estimate")
     except DataError:
         return None
@@ -508,57 +552,96 @@ def _cost(eps: FloatArray) -> float:
     return c if math.isfinite(c) else math.inf
 
 
+@dataclass(frozen=True)
+class DampedSteps:
+    """The Levenberg–Marquardt steps of one Jacobian for every damping ``λ``, from one
+    factorisation: ``δ(λ)`` solves ``(JᵀJ + λ S²) δ = −Jᵀε``, ``S = diag(‖J_i‖)`` (Marquardt's
+    column scaling), i.e. the least-squares problem ``[J S⁻¹; √λ I] S δ = [−ε; 0]``.
+
+    :meth:`of` takes a Householder QR of ``[J ε]`` (one LAPACK ``dgeqrf``, ``Q`` not formed):
+    ``J = Q R``, ``z = Qᵀε``, the column norms of ``J`` are those of ``R``; then the SVD of the
+    small ``R S⁻¹ = U diag(s) Vᵀ`` (``n_θ × n_θ``), so that ``J S⁻¹ = (QU) diag(s) Vᵀ`` and
+    ``δ(λ) = −S⁻¹ V diag(s / (s² + λ)) Uᵀ z`` costs a few small products per ``λ`` (Nocedal &
+    Wright, *Numerical Optimization*, 2nd ed., §10.3, eq. 10.33 ff.). Half the time of the SVD
+    of the ``N × n_θ`` scaled Jacobian it replaces, whose ``U`` is never needed."""
+
+    v: FloatArray
+    sv: FloatArray
+    ute: FloatArray
+    norms: FloatArray
+
+    @classmethod
+    def of(cls, J: FloatArray, eps: FloatArray) -> DampedSteps | None:
+        """The factorisation at ``(J, ε)``; None if LAPACK fails or overflows (an extreme
+        Jacobian)."""
+        n, p = J.shape
+        a = np.empty((n, p + 1), order="F")
+        a[:, :p] = J
+        a[:, p] = eps
+        qr, _, _, info = dgeqrf(a, overwrite_a=1)
+        R = np.triu(qr[:p, :p])
+        norms = np.sqrt(np.sum(R * R, axis=0))
+        norms[norms == 0.0] = 1.0
+        if info != 0 or not (np.all(np.isfinite(R)) and np.all(np.isfinite(norms))):
+            return None
+        U, sv, Vt, info = dgesdd(R / norms)
+        if info != 0:
+            return None
+        return cls(Vt.T, sv, U.T @ qr[:p, p], norms)
+
+    def __call__(self, lam: float) -> FloatArray:
+        """``δ(λ)``."""
+        sv = self.sv
+        return np.asarray(-(self.v @ (sv / (sv * sv + lam) * self.ute)) / self.norms)
+
+
 def levenberg_marquardt(
     s: Structure, theta0: ArrayLike, y: FloatArray, u: FloatArray,
     max_iterations: int = MAX_ITERATIONS,
 ) -> Solution:  # fmt: skip
     """Minimise ``Σ ε(t, θ)²`` from ``theta0``: each step solves the damped Gauss–Newton system
-    ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling) by SVD; a
-    candidate is stabilised (:func:`stabilise`) and accepted only if it lowers the cost
-    (λ ÷ 10), otherwise λ × 10. Stops when the relative cost decrease is below ``COST_TOL``, the
-    step below ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING`` (no
-    descent direction left: a local minimum); ``converged`` is False after ``max_iterations`` or
-    when the predictor or its Jacobian is not finite (the last finite ``θ`` is kept)."""
-    theta = _stabilised(s, np.asarray(theta0, dtype=float))
+    ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling), every ``λ``
+    of an iteration from one factorisation of ``J`` (:class:`DampedSteps`); a candidate is
+    stabilised (:func:`stabilise`) and accepted only if it lowers the cost (λ ÷ 10), otherwise
+    λ × 10. Stops when the relative cost decrease is below ``COST_TOL``, the step below
+    ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING`` (no descent
+    direction left: a local minimum); ``converged`` is False after ``max_iterations`` or when
+    the predictor or its Jacobian is not finite (the last finite ``θ`` is kept). The accepted
+    candidate's ``ε`` (and OE/BJ's simulated output) is reused for the Jacobian there."""
+    theta = _stabilised(s, np.array(theta0, dtype=float))
     with np.errstate(over="ignore", invalid="ignore"):
-        eps, J = residual_jacobian(s, theta, y, u)
-    cost = _cost(eps)
-    if not math.isfinite(cost) or not np.all(np.isfinite(J)):
-        return Solution(theta, eps, np.nan_to_num(J), 0, False)
-    lam = 1e-3
-    scale_y = max(float(y @ y), 1e-300)
-    for it in range(1, max_iterations + 1):
-        if cost <= 1e-28 * scale_y:
-            return Solution(theta, eps, J, it - 1, True)
-        norms = np.sqrt(np.sum(J * J, axis=0))
-        norms[norms == 0.0] = 1.0
-        try:
-            U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
-        except np.linalg.LinAlgError:  # LAPACK gave up on an extreme Jacobian: keep θ
-            return Solution(theta, eps, J, it - 1, False)
-        uteps = U.T @ eps
-        while True:
-            step = -(Vt.T @ (sv / (sv * sv + lam) * uteps)) / norms
-            cand = _stabilised(s, theta + step)
-            with np.errstate(over="ignore", invalid="ignore"):
-                c_eps = _errors(s, cand, y, u)
-            c_cost = _cost(c_eps)
-            if c_cost < cost:
-                break
-            lam *= 10.0
-            if lam > MAX_DAMPING:
-                return Solution(theta, eps, J, it, True)
-        small_step = np.linalg.norm(cand - theta) <= STEP_TOL * (np.linalg.norm(theta) + STEP_TOL)
-        small_drop = cost - c_cost <= COST_TOL * cost
-        theta = cand
-        lam = max(lam / 10.0, 1e-12)
-        with np.errstate(over="ignore", invalid="ignore"):
-            eps, J = residual_jacobian(s, theta, y, u)
+        eps, w = _predict(s, theta, y, u)
         cost = _cost(eps)
-        if not np.all(np.isfinite(J)):
-            return Solution(theta, eps, np.nan_to_num(J), it, False)
-        if small_step or small_drop:
-            return Solution(theta, eps, J, it, True)
+        J = _jacobian(s, theta, y, u, eps, w)
+        if not math.isfinite(cost) or not np.all(np.isfinite(J)):
+            return Solution(theta, eps, np.nan_to_num(J), 0, False)
+        lam = 1e-3
+        scale_y = max(float(y @ y), 1e-300)
+        for it in range(1, max_iterations + 1):
+            if cost <= 1e-28 * scale_y:
+                return Solution(theta, eps, J, it - 1, True)
+            steps = DampedSteps.of(J, eps)
+            if steps is None:  # LAPACK gave up on an extreme Jacobian: keep θ
+                return Solution(theta, eps, J, it - 1, False)
+            while True:
+                cand = _stabilised(s, theta + steps(lam))
+                c_eps, c_w = _predict(s, cand, y, u)
+                c_cost = _cost(c_eps)
+                if c_cost < cost:
+                    break
+                lam *= 10.0
+                if lam > MAX_DAMPING:
+                    return Solution(theta, eps, J, it, True)
+            dt = cand - theta
+            small_step = math.sqrt(dt @ dt) <= STEP_TOL * (math.sqrt(theta @ theta) + STEP_TOL)
+            small_drop = cost - c_cost <= COST_TOL * cost
+            theta, eps, cost = cand, c_eps, c_cost
+            lam = max(lam / 10.0, 1e-12)
+            J = _jacobian(s, theta, y, u, eps, c_w)
+            if not np.all(np.isfinite(J)):
+                return Solution(theta, eps, np.nan_to_num(J), it, False)
+            if small_step or small_drop:
+                return Solution(theta, eps, J, it, True)
     return Solution(theta, eps, J, max_iterations, False)
 
 
