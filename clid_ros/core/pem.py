@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -81,6 +82,10 @@ MAX_ITERATIONS = 100
 COST_TOL = 1e-12
 STEP_TOL = 1e-10
 MAX_DAMPING = 1e12
+#: Newton's step (the full Hessian, ARMAX) only where the scaled Hessian's eigenvalues are all
+#: above this fraction of the largest (positive definite and well-conditioned); else
+#: Gauss–Newton's
+NEWTON_MIN_EIGEN = 1e-8
 
 
 @dataclass(frozen=True)
@@ -367,25 +372,69 @@ def _errors(s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray) -> Flo
 
 def _jacobian(
     s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray, eps: FloatArray,
-    w: FloatArray | None,
-) -> FloatArray:  # fmt: skip
-    """``∂ε/∂θ`` (``N × n_θ``) at ``θ`` from its :func:`_predict` ``(ε, w)``: the filtered
-    regressors of the module docstring, one ``lfilter`` call on the stacked signals per
-    filter (ARMAX: ``y, u, ε`` through ``1/C``), then the shifts (:func:`_lagged`)."""
+    w: FloatArray | None, curvature: bool = False,
+) -> tuple[FloatArray, FloatArray | None]:  # fmt: skip
+    """``(∂ε/∂θ, S)`` at ``θ`` from its :func:`_predict` ``(ε, w)``: the Jacobian (``N × n_θ``)
+    by the filtered regressors of the module docstring, one ``lfilter`` call on the stacked
+    signals per filter (ARMAX: ``y, u, ε`` through ``1/C``), then the shifts (:func:`_lagged`);
+    with ``curvature``, for ARMAX, also :func:`_armax_curvature` (else ``S`` is None)."""
     A, _, C, D = s.split(theta)
     one = np.ones(1)
     alags, blags = range(1, s.na + 1), range(s.d + 1, s.d + 1 + s.nb)
     if s.method in ("arx", "armax"):
         f = _filt(one, C, np.stack([y, u, eps]))  # y, u, ε through 1/C: one call
-        return _lagged([(f[0], alags, 1.0), (f[1], blags, -1.0),
-                        (f[2], range(1, s.nc + 1), -1.0)])  # fmt: skip
+        J = _lagged([(f[0], alags, 1.0), (f[1], blags, -1.0),
+                     (f[2], range(1, s.nc + 1), -1.0)])  # fmt: skip
+        S = _armax_curvature(s, C, f, eps) if curvature and s.nc else None
+        return J, S
     assert w is not None
     g = _filt(D, pmul(C, A), np.stack([w, u]))  # w, u through D/(C A)
     parts = [(g[0], alags, 1.0), (g[1], blags, -1.0)]
     if s.method == "bj":
         h = _filt(one, C, np.stack([eps, y - w]))  # ε, v through 1/C
         parts += [(h[0], range(1, s.nc + 1), -1.0), (h[1], range(1, s.nd + 1), 1.0)]
-    return _lagged(parts)
+    return _lagged(parts), None
+
+
+def _armax_curvature(s: Structure, C: FloatArray, f: FloatArray, eps: FloatArray) -> FloatArray:
+    """``K = Σ_t ε(t) ∂²ε(t)/∂θ∂θᵀ`` of ARMAX, the term of the Hessian of ``½ Σ ε²`` that
+    Gauss–Newton drops (Ljung §10.2): from ``ε = (A y − B u)/C`` the only second derivatives
+    are ``∂²ε/∂a_i∂c_j = −q^-(i+j) y/C²``, ``∂²ε/∂b_i∂c_j = q^-(d+i+j) u/C²`` and
+    ``∂²ε/∂c_i∂c_j = 2 q^-(i+j) ε/C²``, so each entry is a correlation ``r_g(m) = Σ_t ε(t)
+    g(t − m)`` of ``ε`` with ``g = (y, u, ε)/C²`` (``f`` = those signals through ``1/C``: one
+    more ``lfilter`` call, then one product with the lagged ``g``)."""
+    lags, rows, cols, coef, where = _curvature_layout(s)
+    g = _filt(np.ones(1), C, f)
+    r = eps @ _lagged([(g[0], lags[0], 1.0), (g[1], lags[1], 1.0), (g[2], lags[2], 1.0)])
+    out = np.zeros((s.n_theta, s.n_theta))
+    out[rows, cols] = coef * r[where]
+    return out
+
+
+@cache
+def _curvature_layout(
+    s: Structure,
+) -> tuple[tuple[range, range, range], NDArray[np.intp], NDArray[np.intp], FloatArray,
+           NDArray[np.intp]]:  # fmt: skip
+    """Where :func:`_armax_curvature`'s correlations go: the lags of ``y/C², u/C², ε/C²``
+    (``2 … na+nc``, ``d+2 … d+nb+nc``, ``2 … 2nc``), and for every entry of ``K`` (both
+    triangles) its row, column, factor (−1, 1, 2) and correlation index."""
+    ic = s.na + s.nb
+    lags = (range(2, s.na + s.nc + 1), range(s.d + 2, s.d + s.nb + s.nc + 1),
+            range(2, 2 * s.nc + 1))  # fmt: skip
+    base = (0, len(lags[0]), len(lags[0]) + len(lags[1]))
+    entries: list[tuple[int, int, float, int]] = []
+    for j in range(1, s.nc + 1):
+        for i in range(1, s.na + 1):
+            entries.append((i - 1, ic + j - 1, -1.0, base[0] + i + j - 2))
+        for i in range(1, s.nb + 1):
+            entries.append((s.na + i - 1, ic + j - 1, 1.0, base[1] + i + j - 2))
+        for i in range(1, s.nc + 1):
+            entries.append((ic + i - 1, ic + j - 1, 2.0, base[2] + i + j - 2))
+    sym = entries + [(c, r, k, m) for r, c, k, m in entries if r != c and r < ic]
+    rows, cols, coef, where = zip(*sym, strict=True) if sym else ((), (), (), ())
+    return (lags, np.array(rows, dtype=np.intp), np.array(cols, dtype=np.intp),
+            np.array(coef, dtype=float), np.array(where, dtype=np.intp))  # fmt: skip
 
 
 def residual_jacobian(
@@ -398,7 +447,7 @@ def residual_jacobian(
     yy = np.asarray(y, dtype=float)
     uu = np.asarray(u, dtype=float)
     eps, w = _predict(s, th, yy, uu)
-    return eps, _jacobian(s, th, yy, uu, eps, w)
+    return eps, _jacobian(s, th, yy, uu, eps, w)[0]
 
 
 def cost_gradient(
@@ -562,18 +611,29 @@ class DampedSteps:
     ``J = Q R``, ``z = Qᵀε``, the column norms of ``J`` are those of ``R``; then the SVD of the
     small ``R S⁻¹ = U diag(s) Vᵀ`` (``n_θ × n_θ``), so that ``J S⁻¹ = (QU) diag(s) Vᵀ`` and
     ``δ(λ) = −S⁻¹ V diag(s / (s² + λ)) Uᵀ z`` costs a few small products per ``λ`` (Nocedal &
-    Wright, *Numerical Optimization*, 2nd ed., §10.3, eq. 10.33 ff.). Half the time of the SVD
-    of the ``N × n_θ`` scaled Jacobian it replaces, whose ``U`` is never needed."""
+    Wright, *Numerical Optimization*, 2nd ed., §10.3). Half the time of the SVD of the
+    ``N × n_θ`` scaled Jacobian it replaces, whose ``U`` is never needed.
+
+    With ``curvature`` ``K = Σ ε ∂²ε/∂θ∂θᵀ`` (ARMAX: :func:`_armax_curvature`) the steps are
+    Newton's, ``(JᵀJ + K + λ S²) δ = −Jᵀε`` (the full Hessian of ``½ Σ ε²``), by the
+    eigendecomposition ``S⁻¹ (JᵀJ + K) S⁻¹ = V diag(μ) Vᵀ``, ``δ(λ) = −S⁻¹ V diag(1/(μ + λ))
+    Vᵀ S⁻¹ Jᵀε`` — if that matrix is positive definite with ``μ_min > NEWTON_MIN_EIGEN ·
+    μ_max``; otherwise (far from a minimum, or ill-conditioned) Gauss–Newton's as above.
+    Gauss–Newton converges only linearly where ``K`` is not negligible (rate ``ρ((JᵀJ)⁻¹ K)``,
+    0.1–0.4 on the SIMUBF ARMAX fits); Newton's step quadratically."""
 
     v: FloatArray
-    sv: FloatArray
-    ute: FloatArray
+    curv: FloatArray
+    grad: FloatArray
     norms: FloatArray
+    newton: bool
 
     @classmethod
-    def of(cls, J: FloatArray, eps: FloatArray) -> DampedSteps | None:
-        """The factorisation at ``(J, ε)``; None if LAPACK fails or overflows (an extreme
-        Jacobian)."""
+    def of(
+        cls, J: FloatArray, eps: FloatArray, curvature: FloatArray | None = None
+    ) -> DampedSteps | None:
+        """The factorisation at ``(J, ε)`` (and ``K``); None if LAPACK fails or overflows (an
+        extreme Jacobian)."""
         n, p = J.shape
         a = np.empty((n, p + 1), order="F")
         a[:, :p] = J
@@ -582,17 +642,22 @@ class DampedSteps:
         R = np.triu(qr[:p, :p])
         norms = np.sqrt(np.sum(R * R, axis=0))
         norms[norms == 0.0] = 1.0
-        if info != 0 or not (np.all(np.isfinite(R)) and np.all(np.isfinite(norms))):
+        if info != 0 or not np.all(np.isfinite(norms)):
             return None
-        U, sv, Vt, info = dgesdd(R / norms)
+        Rs = R / norms
+        if curvature is not None:
+            H = Rs.T @ Rs + curvature / np.outer(norms, norms)
+            mu, V = np.linalg.eigh(H)
+            if np.all(np.isfinite(mu)) and mu[0] > NEWTON_MIN_EIGEN * mu[-1]:
+                return cls(V, mu, V.T @ (Rs.T @ qr[:p, p]), norms, True)
+        U, sv, Vt, info = dgesdd(Rs)
         if info != 0:
             return None
-        return cls(Vt.T, sv, U.T @ qr[:p, p], norms)
+        return cls(Vt.T, sv * sv, sv * (U.T @ qr[:p, p]), norms, False)
 
     def __call__(self, lam: float) -> FloatArray:
-        """``δ(λ)``."""
-        sv = self.sv
-        return np.asarray(-(self.v @ (sv / (sv * sv + lam) * self.ute)) / self.norms)
+        """``δ(λ) = −S⁻¹ V (g / (μ + λ))``."""
+        return np.asarray(-(self.v @ (self.grad / (self.curv + lam))) / self.norms)
 
 
 def levenberg_marquardt(
@@ -612,7 +677,7 @@ def levenberg_marquardt(
     with np.errstate(over="ignore", invalid="ignore"):
         eps, w = _predict(s, theta, y, u)
         cost = _cost(eps)
-        J = _jacobian(s, theta, y, u, eps, w)
+        J, K = _jacobian(s, theta, y, u, eps, w, curvature=True)
         if not math.isfinite(cost) or not np.all(np.isfinite(J)):
             return Solution(theta, eps, np.nan_to_num(J), 0, False)
         lam = 1e-3
@@ -620,7 +685,7 @@ def levenberg_marquardt(
         for it in range(1, max_iterations + 1):
             if cost <= 1e-28 * scale_y:
                 return Solution(theta, eps, J, it - 1, True)
-            steps = DampedSteps.of(J, eps)
+            steps = DampedSteps.of(J, eps, K)
             if steps is None:  # LAPACK gave up on an extreme Jacobian: keep θ
                 return Solution(theta, eps, J, it - 1, False)
             while True:
@@ -629,6 +694,8 @@ def levenberg_marquardt(
                 c_cost = _cost(c_eps)
                 if c_cost < cost:
                     break
+                if c_cost - cost <= COST_TOL * cost:  # no change beyond rounding: a minimum
+                    return Solution(theta, eps, J, it, True)
                 lam *= 10.0
                 if lam > MAX_DAMPING:
                     return Solution(theta, eps, J, it, True)
@@ -637,7 +704,7 @@ def levenberg_marquardt(
             small_drop = cost - c_cost <= COST_TOL * cost
             theta, eps, cost = cand, c_eps, c_cost
             lam = max(lam / 10.0, 1e-12)
-            J = _jacobian(s, theta, y, u, eps, c_w)
+            J, K = _jacobian(s, theta, y, u, eps, c_w, curvature=True)
             if not np.all(np.isfinite(J)):
                 return Solution(theta, eps, np.nan_to_num(J), it, False)
             if small_step or small_drop:
