@@ -124,6 +124,48 @@ def test_analytic_gradient_equals_central_differences(method: str, seed: int) ->
         assert np.linalg.norm(J[:, i] - col) <= 1e-6 * np.linalg.norm(col), (method, i)
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_armax_curvature_equals_central_differences_of_the_gradient(seed: int) -> None:
+    # the Hessian of ½ Σ ε² is JᵀJ + K: K against central differences of Jᵀε, at a random θ
+    # and at orders with a delay and nb != nc (every block of K: a-c, b-c, c-c)
+    _, theta, y, u = random_case("armax", seed)
+    for s, th in [(pem.Structure("armax", 2, 2, 2, 0, 1), theta),
+                  (pem.Structure("armax", 1, 3, 2, 0, 2), np.array([-0.5, 1.0, 0.4, -0.2,
+                                                                     0.3, 0.1]))]:  # fmt: skip
+        eps, w = pem._predict(s, th, y, u)
+        J, K = pem._jacobian(s, th, y, u, eps, w, curvature=True)
+        assert K is not None
+        H = np.empty((th.size, th.size))
+        for i in range(th.size):
+            h = 1e-6 * max(1.0, abs(th[i]))
+            step = np.zeros_like(th)
+            step[i] = h
+            ep, Jp = pem.residual_jacobian(s, th + step, y, u)
+            em, Jm = pem.residual_jacobian(s, th - step, y, u)
+            H[:, i] = (Jp.T @ ep - Jm.T @ em) / (2 * h)
+        assert_allclose(K, K.T, rtol=0, atol=0)
+        assert np.linalg.norm(J.T @ J + K - H) <= 1e-6 * np.linalg.norm(H)
+
+
+@pytest.mark.parametrize("newton", [False, True])
+def test_damped_steps_from_one_factorisation_equal_the_direct_solves(newton: bool) -> None:
+    # δ(λ) from one QR of [J ε] (and one small SVD or eigendecomposition) against numpy's solve
+    # of (JᵀJ [+ K] + λ diag(‖J_i‖²)) δ = −Jᵀε for every λ the solver may try
+    s, theta, y, u = random_case("armax", 4)
+    eps, w = pem._predict(s, theta, y, u)
+    J, K = pem._jacobian(s, theta, y, u, eps, w, curvature=True)
+    assert K is not None
+    if newton:  # a positive definite K (the random θ's own may be indefinite)
+        K = 0.1 * np.diag(np.sum(J * J, axis=0))
+    steps = pem.DampedSteps.of(J, eps, K if newton else None)
+    assert steps is not None and steps.newton == newton
+    H = J.T @ J + (K if newton else 0.0)
+    D2 = np.diag(np.sum(J * J, axis=0))
+    for lam in [0.0, 1e-12, 1e-6, 1e-3, 1.0, 1e3, 1e12]:
+        direct = np.linalg.solve(H + lam * D2, -(J.T @ eps))
+        assert_allclose(steps(lam), direct, rtol=1e-10, atol=1e-10 * np.abs(direct).max())
+
+
 # --- exact recovery from noise-free data ----------------------------------------------------
 
 

@@ -34,6 +34,11 @@ Jacobian ``∂ε/∂θ = −ψ(t, θ)``, the predictor gradient obtained by filt
     BJ    ``ε = D/C · v``:        ``∂ε/∂a_i = q⁻ⁱ D w/(C A)``, ``∂ε/∂b_i = −q^-(d+i) D u/(C A)``,
                                  ``∂ε/∂c_i = −q⁻ⁱ ε/C``, ``∂ε/∂d_i = q⁻ⁱ v/C``
 
+For ARMAX the solver takes Newton's step, with the exact Hessian ``JᵀJ + Σ ε ∂²ε/∂θ∂θᵀ`` (the
+second derivatives are filtered regressors too: :func:`_armax_curvature`), wherever it is
+positive definite: Gauss–Newton's convergence is only linear where the residual curvature is
+not negligible (closed loop, ``C`` near the unit circle), Newton's quadratic.
+
 ARMAX starts from a Hannan–Rissanen estimate (a long ARX gives the innovations ``ê``, then least
 squares on ``[−y, u, ê]``; ``C = 1`` when the data are too short for it), OE from an
 instrumental-variable estimate (instruments: the input and the output simulated by the ARX
@@ -666,18 +671,22 @@ def levenberg_marquardt(
 ) -> Solution:  # fmt: skip
     """Minimise ``Σ ε(t, θ)²`` from ``theta0``: each step solves the damped Gauss–Newton system
     ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling), every ``λ``
-    of an iteration from one factorisation of ``J`` (:class:`DampedSteps`); a candidate is
-    stabilised (:func:`stabilise`) and accepted only if it lowers the cost (λ ÷ 10), otherwise
-    λ × 10. Stops when the relative cost decrease is below ``COST_TOL``, the step below
-    ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING`` (no descent
-    direction left: a local minimum); ``converged`` is False after ``max_iterations`` or when
-    the predictor or its Jacobian is not finite (the last finite ``θ`` is kept). The accepted
-    candidate's ``ε`` (and OE/BJ's simulated output) is reused for the Jacobian there."""
+    of an iteration from one factorisation of ``J`` (:class:`DampedSteps`); for ARMAX, from
+    the second iteration on, the damped Newton system with the analytic curvature
+    (:func:`_armax_curvature`) where it is positive definite. A candidate is stabilised
+    (:func:`stabilise`) and accepted only if it lowers the cost (λ ÷ 10), otherwise λ × 10.
+    Stops when the relative cost decrease of an accepted step is below ``COST_TOL``, or a
+    rejected candidate's cost is within ``COST_TOL`` (relative) of the current one (the cost
+    is at its minimum to rounding), the step below ``STEP_TOL`` relative to ``θ``, the cost
+    is zero, or λ exceeds ``MAX_DAMPING`` (no descent direction left: a local minimum);
+    ``converged`` is False after ``max_iterations`` or when the predictor or its Jacobian is
+    not finite (the last finite ``θ`` is kept). The accepted candidate's ``ε`` (and OE/BJ's
+    simulated output) is reused for the Jacobian there."""
     theta = _stabilised(s, np.array(theta0, dtype=float))
     with np.errstate(over="ignore", invalid="ignore"):
         eps, w = _predict(s, theta, y, u)
         cost = _cost(eps)
-        J, K = _jacobian(s, theta, y, u, eps, w, curvature=True)
+        J, K = _jacobian(s, theta, y, u, eps, w)  # the start's step: Gauss-Newton's
         if not math.isfinite(cost) or not np.all(np.isfinite(J)):
             return Solution(theta, eps, np.nan_to_num(J), 0, False)
         lam = 1e-3
