@@ -20,7 +20,9 @@ defaults otherwise (no centering, ``max_iterations = 200``). Its algorithms (rea
   output error (pseudo-linear, the simulated output in the regressor).
 
 Ours: ARX by least squares, ARMAX and OE by Levenberg–Marquardt on the prediction error with
-analytic Jacobians from Hannan–Rissanen / IV starts (``clid_ros/core/pem.py``).
+analytic Jacobians from Hannan–Rissanen / IV starts (``clid_ros/core/pem.py``: every damping of
+an iteration from one QR of ``[J ε]``; ARMAX's steps Newton's, with the analytic curvature,
+where its Hessian is positive definite).
 
 Data sets (``--seeds`` noise realisations each, the same arrays given to both):
 
@@ -46,7 +48,7 @@ one BLAS thread as ours does (``clid_ros.core.blas.one_thread``), so the ratio c
 algorithms, not OpenBLAS's threads (``benchmarks/blas_threads.py``).
 
     .venv/bin/pip install -r benchmarks/requirements-peers.txt
-    python benchmarks/peers_sippy.py               # 20 seeds per data set (~1-2 min)
+    python benchmarks/peers_sippy.py               # 20 seeds per data set (~30 s)
     python benchmarks/peers_sippy.py --seeds 3     # a smoke run
 """
 
