@@ -161,9 +161,13 @@ def test_damped_steps_from_one_factorisation_equal_the_direct_solves(newton: boo
     assert steps is not None and steps.newton == newton
     H = J.T @ J + (K if newton else 0.0)
     D2 = np.diag(np.sum(J * J, axis=0))
+    gn = steps.gauss_newton()  # the solver's fallback when a Newton candidate is rejected
+    assert gn is not None and not gn.newton
     for lam in [0.0, 1e-12, 1e-6, 1e-3, 1.0, 1e3, 1e12]:
         direct = np.linalg.solve(H + lam * D2, -(J.T @ eps))
         assert_allclose(steps(lam), direct, rtol=1e-10, atol=1e-10 * np.abs(direct).max())
+        direct = np.linalg.solve(J.T @ J + lam * D2, -(J.T @ eps))
+        assert_allclose(gn(lam), direct, rtol=1e-10, atol=1e-10 * np.abs(direct).max())
 
 
 # --- exact recovery from noise-free data ----------------------------------------------------

@@ -68,7 +68,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg.lapack import dgeqrf, dgesdd, dtrtrs
+from scipy.linalg.lapack import dgeqrf, dgesdd, dsyevd, dtrtrs
 from scipy.signal import lfilter
 
 from .blas import one_thread
@@ -406,11 +406,14 @@ def _armax_curvature(s: Structure, C: FloatArray, f: FloatArray, eps: FloatArray
     Gauss–Newton drops (Ljung §10.2): from ``ε = (A y − B u)/C`` the only second derivatives
     are ``∂²ε/∂a_i∂c_j = −q^-(i+j) y/C²``, ``∂²ε/∂b_i∂c_j = q^-(d+i+j) u/C²`` and
     ``∂²ε/∂c_i∂c_j = 2 q^-(i+j) ε/C²``, so each entry is a correlation ``r_g(m) = Σ_t ε(t)
-    g(t − m)`` of ``ε`` with ``g = (y, u, ε)/C²`` (``f`` = those signals through ``1/C``: one
-    more ``lfilter`` call, then one product with the lagged ``g``)."""
+    g(t − m)`` of ``ε`` with ``g = f/C``, ``f = (y, u, ε)/C`` (the Jacobian's filtered
+    signals). With ``h`` the impulse response of ``1/C`` (zero initial conditions, ``N``
+    samples), ``r_g(m) = Σ_s f(s) ε̃(s + m)``, ``ε̃(τ) = Σ_{t ≥ τ} ε(t) h(t − τ)`` the
+    anti-causal ``1/C`` of ``ε`` (exactly, on the finite record): one ``lfilter`` call on the
+    reversed ``ε`` instead of three on ``f``, then one product with the lagged ``f``."""
     lags, rows, cols, coef, where = _curvature_layout(s)
-    g = _filt(np.ones(1), C, f)
-    r = eps @ _lagged([(g[0], lags[0], 1.0), (g[1], lags[1], 1.0), (g[2], lags[2], 1.0)])
+    et = _filt(np.ones(1), C, eps[::-1])[::-1]
+    r = et @ _lagged([(f[0], lags[0], 1.0), (f[1], lags[1], 1.0), (f[2], lags[2], 1.0)])
     out = np.zeros((s.n_theta, s.n_theta))
     out[rows, cols] = coef * r[where]
     return out
@@ -632,6 +635,8 @@ class DampedSteps:
     grad: FloatArray
     norms: FloatArray
     newton: bool
+    rs: FloatArray  # R S⁻¹
+    z: FloatArray  # Qᵀε
 
     @classmethod
     def of(
@@ -645,20 +650,27 @@ class DampedSteps:
         a[:, p] = eps
         qr, _, _, info = dgeqrf(a, overwrite_a=1)
         R = np.triu(qr[:p, :p])
-        norms = np.sqrt(np.sum(R * R, axis=0))
+        norms = np.sqrt(np.einsum("ij,ij->j", R, R))
         norms[norms == 0.0] = 1.0
         if info != 0 or not np.all(np.isfinite(norms)):
             return None
-        Rs = R / norms
+        Rs, z = R / norms, qr[:p, p]
         if curvature is not None:
-            H = Rs.T @ Rs + curvature / np.outer(norms, norms)
-            mu, V = np.linalg.eigh(H)
-            if np.all(np.isfinite(mu)) and mu[0] > NEWTON_MIN_EIGEN * mu[-1]:
-                return cls(V, mu, V.T @ (Rs.T @ qr[:p, p]), norms, True)
+            mu, V, info = dsyevd(Rs.T @ Rs + curvature / np.outer(norms, norms))
+            if info == 0 and np.all(np.isfinite(mu)) and mu[0] > NEWTON_MIN_EIGEN * mu[-1]:
+                return cls(V, mu, V.T @ (Rs.T @ z), norms, True, Rs, z)
+        return cls._gauss_newton(Rs, z, norms)
+
+    @classmethod
+    def _gauss_newton(cls, Rs: FloatArray, z: FloatArray, norms: FloatArray) -> DampedSteps | None:
         U, sv, Vt, info = dgesdd(Rs)
         if info != 0:
             return None
-        return cls(Vt.T, sv * sv, sv * (U.T @ qr[:p, p]), norms, False)
+        return cls(Vt.T, sv * sv, sv * (U.T @ z), norms, False, Rs, z)
+
+    def gauss_newton(self) -> DampedSteps | None:
+        """Gauss–Newton's steps of the same factorisation (``self`` if they are already)."""
+        return DampedSteps._gauss_newton(self.rs, self.z, self.norms) if self.newton else self
 
     def __call__(self, lam: float) -> FloatArray:
         """``δ(λ) = −S⁻¹ V (g / (μ + λ))``."""
@@ -673,8 +685,9 @@ def levenberg_marquardt(
     ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling), every ``λ``
     of an iteration from one factorisation of ``J`` (:class:`DampedSteps`); for ARMAX, from
     the second iteration on, the damped Newton system with the analytic curvature
-    (:func:`_armax_curvature`) where it is positive definite. A candidate is stabilised
-    (:func:`stabilise`) and accepted only if it lowers the cost (λ ÷ 10), otherwise λ × 10.
+    (:func:`_armax_curvature`) where it is positive definite, Gauss–Newton's at the same λ
+    when Newton's candidate is rejected. A candidate is stabilised (:func:`stabilise`) and
+    accepted only if it lowers the cost (λ ÷ 10), otherwise λ × 10.
     Stops when the relative cost decrease of an accepted step is below ``COST_TOL``, or a
     rejected candidate's cost is within ``COST_TOL`` (relative) of the current one (the cost
     is at its minimum to rounding), the step below ``STEP_TOL`` relative to ``θ``, the cost
@@ -705,6 +718,11 @@ def levenberg_marquardt(
                     break
                 if c_cost - cost <= COST_TOL * cost:  # no change beyond rounding: a minimum
                     return Solution(theta, eps, J, it, True)
+                if steps.newton:  # the quadratic model failed: Gauss–Newton's step, same λ
+                    steps = steps.gauss_newton()
+                    if steps is None:
+                        return Solution(theta, eps, J, it - 1, False)
+                    continue
                 lam *= 10.0
                 if lam > MAX_DAMPING:
                     return Solution(theta, eps, J, it, True)
