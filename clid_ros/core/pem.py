@@ -34,6 +34,11 @@ Jacobian ``∂ε/∂θ = −ψ(t, θ)``, the predictor gradient obtained by filt
     BJ    ``ε = D/C · v``:        ``∂ε/∂a_i = q⁻ⁱ D w/(C A)``, ``∂ε/∂b_i = −q^-(d+i) D u/(C A)``,
                                  ``∂ε/∂c_i = −q⁻ⁱ ε/C``, ``∂ε/∂d_i = q⁻ⁱ v/C``
 
+For ARMAX the solver takes Newton's step, with the exact Hessian ``JᵀJ + Σ ε ∂²ε/∂θ∂θᵀ`` (the
+second derivatives are filtered regressors too: :func:`_armax_curvature`), wherever it is
+positive definite: Gauss–Newton's convergence is only linear where the residual curvature is
+not negligible (closed loop, ``C`` near the unit circle), Newton's quadratic.
+
 ARMAX starts from a Hannan–Rissanen estimate (a long ARX gives the innovations ``ê``, then least
 squares on ``[−y, u, ê]``; ``C = 1`` when the data are too short for it), OE from an
 instrumental-variable estimate (instruments: the input and the output simulated by the ARX
@@ -58,10 +63,12 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dgeqrf, dgesdd, dsyevd, dtrtrs
 from scipy.signal import lfilter
 
 from .blas import one_thread
@@ -80,6 +87,10 @@ MAX_ITERATIONS = 100
 COST_TOL = 1e-12
 STEP_TOL = 1e-10
 MAX_DAMPING = 1e12
+#: Newton's step (the full Hessian, ARMAX) only where the scaled Hessian's eigenvalues are all
+#: above this fraction of the largest (positive definite and well-conditioned); else
+#: Gauss–Newton's
+NEWTON_MIN_EIGEN = 1e-8
 
 
 @dataclass(frozen=True)
@@ -268,22 +279,30 @@ def _check_length(s: Structure, n: int) -> None:
 # filters and regressors
 
 
-def _shifts(x: FloatArray, lags: range, sign: float = 1.0) -> FloatArray:
-    """Columns ``sign · q⁻ᵏ x`` (zero before the first sample) for ``k`` in ``lags``."""
-    out = np.zeros((x.size, len(lags)))
-    for j, k in enumerate(lags):  # one column per parameter, no per-sample loop
-        if k < x.size:
-            out[k:, j] = sign * x[: x.size - k]
-    return out
+def _lagged(parts: list[tuple[FloatArray, range, float]]) -> FloatArray:
+    """The ``N × p`` matrix of columns ``sign · q⁻ᵏ x`` (zero before the first sample), for
+    each ``(x, lags, sign)`` of ``parts`` in turn and ``k`` in its ``lags``: each column one
+    copy of a slice into a row of a ``p × N`` buffer (the result is its transpose, Fortran
+    order, as LAPACK takes it; no per-sample loop)."""
+    n = parts[0][0].size if parts else 0
+    out = np.zeros((sum(len(lags) for _, lags, _ in parts), n))
+    j = 0
+    for x, lags, sign in parts:
+        xs = x if sign == 1.0 else sign * x
+        for k in lags:
+            if k < n:
+                out[j, k:] = xs[: n - k]
+            j += 1
+    return out.T
 
 
 def _filt(num: FloatArray, den: FloatArray, x: FloatArray) -> FloatArray:
-    """``num/den`` on ``x`` (1-D, or each column of ``N × k``), zero initial conditions; a
+    """``num/den`` on ``x`` (1-D, or each row of ``k × N``), zero initial conditions; a
     constant ``num/den`` is a product (no filter call: an ``lfilter`` call costs about 30 µs
     whatever its length, most of a small fit's time)."""
     if num.size == 1 and den.size == 1:
         return np.asarray(x * (num[0] / den[0]), dtype=float)
-    return np.asarray(lfilter(num, den, x, axis=0), dtype=float)
+    return np.asarray(lfilter(num, den, x, axis=-1), dtype=float)
 
 
 def _fir(b: FloatArray, x: FloatArray) -> FloatArray:
@@ -310,21 +329,105 @@ def stabilise(p: ArrayLike) -> FloatArray:
 
 
 def _stabilised(s: Structure, theta: FloatArray) -> FloatArray:
+    """``θ`` with :func:`stabilise` applied to the predictor's denominators (``C`` of ARMAX,
+    ``A`` of OE, ``A``, ``C`` and ``D`` of BJ); ``θ`` itself when they are all stable (the
+    Schur–Cohn test on each, without splitting ``θ``)."""
+    i_c = s.na + s.nb
+    blocks = {"armax": ((i_c, s.nc),), "oe": ((0, s.na),),
+              "bj": ((0, s.na), (i_c, s.nc), (i_c + s.nc, s.nd))}.get(s.method, ())  # fmt: skip
+    out = theta
+    for i, n in blocks:
+        poly = np.concatenate([[1.0], theta[i : i + n]])
+        if n and not is_schur_stable(poly):
+            out = out.copy() if out is theta else out
+            out[i : i + n] = stabilise(poly)[1:]
+    return out
+
+
+def _predict(
+    s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray
+) -> tuple[FloatArray, FloatArray | None]:
+    """``(ε, w)``: the prediction errors and, for OE/BJ, the simulated output ``w = B/A u``
+    that :func:`_jacobian` filters (None for ARX/ARMAX, whose ``ε = (A y − B u)/C``)."""
     A, B, C, D = s.split(theta)
-    if s.method in ("oe", "bj"):
-        A = stabilise(A)
-    if s.method in ("armax", "bj"):
-        C = stabilise(C)
-    if s.method == "bj":
-        D = stabilise(D)
-    return s.join(A, B, C, D)
+    if s.method in ("arx", "armax"):
+        return _filt(np.ones(1), C, _fir(A, y) - _fir(B, u)), None
+    w = _filt(B, A, u)
+    return _filt(D, C, y - w), w
 
 
 def _errors(s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray) -> FloatArray:
-    A, B, C, D = s.split(theta)
+    return _predict(s, theta, y, u)[0]
+
+
+def _jacobian(
+    s: Structure, theta: ArrayLike, y: FloatArray, u: FloatArray, eps: FloatArray,
+    w: FloatArray | None, curvature: bool = False,
+) -> tuple[FloatArray, FloatArray | None]:  # fmt: skip
+    """``(∂ε/∂θ, S)`` at ``θ`` from its :func:`_predict` ``(ε, w)``: the Jacobian (``N × n_θ``)
+    by the filtered regressors of the module docstring, one ``lfilter`` call on the stacked
+    signals per filter (ARMAX: ``y, u, ε`` through ``1/C``), then the shifts (:func:`_lagged`);
+    with ``curvature``, for ARMAX, also :func:`_armax_curvature` (else ``S`` is None)."""
+    A, _, C, D = s.split(theta)
+    one = np.ones(1)
+    alags, blags = range(1, s.na + 1), range(s.d + 1, s.d + 1 + s.nb)
     if s.method in ("arx", "armax"):
-        return _filt(np.ones(1), C, _fir(A, y) - _fir(B, u))
-    return _filt(D, C, y - _filt(B, A, u))
+        f = _filt(one, C, np.stack([y, u, eps]))  # y, u, ε through 1/C: one call
+        J = _lagged([(f[0], alags, 1.0), (f[1], blags, -1.0),
+                     (f[2], range(1, s.nc + 1), -1.0)])  # fmt: skip
+        S = _armax_curvature(s, C, f, eps) if curvature and s.nc else None
+        return J, S
+    assert w is not None
+    g = _filt(D, pmul(C, A), np.stack([w, u]))  # w, u through D/(C A)
+    parts = [(g[0], alags, 1.0), (g[1], blags, -1.0)]
+    if s.method == "bj":
+        h = _filt(one, C, np.stack([eps, y - w]))  # ε, v through 1/C
+        parts += [(h[0], range(1, s.nc + 1), -1.0), (h[1], range(1, s.nd + 1), 1.0)]
+    return _lagged(parts), None
+
+
+def _armax_curvature(s: Structure, C: FloatArray, f: FloatArray, eps: FloatArray) -> FloatArray:
+    """``K = Σ_t ε(t) ∂²ε(t)/∂θ∂θᵀ`` of ARMAX, the term of the Hessian of ``½ Σ ε²`` that
+    Gauss–Newton drops (Ljung §10.2): from ``ε = (A y − B u)/C`` the only second derivatives
+    are ``∂²ε/∂a_i∂c_j = −q^-(i+j) y/C²``, ``∂²ε/∂b_i∂c_j = q^-(d+i+j) u/C²`` and
+    ``∂²ε/∂c_i∂c_j = 2 q^-(i+j) ε/C²``, so each entry is a correlation ``r_g(m) = Σ_t ε(t)
+    g(t − m)`` of ``ε`` with ``g = f/C``, ``f = (y, u, ε)/C`` (the Jacobian's filtered
+    signals). With ``h`` the impulse response of ``1/C`` (zero initial conditions, ``N``
+    samples), ``r_g(m) = Σ_s f(s) ε̃(s + m)``, ``ε̃(τ) = Σ_{t ≥ τ} ε(t) h(t − τ)`` the
+    anti-causal ``1/C`` of ``ε`` (exactly, on the finite record): one ``lfilter`` call on the
+    reversed ``ε`` instead of three on ``f``, then one product with the lagged ``f``."""
+    lags, rows, cols, coef, where = _curvature_layout(s)
+    et = _filt(np.ones(1), C, eps[::-1])[::-1]
+    r = et @ _lagged([(f[0], lags[0], 1.0), (f[1], lags[1], 1.0), (f[2], lags[2], 1.0)])
+    out = np.zeros((s.n_theta, s.n_theta))
+    out[rows, cols] = coef * r[where]
+    return out
+
+
+@cache
+def _curvature_layout(
+    s: Structure,
+) -> tuple[tuple[range, range, range], NDArray[np.intp], NDArray[np.intp], FloatArray,
+           NDArray[np.intp]]:  # fmt: skip
+    """Where :func:`_armax_curvature`'s correlations go: the lags of ``y/C², u/C², ε/C²``
+    (``2 … na+nc``, ``d+2 … d+nb+nc``, ``2 … 2nc``), and for every entry of ``K`` (both
+    triangles) its row, column, factor (−1, 1, 2) and correlation index."""
+    ic = s.na + s.nb
+    lags = (range(2, s.na + s.nc + 1), range(s.d + 2, s.d + s.nb + s.nc + 1),
+            range(2, 2 * s.nc + 1))  # fmt: skip
+    base = (0, len(lags[0]), len(lags[0]) + len(lags[1]))
+    entries: list[tuple[int, int, float, int]] = []
+    for j in range(1, s.nc + 1):
+        for i in range(1, s.na + 1):
+            entries.append((i - 1, ic + j - 1, -1.0, base[0] + i + j - 2))
+        for i in range(1, s.nb + 1):
+            entries.append((s.na + i - 1, ic + j - 1, 1.0, base[1] + i + j - 2))
+        for i in range(1, s.nc + 1):
+            entries.append((ic + i - 1, ic + j - 1, 2.0, base[2] + i + j - 2))
+    sym = entries + [(c, r, k, m) for r, c, k, m in entries if r != c and r < ic]
+    rows, cols, coef, where = zip(*sym, strict=True) if sym else ((), (), (), ())
+    return (lags, np.array(rows, dtype=np.intp), np.array(cols, dtype=np.intp),
+            np.array(coef, dtype=float), np.array(where, dtype=np.intp))  # fmt: skip
 
 
 def residual_jacobian(
@@ -332,32 +435,12 @@ def residual_jacobian(
 ) -> tuple[FloatArray, FloatArray]:
     """``(ε, ∂ε/∂θ)`` of structure ``s`` at ``θ`` (``N`` and ``N × n_θ``): the filtered
     regressors of the module docstring (``∂ε/∂θ = −ψ``, Ljung §10.2), a few ``lfilter`` calls
-    and shifts."""
+    and shifts (:func:`_predict`, :func:`_jacobian`)."""
     th = np.asarray(theta, dtype=float)
     yy = np.asarray(y, dtype=float)
     uu = np.asarray(u, dtype=float)
-    A, B, C, D = s.split(th)
-    one = np.ones(1)
-    blags = range(s.d + 1, s.d + 1 + s.nb)
-    cols: list[FloatArray] = []
-    if s.method in ("arx", "armax"):
-        eps = _filt(one, C, _fir(A, yy) - _fir(B, uu))
-        f = _filt(one, C, np.stack([yy, uu, eps], axis=1))  # y, u, ε through 1/C: one call
-        cols.append(_shifts(f[:, 0], range(1, s.na + 1)))
-        cols.append(_shifts(f[:, 1], blags, -1.0))
-        cols.append(_shifts(f[:, 2], range(1, s.nc + 1), -1.0))
-    else:
-        w = _filt(B, A, uu)
-        v = yy - w
-        eps = _filt(D, C, v)
-        g = _filt(D, pmul(C, A), np.stack([w, uu], axis=1))  # w, u through D/(C A)
-        cols.append(_shifts(g[:, 0], range(1, s.na + 1)))
-        cols.append(_shifts(g[:, 1], blags, -1.0))
-        if s.method == "bj":
-            h = _filt(one, C, np.stack([eps, v], axis=1))
-            cols.append(_shifts(h[:, 0], range(1, s.nc + 1), -1.0))
-            cols.append(_shifts(h[:, 1], range(1, s.nd + 1)))
-    return eps, np.concatenate(cols, axis=1)
+    eps, w = _predict(s, th, yy, uu)
+    return eps, _jacobian(s, th, yy, uu, eps, w)[0]
 
 
 def cost_gradient(
@@ -382,12 +465,32 @@ def prediction_errors(model: PemModel, y: ArrayLike, u: ArrayLike) -> FloatArray
 
 
 def _lstsq(M: FloatArray, rhs: FloatArray, what: str) -> FloatArray:
-    if M.shape[1] and np.linalg.matrix_rank(M) < M.shape[1]:
-        raise DataError(
-            f"{what}: the regressors are rank-deficient (input not persistently exciting for "
-            f"these orders, or orders above the system's)"
-        )
-    theta, *_ = np.linalg.lstsq(M, rhs, rcond=None)
+    """``argmin ‖M θ − rhs‖`` by one Householder QR of ``[M rhs]`` (LAPACK ``dgeqrf``: ``R``
+    and ``Qᵀ rhs`` without forming ``Q``) and the triangular solve ``R θ = Qᵀ rhs``; refused
+    (``DataError``) when ``M`` is rank-deficient by ``numpy.linalg.matrix_rank``'s rule, on the
+    singular values of ``R`` (those of ``M``): fewer than ``p`` above ``s_max · max(m, p) · eps``
+    (a third of the time of ``matrix_rank`` and ``numpy.linalg.lstsq`` on the 1012 × 24 long
+    ARX of :func:`_hannan_rissanen`; the same estimate to rounding)."""
+    m, p = M.shape
+    if p == 0:
+        return np.zeros(0)
+    deficient = DataError(
+        f"{what}: the regressors are rank-deficient (input not persistently exciting for "
+        f"these orders, or orders above the system's)"
+    )
+    if m < p:
+        raise deficient
+    a = np.empty((m, p + 1), order="F")
+    a[:, :p] = M
+    a[:, p] = rhs
+    qr, _, _, info = dgeqrf(a, overwrite_a=1)
+    R = np.triu(qr[:p, :p])
+    if info != 0 or not np.all(np.isfinite(qr[:p])):
+        raise deficient
+    sv = np.linalg.svd(R, compute_uv=False)
+    if np.count_nonzero(sv > sv.max() * max(m, p) * np.finfo(float).eps) < p:
+        raise deficient
+    theta, info = dtrtrs(R, qr[:p, p])
     return np.asarray(theta, dtype=float)
 
 
@@ -395,9 +498,7 @@ def arx_regressors(y: FloatArray, u: FloatArray, na: int, nb: int, d: int) -> Fl
     """``Φ`` with rows ``φ(t)ᵀ = [−y(t−1) … −y(t−na), u(t−d−1) … u(t−d−nb)]`` for
     ``t = max(na, d + nb) … N−1``."""
     t0 = max(na, d + nb)
-    cols = [_shifts(y, range(1, na + 1), -1.0), _shifts(u, range(d + 1, d + 1 + nb))]
-    full = np.concatenate(cols, axis=1)
-    return full[t0:]
+    return _lagged([(y, range(1, na + 1), -1.0), (u, range(d + 1, d + 1 + nb), 1.0)])[t0:]
 
 
 def _arx_theta(
@@ -417,18 +518,18 @@ def _hannan_rissanen(
     if n < 3 * (2 * long + na + nb + nc) + 10:
         return None
     try:
-        cols = [_shifts(x, range(1, long + 1), -1.0)]
+        parts = [(x, range(1, long + 1), -1.0)]
         if known is not None:
-            cols.append(_shifts(known, range(d + 1, d + 1 + long)))
-        full = np.concatenate(cols, axis=1)
+            parts.append((known, range(d + 1, d + 1 + long), 1.0))
+        full = _lagged(parts)
         t_long = long + (d if known is not None else 0)
         e = x - full @ _lstsq(full[t_long:], x[t_long:], "long ARX")
-        cols = [_shifts(x, range(1, na + 1), -1.0)]
+        parts = [(x, range(1, na + 1), -1.0)]
         if known is not None:
-            cols.append(_shifts(known, range(d + 1, d + 1 + nb)))
-        cols.append(_shifts(e, range(1, nc + 1)))
+            parts.append((known, range(d + 1, d + 1 + nb), 1.0))
+        parts.append((e, range(1, nc + 1), 1.0))
         t0 = max(t_long, na, nb + d) + nc
-        M = np.concatenate(cols, axis=1)[t0:]
+        M = _lagged(parts)[t0:]
         return _lstsq(M, x[t0:], "initial estimate")
     except DataError:
         return None
@@ -493,57 +594,133 @@ def _cost(eps: FloatArray) -> float:
     return c if math.isfinite(c) else math.inf
 
 
+@dataclass(frozen=True)
+class DampedSteps:
+    """The Levenberg–Marquardt steps of one Jacobian for every damping ``λ``, from one
+    factorisation: ``δ(λ)`` solves ``(JᵀJ + λ S²) δ = −Jᵀε``, ``S = diag(‖J_i‖)`` (Marquardt's
+    column scaling), i.e. the least-squares problem ``[J S⁻¹; √λ I] S δ = [−ε; 0]``.
+
+    :meth:`of` takes a Householder QR of ``[J ε]`` (one LAPACK ``dgeqrf``, ``Q`` not formed):
+    ``J = Q R``, ``z = Qᵀε``, the column norms of ``J`` are those of ``R``; then the SVD of the
+    small ``R S⁻¹ = U diag(s) Vᵀ`` (``n_θ × n_θ``), so that ``J S⁻¹ = (QU) diag(s) Vᵀ`` and
+    ``δ(λ) = −S⁻¹ V diag(s / (s² + λ)) Uᵀ z`` costs a few small products per ``λ`` (Nocedal &
+    Wright, *Numerical Optimization*, 2nd ed., §10.3). Half the time of the SVD of the
+    ``N × n_θ`` scaled Jacobian it replaces, whose ``U`` is never needed.
+
+    With ``curvature`` ``K = Σ ε ∂²ε/∂θ∂θᵀ`` (ARMAX: :func:`_armax_curvature`) the steps are
+    Newton's, ``(JᵀJ + K + λ S²) δ = −Jᵀε`` (the full Hessian of ``½ Σ ε²``), by the
+    eigendecomposition ``S⁻¹ (JᵀJ + K) S⁻¹ = V diag(μ) Vᵀ``, ``δ(λ) = −S⁻¹ V diag(1/(μ + λ))
+    Vᵀ S⁻¹ Jᵀε`` — if that matrix is positive definite with ``μ_min > NEWTON_MIN_EIGEN ·
+    μ_max``; otherwise (far from a minimum, or ill-conditioned) Gauss–Newton's as above.
+    Gauss–Newton converges only linearly where ``K`` is not negligible (rate ``ρ((JᵀJ)⁻¹ K)``,
+    0.1–0.4 on the SIMUBF ARMAX fits); Newton's step quadratically."""
+
+    v: FloatArray
+    curv: FloatArray
+    grad: FloatArray
+    norms: FloatArray
+    newton: bool
+    rs: FloatArray  # R S⁻¹
+    z: FloatArray  # Qᵀε
+
+    @classmethod
+    def of(
+        cls, J: FloatArray, eps: FloatArray, curvature: FloatArray | None = None
+    ) -> DampedSteps | None:
+        """The factorisation at ``(J, ε)`` (and ``K``); None if LAPACK fails or overflows (an
+        extreme Jacobian)."""
+        n, p = J.shape
+        a = np.empty((n, p + 1), order="F")
+        a[:, :p] = J
+        a[:, p] = eps
+        qr, _, _, info = dgeqrf(a, overwrite_a=1)
+        R = np.triu(qr[:p, :p])
+        norms = np.sqrt(np.einsum("ij,ij->j", R, R))
+        norms[norms == 0.0] = 1.0
+        if info != 0 or not np.all(np.isfinite(norms)):
+            return None
+        Rs, z = R / norms, qr[:p, p]
+        if curvature is not None:
+            mu, V, info = dsyevd(Rs.T @ Rs + curvature / np.outer(norms, norms))
+            if info == 0 and np.all(np.isfinite(mu)) and mu[0] > NEWTON_MIN_EIGEN * mu[-1]:
+                return cls(V, mu, V.T @ (Rs.T @ z), norms, True, Rs, z)
+        return cls._gauss_newton(Rs, z, norms)
+
+    @classmethod
+    def _gauss_newton(cls, Rs: FloatArray, z: FloatArray, norms: FloatArray) -> DampedSteps | None:
+        U, sv, Vt, info = dgesdd(Rs)
+        if info != 0:
+            return None
+        return cls(Vt.T, sv * sv, sv * (U.T @ z), norms, False, Rs, z)
+
+    def gauss_newton(self) -> DampedSteps | None:
+        """Gauss–Newton's steps of the same factorisation (``self`` if they are already)."""
+        return DampedSteps._gauss_newton(self.rs, self.z, self.norms) if self.newton else self
+
+    def __call__(self, lam: float) -> FloatArray:
+        """``δ(λ) = −S⁻¹ V (g / (μ + λ))``."""
+        return np.asarray(-(self.v @ (self.grad / (self.curv + lam))) / self.norms)
+
+
 def levenberg_marquardt(
     s: Structure, theta0: ArrayLike, y: FloatArray, u: FloatArray,
     max_iterations: int = MAX_ITERATIONS,
 ) -> Solution:  # fmt: skip
     """Minimise ``Σ ε(t, θ)²`` from ``theta0``: each step solves the damped Gauss–Newton system
-    ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling) by SVD; a
-    candidate is stabilised (:func:`stabilise`) and accepted only if it lowers the cost
-    (λ ÷ 10), otherwise λ × 10. Stops when the relative cost decrease is below ``COST_TOL``, the
-    step below ``STEP_TOL`` relative to ``θ``, the cost is zero, or λ exceeds ``MAX_DAMPING`` (no
-    descent direction left: a local minimum); ``converged`` is False after ``max_iterations`` or
-    when the predictor or its Jacobian is not finite (the last finite ``θ`` is kept)."""
-    theta = _stabilised(s, np.asarray(theta0, dtype=float))
+    ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling), every ``λ``
+    of an iteration from one factorisation of ``J`` (:class:`DampedSteps`); for ARMAX, from
+    the second iteration on, the damped Newton system with the analytic curvature
+    (:func:`_armax_curvature`) where it is positive definite, Gauss–Newton's at the same λ
+    when Newton's candidate is rejected. A candidate is stabilised (:func:`stabilise`) and
+    accepted only if it lowers the cost (λ ÷ 10), otherwise λ × 10.
+    Stops when the relative cost decrease of an accepted step is below ``COST_TOL``, or a
+    rejected candidate's cost is within ``COST_TOL`` (relative) of the current one (the cost
+    is at its minimum to rounding), the step below ``STEP_TOL`` relative to ``θ``, the cost
+    is zero, or λ exceeds ``MAX_DAMPING`` (no descent direction left: a local minimum);
+    ``converged`` is False after ``max_iterations`` or when the predictor or its Jacobian is
+    not finite (the last finite ``θ`` is kept). The accepted candidate's ``ε`` (and OE/BJ's
+    simulated output) is reused for the Jacobian there."""
+    theta = _stabilised(s, np.array(theta0, dtype=float))
     with np.errstate(over="ignore", invalid="ignore"):
-        eps, J = residual_jacobian(s, theta, y, u)
-    cost = _cost(eps)
-    if not math.isfinite(cost) or not np.all(np.isfinite(J)):
-        return Solution(theta, eps, np.nan_to_num(J), 0, False)
-    lam = 1e-3
-    scale_y = max(float(y @ y), 1e-300)
-    for it in range(1, max_iterations + 1):
-        if cost <= 1e-28 * scale_y:
-            return Solution(theta, eps, J, it - 1, True)
-        norms = np.sqrt(np.sum(J * J, axis=0))
-        norms[norms == 0.0] = 1.0
-        try:
-            U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
-        except np.linalg.LinAlgError:  # LAPACK gave up on an extreme Jacobian: keep θ
-            return Solution(theta, eps, J, it - 1, False)
-        uteps = U.T @ eps
-        while True:
-            step = -(Vt.T @ (sv / (sv * sv + lam) * uteps)) / norms
-            cand = _stabilised(s, theta + step)
-            with np.errstate(over="ignore", invalid="ignore"):
-                c_eps = _errors(s, cand, y, u)
-            c_cost = _cost(c_eps)
-            if c_cost < cost:
-                break
-            lam *= 10.0
-            if lam > MAX_DAMPING:
-                return Solution(theta, eps, J, it, True)
-        small_step = np.linalg.norm(cand - theta) <= STEP_TOL * (np.linalg.norm(theta) + STEP_TOL)
-        small_drop = cost - c_cost <= COST_TOL * cost
-        theta = cand
-        lam = max(lam / 10.0, 1e-12)
-        with np.errstate(over="ignore", invalid="ignore"):
-            eps, J = residual_jacobian(s, theta, y, u)
+        eps, w = _predict(s, theta, y, u)
         cost = _cost(eps)
-        if not np.all(np.isfinite(J)):
-            return Solution(theta, eps, np.nan_to_num(J), it, False)
-        if small_step or small_drop:
-            return Solution(theta, eps, J, it, True)
+        J, K = _jacobian(s, theta, y, u, eps, w)  # the start's step: Gauss-Newton's
+        if not math.isfinite(cost) or not np.all(np.isfinite(J)):
+            return Solution(theta, eps, np.nan_to_num(J), 0, False)
+        lam = 1e-3
+        scale_y = max(float(y @ y), 1e-300)
+        for it in range(1, max_iterations + 1):
+            if cost <= 1e-28 * scale_y:
+                return Solution(theta, eps, J, it - 1, True)
+            steps = DampedSteps.of(J, eps, K)
+            if steps is None:  # LAPACK gave up on an extreme Jacobian: keep θ
+                return Solution(theta, eps, J, it - 1, False)
+            while True:
+                cand = _stabilised(s, theta + steps(lam))
+                c_eps, c_w = _predict(s, cand, y, u)
+                c_cost = _cost(c_eps)
+                if c_cost < cost:
+                    break
+                if c_cost - cost <= COST_TOL * cost:  # no change beyond rounding: a minimum
+                    return Solution(theta, eps, J, it, True)
+                if steps.newton:  # the quadratic model failed: Gauss–Newton's step, same λ
+                    steps = steps.gauss_newton()
+                    if steps is None:
+                        return Solution(theta, eps, J, it - 1, False)
+                    continue
+                lam *= 10.0
+                if lam > MAX_DAMPING:
+                    return Solution(theta, eps, J, it, True)
+            dt = cand - theta
+            small_step = math.sqrt(dt @ dt) <= STEP_TOL * (math.sqrt(theta @ theta) + STEP_TOL)
+            small_drop = cost - c_cost <= COST_TOL * cost
+            theta, eps, cost = cand, c_eps, c_cost
+            lam = max(lam / 10.0, 1e-12)
+            J, K = _jacobian(s, theta, y, u, eps, c_w, curvature=True)
+            if not np.all(np.isfinite(J)):
+                return Solution(theta, eps, np.nan_to_num(J), it, False)
+            if small_step or small_drop:
+                return Solution(theta, eps, J, it, True)
     return Solution(theta, eps, J, max_iterations, False)
 
 
