@@ -392,32 +392,19 @@ class CsvLoopFile:
     def _block(
         self, vals: NDArray[np.float64], lines: NDArray[np.int64], t_prev: float | None
     ) -> LoopData:
-        """Rows (read from ``lines``) → LoopData, checking the time column: finite, and
-        increasing, also across blocks (``t_prev``: the last time of the previous block)."""
-        p = self.path
+        """Rows (read from ``lines``) → LoopData, after :meth:`_rows`' checks of the time
+        column."""
+        vals = self._rows(vals, lines, t_prev)
         cols = {c: vals[:, i].copy() for i, c in enumerate(self.wanted)}
-        t = cols["t"]
-        self.rows += len(vals)
-        bad_t = np.flatnonzero(~np.isfinite(t))
-        if bad_t.size:
-            raise DataError(f"{p} line {lines[int(bad_t[0])]}: column 't' must be finite")
-        back = np.flatnonzero(np.diff(t) <= 0)
-        if t_prev is not None and not t[0] > t_prev:
-            k, before = 0, t_prev
-        elif back.size:
-            k = int(back[0]) + 1
-            before = float(t[k - 1])
-        else:
-            return LoopData(t=t, r=cols["r"], u=cols["u"], y=cols["y"], ru=cols.get("ru"),
-                            u_applied=cols.get("u_applied"), held=cols.get("held"))  # fmt: skip
-        raise DataError(
-            f"{p} line {lines[k]}: time stamps must increase (t = {float(t[k])!r} after {before!r})"
-        )
+        return LoopData(t=cols["t"], r=cols["r"], u=cols["u"], y=cols["y"], ru=cols.get("ru"),
+                        u_applied=cols.get("u_applied"), held=cols.get("held"))  # fmt: skip
 
     def _rows(
         self, vals: NDArray[np.float64], lines: NDArray[np.int64], t_prev: float | None
     ) -> NDArray[np.float64]:
-        """Rows → the same array, after :meth:`_block`'s checks of the time column."""
+        """Rows (read from ``lines``) → the same array, checking the time column (the first
+        wanted one): finite, and increasing, also across blocks (``t_prev``: the last time of
+        the previous block)."""
         p = self.path
         t = vals[:, 0]
         self.rows += len(vals)
