@@ -514,7 +514,7 @@ def _identify_cl_subspace(args: argparse.Namespace) -> int:
     y`` or ``t, r1…rm, u1…ul, y1…ym``) or a SISO MCAP recording; no controller is needed (one
     given is ignored, with a note); JSON: :meth:`ClSubspaceResult.as_dict` plus the validation
     of :func:`clid_ros.core.clsubspace.validate_cl_subspace`."""
-    from .core.clsubspace import auto_rows, identify_cl_subspace, validate_cl_subspace
+    from .core.clsubspace import cl_subspace_summary
 
     misplaced = {"--sweep": args.sweep, "--two-pass": args.two_pass,
                  "--prefilter": args.prefilter is not None, "--nd": args.nd is not None,
@@ -549,14 +549,7 @@ def _identify_cl_subspace(args: argparse.Namespace) -> int:
                  else "--scenario" if args.scenario else "recorded")  # fmt: skip
         notes.append(f"the controller ({given}) is ignored: {CL_SUBSPACE} needs no controller "
                      "(seed 004 §3)")  # fmt: skip
-    rows_rule = "--rows"
-    rows = args.rows
-    if rows is None:
-        rows, rows_rule = auto_rows(r, u, y, args.cols)
-    res = identify_cl_subspace(r, u, y, rows, args.cols)
-    out: dict[str, Any] = {"algorithm": CL_SUBSPACE, "samples": len(y),
-                           **res.as_dict(), "rows_rule": rows_rule}  # fmt: skip
-    out["validation"] = validate_cl_subspace(res, u, y) if res.noise.size else None
+    res, out = cl_subspace_summary(r, u, y, args.rows, args.cols)
     out["notes"] = notes
     out["source"] = str(args.file)
     if meta:

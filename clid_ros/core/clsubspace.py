@@ -763,3 +763,21 @@ def auto_rows(r: ArrayLike, u: ArrayLike, y: ArrayLike, cols: int | None = None,
            f"{settle} (rows tried up to {i}{'' if settled else ', not settled: data too short'});"
            f" rows = 1.2 × {settle}")  # fmt: skip
     return rows, how
+
+
+def cl_subspace_summary(
+    r: ArrayLike, u: ArrayLike, y: ArrayLike, rows: int | None = None, cols: int | None = None
+) -> tuple[ClSubspaceResult, dict[str, Any]]:
+    """The one JSON of a cl-subspace identification, for ``clid identify --algorithm cl-subspace
+    --json`` and ``clid report``'s ``cl_subspace``: ``rows`` (None: :func:`auto_rows`, seed 004
+    §4.1 (a)), :func:`identify_cl_subspace`, then ``algorithm``, ``samples``,
+    :meth:`ClSubspaceResult.as_dict`, ``rows_rule`` (how ``rows`` was chosen) and ``validation``
+    (:func:`validate_cl_subspace`; None without a noise estimate). Returns the result too."""
+    rows_rule = "--rows"
+    if rows is None:
+        rows, rows_rule = auto_rows(r, u, y, cols)
+    res = identify_cl_subspace(r, u, y, rows, cols)
+    out: dict[str, Any] = {"algorithm": "cl-subspace", "samples": len(_signal("y", y)),
+                           **res.as_dict(), "rows_rule": rows_rule}  # fmt: skip
+    out["validation"] = validate_cl_subspace(res, u, y) if res.noise.size else None
+    return res, out

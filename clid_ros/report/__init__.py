@@ -6,8 +6,11 @@ the numbers: parameter trajectories (with the true values when the scenario is k
 signal plots and step-response comparison (Rivera, 000_fd42851cc57276d6.txt, "ITCLI"), CLID's
 uncorrelation test, pole map, sensitivity functions and ν-gap, ITCLI's power spectra of the input
 and residuals and additive error with the sensitivity function, and the comparison table of
-algorithms (Landau, 001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed Loop"). The
-first line (stdout and the page's heading) says in words whether validation passed.
+algorithms (Landau, 001_d05c7d16d2c69aac.txt, "Validation of Models Identified in Closed
+Loop"). With ``cl-subspace`` among the algorithms, also the closed-loop subspace estimate of the
+impulse and step coefficients with their ± 2σ band against the true ones and the CLOE models'
+(Kadali & Huang, 004_58c3dc5b85f23eba.txt, §3, figure 5): never the primary algorithm, it needs no
+controller. The first line (stdout and the page's heading) says in words whether validation passed.
 
 Computation (:mod:`.data`) is apart from drawing (:mod:`.figures`) and from the page
 (:mod:`.html`). Every number is that of ``clid identify --json`` with the same settings: each
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,9 +63,16 @@ FILE_DESCRIPTIONS = {
     "additive_error.png": "per model: additive error |p − p̂| (with the true plant), its CLOE "
     "weighting |Syp||ÂT/P̂||p − p̂| and 2σ of p̂ from the parameter covariance, with |Ŝyp| "
     "overlaid (ITCLI's additive error; where |Syp| is high the model must be right)",
+    "impulse_response.png": "cl-subspace impulse coefficients g_k (k = 1 … rows) with the ± 2σ "
+    "band of their standard errors, the true g_k when the scenario is known (dashed) and the "
+    "impulse response of each CLOE-family model B̂/Â on the same data (dash-dot)",
+    "step_response.png": "cl-subspace step coefficients s_k = Σ g_n (the DMC dynamic matrix's "
+    "entries) with the ± 2σ band, the true s_k when the scenario is known and each CLOE-family "
+    "model's step response",
     "comparison.txt": "the algorithms on the same data as a text table (seed 001's table)",
     "report.json": "every number of the report: each algorithm's identify JSON, std. devs., "
-    "headline, files, the spectra's settings and notes",
+    "headline, files, the spectra's settings and notes (and cl_subspace: its identify JSON, "
+    "errors against the truth and the CLOE models)",
 }
 
 FIGURE_TITLES = {
@@ -73,6 +84,8 @@ FIGURE_TITLES = {
     "step.png": "Step responses",
     "spectra.png": "Power spectra of input and residuals",
     "additive_error.png": "Additive error and sensitivity function",
+    "impulse_response.png": "cl-subspace impulse coefficients",
+    "step_response.png": "cl-subspace step coefficients",
 }
 
 
@@ -89,6 +102,9 @@ class ReportSettings:
     dpi: int = 100
     history: int | None = None  # samples the validation uses (the last ones; None: default)
     integrator: bool = False  # the plant has an integrator (clid_ros.core.integrator)
+    cl_subspace: bool = False  # also the closed-loop subspace estimate (clid_ros.core.clsubspace)
+    rows: int | None = None  # its impulse coefficients (None: auto_rows, seed 004 §4.1 (a))
+    cols: int | None = None  # its Hankel columns (None: all the data give)
 
 
 #: rows fed to the identifier at a time (as a CSV file is read): the estimator's per-block work
@@ -260,9 +276,12 @@ def make_report(
 ) -> dict[str, Any]:
     """Identify ``data`` with each configuration (the first is the primary one), write the
     figures, ``index.html``, ``report.json`` (and ``comparison.txt`` for several algorithms) to
-    ``out_dir``, and return what was written. With ``designer`` (the designer's record of the
-    recording, :func:`.iteration.read_designer_record`) also the iteration page
-    ``iteration.html`` and its figures (:mod:`.iteration`), linked from ``index.html``.
+    ``out_dir``, and return what was written. With ``settings.cl_subspace`` also the closed-loop
+    subspace estimate on the same samples (:func:`clid_ros.core.clsubspace.cl_subspace_summary`):
+    ``impulse_response.png``, ``step_response.png`` and report.json's ``cl_subspace``. With
+    ``designer`` (the designer's record of the recording, :func:`.iteration.read_designer_record`)
+    also the iteration page ``iteration.html`` and its figures (:mod:`.iteration`), linked from
+    ``index.html``.
 
     ``controller`` is the RST as the predictor sees it (``T = S`` for actuator injection);
     ``truth`` the true plant when the scenario is known. The returned dict has ``headline``,
@@ -282,6 +301,9 @@ def make_report(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out: {out} exists and is not a directory")
+    if settings.cl_subspace and settings.injection == "actuator":
+        raise CliError(f"--algorithm: {CL_SUBSPACE} needs setpoint excitation (r), the data "
+                       "excite the actuator (ru)")  # fmt: skip
     record = data if isinstance(data, (LoopBlocks, CsvRecord)) else LoopBlocks(data)
     runs = [run_algorithm(record, controller, cfg, settings) for cfg in algorithms]
     for run in runs:  # the result dicts exactly as `clid identify --json` prints them
@@ -292,8 +314,11 @@ def make_report(
     window = max(len(r.validation.yhat) for r in runs)
     sampled = d.RecordPass(record.rows, primary.validation.yhat, settings.injection,
                            settings.setpoint, d.theta_points(primary)[0], window)  # fmt: skip
+    loop: list[LoopData] = []  # the blocks, for cl-subspace (a batch method: held whole)
     for block in record.blocks():
         sampled.add(block)
+        if settings.cl_subspace:
+            loop.append(block)
     given = settings.sample_time
     ts = float(given) if given is not None and given > 0 else sampled.sample_time()
     objs: dict[str, Any] = {
@@ -306,6 +331,8 @@ def make_report(
         "spectra": d.power_spectra(runs, sampled.window_signals(), ts),
         "additive_error": d.additive_errors(runs, controller, truth, ts),
     }
+    if settings.cl_subspace:
+        objs["cl_subspace"] = _cl_subspace(loop, runs, truth, ts, settings)
     table = d.comparison_table(runs, truth) if len(runs) > 1 else None
     if table is not None:
         objs["comparison"] = table
@@ -319,11 +346,14 @@ def make_report(
         "spectra": f.spectra_figure,
         "additive_error": f.additive_error_figure,
     }
+    if settings.cl_subspace:
+        drawers.update(cl_impulse=f.cl_impulse_figure, cl_step=f.cl_step_figure)
+    drawn = {"cl_impulse": "cl_subspace", "cl_step": "cl_subspace"}  # figure -> its data
     out.mkdir(parents=True, exist_ok=True)
     figs = {}
     for key, draw in drawers.items():
         name = f.FIGURE_FILES[key]
-        fig = draw(objs[key])
+        fig = draw(objs[drawn.get(key, key)])
         f.save(fig, out / name, dpi=settings.dpi)
         figs[name] = fig
     verdicts = primary.validation.verdicts
@@ -374,6 +404,8 @@ def make_report(
         "std": {r.algorithm: [float(x) for x in r.std] for r in runs},
         "frequency": _frequency_summary(objs["spectra"], objs["additive_error"]),
     }
+    if settings.cl_subspace:
+        summary["cl_subspace"] = objs["cl_subspace"].summary
     if iteration_summary is not None:
         summary["iteration"] = iteration_summary
     with open(out / "report.json", "w", encoding="utf-8") as fh:
@@ -407,11 +439,68 @@ def _frequency_summary(spectra: Any, errors: Any) -> dict[str, Any]:
 
 def _caption(name: str, objs: dict[str, Any]) -> str:
     """A figure's caption on the page: what it shows, then its notes (bad input said plainly)."""
-    notes = {"spectra.png": "spectra", "additive_error.png": "additive_error"}
+    notes = {"spectra.png": "spectra", "additive_error.png": "additive_error",
+             "impulse_response.png": "cl_subspace", "step_response.png": "cl_subspace"}  # fmt: skip
     text = FILE_DESCRIPTIONS[name]
+    if name in ("impulse_response.png", "step_response.png"):
+        text += ". " + _cl_subspace_numbers(objs["cl_subspace"].summary, name)
     if name in notes and objs[notes[name]].notes:
         text += ". Note: " + "; ".join(objs[notes[name]].notes)
     return text
+
+
+def _fmt(v: Any, spec: str = ".3g") -> str:
+    return "n/a" if v is None else format(v, spec)
+
+
+def _cl_subspace_numbers(s: dict[str, Any], name: str) -> str:
+    """The caption's numbers of a cl-subspace figure, from report.json's ``cl_subspace``."""
+    parts = [f"rows {s['rows']}, cols {s['cols']} ({s['rows_rule']})"]
+    v = s.get("validation")
+    if v:
+        w, fit = v["whiteness"], v["fit"]["fit_percent"]
+        rn = w["rn_max"] if not isinstance(w["rn_max"], dict) else max(
+            (x for x in w["rn_max"].values() if x is not None), default=None)  # fmt: skip
+        fits = [fit] if not isinstance(fit, dict) else list(fit.values())
+        parts.append(f"noise estimate whiteness max|RN| = {_fmt(rn)} (bound "
+                     f"{w['rn_threshold']:.3g}): {'pass' if w['passed'] else 'FAIL'}")  # fmt: skip
+        parts.append("fit of the deterministic part " + ", ".join(
+            f"{_fmt(x, '.1f')} %" for x in fits))  # fmt: skip
+    t = s.get("truth")
+    key = "impulse" if name == "impulse_response.png" else "step"
+    if t:
+        parts.append(f"max |error| against the truth {_fmt(t[f'{key}_max_error'])}")
+        if key == "impulse":
+            parts.append(f"{100 * t['impulse_within_2sigma']:.0f} % of the g_k within 2σ of the "
+                         "true ones")  # fmt: skip
+    elif key == "step":
+        parts.append("true plant unknown")
+    for alg, m in s.get("models", {}).items():
+        if key == "step":
+            parts.append(f"max |ŝ_k − s_k({alg})| = {_fmt(m['step_max_difference'])}")
+    return "; ".join(parts)
+
+
+def _cl_subspace(
+    loop: list[LoopData],
+    runs: list[AlgorithmRun],
+    truth: PlantModel | None,
+    sample_time: float,
+    settings: ReportSettings,
+) -> Any:
+    """cl-subspace on the record's samples (the blocks the figures' pass read), as ``clid
+    identify --algorithm cl-subspace --json`` computes it, set against the truth and the
+    models (:func:`.data.cl_subspace_coefficients`)."""
+    import numpy as np
+
+    from ..core.clsubspace import cl_subspace_summary
+    from .data import cl_subspace_coefficients
+
+    r, u, y = (np.concatenate([getattr(b, k) for b in loop]) for k in ("r", "u", "y"))
+    res, summary = cl_subspace_summary(r, u, y, settings.rows, settings.cols)
+    for w in res.warnings:
+        print(f"clid report: warning: {w}", file=sys.stderr)
+    return cl_subspace_coefficients(res, summary, runs, truth, sample_time)
 
 
 def _iteration_page(
@@ -457,8 +546,13 @@ def _json_safe(obj: Any) -> Any:
 # -- command line ------------------------------------------------------------------------------
 
 
+#: the report's batch method beside the recursive ones (clid identify's name)
+CL_SUBSPACE = "cl-subspace"
+
+
 def parse_algorithms(text: str) -> list[str]:
-    """``"cloe,afcloe"`` → ``["cloe", "afcloe"]`` (order kept, duplicates dropped)."""
+    """``"cloe,afcloe"`` → ``["cloe", "afcloe"]`` (order kept, duplicates dropped); the
+    recursive algorithms and :data:`CL_SUBSPACE`."""
     from ..cli import CliError
     from ..core.estimators import ALGORITHMS
 
@@ -467,10 +561,10 @@ def parse_algorithms(text: str) -> list[str]:
         name = part.strip().lower()
         if not name:
             continue
-        if name not in ALGORITHMS:
+        if name not in ALGORITHMS and name != CL_SUBSPACE:
             raise CliError(
-                f"--algorithm: unknown algorithm {name!r} "
-                f"(expected a comma-separated list of {', '.join(ALGORITHMS)})"
+                f"--algorithm: unknown algorithm {name!r} (expected a comma-separated list "
+                f"of {', '.join(ALGORITHMS)}, {CL_SUBSPACE})"
             )
         if name not in names:
             names.append(name)
@@ -496,6 +590,14 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
     if out.exists() and not out.is_dir():
         raise CliError(f"--out: {out} exists and is not a directory")
     algorithms = parse_algorithms(args.algorithm)
+    cl_subspace = CL_SUBSPACE in algorithms
+    rows, cols = getattr(args, "rows", None), getattr(args, "cols", None)
+    if not cl_subspace and (rows is not None or cols is not None):
+        raise CliError(f"--rows and --cols are for --algorithm …,{CL_SUBSPACE}")
+    algorithms = [a for a in algorithms if a != CL_SUBSPACE]
+    if not algorithms:
+        raise CliError(f"--algorithm: {CL_SUBSPACE} is compared with a CLOE-family model in the "
+                       f"report: give one too (e.g. afcloe,{CL_SUBSPACE})")  # fmt: skip
     src, rst, injection, defaults = prepare_input(args)
     assert rst is not None  # not controller_optional: a one-line error above when unknown
     from ..io.csvio import CsvSource
@@ -528,6 +630,9 @@ def report_from_args(args: argparse.Namespace) -> dict[str, Any]:
         setpoint=setpoint,
         history=args.history,
         integrator=plant_has_integrator(args),
+        cl_subspace=cl_subspace,
+        rows=rows,
+        cols=cols,
     )
     return make_report(record, rst, meta, truth, configs, out, settings, designer)
 
@@ -568,7 +673,7 @@ def report_for_launch(args: argparse.Namespace, recording: Path, out_dir: Path) 
 
 
 def register(sub: Any, handlers: dict[str, Any]) -> None:
-    from ..cli import add_controller_args, add_model_args
+    from ..cli import add_cl_subspace_args, add_controller_args, add_model_args
 
     p = sub.add_parser(
         "report",
@@ -578,10 +683,12 @@ def register(sub: Any, handlers: dict[str, Any]) -> None:
     p.add_argument(
         "--algorithm",
         default="afcloe",
-        help="comma-separated algorithms (rls, cloe, fcloe, afcloe, xcloe); the first "
-        "is the primary one (default afcloe)",
+        help="comma-separated algorithms (rls, cloe, fcloe, afcloe, xcloe, and cl-subspace: "
+        "the closed-loop subspace impulse/step coefficients, never the primary one); the first "
+        "recursive one is the primary one (default afcloe)",
     )
     add_model_args(p, with_algorithm=False)
+    add_cl_subspace_args(p)
     add_controller_args(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     handlers["report"] = cmd_report

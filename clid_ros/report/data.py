@@ -25,6 +25,10 @@ here and the artists there against each other.
 * :class:`PowerSpectra` and :class:`AdditiveErrors` — ITCLI's "Power Spectrum" (input u and each
   model's residual ε) and "Additive Error" (|p − p̂| with the sensitivity function) panels
   (000_fd42851cc57276d6.txt, "ITCLI"; numbers by :mod:`clid_ros.core.spectra`).
+* :class:`ClSubspaceCoefficients` — the impulse and step coefficients ``g_k``, ``s_k`` of the
+  closed-loop subspace method with their ± 2σ band, against the true plant's and each CLOE-family
+  model's (Kadali & Huang, 004_58c3dc5b85f23eba.txt, §3, eq. 39, figure 5;
+  :mod:`clid_ros.core.clsubspace`).
 
 Long records are decimated for plotting (:func:`plot_indices`): at most :data:`MAX_PLOT_POINTS`
 points per figure's time axis, keeping in each bucket of samples the ones where each plotted
@@ -566,10 +570,13 @@ class StepResponses:
 
 
 def step_responses(
-    runs: list[AlgorithmRun], truth: PlantModel | None, sample_time: float
-) -> StepResponses:
-    """Unit step ``u(k) = 1, k ≥ 0`` through ``B/A`` (core.plants.step_response)."""
-    n = max(settling_samples((truth or runs[0].model).A), settling_samples(runs[0].model.A))
+    runs: list[AlgorithmRun], truth: PlantModel | None, sample_time: float,
+    samples: int | None = None,
+) -> StepResponses:  # fmt: skip
+    """Unit step ``u(k) = 1, k ≥ 0`` through ``B/A`` (core.plants.step_response), ``samples``
+    long (None: :func:`settling_samples` of the truth and of the primary model)."""
+    n = samples if samples is not None else max(settling_samples((truth or runs[0].model).A),
+                                                settling_samples(runs[0].model.A))  # fmt: skip
     models = {}
     for r in runs:
         m = r.model
@@ -772,4 +779,90 @@ def additive_errors(
         primary=runs[0].algorithm, w=w, sample_time=float(sample_time),
         truth_known=truth is not None, error=error, weighted=weighted, two_sigma=sigma, syp=syp,
         syp_true=syp_true, modulus_margin=mm, notes=tuple(notes),
+    )  # fmt: skip
+
+
+# -- 9. cl-subspace impulse and step coefficients ----------------------------------------------
+
+
+@dataclass(frozen=True)
+class ClSubspaceCoefficients:
+    """The closed-loop subspace estimate (004_58c3dc5b85f23eba.txt, §3: ``g_k`` from ``H_i``,
+    ``s_k = Σ_{n≤k} g_n``, eq. 39) for ``k = 1 … i`` (``(i, m, l)`` arrays, ``*_std`` the standard
+    errors of :func:`~clid_ros.core.clsubspace.identify_cl_subspace`), the true plant's ``g_k``,
+    ``s_k`` when the scenario is known (``(i, m, l)`` or None), and the step response
+    ``s_k`` / impulse response ``g_k = s_k − s_{k−1}`` of each CLOE-family model ``B̂/Â`` on the
+    same data (SISO). ``summary``: report.json's ``cl_subspace``."""
+
+    k: NDArray[np.int_]
+    sample_time: float
+    impulse: FloatArray
+    impulse_std: FloatArray
+    step: FloatArray
+    step_std: FloatArray
+    truth_impulse: FloatArray | None
+    truth_step: FloatArray | None
+    model_impulse: dict[str, FloatArray]
+    model_step: dict[str, FloatArray]
+    summary: dict[str, Any]
+    notes: tuple[str, ...]
+
+
+def _max_abs(a: FloatArray) -> float | None:
+    v = float(np.max(np.abs(a), initial=0.0))
+    return v if math.isfinite(v) else None
+
+
+def cl_subspace_coefficients(
+    res: Any,
+    summary: dict[str, Any],
+    runs: list[AlgorithmRun],
+    truth: PlantModel | None,
+    sample_time: float,
+) -> ClSubspaceCoefficients:
+    """``res`` (a :class:`~clid_ros.core.clsubspace.ClSubspaceResult`) and its JSON
+    ``summary`` (:func:`~clid_ros.core.clsubspace.cl_subspace_summary`, the one of ``clid
+    identify --algorithm cl-subspace --json``) set against the truth and the ``runs``' models:
+    their step responses are :func:`step_responses` ``rows + 1`` samples long (``s_0 … s_i``;
+    ``g_0 = s_0``). report.json's ``cl_subspace`` is ``summary`` plus ``truth`` (``impulse``,
+    ``step``: ``g_k``, ``s_k`` of the true plant, ``impulse_max_error`` = max_k |ĝ_k − g_k|,
+    ``step_max_error`` the same for ``s``, ``impulse_within_2sigma``: the fraction of the
+    ``k`` where |ĝ_k − g_k| ≤ 2σ; null without the truth), ``models`` (per algorithm its
+    ``step`` ``s_1 … s_i`` and ``step_max_difference`` = max_k |ŝ_k − s_k(model)|) and
+    ``notes``."""
+    i = int(res.rows)
+    siso = res.outputs == 1 and res.inputs == 1
+    steps = step_responses(runs, truth, sample_time, samples=i + 1)
+    model_step = {alg: s[1:] for alg, s in steps.models.items()} if siso else {}
+    model_impulse = {alg: np.diff(s) for alg, s in steps.models.items()} if siso else {}
+    t_imp = t_step = None
+    truth_json: dict[str, Any] | None = None
+    if truth is not None and siso and steps.truth is not None:
+        t_step = steps.truth[1:].reshape(i, 1, 1)
+        t_imp = np.diff(steps.truth).reshape(i, 1, 1)
+        err = res.impulse - t_imp
+        with np.errstate(invalid="ignore"):
+            inside = np.abs(err) <= 2.0 * res.impulse_std
+        truth_json = {
+            "impulse": res.layout(t_imp),
+            "step": res.layout(t_step),
+            "impulse_max_error": _max_abs(err),
+            "step_max_error": _max_abs(res.step - t_step),
+            "impulse_within_2sigma": float(np.mean(inside)),
+        }
+    notes: list[str] = ["the controller is not used: cl-subspace needs none (seed 004 §3)"]
+    if truth is not None and not siso:
+        notes.append("the scenario's true plant is SISO, the data are not: no true coefficients")
+    notes += list(res.warnings)
+    models_json = {
+        alg: {"step": [float(v) for v in s],
+              "step_max_difference": _max_abs(res.step[:, 0, 0] - s)}
+        for alg, s in model_step.items()
+    }  # fmt: skip
+    full = {**summary, "truth": truth_json, "models": models_json, "notes": notes}
+    return ClSubspaceCoefficients(
+        k=np.arange(1, i + 1), sample_time=float(sample_time), impulse=res.impulse,
+        impulse_std=res.impulse_std, step=res.step, step_std=res.step_std,
+        truth_impulse=t_imp, truth_step=t_step, model_impulse=model_impulse,
+        model_step=model_step, summary=full, notes=tuple(notes),
     )  # fmt: skip

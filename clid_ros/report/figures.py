@@ -24,6 +24,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from . import data as d
 
@@ -433,6 +434,59 @@ def additive_error_figure(a: d.AdditiveErrors) -> Figure:
     return fig
 
 
+def _cl_subspace_figure(c: d.ClSubspaceCoefficients, which: str) -> Figure:
+    """``which`` = "impulse" (g_k) or "step" (s_k): the cl-subspace coefficients with the
+    ± 2σ band (fill_between), the true ones, each CLOE-family model's; one subplot per
+    output/input pair (004_58c3dc5b85f23eba.txt, §3 eq. 39, figure 5)."""
+    est, std = (c.impulse, c.impulse_std) if which == "impulse" else (c.step, c.step_std)
+    true = c.truth_impulse if which == "impulse" else c.truth_step
+    models = c.model_impulse if which == "impulse" else c.model_step
+    m, q = est.shape[1], est.shape[2]
+    fig = _new(7.5 if m * q == 1 else 4.2 * q, 1.4 + 3.2 * m)
+    axes = fig.subplots(m, q, sharex=True, squeeze=False)
+    sym = "g" if which == "impulse" else "s"
+    for a in range(m):
+        for b in range(q):
+            ax = axes[a, b]
+            pair = "" if m == q == 1 else f"y{a + 1}/u{b + 1}"
+            tag = f":{pair}" if pair else ""
+            lo, hi = est[:, a, b] - 2.0 * std[:, a, b], est[:, a, b] + 2.0 * std[:, a, b]
+            ax.fill_between(c.k, lo, hi, color="C0", alpha=0.25, lw=0, gid=f"band:{which}{tag}",
+                            label="± 2σ (standard errors)")  # fmt: skip
+            ax.plot(c.k, est[:, a, b], color="C0", lw=1.4, marker="o", ms=2.5,
+                    gid=f"clsub:{which}{tag}", label=f"cl-subspace {sym}_k")  # fmt: skip
+            if true is not None:
+                ax.plot(c.k, true[:, a, b], color="k", lw=1.6, ls="--",
+                        gid=f"truth:{which}{tag}", label=f"true {sym}_k")  # fmt: skip
+            for i, (alg, v) in enumerate(models.items()):
+                ax.plot(c.k, v, color=f"C{(i + 3) % 10}", lw=1.0, ls="-.",
+                        gid=f"model:{which}:{alg}",
+                        label=f"{d.method_label(alg)} model B̂/Â")  # fmt: skip
+            ax.axhline(0.0, color="0.6", lw=0.6)
+            ax.set_ylabel(f"{sym}_k {pair}".strip())
+            ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel(f"k [samples] (t = k·T, T = {c.sample_time:g} s)")
+    for ax in axes.flat:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    what = "Impulse response g_k" if which == "impulse" else "Step response s_k"
+    fig.suptitle(f"{what} from closed-loop data, no controller used\n(cl-subspace, seed 004; "
+                 f"rows {c.k.size})", fontsize="medium")  # fmt: skip
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc="outside lower center", ncol=2,
+               fontsize="small")  # fmt: skip
+    return fig
+
+
+def cl_impulse_figure(c: d.ClSubspaceCoefficients) -> Figure:
+    """``impulse_response.png``: g_k ± 2σ vs the true g_k and the CLOE models' (seed 004)."""
+    return _cl_subspace_figure(c, "impulse")
+
+
+def cl_step_figure(c: d.ClSubspaceCoefficients) -> Figure:
+    """``step_response.png``: s_k ± 2σ vs the true s_k and the CLOE models' (seed 004)."""
+    return _cl_subspace_figure(c, "step")
+
+
 #: file name -> (figure builder, one line on what it shows)
 FIGURE_FILES = {
     "parameters": "parameters.png",
@@ -443,6 +497,8 @@ FIGURE_FILES = {
     "step": "step.png",
     "spectra": "spectra.png",
     "additive_error": "additive_error.png",
+    "cl_impulse": "impulse_response.png",
+    "cl_step": "step_response.png",
 }
 
 
