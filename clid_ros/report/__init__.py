@@ -38,6 +38,7 @@ if TYPE_CHECKING:  # the cli imports this module on every `clid` call: keep it l
     from matplotlib.figure import Figure
 
     from ..core.closedloop import LoopData
+    from ..core.clsubspace import ClSubspaceResult
     from ..core.estimators import EstimatorConfig, PlantModel
     from ..core.poly import RST
     from .data import AlgorithmRun
@@ -305,6 +306,8 @@ def make_report(
         raise CliError(f"--algorithm: {CL_SUBSPACE} needs setpoint excitation (r), the data "
                        "excite the actuator (ru)")  # fmt: skip
     record = data if isinstance(data, (LoopBlocks, CsvRecord)) else LoopBlocks(data)
+    # cl-subspace first: a --rows the data cannot hold is an error before the long runs
+    subspace = _cl_subspace(record, settings) if settings.cl_subspace else None
     runs = [run_algorithm(record, controller, cfg, settings) for cfg in algorithms]
     for run in runs:  # the result dicts exactly as `clid identify --json` prints them
         run.result["source"] = settings.source
@@ -314,11 +317,8 @@ def make_report(
     window = max(len(r.validation.yhat) for r in runs)
     sampled = d.RecordPass(record.rows, primary.validation.yhat, settings.injection,
                            settings.setpoint, d.theta_points(primary)[0], window)  # fmt: skip
-    loop: list[LoopData] = []  # the blocks, for cl-subspace (a batch method: held whole)
     for block in record.blocks():
         sampled.add(block)
-        if settings.cl_subspace:
-            loop.append(block)
     given = settings.sample_time
     ts = float(given) if given is not None and given > 0 else sampled.sample_time()
     objs: dict[str, Any] = {
@@ -331,8 +331,8 @@ def make_report(
         "spectra": d.power_spectra(runs, sampled.window_signals(), ts),
         "additive_error": d.additive_errors(runs, controller, truth, ts),
     }
-    if settings.cl_subspace:
-        objs["cl_subspace"] = _cl_subspace(loop, runs, truth, ts, settings)
+    if subspace is not None:
+        objs["cl_subspace"] = d.cl_subspace_coefficients(*subspace, runs, truth, ts)
     table = d.comparison_table(runs, truth) if len(runs) > 1 else None
     if table is not None:
         objs["comparison"] = table
@@ -482,25 +482,22 @@ def _cl_subspace_numbers(s: dict[str, Any], name: str) -> str:
 
 
 def _cl_subspace(
-    loop: list[LoopData],
-    runs: list[AlgorithmRun],
-    truth: PlantModel | None,
-    sample_time: float,
-    settings: ReportSettings,
-) -> Any:
-    """cl-subspace on the record's samples (the blocks the figures' pass read), as ``clid
-    identify --algorithm cl-subspace --json`` computes it, set against the truth and the
-    models (:func:`.data.cl_subspace_coefficients`)."""
+    record: LoopBlocks | CsvRecord, settings: ReportSettings
+) -> tuple[ClSubspaceResult, dict[str, Any]]:
+    """cl-subspace on the record's samples (r, u, y of its blocks, held whole: a batch method)
+    as ``clid identify --algorithm cl-subspace --json`` computes it
+    (:func:`clid_ros.core.clsubspace.cl_subspace_summary`); its warnings on stderr."""
     import numpy as np
 
     from ..core.clsubspace import cl_subspace_summary
-    from .data import cl_subspace_coefficients
 
-    r, u, y = (np.concatenate([getattr(b, k) for b in loop]) for k in ("r", "u", "y"))
+    blocks = list(record.blocks())
+    r, u, y = (np.concatenate([getattr(b, k) for b in blocks]) for k in ("r", "u", "y"))
+    del blocks
     res, summary = cl_subspace_summary(r, u, y, settings.rows, settings.cols)
     for w in res.warnings:
         print(f"clid report: warning: {w}", file=sys.stderr)
-    return cl_subspace_coefficients(res, summary, runs, truth, sample_time)
+    return res, summary
 
 
 def _iteration_page(
