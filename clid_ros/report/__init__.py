@@ -455,7 +455,7 @@ def _fmt(v: Any, spec: str = ".3g") -> str:
 
 def _cl_subspace_numbers(s: dict[str, Any], name: str) -> str:
     """The caption's numbers of a cl-subspace figure, from report.json's ``cl_subspace``."""
-    parts = [f"rows {s['rows']}, cols {s['cols']} ({s['rows_rule']})"]
+    parts = [f"rows {s['rows']} ({s['rows_rule']}), cols {s['cols']}"]
     v = s.get("validation")
     if v:
         w, fit = v["whiteness"], v["fit"]["fit_percent"]
