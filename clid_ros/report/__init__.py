@@ -72,8 +72,7 @@ FILE_DESCRIPTIONS = {
     "model's step response",
     "comparison.txt": "the algorithms on the same data as a text table (seed 001's table)",
     "report.json": "every number of the report: each algorithm's identify JSON, std. devs., "
-    "headline, files, the spectra's settings and notes (and cl_subspace: its identify JSON, "
-    "errors against the truth and the CLOE models)",
+    "headline, files, the spectra's settings and notes",
 }
 
 FIGURE_TITLES = {
