@@ -585,6 +585,19 @@ def part_dmc(seeds: int, long_seeds: int) -> None:
         print(f"{f'j = {j}':>26}: ratio (1,0) {Q[:, 0].min():.3f}-{Q[:, 0].max():.3f}, (0,1) "
               f"{Q[:, 1].min():.3f}-{Q[:, 1].max():.3f}; worst |ratio - 1| {worst:.3f}: "
               f"{'within 10 %' if worst <= 0.10 else 'NOT within 10 %'}")  # fmt: skip
+    st = mimo.dmc_step_model(mimo.seed004_column_plant(sigma=0.0), COLUMN_I)
+    cells = []
+    for name, a, b, f in (("all x1.05", None, None, 1.05), ("y1/u1 x1.05", 0, 0, 1.05),
+                          ("y1/u2 x1.05", 0, 1, 1.05), ("y2/u1 x1.05", 1, 0, 1.05),
+                          ("y2/u2 x1.05", 1, 1, 1.05)):  # fmt: skip
+        m = st * f if a is None else st.copy()
+        if a is not None:
+            m[:, a, b] *= f
+        vals = dm.iae_table(identified=m)[-1][1]
+        q = [v / b0 for v, b0 in zip(vals, true_iae, strict=True)]
+        cells.append(f"{name} {q[0]:.3f}/{q[1]:.3f}")
+    print("   directions (the true i = 50 model, one element or all scaled; ratio (1,0)/(0,1)): "
+          + ", ".join(cells))  # fmt: skip
     print(f"   ({time.perf_counter() - t0:.1f} s)")
 
 
