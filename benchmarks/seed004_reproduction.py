@@ -321,6 +321,10 @@ def part_tank(seeds: int, seeds_long: int, plots: Path | None) -> None:
           f"{np.abs(both - lin).max():.4f}")  # fmt: skip
     w = runs[TANK_J][3].warnings
     print(f"   warnings (j = {TANK_J}): {w or 'none'}")
+    for j in (TANK_J, TANK_J_LONG):
+        sd = runs[j][1][:, 1:]
+        print(f"   j = {j}: reported step std exactly 0 (its HAC variance sum clipped at 0) for "
+              f"{int(np.sum(sd == 0.0))} of {sd.size} coefficients")  # fmt: skip
     if plots is not None:
         plt = pyplot()
         fig, ax = plt.subplots(figsize=(6.5, 3.6))
