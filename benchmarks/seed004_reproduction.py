@@ -618,6 +618,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--smoke", action="store_true", help="a few seeds per part (a smoke run)")
     ap.add_argument("--plots", type=Path, default=None, help="save PNG figures in DIR")
     args = ap.parse_args(argv)
+    if args.seeds is not None and args.seeds < 2:
+        ap.error(f"--seeds: must be >= 2 (a spread over the seeds), got {args.seeds}")
     parts = args.parts or list(PARTS)
     bad = [x for x in parts if x not in PARTS]
     if bad:
