@@ -170,6 +170,51 @@ def test_damped_steps_from_one_factorisation_equal_the_direct_solves(newton: boo
         assert_allclose(gn(lam), direct, rtol=1e-10, atol=1e-10 * np.abs(direct).max())
 
 
+@pytest.mark.parametrize("curvature", [False, True])
+@pytest.mark.parametrize("exact", [False, True])
+def test_minimise_on_linear_least_squares_is_numpys_lstsq(curvature: bool, exact: bool) -> None:
+    # the one Levenberg–Marquardt driver on ε = M θ − b (J = M; with curvature its K = 0: Newton's
+    # steps, the same minimum), columns scaled 0.1 … 30. Consistent b = M θ₀: numpy's lstsq θ to
+    # 1e-12 (the zero-cost rule). Noisy b: the cost is lstsq's to COST_TOL, i.e. the excess
+    # V(θ) − V(θ*) = ‖M (θ − θ*)‖² within COST_TOL · V(θ*) (the stopping rule's accuracy)
+    rng = np.random.default_rng(11)
+    M = rng.standard_normal((60, 5)) * np.array([1.0, 10.0, 0.1, 3.0, 30.0])
+    b = M @ rng.standard_normal(5) if exact else rng.standard_normal(60)
+    K = np.zeros((5, 5)) if curvature else None
+
+    def residuals(theta: np.ndarray) -> tuple[np.ndarray, None]:
+        return M @ theta - b, None
+
+    def jacobian(theta: np.ndarray, eps: np.ndarray, aux: None, curv: bool) -> tuple[Any, Any]:
+        return M, K if curv else None
+
+    sol = pem.minimise(residuals, jacobian, np.zeros(5), stabilised=lambda th: th,
+                       scale=float(b @ b))  # fmt: skip
+    ref = np.linalg.lstsq(M, b, rcond=None)[0]
+    assert sol.converged and 0 < sol.iterations < 20
+    assert_allclose(sol.eps, M @ sol.theta - b, rtol=0, atol=0)
+    assert sol.jac is M
+    if exact:
+        assert_allclose(sol.theta, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    else:
+        excess = M @ (sol.theta - ref)
+        assert excess @ excess <= pem.COST_TOL * float((M @ ref - b) @ (M @ ref - b))
+
+
+def test_minimise_reaches_the_zero_residual_of_rosenbrocks_function() -> None:
+    # ε = [10 (θ2 − θ1²), 1 − θ1] from the classic (−1.2, 1): the minimum (1, 1), the cost below
+    # 1e-28 · scale (the zero-cost rule), converged
+    def residuals(th: np.ndarray) -> tuple[np.ndarray, None]:
+        return np.array([10.0 * (th[1] - th[0] ** 2), 1.0 - th[0]]), None
+
+    def jacobian(th: np.ndarray, eps: np.ndarray, aux: None, curv: bool) -> tuple[Any, None]:
+        return np.array([[-20.0 * th[0], 10.0], [-1.0, 0.0]]), None
+
+    sol = pem.minimise(residuals, jacobian, [-1.2, 1.0], stabilised=lambda th: th, scale=1.0)
+    assert sol.converged
+    assert_allclose(sol.theta, [1.0, 1.0], rtol=0, atol=1e-12)
+
+
 # --- exact recovery from noise-free data ----------------------------------------------------
 
 

@@ -372,26 +372,63 @@ class JointFit:
     converged: bool
 
 
-def _joint_residuals(theta: Any, y: Any, r: Any, uu: Any, rr: Any, n_p: int, n_num: int,
-                     n_num_u: int, d: int) -> tuple[Any, Any, Any, Any]:  # fmt: skip
-    """``(ε_y, Ψ_y, ε_u, Ψ_u)`` of :func:`joint_oe` at ``θ``: pem's OE errors and predictor
-    gradients (:func:`pem.residual_jacobian`) of each output, the gradients placed in the
-    columns of the whole ``θ`` (``ε_u``, ``Ψ_u`` on ``[0, u]`` against ``[r, 0]``)."""
+def _joint_structures(
+    n_p: int, n_num: int, n_num_u: int, d: int
+) -> tuple[pem.Structure, pem.Structure]:
+    """pem's OE structures of :func:`joint_oe`'s two outputs: ``r → y`` and ``[r, 0] → [0, u]``."""
+    from . import pem
+
+    return pem.Structure("oe", n_p, n_num, 0, 0, d), pem.Structure("oe", n_p, n_num_u, 0, 0, 0)
+
+
+def _joint_errors(theta: Any, y: Any, r: Any, uu: Any, rr: Any, n_p: int, n_num: int,
+                  n_num_u: int, d: int) -> tuple[Any, Any, Any, Any]:  # fmt: skip
+    """``(ε_y, w_y, ε_u, w_u)`` of :func:`joint_oe` at ``θ``: pem's OE errors and simulated
+    outputs of each output (:func:`pem.prediction`; ``ε_u`` on ``[0, u]`` against ``[r, 0]``)."""
     import numpy as np
 
     from . import pem
 
     th = np.asarray(theta, dtype=float)
     f, ny, nu = th[:n_p], th[n_p : n_p + n_num], th[n_p + n_num :]
-    ey, jy = pem.residual_jacobian(pem.Structure("oe", n_p, n_num, 0, 0, d), np.r_[f, ny], y, r)
-    eu, ju = pem.residual_jacobian(pem.Structure("oe", n_p, n_num_u, 0, 0, 0), np.r_[f, nu],
-                                   uu, rr)  # fmt: skip
+    sy, su = _joint_structures(n_p, n_num, n_num_u, d)
+    ey, wy = pem.prediction(sy, np.r_[f, ny], y, r)
+    eu, wu = pem.prediction(su, np.r_[f, nu], uu, rr)
+    return ey, wy, eu, wu
+
+
+def _joint_gradients(theta: Any, y: Any, r: Any, uu: Any, rr: Any, n_p: int, n_num: int,
+                     n_num_u: int, d: int, errors: tuple[Any, Any, Any, Any]
+                     ) -> tuple[Any, Any]:  # fmt: skip
+    """``(Ψ_y, Ψ_u)``, the predictor gradients ``−∂ε/∂θ`` of each output at ``θ`` from its
+    :func:`_joint_errors` (:func:`pem.jacobian_at`), placed in the columns of the whole ``θ``."""
+    import numpy as np
+
+    from . import pem
+
+    th = np.asarray(theta, dtype=float)
+    f, ny, nu = th[:n_p], th[n_p : n_p + n_num], th[n_p + n_num :]
+    sy, su = _joint_structures(n_p, n_num, n_num_u, d)
+    ey, wy, eu, wu = errors
+    jy = pem.jacobian_at(sy, np.r_[f, ny], y, r, ey, wy)
+    ju = pem.jacobian_at(su, np.r_[f, nu], uu, rr, eu, wu)
     psi_y = np.zeros((ey.size, th.size))
     psi_y[:, : n_p + n_num] = -jy
     psi_u = np.zeros((eu.size, th.size))
     psi_u[:, :n_p] = -ju[:, :n_p]
     psi_u[:, n_p + n_num :] = -ju[:, n_p:]
-    return ey, psi_y, eu, psi_u
+    return psi_y, psi_u
+
+
+def _joint_residuals(theta: Any, y: Any, r: Any, uu: Any, rr: Any, n_p: int, n_num: int,
+                     n_num_u: int, d: int) -> tuple[Any, Any, Any, Any]:  # fmt: skip
+    """``(ε_y, Ψ_y, ε_u, Ψ_u)`` of :func:`joint_oe` at ``θ``: :func:`_joint_errors` and
+    :func:`_joint_gradients` (pem's OE errors and predictor gradients of each output, the
+    gradients placed in the columns of the whole ``θ``; ``ε_u``, ``Ψ_u`` on ``[0, u]`` against
+    ``[r, 0]``)."""
+    errors = _joint_errors(theta, y, r, uu, rr, n_p, n_num, n_num_u, d)
+    psi_y, psi_u = _joint_gradients(theta, y, r, uu, rr, n_p, n_num, n_num_u, d, errors)
+    return errors[0], psi_y, errors[2], psi_u
 
 
 def joint_oe(y: Any, r: Any, u: Any, *, n_p: int, n_num: int, n_num_u: int, d: int,
@@ -404,11 +441,12 @@ def joint_oe(y: Any, r: Any, u: Any, *, n_p: int, n_num: int, n_num_u: int, d: i
     independent of the noise). ``start`` is the OE fit of ``r → u`` (:func:`closed_loop_orders_u`,
     on ``[0, u]`` against ``[r, 0]``): ``F``, ``N_u`` from it, ``N_y`` by least squares of
     ``y`` on ``q^-(d+j) r / F``; ``λ_u`` its cost, ``λ_y`` the mean squared residual of that
-    least squares. Levenberg–Marquardt as :func:`pem.levenberg_marquardt` (the stacked
-    ``[ε_y/√λ_y; ε_u/√λ_u]``, Marquardt's column scaling, ``F`` stabilised by
-    :func:`pem.stabilise`, the same stopping rules), with one BLAS thread
-    (:func:`clid_ros.core.blas.one_thread`: its SVDs of ``2N × n_θ`` matrices took up to 30 ×
-    as long with OpenBLAS's threads on this 2-core machine)."""
+    least squares. Minimised by pem's one Levenberg–Marquardt driver :func:`pem.minimise` (the
+    algorithm and its stopping rules stated there) on the stacked ``[ε_y/√λ_y; ε_u/√λ_u]``,
+    its Jacobian (Gauss–Newton's steps: no curvature) from the accepted candidate's errors and
+    simulated outputs, ``F`` stabilised by :func:`pem.stabilise`, ``scale = yᵀy + uᵀu``; with
+    one BLAS thread (:func:`clid_ros.core.blas.one_thread`: the factorisations of ``2N × n_θ``
+    matrices took up to 30 × as long with OpenBLAS's threads on this 2-core machine)."""
     from .blas import one_thread
 
     with one_thread():
@@ -434,55 +472,30 @@ def _joint_oe(y: Any, r: Any, u: Any, *, n_p: int, n_num: int, n_num_u: int, d: 
     lam_u = max(float(start.cost), 1e-300)
     wy, wu = 1.0 / math.sqrt(lam_y), 1.0 / math.sqrt(lam_u)
 
-    def stacked(th: Any) -> tuple[Any, Any]:
-        ey, py, eu, pu = _joint_residuals(th, y, r, uu, rr, n_p, n_num, n_num_u, d)
-        return np.r_[wy * ey, wu * eu], -np.vstack([wy * py, wu * pu])
+    def residuals(th: Any) -> tuple[Any, Any]:
+        errors = _joint_errors(th, y, r, uu, rr, n_p, n_num, n_num_u, d)
+        return np.r_[wy * errors[0], wu * errors[2]], errors
+
+    def jacobian(th: Any, eps: Any, errors: Any, curvature: bool) -> tuple[Any, None]:
+        py, pu = _joint_gradients(th, y, r, uu, rr, n_p, n_num, n_num_u, d, errors)
+        return -np.vstack([wy * py, wu * pu]), None
 
     def stabilised(th: Any) -> Any:
         out = np.array(th, dtype=float)
         out[:n_p] = pem.stabilise(np.r_[1.0, out[:n_p]])[1:]
         return out
 
-    theta = stabilised(np.r_[F0[1:], ny0, np.asarray(start.theta)[n_p:]])
-    with np.errstate(over="ignore", invalid="ignore"):
-        eps, J = stacked(theta)
-    cost = float(eps @ eps)
-    lam, it, converged = 1e-3, 0, False
-    while it < max_iterations and math.isfinite(cost) and cost > 1e-28 * (y @ y + u @ u):
-        it += 1
-        norms = np.sqrt(np.sum(J * J, axis=0))
-        norms[norms == 0.0] = 1.0
-        U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
-        uteps = U.T @ eps
-        while True:
-            cand = stabilised(theta - (Vt.T @ (sv / (sv * sv + lam) * uteps)) / norms)
-            with np.errstate(over="ignore", invalid="ignore"):
-                c_eps, c_J = stacked(cand)
-            c_cost = float(c_eps @ c_eps) if np.all(np.isfinite(c_eps)) else math.inf
-            if c_cost < cost:
-                break
-            lam *= 10.0
-            if lam > pem.MAX_DAMPING:
-                break
-        if lam > pem.MAX_DAMPING:
-            converged = True  # no descent direction left: a local minimum
-            break
-        small_step = (np.linalg.norm(cand - theta)
-                      <= pem.STEP_TOL * (np.linalg.norm(theta) + pem.STEP_TOL))  # fmt: skip
-        small_drop = cost - c_cost <= pem.COST_TOL * cost
-        theta, eps, J, cost = cand, c_eps, c_J, c_cost
-        lam = max(lam / 10.0, 1e-12)
-        if small_step or small_drop:
-            converged = True
-            break
-    else:
-        converged = math.isfinite(cost) and it < max_iterations
-    ey, _, eu, _ = _joint_residuals(theta, y, r, uu, rr, n_p, n_num, n_num_u, d)
+    sol = pem.minimise(residuals, jacobian, np.r_[F0[1:], ny0, np.asarray(start.theta)[n_p:]],
+                       stabilised=stabilised, scale=max(float(y @ y + u @ u), 1e-300),
+                       max_iterations=max_iterations)  # fmt: skip
+    theta = sol.theta
+    ey, _, eu, _ = _joint_errors(theta, y, r, uu, rr, n_p, n_num, n_num_u, d)
     F = np.r_[1.0, theta[:n_p]]
     N_y = np.r_[np.zeros(d + 1), theta[n_p : n_p + n_num]]
     return JointFit(F=F, N_y=N_y, N_u=np.asarray(theta[n_p + n_num :]), theta=theta,
                     cost_y=float(np.mean(ey**2)), cost_u=float(np.mean(eu[1:] ** 2)),
-                    weights=(lam_y, lam_u), iterations=it, converged=converged)  # fmt: skip
+                    weights=(lam_y, lam_u), iterations=sol.iterations,
+                    converged=sol.converged)  # fmt: skip
 
 
 def joint_oe_covariance(fit: JointFit, y: Any, r: Any, u: Any, *, n_p: int, n_num: int,

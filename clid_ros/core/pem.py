@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import math
 import operator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -443,6 +444,26 @@ def residual_jacobian(
     return eps, _jacobian(s, th, yy, uu, eps, w)[0]
 
 
+def prediction(
+    s: Structure, theta: ArrayLike, y: ArrayLike, u: ArrayLike
+) -> tuple[FloatArray, FloatArray | None]:
+    """``(ε, w)`` of structure ``s`` at ``θ`` (:func:`_predict`): the prediction errors and what
+    :func:`jacobian_at` reuses of them (OE/BJ's simulated output ``w``; None for ARMAX)."""
+    th = np.asarray(theta, dtype=float)
+    return _predict(s, th, np.asarray(y, dtype=float), np.asarray(u, dtype=float))
+
+
+def jacobian_at(
+    s: Structure, theta: ArrayLike, y: ArrayLike, u: ArrayLike, eps: FloatArray,
+    w: FloatArray | None,
+) -> FloatArray:  # fmt: skip
+    """``∂ε/∂θ`` at ``θ`` from its :func:`prediction` ``(ε, w)`` (:func:`_jacobian`), without
+    filtering the data for ``ε`` again: :func:`residual_jacobian` in two halves, for a caller of
+    :func:`minimise` that evaluates candidates by their residuals alone."""
+    th = np.asarray(theta, dtype=float)
+    return _jacobian(s, th, np.asarray(y, dtype=float), np.asarray(u, dtype=float), eps, w)[0]
+
+
 def cost_gradient(
     s: Structure, theta: ArrayLike, y: ArrayLike, u: ArrayLike
 ) -> tuple[float, FloatArray]:
@@ -579,7 +600,8 @@ def _initial(s: Structure, y: FloatArray, u: FloatArray) -> FloatArray:
 
 @dataclass
 class Solution:
-    """Result of :func:`levenberg_marquardt`: ``θ``, ``ε`` and ``∂ε/∂θ`` there."""
+    """Result of :func:`minimise`: ``θ``, ``ε`` and ``∂ε/∂θ`` there, the iterations taken and
+    whether a stopping rule (not the iteration limit or a non-finite value) ended the fit."""
 
     theta: FloatArray
     eps: FloatArray
@@ -662,42 +684,57 @@ class DampedSteps:
         return np.asarray(-(self.v @ (self.grad / (self.curv + lam))) / self.norms)
 
 
-def levenberg_marquardt(
-    s: Structure, theta0: ArrayLike, y: FloatArray, u: FloatArray,
+#: ``residuals(θ) -> (ε, aux)`` of :func:`minimise`: the residuals of a candidate and whatever
+#: of their computation the Jacobian reuses (OE/BJ's simulated output; None if nothing)
+Residuals = Callable[[FloatArray], tuple[FloatArray, Any]]
+#: ``jacobian(θ, ε, aux, curvature) -> (J, K)`` of :func:`minimise`: ``∂ε/∂θ`` at an accepted
+#: ``θ`` from its residuals, and, when ``curvature`` is asked, ``K = Σ ε ∂²ε/∂θ∂θᵀ`` (or None)
+Jacobian = Callable[[FloatArray, FloatArray, Any, bool], tuple[FloatArray, FloatArray | None]]
+
+
+def minimise(
+    residuals: Residuals, jacobian: Jacobian, theta0: ArrayLike, *,
+    stabilised: Callable[[FloatArray], FloatArray], scale: float,
     max_iterations: int = MAX_ITERATIONS,
 ) -> Solution:  # fmt: skip
-    """Minimise ``Σ ε(t, θ)²`` from ``theta0``: each step solves the damped Gauss–Newton system
-    ``[J; √λ I] δ = [−ε; 0]`` in the column-scaled Jacobian (Marquardt's scaling), every ``λ``
-    of an iteration from one factorisation of ``J`` (:class:`DampedSteps`); for ARMAX, from
-    the second iteration on, the damped Newton system with the analytic curvature
-    (:func:`_armax_curvature`) where it is positive definite, Gauss–Newton's at the same λ
-    when Newton's candidate is rejected. A candidate is stabilised (:func:`stabilise`) and
-    accepted only if it lowers the cost (λ ÷ 10), otherwise λ × 10.
-    Stops when the relative cost decrease of an accepted step is below ``COST_TOL``, or a
-    rejected candidate's cost is within ``COST_TOL`` (relative) of the current one (the cost
-    is at its minimum to rounding), the step below ``STEP_TOL`` relative to ``θ``, the cost
-    is zero, or λ exceeds ``MAX_DAMPING`` (no descent direction left: a local minimum);
-    ``converged`` is False after ``max_iterations`` or when the predictor or its Jacobian is
-    not finite (the last finite ``θ`` is kept). The accepted candidate's ``ε`` (and OE/BJ's
-    simulated output) is reused for the Jacobian there."""
-    theta = _stabilised(s, np.array(theta0, dtype=float))
+    """The one Levenberg–Marquardt driver: minimise ``Σ ε(θ)²`` from ``theta0``.
+
+    Each iteration factorises ``(J, ε)`` once (:class:`DampedSteps`: one QR of ``[J ε]`` and a
+    small SVD, or with ``K`` the eigendecomposition of the scaled Hessian) and tries the
+    damped steps ``δ(λ)`` in Marquardt's column scaling: the damped Newton step where
+    ``jacobian`` returns a curvature ``K`` and the Hessian is positive definite, else
+    Gauss–Newton's ``[J; √λ S] δ = [−ε; 0]``. A candidate ``stabilised(θ + δ)`` is accepted if
+    it lowers the cost (then λ ÷ 10, at least 1e-12); a rejected Newton candidate is retried
+    with Gauss–Newton's step at the same λ, a rejected Gauss–Newton one with λ × 10. The start's
+    Jacobian is asked without curvature (the start may be far from a minimum), the accepted
+    candidates' with it; ``residuals`` is called once per candidate, ``jacobian`` once per
+    accepted one with that candidate's ``(ε, aux)`` (the work of the residuals reused).
+
+    Stops, ``converged`` True, when the relative cost decrease of an accepted step is below
+    ``COST_TOL``, a rejected candidate's cost is within ``COST_TOL`` (relative) of the current
+    one (the cost is at its minimum to rounding), the step is below ``STEP_TOL`` relative to
+    ``θ``, the cost is below ``1e-28 · scale`` (zero to rounding; ``scale`` the data's sum of
+    squares), or λ exceeds ``MAX_DAMPING`` (no descent direction left: a local minimum);
+    ``converged`` is False after ``max_iterations``, when the start's cost or Jacobian is not
+    finite, when an accepted ``θ``'s Jacobian is not finite, or when LAPACK fails on an extreme
+    Jacobian (the last finite ``θ`` is kept)."""
+    theta = stabilised(np.array(theta0, dtype=float))
     with np.errstate(over="ignore", invalid="ignore"):
-        eps, w = _predict(s, theta, y, u)
+        eps, aux = residuals(theta)
         cost = _cost(eps)
-        J, K = _jacobian(s, theta, y, u, eps, w)  # the start's step: Gauss-Newton's
+        J, K = jacobian(theta, eps, aux, False)  # the start's step: Gauss-Newton's
         if not math.isfinite(cost) or not np.all(np.isfinite(J)):
             return Solution(theta, eps, np.nan_to_num(J), 0, False)
         lam = 1e-3
-        scale_y = max(float(y @ y), 1e-300)
         for it in range(1, max_iterations + 1):
-            if cost <= 1e-28 * scale_y:
+            if cost <= 1e-28 * scale:
                 return Solution(theta, eps, J, it - 1, True)
             steps = DampedSteps.of(J, eps, K)
             if steps is None:  # LAPACK gave up on an extreme Jacobian: keep θ
                 return Solution(theta, eps, J, it - 1, False)
             while True:
-                cand = _stabilised(s, theta + steps(lam))
-                c_eps, c_w = _predict(s, cand, y, u)
+                cand = stabilised(theta + steps(lam))
+                c_eps, c_aux = residuals(cand)
                 c_cost = _cost(c_eps)
                 if c_cost < cost:
                     break
@@ -716,12 +753,35 @@ def levenberg_marquardt(
             small_drop = cost - c_cost <= COST_TOL * cost
             theta, eps, cost = cand, c_eps, c_cost
             lam = max(lam / 10.0, 1e-12)
-            J, K = _jacobian(s, theta, y, u, eps, c_w, curvature=True)
+            J, K = jacobian(theta, eps, c_aux, True)
             if not np.all(np.isfinite(J)):
                 return Solution(theta, eps, np.nan_to_num(J), it, False)
             if small_step or small_drop:
                 return Solution(theta, eps, J, it, True)
     return Solution(theta, eps, J, max_iterations, False)
+
+
+def levenberg_marquardt(
+    s: Structure, theta0: ArrayLike, y: FloatArray, u: FloatArray,
+    max_iterations: int = MAX_ITERATIONS,
+) -> Solution:  # fmt: skip
+    """Minimise ``Σ ε(t, θ)²`` of structure ``s`` on ``(y, u)`` from ``theta0`` by
+    :func:`minimise` (the algorithm and its stopping rules are stated there): the residuals
+    :func:`_predict` (OE/BJ's simulated output reused by the Jacobian), the analytic Jacobian
+    :func:`_jacobian` with, for ARMAX, the curvature :func:`_armax_curvature` (Newton's steps
+    from the second iteration on), candidates stabilised by :func:`_stabilised` (a reflected
+    candidate is accepted only if it lowers the cost), ``scale = yᵀy``."""
+
+    def residuals(theta: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        return _predict(s, theta, y, u)
+
+    def jacobian(
+        theta: FloatArray, eps: FloatArray, w: FloatArray | None, curvature: bool
+    ) -> tuple[FloatArray, FloatArray | None]:
+        return _jacobian(s, theta, y, u, eps, w, curvature=curvature)
+
+    return minimise(residuals, jacobian, theta0, stabilised=lambda th: _stabilised(s, th),
+                    scale=max(float(y @ y), 1e-300), max_iterations=max_iterations)  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------
