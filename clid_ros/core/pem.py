@@ -24,9 +24,10 @@ c_nc, d1 … d_nd]`` (``d`` only for BJ; ARX and ARMAX tie ``D`` to ``A``; OE ha
 
 ARX is linear least squares on the regressor ``φ(t) = [−y(t−1) … −y(t−na), u(t−d−1) …
 u(t−d−nb)]`` over the samples ``t ≥ max(na, d + nb)`` whose regressors lie inside the data.
-ARMAX, OE and BJ minimise ``V(θ) = (1/N) Σ ε(t, θ)²`` by Levenberg–Marquardt with the analytic
-Jacobian ``∂ε/∂θ = −ψ(t, θ)``, the predictor gradient obtained by filtering the regressors
-(Ljung §10.2, "pseudo-linear regressions"; the filters, for ``w = B/A u`` and ``v = y − w``):
+ARMAX, OE and BJ minimise ``V(θ) = (1/N) Σ ε(t, θ)²`` by Levenberg–Marquardt (:func:`minimise`,
+the one driver) with the analytic Jacobian ``∂ε/∂θ = −ψ(t, θ)``, the predictor gradient
+obtained by filtering the regressors (Ljung §10.2, "pseudo-linear regressions"; the filters,
+for ``w = B/A u`` and ``v = y − w``):
 
     ARMAX ``ε = (A y − B u)/C``:  ``∂ε/∂a_i = q⁻ⁱ y/C``, ``∂ε/∂b_i = −q^-(d+i) u/C``,
                                  ``∂ε/∂c_i = −q⁻ⁱ ε/C``
@@ -697,7 +698,10 @@ def minimise(
     stabilised: Callable[[FloatArray], FloatArray], scale: float,
     max_iterations: int = MAX_ITERATIONS,
 ) -> Solution:  # fmt: skip
-    """The one Levenberg–Marquardt driver: minimise ``Σ ε(θ)²`` from ``theta0``.
+    """The one Levenberg–Marquardt driver: minimise ``Σ ε(θ)²`` from ``theta0`` (Marquardt's
+    column scaling and damping schedule; Nocedal & Wright, *Numerical Optimization*, 2nd ed.,
+    §10.3; Ljung §10.2). Used by :func:`levenberg_marquardt` (the ARMAX/OE/BJ fits) and by
+    :func:`clid_ros.core.direct.joint_oe` (the two-output OE).
 
     Each iteration factorises ``(J, ε)`` once (:class:`DampedSteps`: one QR of ``[J ε]`` and a
     small SVD, or with ``K`` the eigendecomposition of the scaled Hessian) and tries the
