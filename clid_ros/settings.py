@@ -276,9 +276,16 @@ def _law(name: str, type_: str, what: str) -> Any:
 LAW_GROUPS = ("pid", "dmc", "rst")
 
 
+#: parameters of a law group that are no parameter of the law (the node's, read-only)
+NOT_LAW = frozenset({"dmc.model_source"})
+#: ``dmc.model_source`` choices: the ``dmc.*`` parameters (today's behaviour), or the step
+#: response the estimator identifies (``clid/estimator/step_response``, issue 14)
+MODEL_SOURCES = ("parameter", "identified")
+
+
 def is_law_parameter(name: str) -> bool:
-    """``type`` and every ``pid.*``, ``dmc.*``, ``rst.*`` parameter."""
-    return name == "type" or name.partition(".")[0] in LAW_GROUPS
+    """``type`` and every ``pid.*``, ``dmc.*``, ``rst.*`` parameter (but :data:`NOT_LAW`)."""
+    return name == "type" or (name.partition(".")[0] in LAW_GROUPS and name not in NOT_LAW)
 
 
 @dataclass
@@ -310,6 +317,11 @@ class ControllerSettings(LoopSettings):
         "float[]",
         "DMC model: step-response coefficients s_1..s_N, N >= p (unset = scenario's)",
     )
+    dmc_model_source: str = setting(
+        "dmc.model_source", "str", "parameter",
+        "DMC model: parameter (dmc.step_response or the scenario's) | identified (also each "
+        "step response received on clid/estimator/step_response, cut or held to the model's "
+        "length N, switched in as a dmc.step_response law)", choices=MODEL_SOURCES)  # fmt: skip
     rst_R: list[float] | None = _law("rst.R", "float[]", "RST polynomial R in q^-1")
     rst_S: list[float] | None = _law("rst.S", "float[]", "RST polynomial S in q^-1")
     rst_T: list[float] | None = _law("rst.T", "float[]", "RST polynomial T in q^-1")
@@ -324,8 +336,9 @@ class ControllerSettings(LoopSettings):
         scenario's builder)."""
         ctrl: dict[str, Any] = {}
         for attr, s in specs(self):
-            group, _, key = s.name.partition(".")
-            if group in LAW_GROUPS and getattr(self, attr) is not None:
+            key = s.name.partition(".")[2]
+            law = is_law_parameter(s.name) and s.name != "type"
+            if law and getattr(self, attr) is not None:
                 v = getattr(self, attr)
                 ctrl[key] = [float(x) for x in v] if s.type == "float[]" else v
         if self.type:
@@ -341,7 +354,7 @@ class ControllerSettings(LoopSettings):
         ctrl: dict[str, Any] = {"kind": kind}
         for attr, s in specs(self):
             group, _, key = s.name.partition(".")
-            if group == kind and getattr(self, attr) is not None:
+            if group == kind and is_law_parameter(s.name) and getattr(self, attr) is not None:
                 v = getattr(self, attr)
                 ctrl[key] = [float(x) for x in v] if s.type == "float[]" else v
         return {"controller": ctrl}
@@ -695,7 +708,23 @@ class EstimatorSettings:
     validate_in_background: bool = setting(
         "validate_in_background", "bool", False,
         "run the periodic validation in a worker process (real time: the estimate is never "
-        "held up by it)")  # fmt: skip
+        "held up by it); the cl_subspace identifications too")  # fmt: skip
+    cl_subspace_every: int = setting(
+        "cl_subspace.every", "int", 0,
+        "closed-loop subspace identification of the kept window every n samples, published "
+        "on clid/estimator/step_response (0 = off; setpoint injection only)",
+        range=(0, 2**31 - 1))  # fmt: skip
+    cl_subspace_rows: int = setting(
+        "cl_subspace.rows", "int", 30,
+        "cl_subspace: step coefficients s_1..s_i identified (i, Hankel block rows - 1)",
+        range=(1, 10_000))  # fmt: skip
+    cl_subspace_cols: int = setting(
+        "cl_subspace.cols",
+        "int",
+        0,
+        "cl_subspace: Hankel columns j (0 = all the window gives)",
+        range=(0, 2**31 - 1),
+    )
 
     def signal_specs(self) -> dict[str, str]:
         """``{"y": y_signal, "u": u_signal, "r": r_signal}``."""

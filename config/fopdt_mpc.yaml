@@ -32,6 +32,7 @@ controller:
     dmc.lam: 3.0
     dmc.p: 50
     dmc.m: 5
+    dmc.model_source: parameter
     setpoint: 0.0
 excitation:
   ros__parameters:
@@ -96,3 +97,6 @@ estimator:
     max_gap_samples: 10000
     diagnostics_period: 1.0
     validate_in_background: false
+    cl_subspace.every: 0
+    cl_subspace.rows: 30
+    cl_subspace.cols: 0

@@ -28,6 +28,7 @@ controller:
     wait_for_subscribers: 2
     wait_for_excitation: true
     type: pid
+    dmc.model_source: parameter
     setpoint: 0.0
 excitation:
   ros__parameters:
@@ -92,3 +93,6 @@ estimator:
     max_gap_samples: 10000
     diagnostics_period: 1.0
     validate_in_background: false
+    cl_subspace.every: 0
+    cl_subspace.rows: 30
+    cl_subspace.cols: 0

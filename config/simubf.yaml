@@ -28,6 +28,7 @@ controller:
     wait_for_subscribers: 2
     wait_for_excitation: true
     type: rst
+    dmc.model_source: parameter
     rst.R: [0.8659, -1.2763, 0.5204]
     rst.S: [1.0, -0.6283, -0.3717]
     rst.T: [0.11]
@@ -95,3 +96,6 @@ estimator:
     max_gap_samples: 10000
     diagnostics_period: 1.0
     validate_in_background: false
+    cl_subspace.every: 0
+    cl_subspace.rows: 30
+    cl_subspace.cols: 0

@@ -24,6 +24,18 @@ switched in at the next sample boundary, before the next measurement is answered
 (``ControllerStep.switch``: its state initialised from the past ``y``, ``r``, ``u``), and the
 latched description is re-published with ``switch_stamp`` (the stamp of that measurement, ns)
 and ``switch_index`` (1, 2, …; the initial description has neither: index 0).
+
+**An identified DMC model** (``dmc.model_source: identified``, issue 14): the node also
+subscribes ``clid/estimator/step_response`` (latched; remappable), the step coefficients the
+estimator identifies by closed-loop subspace (:mod:`clid_ros.core.stepmsg`). Each message, read
+and cut or held to the model length ``N`` of the DMC in force
+(:func:`~clid_ros.core.stepmsg.fit_model_length`), is set as the node's own
+``dmc.step_response`` parameter in one call (:meth:`LawSwitch.on_step_response`): the same
+validation, the same switch at the next sample boundary and the same re-published description
+as a ``dmc.step_response`` ``SetParameters`` call, plus ``model_source: identified`` and
+``identified_models`` (the models switched in so far) in it. A message that cannot be read
+(layout, size, non-finite), a law in force that is no DMC, or a model the DMC refuses is
+counted (``bad_models``, ``ignored_models``, ``refused``) and ignored with one log line.
 """
 
 from __future__ import annotations
@@ -39,7 +51,7 @@ from typing import Any, TypeVar
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 
 from .. import wire
 from ..core.closedloop import ControllerStep
@@ -47,6 +59,7 @@ from ..core.controllers import Controller
 from ..core.description import MAX_COEFFICIENTS, parse_description
 from ..core.errors import ClidError
 from ..core.scenarios import Setup
+from ..core.stepmsg import TOPIC_STEP_RESPONSE, decode_step, fit_model_length
 from ..settings import ControllerSettings, is_law_parameter, spec_of, specs
 from . import common as c
 
@@ -114,6 +127,39 @@ class LawSwitch:
         node.add_pre_set_parameters_callback(self._log_wrong_types)
         node.add_on_set_parameters_callback(self._check)
         node.add_post_set_parameters_callback(self._apply)
+        #: ``dmc.model_source: identified``: step responses received, switched in, unreadable,
+        #: ignored (the law in force is no DMC)
+        self.identified = getattr(cs, "dmc_model_source", "parameter") == "identified"
+        self.models_received = self.models_switched = self.bad_models = 0
+        self.ignored_models = 0
+        if self.identified:
+            node.create_subscription(Float64MultiArray, TOPIC_STEP_RESPONSE,
+                                     self.on_step_response, c.LATCHED_QOS)  # fmt: skip
+
+    def on_step_response(self, msg: Float64MultiArray) -> None:
+        """An identified step response (module docstring): set as ``dmc.step_response`` in
+        one ``set_parameters`` call of the node's own, after :func:`identified_law`."""
+        self.models_received += 1
+        log = self.node.get_logger()
+        dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+        try:
+            value = identified_law(self.control.controller, dims, list(msg.data),
+                                   int(msg.layout.data_offset))  # fmt: skip
+        except ClidError as exc:
+            self.bad_models += 1
+            log.warning(f"{exc}: identified model ignored ({self.bad_models} so far)")
+            return
+        if value is None:
+            self.ignored_models += 1
+            log.warning(f"identified model ignored: the law in force is "
+                        f"{self.control.controller.kind}, not a DMC "
+                        f"({self.ignored_models} so far)")  # fmt: skip
+            return
+        res = self.node.set_parameters(
+            [Parameter("dmc.step_response", Parameter.Type.DOUBLE_ARRAY, value)]
+        )[0]
+        if res.successful:
+            self.models_switched += 1  # switched in at the next sample boundary
 
     def _log_wrong_types(self, params: list[Parameter]) -> list[Parameter]:
         """rclpy refuses a value of the wrong type before any ``on_set`` callback runs (and
@@ -196,7 +242,23 @@ class LawSwitch:
         if self.index:
             d["switch_stamp"] = self.stamp
             d["switch_index"] = self.index
+        if self.identified:
+            d["model_source"] = "identified"
+            d["identified_models"] = self.models_switched
         return d
+
+
+def identified_law(controller: Controller, dims: list[tuple[str, int, int]],
+                   data: list[float], offset: int = 0) -> list[float] | None:  # fmt: skip
+    """The ``dmc.step_response`` value of a received step response (its layout ``dims``,
+    ``data``, ``data_offset``): decoded (:func:`~clid_ros.core.stepmsg.decode_step`, raises
+    :class:`DataError`) and cut or held to the model length ``N`` of ``controller`` (the DMC in
+    force); None when ``controller`` is no DMC."""
+    step = decode_step(dims, data, offset)
+    model = getattr(controller, "step_response", None)
+    if controller.kind != "dmc" or model is None:
+        return None
+    return fit_model_length(step, len(model))
 
 
 class ExcitationInput:

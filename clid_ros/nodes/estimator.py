@@ -27,6 +27,18 @@ applied input into account), or bad samples were seen, ERROR on divergence, a mi
 inconsistent controller), and after ``samples`` samples the final result
 (``clid/estimator/result``, the JSON of ``clid identify --json``).
 
+**The step response, live** (issue 14, ``cl_subspace.every`` > 0): every ``cl_subspace.every``
+samples of an identification, the closed-loop subspace identification of its kept window
+(``y``, ``r``, ``u`` of the history: :func:`~clid_ros.core.clsubspace.identify_cl_subspace`
+with ``cl_subspace.rows``, ``cl_subspace.cols``; no controller knowledge, setpoint excitation:
+``injection: actuator`` is refused at start) runs in the validation worker with
+``validate_in_background`` (one at a time; one still running: skipped, counted), else here, and
+its step coefficients are published on ``clid/estimator/step_response`` (Float64MultiArray,
+layout ``coefficient × output × input``: :mod:`clid_ros.core.stepmsg`) and what they are of on
+``clid/estimator/step_response_info`` (String JSON), both latched. A window that cannot be
+identified (too short, rank deficient) is counted (``cl_subspace_failed``) and logged, never
+fatal.
+
 **Signals from any topic.** ``y_signal``, ``u_signal``, ``r_signal`` are signal specs
 (:mod:`clid_ros.signals`: ``TOPIC:PATH[@pkg/msg/Type]``). With the defaults (``clid/y``,
 ``clid/u``) the node takes its raw path above, unchanged. Otherwise each spec's message type is
@@ -52,7 +64,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
 from .. import wire
@@ -75,6 +87,7 @@ from ..core.pidforms import pid_rst
 from ..core.poly import RST
 from ..core.sampling import ZohSampler
 from ..core.scenarios import scenario_spec
+from ..core.stepmsg import TOPIC_STEP_INFO, TOPIC_STEP_RESPONSE, encode_step, step_info
 from ..core.switches import StampWindow, switch_fields
 from ..core.validation import ValidationResult, validation_channels
 from ..runtime.background import BackgroundValidator
@@ -214,6 +227,17 @@ class EstimatorNode(Node):
         self.pub_status = self.create_publisher(String, wire.status_topic("estimator"),
                                                 c.LATCHED_QOS)  # fmt: skip
         self.create_service(Trigger, "~/reset", self.on_reset)
+        #: cl_subspace: identifications published, failed (window not identifiable), skipped
+        #: (the previous one still running in the worker)
+        self.cl_published = self.cl_failed = 0
+        if self.settings.cl_subspace_every:
+            if self.settings.injection == "actuator":
+                raise ClidError("cl_subspace.every: the closed-loop subspace identification "
+                                "needs the excitation at the setpoint, not injection "
+                                "'actuator'")  # fmt: skip
+            self.pub_step = self.create_publisher(Float64MultiArray, TOPIC_STEP_RESPONSE,
+                                                  c.LATCHED_QOS)  # fmt: skip
+            self.pub_step_info = self.create_publisher(String, TOPIC_STEP_INFO, c.LATCHED_QOS)
         c.watch_settings(self, self.settings, self._apply, self._schedule_ok)
         if self.settings.controller_source == "topic":
             # deep: two switches in quick succession are both seen (a depth-1 reader keeps
@@ -229,6 +253,8 @@ class EstimatorNode(Node):
             try:
                 self.validator = BackgroundValidator()
                 self.create_timer(0.05, self.collect_validation)
+                if self.settings.cl_subspace_every:
+                    self.create_timer(0.05, self.collect_cl_subspace)
             except Exception as exc:  # the worker could not start: validate here, say so
                 self.get_logger().warning(
                     f"validation worker unavailable ({type(exc).__name__}: {exc}): "
@@ -785,6 +811,9 @@ class EstimatorNode(Node):
             self.t_start = time.monotonic()
         if run.t_start is None:
             run.t_start = time.monotonic() if run.index else self.t_start
+        every = self.settings.cl_subspace_every
+        if every and n % every == 0:
+            self.run_cl_subspace(stamp, run)
         if n % self.settings.publish_every:
             return
         est = run.ident.estimator
@@ -811,6 +840,62 @@ class EstimatorNode(Node):
             self.warn("validation", f"validation not possible yet: {exc}")
             return
         self.publish_validation(val, request.stamp_ns)
+
+    def run_cl_subspace(self, stamp: int, run: LawRun) -> None:
+        """The closed-loop subspace identification of ``run``'s kept window (module
+        docstring): to the worker, or here."""
+        if self.injection == "actuator":
+            self.cl_failed += 1
+            self.warn("cl_subspace", "cl_subspace: the controller adds the excitation at the "
+                      "actuator; the identification needs it at the setpoint: not run")  # fmt: skip
+            return
+        y, r, u, _ = run.ident.history.snapshot()
+        s = self.settings
+        args = (r, u, y, s.cl_subspace_rows, s.cl_subspace_cols or None)
+        if self.validator is not None:
+            self.validator.submit((stamp, y.size), args, {}, kind="cl_subspace")
+            return
+        from ..core.clsubspace import identify_cl_subspace
+
+        try:
+            res = identify_cl_subspace(*args)
+        except ClidError as exc:
+            self.cl_subspace_failed(str(exc))
+            return
+        self.publish_step_response(res, stamp, y.size)
+
+    def collect_cl_subspace(self) -> None:
+        """Publish a finished background cl_subspace identification (timer)."""
+        assert self.validator is not None
+        done = self.validator.collect("cl_subspace")
+        if done is None:
+            return
+        (stamp, samples), res, error = done
+        if error is not None:
+            self.cl_subspace_failed(error)
+            return
+        self.publish_step_response(res, stamp, samples)
+
+    def cl_subspace_failed(self, reason: str) -> None:
+        self.cl_failed += 1
+        self.warn("cl_subspace", f"cl_subspace: window not identified: {reason} "
+                  f"({self.cl_failed} failed)")  # fmt: skip
+
+    def publish_step_response(self, res: Any, stamp: int, samples: int) -> None:
+        """``clid/estimator/step_response`` and its ``_info`` (:mod:`clid_ros.core.stepmsg`)."""
+        try:
+            dims, data = encode_step(res.step)
+        except ClidError as exc:
+            self.cl_subspace_failed(str(exc))
+            return
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
+        msg.data = data
+        self.pub_step.publish(msg)
+        self.pub_step_info.publish(c.json_msg(step_info(res, stamp, samples)))
+        self.cl_published += 1
+        self.get_logger().info(f"cl_subspace: step response s_1..s_{len(data)} of "
+                               f"{samples} samples to stamp {stamp} ns published")  # fmt: skip
 
     def collect_validation(self) -> None:
         """Publish a finished background validation (timer)."""
@@ -986,6 +1071,11 @@ class EstimatorNode(Node):
                ("mixed_law_results", self.router.mixed_results),
                ("replay_short", self.router.replay_short),
                ("outside_window", ident.outside_window if ident is not None else 0)]  # fmt: skip
+        if self.settings.cl_subspace_every:
+            skipped = self.validator.skipped_by_kind["cl_subspace"] if self.validator else 0
+            kv += [("cl_subspace_published", self.cl_published),
+                   ("cl_subspace_failed", self.cl_failed),
+                   ("cl_subspace_skipped", skipped)]  # fmt: skip
         kv += [("time_base", self.mode or "unknown"), *self.stale_counts().items()]
         kv += [(f"{k}_signal", v) for k, v in self.settings.signal_specs().items()]
         self.warn.flush()

@@ -120,8 +120,23 @@ def _job(args: tuple[Any, ...], kw: dict[str, Any]) -> ValidationResult:
     return validate(*args, **kw)
 
 
+def _cl_subspace_job(args: tuple[Any, ...], kw: dict[str, Any]) -> Any:
+    from ..core.clsubspace import identify_cl_subspace
+
+    return identify_cl_subspace(*args, **kw)
+
+
+#: the jobs the worker runs, by kind: ``validation`` (:func:`validate`) and ``cl_subspace``
+#: (:func:`~clid_ros.core.clsubspace.identify_cl_subspace` on the estimator's window, issue 14)
+JOBS = {"validation": _job, "cl_subspace": _cl_subspace_job}
+
+
 class BackgroundValidator:
-    """``submit(tag, args, kw)`` a :func:`validate` call; ``collect()`` its outcome when done."""
+    """``submit(tag, args, kw)`` a :func:`validate` call; ``collect()`` its outcome when done.
+
+    ``kind="cl_subspace"`` (:data:`JOBS`) does the same for a closed-loop subspace
+    identification, in the same worker: at most one job of each kind at a time (one of a kind
+    still running: the new one is skipped), the two kinds queued in the worker's order."""
 
     def __init__(self) -> None:
         import multiprocessing
@@ -134,35 +149,46 @@ class BackgroundValidator:
                                             initargs=(self.cpus, os.getpid()),
                                             mp_context=ctx)  # fmt: skip
             self.pool.submit(int).result(timeout=120)  # the worker is up (imports done)
-        self.pending: tuple[Any, Future[ValidationResult]] | None = None
-        self.skipped = 0
+        self.jobs: dict[str, tuple[Any, Future[Any]]] = {}
+        self.skipped = 0  #: validations skipped (one still running)
+        self.skipped_by_kind = dict.fromkeys(JOBS, 0)
 
-    def submit(self, tag: Any, args: tuple[Any, ...], kw: dict[str, Any]) -> bool:
-        """Start a validation unless one is running (then it is skipped: returns False)."""
-        if self.pending is not None:
-            self.skipped += 1
+    @property
+    def pending(self) -> tuple[Any, Future[Any]] | None:
+        """The running validation: ``(tag, future)``, or None."""
+        return self.jobs.get("validation")
+
+    def submit(self, tag: Any, args: tuple[Any, ...], kw: dict[str, Any],
+               kind: str = "validation") -> bool:  # fmt: skip
+        """Start a job of ``kind`` unless one of that kind is running (then it is skipped:
+        returns False)."""
+        if kind in self.jobs:
+            self.skipped_by_kind[kind] += 1
+            if kind == "validation":
+                self.skipped += 1
             return False
-        self.pending = (tag, self.pool.submit(_job, args, kw))
+        self.jobs[kind] = (tag, self.pool.submit(JOBS[kind], args, kw))
         return True
 
-    def collect(self) -> tuple[Any, ValidationResult | None, str | None] | None:
-        """``(tag, result, None)`` or ``(tag, None, reason)`` of a finished job, else None."""
-        if self.pending is None or not self.pending[1].done():
+    def collect(self, kind: str = "validation") -> tuple[Any, Any, str | None] | None:
+        """``(tag, result, None)`` or ``(tag, None, reason)`` of a finished job of ``kind``,
+        else None."""
+        job = self.jobs.get(kind)
+        if job is None or not job[1].done():
             return None
-        tag, fut = self.pending
-        self.pending = None
+        tag, fut = self.jobs.pop(kind)
         exc = fut.exception()
         if isinstance(exc, ClidError):
             return tag, None, str(exc)
         if exc is not None:
-            return tag, None, f"the validation worker failed ({type(exc).__name__}: {exc})"
+            return tag, None, f"the {kind} worker failed ({type(exc).__name__}: {exc})"
         return tag, fut.result(), None
 
-    def discard(self) -> None:
-        """Forget the running job: its result will not be collected."""
-        if self.pending is not None:
-            self.pending[1].cancel()
-            self.pending = None
+    def discard(self, kind: str = "validation") -> None:
+        """Forget the running job of ``kind``: its result will not be collected."""
+        job = self.jobs.pop(kind, None)
+        if job is not None:
+            job[1].cancel()
 
     def close(self, timeout: float = 10.0) -> bool:
         """Stop the worker now (a running fit is abandoned) and wait up to ``timeout`` s for it

@@ -1,0 +1,259 @@
+"""Issue 14, "Live": the estimator's closed-loop subspace step response on
+``clid/estimator/step_response`` and a DMC that takes its model from there
+(``dmc.model_source: identified``).
+
+Unit tests: the message layout (encode / decode / refusals, :mod:`clid_ros.core.stepmsg`), the
+model length rule, and the controller node's model replacement (its callbacks called in this
+process) equal to the last bit to a ``dmc.step_response`` parameter switch.
+
+Live test (real processes over DDS): plant + controller (``fopdt_mpc``, DMC, ``dmc.model_source:
+identified``) + excitation, lock-step, and the estimator with ``cl_subspace.every``; the
+controller's re-published description says it switched to an identified model; the step
+coefficients published are within a stated tolerance of the true plant's; the whole ``clid/u``
+stream recomputed by the core (``ControllerStep`` with the switch at ``switch_stamp`` to the DMC
+of the published model) equals the live one to the last bit, and at the switch ``|u(t) −
+u_old(t)|`` (what the old DMC would have answered) is within the excitation step (2 × the PRBS
+amplitude), as the issue 13 switch tests check.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from clid_ros.core.closedloop import ControllerStep
+from clid_ros.core.controllers import make_controller
+from clid_ros.core.errors import DataError
+from clid_ros.core.scenarios import build
+from clid_ros.core.stepmsg import (
+    TOPIC_STEP_INFO,
+    TOPIC_STEP_RESPONSE,
+    decode_step,
+    encode_step,
+    fit_model_length,
+    step_layout,
+)
+from clid_ros.nodes import common as c
+
+from .rosutil import isolate_ros, probe, stop
+from .test_nodes import start_node
+
+
+@pytest.fixture(scope="module", autouse=True)
+def ros_isolation() -> None:
+    isolate_ros()
+
+
+# -- the message -------------------------------------------------------------------------------
+
+
+def test_layout_is_labelled_coefficient_output_input_with_row_major_strides() -> None:
+    dims, data = encode_step(np.array([0.0, 0.5, 0.75]))
+    assert dims == [("coefficient", 3, 3), ("output", 1, 1), ("input", 1, 1)]
+    assert data == [0.0, 0.5, 0.75]
+    assert decode_step(dims, data) == data
+    # the (i, 1, 1) array of ClSubspaceResult.step reads the same
+    assert encode_step(np.array([0.0, 0.5, 0.75]).reshape(3, 1, 1)) == (dims, data)
+
+
+@pytest.mark.parametrize(("dims", "data", "offset", "word"), [
+    ([("coefficients", 2, 2), ("output", 1, 1), ("input", 1, 1)], [1.0, 2.0], 0, "labels"),
+    ([("coefficient", 2, 2), ("output", 1, 1)], [1.0, 2.0], 0, "labels"),
+    ([("coefficient", 2, 4), ("output", 2, 2), ("input", 1, 1)], [1.0] * 4, 0, "SISO"),
+    ([("coefficient", 2, 3), ("output", 1, 1), ("input", 1, 1)], [1.0, 2.0], 0, "layout"),
+    ([("coefficient", 0, 0), ("output", 1, 1), ("input", 1, 1)], [], 0, "layout"),
+    (step_layout(3), [1.0, 2.0], 0, "2 values for a layout of 3"),
+    (step_layout(2), [1.0, math.nan], 0, "not finite"),
+    (step_layout(2), [1.0, math.inf], 0, "not finite"),
+    (step_layout(2), [1.0, 2.0], 1, "data_offset"),
+])  # fmt: skip
+def test_bad_message_refused_with_one_line(
+    dims: list[Any], data: list[float], offset: int, word: str
+) -> None:
+    with pytest.raises(DataError) as err:
+        decode_step(dims, data, offset)
+    assert word in str(err.value) and "\n" not in str(err.value)
+
+
+def test_encode_refuses_what_is_no_siso_step_response() -> None:
+    for bad in (np.zeros((3, 2, 2)), np.array([]), np.array([1.0, math.nan])):
+        with pytest.raises(DataError):
+            encode_step(bad)
+
+
+def test_model_length_cut_or_last_coefficient_held() -> None:
+    assert fit_model_length([1.0, 2.0, 3.0], 2) == [1.0, 2.0]
+    assert fit_model_length([1.0, 2.0, 3.0], 3) == [1.0, 2.0, 3.0]
+    assert fit_model_length([1.0, 2.0, 3.0], 5) == [1.0, 2.0, 3.0, 3.0, 3.0]
+    with pytest.raises(DataError):
+        fit_model_length([], 3)
+
+
+# -- the controller node, in this process (its callbacks called directly) ----------------------
+
+
+@pytest.fixture
+def context() -> Any:
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def dmc_node(ctx: Any, source: str) -> Any:
+    from rclpy.parameter import Parameter
+
+    from clid_ros.nodes.controller import ControllerNode
+
+    over = [Parameter("scenario", value="fopdt_mpc"), Parameter("dmc.model_source", value=source)]
+    return ControllerNode(context=ctx, parameter_overrides=over)
+
+
+def step_msg(dims: list[tuple[str, int, int]], data: list[float]) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=lb, size=n, stride=st) for lb, n, st in dims]
+    msg.data = data
+    return msg
+
+
+def answers(node: Any, start: int, n: int) -> list[float]:
+    """``n`` measurements answered by the node's own answer step (y, x from a fixed sequence)."""
+    rng = np.random.default_rng(start)
+    out = []
+    for k in range(start, start + n):
+        node.answer(k * node.ts_ns, (float(rng.normal()), math.nan, 0.0), float(rng.normal()))
+        out.append(node.loop.u_c)
+    return out
+
+
+def test_identified_model_is_the_same_switch_as_a_step_response_parameter(context: Any) -> None:
+    """A received step response (30 coefficients, held up to the DMC's N = 60) switched in by
+    the node equals, to the last bit, the law of a ``dmc.step_response`` parameter set to the
+    fitted coefficients: same answers after the switch, same description apart from the
+    ``model_source`` fields, same switch stamp."""
+    from rclpy.parameter import Parameter
+
+    a = np.exp(-0.1)
+    s = [0.0] + [0.9 * (1 - a**k) for k in range(1, 30)]  # 10 % off in gain
+    ident, param = dmc_node(context, "identified"), dmc_node(context, "parameter")
+    try:
+        n_model = len(ident.loop.controller.step_response)
+        assert n_model == 60
+        for node in (ident, param):
+            answers(node, 0, 80)
+        ident.law.on_step_response(step_msg(*encode_step(s)))
+        res = param.set_parameters([Parameter("dmc.step_response", Parameter.Type.DOUBLE_ARRAY,
+                                              fit_model_length(s, n_model))])  # fmt: skip
+        assert res[0].successful, res[0].reason
+        assert ident.law.pending is not None and param.law.pending is not None
+        u_ident, u_param = answers(ident, 80, 60), answers(param, 80, 60)
+        assert u_ident == u_param
+        assert ident.loop.controller.step_response.tolist() == s + [s[-1]] * 30
+        d_ident = ident.law.description(ident.setpoint)
+        d_param = param.law.description(param.setpoint)
+        assert (d_ident.pop("model_source"), d_ident.pop("identified_models")) == ("identified", 1)
+        assert d_ident == d_param and d_ident["switch_stamp"] == 80 * ident.ts_ns
+        assert ident.get_parameter("dmc.step_response").value == param.get_parameter(
+            "dmc.step_response").value  # fmt: skip
+        # bad messages: counted, ignored (no switch pending, the law in force kept)
+        before = ident.loop.controller
+        ident.law.on_step_response(step_msg(step_layout(3), [1.0, math.nan, 1.0]))
+        ident.law.on_step_response(step_msg([("coefficient", 2, 2)], [1.0, 1.0]))
+        ident.law.on_step_response(step_msg(*encode_step([0.0] * 5)))  # all zeros: refused
+        answers(ident, 140, 2)
+        assert ident.law.bad_models == 2 and ident.law.refused == 1
+        assert ident.loop.controller is before and ident.law.index == 1
+    finally:
+        ident.destroy_node()
+        param.destroy_node()
+
+
+# -- live ---------------------------------------------------------------------------------------
+
+#: samples of the run (lock-step), the cl-subspace cadence and its rows
+SAMPLES, EVERY, ROWS = 2400, 1200, 30
+#: |ŝ_k − s_k| ≤ 4 σ̂_k + 0.05 for every k (σ ≈ 0.06 at 1200 samples, σ_noise = 0.1)
+STEP_SIGMAS, STEP_SLACK = 4.0, 0.05
+
+
+@pytest.mark.ros
+def test_dmc_relearns_its_model_in_closed_loop(tmp_path: Path) -> None:
+    setup = build("fopdt_mpc")
+    common = ("scenario:=fopdt_mpc", f"samples:={SAMPLES}")
+    with probe() as pr:
+        pr.subscribe(JointState, c.TOPIC_U, c.LOOP_QOS)
+        pr.subscribe(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
+        pr.subscribe(Float64MultiArray, TOPIC_STEP_RESPONSE, c.LATCHED_QOS)
+        pr.subscribe(String, TOPIC_STEP_INFO, c.LATCHED_QOS)
+        procs = {
+            "estimator": start_node(
+                "estimator", "scenario:=fopdt_mpc", f"cl_subspace.every:={EVERY}",
+                f"cl_subspace.rows:={ROWS}", "validate_every:=0", "y_source:=controller",
+                log=tmp_path / "estimator.log"),
+            # clid/u: the plant, the estimator and this probe
+            "controller": start_node("controller", *common, "dmc.model_source:=identified",
+                                     "wait_for_subscribers:=3",
+                                     log=tmp_path / "controller.log"),
+            "plant": start_node("plant", *common, log=tmp_path / "plant.log"),
+            "excitation": start_node("excitation", *common, log=tmp_path / "excitation.log"),
+        }  # fmt: skip
+        try:
+
+            def switched() -> bool:
+                return any(d.get("switch_index", 0) >= 1 and d.get("identified_models")
+                           for d in pr.json_results(c.TOPIC_CONTROLLER))  # fmt: skip
+
+            pr.wait_for(switched, 60, "the controller's switch to an identified model")
+            pr.wait_for(lambda: len(pr.got(c.TOPIC_U)) >= SAMPLES, 60, "every answer")
+            pr.wait_for(lambda: procs["plant"].poll() is not None, 30, "the plant's end")
+        finally:
+            codes = {name: stop(p) for name, p in procs.items()}
+        descs = pr.json_results(c.TOPIC_CONTROLLER)
+        msgs = pr.got(c.TOPIC_U)
+        models = pr.got(TOPIC_STEP_RESPONSE)
+        infos = pr.json_results(TOPIC_STEP_INFO)
+    for name, code in codes.items():
+        text = (tmp_path / f"{name}.log").read_text()
+        assert code == 0 and "Traceback" not in text, (name, text)
+    assert "cl_subspace: step response s_1..s_30" in (tmp_path / "estimator.log").read_text()
+    # the first model: the coefficients against the true plant's step response
+    first = decode_step([(d.label, d.size, d.stride) for d in models[0].layout.dim],
+                        list(models[0].data))  # fmt: skip
+    info = infos[0]
+    assert info["samples"] == EVERY and info["rows"] == ROWS and len(info["step_std"]) == ROWS
+    true = np.array([0.0, *(1 - np.exp(-0.1 * k) for k in range(1, ROWS))])  # e^{-0.1s}/(s+1)
+    err = np.abs(np.array(first) - true)
+    band = STEP_SIGMAS * np.array(info["step_std"]) + STEP_SLACK
+    assert (err <= band).all(), (err.max(), list(zip(err, band, strict=True)))
+    # the switches: each to the DMC of a published model, held to N = 60
+    switches = {d["switch_stamp"]: d for d in descs if d.get("switch_index")}
+    assert switches and descs[-1]["model_source"] == "identified"
+    d1 = switches[min(switches)]
+    assert d1["settings"]["step_response"] == fit_model_length(first, 60)
+    # the whole u stream recomputed by the core, switching at each switch_stamp; bumpless
+    stamps = [c.stamp_to_ns(m.header.stamp) for m in msgs]
+    assert len(stamps) == SAMPLES and set(switches) <= set(stamps)
+    step = ControllerStep(setup.controller, "setpoint", 0.0)
+    amplitude = float(setup.excitation.amplitude)
+    for k, m in enumerate(msgs):
+        ch = dict(zip(m.name, m.position, strict=True))
+        if stamps[k] in switches:
+            d = switches[stamps[k]]
+            old = json.loads(json.dumps(step.controller.description()))
+            u_old = make_controller(old["type"], **old["settings"])
+            u_old.initialise(*step.past())
+            u_old_t = u_old.step(ch["y"], ch["r"])  # what the old law would have answered
+            assert step.switch(make_controller(d["type"], **d["settings"]))
+        a = step.answer(ch["y"], ch["x"])
+        assert a.u_c == ch["u_c"] and a.r == ch["r"], (k, a, ch)
+        if stamps[k] in switches:
+            assert abs(a.u_c - u_old_t) <= 2.0 * amplitude, (k, a.u_c, u_old_t)
