@@ -7,8 +7,9 @@ model length rule, and the controller node's model replacement (its callbacks ca
 process) equal to the last bit to a ``dmc.step_response`` parameter switch.
 
 Live test (real processes over DDS): plant + controller (``fopdt_mpc``, DMC, ``dmc.model_source:
-identified``) + excitation, lock-step, and the estimator with ``cl_subspace.every``; the
-controller's re-published description says it switched to an identified model; the step
+identified``) + excitation, lock-step, and the estimator with ``cl_subspace.every`` (in its
+background worker); the controller's re-published description says it switched to an
+identified model; the step
 coefficients published are within a stated tolerance of the true plant's; the whole ``clid/u``
 stream recomputed by the core (``ControllerStep`` with the switch at ``switch_stamp`` to the DMC
 of the published model) equals the live one to the last bit, and at the switch ``|u(t) −
@@ -41,6 +42,7 @@ from clid_ros.core.stepmsg import (
     step_layout,
 )
 from clid_ros.nodes import common as c
+from clid_ros.nodes.estimator import DESCRIPTION_QOS
 
 from .rosutil import isolate_ros, probe, stop
 from .test_nodes import start_node
@@ -177,9 +179,66 @@ def test_identified_model_is_the_same_switch_as_a_step_response_parameter(contex
         param.destroy_node()
 
 
+# -- the estimator node, in this process (samples handed to its callback) ---------------------
+
+
+def estimator_node(ctx: Any, *extra: tuple[str, Any]) -> Any:
+    from rclpy.parameter import Parameter
+
+    from clid_ros.nodes.estimator import EstimatorNode
+
+    from .test_nodes import SIMUBF
+
+    over = [("controller_source", "parameters"), ("sample_time", 1.0), ("algorithm", "cloe"),
+            ("na", 2), ("nb", 2), ("d", 0), ("validate_every", 0), ("y_source", "controller"),
+            *extra]  # fmt: skip
+    params = [Parameter(k, value=v) for k, v in over]
+    params += [Parameter(f"rst.{k}", Parameter.Type.DOUBLE_ARRAY, v) for k, v in SIMUBF.items()]
+    return EstimatorNode(context=ctx, parameter_overrides=params)
+
+
+def test_estimator_identifies_its_window_every_n_samples_and_counts_failures(
+    context: Any,
+) -> None:
+    """``cl_subspace.every = 50``, ``rows = 30`` (248 samples needed): the windows of 50 … 200
+    samples fail (counted, logged), those of 250 … 450 are published; the last one equals
+    ``identify_cl_subspace`` on the same samples offline, to the last bit."""
+    from clid_ros.core.closedloop import simulate
+    from clid_ros.core.clsubspace import identify_cl_subspace
+
+    data = simulate(build("simubf", seed=3, samples=450))
+    node = estimator_node(context, ("cl_subspace.every", 50), ("cl_subspace.rows", 30))
+    sent: list[Any] = []
+    node.pub_step.publish = sent.append
+    infos: list[Any] = []
+    node.pub_step_info.publish = infos.append
+    try:
+        for k in range(450):
+            vals = [data.u[k], data.u[k], data.r[k], data.r[k], data.y[k]]
+            node.on_u(c.encode_sample(k * 10**9, ["u", "u_c", "r", "x", "y"], vals))
+        assert (node.cl_failed, node.cl_published) == (4, 5)
+        off = identify_cl_subspace(data.r, data.u, data.y, 30)
+        last = decode_step([(d.label, d.size, d.stride) for d in sent[-1].layout.dim],
+                           list(sent[-1].data))  # fmt: skip
+        assert last == off.step[:, 0, 0].tolist()
+        info = json.loads(infos[-1].data)
+        assert (info["samples"], info["stamp_ns"], info["rows"]) == (450, 449 * 10**9, 30)
+        assert info["step_std"] == off.as_dict()["std"]["step"]
+    finally:
+        node.destroy_node()
+
+
+def test_estimator_refuses_cl_subspace_with_actuator_injection(context: Any) -> None:
+    from clid_ros.core.errors import ClidError
+
+    with pytest.raises(ClidError, match="excitation at the setpoint"):
+        estimator_node(context, ("cl_subspace.every", 50), ("injection", "actuator"))
+
+
 # -- live ---------------------------------------------------------------------------------------
 
-#: samples of the run (lock-step), the cl-subspace cadence and its rows
+#: samples of the run (lock-step), the cl-subspace cadence and its rows: one model identified
+#: and switched in (the new law's window would be full EVERY samples after the switch)
 SAMPLES, EVERY, ROWS = 2400, 1200, 30
 #: |ŝ_k − s_k| ≤ 4 σ̂_k + 0.05 for every k (σ ≈ 0.06 at 1200 samples, σ_noise = 0.1)
 STEP_SIGMAS, STEP_SLACK = 4.0, 0.05
@@ -191,13 +250,14 @@ def test_dmc_relearns_its_model_in_closed_loop(tmp_path: Path) -> None:
     common = ("scenario:=fopdt_mpc", f"samples:={SAMPLES}")
     with probe() as pr:
         pr.subscribe(JointState, c.TOPIC_U, c.LOOP_QOS)
-        pr.subscribe(String, c.TOPIC_CONTROLLER, c.LATCHED_QOS)
+        pr.subscribe(String, c.TOPIC_CONTROLLER, DESCRIPTION_QOS)  # every one, not the last
         pr.subscribe(Float64MultiArray, TOPIC_STEP_RESPONSE, c.LATCHED_QOS)
         pr.subscribe(String, TOPIC_STEP_INFO, c.LATCHED_QOS)
         procs = {
             "estimator": start_node(
                 "estimator", "scenario:=fopdt_mpc", f"cl_subspace.every:={EVERY}",
                 f"cl_subspace.rows:={ROWS}", "validate_every:=0", "y_source:=controller",
+                "validate_in_background:=true",  # the identification in the worker
                 log=tmp_path / "estimator.log"),
             # clid/u: the plant, the estimator and this probe
             "controller": start_node("controller", *common, "dmc.model_source:=identified",
@@ -215,6 +275,9 @@ def test_dmc_relearns_its_model_in_closed_loop(tmp_path: Path) -> None:
             pr.wait_for(switched, 60, "the controller's switch to an identified model")
             pr.wait_for(lambda: len(pr.got(c.TOPIC_U)) >= SAMPLES, 60, "every answer")
             pr.wait_for(lambda: procs["plant"].poll() is not None, 30, "the plant's end")
+            # this probe takes the 2400 answers first: the model may still be in its queue
+            pr.wait_for(lambda: bool(pr.got(TOPIC_STEP_RESPONSE) and pr.got(TOPIC_STEP_INFO)),
+                        30, "the published model")  # fmt: skip
         finally:
             codes = {name: stop(p) for name, p in procs.items()}
         descs = pr.json_results(c.TOPIC_CONTROLLER)
@@ -235,8 +298,10 @@ def test_dmc_relearns_its_model_in_closed_loop(tmp_path: Path) -> None:
     band = STEP_SIGMAS * np.array(info["step_std"]) + STEP_SLACK
     assert (err <= band).all(), (err.max(), list(zip(err, band, strict=True)))
     # the switches: each to the DMC of a published model, held to N = 60
+    # one switch: the new law's window fills again, EVERY more samples after the end
+    assert [d.get("switch_index", 0) for d in descs] == [0, 1]
+    assert [d["identified_models"] for d in descs] == [0, 1]
     switches = {d["switch_stamp"]: d for d in descs if d.get("switch_index")}
-    assert switches and descs[-1]["model_source"] == "identified"
     d1 = switches[min(switches)]
     assert d1["settings"]["step_response"] == fit_model_length(first, 60)
     # the whole u stream recomputed by the core, switching at each switch_stamp; bumpless
