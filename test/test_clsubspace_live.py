@@ -3,13 +3,13 @@
 (``dmc.model_source: identified``).
 
 Unit tests: the message layout (encode / decode / refusals, :mod:`clid_ros.core.stepmsg`), the
-model length rule, and the controller node's model replacement (its callbacks called in this
-process) equal to the last bit to a ``dmc.step_response`` parameter switch.
+model length rule, the controller node's model replacement (its callbacks called in this
+process) equal to the last bit to a ``dmc.step_response`` parameter switch, the estimator's
+cadence and counted failures, its hand-over to the worker (in this process).
 
 Live test (real processes over DDS): plant + controller (``fopdt_mpc``, DMC, ``dmc.model_source:
-identified``) + excitation, lock-step, and the estimator with ``cl_subspace.every`` (in its
-background worker); the controller's re-published description says it switched to an
-identified model; the step
+identified``) + excitation, lock-step, and the estimator with ``cl_subspace.every``; the
+controller's re-published description says it switched to an identified model; the step
 coefficients published are within a stated tolerance of the true plant's; the whole ``clid/u``
 stream recomputed by the core (``ControllerStep`` with the switch at ``switch_stamp`` to the DMC
 of the published model) equals the live one to the last bit, and at the switch ``|u(t) −
@@ -228,11 +228,80 @@ def test_estimator_identifies_its_window_every_n_samples_and_counts_failures(
         node.destroy_node()
 
 
+def test_estimator_hands_the_identification_to_its_worker(context: Any) -> None:
+    """``validate_in_background``: the window goes to the worker and the result published by
+    the node's collect timer equals the offline identification to the last bit."""
+    import time
+
+    from clid_ros.core.closedloop import simulate
+    from clid_ros.core.clsubspace import identify_cl_subspace
+
+    data = simulate(build("simubf", seed=3, samples=300))
+    node = estimator_node(context, ("cl_subspace.every", 300), ("cl_subspace.rows", 20),
+                          ("validate_in_background", True))  # fmt: skip
+    sent: list[Any] = []
+    node.pub_step.publish = sent.append
+    node.pub_step_info.publish = lambda msg: None
+    try:
+        assert node.validator is not None
+        for k in range(300):
+            vals = [data.u[k], data.u[k], data.r[k], data.r[k], data.y[k]]
+            node.on_u(c.encode_sample(k * 10**9, ["u", "u_c", "r", "x", "y"], vals))
+        assert not sent and node.validator.jobs  # in the worker, not here
+        deadline = time.monotonic() + 60
+        while not sent and time.monotonic() < deadline:
+            node.collect_cl_subspace()
+            time.sleep(0.01)
+        off = identify_cl_subspace(data.r, data.u, data.y, 20)
+        assert list(sent[0].data) == off.step[:, 0, 0].tolist()
+        assert (node.cl_published, node.cl_failed) == (1, 0)
+    finally:
+        node.destroy_node()
+
+
 def test_estimator_refuses_cl_subspace_with_actuator_injection(context: Any) -> None:
     from clid_ros.core.errors import ClidError
 
     with pytest.raises(ClidError, match="excitation at the setpoint"):
         estimator_node(context, ("cl_subspace.every", 50), ("injection", "actuator"))
+
+
+def test_worker_runs_cl_subspace_beside_a_validation() -> None:
+    """The validation worker's ``cl_subspace`` kind: a job beside a running one of the other
+    kind is accepted, one of the same kind is skipped (counted); the result equals the offline
+    identification to the last bit, and a window too short comes back as its one-line reason."""
+    import time
+
+    from clid_ros.core.closedloop import simulate
+    from clid_ros.core.clsubspace import identify_cl_subspace
+    from clid_ros.runtime.background import BackgroundValidator
+
+    from .test_background import KW, validation_args
+
+    data = simulate(build("fopdt_mpc", samples=400))
+    args = (data.r, data.u, data.y, 20)
+    bv = BackgroundValidator()
+    try:
+        assert bv.submit("ok", args, {}, kind="cl_subspace")
+        assert not bv.submit("again", args, {}, kind="cl_subspace")
+        assert bv.skipped_by_kind["cl_subspace"] == 1 and bv.skipped == 0
+        assert bv.submit("v", validation_args(1, "cloe"), KW)  # the other kind: accepted
+        deadline = time.monotonic() + 60
+        while (done := bv.collect("cl_subspace")) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert done is not None and done[0] == "ok" and done[2] is None
+        assert done[1].step.tolist() == identify_cl_subspace(*args).step.tolist()
+        assert bv.submit("short", (data.r[:50], data.u[:50], data.y[:50], 20), {},
+                         kind="cl_subspace")  # fmt: skip
+        while (done := bv.collect("cl_subspace")) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert done is not None and done[1] is None and "\n" not in str(done[2])
+        assert "samples" in str(done[2]), done[2]
+        while (val := bv.collect()) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert val is not None and val[0] == "v" and val[2] is None, val
+    finally:
+        assert bv.close()
 
 
 # -- live ---------------------------------------------------------------------------------------
@@ -257,7 +326,9 @@ def test_dmc_relearns_its_model_in_closed_loop(tmp_path: Path) -> None:
             "estimator": start_node(
                 "estimator", "scenario:=fopdt_mpc", f"cl_subspace.every:={EVERY}",
                 f"cl_subspace.rows:={ROWS}", "validate_every:=0", "y_source:=controller",
-                "validate_in_background:=true",  # the identification in the worker
+                # in the node: a lock-step loop runs flat out, and the SCHED_IDLE worker may
+                # get no CPU before the loop has ended (the worker path: the in-process tests)
+                "validate_in_background:=false",
                 log=tmp_path / "estimator.log"),
             # clid/u: the plant, the estimator and this probe
             "controller": start_node("controller", *common, "dmc.model_source:=identified",
