@@ -229,32 +229,49 @@ def test_estimator_identifies_its_window_every_n_samples_and_counts_failures(
 
 
 def test_estimator_hands_the_identification_to_its_worker(context: Any) -> None:
-    """``validate_in_background``: the window goes to the worker and the result published by
-    the node's collect timer equals the offline identification to the last bit."""
+    """``validate_in_background``: the window goes to the worker (the same one as the periodic
+    validation, which runs beside it); a window too short comes back as a counted failure with
+    its one-line reason; the result published by the node's collect timer equals the offline
+    identification to the last bit."""
     import time
 
     from clid_ros.core.closedloop import simulate
     from clid_ros.core.clsubspace import identify_cl_subspace
 
     data = simulate(build("simubf", seed=3, samples=300))
-    node = estimator_node(context, ("cl_subspace.every", 300), ("cl_subspace.rows", 20),
-                          ("validate_in_background", True))  # fmt: skip
+    node = estimator_node(context, ("cl_subspace.every", 150), ("cl_subspace.rows", 20),
+                          ("validate_in_background", True), ("validate_every", 300))  # fmt: skip
     sent: list[Any] = []
     node.pub_step.publish = sent.append
     node.pub_step_info.publish = lambda msg: None
-    try:
-        assert node.validator is not None
-        for k in range(300):
+    reasons: list[str] = []
+    failed = node.cl_subspace_failed
+    node.cl_subspace_failed = lambda reason: (reasons.append(reason), failed(reason))
+    deadline = time.monotonic() + 60
+
+    def feed(k0: int, k1: int) -> None:
+        for k in range(k0, k1):
             vals = [data.u[k], data.u[k], data.r[k], data.r[k], data.y[k]]
             node.on_u(c.encode_sample(k * 10**9, ["u", "u_c", "r", "x", "y"], vals))
-        assert not sent and node.validator.jobs  # in the worker, not here
-        deadline = time.monotonic() + 60
+
+    try:
+        assert node.validator is not None
+        feed(0, 150)  # 150 samples: fewer than the 168 that rows = 20 needs
+        while not reasons and time.monotonic() < deadline:
+            node.collect_cl_subspace()
+            time.sleep(0.01)
+        assert node.cl_failed == 1 and "samples" in reasons[0] and "\n" not in reasons[0]
+        feed(150, 300)
+        assert not sent and set(node.validator.jobs) == {"validation", "cl_subspace"}
         while not sent and time.monotonic() < deadline:
             node.collect_cl_subspace()
             time.sleep(0.01)
         off = identify_cl_subspace(data.r, data.u, data.y, 20)
         assert list(sent[0].data) == off.step[:, 0, 0].tolist()
-        assert (node.cl_published, node.cl_failed) == (1, 0)
+        assert (node.cl_published, node.cl_failed) == (1, 1)
+        while (val := node.validator.collect()) is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert val is not None and val[2] is None  # the validation, from the same worker
     finally:
         node.destroy_node()
 
@@ -264,44 +281,6 @@ def test_estimator_refuses_cl_subspace_with_actuator_injection(context: Any) -> 
 
     with pytest.raises(ClidError, match="excitation at the setpoint"):
         estimator_node(context, ("cl_subspace.every", 50), ("injection", "actuator"))
-
-
-def test_worker_runs_cl_subspace_beside_a_validation() -> None:
-    """The validation worker's ``cl_subspace`` kind: a job beside a running one of the other
-    kind is accepted, one of the same kind is skipped (counted); the result equals the offline
-    identification to the last bit, and a window too short comes back as its one-line reason."""
-    import time
-
-    from clid_ros.core.closedloop import simulate
-    from clid_ros.core.clsubspace import identify_cl_subspace
-    from clid_ros.runtime.background import BackgroundValidator
-
-    from .test_background import KW, validation_args
-
-    data = simulate(build("fopdt_mpc", samples=400))
-    args = (data.r, data.u, data.y, 20)
-    bv = BackgroundValidator()
-    try:
-        assert bv.submit("ok", args, {}, kind="cl_subspace")
-        assert not bv.submit("again", args, {}, kind="cl_subspace")
-        assert bv.skipped_by_kind["cl_subspace"] == 1 and bv.skipped == 0
-        assert bv.submit("v", validation_args(1, "cloe"), KW)  # the other kind: accepted
-        deadline = time.monotonic() + 60
-        while (done := bv.collect("cl_subspace")) is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert done is not None and done[0] == "ok" and done[2] is None
-        assert done[1].step.tolist() == identify_cl_subspace(*args).step.tolist()
-        assert bv.submit("short", (data.r[:50], data.u[:50], data.y[:50], 20), {},
-                         kind="cl_subspace")  # fmt: skip
-        while (done := bv.collect("cl_subspace")) is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert done is not None and done[1] is None and "\n" not in str(done[2])
-        assert "samples" in str(done[2]), done[2]
-        while (val := bv.collect()) is None and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert val is not None and val[0] == "v" and val[2] is None, val
-    finally:
-        assert bv.close()
 
 
 # -- live ---------------------------------------------------------------------------------------

@@ -230,6 +230,7 @@ class EstimatorNode(Node):
         #: cl_subspace: identifications published, failed (window not identifiable), skipped
         #: (the previous one still running in the worker)
         self.cl_published = self.cl_failed = 0
+        self._cl_every = self.settings.cl_subspace_every  # read-only: looked at every sample
         if self.settings.cl_subspace_every:
             if self.settings.injection == "actuator":
                 raise ClidError("cl_subspace.every: the closed-loop subspace identification "
@@ -811,7 +812,7 @@ class EstimatorNode(Node):
             self.t_start = time.monotonic()
         if run.t_start is None:
             run.t_start = time.monotonic() if run.index else self.t_start
-        every = self.settings.cl_subspace_every
+        every = self._cl_every
         if every and n % every == 0:
             self.run_cl_subspace(stamp, run)
         if n % self.settings.publish_every:
