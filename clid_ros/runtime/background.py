@@ -5,7 +5,9 @@ error over the whole kept history: tens to hundreds of milliseconds, far longer 
 sample period. :class:`BackgroundValidator` runs it in one spawned worker process (not forked:
 a ROS node's middleware threads do not survive ``fork``), one job at a time; a request made
 while the previous one is still running is skipped (counted), so the results are always of a
-recent model and the queue never grows.
+recent model and the queue never grows. The same worker runs the estimator's closed-loop
+subspace identifications of its window (``kind="cl_subspace"``, issue 14), one at a time too,
+beside a validation (:data:`JOBS`).
 
 The worker yields to everything else: every one of its threads (the BLAS library's included)
 runs under Linux ``SCHED_IDLE`` — it gets a core only when nothing else wants it; no privileges
