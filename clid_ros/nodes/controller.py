@@ -132,6 +132,8 @@ class LawSwitch:
         self.identified = getattr(cs, "dmc_model_source", "parameter") == "identified"
         self.models_received = self.models_switched = self.bad_models = 0
         self.ignored_models = 0
+        self._from_model = False  # the set_parameters call in progress is a received model's
+        self._pending_model = False  # the pending law is a received model
         if self.identified:
             node.create_subscription(Float64MultiArray, TOPIC_STEP_RESPONSE,
                                      self.on_step_response, c.LATCHED_QOS)  # fmt: skip
@@ -155,11 +157,13 @@ class LawSwitch:
                         f"{self.control.controller.kind}, not a DMC "
                         f"({self.ignored_models} so far)")  # fmt: skip
             return
-        res = self.node.set_parameters(
-            [Parameter("dmc.step_response", Parameter.Type.DOUBLE_ARRAY, value)]
-        )[0]
-        if res.successful:
-            self.models_switched += 1  # switched in at the next sample boundary
+        self._from_model = True
+        try:  # refused: counted and logged by the law switch (``refused``)
+            self.node.set_parameters(
+                [Parameter("dmc.step_response", Parameter.Type.DOUBLE_ARRAY, value)]
+            )
+        finally:
+            self._from_model = False
 
     def _log_wrong_types(self, params: list[Parameter]) -> list[Parameter]:
         """rclpy refuses a value of the wrong type before any ``on_set`` callback runs (and
@@ -211,6 +215,7 @@ class LawSwitch:
             )
             with self._lock:
                 self.pending, self._candidate = self._candidate, None
+                self._pending_model = self._from_model
         self.other([n for n in names if not is_law_parameter(n)])
 
     def at_boundary(self, stamp: int) -> bool:
@@ -220,6 +225,7 @@ class LawSwitch:
             return False
         with self._lock:
             new, self.pending = self.pending, None
+            from_model, self._pending_model = self._pending_model, False
         if new is None:
             return False
         try:
@@ -229,6 +235,7 @@ class LawSwitch:
             return False
         self.setup.controller = self.control.controller
         self.index += 1
+        self.models_switched += from_model
         self.stamp = stamp
         self.node.get_logger().info(
             f"controller law switch {self.index}: {new.kind} from stamp {stamp} ns"
