@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import lsq_linear
 
+from .dmcmatrices import dmc_matrices
 from .errors import DataError, ModelError, ParameterError
 from .poly import RST, FloatArray, as_poly, padd, pmul, roots, step_response, trim
 
@@ -685,24 +686,17 @@ class DMC(Controller):
     Rivera, 000_fd42851cc57276d6.txt, "Example 1: No Noise, Unconstrained": "unconstrained MPC
     control for p = 50, m = 5, Γ = 1 and Λ = 20, 3, and 0.5" on ``e^{-0.1s}/(s+1)`` at ``T = 0.1``.
 
-    Model: step-response coefficients ``s_1 … s_N`` (``N ≥ p``), ``s_l = s_N`` for ``l ≥ N``.
-    At sample ``t`` the moves ``Δu(t), …, Δu(t+m-1)`` minimise
-
-        ``J = Σ_{j=1..p} Γ² (r(t) - ŷ(t+j|t))² + Σ_{i=0..m-1} Λ² Δu(t+i)²``
-
-    (squared weights, as Morari & Ricker's MPC toolbox ``mpccon(model, ywt, uwt, M, P)``, which
-    Rivera used; the reference is held at ``r(t)`` over the horizon). With the DMC constant output
-    disturbance estimate ``d(t) = y(t) - ŷ_model(t)`` the free response is
-
-        ``ŷ_free(t+j) = y(t) + Σ_{i=1}^{N-1} (s_{j+i} - s_i) Δu(t-i)``
-
-    and ``ŷ = ŷ_free + G Δu_future`` with the p×m dynamic matrix ``G[j-1, k] = s_{j-k}``
-    (0 for ``j ≤ k``). Unconstrained: ``Δu(t) = K (r(t) 1 - ŷ_free)``, ``K`` the first row of
-    ``(Γ² GᵀG + Λ² I)⁻¹ Γ² Gᵀ`` (precomputed). Only ``Δu(t)`` is applied (receding horizon).
+    Model: step-response coefficients ``s_1 … s_N`` (``N ≥ p``), ``s_l = s_N`` for ``l ≥ N``. The
+    cost ``J`` (squared weights ``Γ = gamma``, ``Λ = lam``; the reference held at ``r(t)``), the
+    free response ``ŷ_free = y(t) + M δ`` and the matrices ``G`` (p×m), ``M``, ``H`` and the
+    unconstrained gain ``K`` (its one row, precomputed) are those of
+    :func:`clid_ros.core.dmcmatrices.dmc_matrices` (the one builder, shared with
+    :class:`clid_ros.core.mimo.MimoDMC`; ``ny = nu = 1``, the scalar order of operations).
+    Unconstrained: ``Δu(t) = K (r(t) 1 - ŷ_free)``; only ``Δu(t)`` is applied (receding horizon).
 
     Constrained (``u_min`` and/or ``u_max``): the decision variables are the levels
     ``v_k = u(t+k)``, ``k = 0..m-1``, box-bounded; ``Δu = D v - e1 u(t-1)`` with ``D`` the first
-    difference matrix, so ``J`` is the bounded least-squares problem
+    difference matrix, so ``J`` is the bounded least-squares problem on the same ``G``
 
         ``min ‖[Γ G D; Λ D] v - [Γ (r 1 - ŷ_free + G e1 u(t-1)); Λ e1 u(t-1)]‖²``, ``lo ≤ v ≤ hi``
 
@@ -742,25 +736,10 @@ class DMC(Controller):
         self.u_min, self.u_max = _bounds(u_min, u_max)
         self.step_response = s
         n = s.size
-
-        def coef(l: int) -> float:  # s_l, 1-based, s_l = s_N beyond N, s_l = 0 for l <= 0
-            return 0.0 if l <= 0 else float(s[min(l, n) - 1])
-
-        G = np.array([[coef(j - k) for k in range(self.m)] for j in range(1, self.p + 1)])
-        M = np.array(
-            [[coef(j + i) - coef(i) for i in range(1, n)] for j in range(1, self.p + 1)]
-        ).reshape(self.p, n - 1)
-        H = self.gamma**2 * (G.T @ G) + self.lam**2 * np.eye(self.m)
-        cond = float(np.linalg.cond(H))
-        if not cond < 1e12:
-            raise ParameterError(
-                f"lam={self.lam!r} with m={self.m}, p={self.p} and this step_response gives an "
-                f"ill-posed problem (condition number {cond:.3g}); increase lam or p, or reduce m"
-            )
-        self.G = G
-        self.M = M
-        gain = np.linalg.solve(H, self.gamma**2 * G.T)
-        self.K = np.asarray(gain[0], dtype=float)
+        mats = dmc_matrices(s, self.p, self.m, self.gamma, self.lam, model_name="step_response")
+        self.G = G = mats.G
+        self.M = mats.M
+        self.K = mats.K[0]
         # constrained formulation (precomputed)
         D = np.eye(self.m) - np.eye(self.m, k=-1)
         self._A_ls = np.vstack([self.gamma * G @ D, self.lam * D])

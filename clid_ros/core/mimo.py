@@ -53,6 +53,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .dmcmatrices import dmc_matrices
 from .errors import ParameterError
 
 if TYPE_CHECKING:  # scipy.signal is imported where a plant is built (keeps `clid` start-up light)
@@ -646,30 +647,19 @@ class MimoDMC(MimoController):
     """Unconstrained multivariable DMC (Cutler & Ramaker; 004_58c3dc5b85f23eba.txt §1, refs 3, 4).
 
     Model: step coefficients ``S_1 … S_N`` (m × l each; the array ``(N, m, l)``, row ``k-1`` =
-    ``S_k``), ``S_k = S_N`` for ``k ≥ N``. At sample ``t`` the moves ``Δu(t) … Δu(t+M-1)``
-    minimise
-
-        ``J = Σ_{j=1..P} ‖Γ (r(t) − ŷ(t+j|t))‖² + Σ_{k=0..M-1} ‖Λ Δu(t+k)‖²``
-
-    with ``Γ = diag(gamma)`` (m) and ``Λ = diag(lam)`` (l) — squared weights, the convention of
-    the project's SISO :class:`~clid_ros.core.controllers.DMC` (Morari & Ricker's toolbox), so
-    the brief's ``(AᵀA + Λ I)⁻¹Aᵀ`` is this with ``Λ_brief = lam²``, ``gamma = 1``. With the DMC
-    constant output-disturbance correction ``d(t) = y(t) − ŷ_model(t)`` the free response is
-
-        ``ŷ_free(t+j) = y(t) + Σ_{i=1}^{N-1} (S_{j+i} − S_i) Δu(t−i)``,
-
-    and ``ŷ = ŷ_free + 𝒜 Δu_future`` with the (P·m × M·l) dynamic matrix of blocks
-    ``𝒜[j-1, k] = S_{j-k}`` (0 for ``j ≤ k``), vectors stacked time-major. The law is the
-    closed form
-
-        ``Δu(t) = K (1⊗r(t) − ŷ_free)``,  ``K`` = first ``l`` rows of
-        ``(𝒜ᵀ Γ² 𝒜 + Λ²)⁻¹ 𝒜ᵀ Γ²`` (block-diagonal weights over the horizon),
-
-    only ``Δu(t)`` applied (receding horizon). Because ``ŷ_free`` starts from the measured
-    ``y(t)``, a constant output disturbance or a model gain error leaves no steady-state offset
-    (the law has integral action). For ``m = l = 1`` this is the project's DMC operation for
-    operation (tested to 1e-12). As there, the model starts at ``S_1`` (``S_0 = D`` is taken as
-    0: a plant without direct term, like every DMC plant here).
+    ``S_k``), ``S_k = S_N`` for ``k ≥ N``. The cost ``J`` with ``Γ = diag(gamma)`` (m) and
+    ``Λ = diag(lam)`` (l) — squared weights, the convention of the project's SISO
+    :class:`~clid_ros.core.controllers.DMC` (Morari & Ricker's toolbox), so the brief's
+    ``(AᵀA + Λ I)⁻¹Aᵀ`` is this with ``Λ_brief = lam²``, ``gamma = 1`` — the free response
+    ``ŷ_free = 1⊗y(t) + M δ``, the (P·m × M·l) dynamic matrix ``G`` (the seed's ``𝒜``), ``H`` and
+    the gain ``K`` (its first ``l`` rows) are those of
+    :func:`clid_ros.core.dmcmatrices.dmc_matrices`, the one builder, shared with the SISO DMC
+    (constructor and :meth:`replace_model`). The law is ``Δu(t) = K (1⊗r(t) − ŷ_free)``, only
+    ``Δu(t)`` applied (receding horizon). Because ``ŷ_free`` starts from the measured ``y(t)``, a
+    constant output disturbance or a model gain error leaves no steady-state offset (the law has
+    integral action). For ``m = l = 1`` this is the project's DMC operation for operation (the
+    same builder; tested bit for bit). As there, the model starts at ``S_1`` (``S_0 = D`` is taken
+    as 0: a plant without direct term, like every DMC plant here).
     """
 
     def __init__(
@@ -713,30 +703,11 @@ class MimoDMC(MimoController):
         return s
 
     def _set_model(self, s: FloatArray) -> None:
-        N, ny, nu = s.shape
-
-        def coef(k: int) -> FloatArray:  # S_k, 1-based; S_k = S_N beyond N; 0 for k <= 0
-            return np.zeros((ny, nu)) if k <= 0 else s[min(k, N) - 1]
-
-        G = np.block([[coef(j - k) for k in range(self.m)] for j in range(1, self.p + 1)])
-        if N > 1:
-            M = np.block(
-                [[coef(j + i) - coef(i) for i in range(1, N)] for j in range(1, self.p + 1)]
-            )
-        else:
-            M = np.zeros((self.p * ny, 0))
-        g2 = np.tile(self.gamma**2, self.p)
-        H = G.T @ (g2[:, None] * G) + np.diag(np.tile(self.lam**2, self.m))
-        cond = float(np.linalg.cond(H))
-        if not cond < 1e12:
-            raise ParameterError(
-                f"lam={self.lam.tolist()} with m={self.m}, p={self.p} and this step_model gives an "
-                f"ill-posed problem (condition number {cond:.3g}); increase lam or p, or reduce m"
-            )
+        mats = dmc_matrices(s, self.p, self.m, self.gamma, self.lam)
         self.step_model = s
-        self.G = G
-        self.M = M
-        self.K = np.asarray(np.linalg.solve(H, G.T * g2)[:nu], dtype=float)
+        self.G = mats.G
+        self.M = mats.M
+        self.K = mats.K
 
     def replace_model(self, step_model: ArrayLike) -> None:
         """Take a new step model (same m × l) between two samples, without a bump.
