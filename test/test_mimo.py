@@ -15,7 +15,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from clid_ros.core import mimo
+from clid_ros.core.clsubspace import dynamic_matrix
 from clid_ros.core.controllers import DMC, PID
+from clid_ros.core.dmcmatrices import dmc_matrices
 from clid_ros.core.errors import ParameterError
 
 
@@ -119,16 +121,91 @@ def test_random_first_order_block_equals_stepping(
 # ---- DMC ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("gamma", "lam"), [(1.0, 3.0), (2.0, 0.5)])
+@pytest.mark.parametrize(("gamma", "lam"), [(1.0, 3.0), (2.0, 0.5), (0.7, 0.0)])
 def test_siso_dmc_equals_project_dmc(gamma: float, lam: float) -> None:
+    """One builder (dmcmatrices.dmc_matrices), the same operations for equal weights: the 1x1
+    MimoDMC's G, M, K are the SISO DMC's bit for bit; the moves to 1e-12 (the SISO law is a dot
+    product K·e, the MIMO one a matrix-vector product: summation order, rounding level; relative
+    to |u|)."""
     plant = mimo.MimoPlant.transfer_matrix([[(1.0, 1.0, 0.1)]], 0.1)
     s = mimo.dmc_step_model(plant, 60)
     ref = DMC(step_response=s[:, 0, 0], p=50, m=5, gamma=gamma, lam=lam)
     ours = mimo.MimoDMC(s, p=50, m=5, gamma=gamma, lam=lam)
+    np.testing.assert_array_equal(ours.G, ref.G)
+    np.testing.assert_array_equal(ours.M, ref.M)
+    np.testing.assert_array_equal(ours.K[0], ref.K)
     rng = np.random.default_rng(0)
     for _ in range(200):
         y, r = rng.standard_normal(2)
-        assert abs(ours.step(np.array([y]), np.array([r]))[0] - ref.step(y, r)) < 1e-12
+        u_ref = ref.step(y, r)
+        assert abs(ours.step(np.array([y]), np.array([r]))[0] - u_ref) < 1e-12 * max(1, abs(u_ref))
+
+
+def _dmc_reference(s: np.ndarray, p: int, m: int, gamma: np.ndarray, lam: np.ndarray):  # type: ignore[no-untyped-def]
+    """Independent computation: G, M block by block from their definitions, K as the least-squares
+    solution of ``[Γ̄ G; Λ̄] Δ ≈ [Γ̄ e; 0]`` (numpy lstsq, no normal equations)."""
+    n, ny, nu = s.shape
+
+    def S(k: int) -> np.ndarray:
+        return np.zeros((ny, nu)) if k <= 0 else s[min(k, n) - 1]
+
+    G = np.zeros((p * ny, m * nu))
+    M = np.zeros((p * ny, (n - 1) * nu))
+    for j in range(1, p + 1):
+        rows = slice((j - 1) * ny, j * ny)
+        for k in range(m):
+            G[rows, k * nu : (k + 1) * nu] = S(j - k)
+        for i in range(1, n):
+            M[rows, (i - 1) * nu : i * nu] = S(j + i) - S(i)
+    wg = np.diag(np.tile(gamma, p))
+    A = np.vstack([wg @ G, np.diag(np.tile(lam, m))])
+    B = np.vstack([wg, np.zeros((m * nu, p * ny))])
+    K = np.linalg.lstsq(A, B, rcond=None)[0][:nu]
+    return G, M, K
+
+
+@pytest.mark.parametrize(
+    ("gamma", "lam"), [([1.0, 2.5], [0.5, 3.0]), (1.5, 2.0), ([1.0, 1.0], [0.0, 0.7])]
+)
+def test_dmc_matrices_against_independent_computation(gamma: object, lam: object) -> None:
+    """The builder's G, M (exact copies / differences of the coefficients) and K (to 1e-9 of its
+    size: lstsq against the normal equations) for a 2x2 model, unequal and equal weights."""
+    rng = np.random.default_rng(3)
+    s = np.cumsum(rng.standard_normal((25, 2, 2)), axis=0)
+    g = np.broadcast_to(np.asarray(gamma, dtype=float), (2,))
+    lm = np.broadcast_to(np.asarray(lam, dtype=float), (2,))
+    mats = dmc_matrices(s, 12, 4, np.array(g), np.array(lm))
+    G, M, K = _dmc_reference(s, 12, 4, g, lm)
+    np.testing.assert_array_equal(mats.G, G)
+    np.testing.assert_array_equal(mats.M, M)
+    np.testing.assert_allclose(mats.K, K, rtol=0, atol=1e-9 * np.abs(K).max())
+    np.testing.assert_allclose(mats.H @ mats.H.T, mats.H.T @ mats.H, rtol=1e-12)  # symmetric
+    assert mats.cond == pytest.approx(np.linalg.cond(mats.H), rel=1e-12)
+    dmc = mimo.MimoDMC(s, p=12, m=4, gamma=gamma, lam=lam)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(dmc.K, mats.K)
+    dmc.replace_model(s[:20])  # the same builder on a model switch
+    np.testing.assert_array_equal(dmc.K, dmc_matrices(s[:20], 12, 4, dmc.gamma, dmc.lam).K)
+
+
+def test_dmc_dynamic_matrix_is_clsubspace_layout() -> None:
+    """p = m = N: the builder's G is clsubspace.dynamic_matrix (the identification's output)."""
+    s = np.cumsum(np.random.default_rng(5).standard_normal((8, 2, 3)), axis=0)
+    np.testing.assert_array_equal(dmc_matrices(s, 8, 8, 1.0, 1.0).G, dynamic_matrix(s))
+
+
+def test_dmc_ill_posed_one_line_both_classes() -> None:
+    s = np.r_[np.zeros(4), np.ones(6)]  # dead time 4 > p = 3: G = 0, H = 0 for lam = 0
+    with pytest.raises(ParameterError, match=r"^lam=0.0 with m=2, p=3 and this step_response "):
+        DMC(step_response=s, p=3, m=2)
+    with pytest.raises(ParameterError, match=r"^lam=\[0.0\] with m=2, p=3 and this step_model "):
+        mimo.MimoDMC(s, p=3, m=2)
+    dmc = mimo.MimoDMC(np.r_[np.zeros(1), np.ones(9)], p=3, m=2)
+    with pytest.raises(ParameterError, match="ill-posed") as info:
+        dmc.replace_model(s)  # the switch to an ill-posed model is refused, the law kept
+    assert "\n" not in str(info.value)
+    assert dmc.step_model.shape == (10, 1, 1) and dmc.step_model[1, 0, 0] == 1.0
+    with pytest.raises(ParameterError, match="m <= p <= N"):
+        dmc_matrices(s, 11, 2, 1.0, 0.0)
 
 
 def test_mimo_dmc_no_offset_with_model_error_and_output_disturbance() -> None:
