@@ -142,6 +142,39 @@ def test_noise_within_four_standard_errors():
     assert np.all(res.impulse_std[:15] > 0) and np.all(np.isfinite(res.step_std))
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_std_positive_on_a_noisy_short_tank_record(seed):  # type: ignore[no-untyped-def]
+    """A short seed004-tank record (rows 60, cols 400: 1.6 Hankel columns per regressor, as
+    short as the seed's §6 i = 200, j = 1500): every standard error is finite and > 0 (on main
+    the truncated-kernel HAC sums were negative and clipped to 0 for 5–37 of the 60 impulse
+    coefficients of these seeds), except ``l_0``'s, exactly 0 (``l_0 = I`` by definition)."""
+    from clid_ros.core import mimo
+
+    lp = mimo.seed004_tank(seed, rows=60, cols=400, samples=2 * 60 + 400 + 1)
+    res = identify_cl_subspace(lp.r, lp.u, lp.y, rows=60, cols=400)
+    for sd in (res.impulse_std, res.step_std, res.feedthrough_std, res.noise_std[1:]):
+        assert np.all(np.isfinite(sd)) and np.all(sd > 0), sd
+    assert np.all(res.noise_std[0] == 0.0)
+
+
+@pytest.mark.parametrize(("k", "j", "lags", "scaled"),
+                         [(3, 50, 4, False), (2, 200, 31, True), (2, 10, 7, True)])  # fmt: skip
+def test_hac_std_is_the_bartlett_double_sum(k, j, lags, scaled):  # type: ignore[no-untyped-def]
+    """``_hac_std`` (moving sums) equals the explicit ``sqrt(Σ_{c,c'} ψ_c ψ_c' w(c − c'))`` with
+    the Bartlett weights ``w(τ) = max(0, 1 − |τ|/(2 lags))`` (also when the window is longer
+    than the record), to 1e-12 relative."""
+    from clid_ros.core.clsubspace import HAC_WINDOW, _hac_std
+
+    rng = np.random.default_rng(j)
+    psi, scale = rng.standard_normal((k, j)), rng.standard_normal(j)
+    tau = np.abs(np.subtract.outer(np.arange(j), np.arange(j)))
+    w = np.clip(1.0 - tau / (HAC_WINDOW * lags), 0.0, None)
+    p = psi * scale if scaled else psi
+    ref = np.sqrt(np.einsum("kc,cd,kd->k", p, w, p))
+    got = _hac_std(psi, lags, scale if scaled else None)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+
+
 def test_dynamic_matrix_is_dmc_layout():
     s = np.array([0.5, 1.2, 1.7])
     G = dynamic_matrix(s)
@@ -253,6 +286,8 @@ def test_property_random_shapes(m, rows, extra, a, b, seed):  # type: ignore[no-
     np.testing.assert_allclose(res.step, res.feedthrough + np.cumsum(res.impulse, axis=0),
                                rtol=1e-12, atol=1e-12)  # fmt: skip
     np.testing.assert_array_equal(res.dynamic_matrix, dynamic_matrix(res.step))
+    for sd in (res.impulse_std, res.step_std, res.noise_std[1:]):  # noisy data: never 0
+        assert np.all(np.isfinite(sd)) and np.all(sd > 0)
     H = block_hankel(np.asarray(y).reshape(n, m), rows + 1, res.cols, rows + 1)
     assert H[m * rows, res.cols - 1] == np.asarray(y).reshape(n, m)[2 * rows + res.cols, 0]
 

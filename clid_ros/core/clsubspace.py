@@ -51,7 +51,8 @@ residuals of ``V`` and ``a = Zᵀ(ZZᵀ)⁻¹ S (L^I_c)⁻¹`` (``S`` places the
 ``s_k``: the sums of the ``ψ`` of ``g_0 … g_k``. For ``l_k``: ``δH^s = −(L^I_c)⁻¹(δL^I_c H^s +
 δL^I_e)``, the second regression's errors ``ε_Ξ Ef^†``, through the division by ``l_0``. The
 Hankel columns overlap, so ``ψ_c`` are correlated over up to ``p`` lags: ``var θ̂ = Σ_c ψ_c
-Σ_{|τ|≤p} ψ_{c+τ}`` (a truncated-kernel HAC sum, clipped at 0), for ``g`` and ``s`` times
+Σ_τ w(τ) ψ_{c+τ}``, a HAC sum with the Bartlett kernel ``w(τ) = (1 − |τ|/2p)₊`` (positive
+semi-definite: never negative; :func:`_hac_std`), for ``g`` and ``s`` times
 ``√(j/(j − n_z))`` (``n_z`` regressors of step I, HC1). The estimated noise ``ê = e − bᵀZ``
 enters ``Ef`` shifted, ``Δ_k(c) = bᵀZ_{c+k}``, which is correlated with the future noise: a
 first-order term of ``δL^I_e`` that is kept (without it the noise-model errors were 3.4 times too
@@ -321,16 +322,28 @@ def rows_from_settling(settling_samples: float) -> int:
 # the estimator
 
 
+#: Bartlett window of the HAC sums, in units of ``p = rows + 1`` (the lags the overlapping
+#: Hankel columns are correlated over): weights ``1 − |τ|/(HAC_WINDOW p)``; chosen by
+#: ``benchmarks/clsubspace_calibration.py`` (1, 2, 3 and Parzen compared: README, "Closed-loop
+#: subspace: the dynamic matrix")
+HAC_WINDOW = 2
+
+
 def _hac_std(psi: FloatArray, lags: int, scale: FloatArray | None = None) -> FloatArray:
-    """``sqrt(max(0, Σ_c ψ_c Σ_{|τ|≤lags} ψ_{c+τ}))`` per row of ``psi`` (``(K, J)``): the
-    variance of ``Σ_c ψ_c`` when ``ψ`` is correlated over at most ``lags`` columns (truncated
-    kernel), by a moving sum (O(K J)); with ``scale`` (``(J,)``) the rows are ``psi[k] * scale``
-    (formed a block of rows at a time)."""
+    """``sqrt(Σ_{c,c'} ψ_c ψ_{c'} w(c − c'))`` per row of ``psi`` (``(K, J)``), the variance of
+    ``Σ_c ψ_c`` when ``ψ`` is correlated over about ``lags`` columns, with the Bartlett
+    (Newey–West) kernel ``w(τ) = max(0, 1 − |τ|/M)``, ``M = HAC_WINDOW · lags``. It is positive
+    semi-definite, so the sum is never negative: ``Σ_{c,c'} ψ_c ψ_{c'} w(c − c') = (1/M) Σ_b
+    S_b²`` with ``S_b`` the sums of ``ψ`` over the windows ``b − M < c ≤ b`` (all the windows
+    that meet ``0 … J−1``, zero outside), by a cumulative sum (O(K J)); > 0 unless ``ψ ≡ 0``.
+    (A truncated kernel, ``w = 1`` for ``|τ| ≤ lags``, is not: its sum was negative, the error
+    clipped to 0, for a quarter of the step coefficients of the seed004-tank scenario.) With
+    ``scale`` (``(J,)``) the rows are ``psi[k] * scale`` (formed a block of rows at a time)."""
     K, J = psi.shape
-    L = lags
+    M = max(1, HAC_WINDOW * lags)
     out = np.empty(K)
-    rows = max(1, (1 << 19) // (J + 2 * L + 1))  # a few MB per block: stays in cache
-    ext = np.zeros((rows, J + 1 + 2 * L))
+    rows = max(1, (1 << 19) // (J + 2 * M))  # a few MB per block: stays in cache
+    ext = np.zeros((rows, J + 2 * M - 1))  # ext[:, M + c] = Σ_{c' ≤ c} ψ_c'
     buf = np.empty((rows, J)) if scale is not None else None
     for k0 in range(0, K, rows):
         k1 = min(K, k0 + rows)
@@ -338,11 +351,11 @@ def _hac_std(psi: FloatArray, lags: int, scale: FloatArray | None = None) -> Flo
         blk = psi[k0:k1]
         if buf is not None and scale is not None:
             blk = np.multiply(blk, scale[None, :], out=buf[: k1 - k0])
-        np.cumsum(blk, axis=1, out=e[:, L + 1 : L + 1 + J])
-        e[:, L + 1 + J :] = e[:, L + J : L + J + 1]
-        window = e[:, 2 * L + 1 : 2 * L + 1 + J] - e[:, :J]  # Σ_{c−L ≤ c' ≤ c+L} ψ_c'
-        out[k0:k1] = np.einsum("kc,kc->k", blk, window)
-    return np.sqrt(np.maximum(out, 0.0))
+        np.cumsum(blk, axis=1, out=e[:, M : M + J])
+        e[:, M + J :] = e[:, M + J - 1 : M + J]
+        window = e[:, M:] - e[:, : J + M - 1]  # S_b, b = 0 … J+M−2
+        out[k0:k1] = np.einsum("kb,kb->k", window, window)
+    return np.sqrt(out / M)
 
 
 def _lstsq_right(Lmat: FloatArray, rhs: FloatArray) -> FloatArray:
@@ -620,8 +633,9 @@ def _noise_std(W: FloatArray, LIe: FloatArray, resU: FloatArray, ef: FloatArray,
         psi_l = psi
     else:
         psi_l = np.tensordot(l0inv, psi, axes=([0], [0]))
-    sd = _hac_std(psi_l[:, :i].reshape(-1, j), p)
-    return sd.reshape(m, i, m).transpose(1, 2, 0)
+    sd = _hac_std(psi_l[:, :i].reshape(-1, j), p).reshape(m, i, m).transpose(1, 2, 0)
+    sd[0] = 0.0  # l_0 = I by the normalisation: no error (ψ of block 0 is round-off)
+    return sd
 
 
 def dynamic_matrix(step: ArrayLike) -> FloatArray:
