@@ -8,7 +8,12 @@ A SISO closed loop (the plant of ``test/test_clsubspace.py``: ``x⁺ = A x + B u
 l_10``): the Monte-Carlo standard deviation of the estimates, the mean of the reported standard
 errors, their ratio (reported / Monte-Carlo: 1 is calibrated, < 1 too narrow), and the coverage
 of the ± 2σ̂ band around the truth (the fraction of seeds whose error is within twice the reported
-error; 95.4 % for a Gaussian error with calibrated σ̂).
+error; 95.4 % for a Gaussian error with calibrated σ̂); per family, how many reported errors
+are exactly 0 (none expected: the HAC sum has a positive semi-definite kernel).
+
+``--window W`` sets the Bartlett window of the HAC sums to ``W (rows + 1)`` columns
+(``clsubspace.HAC_WINDOW``, default 2, chosen with this script: README, "Closed-loop subspace:
+the dynamic matrix").
 
 With ``--mimo``: the test's 2×2 loop (``A = diag(0.8, 0.7)``, coupled ``B``, diagonal PI
 ``kp = (0.3, 0.4)``, ``ki = (0.1, 0.12)``), ``rows = 20``, ``cols = 2500``; the table has one block
@@ -17,6 +22,7 @@ per output/input pair (``g``, ``s``) and per output/noise pair (``l``).
     python benchmarks/clsubspace_calibration.py               # 200 seeds (~10 s)
     python benchmarks/clsubspace_calibration.py --seeds 50
     python benchmarks/clsubspace_calibration.py --mimo --rows 20 --cols 2500
+    python benchmarks/clsubspace_calibration.py --window 3
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from clid_ros.core import clsubspace
 from clid_ros.core.clsubspace import identify_cl_subspace
 from test.test_clsubspace import MIMO, SISO, closed_loop, markov
 
@@ -42,7 +49,12 @@ def main() -> None:
     ap.add_argument("--sigma", type=float, default=0.1)
     ap.add_argument("--coefficients", type=int, default=10)
     ap.add_argument("--mimo", action="store_true", help="the test's 2x2 loop")
+    ap.add_argument("--window", type=float, default=clsubspace.HAC_WINDOW,
+                    help="Bartlett window of the HAC sums in units of rows + 1")  # fmt: skip
     args = ap.parse_args()
+    if not args.window > 0:
+        ap.error(f"--window: must be > 0, got {args.window}")
+    clsubspace.HAC_WINDOW = args.window
     i, j, kk = args.rows, args.cols, args.coefficients
     n = 2 * (i + 1) + j - 1
     plant = MIMO if args.mimo else SISO
@@ -66,7 +78,8 @@ def main() -> None:
         sd["l"].append(res.noise_std[1 : kk + 1])
     wall = time.perf_counter() - t0
     print(f"{args.seeds} seeds, N = {n}, rows {i}, cols {j}, sigma {args.sigma}, "
-          f"{'2x2' if args.mimo else 'SISO'} ({wall:.1f} s)")  # fmt: skip
+          f"{'2x2' if args.mimo else 'SISO'}, HAC window {args.window:g} (rows + 1) "
+          f"({wall:.1f} s)")  # fmt: skip
     print(f"{'coef':>9} {'truth':>9} {'bias':>9} {'MC std':>9} {'mean se':>9} {'ratio':>6} "
           f"{'cover2':>6}")  # fmt: skip
     for name in ("g", "s", "l"):
@@ -88,7 +101,8 @@ def main() -> None:
                           f"{mc:9.4f} {se:9.4f} {se / mc:6.2f} {cover:6.1%}")  # fmt: skip
         print(f"{name}: ratio reported/MC {min(ratios):.2f}–{max(ratios):.2f} (median "
               f"{float(np.median(ratios)):.2f}), ±2σ coverage {min(covers):.1%}–{max(covers):.1%}"
-              f" (median {float(np.median(covers)):.1%})")  # fmt: skip
+              f" (median {float(np.median(covers)):.1%}), std exactly 0: {int(np.sum(S == 0))} of "
+              f"{S.size}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -340,7 +340,7 @@ def _hac_std(psi: FloatArray, lags: int, scale: FloatArray | None = None) -> Flo
     clipped to 0, for a quarter of the step coefficients of the seed004-tank scenario.) With
     ``scale`` (``(J,)``) the rows are ``psi[k] * scale`` (formed a block of rows at a time)."""
     K, J = psi.shape
-    M = max(1, HAC_WINDOW * lags)
+    M = max(1, round(HAC_WINDOW * lags))
     out = np.empty(K)
     rows = max(1, (1 << 19) // (J + 2 * M))  # a few MB per block: stays in cache
     ext = np.zeros((rows, J + 2 * M - 1))  # ext[:, M + c] = Σ_{c' ≤ c} ψ_c'
