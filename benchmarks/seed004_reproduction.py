@@ -323,7 +323,7 @@ def part_tank(seeds: int, seeds_long: int, plots: Path | None) -> None:
     print(f"   warnings (j = {TANK_J}): {w or 'none'}")
     for j in (TANK_J, TANK_J_LONG):
         sd = runs[j][1][:, 1:]
-        print(f"   j = {j}: reported step std exactly 0 (its HAC variance sum clipped at 0) for "
+        print(f"   j = {j}: reported step std exactly 0 for "
               f"{int(np.sum(sd == 0.0))} of {sd.size} coefficients")  # fmt: skip
     if plots is not None:
         plt = pyplot()
