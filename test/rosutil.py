@@ -208,3 +208,31 @@ def clid(*args: str, check: bool = True, timeout: float = 300) -> subprocess.Com
     if check and proc.returncode != 0:
         raise AssertionError(f"clid {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
     return proc
+
+
+def clid_here(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
+    """``clid ARGS`` in this process (``clid_ros.cli.main``), for tests that call it many times
+    on files and are not about the process boundary (that is :func:`clid`'s): the same exit
+    status, stdout and stderr, the numpy error state restored after; an exception that
+    escapes ``main`` (a traceback for a user) fails the test as itself."""
+    import contextlib
+    import io
+
+    import numpy as np
+
+    from clid_ros import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    saved = np.geterr()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                rc = cli.main(list(args))
+            except SystemExit as exc:  # argparse's usage errors
+                rc = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        np.seterr(**saved)
+    proc = subprocess.CompletedProcess(["clid", *args], rc, out.getvalue(), err.getvalue())
+    if check and rc != 0:
+        raise AssertionError(f"clid {' '.join(args)} failed ({rc}):\n{proc.stderr}")
+    return proc

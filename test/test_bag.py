@@ -34,7 +34,7 @@ from clid_ros.launcher import Launcher, make_plan
 from clid_ros.nodes import common as c
 from clid_ros.wire import JointStateDecoder, decode_string
 
-from .rosutil import isolated_ros, probe
+from .rosutil import clid_here, isolated_ros, probe
 from .test_nodes import launch_args
 
 pytestmark = pytest.mark.ros
@@ -156,7 +156,7 @@ def test_identify_recording_equals_live_and_simulation(
     recorded: tuple[Path, dict[str, Any]],
 ) -> None:
     bag, live = recorded
-    res = json.loads(clid("identify", str(bag), "--json").stdout)
+    res = json.loads(clid_here("identify", str(bag), "--json").stdout)
     assert res["algorithm"] == "afcloe" and res["samples"] == 1024
     assert_allclose(res["theta"], live["theta"], rtol=0, atol=1e-12)
     assert res["validation"]["verdicts"] == live["validation"]["verdicts"]
@@ -167,7 +167,7 @@ def test_identify_recording_equals_live_and_simulation(
         assert np.array_equal(getattr(data, name), getattr(ref, name)), name
     assert rst is not None and meta["scenario"] == "simubf" and meta["recording_complete"]
     # other algorithms, orders and forgetting, re-identified offline from the same file
-    res = json.loads(clid("identify", str(bag), "--algorithm", "xcloe", "--lam1", "0.95",
+    res = json.loads(clid_here("identify", str(bag), "--algorithm", "xcloe", "--lam1", "0.95",
                           "--lam0", "0.995", "--json").stdout)  # fmt: skip
     assert res["algorithm"] == "xcloe" and "C" in res
 
@@ -204,7 +204,7 @@ def test_replay_into_live_estimator_equals_file(
     recorded: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
     bag, _ = recorded
-    ref = json.loads(clid("identify", str(bag), "--algorithm", "cloe", "--json").stdout)
+    ref = json.loads(clid_here("identify", str(bag), "--algorithm", "cloe", "--json").stdout)
     log = tmp_path / "est.log"
     est = start_estimator(log)
     try:
@@ -231,7 +231,7 @@ def test_replay_completes_only_once_a_stalled_subscriber_has_everything(
     738edca gave up after 5 s per topic and exited with "replay complete": the estimator stayed
     short of its 1024 samples, "no live result within 60 s".)"""
     bag, _ = recorded
-    ref = json.loads(clid("identify", str(bag), "--algorithm", "cloe", "--json").stdout)
+    ref = json.loads(clid_here("identify", str(bag), "--algorithm", "cloe", "--json").stdout)
     log = tmp_path / "est.log"
     est = start_estimator(log)
     stalled: list[bool] = []
@@ -303,12 +303,12 @@ def test_sigkill_recorder_loses_at_most_one_second(tmp_path: Path) -> None:
             rec.proc.wait(timeout=10)
         finally:
             launcher.stop()
-    info = clid("info", str(bag), "--json")
+    info = clid_here("info", str(bag), "--json")
     d = json.loads(info.stdout)
     assert not d["complete"] and "INCOMPLETE" in d["status"]
     recovered_y = d["topics"]["/clid/y"]["messages"]
     assert recovered_y >= published - 10, (recovered_y, published)  # ≤ 1 s at 10 Hz
-    res = clid("identify", str(bag), "--json")
+    res = clid_here("identify", str(bag), "--json")
     assert "INCOMPLETE" in res.stderr and "recovered" in res.stderr
     assert json.loads(res.stdout)["samples"] >= recovered_y - 2
 
@@ -342,21 +342,21 @@ def test_truncated_files_recover_every_complete_chunk(
     blob = bag.read_bytes()
     size = len(blob)
     chunks, _ = chunk_ends_and_counts(bag)
-    total = json.loads(clid("info", str(bag), "--json").stdout)["messages"]
+    total = json.loads(clid_here("info", str(bag), "--json").stdout)["messages"]
     assert sum(n for _, n in chunks) == total  # every message is in a chunk
     cuts = [max(9, int(size * f)) for f in (0.0005, 0.1, 0.33, 0.5, 0.77, 0.95, 0.999)]
     cuts += [end for end, _ in chunks[:3]] + [end - 1 for end, _ in chunks[:3]]
     for pos in sorted(set(cuts)):
         cut = tmp_path / f"cut{pos}.mcap"
         cut.write_bytes(blob[:pos])
-        info = clid("info", str(cut), "--json", check=False)
+        info = clid_here("info", str(cut), "--json", check=False)
         assert info.returncode == 0, info.stderr
         assert "Traceback" not in info.stderr
         d = json.loads(info.stdout)
         assert not d["complete"]
         # exactly the messages of the chunks that end before the cut
         assert d["messages"] == sum(n for end, n in chunks if end <= pos), pos
-        ident = clid("identify", str(cut), "--json", check=False)
+        ident = clid_here("identify", str(cut), "--json", check=False)
         assert "Traceback" not in ident.stderr
         paired = (d.get("loop") or {}).get("samples", 0)
         if ident.returncode == 0:  # a warning (incomplete) on stderr, the result on stdout
@@ -443,7 +443,7 @@ def test_schema_text_of_every_recorded_type() -> None:
 def test_shipped_bags_reproduce_their_recorded_results(bag: Path) -> None:
     """bags/<name>.result.json holds `clid launch --json` of the run that made the bag."""
     expected = json.loads(bag.with_suffix(".result.json").read_text())
-    res = json.loads(clid("identify", str(bag), "--algorithm", expected["algorithm"],
+    res = json.loads(clid_here("identify", str(bag), "--algorithm", expected["algorithm"],
                           "--json").stdout)  # fmt: skip
     assert res["samples"] == expected["samples"]
     assert_allclose(res["theta"], expected["theta"], rtol=0, atol=1e-12)

@@ -25,7 +25,7 @@ from clid_ros.core.poly import RST, char_poly
 from clid_ros.core.scenarios import build
 from clid_ros.io.csvio import write_csv
 
-from .rosutil import clid
+from .rosutil import clid_here
 
 A_TRUE = [1.0, -1.5, 0.7]  # simubf
 B_TRUE = [0.0, 1.0, 0.5]
@@ -164,7 +164,7 @@ def test_command_line_gives_the_cores_numbers(noisy_csv: Path, method: str) -> N
     from clid_ros.io.csvio import read_csv
 
     core = _fit(method, read_csv(noisy_csv))
-    cli = json.loads(clid("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm",
+    cli = json.loads(clid_here("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm",
                           method, "--history", "1024", "--json").stdout)  # fmt: skip
     assert cli["algorithm"] == method
     assert cli["theta"] == core["theta"]
@@ -178,7 +178,7 @@ def test_command_line_gives_the_cores_numbers(noisy_csv: Path, method: str) -> N
     (["--scenario", "simubf", "--algorithm", "two-stage", "--nd", "1"], "estimates no noise"),
 ])  # fmt: skip
 def test_command_line_refusals(noisy_csv: Path, args: list[str], message: str) -> None:
-    proc = clid("identify", str(noisy_csv), *args, check=False)
+    proc = clid_here("identify", str(noisy_csv), *args, check=False)
     assert proc.returncode != 0
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in proc.stderr, proc.stderr

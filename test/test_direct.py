@@ -14,7 +14,7 @@ from clid_ros.core.direct import identify_direct
 from clid_ros.core.scenarios import build
 from clid_ros.io.csvio import write_csv
 
-from .rosutil import clid
+from .rosutil import clid_here
 
 TRUE_THETA = [-1.5, 0.7, 1.0, 0.5]  # simubf: a1, a2, b1, b2
 
@@ -34,7 +34,7 @@ def csv_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_noise_free_closed_loop_gives_the_plant(csv_files: dict[str, Path], method: str) -> None:
     """A noise-free closed loop under a persistently exciting reference: every direct method
     gives the plant exactly (the controller is only used for the validation)."""
-    res = json.loads(clid("identify", str(csv_files["clean"]), "--scenario", "simubf",
+    res = json.loads(clid_here("identify", str(csv_files["clean"]), "--scenario", "simubf",
                           "--algorithm", method, "--json").stdout)  # fmt: skip
     assert res["algorithm"] == method
     np.testing.assert_allclose(res["A"], [1.0, -1.5, 0.7], atol=1e-8)
@@ -43,9 +43,9 @@ def test_noise_free_closed_loop_gives_the_plant(csv_files: dict[str, Path], meth
 
 
 def test_the_json_has_the_cloe_families_fields(csv_files: dict[str, Path]) -> None:
-    direct = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+    direct = json.loads(clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf",
                              "--algorithm", "armax", "--json").stdout)  # fmt: skip
-    cloe = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+    cloe = json.loads(clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf",
                            "--json").stdout)  # fmt: skip
     for key in ("algorithm", "na", "nb", "d", "A", "B", "samples", "theta", "theta_std",
                 "theta_covariance", "error_variance", "injection", "controller", "validation",
@@ -66,7 +66,7 @@ def test_core_and_command_line_agree(csv_files: dict[str, Path]) -> None:
     setup = build("simubf")
     core = identify_direct(data, "oe", na=2, nb=2, d=0, controller=setup.predictor_controller,
                            injection="setpoint", history=1024)  # fmt: skip
-    cli = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+    cli = json.loads(clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf",
                           "--algorithm", "oe", "--history", "1024", "--json").stdout)  # fmt: skip
     assert cli["theta"] == core["theta"]
     assert cli["validation"] == core["validation"]
@@ -81,7 +81,8 @@ def test_core_and_command_line_agree(csv_files: dict[str, Path]) -> None:
     (["--algorithm", "arx", "--two-pass"], "for the recursive methods"),
 ])  # fmt: skip
 def test_bad_flags_are_one_line(csv_files: dict[str, Path], args: list[str], message: str) -> None:
-    proc = clid("identify", str(csv_files["noisy"]), "--scenario", "simubf", *args, check=False)
+    proc = clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf", *args,
+                     check=False)  # fmt: skip
     assert proc.returncode != 0
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) <= 2 and message in proc.stderr, proc.stderr  # usage line + error
@@ -89,9 +90,9 @@ def test_bad_flags_are_one_line(csv_files: dict[str, Path], args: list[str], mes
 
 
 def test_prefilter_is_recorded_and_changes_the_fit(csv_files: dict[str, Path]) -> None:
-    plain = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+    plain = json.loads(clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf",
                             "--algorithm", "arx", "--json").stdout)  # fmt: skip
-    filt = json.loads(clid("identify", str(csv_files["noisy"]), "--scenario", "simubf",
+    filt = json.loads(clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf",
                            "--algorithm", "arx", "--prefilter", "0.5,0.5/1",
                            "--json").stdout)  # fmt: skip
     assert filt["prefilter"] == {"num": [0.5, 0.5], "den": [1.0]}
@@ -109,7 +110,7 @@ def test_no_controller_needed_for_the_fit(csv_files: dict[str, Path], method: st
 
     path = str(csv_files["clean"])
     args = ("--algorithm", method, "--na", "2", "--nb", "2", "--d", "0")
-    res = json.loads(clid("identify", path, *args, "--json").stdout)
+    res = json.loads(clid_here("identify", path, *args, "--json").stdout)
     data = read_csv(csv_files["clean"])
     ref = identify_direct(data, method, na=2, nb=2, d=0,
                           controller=build("simubf").predictor_controller,
@@ -119,13 +120,13 @@ def test_no_controller_needed_for_the_fit(csv_files: dict[str, Path], method: st
     assert res["controller"] is None and res["validation"] is None and not res["passed"]
     assert "closed-loop validation needs R, S, T" in res["validation_note"]
     if method == "oe":
-        text = clid("identify", path, *args).stdout
+        text = clid_here("identify", path, *args).stdout
         assert "validation: none (no controller known" in text
 
 
 @pytest.mark.parametrize("method", ["indirect", "cloe"])
 def test_methods_that_need_the_controller_say_so(csv_files: dict[str, Path], method: str) -> None:
-    proc = clid("identify", str(csv_files["clean"]), "--algorithm", method, "--na", "2",
+    proc = clid_here("identify", str(csv_files["clean"]), "--algorithm", method, "--na", "2",
                 "--nb", "2", "--d", "0", check=False)  # fmt: skip
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert proc.stderr.strip().endswith("the controller is unknown: give --scenario NAME or "
@@ -137,14 +138,14 @@ def test_indirect_on_a_high_order_controller_warns(tmp_path: Path) -> None:
     ``closed_loop_order`` and in one warning line on stderr; simubf's RST (4 poles) gets none."""
     path = tmp_path / "f.csv"
     write_csv(path, simulate(build("fopdt_mpc", seed=0)))
-    proc = clid("identify", str(path), "--scenario", "fopdt_mpc", "--algorithm", "indirect",
+    proc = clid_here("identify", str(path), "--scenario", "fopdt_mpc", "--algorithm", "indirect",
                 "--json")  # fmt: skip
     assert json.loads(proc.stdout)["closed_loop_order"] == 61
     assert proc.stderr.count("\n") == 1 and "closed loop r -> y has 61 poles" in proc.stderr
 
 
 def test_indirect_on_a_low_order_controller_is_quiet(csv_files: dict[str, Path]) -> None:
-    proc = clid("identify", str(csv_files["noisy"]), "--scenario", "simubf", "--algorithm",
+    proc = clid_here("identify", str(csv_files["noisy"]), "--scenario", "simubf", "--algorithm",
                 "indirect", "--json")  # fmt: skip
     assert json.loads(proc.stdout)["closed_loop_order"] == 4 and proc.stderr == ""
 
@@ -157,7 +158,7 @@ def test_butterworth_prefilter_is_scipys_and_keeps_noise_free_exactness(
     noise-free closed loop still gives the plant (1e-8: L filters y and u alike)."""
     from scipy.signal import butter, freqz
 
-    res = json.loads(clid("identify", str(csv_files["clean"]), "--scenario", "simubf",
+    res = json.loads(clid_here("identify", str(csv_files["clean"]), "--scenario", "simubf",
                           "--algorithm", "oe", "--prefilter", "butter:2:0.05:0.5",
                           "--json").stdout)  # fmt: skip
     num, den = butter(2, [0.05, 0.5], btype="bandpass")
@@ -168,7 +169,7 @@ def test_butterworth_prefilter_is_scipys_and_keeps_noise_free_exactness(
     _, h = freqz(res["prefilter"]["num"], res["prefilter"]["den"], worN=[wc])
     assert abs(abs(h[0]) - 1.0) < 1e-12
     np.testing.assert_allclose(res["B"], [0.0, 1.0, 0.5], atol=1e-8)
-    low = json.loads(clid("identify", str(csv_files["clean"]), "--scenario", "simubf",
+    low = json.loads(clid_here("identify", str(csv_files["clean"]), "--scenario", "simubf",
                           "--algorithm", "arx", "--prefilter", "butter:3:0:0.3",
                           "--json").stdout)  # fmt: skip
     np.testing.assert_allclose(low["prefilter"]["num"], butter(3, 0.3)[0], atol=1e-15)
@@ -180,7 +181,7 @@ BAD_BUTTER = ["butter:2:0.5:0.1", "butter:0:0.1:0.2", "butter:2:0:1", "butter:2:
 
 @pytest.mark.parametrize("text", BAD_BUTTER)
 def test_bad_butterworth_is_one_line(csv_files: dict[str, Path], text: str) -> None:
-    proc = clid("identify", str(csv_files["clean"]), "--scenario", "simubf", "--algorithm",
+    proc = clid_here("identify", str(csv_files["clean"]), "--scenario", "simubf", "--algorithm",
                 "arx", "--prefilter", text, check=False)  # fmt: skip
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "--prefilter" in proc.stderr.strip().splitlines()[-1], proc.stderr

@@ -33,7 +33,7 @@ from clid_ros.core.scenarios import build
 from clid_ros.launcher import Launcher, make_plan
 from clid_ros.nodes import common as c
 
-from .rosutil import isolate_ros, probe
+from .rosutil import clid_here, isolate_ros, probe
 
 pytestmark = pytest.mark.ros
 
@@ -137,7 +137,7 @@ def test_live_switches_equal_the_recording_segments(tmp_path: Path) -> None:
         assert res["switch_stamp"] == (SWITCHES[k - 1] * T_NS if k else None)
         assert res["alignment"]["lost"] == 0 and res["alignment"]["gap_samples"] == 0
     # offline: each law's samples of the recording, with the same --samples
-    info = json.loads(clid("info", str(bag), "--json").stdout)
+    info = json.loads(clid_here("info", str(bag), "--json").stdout)
     laws = info["loop"]["switches"]
     assert [(w["switch_index"], w["samples"]) for w in laws] == [(0, 400), (1, 300), (2, 300)]
     data, _, _ = load_recording(bag)
@@ -146,7 +146,7 @@ def test_live_switches_equal_the_recording_segments(tmp_path: Path) -> None:
     cfg = EstimatorConfig(live[0]["algorithm"], m["na"], m["nb"], m["d"], nc=m["nc"])
     stamps = np.rint(data.t * 1e9).astype(np.int64)
     for k in (0, 1, 2):
-        off = json.loads(clid("identify", str(bag), "--segment", str(k), "--samples", str(N),
+        off = json.loads(clid_here("identify", str(bag), "--segment", str(k), "--samples", str(N),
                               "--json").stdout)  # fmt: skip
         assert off["switch_index"] == k and off["samples"] == N
         # live = offline bit for bit: the same identifier on the same samples

@@ -20,7 +20,7 @@ from clid_ros.core.poly import RST, char_poly
 from clid_ros.core.scenarios import build
 from clid_ros.io.csvio import write_csv
 
-from .rosutil import clid
+from .rosutil import clid_here
 
 #: SIMUBF (na = nb = 2, d = 0) and a plant with nb != na and a delay under SIMUBF's RST
 #: (``A = 1 − 0.7 q⁻¹``, ``B = q⁻²(0.4 + 0.2 q⁻¹)``: na = 1, nb = 2, d = 1; closed-loop poles of
@@ -234,7 +234,7 @@ def test_command_line_gives_the_cores_numbers(noisy_csv: Path) -> None:
     from clid_ros.io.csvio import read_csv
 
     core = _fit("simubf", "setpoint", "yu", read_csv(noisy_csv))
-    cli = json.loads(clid("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm",
+    cli = json.loads(clid_here("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm",
                           "indirect", "--indirect-signals", "yu", "--history", "1024",
                           "--json").stdout)  # fmt: skip
     for key in ("theta", "theta_covariance", "validation", "indirect_signals",
@@ -243,7 +243,7 @@ def test_command_line_gives_the_cores_numbers(noisy_csv: Path) -> None:
 
 
 def test_command_line_refuses_the_flag_for_other_methods(noisy_csv: Path) -> None:
-    proc = clid("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm", "two-stage",
+    proc = clid_here("identify", str(noisy_csv), "--scenario", "simubf", "--algorithm", "two-stage",
                 "--indirect-signals", "u", check=False)  # fmt: skip
     assert proc.returncode != 0
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]

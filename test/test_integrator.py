@@ -25,7 +25,7 @@ from clid_ros.core.plants import zoh_discretize
 from clid_ros.core.poly import RST, char_poly
 from clid_ros.core.scenarios import build
 
-from .rosutil import clid
+from .rosutil import clid_here
 
 CLEAN = {"plant": {"sigma": 0.0}}
 TS = 0.1
@@ -280,12 +280,12 @@ def test_message_by_message_equals_the_block_run_with_gaps() -> None:
 @pytest.fixture(scope="module")
 def integ_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("integrator") / "integ.csv"
-    clid("simulate", "--scenario", "integrator", "--out", str(path))
+    clid_here("simulate", "--scenario", "integrator", "--out", str(path))
     return path
 
 
 def test_clid_identify_integrator_equals_the_core(integ_csv: Path) -> None:
-    out = clid("identify", str(integ_csv), "--scenario", "integrator", "--integrator",
+    out = clid_here("identify", str(integ_csv), "--scenario", "integrator", "--integrator",
                "--algorithm", "cloe", "--json")  # fmt: skip
     res = json.loads(out.stdout)
     s = build("integrator")
@@ -295,10 +295,10 @@ def test_clid_identify_integrator_equals_the_core(integ_csv: Path) -> None:
     assert_allclose(res["A"], ref["A"], rtol=0, atol=1e-12)
     assert_allclose(res["A_without_integrator"], ref["A_without_integrator"], rtol=0, atol=1e-12)
     assert res["passed"] is True
-    table = clid("identify", str(integ_csv), "--scenario", "integrator", "--integrator").stdout
+    table = clid_here("identify", str(integ_csv), "--scenario", "integrator", "--integrator").stdout
     assert "(with the integrator; identified without it:" in table
     # the scenario's plant has one: --scenario integrator alone applies it (the same numbers)
-    dflt = json.loads(clid("identify", str(integ_csv), "--scenario", "integrator",
+    dflt = json.loads(clid_here("identify", str(integ_csv), "--scenario", "integrator",
                            "--algorithm", "cloe", "--json").stdout)  # fmt: skip
     assert dflt["integrator"] is True and dflt["theta"] == res["theta"]
 
@@ -307,10 +307,10 @@ def test_clid_report_identifies_with_the_integrator(integ_csv: Path, tmp_path: P
     """``clid report`` on the integrating scenario's data: the report's model is the one
     ``clid identify`` gives with the integrator (A with it, 1e-12), its validation passes."""
     out = tmp_path / "rep"
-    clid("report", str(integ_csv), "--scenario", "integrator", "--algorithm", "cloe",
+    clid_here("report", str(integ_csv), "--scenario", "integrator", "--algorithm", "cloe",
          "--out", str(out))  # fmt: skip
     rep = json.loads((out / "report.json").read_text())
-    ident = json.loads(clid("identify", str(integ_csv), "--scenario", "integrator",
+    ident = json.loads(clid_here("identify", str(integ_csv), "--scenario", "integrator",
                             "--algorithm", "cloe", "--json").stdout)  # fmt: skip
     (res,) = rep["results"]
     assert res["integrator"] is True
@@ -327,7 +327,7 @@ def test_clid_report_identifies_with_the_integrator(integ_csv: Path, tmp_path: P
 )  # fmt: skip
 def test_clid_identify_integrator_bad_input_is_one_line(integ_csv: Path, flags: list[str],
                                                          message: str) -> None:  # fmt: skip
-    proc = clid("identify", str(integ_csv), "--integrator", *flags, "--na", "1", "--nb", "2",
+    proc = clid_here("identify", str(integ_csv), "--integrator", *flags, "--na", "1", "--nb", "2",
                 "--d", "0", check=False)  # fmt: skip
     assert proc.returncode != 0
     assert proc.stderr.startswith(message), proc.stderr

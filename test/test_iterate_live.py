@@ -17,7 +17,7 @@ from clid_ros.core.iteration import achieved_poles, dominant_distance
 from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import build
 
-from .rosutil import clid
+from .rosutil import clid, clid_here
 
 #: per scenario: extra flags (simubf: X-CLOE, the algorithm for its ARMAX noise, seed 001
 #: "SIMUBF"; 4096 samples per identification, the low-authority loop identifies poorly on 1024)
@@ -100,7 +100,7 @@ def test_each_identification_re_identifies_offline(iterated: tuple[str, Path, di
             laws.append((e["switch_index"], e["model"]["theta"]))
     assert laws
     for index, theta in laws:
-        out = clid("identify", str(bag), "--segment", str(index), "--samples", str(samples),
+        out = clid_here("identify", str(bag), "--segment", str(index), "--samples", str(samples),
                    "--algorithm", algo, "--json")  # fmt: skip
         res = json.loads(out.stdout)
         np.testing.assert_allclose(res["theta"], theta, rtol=1e-12, atol=1e-15,
@@ -109,7 +109,7 @@ def test_each_identification_re_identifies_offline(iterated: tuple[str, Path, di
 
 def test_clid_info_lists_every_switch(iterated: tuple[str, Path, dict[str, Any]]) -> None:
     _, bag, doc = iterated
-    text = clid("info", str(bag)).stdout
+    text = clid_here("info", str(bag)).stdout
     last = max((e["switch_index"] or 0) for e in doc["iterations"] if e["model"] is not None)
     for k in range(last + 1):
         assert f"law {k} " in text, text
@@ -121,7 +121,7 @@ def test_clid_report_adds_the_iteration_page(iterated: tuple[str, Path, dict[str
     """The report of an iterated recording: law 0's identification pages (never the laws
     mixed) and the iteration page with one table row per iteration."""
     _, bag, doc = iterated
-    clid("report", str(bag), "--out", str(tmp_path / "rep"))
+    clid_here("report", str(bag), "--out", str(tmp_path / "rep"))
     rep = json.loads((tmp_path / "rep" / "report.json").read_text())
     assert '"switch_index": 0' in json.dumps(rep)  # law 0's samples, not the laws mixed
     page = (tmp_path / "rep" / "iteration.html").read_text()

@@ -34,7 +34,7 @@ from clid_ros.core.estimators import (
 )
 from clid_ros.core.scenarios import build
 
-from .rosutil import clid
+from .rosutil import clid, clid_here
 from .test_estimators import (
     A_TRUE,
     B_TRUE,
@@ -346,8 +346,9 @@ def test_clid_identify_equals_library(tmp_path: Path, alg: str) -> None:
     """``clid simulate`` + ``clid identify --algorithm rels|rml|roe``: the library's estimate on
     the same y, u to 1e-12, C (rels, rml) and the validation RLS gets."""
     csv = tmp_path / "simubf.csv"
-    clid("simulate", "--scenario", "simubf", "--seed", "2", "--samples", "2048", "--out", str(csv))
-    res = json.loads(clid("identify", str(csv), "--scenario", "simubf", "--algorithm", alg,
+    clid_here("simulate", "--scenario", "simubf", "--seed", "2", "--samples", "2048", "--out",
+              str(csv))  # fmt: skip
+    res = json.loads(clid_here("identify", str(csv), "--scenario", "simubf", "--algorithm", alg,
                           "--json").stdout)  # fmt: skip
     data = simulate(build("simubf", seed=2, samples=2048))
     est = Estimator(EstimatorConfig(alg, 2, 2, 0))
@@ -384,5 +385,5 @@ def test_live_estimator_node_runs_rels(tmp_path: Path) -> None:
     assert_allclose(live["theta"], ref["theta"], rtol=0, atol=1e-12)
     assert_allclose(live["C"], ref["C"], rtol=0, atol=1e-12)
     assert live["validation"]["verdicts"] == ref["validation"]["verdicts"]
-    offline = json.loads(clid("identify", str(bag), "--algorithm", "rels", "--json").stdout)
+    offline = json.loads(clid_here("identify", str(bag), "--algorithm", "rels", "--json").stdout)
     assert_allclose(offline["theta"], live["theta"], rtol=0, atol=1e-12)

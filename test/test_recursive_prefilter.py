@@ -41,7 +41,7 @@ from clid_ros.core.prefilter import (
 from clid_ros.core.scenarios import build
 from clid_ros.io.csvio import read_csv, write_csv
 
-from .rosutil import clid
+from .rosutil import clid_here
 from .test_online import T, assert_same, batched, per_message
 
 BAND = pem.butterworth_prefilter(2, 0.05, 0.5)
@@ -311,7 +311,7 @@ def test_clid_identify_takes_the_prefilter_for_the_recursive_forms(csv_file: Pat
     """The same OnlineIdentifier path: ``clid identify --algorithm rels --prefilter`` is
     run_identification with the parsed prefilter; the JSON holds it as the batch methods do."""
     text = "butter:2:0.05:0.5"
-    res = json.loads(clid("identify", str(csv_file), "--scenario", "simubf", "--algorithm",
+    res = json.loads(clid_here("identify", str(csv_file), "--scenario", "simubf", "--algorithm",
                           "rels", "--prefilter", text, "--json").stdout)  # fmt: skip
     spec = parse_prefilter(text)
     assert spec is not None
@@ -334,7 +334,7 @@ def test_clid_identify_takes_the_prefilter_for_the_recursive_forms(csv_file: Pat
     (["--algorithm", "rels", "--nd", "2", "--sweep", "na=1:2"], "are for the direct methods"),
 ])  # fmt: skip
 def test_refusals_are_one_line(csv_file: Path, args: list[str], message: str) -> None:
-    proc = clid("identify", str(csv_file), "--scenario", "simubf", *args, check=False)
+    proc = clid_here("identify", str(csv_file), "--scenario", "simubf", *args, check=False)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) <= 2 and message in lines[-1], proc.stderr
