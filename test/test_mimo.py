@@ -268,7 +268,7 @@ def test_scenarios_shapes_and_reproducible(name: str, m: int, l: int, p: int, ro
 
 
 def test_default_lengths_follow_rows_and_cols() -> None:
-    assert len(mimo.seed004_siso()) == 2 * 30 + 2000 - 1
+    assert len(mimo.seed004_siso()) == 2 * 30 + 2000 + 1  # what clsubspace needs for i, j
     col = mimo.seed004_column(samples=200)
     assert col.sample_time == 2.0 and col.t[1] == 2.0
     assert set(np.unique(col.r)) == {-1.0, 1.0}

@@ -909,11 +909,13 @@ def seed004_siso(
 ) -> MimoLoop:
     """004_58c3dc5b85f23eba.txt §5.1: the 3-state plant under the PID ``0.1 + 0.08/s + 0.08s``
     (:func:`seed_pid`, T = 1), RBS setpoint of magnitude 1 (PRBS, 11 registers, ``divider`` 5),
-    white innovation of std 0.1, ``N = 2 i + j − 1`` samples (i = 30, j = 2000: 2059).
+    white innovation of std 0.1, ``N = 2 i + j + 1`` samples (what
+    :func:`~clid_ros.core.clsubspace.identify_cl_subspace` needs for ``i`` rows and ``j``
+    columns; i = 30, j = 2000: 2061).
     ``D ≠ 0`` and the PID's direct term make an algebraic loop, solved exactly
     (:func:`simulate_loop`); the loop is stable (closed-loop poles |z| ≤ 0.941)."""
     n = (
-        2 * _positive_int("rows", rows) + _positive_int("cols", cols) - 1
+        2 * _positive_int("rows", rows) + _positive_int("cols", cols) + 1
         if samples is None
         else samples
     )
@@ -954,9 +956,9 @@ def seed004_column(
     """004_58c3dc5b85f23eba.txt §5.2: the column under the unconstrained MIMO DMC
     (:data:`COLUMN_DMC`, model = the true step coefficients), RBS setpoints of magnitude 1
     (PRBS, 10 registers, ``divider`` 10, channel 2 shifted half a period), ``w`` of std 0.1,
-    ``N = 2 i + j − 1`` samples (i = 50, j = 2500: 2599)."""
+    ``N = 2 i + j + 1`` samples (i = 50, j = 2500: 2601)."""
     n = (
-        2 * _positive_int("rows", rows) + _positive_int("cols", cols) - 1
+        2 * _positive_int("rows", rows) + _positive_int("cols", cols) + 1
         if samples is None
         else samples
     )
@@ -1114,12 +1116,12 @@ def seed004_tank(
 ) -> MimoLoop:
     """004_58c3dc5b85f23eba.txt §6 (simulated): the level tank under the PID
     ``2.5 + 0.05/s + s`` (:func:`seed_pid`, T = 1 s, acting around ``u0``), RBS setpoint
-    changes ``h0 ± amplitude`` (PRBS, 8 registers, ``divider`` 20), ``N = 2 i + j − 1`` (the seed's
-    i = 200, j = 1500: 1899). ``y`` and ``r`` are absolute levels, ``u`` the absolute inflow;
+    changes ``h0 ± amplitude`` (PRBS, 8 registers, ``divider`` 20), ``N = 2 i + j + 1`` (the seed's
+    i = 200, j = 1500: 1901). ``y`` and ``r`` are absolute levels, ``u`` the absolute inflow;
     the truth is that of the linearisation (:func:`tank_linear_plant`)."""
     p = (params or TankParams()).check()
     n = (
-        2 * _positive_int("rows", rows) + _positive_int("cols", cols) - 1
+        2 * _positive_int("rows", rows) + _positive_int("cols", cols) + 1
         if samples is None
         else samples
     )
