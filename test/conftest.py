@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -35,3 +37,12 @@ def simubf() -> LoopData:
 def simubf_ctrl() -> RST:
     """SIMUBF's controller as the predictor sees it."""
     return build("simubf", seed=0, samples=1024).predictor_controller
+
+
+@pytest.fixture
+def context() -> Iterator[Any]:
+    """An rclpy context for nodes built in the test process (:func:`test.rosutil.rclpy_context`)."""
+    from .rosutil import rclpy_context
+
+    with rclpy_context() as ctx:
+        yield ctx

@@ -236,3 +236,27 @@ def clid_here(*args: str, check: bool = True) -> subprocess.CompletedProcess[str
     if check and rc != 0:
         raise AssertionError(f"clid {' '.join(args)} failed ({rc}):\n{proc.stderr}")
     return proc
+
+
+@contextmanager
+def rclpy_context() -> Iterator[Any]:
+    """An rclpy context of its own, for nodes built in the test process (their callbacks
+    called directly): initialised, and shut down after."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def controller_node(ctx: Any, scenario: str, **parameters: Any) -> Any:
+    """The controller node of ``scenario`` in this process, with ``parameters`` (names with
+    dots as keyword arguments: ``**{"dmc.model_source": "identified"}``) as overrides."""
+    from rclpy.parameter import Parameter
+
+    from clid_ros.nodes.controller import ControllerNode
+
+    over = [Parameter("scenario", value=scenario)]
+    over += [Parameter(k, value=v) for k, v in parameters.items()]
+    return ControllerNode(context=ctx, parameter_overrides=over)

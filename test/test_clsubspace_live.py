@@ -44,7 +44,7 @@ from clid_ros.core.stepmsg import (
 from clid_ros.nodes import common as c
 from clid_ros.nodes.estimator import DESCRIPTION_QOS
 
-from .rosutil import isolate_ros, probe, stop
+from .rosutil import controller_node, isolate_ros, probe, stop
 from .test_nodes import start_node
 
 
@@ -101,23 +101,8 @@ def test_model_length_cut_or_last_coefficient_held() -> None:
 # -- the controller node, in this process (its callbacks called directly) ----------------------
 
 
-@pytest.fixture
-def context() -> Any:
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
 def dmc_node(ctx: Any, source: str) -> Any:
-    from rclpy.parameter import Parameter
-
-    from clid_ros.nodes.controller import ControllerNode
-
-    over = [Parameter("scenario", value="fopdt_mpc"), Parameter("dmc.model_source", value=source)]
-    return ControllerNode(context=ctx, parameter_overrides=over)
+    return controller_node(ctx, "fopdt_mpc", **{"dmc.model_source": source})
 
 
 def step_msg(dims: list[tuple[str, int, int]], data: list[float]) -> Float64MultiArray:

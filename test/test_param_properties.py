@@ -27,7 +27,7 @@ from rclpy.exceptions import (
 from clid_ros import settings as cs
 from clid_ros.core.errors import ClidError
 
-from .rosutil import Probe, call_until_answered, isolate_ros
+from .rosutil import Probe, call_until_answered, isolate_ros, rclpy_context
 from .test_nodes import start_node, stop
 
 pytestmark = pytest.mark.ros
@@ -75,12 +75,9 @@ def value_msg(v: Any) -> ParameterValue:
 
 @pytest.fixture(scope="module")
 def context() -> Iterator[Any]:
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
+    """One context for the whole module (hypothesis runs its many examples in it)."""
+    with rclpy_context() as ctx:
+        yield ctx
 
 
 @pytest.mark.property

@@ -33,7 +33,7 @@ from clid_ros.core.poly import RST
 from clid_ros.core.scenarios import build
 from clid_ros.nodes import common as c
 
-from .rosutil import isolate_ros, probe, stop
+from .rosutil import controller_node, isolate_ros, probe, stop
 from .test_nodes import start_node
 
 pytestmark = pytest.mark.ros
@@ -197,24 +197,6 @@ def test_rst_law_switched_bumplessly_at_runtime_and_refused_laws_change_nothing(
 
 
 # -- across kinds, on the node in this process (its callbacks called directly) -----------------
-
-
-@pytest.fixture
-def context() -> Any:
-    import rclpy
-
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
-def controller_node(ctx: Any, scenario: str) -> Any:
-    from rclpy.parameter import Parameter
-
-    from clid_ros.nodes.controller import ControllerNode
-
-    return ControllerNode(context=ctx, parameter_overrides=[Parameter("scenario", value=scenario)])
 
 
 def params(law: dict[str, Any]) -> list[Any]:
