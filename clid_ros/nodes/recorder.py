@@ -70,6 +70,8 @@ class RecorderNode(Node):
         self.subs: dict[str, Any] = {}
         gates = {wire.absolute(wire.TOPIC_Y), wire.absolute(wire.TOPIC_U)}
         self.awaited = [t for t in rs.wait_for_publishers or [] if t in wanted]
+        #: the loop topics subscribed late: only once this participant knows their writers too
+        self._gates = sorted(gates & set(wanted)) if self.awaited else []
         for topic in wanted:
             if not (self.awaited and topic in gates):
                 self._subscribe(topic)
@@ -95,7 +97,13 @@ class RecorderNode(Node):
     def _subscribe_loop_when_matched(self) -> None:
         if self._wait_timer is None:
             return
-        if all(self.subs[t].get_publisher_count() >= 1 for t in self.awaited):
+        # the plant starts once it sees this node's clid/y reader; a reader created before this
+        # participant has discovered the plant's writer matches it only later, and a volatile
+        # reader misses what came before (the likely cause of one CI run's 72 of 300 y recorded,
+        # not reproduced): create the loop's readers after the graph has their writers
+        if all(self.subs[t].get_publisher_count() >= 1 for t in self.awaited) and all(
+            self.count_publishers(t) >= 1 for t in self._gates
+        ):
             self.destroy_timer(self._wait_timer)
             self._wait_timer = None
             for topic in self._wanted:
