@@ -97,10 +97,11 @@ class RecorderNode(Node):
     def _subscribe_loop_when_matched(self) -> None:
         if self._wait_timer is None:
             return
-        # the plant starts once it sees this node's clid/y reader; a reader created before this
-        # participant has discovered the plant's writer matches it only later, and a volatile
-        # reader misses what came before (the likely cause of one CI run's 72 of 300 y recorded,
-        # not reproduced): create the loop's readers after the graph has their writers
+        # the plant starts once it sees this node's clid/y reader; if this reader matches the
+        # plant's writer only later, a volatile reader misses what came before. Creating the
+        # loop's readers after the graph has their writers was meant to prevent that (one CI
+        # run recorded 72 of 300 y); it does not always: a later first run after set-up still
+        # recorded 103 of 1024 (not reproduced in 8 runs since). The cause is open.
         if all(self.subs[t].get_publisher_count() >= 1 for t in self.awaited) and all(
             self.count_publishers(t) >= 1 for t in self._gates
         ):
