@@ -29,7 +29,6 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from clid_ros.core.closedloop import ControllerStep
 from clid_ros.core.controllers import make_controller
 from clid_ros.core.errors import DataError
 from clid_ros.core.scenarios import build
@@ -46,6 +45,7 @@ from clid_ros.nodes.estimator import DESCRIPTION_QOS
 
 from .rosutil import controller_node, isolate_ros, probe, stop
 from .test_nodes import start_node
+from .test_switch_live import assert_u_recomputed_bumpless
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -342,18 +342,5 @@ def test_dmc_relearns_its_model_in_closed_loop(tmp_path: Path) -> None:
     # the whole u stream recomputed by the core, switching at each switch_stamp; bumpless
     stamps = [c.stamp_to_ns(m.header.stamp) for m in msgs]
     assert len(stamps) == SAMPLES and set(switches) <= set(stamps)
-    step = ControllerStep(setup.controller, "setpoint", 0.0)
-    amplitude = float(setup.excitation.amplitude)
-    for k, m in enumerate(msgs):
-        ch = dict(zip(m.name, m.position, strict=True))
-        if stamps[k] in switches:
-            d = switches[stamps[k]]
-            old = json.loads(json.dumps(step.controller.description()))
-            u_old = make_controller(old["type"], **old["settings"])
-            u_old.initialise(*step.past())
-            u_old_t = u_old.step(ch["y"], ch["r"])  # what the old law would have answered
-            assert step.switch(make_controller(d["type"], **d["settings"]))
-        a = step.answer(ch["y"], ch["x"])
-        assert a.u_c == ch["u_c"] and a.r == ch["r"], (k, a, ch)
-        if stamps[k] in switches:
-            assert abs(a.u_c - u_old_t) <= 2.0 * amplitude, (k, a.u_c, u_old_t)
+    assert_u_recomputed_bumpless(setup, msgs, stamps, switches,
+                                 lambda d: make_controller(d["type"], **d["settings"]))  # fmt: skip

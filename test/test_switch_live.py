@@ -14,6 +14,7 @@ nothing. The bumpless criterion of the issue holds at each switch:
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -177,22 +178,8 @@ def test_rst_law_switched_bumplessly_at_runtime_and_refused_laws_change_nothing(
     k1, k2 = (stamps.index(s) for s in sorted(switches))
     assert n_refused <= k1 < k2  # law 1 came after the refused ones
     # the whole u stream recomputed by the core, switching at each switch_stamp
-    step = ControllerStep(setup.controller, "setpoint", 0.0)
-    amplitude = float(setup.excitation.amplitude)
-    for k, m in enumerate(msgs):
-        ch = dict(zip(m.name, m.position, strict=True))
-        if stamps[k] in switches:
-            d = switches[stamps[k]]
-            old = json.loads(json.dumps(step.controller.description()))
-            u_old = make_controller(old["type"], **old["settings"])
-            u_old.initialise(*step.past())
-            u_old_t = u_old.step(ch["y"], ch["r"])  # what the old law would have answered
-            new = RSTController(RST.of(d["rst"]["R"], d["rst"]["S"], d["rst"]["T"]))
-            assert step.switch(new)
-        a = step.answer(ch["y"], ch["x"])
-        assert a.u_c == ch["u_c"] and a.r == ch["r"], (k, a, ch)
-        if stamps[k] in switches:
-            assert abs(a.u_c - u_old_t) <= 2.0 * amplitude, (k, a.u_c, u_old_t)
+    assert_u_recomputed_bumpless(setup, msgs, stamps, switches, lambda d: RSTController(
+        RST.of(d["rst"]["R"], d["rst"]["S"], d["rst"]["T"])))  # fmt: skip
     assert np.isfinite([m.position for m in msgs]).all()
 
 
@@ -292,3 +279,26 @@ def test_set_parameters_call_sets_the_law_together_and_the_others_one_by_one(
         assert node.law.pending is not None and node.law.pending.to_rst().S.tolist() == [1.0, -1.0]
     finally:
         node.destroy_node()
+
+
+def assert_u_recomputed_bumpless(setup: Any, msgs: list[Any], stamps: list[int],
+                                 switches: dict[int, dict[str, Any]],
+                                 new_law: Callable[[dict[str, Any]], Any]) -> None:  # fmt: skip
+    """The live ``clid/u`` stream ``msgs`` (stamps ``stamps``) equals, to the last bit, the core's
+    ``ControllerStep`` from the scenario's controller switched at each ``switch_stamp`` to
+    ``new_law(description)``; and at each switch the answer is within two excitation steps of
+    what the old law would have answered (bumpless)."""
+    step = ControllerStep(setup.controller, "setpoint", 0.0)
+    amplitude = float(setup.excitation.amplitude)
+    for k, m in enumerate(msgs):
+        ch = dict(zip(m.name, m.position, strict=True))
+        if stamps[k] in switches:
+            old = json.loads(json.dumps(step.controller.description()))
+            u_old = make_controller(old["type"], **old["settings"])
+            u_old.initialise(*step.past())
+            u_old_t = u_old.step(ch["y"], ch["r"])  # what the old law would have answered
+            assert step.switch(new_law(switches[stamps[k]]))
+        a = step.answer(ch["y"], ch["x"])
+        assert a.u_c == ch["u_c"] and a.r == ch["r"], (k, a, ch)
+        if stamps[k] in switches:
+            assert abs(a.u_c - u_old_t) <= 2.0 * amplitude, (k, a.u_c, u_old_t)
