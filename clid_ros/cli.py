@@ -92,6 +92,15 @@ def add_model_args(
                    help="F-CLOE: filter by a first CLOE pass (CLID style)")  # fmt: skip
 
 
+def extend_algorithms(p: argparse.ArgumentParser, names: Sequence[str], text: str) -> None:
+    """More choices ``names`` for the generated ``--algorithm`` flag (the recursive
+    estimators'), and ``text`` appended to its help."""
+    for action in p._actions:
+        if "--algorithm" in action.option_strings and action.choices is not None:
+            action.choices = [*action.choices, *names]
+            action.help = f"{action.help}; {text}"
+
+
 def add_direct_args(p: argparse.ArgumentParser) -> None:
     """``clid identify``'s direct prediction-error methods (issue 15): ``--algorithm`` also
     takes ``arx``, ``armax``, ``oe``, ``bj`` and the closed-loop ``indirect``, ``two-stage``,
@@ -104,11 +113,8 @@ def add_direct_args(p: argparse.ArgumentParser) -> None:
         INDIRECT_SIGNALS,
     )
 
-    for action in p._actions:  # the generated --algorithm flag: the recursive estimators
-        if "--algorithm" in action.option_strings and action.choices is not None:
-            action.choices = [*action.choices, *IDENTIFY_METHODS]
-            action.help = (f"{action.help}; direct (batch): {', '.join(DIRECT_METHODS)}; "
-                           f"closed-loop (batch): {', '.join(CLOSED_LOOP_METHODS)}")  # fmt: skip
+    extend_algorithms(p, IDENTIFY_METHODS, f"direct (batch): {', '.join(DIRECT_METHODS)}; "
+                      f"closed-loop (batch): {', '.join(CLOSED_LOOP_METHODS)}")  # fmt: skip
     p.add_argument("--nd", type=int, default=None, help="bj: order of D (default na)")
     p.add_argument("--nf", type=int, default=None,
                    help="oe, bj: order of F, the plant denominator (the same as --na)")  # fmt: skip
@@ -130,10 +136,7 @@ def add_cl_subspace_args(p: argparse.ArgumentParser) -> None:
     """``clid identify --algorithm cl-subspace [--rows I] [--cols J]``: the dynamic matrix and
     the noise model from closed-loop data without the controller (seed 004,
     :mod:`clid_ros.core.clsubspace`)."""
-    for action in p._actions:
-        if "--algorithm" in action.option_strings and action.choices is not None:
-            action.choices = [*action.choices, CL_SUBSPACE]
-            action.help = f"{action.help}; no controller needed (batch): {CL_SUBSPACE}"
+    extend_algorithms(p, [CL_SUBSPACE], f"no controller needed (batch): {CL_SUBSPACE}")
     p.add_argument("--rows", type=positive_int, default=None, metavar="I",
                    help="cl-subspace: impulse coefficients g_1..g_I (Hankel block rows I+1; "
                    "default: doubled from 10 until the impulse response settles, seed 004 "
@@ -278,13 +281,8 @@ def cmd_simulate_mimo(args: argparse.Namespace) -> int:
         raise CliError(f"--samples must be >= 10, got {args.samples}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
-    try:  # the MIMO CSV writer comes with the cl-subspace reader (issue 14, another branch)
-        from .io.csvio import write_mimo_csv  # type: ignore[attr-defined,unused-ignore]
-    except ImportError as exc:
-        raise CliError(
-            f"{args.scenario}: this build cannot write a MIMO CSV (clid_ros.io.csvio has no "
-            "write_mimo_csv yet)"
-        ) from exc
+    from .io.csvio import write_mimo_csv
+
     loop = build_seed004(args.scenario, seed=args.seed, samples=args.samples)
     write_mimo_csv(args.out, loop.t, loop.r, loop.u, loop.y)
     print(

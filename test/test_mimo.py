@@ -338,12 +338,6 @@ def test_bad_loop_inputs() -> None:
 # ---- clid simulate ------------------------------------------------------------------------------
 
 
-def _has_mimo_writer() -> bool:
-    from clid_ros.io import csvio
-
-    return hasattr(csvio, "write_mimo_csv")
-
-
 def test_cli_simulate_seed004_refuses_siso_only_flags() -> None:
     from test.rosutil import clid
 
@@ -353,9 +347,6 @@ def test_cli_simulate_seed004_refuses_siso_only_flags() -> None:
     assert proc.stderr.strip().count("\n") == 0 and "--hold-fraction" in proc.stderr
 
 
-@pytest.mark.skipif(
-    not _has_mimo_writer(), reason="clid_ros.io.csvio.write_mimo_csv not merged yet"
-)
 def test_cli_simulate_seed004_column_csv(tmp_path: object) -> None:
     import pathlib
 
